@@ -1,0 +1,41 @@
+"""warehouse: the piece-collecting warehouse of the Q-learning thesis, for reinforcement learning.
+
+    >>> import warehouse
+    >>> env = warehouse.parallel_env(map="simple_3", vision=3)   # PettingZoo ParallelEnv
+    >>> warehouse.solve("simple_3").total_return                 # exact optimum
+    584.0
+
+Layers: :mod:`warehouse.types` and :mod:`warehouse.maps` (data), :mod:`warehouse.rules` (pure
+batched rules), :mod:`warehouse.tables` (rules compiled for one robot), :mod:`warehouse.solver`,
+:mod:`warehouse.env` (PettingZoo adapter), :mod:`warehouse.gym_env`, :mod:`warehouse.render`.
+No module here imports torch.
+"""
+
+from .env import WarehouseEnv, env, parallel_env
+from .gym_env import ENV_ID, PieceCollectEnv, register
+from .maps import MapError, bundled_maps, format_layout, load_map, parse_map
+from .solver import Solution, SolverError, TaskResult, classify, classify_episode, solve
+from .tables import compile_observations, compile_transitions
+from .types import (
+    ACTION_NAMES,
+    DOWN,
+    LEFT,
+    RIGHT,
+    UP,
+    Layout,
+    ObservationConfig,
+    Rewards,
+    State,
+)
+
+__version__ = "0.1.0"
+
+register()
+
+__all__ = [
+    "ACTION_NAMES", "DOWN", "ENV_ID", "LEFT", "RIGHT", "UP", "Layout", "MapError",
+    "ObservationConfig", "PieceCollectEnv", "Rewards", "Solution", "SolverError", "State",
+    "TaskResult", "WarehouseEnv", "bundled_maps", "classify", "classify_episode",
+    "compile_observations", "compile_transitions", "env", "format_layout", "load_map",
+    "parallel_env", "parse_map", "register", "solve",
+]

@@ -1,0 +1,75 @@
+"""A Gymnasium single-robot view, registered as ``warehouse/PieceCollect-v0``.
+
+For Stable-Baselines3, CleanRL and other single-agent code. It wraps :class:`WarehouseEnv` with
+one robot; every keyword argument passes through (``map``, ``vision``, ``max_steps``,
+``rewards``, ``render_mode``, ...)::
+
+    import gymnasium, warehouse
+    env = gymnasium.make("warehouse/PieceCollect-v0", map="complex_4", vision=3)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+
+from .env import RENDER_MODES, WarehouseEnv
+
+ENV_ID = "warehouse/PieceCollect-v0"
+
+
+class PieceCollectEnv(gymnasium.Env):
+    """One robot in the warehouse, as a ``gymnasium.Env`` (observation ``Box(0, 1, (D,))``,
+    action ``Discrete(4)``, ``terminated`` at the goal, ``truncated`` at ``max_steps``)."""
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        kwargs.setdefault("n_robots", 1)
+        if kwargs["n_robots"] != 1:
+            raise ValueError("PieceCollect-v0 has one robot; use warehouse.parallel_env for fleets")
+        self._env = WarehouseEnv(render_mode=render_mode, **kwargs)
+        self.render_mode = render_mode
+        self._agent = self._env.possible_agents[0]
+        self.observation_space = self._env.observation_space(self._agent)
+        self.action_space = self._env.action_space(self._agent)
+        self._done = True
+
+    @property
+    def layout(self):
+        return self._env.layout
+
+    @property
+    def unwrapped_parallel(self) -> WarehouseEnv:
+        """The PettingZoo env underneath."""
+        return self._env
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, infos = self._env.reset(seed=seed, options=options)
+        self._done = False
+        return obs[self._agent], infos[self._agent]
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("the episode is over; call reset() before step()")
+        obs, rewards, terms, truncs, infos = self._env.step({self._agent: action})
+        a = self._agent
+        self._done = terms[a] or truncs[a]
+        return obs[a], rewards[a], terms[a], truncs[a], infos[a]
+
+    def render(self):
+        return self._env.render()
+
+    def close(self) -> None:
+        self._env.close()
+
+
+def register() -> None:
+    """Register ``warehouse/PieceCollect-v0`` with Gymnasium (idempotent)."""
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID, entry_point="warehouse.gym_env:PieceCollectEnv")
+
+
+__all__ = ["ENV_ID", "PieceCollectEnv", "register"]

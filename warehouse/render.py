@@ -1,0 +1,123 @@
+"""Rendering, kept apart from the rules: text, numpy images and an optional window.
+
+``to_ansi`` and ``to_rgb`` need only numpy. ``Window`` imports matplotlib when it is created,
+so matplotlib is needed only for ``render_mode="human"``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .types import FLOOR, GOAL, PIECE, WALL, Layout, State
+
+#: Pixels per cell side in ``to_rgb``.
+CELL_PIXELS = 24
+
+COLOURS = {
+    "floor": (235, 235, 230),
+    "grid": (200, 200, 195),
+    "wall": (60, 60, 70),
+    "goal": (70, 170, 90),
+    "piece": (230, 150, 30),
+}
+ROBOT_COLOURS = [(40, 90, 200), (200, 50, 60), (140, 60, 180), (20, 150, 160), (120, 80, 40)]
+
+
+def to_ansi(layout: Layout, state: State, world: int = 0) -> str:
+    """The grid as text: the map legend with collected pieces gone and robots as digits.
+
+    Robots are drawn ``0``-``9`` (then ``R``), active robots only; the last line gives the step
+    and what each robot carries.
+    """
+    grid = [[WALL if ch == WALL else FLOOR for ch in row] for row in layout.rows]
+    gr, gc = layout.goal
+    grid[gr][gc] = GOAL
+    for i, (r, c) in enumerate(layout.pieces):
+        if state.owner[world, i] == -1:
+            grid[r][c] = PIECE
+    carrying = state.carrying()[world]
+    for i in range(state.n_robots):
+        if state.active[world, i]:
+            r, c = state.positions[world, i]
+            grid[r][c] = str(i) if i < 10 else "R"
+    status = ", ".join(
+        f"robot_{i} {'carries ' + str(int(carrying[i])) if state.active[world, i] else 'done'}"
+        for i in range(state.n_robots)
+    )
+    return "\n".join("".join(row) for row in grid) + f"\nstep {int(state.steps[world])}: {status}\n"
+
+
+def _disc(size: int, radius: float) -> np.ndarray:
+    centre = (size - 1) / 2
+    yy, xx = np.mgrid[:size, :size]
+    return (yy - centre) ** 2 + (xx - centre) ** 2 <= radius**2
+
+
+def to_rgb(layout: Layout, state: State, world: int = 0, cell: int = CELL_PIXELS) -> np.ndarray:
+    """(M * cell, N * cell, 3) uint8 image: walls dark, goal green, uncollected pieces orange
+    diamonds, active robots discs of distinct colours, on a light floor with grid lines."""
+    height, width = layout.shape
+    image = np.empty((height * cell, width * cell, 3), dtype=np.uint8)
+    image[:] = COLOURS["floor"]
+    image[::cell, :] = COLOURS["grid"]
+    image[:, ::cell] = COLOURS["grid"]
+
+    def fill(r: int, c: int, colour, mask: np.ndarray | None = None) -> None:
+        block = image[r * cell : (r + 1) * cell, c * cell : (c + 1) * cell]
+        if mask is None:
+            block[:] = colour
+        else:
+            block[mask] = colour
+
+    for r, c in np.argwhere(layout.walls):
+        fill(r, c, COLOURS["wall"])
+    fill(*layout.goal, COLOURS["goal"])
+    yy, xx = np.mgrid[:cell, :cell]
+    centre = (cell - 1) / 2
+    diamond = np.abs(yy - centre) + np.abs(xx - centre) <= cell * 0.3
+    for i, (r, c) in enumerate(layout.pieces):
+        if state.owner[world, i] == -1:
+            fill(r, c, COLOURS["piece"], diamond)
+    disc = _disc(cell, cell * 0.38)
+    for i in range(state.n_robots):
+        if state.active[world, i]:
+            r, c = state.positions[world, i]
+            fill(int(r), int(c), ROBOT_COLOURS[i % len(ROBOT_COLOURS)], disc)
+    return image
+
+
+def layout_image(layout: Layout, cell: int = CELL_PIXELS) -> np.ndarray:
+    """The map at the start of an episode, as an RGB image."""
+    from .rules import initial_state
+
+    return to_rgb(layout, initial_state(layout), cell=cell)
+
+
+class Window:
+    """A matplotlib window for ``render_mode="human"`` (matplotlib is imported here)."""
+
+    def __init__(self, title: str, fps: int) -> None:
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError:  # pragma: no cover - depends on the installation
+            raise RuntimeError(
+                "render_mode='human' needs matplotlib: pip install 'warehouse-rl[render]'"
+            ) from None
+        self._plt = plt
+        self._pause = 1.0 / fps
+        self._figure, axes = plt.subplots(num=title)
+        axes.set_axis_off()
+        self._axes = axes
+        self._image = None
+
+    def show(self, frame: np.ndarray) -> None:
+        if self._image is None:
+            self._image = self._axes.imshow(frame)
+        else:
+            self._image.set_data(frame)
+        if self._plt.get_backend().lower() != "agg":
+            self._plt.pause(self._pause)
+
+    def close(self) -> None:
+        self._plt.close(self._figure)
+

@@ -1,0 +1,176 @@
+"""The exact solver (the thesis's "programmed robot") and the Table 3.1 task evaluation.
+
+The search runs over the single-robot state space (position x collected set), compiled from the
+rules by :mod:`warehouse.tables`, so the solver and the env can never disagree.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .maps import load_map
+from .tables import StateSpaceTooLarge, Transitions, compile_transitions
+from .types import Layout, Rewards
+
+#: The exact search refuses layouts with more single-robot states than this.
+MAX_SOLVER_STATES = 1 << 20
+
+
+@dataclass(frozen=True)
+class Solution:
+    """An optimal plan for one robot from its start."""
+
+    actions: tuple[int, ...]
+    """The plan, actions 0..3; replayed in the env it earns ``total_return``."""
+    steps: int
+    """Length of the plan."""
+    total_return: float
+    """The undiscounted return of the plan: the maximum possible (ties go to fewer steps)."""
+    pieces: int
+    """Pieces the plan delivers."""
+    n_pieces: int
+    """Pieces on the map."""
+    min_steps: int
+    """Fewest steps that collect every piece and reach the goal (Table 3.1's minimum)."""
+
+    def as_dict(self) -> dict:
+        return {
+            "steps": self.steps,
+            "return": self.total_return,
+            "actions": list(self.actions),
+            "pieces": self.pieces,
+            "min_steps": self.min_steps,
+        }
+
+
+class SolverError(ValueError):
+    """The solver cannot answer for this layout or these rewards."""
+
+
+def solve(
+    layout: Layout | str, rewards: Rewards = Rewards(), max_states: int = MAX_SOLVER_STATES
+) -> Solution:
+    """The optimal plan for robot 0 of ``layout``, alone on the map.
+
+    It maximises the undiscounted return under ``rewards``; among plans of equal return it takes
+    the fewest steps, then the lowest actions. Under the default rewards on the bundled maps
+    this collects every piece in the fewest steps ``L``, for a return of ``200 n - L``.
+
+    Raises :class:`SolverError` when the layout has more than ``max_states`` states, or when the
+    rewards make some cycle pay (positive energy), so no optimum exists.
+    """
+    layout = load_map(layout)
+    if rewards.energy > 0 or rewards.energy + rewards.bump > 0:
+        raise SolverError(
+            f"rewards with energy {rewards.energy} and bump {rewards.bump} let a robot earn "
+            "without end by wandering; the solver needs energy <= 0 and energy + bump <= 0"
+        )
+    return _solve(layout, rewards, max_states)
+
+
+@lru_cache(maxsize=64)
+def _solve(layout: Layout, rewards: Rewards, max_states: int) -> Solution:
+    try:
+        table = compile_transitions(layout, rewards, max_states=max_states)
+    except StateSpaceTooLarge as error:
+        raise SolverError(f"{error}; the exact solver does not search it") from None
+    value, length = _values(table)
+    start = table.start
+    if not np.isfinite(value[start]):
+        raise SolverError(f"map {layout.name!r}: the goal cannot be reached")
+    actions, state = [], start
+    while True:
+        action = _best_action(table, value, length, state)
+        actions.append(action)
+        if table.terminated[state, action]:
+            break
+        state = int(table.next_state[state, action])
+    return Solution(
+        actions=tuple(actions),
+        steps=len(actions),
+        total_return=float(value[start]),
+        pieces=int(table.carrying[state]),
+        n_pieces=layout.n_pieces,
+        min_steps=min_steps_all_pieces(table),
+    )
+
+
+def _continuation(table: Transitions, value: np.ndarray, length: np.ndarray):
+    q = table.reward.astype(np.float64) + np.where(table.terminated, 0.0, value[table.next_state])
+    q_len = 1 + np.where(table.terminated, 0, length[table.next_state])
+    return q, q_len
+
+
+def _values(table: Transitions) -> tuple[np.ndarray, np.ndarray]:
+    """Best return and its fewest steps from every state (Bellman-Ford, longest path)."""
+    value = np.full(table.n_states, -np.inf)
+    length = np.full(table.n_states, np.iinfo(np.int64).max // 4, dtype=np.int64)
+    for _ in range(table.n_states + 1):
+        q, q_len = _continuation(table, value, length)
+        new_value = q.max(axis=1)
+        new_length = np.where(q == new_value[:, None], q_len, np.iinfo(np.int64).max).min(axis=1)
+        new_length = np.where(np.isfinite(new_value), new_length, length)
+        if np.array_equal(new_value, value) and np.array_equal(new_length, length):
+            return value, length
+        value, length = new_value, new_length
+    raise SolverError("the search did not converge (rewards with a paying cycle?)")
+
+
+def _best_action(table: Transitions, value, length, state: int) -> int:
+    q, q_len = _continuation(table, value, length)
+    best = q[state] == value[state]
+    return int(np.flatnonzero(best & (q_len[state] == length[state]))[0])
+
+
+def min_steps_all_pieces(table: Transitions) -> int:
+    """Fewest steps from robot 0's start that collect every piece and reach the goal."""
+    full = (1 << table.layout.n_pieces) - 1
+    seen = np.zeros(table.n_states, dtype=bool)
+    frontier = np.array([table.start])
+    seen[frontier] = True
+    depth = 0
+    while frontier.size:
+        depth += 1
+        done = table.terminated[frontier] & (table.mask[frontier] == full)[:, None]
+        if done.any():
+            return depth
+        nxt = table.next_state[frontier][~table.terminated[frontier]]
+        nxt = np.unique(nxt[~seen[nxt]])
+        seen[nxt] = True
+        frontier = nxt
+    raise SolverError(f"map {table.layout.name!r}: no path collects every piece")
+
+
+class TaskResult(str, enum.Enum):
+    """The classes of the thesis's Table 3.1."""
+
+    FAILED = "failed"
+    PARTIALLY = "partially performed"
+    SUBOPTIMALLY = "suboptimally performed"
+    OPTIMALLY = "optimally performed"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+def classify(
+    reached_goal: bool, pieces: int, steps: int, n_pieces: int, min_steps: int
+) -> TaskResult:
+    """Table 3.1 for one episode: failed if the goal is not reached or reached with no piece,
+    partially performed with some but not all pieces, suboptimally with all pieces in more than
+    ``min_steps`` steps, optimally with all pieces in ``min_steps``."""
+    if not reached_goal or (pieces == 0 and n_pieces > 0):
+        return TaskResult.FAILED
+    if pieces < n_pieces:
+        return TaskResult.PARTIALLY
+    return TaskResult.OPTIMALLY if steps <= min_steps else TaskResult.SUBOPTIMALLY
+
+
+def classify_episode(layout: Layout | str, reached_goal: bool, pieces: int, steps: int) -> TaskResult:
+    """Table 3.1 for an episode on ``layout``, with the minimum from the exact solver."""
+    layout = load_map(layout)
+    return classify(reached_goal, pieces, steps, layout.n_pieces, solve(layout).min_steps)

@@ -1,0 +1,144 @@
+"""Transition tables compiled once from the rules, for one robot.
+
+A single-robot world's state is (free cell, set of collected pieces): ``S = F * 2**P`` states,
+784 at most on the thesis maps. Calling :func:`warehouse.rules.step` on all of them for each
+action yields the whole dynamics as arrays, which then serve both speeds: the PettingZoo env
+(one lookup per step) and batched training (one gather for thousands of worlds). The step limit
+is not in the table; the caller counts steps.
+
+State index: ``s = free_cell_index * 2**P + mask``, bit ``i`` of ``mask`` set when piece ``i``
+(row-major) has been collected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from . import rules
+from .types import Layout, ObservationConfig, Rewards, State
+
+#: The largest state space the env compiles into tables; larger maps step through the rules.
+MAX_TABLE_STATES = 1 << 16
+
+
+class StateSpaceTooLarge(ValueError):
+    """The layout has more single-robot states than a table or a search allows."""
+
+
+def n_states(layout: Layout) -> int:
+    """Number of single-robot states (free cells x collected sets)."""
+    return int((~layout.walls).sum()) << layout.n_pieces
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """The single-robot dynamics; arrays (S, 4) are indexed by [state, action]."""
+
+    layout: Layout
+    rewards: Rewards
+    next_state: np.ndarray  # (S, 4) int64
+    reward: np.ndarray  # (S, 4) float32
+    terminated: np.ndarray  # (S, 4) bool: the move enters the goal
+    blocked: np.ndarray  # (S, 4) bool: the move is refused (wall or border)
+    collected: np.ndarray  # (S, 4) bool: the move collects a piece
+    position: np.ndarray  # (S, 2) int64: (row, col) of each state
+    mask: np.ndarray  # (S,) int64: collected-set bit mask of each state
+    carrying: np.ndarray  # (S,) int64: number of collected pieces of each state
+    cell_index: np.ndarray  # (M, N) int64: free-cell index of each cell, -1 on walls
+
+    @property
+    def n_states(self) -> int:
+        return self.next_state.shape[0]
+
+    def state_index(self, row: int, col: int, mask: int = 0) -> int:
+        """The index of the state with the robot at (row, col) and collected set ``mask``."""
+        return int(self.cell_index[row, col]) * (1 << self.layout.n_pieces) + mask
+
+    @property
+    def start(self) -> int:
+        """The state index of robot 0's start with nothing collected."""
+        return self.state_index(*self.layout.starts[0])
+
+    def states(self) -> State:
+        """All S states as a batch of one-robot worlds, in index order."""
+        return _single_robot_states(self.position, self.mask, self.layout.n_pieces)
+
+
+def _single_robot_states(position: np.ndarray, mask: np.ndarray, n_pieces: int) -> State:
+    bits = (mask[:, None] >> np.arange(n_pieces)[None, :]) & 1
+    size = len(mask)
+    return State(
+        positions=position[:, None, :].copy(),
+        owner=np.where(bits == 1, 0, -1).astype(np.int64),
+        active=np.ones((size, 1), dtype=bool),
+        steps=np.zeros(size, dtype=np.int64),
+    )
+
+
+def _readonly(**arrays: np.ndarray) -> dict[str, np.ndarray]:
+    for array in arrays.values():
+        array.setflags(write=False)
+    return arrays
+
+
+@lru_cache(maxsize=32)
+def compile_transitions(
+    layout: Layout, rewards: Rewards = Rewards(), max_states: int = MAX_TABLE_STATES
+) -> Transitions:
+    """Tabulate :func:`rules.step` for every single-robot state and action.
+
+    Raises :class:`StateSpaceTooLarge` when the layout has more than ``max_states`` states.
+    """
+    size = n_states(layout)
+    if size > max_states:
+        raise StateSpaceTooLarge(
+            f"map {layout.name!r} has {size:,} single-robot states (free cells x 2^pieces), "
+            f"more than the {max_states:,} allowed"
+        )
+    n_masks = 1 << layout.n_pieces
+    free = np.argwhere(~layout.walls)  # (F, 2), row-major
+    cell_index = np.full(layout.shape, -1, dtype=np.int64)
+    cell_index[free[:, 0], free[:, 1]] = np.arange(len(free))
+    position = np.repeat(free, n_masks, axis=0).astype(np.int64)
+    mask = np.tile(np.arange(n_masks, dtype=np.int64), len(free))
+    carrying = np.array([bin(m).count("1") for m in range(n_masks)], dtype=np.int64)[mask]
+    batch = _single_robot_states(position, mask, layout.n_pieces)
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("next", "rew", "term", "blk", "col")}
+    weights = (1 << np.arange(layout.n_pieces, dtype=np.int64))
+    for action in range(4):
+        after, out = rules.step(layout, batch, np.full((size, 1), action), rewards)
+        new_pos = after.positions[:, 0]
+        new_mask = ((after.owner != -1) * weights).sum(axis=1)
+        columns["next"].append(cell_index[new_pos[:, 0], new_pos[:, 1]] * n_masks + new_mask)
+        columns["rew"].append(out.reward[:, 0])
+        columns["term"].append(out.terminated[:, 0])
+        columns["blk"].append(out.blocked[:, 0])
+        columns["col"].append(out.collected[:, 0])
+    stack = {k: np.stack(v, axis=1) for k, v in columns.items()}
+    return Transitions(
+        layout=layout,
+        rewards=rewards,
+        **_readonly(
+            next_state=stack["next"].astype(np.int64),
+            reward=stack["rew"].astype(np.float32),
+            terminated=stack["term"],
+            blocked=stack["blk"],
+            collected=stack["col"],
+            position=position,
+            mask=mask,
+            carrying=carrying,
+            cell_index=cell_index,
+        ),
+    )
+
+
+@lru_cache(maxsize=32)
+def compile_observations(layout: Layout, config: ObservationConfig) -> np.ndarray:
+    """(S, D) float32, read-only: the observation of every single-robot state."""
+    table = compile_transitions(layout)
+    obs = rules.observe(layout, table.states(), config)[:, 0, :]
+    obs.setflags(write=False)
+    return obs
