@@ -44,8 +44,13 @@ def cmd_maps(args: argparse.Namespace) -> None:
         except ValueError:
             optimum = "too large to solve"
         rows.append(
-            (name, f"{layout.height}x{layout.width}", str(layout.n_pieces),
-             str(layout.n_robots), optimum)
+            (
+                name,
+                f"{layout.height}x{layout.width}",
+                str(layout.n_pieces),
+                str(layout.n_robots),
+                optimum,
+            )
         )
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     for row in rows:
@@ -54,30 +59,44 @@ def cmd_maps(args: argparse.Namespace) -> None:
 
 def cmd_show(args: argparse.Namespace) -> None:
     layout = _layout(args.map)
-    print(f"{layout.name}: {layout.height}x{layout.width}, {layout.n_pieces} pieces, "
-          f"{layout.n_robots} robot(s)")
+    print(
+        f"{layout.name}: {layout.height}x{layout.width}, {layout.n_pieces} pieces, "
+        f"{layout.n_robots} robot(s)"
+    )
     print("\n".join(layout.rows))
     plan = solve(layout)
     moves = " ".join(ACTION_NAMES[a] for a in plan.actions)
-    print(f"optimal plan for robot_0: {plan.steps} steps, return {plan.total_return:g}, "
-          f"{plan.pieces} of {layout.n_pieces} pieces")
+    print(
+        f"optimal plan for robot_0: {plan.steps} steps, return {plan.total_return:g}, "
+        f"{plan.pieces} of {layout.n_pieces} pieces"
+    )
     print(f"actions: {moves}")
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
     plan = solve(_layout(args.map))
     if args.json:
-        print(json.dumps({"steps": plan.steps, "return": plan.total_return,
-                          "actions": list(plan.actions)}))
+        print(
+            json.dumps(
+                {"steps": plan.steps, "return": plan.total_return, "actions": list(plan.actions)}
+            )
+        )
     else:
-        print(f"{plan.steps} steps, return {plan.total_return:g}: "
-              + " ".join(ACTION_NAMES[a] for a in plan.actions))
+        print(
+            f"{plan.steps} steps, return {plan.total_return:g}: "
+            + " ".join(ACTION_NAMES[a] for a in plan.actions)
+        )
 
 
 def cmd_rollout(args: argparse.Namespace) -> None:
     """One episode of a random or the optimal policy, with its Table 3.1 class."""
-    env = WarehouseEnv(map=args.map, vision=args.vision, max_steps=args.max_steps,
-                       n_robots=1, render_mode="ansi" if args.render else None)
+    env = WarehouseEnv(
+        map=args.map,
+        vision=args.vision,
+        max_steps=args.max_steps,
+        n_robots=1,
+        render_mode="ansi" if args.render else None,
+    )
     rng = np.random.default_rng(args.seed)
     plan = solve(env.layout)
     obs, infos = env.reset(seed=args.seed)
@@ -95,9 +114,11 @@ def cmd_rollout(args: argparse.Namespace) -> None:
             print(env.render())
     total = env.episode_returns["robot_0"]
     result = classify(terminated, info["carrying"], steps, env.layout.n_pieces, plan.min_steps)
-    print(f"{args.policy} policy on {env.layout.name}: {result}, return {total:g} in {steps} "
-          f"steps, {info['carrying']} of {env.layout.n_pieces} pieces "
-          f"(optimum {plan.total_return:g} in {plan.steps} steps)")
+    print(
+        f"{args.policy} policy on {env.layout.name}: {result}, return {total:g} in {steps} "
+        f"steps, {info['carrying']} of {env.layout.n_pieces} pieces "
+        f"(optimum {plan.total_return:g} in {plan.steps} steps)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,11 +4,11 @@
 |---|---|
 | Agents | ``robot_0 ... robot_{n-1}``, robots numbered row-major by their ``S`` cell |
 | Actions | ``Discrete(4)``: 0 up, 1 down, 2 left, 3 right |
-| Observations | ``Box(0, 1, (D,), float32)``, ``D = L k^2 + n_pieces + 2`` (L = 3, or 4 in a fleet) |
+| Observations | ``Box(0, 1, (D,), float32)``, ``D = L k^2 + n_pieces + 2``, L = 3 (4 in fleets) |
 | Rewards | Eq. 3.1: +100 per piece collected, +100 per piece delivered, -10 bump, -1 per step |
 | Terminated | the robot entered the goal |
 | Truncated | ``max_steps`` steps without reaching the goal |
-| Infos | ``position`` (int64 (2,) row, col), ``carrying`` (int), ``blocked`` (0/1), ``bumped`` (0/1) |
+| Infos | ``position`` (int64 (2,): row, col), ``carrying``, ``blocked``, ``bumped`` (ints) |
 
 Arguments: ``map`` (bundled name, file path or Layout), ``vision`` (odd k or 0), ``max_steps``,
 ``render_mode`` (``"ansi"``, ``"rgb_array"``, ``"human"`` or None), ``n_robots`` (default: the
@@ -79,7 +79,9 @@ class WarehouseEnv(ParallelEnv):
         self.rewards = _rewards(rewards)
         self.obs_config = ObservationConfig(vision, bool(pieces_array), bool(position))
         if render_mode is not None and render_mode not in RENDER_MODES:
-            raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
+            )
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(layout.n_robots)]
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
@@ -92,10 +94,27 @@ class WarehouseEnv(ParallelEnv):
         self.action_spaces = {a: spaces.Discrete(4) for a in self.possible_agents}
         self.backend = _choose_backend(backend, layout)
         if self.backend == "table":
-            self._table = compile_transitions(layout, self.rewards)
-            self._obs_table = compile_observations(layout, self.obs_config)
+            self._setup_tables()
+        self._agent0 = self.possible_agents[0]
         self._state: State | None = None
+        self._started = False
         self._viewer = None
+
+    def _setup_tables(self) -> None:
+        """Python lists of the compiled tables: scalar lookups in lists beat numpy indexing."""
+        table = compile_transitions(self.layout, self.rewards)
+        self._table = table
+        self._moves = list(
+            zip(
+                table.next_state.ravel().tolist(),
+                table.reward.ravel().tolist(),
+                table.terminated.ravel().tolist(),
+                table.blocked.ravel().tolist(),
+            )
+        )
+        self._obs_rows = list(compile_observations(self.layout, self.obs_config))
+        self._positions = list(table.position)
+        self._carrying = table.carrying.tolist()
 
     # -- PettingZoo API ---------------------------------------------------------------------
 
@@ -110,23 +129,28 @@ class WarehouseEnv(ParallelEnv):
             for i, agent in enumerate(self.possible_agents):
                 self.action_spaces[agent].seed(seed + i)
                 self.observation_spaces[agent].seed(seed + i)
-        self._state = rules.initial_state(self.layout)
-        self._blocked = np.zeros(self.layout.n_robots, dtype=bool)
-        self._bumped = np.zeros(self.layout.n_robots, dtype=bool)
-        self._returns = np.zeros(self.layout.n_robots)
+        n = self.layout.n_robots
+        self._blocked = np.zeros(n, dtype=bool)
+        self._bumped = np.zeros(n, dtype=bool)
+        self._returns = np.zeros(n)
         self.agents = list(self.possible_agents)
         if self.backend == "table":
-            self._s = self._table.start
-        observations = self._observations()
+            self._s, self._t, self._done = self._table.start, 0, False
+            self._state = None
+            observations = {self._agent0: self._obs_rows[self._s].copy()}
+        else:
+            self._state = rules.initial_state(self.layout)
+            observations = self._rule_observations(self.possible_agents)
+        self._started = True
         infos = {agent: self._info(i) for i, agent in enumerate(self.possible_agents)}
         if self.render_mode == "human":
             self.render()
         return observations, infos
 
     def step(self, actions: dict[str, Any]):
-        if self._state is None:
-            raise RuntimeError("call reset() before step()")
         if not self.agents:
+            if not self._started:
+                raise RuntimeError("call reset() before step()")
             raise RuntimeError("the episode is over; call reset() before step()")
         if self.backend == "table":
             result = self._step_table(actions)
@@ -137,32 +161,34 @@ class WarehouseEnv(ParallelEnv):
         return result
 
     def _step_table(self, actions: dict[str, Any]):
-        (agent,) = self.possible_agents
-        action = _check_actions(actions, self._index, self.agents)[0]
-        table, s = self._table, self._s
-        s2 = int(table.next_state[s, action])
-        reward = float(table.reward[s, action])
-        terminated = bool(table.terminated[s, action])
-        steps = int(self._state.steps[0]) + 1
-        truncated = not terminated and steps >= self.max_steps
+        """One robot through the compiled tables: a lookup per step, no array arithmetic."""
+        agent = self._agent0
+        if actions.__class__ is not dict or len(actions) != 1 or agent not in actions:
+            _check_actions(actions, self._index, self.agents)  # raises with the reason
+        action = actions[agent]
+        if action.__class__ is not int or not 0 <= action < 4:
+            action = _action_value(agent, action)
+        s2, reward, terminated, blocked = self._moves[self._s * 4 + action]
+        self._t += 1
+        truncated = not terminated and self._t >= self.max_steps
         self._s = s2
-        self._state.positions[0, 0] = table.position[s2]
-        if table.collected[s, action]:
-            piece = self.layout.piece_index[tuple(table.position[s2])]
-            self._state.owner[0, piece] = 0
-        self._state.steps[0] = steps
-        self._state.active[0, 0] = not (terminated or truncated)
-        self._blocked[0] = self._bumped[0] = table.blocked[s, action]
+        self._blocked[0] = self._bumped[0] = blocked
         self._returns[0] += reward
-        observation = {agent: self._obs_table[s2].copy()}
         if terminated or truncated:
             self.agents = []
+            self._done = True
+        info = {
+            "position": self._positions[s2].copy(),
+            "carrying": self._carrying[s2],
+            "blocked": int(blocked),
+            "bumped": int(blocked),
+        }
         return (
-            observation,
+            {agent: self._obs_rows[s2].copy()},
             {agent: reward},
             {agent: terminated},
             {agent: truncated},
-            {agent: self._info(0)},
+            {agent: info},
         )
 
     def _step_rules(self, actions: dict[str, Any]):
@@ -174,41 +200,53 @@ class WarehouseEnv(ParallelEnv):
         self._blocked = np.where(before, outcome.blocked[0], self._blocked)
         self._bumped = np.where(before, outcome.bumped[0], self._bumped)
         self._returns += outcome.reward[0]
-        obs = rules.observe(self.layout, self._state, self.obs_config)[0]
         live = self.agents
-        result = tuple({} for _ in range(5))
+        observations = self._rule_observations(live)
+        rewards, terminations, truncations, infos = {}, {}, {}, {}
         for agent in live:
             i = self._index[agent]
-            result[0][agent] = obs[i]
-            result[1][agent] = float(outcome.reward[0, i])
-            result[2][agent] = bool(outcome.terminated[0, i])
-            result[3][agent] = bool(outcome.truncated[0, i])
-            result[4][agent] = self._info(i)
+            rewards[agent] = float(outcome.reward[0, i])
+            terminations[agent] = bool(outcome.terminated[0, i])
+            truncations[agent] = bool(outcome.truncated[0, i])
+            infos[agent] = self._info(i)
         self.agents = [a for a in live if self._state.active[0, self._index[a]]]
-        return result
+        return observations, rewards, terminations, truncations, infos
 
-    def _observations(self) -> dict[str, np.ndarray]:
-        if self.backend == "table":
-            return {self.possible_agents[0]: self._obs_table[self._s].copy()}
+    def _rule_observations(self, agents: list[str]) -> dict[str, np.ndarray]:
         obs = rules.observe(self.layout, self._state, self.obs_config)[0]
-        return {agent: obs[i] for i, agent in enumerate(self.possible_agents)}
+        return {agent: obs[self._index[agent]] for agent in agents}
 
     def _info(self, i: int) -> dict[str, Any]:
+        state = self._current_state()
         return {
-            "position": self._state.positions[0, i].copy(),
-            "carrying": int((self._state.owner[0] == i).sum()),
+            "position": state.positions[0, i].copy(),
+            "carrying": int((state.owner[0] == i).sum()),
             "blocked": int(self._blocked[i]),
             "bumped": int(self._bumped[i]),
         }
+
+    def _current_state(self) -> State:
+        if (
+            self.backend == "rules"
+            or self._state is not None
+            and self._state_key == (self._s, self._t, self._done)
+        ):
+            return self._state
+        table = self._table
+        state = table.states_at(np.array([self._s]))
+        state.steps[0] = self._t
+        state.active[0, 0] = not self._done
+        self._state, self._state_key = state, (self._s, self._t, self._done)
+        return state
 
     # -- state access and rendering ---------------------------------------------------------
 
     @property
     def state_arrays(self) -> State:
         """A copy of the current world state (batch of one)."""
-        if self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() first")
-        return self._state.copy()
+        return self._current_state().copy()
 
     @property
     def episode_returns(self) -> dict[str, float]:
@@ -217,7 +255,7 @@ class WarehouseEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         """A global view for centralised critics: every robot's observation, concatenated."""
-        obs = rules.observe(self.layout, self._state, self.obs_config)[0]
+        obs = rules.observe(self.layout, self._current_state(), self.obs_config)[0]
         return obs.reshape(-1)
 
     def render(self):
@@ -228,11 +266,12 @@ class WarehouseEnv(ParallelEnv):
             return None
         from . import render
 
-        if self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() before render()")
+        state = self._current_state()
         if self.render_mode == "ansi":
-            return render.to_ansi(self.layout, self._state)
-        frame = render.to_rgb(self.layout, self._state)
+            return render.to_ansi(self.layout, state)
+        frame = render.to_rgb(self.layout, state)
         if self.render_mode == "rgb_array":
             return frame
         if self._viewer is None:
@@ -249,17 +288,17 @@ class WarehouseEnv(ParallelEnv):
 def _check_actions(actions: Any, index: dict[str, int], live: list[str]) -> np.ndarray:
     """Validate an action dict; returns (n_robots,) int64 with 0 for robots not acting."""
     if not isinstance(actions, dict):
-        raise ValueError(f"actions must be a dict from robot name to action, got {type(actions).__name__}")
+        raise ValueError(
+            f"actions must be a dict from robot name to action, got {type(actions).__name__}"
+        )
     chosen = np.zeros(len(index), dtype=np.int64)
-    for agent, action in actions.items():
-        i = index.get(agent)
-        if i is None:
+    for agent in actions:
+        if agent not in index:
             raise ValueError(f"unknown robot {agent!r} (robots: {', '.join(index)})")
-        value = _action_value(agent, action)
-        chosen[i] = value
-    for agent in live:
+    for agent in live:  # robots that already finished are not looked at
         if agent not in actions:
             raise ValueError(f"no action for {agent}; every live robot needs one")
+        chosen[index[agent]] = _action_value(agent, actions[agent])
     return chosen
 
 

@@ -18,7 +18,7 @@ from collections import deque
 from importlib import resources
 from pathlib import Path
 
-from .types import CELL_CHARS, GOAL, PIECE, START, WALL, Layout
+from .types import CELL_CHARS, GOAL, START, WALL, Layout
 
 #: Files larger than this are refused before they are read.
 MAX_MAP_BYTES = 1 << 20
@@ -46,7 +46,9 @@ def parse_map(text: str | bytes, source: str = "<string>", name: str | None = No
         raw_lines: list[bytes | str] = list(text.split("\n"))
     else:
         if len(text) > MAX_MAP_BYTES:
-            raise MapError(source, f"map is {len(text)} bytes, more than the {MAX_MAP_BYTES} allowed")
+            raise MapError(
+                source, f"map is {len(text)} bytes, more than the {MAX_MAP_BYTES} allowed"
+            )
         raw_lines = list(text.split(b"\n"))
     rows: list[str] = []
     row_lines: list[int] = []  # file line number of each row
@@ -66,8 +68,10 @@ def parse_map(text: str | bytes, source: str = "<string>", name: str | None = No
         for col, ch in enumerate(line, start=1):
             if ch not in CELL_CHARS:
                 raise MapError(
-                    source, f"unknown character {ch!r} (expected one of {''.join(CELL_CHARS)})",
-                    number, col,
+                    source,
+                    f"unknown character {ch!r} (expected one of {''.join(CELL_CHARS)})",
+                    number,
+                    col,
                 )
         rows.append(line)
         row_lines.append(number)
@@ -75,7 +79,8 @@ def parse_map(text: str | bytes, source: str = "<string>", name: str | None = No
         raise MapError(source, "map has no rows (the file is empty or holds only comments)")
     if len(rows) < 2 or len(rows[0]) < 2:
         raise MapError(
-            source, f"map is {len(rows)}x{len(rows[0])}; it needs at least 2 rows and 2 columns",
+            source,
+            f"map is {len(rows)}x{len(rows[0])}; it needs at least 2 rows and 2 columns",
             row_lines[0],
         )
     layout = Layout(tuple(rows), name=name or Path(source).stem)
@@ -101,8 +106,12 @@ def _check_cells(layout: Layout, source: str, row_lines: list[int]) -> None:
     if not goals:
         raise MapError(source, f"map has no goal {GOAL!r}")
     if len(goals) > 1:
-        raise MapError(source, f"map has a second goal {GOAL!r} (the first is at "
-                       f"line {at(goals[0])[0]}, column {at(goals[0])[1]})", *at(goals[1]))
+        raise MapError(
+            source,
+            f"map has a second goal {GOAL!r} (the first is at "
+            f"line {at(goals[0])[0]}, column {at(goals[0])[1]})",
+            *at(goals[1]),
+        )
     if not layout.starts:
         raise MapError(source, f"map has no robot start {START!r}")
     reachable = _reachable(layout)

@@ -120,4 +120,3 @@ class Window:
 
     def close(self) -> None:
         self._plt.close(self._figure)
-

@@ -53,51 +53,49 @@ def step(
         The next state and the per-robot outcome, all arrays (B, n_robots).
     """
     actions = np.asarray(actions, dtype=np.int64)
-    if actions.shape != state.active.shape:
-        raise ValueError(f"actions must have shape {state.active.shape}, got {actions.shape}")
     active = state.active
+    if actions.shape != active.shape:
+        raise ValueError(f"actions must have shape {active.shape}, got {actions.shape}")
     checked = np.where(active, actions, 0)
     if checked.size and (checked.min() < 0 or checked.max() > 3):
         raise ValueError("actions must be 0 (up), 1 (down), 2 (left) or 3 (right)")
-    height, width = layout.shape
-    pos = state.positions
-    target = pos + MOVES[checked]
-    inside = (
-        (target[..., 0] >= 0) & (target[..., 0] < height)
-        & (target[..., 1] >= 0) & (target[..., 1] < width)
-    )
-    rows = np.clip(target[..., 0], 0, height - 1)
-    cols = np.clip(target[..., 1], 0, width - 1)
-    bumped = active & (~inside | layout.walls[rows, cols])
+    geo = _geometry(layout)
+    cell = state.positions[..., 0] * layout.width + state.positions[..., 1]  # (B, n) cell ids
+    target = geo.target[cell, checked]
+    bumped = active & geo.bump[cell, checked]
     moving = active & ~bumped
-    robot_blocked = _robot_blocks(pos, target, moving, active, width)
+    robot_blocked = _robot_blocks(cell, target, moving, active)
     moved = moving & ~robot_blocked
-    new_pos = np.where(moved[..., None], target, pos)
+    new_cell = np.where(moved, target, cell)
 
-    reached = moved & (new_pos[..., 0] == layout.goal[0]) & (new_pos[..., 1] == layout.goal[1])
-    owner = state.owner.copy()
-    collected = np.zeros_like(moved)
+    reached = moved & (new_cell == geo.goal)
+    owner = state.owner
+    collected = moved
     if layout.n_pieces:
-        piece = layout.piece_index[new_pos[..., 0], new_pos[..., 1]]  # (B, n)
-        safe = np.maximum(piece, 0)
-        free = np.take_along_axis(owner, safe, axis=1) == -1
-        collected = moved & (piece >= 0) & free
-        b_idx, r_idx = np.nonzero(collected)
-        owner[b_idx, piece[b_idx, r_idx]] = r_idx
-    carrying = State(new_pos, owner, active, state.steps).carrying()
+        piece = geo.piece_at[new_cell]  # (B, n), -1 where there is none
+        rows = np.arange(len(owner))[:, None]
+        collected = moved & (piece >= 0) & (owner[rows, np.maximum(piece, 0)] == -1)
+        if collected.any():
+            owner = owner.copy()
+            b_idx, r_idx = np.nonzero(collected)
+            owner[b_idx, piece[b_idx, r_idx]] = r_idx
+    else:
+        collected = np.zeros_like(moved)
+    carrying = (owner[:, None, :] == np.arange(active.shape[1])[None, :, None]).sum(axis=-1)
 
-    reward = np.where(active, rewards.energy, 0.0)
-    reward = reward + np.where(reached, rewards.delivery * carrying, 0.0)
-    reward = reward + np.where(bumped, rewards.bump, 0.0)
-    reward = reward + np.where(robot_blocked, rewards.robot_block_cost, 0.0)
-    reward = reward + np.where(collected, rewards.piece, 0.0)
-
+    reward = (
+        rewards.energy * active
+        + rewards.delivery * carrying * reached
+        + rewards.bump * bumped
+        + rewards.robot_block_cost * robot_blocked
+        + rewards.piece * collected
+    )
     steps = state.steps + 1
     if max_steps is None:
         truncated = np.zeros_like(active)
     else:
         truncated = active & ~reached & (steps >= max_steps)[:, None]
-    next_state = State(new_pos, owner, active & ~reached & ~truncated, steps)
+    next_state = State(geo.rc[new_cell], owner, active & ~reached & ~truncated, steps)
     outcome = StepOutcome(
         reward=reward.astype(np.float32),
         terminated=reached,
@@ -109,22 +107,50 @@ def step(
     return next_state, outcome
 
 
+class _Geometry:
+    """Per-layout lookup arrays over flat cell ids ``row * N + col`` (C = M * N cells)."""
+
+    def __init__(self, layout: Layout) -> None:
+        height, width = layout.shape
+        rc = np.argwhere(np.ones(layout.shape, dtype=bool)).astype(np.int64)  # (C, 2) row-major
+        moved = rc[:, None, :] + MOVES[None, :, :]  # (C, 4, 2): a move, before the wall rule
+        inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
+        clipped = np.clip(moved, 0, [height - 1, width - 1])
+        #: (C, 4) bool: the move hits the border or a wall, so it is not applied.
+        self.bump = ~inside | layout.walls[clipped[..., 0], clipped[..., 1]]
+        here = np.arange(height * width)[:, None]
+        #: (C, 4) int64: the cell a move leads to, the same cell when it bumps.
+        self.target = np.where(self.bump, here, clipped[..., 0] * width + clipped[..., 1])
+        self.rc = rc  # (C, 2) int64: (row, col) of each cell id
+        self.piece_at = layout.piece_index.ravel()  # (C,) int64
+        self.goal = layout.goal[0] * width + layout.goal[1]
+
+
+@lru_cache(maxsize=64)
+def _geometry(layout: Layout) -> _Geometry:
+    return _Geometry(layout)
+
+
+@lru_cache(maxsize=16)
+def _not_self(n: int) -> np.ndarray:
+    return ~np.eye(n, dtype=bool)[None]
+
+
 def _robot_blocks(
-    pos: np.ndarray, target: np.ndarray, moving: np.ndarray, active: np.ndarray, width: int
+    here: np.ndarray, there: np.ndarray, moving: np.ndarray, active: np.ndarray
 ) -> np.ndarray:
-    """(B, n) bool: moves refused because of another robot (order-independent)."""
-    n = pos.shape[1]
+    """(B, n) bool: moves refused because of another robot (order-independent).
+
+    ``here`` and ``there`` are (B, n) cell ids before and after each robot's own move.
+    """
+    n = here.shape[1]
     if n == 1:
         return np.zeros_like(moving)
-    here = pos[..., 0] * width + pos[..., 1]  # (B, n) cell ids
-    there = target[..., 0] * width + target[..., 1]
-    others = active[:, :, None] & active[:, None, :] & ~np.eye(n, dtype=bool)[None]
+    others = active[:, :, None] & active[:, None, :] & _not_self(n)
     both_moving = moving[:, :, None] & moving[:, None, :] & others
-    same_target = both_moving & (there[:, :, None] == there[:, None, :])
-    swap = both_moving & (there[:, :, None] == here[:, None, :]) & (
-        here[:, :, None] == there[:, None, :]
-    )
-    blocked = (same_target | swap).any(axis=2)
+    same_target = there[:, :, None] == there[:, None, :]
+    swap = (there[:, :, None] == here[:, None, :]) & (here[:, :, None] == there[:, None, :])
+    blocked = (both_moving & (same_target | swap)).any(axis=2)
     for _ in range(n):
         final = np.where(moving & ~blocked, there, here)
         occupied = (there[:, :, None] == final[:, None, :]) & others
@@ -150,13 +176,15 @@ def observe(layout: Layout, state: State, config: ObservationConfig) -> np.ndarr
     if k:
         cells = pos[..., 0] * layout.width + pos[..., 1]
         parts.append(_static_windows(layout, k)[cells])
-        pieces = np.array(layout.pieces, dtype=np.int64).reshape(1, -1, 2)
-        in_world = (state.owner == -1)[:, None, :]  # (B, 1, P)
-        parts.append(_window(pos, np.broadcast_to(pieces, (batch,) + pieces.shape[1:]),
-                             np.broadcast_to(in_world, (batch, n, layout.n_pieces)), k))
+        pieces = np.zeros((batch, n, k * k + 1), dtype=np.float32)
+        if layout.n_pieces:
+            slots = _piece_slots(layout, k)[cells]  # (B, n, P), k*k when out of sight
+            in_world = np.broadcast_to((state.owner == -1)[:, None, :], slots.shape)
+            b_idx, r_idx, p_idx = np.nonzero(in_world)
+            pieces[b_idx, r_idx, slots[b_idx, r_idx, p_idx]] = 1.0
+        parts.append(pieces[..., : k * k])
         if n > 1:
-            seen = state.active[:, None, :] & ~np.eye(n, dtype=bool)[None]
-            parts.append(_window(pos, pos, seen, k))
+            parts.append(_robots_layer(pos, state.active, k))
     if config.pieces_array:
         mine = state.owner[:, None, :] == np.arange(n)[None, :, None]
         taken = (state.owner != -1)[:, None, :]
@@ -170,18 +198,30 @@ def observe(layout: Layout, state: State, config: ObservationConfig) -> np.ndarr
     return np.concatenate(parts, axis=-1).astype(np.float32, copy=False)
 
 
-def _window(pos: np.ndarray, things: np.ndarray, present: np.ndarray, k: int) -> np.ndarray:
-    """(B, n, k*k) float32 layer marking ``things`` (B, m, 2) where ``present`` (B, n, m)."""
-    batch, n = pos.shape[:2]
+def _robots_layer(pos: np.ndarray, active: np.ndarray, k: int) -> np.ndarray:
+    """(B, n, k*k) float32: the other active robots within each robot's window."""
+    batch, n = active.shape
     half = k // 2
-    rel = things[:, None, :, :] - pos[:, :, None, :]  # (B, n, m, 2)
-    inside = (np.abs(rel) <= half).all(axis=-1) & present
-    slot = np.where(inside, (rel[..., 0] + half) * k + rel[..., 1] + half, k * k)
-    layer = np.zeros((batch, n, k * k + 1), dtype=np.float32)
-    b_idx = np.arange(batch)[:, None, None]
-    r_idx = np.arange(n)[None, :, None]
-    layer[b_idx, r_idx, slot] = 1.0
-    return layer[..., : k * k]
+    rel = pos[:, None, :, :] - pos[:, :, None, :]  # (B, n, n, 2): robot j relative to robot i
+    seen = (np.abs(rel) <= half).all(axis=-1) & active[:, None, :] & _not_self(n)
+    layer = np.zeros((batch, n, k * k), dtype=np.float32)
+    b_idx, i_idx, j_idx = np.nonzero(seen)
+    rel = rel[b_idx, i_idx, j_idx]
+    layer[b_idx, i_idx, (rel[:, 0] + half) * k + rel[:, 1] + half] = 1.0
+    return layer
+
+
+@lru_cache(maxsize=64)
+def _piece_slots(layout: Layout, k: int) -> np.ndarray:
+    """(M * N, P) int64: where piece p shows in the window around each cell; k*k if not."""
+    half = k // 2
+    rc = _geometry(layout).rc
+    pieces = np.array(layout.pieces, dtype=np.int64).reshape(-1, 2)
+    rel = pieces[None, :, :] - rc[:, None, :]  # (C, P, 2)
+    inside = (np.abs(rel) <= half).all(axis=-1)
+    slots = np.where(inside, (rel[..., 0] + half) * k + rel[..., 1] + half, k * k)
+    slots.setflags(write=False)
+    return slots
 
 
 @lru_cache(maxsize=64)

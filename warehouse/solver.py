@@ -170,7 +170,9 @@ def classify(
     return TaskResult.OPTIMALLY if steps <= min_steps else TaskResult.SUBOPTIMALLY
 
 
-def classify_episode(layout: Layout | str, reached_goal: bool, pieces: int, steps: int) -> TaskResult:
+def classify_episode(
+    layout: Layout | str, reached_goal: bool, pieces: int, steps: int
+) -> TaskResult:
     """Table 3.1 for an episode on ``layout``, with the minimum from the exact solver."""
     layout = load_map(layout)
     return classify(reached_goal, pieces, steps, layout.n_pieces, solve(layout).min_steps)

@@ -66,6 +66,10 @@ class Transitions:
         """All S states as a batch of one-robot worlds, in index order."""
         return _single_robot_states(self.position, self.mask, self.layout.n_pieces)
 
+    def states_at(self, index: np.ndarray) -> State:
+        """The states with indices ``index`` (B,) as a batch of one-robot worlds."""
+        return _single_robot_states(self.position[index], self.mask[index], self.layout.n_pieces)
+
 
 def _single_robot_states(position: np.ndarray, mask: np.ndarray, n_pieces: int) -> State:
     bits = (mask[:, None] >> np.arange(n_pieces)[None, :]) & 1
@@ -107,7 +111,7 @@ def compile_transitions(
     carrying = np.array([bin(m).count("1") for m in range(n_masks)], dtype=np.int64)[mask]
     batch = _single_robot_states(position, mask, layout.n_pieces)
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("next", "rew", "term", "blk", "col")}
-    weights = (1 << np.arange(layout.n_pieces, dtype=np.int64))
+    weights = 1 << np.arange(layout.n_pieces, dtype=np.int64)
     for action in range(4):
         after, out = rules.step(layout, batch, np.full((size, 1), action), rewards)
         new_pos = after.positions[:, 0]

@@ -1,0 +1,74 @@
+"""The exact solver and the Table 3.1 classification."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import ALL_MAPS
+
+import warehouse
+from warehouse import Rewards, SolverError, TaskResult, classify, classify_episode, parse_map, solve
+
+
+def replay(name_or_layout, actions, rewards=None):
+    env = warehouse.parallel_env(map=name_or_layout, rewards=rewards)
+    env.reset()
+    total, terms = 0.0, {}
+    for action in actions:
+        _, r, terms, _, infos = env.step({"robot_0": action})
+        total += r["robot_0"]
+    return total, terms.get("robot_0"), infos["robot_0"]["carrying"]
+
+
+@pytest.mark.parametrize("name", ALL_MAPS)
+def test_plan_replayed_in_the_env_earns_the_optimum(name):
+    plan = solve(name)
+    total, terminated, pieces = replay(warehouse.load_map(name).with_robots(1), plan.actions)
+    assert terminated and pieces == plan.pieces == warehouse.load_map(name).n_pieces
+    assert total == plan.total_return == 200 * plan.pieces - plan.steps
+    assert plan.as_dict()["steps"] == plan.steps
+
+
+def test_configured_rewards_change_the_optimum():
+    layout = parse_map("S.G\n...\nP..\n")
+    default = solve(layout)
+    assert (default.steps, default.pieces, default.total_return) == (6, 1, 194.0)
+    stingy = Rewards(piece=1, delivery=1)
+    plan = solve(layout, stingy)
+    assert (plan.steps, plan.pieces, plan.total_return) == (2, 0, -2.0)  # skip the piece
+    assert plan.min_steps == 6
+    total, terminated, _ = replay(layout, plan.actions, rewards=stingy)
+    assert terminated and total == -2.0
+
+
+def test_paying_cycles_are_refused():
+    with pytest.raises(SolverError, match="energy <= 0"):
+        solve("simple_1", Rewards(energy=1.0))
+    with pytest.raises(SolverError, match="energy <= 0 and energy \\+ bump <= 0"):
+        solve("simple_1", Rewards(bump=5.0))
+
+
+def test_too_large_layouts_are_refused_quickly():
+    rows = ["S" + "." * 39] + ["." * 40 for _ in range(38)] + ["." * 39 + "G"]
+    rows[5] = "P" * 40
+    layout = parse_map("\n".join(rows))
+    with pytest.raises(
+        SolverError, match=r"single-robot states .* the exact solver does not search"
+    ):
+        solve(layout)
+
+
+def test_classification_table_3_1():
+    assert classify(False, 3, 10, 3, 16) is TaskResult.FAILED
+    assert classify(True, 0, 10, 3, 16) is TaskResult.FAILED
+    assert classify(True, 2, 10, 3, 16) is TaskResult.PARTIALLY
+    assert classify(True, 3, 17, 3, 16) is TaskResult.SUBOPTIMALLY
+    assert classify(True, 3, 16, 3, 16) is TaskResult.OPTIMALLY
+    assert str(TaskResult.OPTIMALLY) == "optimally performed"
+    assert [r.value for r in TaskResult] == [
+        "failed",
+        "partially performed",
+        "suboptimally performed",
+        "optimally performed",
+    ]
+    assert classify_episode("simple_3", True, 3, 16) is TaskResult.OPTIMALLY
+    assert classify_episode("simple_3", True, 3, 18) is TaskResult.SUBOPTIMALLY
