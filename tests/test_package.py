@@ -60,3 +60,11 @@ def test_public_api():
     ):
         assert hasattr(warehouse, name)
     assert issubclass(warehouse.MapError, ValueError)
+
+
+def test_ci_runs_the_readme_test_command():
+    root = Path(__file__).resolve().parent.parent
+    readme = (root / "README.md").read_text()
+    blocks = [b.split("```", 1)[0].strip() for b in readme.split("```bash\n")[1:3]]
+    assert len(blocks) == 2 and "pytest" in blocks[1]
+    assert blocks[1] in (root / ".ci" / "run").read_text().splitlines()
