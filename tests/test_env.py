@@ -69,7 +69,7 @@ def test_terminated_truncated_and_agents_emptied():
 def test_infos_have_the_same_numeric_keys_from_reset():
     env = warehouse.parallel_env(map="fleet_3")
     _, infos = env.reset(seed=1)
-    keys = {"position", "carrying", "blocked", "bumped"}
+    keys = {"position", "carrying", "blocked", "bumped", "steps"}
     assert all(set(info) == keys for info in infos.values())
     assert infos["robot_1"]["position"].tolist() == [0, 8]
     rng = np.random.default_rng(0)
@@ -78,7 +78,7 @@ def test_infos_have_the_same_numeric_keys_from_reset():
         for info in infos.values():
             assert set(info) == keys
             assert info["position"].dtype == np.int64 and info["position"].shape == (2,)
-            assert all(isinstance(info[k], int) for k in ("carrying", "blocked", "bumped"))
+            assert all(isinstance(info[k], int) for k in ("carrying", "blocked", "bumped", "steps"))
 
 
 @pytest.mark.parametrize(

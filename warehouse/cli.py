@@ -146,6 +146,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random policy (0)")
     p.add_argument("--render", action="store_true", help="print the grid after every step")
     p.set_defaults(func=cmd_rollout)
+
+    from trainers.cli import add_evaluate_parser, add_train_parser  # no torch import here
+
+    add_train_parser(sub)
+    add_evaluate_parser(sub)
     return parser
 
 
@@ -163,6 +168,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as error:
         print(f"warehouse: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except ArithmeticError as error:  # a training run that diverged (non-finite loss)
+        print(f"warehouse: error: {error}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("warehouse: interrupted", file=sys.stderr)
         return 130

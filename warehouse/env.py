@@ -8,7 +8,7 @@
 | Rewards | Eq. 3.1: +100 per piece collected, +100 per piece delivered, -10 bump, -1 per step |
 | Terminated | the robot entered the goal |
 | Truncated | ``max_steps`` steps without reaching the goal |
-| Infos | ``position`` (int64 (2,): row, col), ``carrying``, ``blocked``, ``bumped`` (ints) |
+| Infos | ``position`` (int64 (2,)); ints ``carrying``, ``blocked``, ``bumped``, ``steps`` |
 
 Arguments: ``map`` (bundled name, file path or Layout), ``vision`` (odd k or 0), ``max_steps``,
 ``render_mode`` (``"ansi"``, ``"rgb_array"``, ``"human"`` or None), ``n_robots`` (default: the
@@ -182,6 +182,7 @@ class WarehouseEnv(ParallelEnv):
             "carrying": self._carrying[s2],
             "blocked": int(blocked),
             "bumped": int(blocked),
+            "steps": self._t,
         }
         return (
             {agent: self._obs_rows[s2].copy()},
@@ -223,6 +224,7 @@ class WarehouseEnv(ParallelEnv):
             "carrying": int((state.owner[0] == i).sum()),
             "blocked": int(self._blocked[i]),
             "bumped": int(self._bumped[i]),
+            "steps": int(state.steps[0]),
         }
 
     def _current_state(self) -> State:

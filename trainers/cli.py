@@ -1,0 +1,137 @@
+"""``warehouse train`` and ``warehouse evaluate``: thin command lines over the trainers.
+
+Options are generated from :class:`TrainConfig`'s fields (``--buffer-size``, ``--no-position``,
+...), each with its docstring as help. Precedence: defaults < ``--config FILE`` < flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import types
+import typing
+
+from .config import ConfigError, TrainConfig, field_docs, load_toml
+
+SHORT_HELP = {
+    "map",
+    "vision",
+    "episodes",
+    "max_steps",
+    "seed",
+    "target",
+    "double",
+    "lr",
+    "gamma",
+    "out",
+    "agent",
+    "quiet",
+}
+
+
+def _field_type(annotation: str):
+    hints = typing.get_type_hints(TrainConfig)
+    return hints[annotation]
+
+
+def add_train_parser(sub) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train the thesis agent (DQN on TorchRL) or the tabular baseline",
+        description="Train an agent and write a run directory (config.json, metrics.csv, "
+        "checkpoint.pt, learning_curve.png, summary.json).",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML file of config fields")
+    docs = field_docs()
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        kind = _field_type(f.name)
+        help_text = f"{docs.get(f.name, '')} (default: {f.default})"
+        if kind is bool:
+            p.add_argument(
+                flag,
+                dest=f.name,
+                action=argparse.BooleanOptionalAction,
+                default=None,
+                help=help_text,
+            )
+            continue
+        args = typing.get_args(kind)
+        base = next((a for a in args if a is not type(None)), kind) if args else kind
+        if isinstance(kind, types.UnionType) or args:
+            convert = _optional(base)
+        else:
+            convert = base
+        p.add_argument(
+            flag, dest=f.name, type=convert, default=None, metavar=f.name.upper(), help=help_text
+        )
+    p.set_defaults(func=cmd_train)
+
+
+def _optional(base):
+    def convert(text: str):
+        return None if text.lower() in ("none", "") else base(text)
+
+    convert.__name__ = base.__name__
+    return convert
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    values = {}
+    if args.config:
+        values.update(load_toml(args.config))
+    for f in dataclasses.fields(TrainConfig):
+        given = getattr(args, f.name, None)
+        if given is not None:
+            values[f.name] = given
+    try:
+        config = TrainConfig(**values)
+    except TypeError as error:  # pragma: no cover - load_toml checks names
+        raise ConfigError(str(error)) from None
+    return config.validate()
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    from .training import train
+
+    result = train(config_from_args(args))
+    print(format_summary(result.summary))
+
+
+def format_summary(summary: dict) -> str:
+    greedy, optimal = summary["greedy"], summary["optimal"]
+    layers = summary.get("network_layers")
+    net = "-".join(map(str, layers)) if layers else f"Q-table {summary.get('q_table_shape')}"
+    return "\n".join(
+        [
+            f"{summary['agent']} ({net}) on {summary['map']}, vision {summary['vision']}, "
+            f"seed {summary['seed']}: {greedy['result']}",
+            f"  greedy return {greedy['return']:g} in {greedy['steps']} steps, {greedy['pieces']} "
+            f"pieces; optimum {optimal['return']:g} in {optimal['steps']} steps",
+            f"  {summary['episodes']} episodes, {summary['env_steps']} env steps, "
+            f"{summary['wall_time_s']:.1f} s ({summary.get('env_steps_per_s')} env steps/s)",
+            f"  run directory: {summary['run_dir']}",
+        ]
+    )
+
+
+def add_evaluate_parser(sub) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="greedy episodes of a trained run, with the Table 3.1 result",
+        description="Load RUN_DIR/checkpoint.pt (weights only) and run greedy episodes.",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory or a checkpoint file")
+    p.add_argument("--episodes", type=int, default=1, help="greedy episodes to run (1)")
+    p.add_argument("--render", choices=("ansi",), help="print every step of the episode")
+    p.add_argument("--gif", metavar="FILE", help="write an animation of the episode")
+    p.set_defaults(func=cmd_evaluate)
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from .evaluate import evaluate_run
+
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
+    for line in evaluate_run(args.run_dir, args.episodes, args.render == "ansi", args.gif):
+        print(line)

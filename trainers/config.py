@@ -1,0 +1,209 @@
+"""The typed training configuration: defaults are the thesis's (SPEC section 4, Table 4.1).
+
+Every field has a docstring; the command line and TOML files are built from these fields, and
+``validate`` rejects bad values before any work starts, naming the field and the allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+AGENTS = ("dqn", "tabular")
+TARGETS = ("none", "hard", "soft")
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot be used; the message names the field."""
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run."""
+
+    agent: str = "dqn"
+    """Learner: "dqn" (the thesis's MLP on TorchRL) or "tabular" (Q-table baseline)."""
+    map: str = "simple_3"
+    """Bundled map name or map file path."""
+    vision: int = 3
+    """Side k of the vision window (odd), or 0 for no vision."""
+    n_robots: int | None = None
+    """Number of robots; None takes the map's S count. Robots share one network."""
+    pieces_array: bool = True
+    """Include the collected-pieces array in the observation."""
+    position: bool = True
+    """Include the normalised position in the observation."""
+    max_steps: int = 500
+    """Step limit of an episode (truncation)."""
+    episodes: int = 500
+    """Episodes per run (a thesis "simulation")."""
+    seed: int = 0
+    """Seed of the network initialisation, exploration and replay sampling."""
+
+    hidden: int = 50
+    """Width of the hidden layer (sigmoid); the output layer is linear."""
+    lr: float = 0.005
+    """Adam learning rate."""
+    gamma: float = 0.95
+    """Discount factor."""
+    buffer_size: int = 10_000
+    """Replay memory capacity in transitions; no learning until it is full."""
+    batch_size: int = 100
+    """Minibatch size of one update."""
+    updates_per_step: int = 1
+    """Gradient updates per env step (the thesis did 100 single-transition steps)."""
+    frames_per_batch: int = 10
+    """Env steps the collector gathers between update rounds (1 = update after every step)."""
+    eps_init: float = 1.0
+    """Epsilon when the memory is full and decay begins."""
+    eps_decay: float = 0.995
+    """Factor applied to epsilon after each episode that ends with the memory full."""
+    eps_min: float = 0.2
+    """Floor of epsilon."""
+    target: str = "none"
+    """Target network: "none" (the thesis), "hard" (copy every target_interval updates), "soft"."""
+    target_interval: int = 100
+    """Updates between hard target copies."""
+    tau: float = 0.01
+    """Soft target update rate."""
+    double: bool = False
+    """Double DQN (needs a target network)."""
+    truncation_as_terminal: bool = False
+    """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
+    tabular_lr: float = 1.0
+    """Learning rate alpha of the tabular baseline (1 suits the deterministic world)."""
+
+    out: str | None = None
+    """Run directory; None makes runs/<map>-<agent>-seed<seed>-<time>."""
+    checkpoint_every: int = 50
+    """Episodes between checkpoints (one is always written at the end)."""
+    tensorboard: bool = False
+    """Also log scalars through TorchRL's TensorboardLogger (needs tensorboard)."""
+    quiet: bool = False
+    """No progress bar."""
+
+    def validate(self) -> TrainConfig:
+        """Check every field; raises :class:`ConfigError` naming the first bad one."""
+        _choice("agent", self.agent, AGENTS)
+        _choice("target", self.target, TARGETS)
+        _int("vision", self.vision, 0)
+        if self.vision and self.vision % 2 == 0:
+            raise ConfigError(f"vision must be 0 or a positive odd integer, got {self.vision}")
+        if self.n_robots is not None:
+            _int("n_robots", self.n_robots, 1)
+        for name in (
+            "max_steps",
+            "episodes",
+            "hidden",
+            "buffer_size",
+            "batch_size",
+            "frames_per_batch",
+            "target_interval",
+            "checkpoint_every",
+        ):
+            _int(name, getattr(self, name), 1)
+        _int("updates_per_step", self.updates_per_step, 0)
+        _int("seed", self.seed, 0)
+        _float("lr", self.lr, 0.0, math.inf, low_open=True)
+        _float("tabular_lr", self.tabular_lr, 0.0, 1.0, low_open=True)
+        _float("gamma", self.gamma, 0.0, 1.0)
+        for name in ("eps_init", "eps_decay", "eps_min"):
+            _float(name, getattr(self, name), 0.0, 1.0)
+        _float("tau", self.tau, 0.0, 1.0, low_open=True)
+        if self.eps_min > self.eps_init:
+            raise ConfigError(
+                f"eps_min ({self.eps_min}) must not exceed eps_init ({self.eps_init})"
+            )
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})"
+            )
+        if self.double and self.target == "none":
+            raise ConfigError("double = true needs a target network: set target to hard or soft")
+        for name in (
+            "pieces_array",
+            "position",
+            "double",
+            "truncation_as_terminal",
+            "tensorboard",
+            "quiet",
+        ):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        if not isinstance(self.map, str) or not self.map:
+            raise ConfigError(f"map must be a map name or path, got {self.map!r}")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        unknown = set(changes) - field_names()
+        if unknown:
+            raise ConfigError(f"unknown config field {sorted(unknown)[0]!r}")
+        return dataclasses.replace(self, **changes)
+
+
+def field_names() -> set[str]:
+    return {f.name for f in fields(TrainConfig)}
+
+
+def field_docs() -> dict[str, str]:
+    """The docstring under each field, read from this file's source."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(TrainConfig))
+    docs: dict[str, str] = {}
+    body = tree.body[0].body
+    for node, after in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(after, ast.Expr):
+            docs[node.target.id] = after.value.value
+    return docs
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Config fields from a TOML file (top-level keys); unknown keys are errors."""
+    try:
+        with open(path, "rb") as handle:
+            data = tomllib.load(handle)
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read the config file ({error.strerror})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    unknown = set(data) - field_names()
+    if unknown:
+        raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
+    return data
+
+
+def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ConfigError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+
+
+def _int(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _float(name: str, value: Any, low: float, high: float, low_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok:
+        ok = (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        bracket = "(" if low_open else "["
+        upper = "inf)" if high == math.inf else f"{high}]"
+        raise ConfigError(f"{name} must be a number in {bracket}{low}, {upper}, got {value!r}")
+
+
+__all__ = ["TrainConfig", "ConfigError", "load_toml", "field_names", "field_docs"]
