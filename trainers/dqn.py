@@ -99,22 +99,16 @@ def train_dqn(config: TrainConfig, run: RunDir, logger=None) -> dict:
             transitions = flatten_transitions(batch, config.truncation_as_terminal)
             before = len(memory)
             memory.extend(transitions)
-            losses = []
-            for _ in range(_learning_steps(batch, before, config) * config.updates_per_step):
-                values = loss(memory.sample())
-                value = values["loss"]
-                if not torch.isfinite(value):
-                    raise NonFiniteLoss(
-                        f"non-finite loss {value.item()} in episode {tracker.episodes + 1}, "
-                        f"env step {tracker.env_steps + len(batch)}"
-                    )
-                optimiser.zero_grad(set_to_none=True)
-                value.backward()
-                optimiser.step()
-                if target_updater is not None:
-                    target_updater.step()
-                updates += 1
-                losses.append(value.item())
+            n_updates = _learning_steps(batch, before, config) * config.updates_per_step
+            losses = _update(loss, optimiser, target_updater, memory, n_updates,
+                             config.batch_size)
+            if losses and not all(math.isfinite(v) for v in losses):
+                raise NonFiniteLoss(
+                    f"non-finite loss in episode {tracker.episodes + 1}, between env steps "
+                    f"{tracker.env_steps + 1} and {tracker.env_steps + len(batch)}; the last "
+                    f"good checkpoint is kept"
+                )
+            updates += n_updates
             tracker.add_losses(losses)
             for row in tracker.consume(batch):
                 row["wall_s"] = time.perf_counter() - start
@@ -145,6 +139,27 @@ def train_dqn(config: TrainConfig, run: RunDir, logger=None) -> dict:
         [int(env.observation_spec[GROUP, "observation"].shape[-1]), config.hidden, 4],
         greedy,
     )
+
+
+def _update(
+    loss, optimiser, target_updater, memory, n_updates: int, batch_size: int
+) -> list[float]:
+    """``n_updates`` DQN updates on minibatches drawn together (one sampling call for all:
+    independent uniform draws, exactly as if drawn one by one, since nothing is stored
+    in between). Returns the loss of each update."""
+    if n_updates == 0:
+        return []
+    batches = memory.sample(batch_size * n_updates).split(batch_size)
+    losses = []
+    for minibatch in batches:
+        value = loss(minibatch)["loss"]
+        optimiser.zero_grad(set_to_none=True)
+        value.backward()
+        optimiser.step()
+        if target_updater is not None:
+            target_updater.step()
+        losses.append(value.detach())
+    return torch.stack(losses).tolist()
 
 
 def _learning_steps(batch, before: int, config: TrainConfig) -> int:

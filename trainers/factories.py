@@ -42,6 +42,13 @@ class WarehouseWrapper(PettingZooWrapper):
     def agents(self) -> list[str]:
         return self._env.agents
 
+    def _update_action_mask(self, td, observation_dict, info_dict):
+        # The base class deep-copies every observation and info on each step to strip
+        # "action_mask" entries; the warehouse has none, so there is nothing to strip.
+        if not any(self.has_action_mask.values()):
+            return observation_dict, info_dict
+        return super()._update_action_mask(td, observation_dict, info_dict)
+
 
 def make_world(config: TrainConfig) -> warehouse.WarehouseEnv:
     """The PettingZoo env of ``config``."""
@@ -142,17 +149,17 @@ def make_loss(config: TrainConfig, loss_actor) -> tuple[DQNLoss, HardUpdate | So
 
 
 def make_optimizer(config: TrainConfig, loss: DQNLoss) -> torch.optim.Adam:
-    return torch.optim.Adam(loss.parameters(), lr=config.lr)
+    """Adam over the online network; the fused kernel is the same algorithm, faster on CPU."""
+    return torch.optim.Adam(loss.parameters(), lr=config.lr, fused=True)
 
 
 def make_replay_buffer(config: TrainConfig) -> ReplayBuffer:
-    """Uniform replay of ``config.buffer_size`` transitions, oldest replaced first."""
+    """Uniform replay of ``config.buffer_size`` transitions, oldest replaced first.
+
+    The minibatch size is passed at sampling time (``config.batch_size``), so one call can draw
+    the minibatches of several updates."""
     generator = torch.Generator().manual_seed(config.seed + 2)
-    return ReplayBuffer(
-        storage=LazyTensorStorage(config.buffer_size),
-        batch_size=config.batch_size,
-        generator=generator,
-    )
+    return ReplayBuffer(storage=LazyTensorStorage(config.buffer_size), generator=generator)
 
 
 def flatten_transitions(batch: TensorDictBase, truncation_as_terminal: bool) -> TensorDict:
