@@ -44,21 +44,30 @@ def main() -> None:
     from trainers import TrainConfig, train
 
     print(f"machine: {machine()}")
-    print(f"{'map':10} {'episodes':>8} {'env steps':>9} {'wall s':>7} {'thesis s':>8} "
-          f"{'steps/s':>8} {'steps/s with updates':>21} {'greedy':>24}")
+    print(
+        f"{'map':10} {'episodes':>8} {'env steps':>9} {'wall s':>7} {'thesis s':>8} "
+        f"{'steps/s':>8} {'steps/s with updates':>21} {'greedy':>24}"
+    )
     for name in args.maps.split(","):
         with tempfile.TemporaryDirectory() as out:
-            config = TrainConfig(map=name, episodes=args.episodes, seed=args.seed,
-                                 out=str(Path(out) / "run"), quiet=True)
+            config = TrainConfig(
+                map=name,
+                episodes=args.episodes,
+                seed=args.seed,
+                out=str(Path(out) / "run"),
+                quiet=True,
+            )
             start = time.perf_counter()
             result = train(config)
             wall = time.perf_counter() - start
             s = result.summary
             steady = steady_rate(result.run_dir / "metrics.csv", config.buffer_size)
         steady_text = f"{steady:,.0f}" if steady else "n/a"
-        print(f"{name:10} {s['episodes']:>8} {s['env_steps']:>9} {s['wall_time_s']:>7.1f} "
-              f"{THESIS_SECONDS.get(name, float('nan')):>8} {s['env_steps_per_s']:>8,.0f} "
-              f"{steady_text:>21} {s['greedy']['result']:>24}  (total {wall:.1f} s)")
+        print(
+            f"{name:10} {s['episodes']:>8} {s['env_steps']:>9} {s['wall_time_s']:>7.1f} "
+            f"{THESIS_SECONDS.get(name, float('nan')):>8} {s['env_steps_per_s']:>8,.0f} "
+            f"{steady_text:>21} {s['greedy']['result']:>24}  (total {wall:.1f} s)"
+        )
 
 
 if __name__ == "__main__":

@@ -135,3 +135,79 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
     for line in evaluate_run(args.run_dir, args.episodes, args.render == "ansi", args.gif):
         print(line)
+
+
+def add_reproduce_parser(sub) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="run the thesis's Table 4.2 experiments and write their table",
+        description="Train experiments 1-8 (each map with 3x3 vision and without, 10 "
+        "simulations of 500 episodes) as batched computations; write results.json, "
+        "results.md and figures. Running it again resumes: finished simulations are kept.",
+    )
+    p.add_argument(
+        "--experiments",
+        default="1,2,3,4,5,6,7,8",
+        help="comma-separated experiment ids (1,2,...,8)",
+    )
+    p.add_argument("--seeds", type=int, default=10, help="simulations per experiment (10)")
+    p.add_argument("--episodes", type=int, default=500, help="episodes per simulation (500)")
+    p.add_argument("--out", default="reproduction", help="output folder (reproduction)")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="TOML of agent fields (target, double, lr, pieces_array, ...)",
+    )
+    p.add_argument("--jobs", type=int, default=2, help="processes, one batch each (2)")
+    p.set_defaults(func=cmd_reproduce)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from .reproduce import ReproduceOptions, reproduce, results_markdown
+
+    try:
+        experiments = [int(x) for x in args.experiments.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(
+            f"--experiments must be ids like 1,3,7, got {args.experiments!r}"
+        ) from None
+    agent = TrainConfig(**load_toml(args.config)) if args.config else TrainConfig()
+    options = ReproduceOptions(
+        experiments, args.seeds, args.episodes, Path(args.out), agent, args.jobs
+    )
+    results = reproduce(options)
+    print(results_markdown(results).split("\n\nGreedy")[0])
+    print(
+        f"\nwritten: {Path(args.out) / 'results.md'}, results.json, figure_returns.png, "
+        "figure_epsilon.png"
+    )
+
+
+def add_report_parser(sub) -> None:
+    p = sub.add_parser(
+        "report",
+        help="assemble docs/REPRODUCTION.md from reproduction folders",
+        description="Build a markdown report from the results.json of reproduction folders "
+        "given as LABEL=DIR; every number comes from those files.",
+    )
+    p.add_argument("runs", nargs="+", metavar="LABEL=DIR", help="a section per reproduction")
+    p.add_argument("--out", default="docs/REPRODUCTION.md", help="report file")
+    p.add_argument("--notes", help="markdown file included verbatim before the tables")
+    p.set_defaults(func=cmd_report)
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from .report import build_report
+
+    sections = []
+    for item in args.runs:
+        label, sep, folder = item.partition("=")
+        if not sep or not label or not folder:
+            raise ConfigError(f"runs must look like LABEL=DIR, got {item!r}")
+        sections.append((label, Path(folder)))
+    build_report(sections, Path(args.out), Path(args.notes) if args.notes else None)
+    print(f"written: {args.out}")

@@ -100,8 +100,7 @@ def train_dqn(config: TrainConfig, run: RunDir, logger=None) -> dict:
             before = len(memory)
             memory.extend(transitions)
             n_updates = _learning_steps(batch, before, config) * config.updates_per_step
-            losses = _update(loss, optimiser, target_updater, memory, n_updates,
-                             config.batch_size)
+            losses = _update(loss, optimiser, target_updater, memory, n_updates, config.batch_size)
             if losses and not all(math.isfinite(v) for v in losses):
                 raise NonFiniteLoss(
                     f"non-finite loss in episode {tracker.episodes + 1}, between env steps "

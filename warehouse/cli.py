@@ -147,10 +147,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", action="store_true", help="print the grid after every step")
     p.set_defaults(func=cmd_rollout)
 
-    from trainers.cli import add_evaluate_parser, add_train_parser  # no torch import here
+    from trainers.cli import (  # no torch import here
+        add_evaluate_parser,
+        add_report_parser,
+        add_reproduce_parser,
+        add_train_parser,
+    )
 
     add_train_parser(sub)
     add_evaluate_parser(sub)
+    add_reproduce_parser(sub)
+    add_report_parser(sub)
     return parser
 
 

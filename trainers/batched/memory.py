@@ -1,0 +1,57 @@
+"""Per-simulation replay: one TorchRL storage ``[capacity, S]``, one minibatch per simulation.
+
+The storage is TorchRL's ``LazyTensorStorage`` written round-robin along time (oldest replaced
+first); ``PerSimulationSampler`` is a TorchRL ``Sampler`` that draws, for every simulation, its
+own uniform time indices from its own generator, so simulation ``i`` sees only its own
+transitions. ``ReplayBuffer.sample(n)`` then returns ``[S, n]``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers.samplers import Sampler
+
+
+class PerSimulationSampler(Sampler):
+    """Uniform sampling with replacement within each simulation's column of the storage."""
+
+    def __init__(self, seeds: list[int]) -> None:
+        super().__init__()
+        self.generators = [torch.Generator().manual_seed(s) for s in seeds]
+
+    def sample(self, storage, batch_size: int) -> tuple[Any, dict]:
+        size = len(storage)
+        if size == 0:
+            raise RuntimeError("cannot sample from an empty replay memory")
+        times = torch.stack(
+            [torch.randint(size, (batch_size,), generator=g) for g in self.generators]
+        )
+        sims = torch.arange(len(self.generators)).unsqueeze(1).expand_as(times)
+        return (times, sims), {}
+
+    def _empty(self) -> None:
+        pass
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"generators": [g.get_state() for g in self.generators]}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        for g, s in zip(self.generators, state_dict["generators"]):
+            g.set_state(s)
+
+    def dumps(self, path) -> None:  # pragma: no cover - not used
+        torch.save(self.state_dict(), path)
+
+    def loads(self, path) -> None:  # pragma: no cover - not used
+        self.load_state_dict(torch.load(path, weights_only=True))
+
+
+def make_memory(capacity: int, seeds: list[int]) -> ReplayBuffer:
+    """A replay buffer of ``capacity`` steps of S simulations, sampled per simulation."""
+    return ReplayBuffer(
+        storage=LazyTensorStorage(capacity),
+        sampler=PerSimulationSampler(seeds),
+    )
