@@ -9,7 +9,6 @@ Prints a table and the machine. The target (issue 2): at least 20 times MiniGrid
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import time
 
@@ -19,14 +18,12 @@ import warehouse
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as handle:
-            cpu = next(line.split(":", 1)[1].strip() for line in handle if "model name" in line)
-    except (OSError, StopIteration):
-        pass
+    """CPU, cores and versions, as one line."""
+    from trainers.runs import machine as machine_facts  # stdlib only, no torch
+
+    facts = machine_facts()
     return (
-        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"{facts['cpu']}, {facts['cores']} cores, Python {platform.python_version()}, "
         f"numpy {np.__version__}, warehouse {warehouse.__version__}"
     )
 

@@ -173,3 +173,66 @@ def test_reproduce_writes_results_and_resumes(tmp_path):
     other = ReproduceOptions([1], seeds=2, episodes=9, out=tmp_path / "r")
     with pytest.raises(ConfigError, match="holds a reproduction with other settings"):
         reproduce(other, progress=lines.append)
+
+
+def test_reproduce_and_report_command_lines(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "rep"
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "warehouse",
+            "reproduce",
+            "--experiments",
+            "3,8",
+            "--seeds",
+            "2",
+            "--episodes",
+            "3",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "| 3 | simple_3 | 3x3 |" in done.stdout and "| 8 | complex_4 | none |" in done.stdout
+    notes = tmp_path / "notes.md"
+    notes.write_text("Some notes.")
+    report = tmp_path / "docs" / "REPRODUCTION.md"
+    report.parent.mkdir()
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "warehouse",
+            "report",
+            f"thesis={out}",
+            "--out",
+            str(report),
+            "--notes",
+            str(notes),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    text = report.read_text()
+    assert "Some notes." in text and "## thesis" in text and "| 8 | complex_4 | none |" in text
+    assert (report.parent / "reproduction" / "thesis" / "figure_returns.png").exists()
+    for args, message in [
+        (["reproduce", "--experiments", "9"], "experiments must be ids"),
+        (["reproduce", "--experiments", "x"], "--experiments must be ids"),
+        (["reproduce", "--seeds", "0"], "seeds must be an integer >= 1"),
+        (["report", "nolabel"], "LABEL=DIR"),
+    ]:
+        bad = subprocess.run(
+            [sys.executable, "-m", "warehouse", *args], capture_output=True, text=True, timeout=120
+        )
+        assert bad.returncode == 2 and message in bad.stderr, (args, bad.stderr)
+        assert len(bad.stderr.strip().splitlines()) == 1

@@ -143,6 +143,20 @@ class TrainConfig:
             raise ConfigError(f"map must be a map name or path, got {self.map!r}")
         return self
 
+    def world(self, render_mode: str | None = None):
+        """The PettingZoo env (``warehouse.WarehouseEnv``) this config trains on."""
+        import warehouse
+
+        return warehouse.parallel_env(
+            map=self.map,
+            vision=self.vision,
+            max_steps=self.max_steps,
+            n_robots=self.n_robots,
+            pieces_array=self.pieces_array,
+            position=self.position,
+            render_mode=render_mode,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

@@ -44,15 +44,7 @@ def evaluate_run(
 ) -> Iterator[str]:
     config, act = load_agent(path)
     mode = "ansi" if render else None
-    world = warehouse.parallel_env(
-        map=config.map,
-        vision=config.vision,
-        max_steps=config.max_steps,
-        n_robots=config.n_robots,
-        pieces_array=config.pieces_array,
-        position=config.position,
-        render_mode=mode,
-    )
+    world = config.world(render_mode=mode)
     optimum = warehouse.solve(world.layout.with_robots(1))
     frames: list | None = [] if gif else None
     for i in range(episodes):

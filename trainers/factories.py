@@ -52,14 +52,7 @@ class WarehouseWrapper(PettingZooWrapper):
 
 def make_world(config: TrainConfig) -> warehouse.WarehouseEnv:
     """The PettingZoo env of ``config``."""
-    return warehouse.parallel_env(
-        map=config.map,
-        vision=config.vision,
-        max_steps=config.max_steps,
-        n_robots=config.n_robots,
-        pieces_array=config.pieces_array,
-        position=config.position,
-    )
+    return config.world()
 
 
 def make_env(config: TrainConfig, world: warehouse.WarehouseEnv | None = None) -> WarehouseWrapper:
@@ -129,14 +122,19 @@ def make_exploration(config: TrainConfig, env: WarehouseWrapper) -> ThesisEpsilo
     )
 
 
-def make_loss(config: TrainConfig, loss_actor) -> tuple[DQNLoss, HardUpdate | SoftUpdate | None]:
-    """``DQNLoss`` (MSE, TD(0) with ``config.gamma``) and its target updater, if any."""
+def make_loss(
+    config: TrainConfig, loss_actor, reduction: str = "mean"
+) -> tuple[DQNLoss, HardUpdate | SoftUpdate | None]:
+    """``DQNLoss`` (MSE, TD(0) with ``config.gamma``) and its target updater, if any.
+
+    ``reduction="none"`` keeps one loss per sample (the batched engine averages per member)."""
     loss = DQNLoss(
         loss_actor,
         loss_function="l2",
         delay_value=config.target != "none",
         double_dqn=config.double,
         action_space="categorical",
+        reduction=reduction,
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
     if config.target == "hard":

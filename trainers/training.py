@@ -24,14 +24,7 @@ class TrainResult:
 def check_world(config: TrainConfig) -> None:
     """Build the env once so a bad map or option fails before any file is written."""
     try:
-        warehouse.parallel_env(
-            map=config.map,
-            vision=config.vision,
-            max_steps=config.max_steps,
-            n_robots=config.n_robots,
-            pieces_array=config.pieces_array,
-            position=config.position,
-        )
+        config.world()
     except warehouse.MapError as error:
         raise ConfigError(f"map: {error}") from None
 

@@ -23,12 +23,12 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.modules import QValueModule
-from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
 
 import warehouse
 
 from ..config import TrainConfig
 from ..evaluation import run_greedy_episode
+from ..factories import make_loss
 from .ensemble import EnsembleMLP
 from .env import BatchedWarehouseEnv, WorldSpec
 from .exploration import EnsembleEpsilonGreedy
@@ -130,23 +130,6 @@ class _Episodes:
         return finished
 
 
-def _loss(config: TrainConfig, value_net) -> tuple[DQNLoss, object]:
-    loss = DQNLoss(
-        value_net,
-        loss_function="l2",
-        delay_value=config.target != "none",
-        double_dqn=config.double,
-        action_space="categorical",
-        reduction="none",
-    )
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
-    if config.target == "hard":
-        return loss, HardUpdate(loss, value_network_update_interval=config.target_interval)
-    if config.target == "soft":
-        return loss, SoftUpdate(loss, tau=config.tau)
-    return loss, None
-
-
 def train_simulations(
     specs: list[SimulationSpec],
     config: TrainConfig,
@@ -172,7 +155,7 @@ def train_simulations(
         config.eps_decay,
         config.eps_min,
     )
-    loss, target_updater = _loss(config, value_net)
+    loss, target_updater = make_loss(config, value_net, reduction="none")
     optimiser = torch.optim.Adam(loss.parameters(), lr=config.lr, fused=True)
     memory = make_memory(config.buffer_size, [s.seed + 2 for s in specs])
     with warnings.catch_warnings():
