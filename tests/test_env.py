@@ -202,3 +202,29 @@ def test_gymnasium_view():
 def test_bad_constructor_arguments(kwargs, pattern):
     with pytest.raises(ValueError, match=pattern):
         warehouse.parallel_env(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "name, backend", [("complex_4", "table"), ("complex_4", "rules"), ("fleet_3", "rules")]
+)
+def test_snapshot_restores_an_episode_in_progress(name, backend):
+    first = warehouse.parallel_env(map=name, backend=backend, max_steps=40)
+    second = warehouse.parallel_env(map=name, backend=backend, max_steps=40)
+    first.reset()
+    rng = np.random.default_rng(3)
+    for _ in range(17):
+        first.step({a: int(rng.integers(4)) for a in first.agents})
+    snap = first.snapshot()
+    second.restore_on_next_reset(snap)
+    second.reset()
+    obs, infos = second.reset()  # still the snapshot: it holds until the next step
+    assert second.agents == first.agents and second.snapshot() == snap
+    assert all(infos[a]["steps"] == 17 for a in second.agents)
+    for _ in range(40):
+        if not first.agents:
+            break
+        actions = {a: int(rng.integers(4)) for a in first.agents}
+        assert _same(first.step(actions), second.step(actions))
+    assert first.episode_returns == second.episode_returns
+    fresh, _ = second.reset()
+    assert second.snapshot()["steps"] == 0, "after a step, reset starts afresh"

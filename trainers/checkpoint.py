@@ -9,7 +9,9 @@ refuses anything but tensors and plain containers, and the refusal is reported a
 from __future__ import annotations
 
 import io
+import os
 import pickle
+import time
 import warnings
 import zipfile
 from pathlib import Path
@@ -27,11 +29,49 @@ class CheckpointError(ValueError):
     """A checkpoint that is missing, truncated, corrupt or not ours."""
 
 
+#: Test hook: seconds to pause between writing the new checkpoint and putting it in place,
+#: so a test can kill a run in the middle of a checkpoint write.
+PAUSE_ENV = "WAREHOUSE_CHECKPOINT_PAUSE_S"
+
+
+def previous_path(path: Path) -> Path:
+    """Where the checkpoint before the latest one is kept (the fallback)."""
+    return Path(path).with_name(Path(path).stem + ".prev" + Path(path).suffix)
+
+
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    """Write ``payload`` (tensors and plain data) to ``path`` atomically."""
+    """Write ``payload`` (tensors and plain data) to ``path`` atomically.
+
+    The new file is written and fsynced beside the old one first; then the old checkpoint
+    becomes ``<name>.prev.pt`` and the new one takes its name. At every instant at least one
+    complete checkpoint exists under one of the two names.
+    """
+    path = Path(path)
     buffer = io.BytesIO()
     torch.save({"format": FORMAT, "version": VERSION, **payload}, buffer)
-    atomic_write(Path(path), buffer.getvalue())
+    atomic_write(path, buffer.getvalue(), before_replace=_rotate)
+
+
+def _rotate(path: Path) -> None:
+    pause = float(os.environ.get(PAUSE_ENV, "0") or 0)
+    if pause:
+        time.sleep(pause)
+    if path.exists():
+        os.replace(path, previous_path(path))
+
+
+def load_latest(path: Path, warn=None) -> dict[str, Any]:
+    """The newest loadable checkpoint of ``path`` or, when it is missing, truncated or corrupt,
+    its predecessor; ``warn`` receives one line naming what was skipped."""
+    try:
+        return load_checkpoint(path)
+    except CheckpointError as error:
+        fallback = previous_path(path)
+        if not fallback.exists():
+            raise
+        if warn is not None:
+            warn(f"{error}; falling back to {fallback}")
+        return load_checkpoint(fallback)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

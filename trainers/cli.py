@@ -42,6 +42,11 @@ def add_train_parser(sub) -> None:
         "checkpoint.pt, learning_curve.png, summary.json).",
     )
     p.add_argument("--config", metavar="FILE", help="TOML file of config fields")
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="continue a killed run from its last good checkpoint (its own config)",
+    )
     docs = field_docs()
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -92,9 +97,24 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    from .training import train
+    import sys
 
-    result = train(config_from_args(args))
+    from .training import resume, train
+
+    if args.resume:
+        given = [
+            f.name
+            for f in dataclasses.fields(TrainConfig)
+            if getattr(args, f.name, None) is not None and f.name != "quiet"
+        ]
+        if given or args.config:
+            flag = "--config" if args.config else "--" + given[0].replace("_", "-")
+            raise ConfigError(f"--resume continues the run with its own config; drop {flag}")
+        result = resume(
+            args.resume, warn=lambda line: print(f"warehouse: warning: {line}", file=sys.stderr)
+        )
+    else:
+        result = train(config_from_args(args))
     print(format_summary(result.summary))
 
 
@@ -159,6 +179,8 @@ def add_reproduce_parser(sub) -> None:
         help="TOML of agent fields (target, double, lr, pieces_array, ...)",
     )
     p.add_argument("--jobs", type=int, default=2, help="processes, one batch each (2)")
+    p.add_argument("--checkpoint-every", type=int, default=500,
+                   help="collector batches between checkpoints of a running batch (500)")
     p.set_defaults(func=cmd_reproduce)
 
 

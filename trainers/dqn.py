@@ -3,7 +3,14 @@
 The loop, after TorchRL's ``sota-implementations/dqn``: collect ``frames_per_batch`` env steps,
 store the per-robot transitions, and once the memory is full run ``updates_per_step`` updates
 for every env step of the batch (sample, loss, backward, Adam, target update); log each episode
-that ended; checkpoint every ``checkpoint_every`` episodes.
+that ended; checkpoint at the end of the batch in which every ``checkpoint_every``-th episode
+ended.
+
+A checkpoint holds everything that decides the future (networks, optimiser, target counter,
+exploration counters and generator, the replay memory with its cursor and generator, the
+episode in progress in the world, the bookkeeping of the running episode, the logged-episode
+count), so ``resume`` continues a killed run exactly: the same metrics and the same weights as
+an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ from .runs import RunDir
 
 
 class NonFiniteLoss(ArithmeticError):
-    """A loss or Q-value that is NaN or infinite."""
+    """A loss or a weight that is NaN or infinite."""
 
 
 def greedy_actor(net: torch.nn.Module):
@@ -51,93 +58,122 @@ def greedy_actor(net: torch.nn.Module):
     return act
 
 
-def train_dqn(config: TrainConfig, run: RunDir, logger=None) -> dict:
-    """Train per ``config`` into ``run``; returns the summary dictionary."""
+def train_dqn(config: TrainConfig, run: RunDir, logger=None, resume: dict | None = None) -> dict:
+    """Train per ``config`` into ``run`` (continuing checkpoint ``resume`` if given); returns
+    the summary dictionary."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
     world = make_world(config)
     env = make_env(config, world)
     net, actor, loss_actor = make_model(config, env)
     exploration = make_exploration(config, env)
-    policy = TensorDictSequential(actor, exploration)
     loss, target_updater = make_loss(config, loss_actor)
     optimiser = make_optimizer(config, loss)
     memory = make_replay_buffer(config)
-    n_robots = len(world.possible_agents)
+    tracker = EpisodeTracker(len(world.possible_agents))
+    updates, wall_before = 0, 0.0
+    if resume is not None:
+        net.load_state_dict(resume["network"])
+        loss.load_state_dict(resume["loss"])
+        optimiser.load_state_dict(resume["optimizer"])
+        if target_updater is not None and "target_counter" in resume:
+            target_updater.counter = int(resume["target_counter"])
+        exploration.load_extra_state(resume["exploration"])
+        memory.load_state_dict(resume["memory"])
+        tracker = EpisodeTracker.from_state(resume["tracker"])
+        updates, wall_before = int(resume["updates"]), float(resume["wall_s"])
+        world.restore_on_next_reset(resume["world"])  # the collector's first reset continues it
+    exploration_state = exploration.extra_state()
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         collector = Collector(
             env,
-            policy,
+            TensorDictSequential(actor, exploration),
             frames_per_batch=config.frames_per_batch,
             total_frames=-1,
             auto_register_policy_transforms=False,
         )
-    tracker = EpisodeTracker(n_robots)
-    progress = Progress(config.episodes, enabled=not config.quiet)
+    # The collector calls the policy once to discover its output keys; undo what that
+    # probe did to the exploration counters and generator.
+    exploration.load_extra_state(exploration_state)
+    n_inputs = int(env.observation_spec[GROUP, "observation"].shape[-1])
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=tracker.episodes)
     start = time.perf_counter()
-    updates = 0
 
     def checkpoint() -> None:
+        if not all(torch.isfinite(p).all() for p in net.parameters()):
+            raise NonFiniteLoss(
+                f"non-finite weights after episode {tracker.episodes}; the last good "
+                "checkpoint is kept"
+            )
         save_checkpoint(
             run.checkpoint_file,
             {
                 "agent": "dqn",
                 "config": config.to_dict(),
+                "n_inputs": n_inputs,
                 "network": net.state_dict(),
                 "loss": loss.state_dict(),
                 "optimizer": optimiser.state_dict(),
+                "target_counter": getattr(target_updater, "counter", 0),
                 "exploration": exploration.extra_state(),
+                "memory": memory.state_dict(),
+                "tracker": tracker.state(),
+                "world": world.snapshot(),
                 "episodes": tracker.episodes,
                 "env_steps": tracker.env_steps,
                 "updates": updates,
-                "n_inputs": int(env.observation_spec[GROUP, "observation"].shape[-1]),
+                "wall_s": wall_before + time.perf_counter() - start,
             },
         )
 
     try:
-        for batch in collector:
-            transitions = flatten_transitions(batch, config.truncation_as_terminal)
-            before = len(memory)
-            memory.extend(transitions)
-            n_updates = _learning_steps(batch, before, config) * config.updates_per_step
-            losses = _update(loss, optimiser, target_updater, memory, n_updates, config.batch_size)
-            if losses and not all(math.isfinite(v) for v in losses):
-                raise NonFiniteLoss(
-                    f"non-finite loss in episode {tracker.episodes + 1}, between env steps "
-                    f"{tracker.env_steps + 1} and {tracker.env_steps + len(batch)}; the last "
-                    f"good checkpoint is kept"
+        if tracker.episodes < config.episodes:
+            for batch in collector:
+                transitions = flatten_transitions(batch, config.truncation_as_terminal)
+                before = len(memory)
+                memory.extend(transitions)
+                n_updates = _learning_steps(batch, before, config) * config.updates_per_step
+                losses = _update(
+                    loss, optimiser, target_updater, memory, n_updates, config.batch_size
                 )
-            updates += n_updates
-            tracker.add_losses(losses)
-            for row in tracker.consume(batch):
-                row["wall_s"] = time.perf_counter() - start
-                run.log_episode(row)
-                if logger is not None:
-                    for key in ("return", "steps", "pieces", "epsilon", "mean_loss"):
-                        if not (isinstance(row[key], float) and math.isnan(row[key])):
-                            logger.log_scalar(key, float(row[key]), step=row["episode"])
-                progress.update(row)
-                if row["episode"] % config.checkpoint_every == 0:
-                    checkpoint()
-                if row["episode"] >= config.episodes:
+                if losses and not all(math.isfinite(v) for v in losses):
+                    raise NonFiniteLoss(
+                        f"non-finite loss in episode {tracker.episodes + 1}, between env steps "
+                        f"{tracker.env_steps + 1} and {tracker.env_steps + len(batch)}; the "
+                        "last good checkpoint is kept"
+                    )
+                updates += n_updates
+                tracker.add_losses(losses)
+                due = False
+                for row in tracker.consume(batch):
+                    if row["episode"] > config.episodes:
+                        continue
+                    row["wall_s"] = wall_before + time.perf_counter() - start
+                    run.log_episode(row)
+                    _log(logger, row)
+                    progress.update(row)
+                    due |= row["episode"] % config.checkpoint_every == 0
+                if tracker.episodes >= config.episodes:
                     break
-            if tracker.episodes >= config.episodes:
-                break
+                if due:
+                    checkpoint()
     finally:
         collector.shutdown()
         progress.close()
-    wall = time.perf_counter() - start
+    wall = wall_before + time.perf_counter() - start
     checkpoint()
     greedy = run_greedy_episode(make_world(config), greedy_actor(net))
     return _summary(
-        config,
-        world,
-        tracker.env_steps,
-        wall,
-        updates,
-        [int(env.observation_spec[GROUP, "observation"].shape[-1]), config.hidden, 4],
-        greedy,
+        config, world, tracker.env_steps, wall, updates, [n_inputs, config.hidden, 4], greedy
     )
+
+
+def _log(logger, row: dict) -> None:
+    if logger is None:
+        return
+    for key in ("return", "steps", "pieces", "epsilon", "mean_loss"):
+        if not (isinstance(row[key], float) and math.isnan(row[key])):
+            logger.log_scalar(key, float(row[key]), step=row["episode"])
 
 
 def _update(

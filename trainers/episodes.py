@@ -33,6 +33,16 @@ class EpisodeTracker:
         self._pieces = [0] * self.n_robots
         self._reached = [False] * self.n_robots
 
+    def state(self) -> dict:
+        """Plain data for a checkpoint."""
+        return dict(self.__dict__)
+
+    @classmethod
+    def from_state(cls, state: dict) -> EpisodeTracker:
+        tracker = cls(state["n_robots"])
+        tracker.__dict__.update(state)
+        return tracker
+
     def add_losses(self, losses: list[float]) -> None:
         self._loss_sum += sum(losses)
         self._loss_count += len(losses)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,12 +66,14 @@ class ReproduceOptions:
     out: Path = Path("reproduction")
     agent: TrainConfig = field(default_factory=TrainConfig)
     jobs: int = 2
+    checkpoint_every: int = 500
+    """Collector batches between checkpoints of a running batch of simulations."""
 
     def validate(self) -> ReproduceOptions:
         unknown = [e for e in self.experiments if e not in EXPERIMENTS]
         if unknown or not self.experiments:
             raise ConfigError(f"experiments must be ids from 1 to 8, got {self.experiments}")
-        for name in ("seeds", "episodes", "jobs"):
+        for name in ("seeds", "episodes", "jobs", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
@@ -105,7 +108,27 @@ def _groups(pending: list[tuple[int, int]], jobs: int) -> list[list[tuple[int, i
     return parts
 
 
-def _run_group(group: list[tuple[int, int]], agent: dict, out: str) -> float:
+def _group_checkpoint(out: Path, group: list[tuple[int, int]]) -> Path:
+    name = "-".join(f"{e}.{s}" for e, s in sorted(group))
+    return out / "checkpoints" / f"batch-{name}.pt"
+
+
+def _saved_groups(out: Path, pending: list[tuple[int, int]]) -> list[list[tuple[int, int]]]:
+    """Batches that were interrupted: their checkpoints name their simulations."""
+    groups = []
+    for path in sorted((out / "checkpoints").glob("batch-*.pt")):
+        if ".prev" in path.name:
+            continue
+        group = [
+            tuple(int(x) for x in item.split("."))
+            for item in path.stem.removeprefix("batch-").split("-")
+        ]
+        if any(tuple(g) in pending for g in group):
+            groups.append([tuple(g) for g in group])
+    return groups
+
+
+def _run_group(group: list[tuple[int, int]], agent: dict, out: str, every: int) -> float:
     from .batched import SimulationSpec, train_simulations
 
     config = TrainConfig(**agent)
@@ -128,7 +151,10 @@ def _run_group(group: list[tuple[int, int]], agent: dict, out: str) -> float:
         data["batch_size"] = len(group)
         write_json(_sim_file(Path(out), int(result.spec.tag), result.spec.seed), data)
 
-    train_simulations(specs, config, on_finish=save)
+    checkpoint = _group_checkpoint(Path(out), group)
+    checkpoint.parent.mkdir(parents=True, exist_ok=True)
+    train_simulations(specs, config, on_finish=save, checkpoint=checkpoint,
+                      checkpoint_every=every)
     return time.perf_counter() - start
 
 
@@ -150,15 +176,23 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     pending = [p for p in wanted if not _sim_file(out, *p).exists()]
     done = len(wanted) - len(pending)
     progress(f"{len(wanted)} simulations: {done} already finished, {len(pending)} to run")
-    groups = _groups(pending, options.jobs)
+    resumed = _saved_groups(out, pending)
+    in_resumed = {p for g in resumed for p in g}
+    groups = resumed + _groups([p for p in pending if p not in in_resumed], options.jobs)
+    if resumed:
+        progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")
     agent = options.agent.to_dict()
     start = time.perf_counter()
     if len(groups) == 1:
-        _run_group(groups[0], agent, str(out))
+        _run_group(groups[0], agent, str(out), options.checkpoint_every)
     elif groups:
+        # The pool's resource tracker (a separate process) would print a warning about
+        # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
+        os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
         context = multiprocessing.get_context("spawn")
-        with context.Pool(len(groups)) as pool:
-            waits = [pool.apply_async(_run_group, (g, agent, str(out))) for g in groups]
+        with context.Pool(min(len(groups), max(options.jobs, len(resumed)))) as pool:
+            waits = [pool.apply_async(_run_group, (g, agent, str(out), options.checkpoint_every))
+                     for g in groups]
             for wait in waits:
                 wait.get()
     wall = time.perf_counter() - start

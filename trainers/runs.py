@@ -33,14 +33,18 @@ METRIC_FIELDS = (
 PACKAGES = ("warehouse-rl", "torch", "torchrl", "tensordict", "pettingzoo", "gymnasium", "numpy")
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Replace ``path`` with ``data`` so that readers see the old or the new file, never half."""
+def atomic_write(path: Path, data: bytes, before_replace=None) -> None:
+    """Replace ``path`` with ``data`` so that readers see the old or the new file, never half.
+
+    ``before_replace(path)``, if given, runs once the new data is safely on disk."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as handle:
         handle.write(data)
         handle.flush()
         os.fsync(handle.fileno())
+    if before_replace is not None:
+        before_replace(path)
     os.replace(tmp, path)
     fd = os.open(path.parent, os.O_RDONLY)
     try:
@@ -152,6 +156,17 @@ class RunDir:
         with open(self.metrics_file, "a", newline="") as handle:
             handle.write(buffer.getvalue())
             handle.flush()
+
+    def truncate_metrics(self, episodes: int) -> None:
+        """Keep the header and the first ``episodes`` rows (a resumed run rewrites the rest)."""
+        with open(self.metrics_file, newline="") as handle:
+            lines = handle.read().splitlines(keepends=True)
+        atomic_write(self.metrics_file, "".join(lines[: episodes + 1]).encode())
+
+    def remove_stale_temporaries(self) -> None:
+        """Delete half-written files a killed process left behind."""
+        for stale in self.path.glob(".*.tmp-*"):
+            stale.unlink(missing_ok=True)
 
     def read_metrics(self) -> list[dict[str, str]]:
         with open(self.metrics_file, newline="") as handle:

@@ -38,7 +38,9 @@ def greedy_table_actor(q: np.ndarray, table):
     return act
 
 
-def train_tabular(config: TrainConfig, run: RunDir, logger=None) -> dict:
+def train_tabular(
+    config: TrainConfig, run: RunDir, logger=None, resume: dict | None = None
+) -> dict:
     world = make_world(config)
     if len(world.possible_agents) != 1:
         raise ConfigError("agent = tabular supports one robot; set n_robots = 1")
@@ -50,10 +52,15 @@ def train_tabular(config: TrainConfig, run: RunDir, logger=None) -> dict:
         table.reward.astype(np.float64),
         table.terminated,
     )
-    eps, env_steps = config.eps_init, 0
-    progress = Progress(config.episodes, enabled=not config.quiet)
+    eps, env_steps, first, wall_before = config.eps_init, 0, 1, 0.0
+    if resume is not None:
+        q = resume["q_table"].numpy().copy()
+        rng.bit_generator.state = resume["rng"]
+        eps, env_steps = float(resume["eps"]), int(resume["env_steps"])
+        first, wall_before = int(resume["episodes"]) + 1, float(resume["wall_s"])
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=first - 1)
     start = time.perf_counter()
-    for episode in range(1, config.episodes + 1):
+    for episode in range(first, config.episodes + 1):
         s, total, sq_err, reached = table.start, 0.0, 0.0, False
         for step in range(1, config.max_steps + 1):
             exploring = env_steps < config.buffer_size
@@ -81,7 +88,7 @@ def train_tabular(config: TrainConfig, run: RunDir, logger=None) -> dict:
             "epsilon": epsilon,
             "mean_loss": sq_err / step,
             "env_steps": env_steps,
-            "wall_s": time.perf_counter() - start,
+            "wall_s": wall_before + time.perf_counter() - start,
         }
         run.log_episode(row)
         if logger is not None:
@@ -96,12 +103,15 @@ def train_tabular(config: TrainConfig, run: RunDir, logger=None) -> dict:
                     "agent": "tabular",
                     "config": config.to_dict(),
                     "q_table": torch.from_numpy(q.copy()),
+                    "rng": rng.bit_generator.state,
+                    "eps": eps,
                     "episodes": episode,
                     "env_steps": env_steps,
+                    "wall_s": wall_before + time.perf_counter() - start,
                 },
             )
     progress.close()
-    wall = time.perf_counter() - start
+    wall = wall_before + time.perf_counter() - start
     greedy = run_greedy_episode(make_world(config), greedy_table_actor(q, table))
     optimum = warehouse.solve(world.layout)
     return {

@@ -98,6 +98,7 @@ class WarehouseEnv(ParallelEnv):
         self._agent0 = self.possible_agents[0]
         self._state: State | None = None
         self._started = False
+        self._pending_snapshot: dict | None = None
         self._viewer = None
 
     def _setup_tables(self) -> None:
@@ -125,10 +126,15 @@ class WarehouseEnv(ParallelEnv):
         return self.action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``options={"snapshot": s}`` (or a pending
+        :meth:`restore_on_next_reset`) continues the episode captured by :meth:`snapshot`."""
         if seed is not None:
             for i, agent in enumerate(self.possible_agents):
                 self.action_spaces[agent].seed(seed + i)
                 self.observation_spaces[agent].seed(seed + i)
+        snapshot = (options or {}).get("snapshot") or self._pending_snapshot
+        if snapshot is not None and any(snapshot["active"]):
+            return self._restore(snapshot)
         n = self.layout.n_robots
         self._blocked = np.zeros(n, dtype=bool)
         self._bumped = np.zeros(n, dtype=bool)
@@ -147,7 +153,54 @@ class WarehouseEnv(ParallelEnv):
             self.render()
         return observations, infos
 
+    def snapshot(self) -> dict[str, Any]:
+        """The episode in progress as plain data (lists and numbers), e.g. for a checkpoint."""
+        if not self._started:
+            raise RuntimeError("call reset() first")
+        state = self._current_state()
+        return {
+            "positions": state.positions[0].tolist(),
+            "owner": state.owner[0].tolist(),
+            "active": state.active[0].tolist(),
+            "steps": int(state.steps[0]),
+            "blocked": self._blocked.tolist(),
+            "bumped": self._bumped.tolist(),
+            "returns": self._returns.tolist(),
+        }
+
+    def restore_on_next_reset(self, snapshot: dict[str, Any]) -> None:
+        """Make ``reset()`` continue ``snapshot`` instead of starting afresh, until the next
+        ``step()`` (for callers such as TorchRL collectors, which reset without options and
+        may reset more than once before stepping)."""
+        self._pending_snapshot = snapshot
+
+    def _restore(self, snap: dict[str, Any]):
+        n = self.layout.n_robots
+        state = State(
+            positions=np.array([snap["positions"]], dtype=np.int64).reshape(1, n, 2),
+            owner=np.array([snap["owner"]], dtype=np.int64).reshape(1, self.layout.n_pieces),
+            active=np.array([snap["active"]], dtype=bool).reshape(1, n),
+            steps=np.array([snap["steps"]], dtype=np.int64),
+        )
+        self._blocked = np.array(snap["blocked"], dtype=bool)
+        self._bumped = np.array(snap["bumped"], dtype=bool)
+        self._returns = np.array(snap["returns"], dtype=float)
+        self.agents = [a for i, a in enumerate(self.possible_agents) if state.active[0, i]]
+        self._started = True
+        if self.backend == "table":
+            row, col = state.positions[0, 0]
+            mask = int(((state.owner[0] != -1) << np.arange(self.layout.n_pieces)).sum())
+            self._s = self._table.state_index(int(row), int(col), mask)
+            self._t, self._done, self._state = int(state.steps[0]), False, None
+            observations = {self._agent0: self._obs_rows[self._s].copy()}
+        else:
+            self._state = state
+            observations = self._rule_observations(self.agents)
+        infos = {agent: self._info(self._index[agent]) for agent in self.agents}
+        return observations, infos
+
     def step(self, actions: dict[str, Any]):
+        self._pending_snapshot = None
         if not self.agents:
             if not self._started:
                 raise RuntimeError("call reset() before step()")

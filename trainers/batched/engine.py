@@ -17,6 +17,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -26,6 +27,7 @@ from torchrl.modules import QValueModule
 
 import warehouse
 
+from ..checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..config import TrainConfig
 from ..evaluation import run_greedy_episode
 from ..factories import make_loss
@@ -96,6 +98,22 @@ class _Episodes:
         self._steps = np.zeros(members, dtype=np.int64)
         self.rows: list[list[tuple]] = [[] for _ in range(members)]
 
+    def state(self) -> dict:
+        return {
+            "count": self.count.tolist(),
+            "env_steps": self.env_steps.tolist(),
+            "return": self._return.tolist(),
+            "steps": self._steps.tolist(),
+            "rows": [[list(r) for r in rows] for rows in self.rows],
+        }
+
+    def load(self, state: dict) -> None:
+        self.count = np.array(state["count"], dtype=np.int64)
+        self.env_steps = np.array(state["env_steps"], dtype=np.int64)
+        self._return = np.array(state["return"], dtype=float)
+        self._steps = np.array(state["steps"], dtype=np.int64)
+        self.rows = [[tuple(r) for r in rows] for rows in state["rows"]]
+
     @property
     def learning(self) -> np.ndarray:
         return self.count < self.limit
@@ -134,9 +152,16 @@ def train_simulations(
     specs: list[SimulationSpec],
     config: TrainConfig,
     on_finish: Callable[[SimulationResult], None] | None = None,
+    checkpoint: Path | None = None,
+    checkpoint_every: int = 200,
 ) -> list[SimulationResult]:
     """Train every simulation of ``specs`` with the agent settings of ``config`` (its ``map``,
-    ``vision``, ``seed`` and observation switches are ignored: each spec has its own)."""
+    ``vision``, ``seed`` and observation switches are ignored: each spec has its own).
+
+    With ``checkpoint``, the whole batch is saved there every ``checkpoint_every`` collector
+    batches, and a run that finds the file continues from it exactly (simulations already
+    finished are not reported again); the file is removed when every simulation is done.
+    Returns the results of the simulations finished in this call."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.set_num_threads(1)
     members = len(specs)
@@ -158,6 +183,24 @@ def train_simulations(
     loss, target_updater = make_loss(config, value_net, reduction="none")
     optimiser = torch.optim.Adam(loss.parameters(), lr=config.lr, fused=True)
     memory = make_memory(config.buffer_size, [s.seed + 2 for s in specs])
+    episodes = _Episodes(members, config.episodes)
+    results: list[SimulationResult | None] = [None] * members
+    wall_before, batches = 0.0, 0
+    probe_state = exploration.state()
+    if checkpoint is not None and Path(checkpoint).exists():
+        state = load_latest(Path(checkpoint))
+        if state.get("specs") != [s.__dict__ for s in specs]:
+            raise CheckpointError(f"{checkpoint}: holds other simulations than this batch")
+        net.load_state_dict(state["network"])
+        loss.load_state_dict(state["loss"])
+        optimiser.load_state_dict(state["optimizer"])
+        if target_updater is not None:
+            target_updater.counter = int(state["target_counter"])
+        probe_state = state["exploration"]
+        memory.load_state_dict(state["memory"])
+        episodes.load(state["episodes"])
+        env.restore_on_next_reset(state["env"])
+        wall_before, batches = float(state["wall_s"]), int(state["batches"])
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         collector = Collector(
@@ -167,11 +210,32 @@ def train_simulations(
             total_frames=-1,
             auto_register_policy_transforms=False,
         )
-    episodes = _Episodes(members, config.episodes)
-    results: list[SimulationResult | None] = [None] * members
+    exploration.load_state(probe_state)  # undo the collector's probing call of the policy
     start = time.perf_counter()
+
+    def save() -> None:
+        save_checkpoint(
+            Path(checkpoint),
+            {
+                "agent": "dqn-batched",
+                "specs": [s.__dict__ for s in specs],
+                "config": config.to_dict(),
+                "network": net.state_dict(),
+                "loss": loss.state_dict(),
+                "optimizer": optimiser.state_dict(),
+                "target_counter": getattr(target_updater, "counter", 0),
+                "exploration": exploration.state(),
+                "memory": memory.state_dict(),
+                "episodes": episodes.state(),
+                "env": env.snapshot(),
+                "wall_s": wall_before + time.perf_counter() - start,
+                "batches": batches,
+            },
+        )
+
     try:
         for batch in collector:
+            batches += 1
             steps = batch.transpose(0, 1)  # [T, S]: time-major, as the storage is written
             stored = steps.select(*STORED_KEYS)
             if config.truncation_as_terminal:
@@ -191,14 +255,19 @@ def train_simulations(
             )
             for i in episodes.consume(steps):
                 results[i] = _finish(
-                    specs[i], i, net, episodes, time.perf_counter() - start, config
+                    specs[i], i, net, episodes, wall_before + time.perf_counter() - start, config
                 )
                 if on_finish is not None:
                     on_finish(results[i])
             if not episodes.learning.any():
                 break
+            if checkpoint is not None and batches % checkpoint_every == 0:
+                save()
     finally:
         collector.shutdown()
+    if checkpoint is not None:
+        for path in (Path(checkpoint), previous_path(Path(checkpoint))):
+            path.unlink(missing_ok=True)
     return [r for r in results if r is not None]
 
 

@@ -75,6 +75,7 @@ class BatchedWarehouseEnv(EnvBase):
         self._start = torch.tensor([t.start + off for t, _, off in tables])
         self._state = self._start.clone()
         self._steps = torch.zeros(len(worlds), dtype=torch.int64)
+        self._pending: tuple[torch.Tensor, torch.Tensor] | None = None
         s = len(worlds)
         self.observation_spec = Composite(
             observation=Bounded(0.0, 1.0, (s, width), dtype=torch.float32),
@@ -106,9 +107,20 @@ class BatchedWarehouseEnv(EnvBase):
             batch_size=self.batch_size,
         )
 
+    def snapshot(self) -> dict[str, torch.Tensor]:
+        """Every world's state index and step count, for a checkpoint."""
+        return {"state": self._state.clone(), "steps": self._steps.clone()}
+
+    def restore_on_next_reset(self, snapshot: dict[str, torch.Tensor]) -> None:
+        """Make full resets continue ``snapshot`` until the next step (collectors reset
+        without arguments, possibly more than once, before stepping)."""
+        self._pending = (snapshot["state"].clone(), snapshot["steps"].clone())
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        if mask is None:
+        if mask is None and self._pending is not None:
+            self._state, self._steps = self._pending[0].clone(), self._pending[1].clone()
+        elif mask is None:
             self._state = self._start.clone()
             self._steps.zero_()
         else:
@@ -118,6 +130,7 @@ class BatchedWarehouseEnv(EnvBase):
         return self._observe()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._pending = None
         action = tensordict.get("action")
         state = self._state
         reward = self._reward[state, action]

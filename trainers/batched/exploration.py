@@ -42,6 +42,25 @@ class EnsembleEpsilonGreedy(TensorDictModuleBase):
         self._random = torch.empty(members, block, dtype=torch.int64)
         self._cursor = block
 
+    def state(self) -> dict:
+        """Counters, generators and the undrawn random numbers, as tensors and plain data."""
+        return {
+            "eps": self.eps.clone(),
+            "episodes": self.episodes.clone(),
+            "calls": self.calls,
+            "generators": [g.get_state() for g in self.generators],
+            "uniform": self._uniform.clone(),
+            "random": self._random.clone(),
+            "cursor": self._cursor,
+        }
+
+    def load_state(self, state: dict) -> None:
+        self.eps, self.episodes = state["eps"].clone(), state["episodes"].clone()
+        self.calls, self._cursor = int(state["calls"]), int(state["cursor"])
+        for g, s in zip(self.generators, state["generators"]):
+            g.set_state(s)
+        self._uniform, self._random = state["uniform"].clone(), state["random"].clone()
+
     def _refill(self) -> None:
         for i, generator in enumerate(self.generators):
             self._uniform[i] = torch.rand(self.block, generator=generator)

@@ -1,0 +1,299 @@
+"""Runs that survive: SIGKILL at several points, resume, and compare with an uninterrupted run."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from trainers import TrainConfig, train
+from trainers.checkpoint import PAUSE_ENV, CheckpointError, load_checkpoint, previous_path
+
+ARGS = [
+    "--map",
+    "simple_1",
+    "--episodes",
+    "30",
+    "--buffer-size",
+    "300",
+    "--batch-size",
+    "32",
+    "--max-steps",
+    "100",
+    "--checkpoint-every",
+    "3",
+    "--quiet",
+]
+
+
+def _cli(*args, env=None, **kwargs):
+    return subprocess.Popen(
+        [sys.executable, "-m", "warehouse", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        **kwargs,
+    )
+
+
+def _rows(path: Path) -> int:
+    try:
+        return max(0, len(path.read_text().splitlines()) - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def _metrics_without_wall(path: Path) -> list[list[str]]:
+    return [line.split(",")[:8] for line in path.read_text().splitlines()]
+
+
+def _weights(path: Path) -> dict:
+    return torch.load(path / "checkpoint.pt", weights_only=True)["network"]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "run"
+    done = subprocess.run(
+        [sys.executable, "-m", "warehouse", "train", *ARGS, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def _kill_when(process, condition, timeout=300):
+    start = time.time()
+    while not condition():
+        assert process.poll() is None, "the run ended before it could be killed"
+        assert time.time() - start < timeout
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+
+
+def _resume_and_compare(out: Path, reference: Path) -> str:
+    done = subprocess.run(
+        [sys.executable, "-m", "warehouse", "train", "--resume", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    assert _metrics_without_wall(out / "metrics.csv") == _metrics_without_wall(
+        reference / "metrics.csv"
+    ), "every episode exactly once, as in the uninterrupted run"
+    ref, got = _weights(reference), _weights(out)
+    assert all(torch.equal(ref[k], got[k]) for k in ref), "identical final weights"
+    return done.stderr
+
+
+@pytest.mark.parametrize("kill_after_rows", [4, 17])
+def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_rows):
+    out = tmp_path / "run"
+    process = _cli("train", *ARGS, "--out", str(out))
+    _kill_when(
+        process,
+        lambda: _rows(out / "metrics.csv") >= kill_after_rows and (out / "checkpoint.pt").exists(),
+    )
+    assert not (out / "summary.json").exists()
+    _resume_and_compare(out, reference)
+
+
+def test_kill_inside_a_checkpoint_write(tmp_path, reference):
+    out = tmp_path / "run"
+    env = {**os.environ, PAUSE_ENV: "2"}
+    process = _cli("train", *ARGS, "--out", str(out), env=env)
+
+    def writing_second_checkpoint():
+        return (out / "checkpoint.pt").exists() and any(out.glob(".checkpoint.pt.tmp-*"))
+
+    _kill_when(process, writing_second_checkpoint)
+    assert load_checkpoint(out / "checkpoint.pt")["episodes"] >= 3, "the old one is intact"
+    _resume_and_compare(out, reference)
+    assert not list(out.glob(".*.tmp-*")), "half-written files are cleaned up"
+
+
+def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference):
+    out = tmp_path / "run"
+    process = _cli("train", *ARGS, "--out", str(out))
+    _kill_when(process, lambda: _rows(out / "metrics.csv") >= 1)
+    if (out / "checkpoint.pt").exists():
+        pytest.skip("the run checkpointed before the kill landed")  # timing-dependent
+    _resume_and_compare(out, reference)
+
+
+def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference):
+    out = tmp_path / "run"
+    process = _cli("train", *ARGS, "--out", str(out))
+    _kill_when(
+        process,
+        lambda: previous_path(out / "checkpoint.pt").exists() and _rows(out / "metrics.csv") >= 10,
+    )
+    data = (out / "checkpoint.pt").read_bytes()
+    (out / "checkpoint.pt").write_bytes(data[: len(data) // 3])
+    stderr = _resume_and_compare(out, reference)
+    assert "truncated or corrupt checkpoint" in stderr and "falling back to" in stderr
+    assert str(out / "checkpoint.pt") in stderr
+
+
+def test_resume_of_a_finished_run_changes_nothing(tmp_path, reference):
+    before = (reference / "metrics.csv").read_bytes()
+    done = subprocess.run(
+        [sys.executable, "-m", "warehouse", "train", "--resume", str(reference)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0 and (reference / "metrics.csv").read_bytes() == before
+
+
+def test_resume_refuses_config_flags_and_missing_runs(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "warehouse", "train", "--resume", str(tmp_path), "--lr", "0.1"],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2 and "drop --lr" in done.stderr
+    done = subprocess.run(
+        [sys.executable, "-m", "warehouse", "train", "--resume", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2 and "holds no run" in done.stderr
+
+
+def test_determinism_same_seed_same_run_other_seed_other_run(tmp_path):
+    small = dict(
+        map="simple_1", episodes=8, buffer_size=200, batch_size=16, max_steps=80, quiet=True
+    )
+    runs = [
+        train(TrainConfig(**small, seed=seed, out=str(tmp_path / f"r{i}")))
+        for i, seed in enumerate((3, 3, 4))
+    ]
+    metrics = [_metrics_without_wall(r.run_dir / "metrics.csv") for r in runs]
+    assert metrics[0] == metrics[1] and metrics[0] != metrics[2]
+    w = [_weights(r.run_dir) for r in runs]
+    assert all(torch.equal(w[0][k], w[1][k]) for k in w[0])
+    assert not all(torch.equal(w[0][k], w[2][k]) for k in w[0])
+
+
+def test_non_finite_loss_stops_with_a_clear_message_and_keeps_the_checkpoint(tmp_path):
+    out = tmp_path / "nan"
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "warehouse",
+            "train",
+            "--map",
+            "simple_1",
+            "--episodes",
+            "40",
+            "--buffer-size",
+            "200",
+            "--batch-size",
+            "16",
+            "--max-steps",
+            "60",
+            "--lr",
+            "1e38",
+            "--gamma",
+            "1",
+            "--checkpoint-every",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 1, done.stderr
+    line = done.stderr.strip().splitlines()[-1]
+    assert "non-finite" in line and "episode" in line and "Traceback" not in done.stderr
+    if (out / "checkpoint.pt").exists():
+        data = load_checkpoint(out / "checkpoint.pt")
+        assert all(torch.isfinite(v).all() for v in data["network"].values())
+
+
+def test_tabular_resume_is_exact(tmp_path):
+    from trainers.training import resume
+
+    config = dict(agent="tabular", map="complex_4", episodes=60, checkpoint_every=7, quiet=True)
+    whole = train(TrainConfig(**config, out=str(tmp_path / "whole")))
+    part = tmp_path / "part"
+    train(TrainConfig(**config, out=str(part)))
+    # go back to the checkpoint of episode 56, as if killed after it
+    (part / "summary.json").unlink()
+    os.replace(previous_path(part / "checkpoint.pt"), part / "checkpoint.pt")
+    assert load_checkpoint(part / "checkpoint.pt")["episodes"] == 56
+    result = resume(part)
+    assert _metrics_without_wall(part / "metrics.csv") == _metrics_without_wall(
+        whole.run_dir / "metrics.csv"
+    )
+    assert result.summary["greedy"] == whole.summary["greedy"]
+    with pytest.raises(CheckpointError, match="no such checkpoint file"):
+        load_checkpoint(part / "missing.pt")
+
+
+def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path):
+    import json
+
+    common = [
+        "reproduce",
+        "--experiments",
+        "1,2",
+        "--seeds",
+        "2",
+        "--episodes",
+        "150",
+        "--checkpoint-every",
+        "5",
+        "--jobs",
+        "1",
+    ]
+    config = tmp_path / "agent.toml"
+    config.write_text("buffer_size = 300\nbatch_size = 32\nmax_steps = 100\n")
+    whole = tmp_path / "whole"
+    done = subprocess.run(
+        [sys.executable, "-m", "warehouse", *common, "--config", str(config), "--out", str(whole)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    part = tmp_path / "part"
+    process = _cli(*common, "--config", str(config), "--out", str(part))
+    _kill_when(
+        process,
+        lambda: (
+            any((part / "checkpoints").glob("batch-*.pt"))
+            if (part / "checkpoints").exists()
+            else False
+        ),
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "warehouse", *common, "--config", str(config), "--out", str(part)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "resuming 1 interrupted batch(es) from their checkpoints" in done.stdout
+    for path in sorted((whole / "simulations").glob("*.json")):
+        a = json.loads(path.read_text())
+        b = json.loads((part / "simulations" / path.name).read_text())
+        for key in ("returns", "steps", "epsilon", "greedy", "env_steps"):
+            assert a[key] == b[key], (path.name, key)
+    assert not list((part / "checkpoints").glob("*.pt")), "checkpoints go once finished"
