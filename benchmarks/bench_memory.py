@@ -51,8 +51,15 @@ def main() -> None:
         # epsilon fixed at 1: episodes run to the 500-step limit, so the number of env steps
         # is known in advance; storing, sampling and updating work exactly as in a real run
         episodes = (10_000 + args.steps) // 500 + 1
-        config = TrainConfig(map=args.map, episodes=episodes, eps_init=1.0, eps_min=1.0,
-                             out=str(Path(out) / "r"), quiet=True, checkpoint_every=50)
+        config = TrainConfig(
+            map=args.map,
+            episodes=episodes,
+            eps_init=1.0,
+            eps_min=1.0,
+            out=str(Path(out) / "r"),
+            quiet=True,
+            checkpoint_every=50,
+        )
         thread = threading.Thread(target=sample, daemon=True)
         thread.start()
         train(config)
@@ -67,8 +74,10 @@ def main() -> None:
         rss = min(samples, key=lambda x: abs(x[0] - wall))[1]
         print(f"{mark:>10,} {rss:>8.1f}")
     after = [r for t, r in samples if t >= next(w for w, s in rows if s >= config.buffer_size)]
-    print(f"after warm-up: min {min(after):.1f} MB, max {max(after):.1f} MB over "
-          f"{rows[-1][1] - config.buffer_size:,} env steps")
+    print(
+        f"after warm-up: min {min(after):.1f} MB, max {max(after):.1f} MB over "
+        f"{rows[-1][1] - config.buffer_size:,} env steps"
+    )
 
 
 if __name__ == "__main__":

@@ -179,8 +179,12 @@ def add_reproduce_parser(sub) -> None:
         help="TOML of agent fields (target, double, lr, pieces_array, ...)",
     )
     p.add_argument("--jobs", type=int, default=2, help="processes, one batch each (2)")
-    p.add_argument("--checkpoint-every", type=int, default=500,
-                   help="collector batches between checkpoints of a running batch (500)")
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=500,
+        help="collector batches between checkpoints of a running batch (500)",
+    )
     p.set_defaults(func=cmd_reproduce)
 
 

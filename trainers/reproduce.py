@@ -153,8 +153,7 @@ def _run_group(group: list[tuple[int, int]], agent: dict, out: str, every: int) 
 
     checkpoint = _group_checkpoint(Path(out), group)
     checkpoint.parent.mkdir(parents=True, exist_ok=True)
-    train_simulations(specs, config, on_finish=save, checkpoint=checkpoint,
-                      checkpoint_every=every)
+    train_simulations(specs, config, on_finish=save, checkpoint=checkpoint, checkpoint_every=every)
     return time.perf_counter() - start
 
 
@@ -191,8 +190,10 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
         context = multiprocessing.get_context("spawn")
         with context.Pool(min(len(groups), max(options.jobs, len(resumed)))) as pool:
-            waits = [pool.apply_async(_run_group, (g, agent, str(out), options.checkpoint_every))
-                     for g in groups]
+            waits = [
+                pool.apply_async(_run_group, (g, agent, str(out), options.checkpoint_every))
+                for g in groups
+            ]
             for wait in waits:
                 wait.get()
     wall = time.perf_counter() - start
