@@ -50,7 +50,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as out:
         # epsilon fixed at 1: episodes run to the 500-step limit, so the number of env steps
         # is known in advance; storing, sampling and updating work exactly as in a real run
-        episodes = (10_000 + args.steps) // 500 + 1
+        episodes = (10_000 + args.steps) // 300 + 1  # random episodes average under 500 steps
         config = TrainConfig(
             map=args.map,
             episodes=episodes,
