@@ -237,3 +237,36 @@ def cmd_report(args: argparse.Namespace) -> None:
         sections.append((label, Path(folder)))
     build_report(sections, Path(args.out), Path(args.notes) if args.notes else None)
     print(f"written: {args.out}")
+
+
+def add_sweep_parser(sub) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="run every combination of a grid of config fields on Ray",
+        description="Run a grid (TOML: fixed fields, seeds = N, [grid] field = [values]) as "
+        "Ray tasks, one training run per trial; rerunning skips finished trials and resumes "
+        "interrupted ones. Needs Ray: pip install 'warehouse-rl[distributed]'.",
+    )
+    p.add_argument("grid", metavar="GRID.toml", help="the grid file")
+    p.add_argument("--out", required=True, metavar="SWEEP_DIR", help="output folder")
+    p.add_argument("--address", help="join this Ray cluster instead of starting one locally")
+    p.add_argument("--cpus", type=int, help="CPUs a local Ray may use (default: all)")
+    p.set_defaults(func=cmd_sweep)
+
+
+def cmd_sweep(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from .sweep import load_grid, sweep
+
+    if args.cpus is not None and args.cpus < 1:
+        raise ConfigError(f"--cpus must be at least 1, got {args.cpus}")
+    grid = load_grid(args.grid)
+    results = sweep(grid, Path(args.out), address=args.address, cpus=args.cpus)
+    best = results["combinations"][0] if results["combinations"] else None
+    if best is not None:
+        print(
+            f"best: {', '.join(f'{k}={best[k]}' for k in grid.grid)}: mean final return "
+            f"{best['final_return_mean']}"
+        )
+    print(f"written: {Path(args.out) / 'results.md'}, results.csv, results.png")

@@ -151,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_evaluate_parser,
         add_report_parser,
         add_reproduce_parser,
+        add_sweep_parser,
         add_train_parser,
     )
 
@@ -158,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_evaluate_parser(sub)
     add_reproduce_parser(sub)
     add_report_parser(sub)
+    add_sweep_parser(sub)
     return parser
 
 

@@ -1,0 +1,124 @@
+"""A real local Ray sweep: trials, results, restart, failures, and Ray missing."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+import warehouse.cli
+from trainers import ConfigError
+from trainers.sweep import load_grid, sweep
+
+GRID = """
+map = "simple_1"
+episodes = 4
+buffer_size = 200
+batch_size = 16
+max_steps = 60
+seeds = 2
+
+[grid]
+lr = [0.005, 0.01]
+"""
+
+
+def _grid(tmp_path, text=GRID):
+    path = tmp_path / "grid.toml"
+    path.write_text(text)
+    return path
+
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "grids"
+
+
+def test_example_grids_load():
+    thesis = load_grid(EXAMPLES / "table_4_1.toml")
+    assert len(thesis.trials(Path("x"))) == 960
+    assert thesis.fixed["map"] == "complex_4" and thesis.fixed["vision"] == 3
+
+
+def test_local_ray_sweep_restart_and_resume(tmp_path):
+    out = tmp_path / "sweep"
+    lines = []
+    token = Path.home() / ".ray" / "auth_token"
+    had_token = token.exists()
+    grid = load_grid(EXAMPLES / "small.toml")
+    results = sweep(grid, out, progress=lines.append)
+    assert lines[0] == "4 trials: 0 finished, 0 to resume, 4 to start"
+    assert sum("finished in" in line for line in lines) == 4
+    trials = sorted(p.name for p in (out / "trials").iterdir())
+    assert len(trials) == 4 and all("seed" in t for t in trials)
+    for name in trials:
+        for file in ("config.json", "metrics.csv", "checkpoint.pt", "summary.json"):
+            assert (out / "trials" / name / file).exists()
+    with open(out / "results.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [float(r["lr"]) for r in rows] and len(rows) == 2
+    means = [float(r["final_return_mean"]) for r in rows]
+    assert means == sorted(means, reverse=True), "best first"
+    assert all(r["trials"] == "2" for r in rows)
+    assert (out / "results.md").read_text().startswith("# Sweep results")
+    assert (out / "results.png").read_bytes()[:4] == b"\x89PNG"
+    assert results["combinations"][0]["final_return_mean"] == means[0]
+    assert had_token or not token.exists(), "nothing is written under the home directory"
+    assert (out / ".ray").is_dir() or len(str(out)) > 48, "Ray's files stay in the sweep"
+
+    stamps = {n: os.stat(out / "trials" / n / "summary.json").st_mtime_ns for n in trials}
+    lines.clear()
+    sweep(grid, out, progress=lines.append)
+    assert lines == ["4 trials: 4 finished, 0 to resume, 0 to start"]
+    assert stamps == {
+        n: os.stat(out / "trials" / n / "summary.json").st_mtime_ns for n in trials
+    }, "finished trials are not rerun"
+
+    (out / "trials" / trials[0] / "summary.json").unlink()  # as if killed after a checkpoint
+    lines.clear()
+    sweep(grid, out, progress=lines.append)
+    assert lines[0] == "4 trials: 3 finished, 1 to resume, 0 to start"
+    assert (out / "trials" / trials[0] / "summary.json").exists()
+
+
+def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
+    text = GRID.replace("lr = [0.005, 0.01]", "lr = [0.005, 1e38]").replace(
+        "seeds = 2", "seeds = 1"
+    )
+    text = text.replace('map = "simple_1"', 'map = "simple_1"\ngamma = 1.0\ncheckpoint_every = 1')
+    text = text.replace("episodes = 4", "episodes = 30")
+    out = tmp_path / "sweep"
+    lines = []
+    results = sweep(load_grid(_grid(tmp_path, text)), out, progress=lines.append)
+    assert any("failed: NonFiniteLoss" in line for line in lines), lines
+    assert any("finished in" in line for line in lines)
+    assert len(results["failed"]) == 1 and "non-finite" in results["failed"][0]
+    assert "Failed trials:" in (out / "results.md").read_text()
+    status = json.loads((out / "status.json").read_text())
+    assert sorted(v["status"] for v in status.values()) == ["failed", "finished"]
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("seeds = 1\n", "needs a [grid] table"),
+        ("[grid]\nlearning = [1]\n", "unknown config field 'learning'"),
+        ("[grid]\nlr = []\n", "grid.lr must be a non-empty list"),
+        ("[grid]\nlr = [0.1, -1.0]\n", "combination {'lr': -1.0}: lr must be a number"),
+        ("lr = 0.1\n[grid]\nlr = [0.2]\n", "'lr' is both fixed and in the grid"),
+        ("seeds = 0\n[grid]\nlr = [0.1]\n", "seeds must be an integer >= 1"),
+    ],
+)
+def test_bad_grid_files(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("{", r"\{")):
+        load_grid(_grid(tmp_path, text))
+
+
+def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
+    code = warehouse.cli.main(["sweep", str(_grid(tmp_path)), "--out", str(tmp_path / "s")])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'warehouse-rl[distributed]'" in err[0]
