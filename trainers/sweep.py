@@ -19,6 +19,8 @@ import itertools
 import json
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -135,24 +137,30 @@ def _run_trial(config: dict) -> dict:
         }
 
 
+def _ray_available() -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("ray") is not None
+    except (ImportError, ValueError, AttributeError):
+        return False
+
+
 def sweep(
     grid: Grid, out: Path, address: str | None = None, cpus: int | None = None, progress=print
 ) -> dict:
-    """Run the grid into ``out``; returns the summary written to ``results.json``."""
-    if not address:
-        # A private cluster bound to the loopback address needs no token (Ray would keep one
-        # in ~/.ray); Ray reads this when it is imported.
-        os.environ.setdefault("RAY_AUTH_MODE", "disabled")
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError(INSTALL_HINT) from None
+    """Run the grid into ``out``; returns the summary written to ``results.json``.
+
+    The Ray driver runs in a fresh interpreter (``python -m trainers.sweep``): Ray reads its
+    settings when it is imported, and the caller's process (which may have imported Ray
+    through TorchRL) is left without Ray state. Its progress lines come back through
+    ``progress``."""
+    if not _ray_available():
+        raise ConfigError(INSTALL_HINT)
     out = Path(out)
     trials = grid.trials(out)
     (out / "trials").mkdir(parents=True, exist_ok=True)
     write_json(out / "grid.json", {"fixed": grid.fixed, "grid": grid.grid, "seeds": grid.seeds})
-    status_file = out / "status.json"
-    status = json.loads(status_file.read_text()) if status_file.exists() else {}
     todo = [t for t in trials if not (Path(t.config["out"]) / "summary.json").exists()]
     resumed = [t for t in todo if (Path(t.config["out"]) / "config.json").exists()]
     progress(
@@ -161,38 +169,65 @@ def sweep(
     )
     start = time.perf_counter()
     if todo:
-        if address:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(
-                num_cpus=cpus or os.cpu_count(),
-                include_dashboard=False,
-                _temp_dir=_ray_temp_dir(out),
-                log_to_driver=False,
-                configure_logging=False,
-            )
-        try:
-            task = ray.remote(num_cpus=1)(_run_trial)
-            pending = {task.remote(t.config): t for t in todo}
-            while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1)
-                trial = pending.pop(ready[0])
-                outcome = ray.get(ready[0])
-                status[trial.name] = {k: v for k, v in outcome.items() if k != "summary"}
-                write_json(status_file, status)
-                if outcome["status"] == "failed":
-                    progress(f"{trial.name} failed: {outcome['error']}")
-                else:
-                    greedy = outcome["summary"]["greedy"]
-                    progress(
-                        f"{trial.name} finished in {outcome['wall_s']:.1f} s, greedy "
-                        f"episode {greedy['result']} (return {greedy['return']:g})"
-                    )
-        finally:
-            ray.shutdown()
+        env = dict(os.environ)
+        if not address:
+            # A private cluster bound to the loopback address needs no token (Ray would
+            # otherwise keep one in ~/.ray).
+            env.setdefault("RAY_AUTH_MODE", "disabled")
+        command = [sys.executable, "-m", "trainers.sweep", str(out)]
+        command += ["--address", address] if address else []
+        command += ["--cpus", str(cpus)] if cpus else []
+        with subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env) as driver:
+            for line in driver.stdout:
+                progress(line.rstrip("\n"))
+        if driver.returncode != 0:
+            raise RuntimeError(f"the Ray driver stopped with status {driver.returncode}")
     wall = time.perf_counter() - start
-    results = collect(trials, status, out, wall if todo else None)
-    return results
+    status_file = out / "status.json"
+    status = json.loads(status_file.read_text()) if status_file.exists() else {}
+    return collect(trials, status, out, wall if todo else None)
+
+
+def _drive(out: Path, address: str | None, cpus: int | None) -> None:
+    """The Ray driver: run the unfinished trials of ``out/grid.json`` as Ray tasks."""
+    import ray
+
+    data = json.loads((out / "grid.json").read_text())
+    grid = Grid(data["fixed"], data["grid"], data["seeds"])
+    todo = [t for t in grid.trials(out) if not (Path(t.config["out"]) / "summary.json").exists()]
+    status_file = out / "status.json"
+    status = json.loads(status_file.read_text()) if status_file.exists() else {}
+    if address:
+        ray.init(address=address, log_to_driver=False)
+    else:
+        ray.init(
+            num_cpus=cpus or os.cpu_count(),
+            include_dashboard=False,
+            _node_ip_address="127.0.0.1",
+            _temp_dir=_ray_temp_dir(out),
+            log_to_driver=False,
+            configure_logging=False,
+        )
+    try:
+        task = ray.remote(num_cpus=1)(_run_trial)
+        pending = {task.remote(t.config): t for t in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            trial = pending.pop(ready[0])
+            outcome = ray.get(ready[0])
+            status[trial.name] = {k: v for k, v in outcome.items() if k != "summary"}
+            write_json(status_file, status)
+            if outcome["status"] == "failed":
+                print(f"{trial.name} failed: {outcome['error']}", flush=True)
+            else:
+                greedy = outcome["summary"]["greedy"]
+                print(
+                    f"{trial.name} finished in {outcome['wall_s']:.1f} s, greedy episode "
+                    f"{greedy['result']} (return {greedy['return']:g})",
+                    flush=True,
+                )
+    finally:
+        ray.shutdown()
 
 
 def _final_return(run_dir: Path) -> float | None:
@@ -312,3 +347,14 @@ def _plot(rows: list[dict], params: list[str], path: Path) -> None:
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="The Ray driver of warehouse sweep (internal).")
+    parser.add_argument("out")
+    parser.add_argument("--address")
+    parser.add_argument("--cpus", type=int)
+    options = parser.parse_args()
+    _drive(Path(options.out), options.address, options.cpus)
