@@ -125,10 +125,11 @@ def test_kill_inside_a_checkpoint_write(tmp_path, reference):
 
 def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference):
     out = tmp_path / "run"
-    process = _cli("train", *ARGS, "--out", str(out))
+    assert ARGS[-3:] == ["--checkpoint-every", "3", "--quiet"]
+    rare = [*ARGS[:-2], "1000", "--quiet"]  # checkpoints only at the end; they change nothing
+    process = _cli("train", *rare, "--out", str(out))
     _kill_when(process, lambda: _rows(out / "metrics.csv") >= 1)
-    if (out / "checkpoint.pt").exists():
-        pytest.skip("the run checkpointed before the kill landed")  # timing-dependent
+    assert not (out / "checkpoint.pt").exists()
     _resume_and_compare(out, reference)
 
 

@@ -185,15 +185,20 @@ def field_docs() -> dict[str, str]:
     return docs
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Config fields from a TOML file (top-level keys); unknown keys are errors."""
+def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
+    """The TOML document at ``path``; unreadable or invalid files raise :class:`ConfigError`."""
     try:
         with open(path, "rb") as handle:
-            data = tomllib.load(handle)
+            return tomllib.load(handle)
     except OSError as error:
-        raise ConfigError(f"{path}: cannot read the config file ({error.strerror})") from None
+        raise ConfigError(f"{path}: cannot read the {what} ({error.strerror})") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML ({error})") from None
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Config fields from a TOML file (top-level keys); unknown keys are errors."""
+    data = read_toml(path)
     unknown = set(data) - field_names()
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, TrainConfig, field_names, tomllib
+from .config import ConfigError, TrainConfig, field_names, read_toml
 from .runs import atomic_write, machine, versions, write_json
 
 INSTALL_HINT = "warehouse sweep needs Ray: pip install 'warehouse-rl[distributed]'"
@@ -71,13 +71,7 @@ class Grid:
 
 def load_grid(path: str | Path) -> Grid:
     """Read and check a grid file; every trial's config is validated before any work."""
-    try:
-        with open(path, "rb") as handle:
-            data = tomllib.load(handle)
-    except OSError as error:
-        raise ConfigError(f"{path}: cannot read the grid file ({error.strerror})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    data = read_toml(path, "grid file")
     grid = data.pop("grid", {})
     seeds = data.pop("seeds", 1)
     if not isinstance(grid, dict) or not grid:
