@@ -1,4 +1,4 @@
-"""The ``warehouse`` command line: a thin layer over the library.
+"""warehouse: maps, exact solver, training, the thesis reproduction and sweeps, from the shell.
 
 Every bad input (unknown map, malformed map file, bad option) ends with exit status 2 and one
 line on stderr, never a traceback.
