@@ -8,30 +8,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import types
 import typing
 
 from .config import ConfigError, TrainConfig, field_docs, load_toml
-
-SHORT_HELP = {
-    "map",
-    "vision",
-    "episodes",
-    "max_steps",
-    "seed",
-    "target",
-    "double",
-    "lr",
-    "gamma",
-    "out",
-    "agent",
-    "quiet",
-}
-
-
-def _field_type(annotation: str):
-    hints = typing.get_type_hints(TrainConfig)
-    return hints[annotation]
 
 
 def add_train_parser(sub) -> None:
@@ -48,9 +27,10 @@ def add_train_parser(sub) -> None:
         help="continue a killed run from its last good checkpoint (its own config)",
     )
     docs = field_docs()
+    hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
-        kind = _field_type(f.name)
+        kind = hints[f.name]
         help_text = f"{docs.get(f.name, '')} (default: {f.default})"
         if kind is bool:
             p.add_argument(
@@ -63,10 +43,7 @@ def add_train_parser(sub) -> None:
             continue
         args = typing.get_args(kind)
         base = next((a for a in args if a is not type(None)), kind) if args else kind
-        if isinstance(kind, types.UnionType) or args:
-            convert = _optional(base)
-        else:
-            convert = base
+        convert = _optional(base) if args else base
         p.add_argument(
             flag, dest=f.name, type=convert, default=None, metavar=f.name.upper(), help=help_text
         )

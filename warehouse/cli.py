@@ -16,7 +16,7 @@ import numpy as np
 from .env import WarehouseEnv
 from .maps import bundled_maps, load_map
 from .solver import classify, solve
-from .types import ACTION_NAMES, Layout
+from .types import ACTION_NAMES
 
 EXIT_USAGE = 2
 
@@ -28,10 +28,6 @@ class UsageError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, not usage + message
         raise UsageError(f"{message} (see '{self.prog} --help')")
-
-
-def _layout(name: str) -> Layout:
-    return load_map(name)
 
 
 def cmd_maps(args: argparse.Namespace) -> None:
@@ -58,7 +54,7 @@ def cmd_maps(args: argparse.Namespace) -> None:
 
 
 def cmd_show(args: argparse.Namespace) -> None:
-    layout = _layout(args.map)
+    layout = load_map(args.map)
     print(
         f"{layout.name}: {layout.height}x{layout.width}, {layout.n_pieces} pieces, "
         f"{layout.n_robots} robot(s)"
@@ -74,7 +70,7 @@ def cmd_show(args: argparse.Namespace) -> None:
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
-    plan = solve(_layout(args.map))
+    plan = solve(load_map(args.map))
     if args.json:
         print(
             json.dumps(

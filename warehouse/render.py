@@ -86,13 +86,6 @@ def to_rgb(layout: Layout, state: State, world: int = 0, cell: int = CELL_PIXELS
     return image
 
 
-def layout_image(layout: Layout, cell: int = CELL_PIXELS) -> np.ndarray:
-    """The map at the start of an episode, as an RGB image."""
-    from .rules import initial_state
-
-    return to_rgb(layout, initial_state(layout), cell=cell)
-
-
 class Window:
     """A matplotlib window for ``render_mode="human"`` (matplotlib is imported here)."""
 
