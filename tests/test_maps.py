@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import re
-import time
 
 import pytest
 from conftest import THESIS_MAPS, write_map
@@ -98,14 +97,24 @@ def test_undecodable_column_counts_characters(tmp_path):
     assert (error.line, error.column) == (2, 3)
 
 
-def test_absurdly_large_file_is_refused_fast(tmp_path):
+def test_absurdly_large_file_is_refused_without_being_read(tmp_path, monkeypatch):
+    import builtins
+
     path = tmp_path / "huge.txt"
     with open(path, "wb") as handle:
         handle.truncate(50 * MAX_MAP_BYTES)  # sparse: 50 MiB of zero bytes
-    start = time.perf_counter()
+    real_open = builtins.open
+    opened = []
+
+    def watching_open(file, *args, **kwargs):
+        opened.append(str(file))
+        return real_open(file, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", watching_open)
     with pytest.raises(MapError, match=r"huge.txt: file is 52428800 bytes, more than the"):
         load_map(path)
-    assert time.perf_counter() - start < 5  # generous: refusing must not read the file
+    monkeypatch.undo()
+    assert str(path) not in opened, "the size is checked before the file is opened"
     with pytest.raises(MapError, match="more than the"):
         parse_map(b"S" * (MAX_MAP_BYTES + 1))
 
