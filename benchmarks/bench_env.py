@@ -1,35 +1,54 @@
-"""Random-action steps per second of the PettingZoo env, beside MiniGrid in the same run.
+"""Random-action steps per second of the world, beside MiniGrid in the same run.
 
-    python benchmarks/bench_env.py [--steps N]
+    python benchmarks/bench_env.py [--steps N] [--repeat R]
 
-Prints a table and the machine. The target (issue 2): at least 20 times MiniGrid's
-``MiniGrid-Empty-5x5-v0`` rate for one robot on ``complex_4`` with vision.
+Prints the machine and a table; each figure is the best of ``R`` timed runs (default 3). Rows:
+
+* ``warehouse MAP`` with 1 robot: the PettingZoo env on its default backend (compiled tables);
+  with 2 and 4 robots: the PettingZoo env, which steps fleets through :func:`warehouse.rules.step`.
+* ``... backend rules``: one robot through the PettingZoo env forced onto the rules path.
+* ``rules.step MAP, B worlds``: :func:`warehouse.rules.step` called directly on a batch of B
+  worlds; steps/s counts world-steps (B per call).
+
+The target (docs/PERFORMANCE.md): at least 20 times MiniGrid's ``MiniGrid-Empty-5x5-v0`` rate
+for one robot on ``complex_4`` with vision.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 import warehouse
+from warehouse import rules
 
 
 def machine() -> str:
     """CPU, cores and versions, as one line."""
-    from trainers.runs import machine as machine_facts  # stdlib only, no torch
-
-    facts = machine_facts()
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as handle:
+            cpu = next(line.split(":", 1)[1].strip() for line in handle if "model name" in line)
+    except (OSError, StopIteration):
+        pass
     return (
-        f"{facts['cpu']}, {facts['cores']} cores, Python {platform.python_version()}, "
+        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"numpy {np.__version__}, warehouse {warehouse.__version__}"
     )
 
 
-def warehouse_rate(map_name: str, n_robots: int, steps: int) -> float:
-    env = warehouse.parallel_env(map=map_name, n_robots=n_robots, vision=3)
+def best_rate(repeat: int, run: Callable[..., float], *args: object) -> float:
+    """The highest rate of ``repeat`` calls ``run(*args)``: the least disturbed run."""
+    return max(run(*args) for _ in range(repeat))
+
+
+def warehouse_rate(map_name: str, n_robots: int, steps: int, backend: str = "auto") -> float:
+    env = warehouse.parallel_env(map=map_name, n_robots=n_robots, vision=3, backend=backend)
     names = env.possible_agents
     actions = np.random.default_rng(0).integers(0, 4, size=(steps, n_robots)).tolist()
     env.reset(seed=0)
@@ -46,6 +65,20 @@ def warehouse_rate(map_name: str, n_robots: int, steps: int) -> float:
             if not env.agents:
                 env.reset()
     return steps / (time.perf_counter() - start)
+
+
+def batched_rules_rate(map_name: str, n_robots: int, batch: int, calls: int) -> float:
+    """World-steps per second of ``rules.step`` on ``batch`` worlds (no observations)."""
+    layout = warehouse.load_map(map_name).with_robots(n_robots)
+    actions = np.random.default_rng(0).integers(0, 4, size=(calls, batch, n_robots))
+    start_state = rules.initial_state(layout, batch)
+    state = start_state
+    start = time.perf_counter()
+    for a in actions:
+        state, _ = rules.step(layout, state, a, max_steps=100)
+        if not state.active.any():
+            state = start_state
+    return calls * batch / (time.perf_counter() - start)
 
 
 def minigrid_rate(steps: int) -> float | None:
@@ -68,20 +101,33 @@ def minigrid_rate(steps: int) -> float | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000, help="steps per single-robot row")
+    parser.add_argument("--repeat", type=int, default=3, help="timed runs per row, best kept")
     args = parser.parse_args()
     print(f"machine: {machine()}")
-    mini = minigrid_rate(max(args.steps // 10, 1000))
+    few = max(args.steps // 10, 1000)  # the rules path is slower: fewer steps per row
+    mini = minigrid_rate(few)  # None without minigrid
+    if mini is not None and args.repeat > 1:
+        mini = max(mini, best_rate(args.repeat - 1, minigrid_rate, few))
     rows = []
     for map_name, size in (("simple_3", "5x5"), ("complex_4", "7x7")):
+        label = f"warehouse {map_name} ({size})"
         for n in (1, 2, 4):
-            steps = args.steps if n == 1 else max(args.steps // 10, 1000)
-            rows.append((f"warehouse {map_name} ({size})", n, warehouse_rate(map_name, n, steps)))
+            steps = args.steps if n == 1 else few
+            rows.append((label, n, best_rate(args.repeat, warehouse_rate, map_name, n, steps)))
+        rate = best_rate(args.repeat, warehouse_rate, map_name, 1, few, "rules")
+        rows.append((f"{label} backend rules", 1, rate))
+    for batch in (1, 1024):
+        calls = few if batch == 1 else max(few // 100, 10)
+        for n in (1, 2, 4):
+            rate = best_rate(args.repeat, batched_rules_rate, "complex_4", n, batch, calls)
+            worlds = f"{batch} world" + ("s" if batch > 1 else "")
+            rows.append((f"rules.step complex_4, {worlds}", n, rate))
     if mini is not None:
         rows.append(("MiniGrid-Empty-5x5-v0", 1, mini))
-    print(f"{'env':34} {'robots':>6} {'steps/s':>12} {'x MiniGrid':>11}")
+    print(f"{'env':40} {'robots':>6} {'steps/s':>12} {'x MiniGrid':>11}")
     for name, n, rate in rows:
         ratio = f"{rate / mini:10.1f}x" if mini else "       n/a"
-        print(f"{name:34} {n:>6} {rate:>12,.0f} {ratio}")
+        print(f"{name:40} {n:>6} {rate:>12,.0f} {ratio}")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,11 @@
 """The PettingZoo adapter: a thin stateful shell over :mod:`warehouse.rules`.
 
+The rules, rewards and observation it serves are stated in docs/RULES.md.
+
 | | |
 |---|---|
 | Agents | ``robot_0 ... robot_{n-1}``, robots numbered row-major by their ``S`` cell |
-| Actions | ``Discrete(4)``: 0 up, 1 down, 2 left, 3 right |
+| Actions | ``Discrete(N_ACTIONS)``, N_ACTIONS = 4: :class:`Action` 0 up, 1 down, 2 left, 3 right |
 | Observations | ``Box(0, 1, (D,), float32)``, ``D = L k^2 + n_pieces + 2``, L = 3 (4 in fleets) |
 | Rewards | Eq. 3.1: +100 per piece collected, +100 per piece delivered, -10 bump, -1 per step |
 | Terminated | the robot entered the goal |
@@ -44,7 +46,7 @@ from pettingzoo import ParallelEnv
 from . import rules
 from .maps import load_map
 from .tables import MAX_TABLE_STATES, compile_observations, compile_transitions, n_states
-from .types import Layout, ObservationConfig, Rewards, State
+from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State
 
 RENDER_MODES = ("ansi", "rgb_array", "human")
 
@@ -91,7 +93,7 @@ class WarehouseEnv(ParallelEnv):
         self.observation_spaces = {
             a: spaces.Box(0.0, 1.0, (size,), np.float32) for a in self.possible_agents
         }
-        self.action_spaces = {a: spaces.Discrete(4) for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
         self.backend = _choose_backend(backend, layout)
         if self.backend == "table":
             self._setup_tables()
@@ -219,9 +221,9 @@ class WarehouseEnv(ParallelEnv):
         if actions.__class__ is not dict or len(actions) != 1 or agent not in actions:
             _check_actions(actions, self._index, self.agents)  # raises with the reason
         action = actions[agent]
-        if action.__class__ is not int or not 0 <= action < 4:
-            action = _action_value(agent, action)
-        s2, reward, terminated, blocked = self._moves[self._s * 4 + action]
+        if action.__class__ is not int or not 0 <= action < N_ACTIONS:
+            action = _action_value(agent, action)  # numpy integers, Action members, errors
+        s2, reward, terminated, blocked = self._moves[self._s * N_ACTIONS + action]
         self._t += 1
         truncated = not terminated and self._t >= self.max_steps
         self._s = s2
@@ -358,7 +360,9 @@ def _check_actions(actions: Any, index: dict[str, int], live: list[str]) -> np.n
 
 
 def _action_value(agent: str, action: Any) -> int:
-    if type(action) is int and 0 <= action < 4:
+    """``action`` as a plain int in ``0..N_ACTIONS-1``: ints, :class:`Action` members, numpy
+    integers and 0-d integer arrays are accepted; bools, floats and the rest raise."""
+    if type(action) is int and 0 <= action < N_ACTIONS:
         return action
     try:
         if isinstance(action, (bool, np.bool_)) or np.ndim(action) != 0:
@@ -366,10 +370,12 @@ def _action_value(agent: str, action: Any) -> int:
         value = operator.index(action.item() if isinstance(action, np.ndarray) else action)
     except TypeError:
         raise ValueError(
-            f"invalid action {action!r} for {agent}: expected an integer 0..3"
+            f"invalid action {action!r} for {agent}: expected an integer 0..{N_ACTIONS - 1}"
         ) from None
-    if not 0 <= value < 4:
-        raise ValueError(f"invalid action {action!r} for {agent}: expected an integer 0..3")
+    if not 0 <= value < N_ACTIONS:
+        raise ValueError(
+            f"invalid action {action!r} for {agent}: expected an integer 0..{N_ACTIONS - 1}"
+        )
     return value
 
 

@@ -1,14 +1,19 @@
-"""The rules of the world as pure functions over B worlds at once (SPEC sections 1, 2 and 7).
+"""The rules of the world as pure functions over B worlds at once (docs/RULES.md, 1-3 and 6).
 
 ``step`` and ``observe`` take and return plain numpy arrays with a leading batch dimension;
 they never mutate their inputs. The PettingZoo env (one world) and the compiled transition
 tables (every single-robot state at once) both call these functions, so each rule lives here
 and only here.
 
-Fleet moves (SPEC section 7) resolve order-independently: a move is refused when its target is
-a wall or the border, when two robots aim at the same cell, when two robots would swap cells,
-or (repeated until nothing changes, which settles chains) when the target holds a robot that
-ends the step there. Robots moving round a cycle of three or more all move.
+``step`` is a chain of named stages, one rule each: ``_checked_actions`` (validation),
+``_move`` (target cell, wall and border bumps), ``_block`` (robot-robot blocking),
+``_collect`` (pieces), ``_deliver`` (the goal), ``_reward`` (Eq. 3.1) and ``_truncate`` (the
+step limit).
+
+Fleet moves (docs/RULES.md section 6) resolve order-independently: a move is refused when its
+target is a wall or the border, when two robots aim at the same cell, when two robots would
+swap cells, or (repeated until nothing changes, which settles chains) when the target holds a
+robot that ends the step there. Robots moving round a cycle of three or more all move.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .types import MOVES, Layout, ObservationConfig, Rewards, State, StepOutcome
+from .types import MOVES, N_ACTIONS, Layout, ObservationConfig, Rewards, State, StepOutcome
 
 
 def initial_state(layout: Layout, batch_size: int = 1) -> State:
@@ -39,12 +44,13 @@ def step(
     rewards: Rewards = Rewards(),
     max_steps: int | None = None,
 ) -> tuple[State, StepOutcome]:
-    """Advance B worlds by one step.
+    """Advance B worlds by one step (docs/RULES.md sections 1 and 6).
 
     Args:
         layout: the map shared by the B worlds.
         state: the current state; not modified.
-        actions: (B, n_robots) integers in 0..3; entries of inactive robots are ignored.
+        actions: (B, n_robots) integers in ``0..N_ACTIONS-1`` (:class:`~warehouse.types.Action`);
+            entries of inactive robots are ignored.
         rewards: the Eq. 3.1 reward terms.
         max_steps: the step limit; a robot still active when the world's step count reaches it
             is truncated. ``None`` for no limit.
@@ -52,52 +58,22 @@ def step(
     Returns:
         The next state and the per-robot outcome, all arrays (B, n_robots).
     """
-    actions = np.asarray(actions, dtype=np.int64)
-    active = state.active
-    if actions.shape != active.shape:
-        raise ValueError(f"actions must have shape {active.shape}, got {actions.shape}")
-    checked = np.where(active, actions, 0)
-    if checked.size and (checked.min() < 0 or checked.max() > 3):
-        raise ValueError("actions must be 0 (up), 1 (down), 2 (left) or 3 (right)")
     geo = _geometry(layout)
-    cell = state.positions[..., 0] * layout.width + state.positions[..., 1]  # (B, n) cell ids
-    target = geo.target[cell, checked]
-    bumped = active & geo.bump[cell, checked]
+    active = state.active
+    actions = _checked_actions(actions, active)
+    here = state.positions[..., 0] * layout.width + state.positions[..., 1]  # (B, n) cell ids
+    target, bumped = _move(geo, here, actions, active)
     moving = active & ~bumped
-    robot_blocked = _robot_blocks(cell, target, moving, active)
+    robot_blocked = _block(here, target, moving, active)
     moved = moving & ~robot_blocked
-    new_cell = np.where(moved, target, cell)
-
-    reached = moved & (new_cell == geo.goal)
-    owner = state.owner
-    collected = moved
-    if layout.n_pieces:
-        piece = geo.piece_at[new_cell]  # (B, n), -1 where there is none
-        rows = np.arange(len(owner))[:, None]
-        collected = moved & (piece >= 0) & (owner[rows, np.maximum(piece, 0)] == -1)
-        if collected.any():
-            owner = owner.copy()
-            b_idx, r_idx = np.nonzero(collected)
-            owner[b_idx, piece[b_idx, r_idx]] = r_idx
-    else:
-        collected = np.zeros_like(moved)
-    carrying = (owner[:, None, :] == np.arange(active.shape[1])[None, :, None]).sum(axis=-1)
-
-    reward = (
-        rewards.energy * active
-        + rewards.delivery * carrying * reached
-        + rewards.bump * bumped
-        + rewards.robot_block_cost * robot_blocked
-        + rewards.piece * collected
-    )
-    steps = state.steps + 1
-    if max_steps is None:
-        truncated = np.zeros_like(active)
-    else:
-        truncated = active & ~reached & (steps >= max_steps)[:, None]
-    next_state = State(geo.rc[new_cell], owner, active & ~reached & ~truncated, steps)
+    there = np.where(moved, target, here)
+    owner, collected = _collect(geo, state.owner, there, moved)
+    reached = _deliver(geo, there, moved)
+    reward = _reward(rewards, owner, active, reached, bumped, robot_blocked, collected)
+    steps, truncated = _truncate(state.steps, active, reached, max_steps)
+    next_state = State(geo.rc[there], owner, active & ~reached & ~truncated, steps)
     outcome = StepOutcome(
-        reward=reward.astype(np.float32),
+        reward=reward,
         terminated=reached,
         truncated=truncated,
         blocked=bumped | robot_blocked,
@@ -107,19 +83,103 @@ def step(
     return next_state, outcome
 
 
+def _checked_actions(actions: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """(B, n) int64 actions, 0 for inactive robots; raises ``ValueError`` on a bad shape or
+    an action outside ``0..N_ACTIONS-1`` of an active robot."""
+    actions = np.asarray(actions, dtype=np.int64)
+    if actions.shape != active.shape:
+        raise ValueError(f"actions must have shape {active.shape}, got {actions.shape}")
+    checked = np.where(active, actions, 0)
+    # One reduction for both bounds: seen as unsigned, a negative action is huge.
+    if checked.size and checked.view(np.uint64).max() >= N_ACTIONS:
+        raise ValueError("actions must be 0 (up), 1 (down), 2 (left) or 3 (right)")
+    return checked
+
+
+def _move(
+    geo: _Geometry, here: np.ndarray, actions: np.ndarray, active: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's own move, ignoring the others (docs/RULES.md section 1.4).
+
+    Returns the target cell ids (B, n), the robot's own cell when the move bumps, and
+    ``bumped`` (B, n): an active robot's move into a wall or the border is refused.
+    """
+    return geo.target[here, actions], active & geo.bump[here, actions]
+
+
+def _collect(
+    geo: _Geometry, owner: np.ndarray, there: np.ndarray, moved: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pieces collected by robots that moved onto them (docs/RULES.md section 1.5).
+
+    Returns the new ``owner`` (B, P), a copy only when something was collected, and
+    ``collected`` (B, n). Two robots never enter the same cell, so no piece has two takers.
+    """
+    if not owner.shape[1]:
+        return owner, np.zeros_like(moved)
+    piece = geo.piece_at[there]  # (B, n), -1 where there is none
+    collected = moved & (piece >= 0) & (owner[_world_ids(len(owner)), np.maximum(piece, 0)] == -1)
+    if collected.any():
+        owner = owner.copy()
+        b_idx, r_idx = np.nonzero(collected)
+        owner[b_idx, piece[b_idx, r_idx]] = r_idx
+    return owner, collected
+
+
+def _deliver(geo: _Geometry, there: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    """(B, n) bool: robots that moved into the goal; they terminate (docs/RULES.md 1.6)."""
+    return moved & (there == geo.goal)
+
+
+def _reward(
+    rewards: Rewards,
+    owner: np.ndarray,
+    active: np.ndarray,
+    reached: np.ndarray,
+    bumped: np.ndarray,
+    robot_blocked: np.ndarray,
+    collected: np.ndarray,
+) -> np.ndarray:
+    """(B, n) float32: Eq. 3.1 (docs/RULES.md section 2), energy on every active robot's step.
+
+    A robot reaching the goal is paid ``delivery`` per piece it owns (collected earlier, so
+    ``owner`` after this step's collection gives the same count).
+    """
+    carrying = (owner[:, None, :] == _robot_ids(active.shape[1])).sum(axis=-1)
+    reward = (
+        rewards.energy * active
+        + rewards.delivery * carrying * reached
+        + rewards.bump * bumped
+        + rewards.robot_block_cost * robot_blocked
+        + rewards.piece * collected
+    )
+    return reward.astype(np.float32)
+
+
+def _truncate(
+    steps: np.ndarray, active: np.ndarray, reached: np.ndarray, max_steps: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The step counts after this step (B,) and ``truncated`` (B, n): robots still active
+    when the count reaches ``max_steps`` (docs/RULES.md section 1.7)."""
+    steps = steps + 1
+    if max_steps is None:
+        return steps, np.zeros_like(active)
+    return steps, active & ~reached & (steps >= max_steps)[:, None]
+
+
 class _Geometry:
     """Per-layout lookup arrays over flat cell ids ``row * N + col`` (C = M * N cells)."""
 
     def __init__(self, layout: Layout) -> None:
         height, width = layout.shape
         rc = np.argwhere(np.ones(layout.shape, dtype=bool)).astype(np.int64)  # (C, 2) row-major
-        moved = rc[:, None, :] + MOVES[None, :, :]  # (C, 4, 2): a move, before the wall rule
+        moved = rc[:, None, :] + MOVES[None, :, :]  # (C, A, 2): a move, before the wall rule
         inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
         clipped = np.clip(moved, 0, [height - 1, width - 1])
-        #: (C, 4) bool: the move hits the border or a wall, so it is not applied.
+        #: (C, A) bool, A = N_ACTIONS: the move hits the border or a wall, so it is not applied.
         self.bump = ~inside | layout.walls[clipped[..., 0], clipped[..., 1]]
         here = np.arange(height * width)[:, None]
-        #: (C, 4) int64: the cell a move leads to, the same cell when it bumps.
+        #: (C, A) int64: the cell a move leads to, the same cell when it bumps.
         self.target = np.where(self.bump, here, clipped[..., 0] * width + clipped[..., 1])
         self.rc = rc  # (C, 2) int64: (row, col) of each cell id
         self.piece_at = layout.piece_index.ravel()  # (C,) int64
@@ -133,15 +193,35 @@ def _geometry(layout: Layout) -> _Geometry:
 
 @lru_cache(maxsize=16)
 def _not_self(n: int) -> np.ndarray:
-    return ~np.eye(n, dtype=bool)[None]
+    """(1, n, n) bool, read-only: False on the diagonal (a robot and itself)."""
+    return _readonly(~np.eye(n, dtype=bool)[None])
 
 
-def _robot_blocks(
+@lru_cache(maxsize=16)
+def _robot_ids(n: int) -> np.ndarray:
+    """(1, n, 1) int64, read-only: robot indices, to compare against (B, 1, P) owners."""
+    return _readonly(np.arange(n)[None, :, None])
+
+
+@lru_cache(maxsize=64)
+def _world_ids(batch: int) -> np.ndarray:
+    """(B, 1) int64, read-only: world indices, to gather one entry per world and robot."""
+    return _readonly(np.arange(batch)[:, None])
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+def _block(
     here: np.ndarray, there: np.ndarray, moving: np.ndarray, active: np.ndarray
 ) -> np.ndarray:
-    """(B, n) bool: moves refused because of another robot (order-independent).
+    """(B, n) bool: moves refused because of another robot (docs/RULES.md section 6.2).
 
-    ``here`` and ``there`` are (B, n) cell ids before and after each robot's own move.
+    ``here`` and ``there`` are (B, n) cell ids before and after each robot's own move;
+    ``moving`` marks the active robots whose own move did not bump. Order-independent: the
+    pairwise conditions (same target, swap) first, then a fixed point for chains.
     """
     n = here.shape[1]
     if n == 1:
@@ -162,7 +242,8 @@ def _robot_blocks(
 
 
 def observe(layout: Layout, state: State, config: ObservationConfig) -> np.ndarray:
-    """(B, n_robots, D) float32: each robot's observation vector, in the SPEC order.
+    """(B, n_robots, D) float32: each robot's observation vector, in the order of
+    docs/RULES.md section 3.
 
     Vision layers (k x k each, row-major): walls (outside the grid counts as wall), goal,
     uncollected pieces and, with several robots, the other active robots. Then the pieces
@@ -186,7 +267,7 @@ def observe(layout: Layout, state: State, config: ObservationConfig) -> np.ndarr
         if n > 1:
             parts.append(_robots_layer(pos, state.active, k))
     if config.pieces_array:
-        mine = state.owner[:, None, :] == np.arange(n)[None, :, None]
+        mine = state.owner[:, None, :] == _robot_ids(n)
         taken = (state.owner != -1)[:, None, :]
         other = 0.5 if n > 1 else 1.0
         parts.append(np.where(mine, 1.0, np.where(taken, other, 0.0)).astype(np.float32))

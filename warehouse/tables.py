@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import rules
-from .types import Layout, ObservationConfig, Rewards, State
+from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State
 
 #: The largest state space the env compiles into tables; larger maps step through the rules.
 MAX_TABLE_STATES = 1 << 16
@@ -35,15 +35,15 @@ def n_states(layout: Layout) -> int:
 
 @dataclass(frozen=True)
 class Transitions:
-    """The single-robot dynamics; arrays (S, 4) are indexed by [state, action]."""
+    """The single-robot dynamics; arrays (S, N_ACTIONS) are indexed by [state, action]."""
 
     layout: Layout
     rewards: Rewards
-    next_state: np.ndarray  # (S, 4) int64
-    reward: np.ndarray  # (S, 4) float32
-    terminated: np.ndarray  # (S, 4) bool: the move enters the goal
-    blocked: np.ndarray  # (S, 4) bool: the move is refused (wall or border)
-    collected: np.ndarray  # (S, 4) bool: the move collects a piece
+    next_state: np.ndarray  # (S, N_ACTIONS) int64
+    reward: np.ndarray  # (S, N_ACTIONS) float32
+    terminated: np.ndarray  # (S, N_ACTIONS) bool: the move enters the goal
+    blocked: np.ndarray  # (S, N_ACTIONS) bool: the move is refused (wall or border)
+    collected: np.ndarray  # (S, N_ACTIONS) bool: the move collects a piece
     position: np.ndarray  # (S, 2) int64: (row, col) of each state
     mask: np.ndarray  # (S,) int64: collected-set bit mask of each state
     carrying: np.ndarray  # (S,) int64: number of collected pieces of each state
@@ -112,7 +112,7 @@ def compile_transitions(
     batch = _single_robot_states(position, mask, layout.n_pieces)
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("next", "rew", "term", "blk", "col")}
     weights = 1 << np.arange(layout.n_pieces, dtype=np.int64)
-    for action in range(4):
+    for action in range(N_ACTIONS):
         after, out = rules.step(layout, batch, np.full((size, 1), action), rewards)
         new_pos = after.positions[:, 0]
         new_mask = ((after.owner != -1) * weights).sum(axis=1)

@@ -6,16 +6,35 @@ rendering library. Coordinates are ``(row, col)`` with row 0 at the top.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
-#: Action indices, in the thesis order.
-UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
-ACTION_NAMES = ("up", "down", "left", "right")
-#: ``MOVES[a]`` is the ``(d_row, d_col)`` of action ``a``; shape (4, 2), int64.
+#: The number of actions: ``Discrete(N_ACTIONS)``.
+N_ACTIONS = 4
+
+
+class Action(enum.IntEnum):
+    """The four moves, in the thesis order (docs/RULES.md section 1.3); they are plain ints."""
+
+    UP = 0
+    """row - 1"""
+    DOWN = 1
+    """row + 1"""
+    LEFT = 2
+    """col - 1"""
+    RIGHT = 3
+    """col + 1"""
+
+
+#: Module-level aliases of the :class:`Action` members.
+UP, DOWN, LEFT, RIGHT = Action.UP, Action.DOWN, Action.LEFT, Action.RIGHT
+#: ``ACTION_NAMES[a]`` is the lower-case name of action ``a``.
+ACTION_NAMES = tuple(action.name.lower() for action in Action)
+#: ``MOVES[a]`` is the ``(d_row, d_col)`` of action ``a``; shape (N_ACTIONS, 2), int64.
 MOVES = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.int64)
 MOVES.setflags(write=False)
 
@@ -176,7 +195,7 @@ class Rewards:
 
 @dataclass(frozen=True)
 class ObservationConfig:
-    """What the preprocessing stage puts in each robot's observation (SPEC section 2)."""
+    """What the preprocessing stage puts in each robot's observation (docs/RULES.md section 3)."""
 
     vision: int = 3
     """Side k of the square window centred on the robot; odd, or 0 for no vision."""
