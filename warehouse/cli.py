@@ -1,7 +1,20 @@
-"""warehouse: maps, exact solver, training, the thesis reproduction and sweeps, from the shell.
+"""warehouse: the world's maps, exact solver and rollouts from the shell, plus plugin commands.
 
 Every bad input (unknown map, malformed map file, bad option) ends with exit status 2 and one
 line on stderr, never a traceback.
+
+The world commands (``maps``, ``show``, ``solve``, ``rollout``) live here. Further commands
+come from installed packages through the entry-point group ``warehouse.commands``: each entry
+point names a callable ``register(subparsers)`` that adds its subcommands with
+``subparsers.add_parser(...)`` and sets ``func`` on each (``trainers.cli:register`` adds
+``train``, ``evaluate``, ``reproduce``, ``report`` and ``sweep``). This module never imports
+a plugin itself.
+
+A plugin that fails to load or to register (missing dependency, bug, a name clash) never
+breaks the world commands: whatever it had added is removed again, and nothing is printed
+unless the user asks for a command the parser does not know; that usage error's one line
+then ends with which plugins failed and why, e.g. ``... (plugin 'trainers' failed to load:
+ModuleNotFoundError: No module named 'torch')``.
 """
 
 from __future__ import annotations
@@ -10,15 +23,18 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from importlib import metadata
 
 import numpy as np
 
 from .env import WarehouseEnv
 from .maps import bundled_maps, load_map
 from .solver import classify, solve
-from .types import ACTION_NAMES
+from .types import ACTION_NAMES, N_ACTIONS
 
 EXIT_USAGE = 2
+#: The entry-point group through which other packages add subcommands.
+COMMANDS_GROUP = "warehouse.commands"
 
 
 class UsageError(Exception):
@@ -26,6 +42,8 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
+    plugin_failures: dict[str, str] = {}  # set by build_parser
+
     def error(self, message: str) -> None:  # one line, not usage + message
         raise UsageError(f"{message} (see '{self.prog} --help')")
 
@@ -102,7 +120,7 @@ def cmd_rollout(args: argparse.Namespace) -> None:
         if args.policy == "optimal":
             action = plan.actions[steps]
         else:
-            action = int(rng.integers(4))
+            action = int(rng.integers(N_ACTIONS))
         _, _, terms, _, infos = env.step({"robot_0": action})
         steps += 1
         terminated, info = terms["robot_0"], infos["robot_0"]
@@ -118,6 +136,8 @@ def cmd_rollout(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser with the world commands and every plugin's; ``parser.plugin_failures``
+    maps the name of each plugin that failed to its error, as one line."""
     parser = _Parser(prog="warehouse", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -143,28 +163,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", action="store_true", help="print the grid after every step")
     p.set_defaults(func=cmd_rollout)
 
-    from trainers.cli import (  # no torch import here
-        add_evaluate_parser,
-        add_report_parser,
-        add_reproduce_parser,
-        add_sweep_parser,
-        add_train_parser,
-    )
-
-    add_train_parser(sub)
-    add_evaluate_parser(sub)
-    add_reproduce_parser(sub)
-    add_report_parser(sub)
-    add_sweep_parser(sub)
+    parser.plugin_failures = _register_plugins(sub)
     return parser
+
+
+def _register_plugins(sub: argparse._SubParsersAction) -> dict[str, str]:
+    """Call ``register(sub)`` of every entry point in :data:`COMMANDS_GROUP`.
+
+    Returns ``{entry point name: "ErrorType: message"}`` for those that failed; the commands a
+    failing plugin had added before its error are taken out again.
+    """
+    failures = {}
+    for entry in metadata.entry_points(group=COMMANDS_GROUP):
+        before = set(sub.choices)
+        try:
+            entry.load()(sub)
+        except Exception as error:  # any plugin bug: the world commands go on
+            for name in set(sub.choices) - before:
+                del sub.choices[name]
+            sub._choices_actions[:] = [a for a in sub._choices_actions if a.dest in sub.choices]
+            lines = str(error).splitlines()
+            failures[entry.name] = type(error).__name__ + (f": {lines[0]}" if lines else "")
+    return failures
+
+
+def _unknown_command(parser: argparse.ArgumentParser, argv: Sequence[str]) -> bool:
+    """Whether the first positional argument names no command of ``parser``."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    command = next((arg for arg in argv if not arg.startswith("-")), None)
+    return command is not None and command not in sub.choices
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser.parse_args(argv)
         args.func(args)
     except UsageError as error:
+        failures = parser.plugin_failures
+        if failures and _unknown_command(parser, argv):
+            why = "; ".join(f"plugin {name!r} failed to load: {e}" for name, e in failures.items())
+            error = f"{error} ({why})"
         print(f"warehouse: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except ValueError as error:  # MapError, SolverError, bad arguments of the library
@@ -173,7 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as error:
         print(f"warehouse: error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    except ArithmeticError as error:  # a training run that diverged (non-finite loss)
+    except ArithmeticError as error:  # a computation that diverged, e.g. a plugin's training
         print(f"warehouse: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -1,6 +1,6 @@
 """Map files: parse, validate, format and find them by name.
 
-The format (SPEC section 3) is one character per cell and one line per row::
+The format (docs/RULES.md section 4.1) is one character per cell and one line per row::
 
     #  wall        .  floor        G  the goal (exactly one)
     P  a piece     S  a robot start (robots numbered row-major)

@@ -6,15 +6,15 @@ import os
 import re
 
 import pytest
-from conftest import THESIS_MAPS, write_map
 
 import warehouse
+from tests.helpers import ROOT, THESIS_MAPS, write_map
 from warehouse import Layout, MapError, format_layout, load_map, parse_map
 from warehouse.maps import MAX_MAP_BYTES
 
 
 @pytest.mark.parametrize("name", sorted(THESIS_MAPS))
-def test_thesis_maps_are_exactly_the_spec(name):
+def test_thesis_maps_are_exactly_those_of_the_rules(name):
     rows, steps, ret = THESIS_MAPS[name]
     layout = load_map(name)
     assert layout.rows == rows
@@ -146,7 +146,6 @@ def test_names_load_after_a_non_editable_install(tmp_path):
     import subprocess
     import sys
 
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     target = tmp_path / "site"
     subprocess.run(
         [
@@ -159,7 +158,7 @@ def test_names_load_after_a_non_editable_install(tmp_path):
             "--no-build-isolation",
             "--target",
             str(target),
-            root,
+            str(ROOT),
         ],
         check=True,
         capture_output=True,

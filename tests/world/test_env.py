@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+import sys
 
 import gymnasium
 import numpy as np
@@ -12,6 +13,7 @@ from pettingzoo.test import api_test, parallel_api_test, render_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import warehouse
+from tests.helpers import same
 from warehouse import DOWN, LEFT, RIGHT, UP
 
 
@@ -111,6 +113,22 @@ def test_numpy_and_torch_style_actions_are_accepted():
         assert rewards["robot_0"] in (-1.0, -11.0, 99.0)
 
 
+@pytest.mark.parametrize("backend", ["table", "rules"])
+def test_action_members_step_exactly_like_their_ints(backend):
+    """``Action`` members (an IntEnum, so not exactly ``int``) take the validating path of the
+    table backend's fast check and must give the same episode as plain ints."""
+    plan = warehouse.solve("simple_3").actions
+    logs = []
+    for as_action in (int, warehouse.Action):
+        env = warehouse.parallel_env(map="simple_3", backend=backend)
+        log = [env.reset()]
+        log += [env.step({"robot_0": as_action(a)}) for a in plan]
+        logs.append(log)
+        assert env.episode_returns == {"robot_0": 584.0}
+    assert same(logs[0], logs[1])
+    assert warehouse.Action(3) is warehouse.RIGHT and [*warehouse.Action] == [0, 1, 2, 3]
+
+
 def test_actions_of_finished_robots_are_ignored():
     env2 = warehouse.parallel_env(map=warehouse.parse_map("SSG\n...\n"))
     env2.reset()
@@ -134,30 +152,21 @@ def _rollout(env, seed, steps):
     return log
 
 
-def _same(a, b) -> bool:
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if isinstance(a, np.ndarray):
-        return a.dtype == b.dtype and np.array_equal(a, b)
-    return type(a) is type(b) and a == b
-
-
 @pytest.mark.parametrize("name, n", [("simple_3", 1), ("complex_4", 1), ("fleet_3", 3)])
 def test_determinism_across_resets_and_global_seeds(name, n):
-    import torch
-
-    for seed in (0, 1, 7):
+    def seed_globals(seed: int) -> None:
         random.seed(seed)
         np.random.seed(seed)
-        torch.manual_seed(seed)
+        torch = sys.modules.get("torch")  # seeded too when some test imported it; the world
+        if torch is not None:  # itself never imports torch (test_package.py)
+            torch.manual_seed(seed)
+
+    for seed in (0, 1, 7):
+        seed_globals(seed)
         first = _rollout(warehouse.parallel_env(map=name, n_robots=n, max_steps=60), seed, 1200)
-        random.seed(seed + 100)
-        np.random.seed(seed + 100)
-        torch.manual_seed(seed + 100)
+        seed_globals(seed + 100)
         second = _rollout(warehouse.parallel_env(map=name, n_robots=n, max_steps=60), seed, 1200)
-        assert len(first) == 1201 and _same(first, second)
+        assert len(first) == 1201 and same(first, second)
         assert sum(1 for entry in first if len(entry) == 2) > 5, "several resets happened"
 
 
@@ -224,7 +233,7 @@ def test_snapshot_restores_an_episode_in_progress(name, backend):
         if not first.agents:
             break
         actions = {a: int(rng.integers(4)) for a in first.agents}
-        assert _same(first.step(actions), second.step(actions))
+        assert same(first.step(actions), second.step(actions))
     assert first.episode_returns == second.episode_returns
     fresh, _ = second.reset()
     assert second.snapshot()["steps"] == 0, "after a step, reset starts afresh"

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
-from conftest import ALL_MAPS
 
 import warehouse
+from tests.helpers import ALL_MAPS
 from warehouse import Rewards, SolverError, TaskResult, classify, classify_episode, parse_map, solve
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ALL_MAPS
 
 import warehouse
+from tests.helpers import ALL_MAPS, same
 from warehouse import ObservationConfig, Rewards, compile_observations, compile_transitions, rules
 
 SINGLE = [m for m in ALL_MAPS if warehouse.load_map(m).n_robots == 1]
@@ -25,9 +25,7 @@ def test_table_and_rules_backends_give_identical_episodes(name):
                 continue
             log.append(env.step({"robot_0": int(rng.integers(4))}))
         logs.append(log)
-    from test_env import _same
-
-    assert _same(logs[0], logs[1])
+    assert same(logs[0], logs[1])
 
 
 @pytest.mark.parametrize("name", SINGLE)

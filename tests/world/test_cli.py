@@ -1,0 +1,186 @@
+"""The world's command line: maps, show, solve, rollout, one-line errors, plugin commands.
+
+Everything runs in-process through ``warehouse.cli.main``, except one smoke test of the
+installed ``warehouse`` console script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+import warehouse.cli
+from warehouse.cli import COMMANDS_GROUP, main
+
+
+def test_maps_lists_every_bundled_map(capsys):
+    assert main(["maps"]) == 0
+    out = capsys.readouterr().out
+    assert "simple_3" in out and "16 steps, 584" in out
+    assert "complex_4" in out and "26 steps, 774" in out
+    assert "fleet_3" in out
+
+
+def test_show_prints_the_map_and_plan(capsys):
+    assert main(["show", "simple_1"]) == 0
+    out = capsys.readouterr().out
+    assert "S.#.." in out and "12 steps, return 188" in out
+
+
+def test_solve_json(capsys):
+    assert main(["solve", "complex_2", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["steps"] == 20 and data["return"] == 380 and len(data["actions"]) == 20
+
+
+def test_rollout_optimal_is_optimally_performed(capsys):
+    assert main(["rollout", "complex_4", "--policy", "optimal"]) == 0
+    assert "optimally performed, return 774 in 26 steps" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args", [[], ["maps"], ["show"], ["solve"], ["rollout"]])
+def test_help_everywhere(args, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([*args, "--help"])
+    assert exit_.value.code == 0
+    assert "usage: warehouse" in capsys.readouterr().out
+
+
+def one_error_line(capsys) -> str:
+    """The single stderr line of a failed command; nothing on stdout."""
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    assert "Traceback" not in captured.err
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["show", "nope"], "no such map file or bundled map"),
+        (["solve"], "the following arguments are required: map"),
+        (["rollout", "--vision", "4"], "vision must be 0 or a positive odd integer"),
+        (["rollout", "--max-steps", "x"], "invalid int value"),
+        (["frobnicate"], "invalid choice"),
+        ([], "required: COMMAND"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(args, message, capsys):
+    assert main(args) == 2
+    line = one_error_line(capsys)
+    assert line.startswith("warehouse: error: ") and message in line
+
+
+def test_malformed_map_file_names_file_line_column(tmp_path, capsys):
+    path = tmp_path / "bad.txt"
+    path.write_text("S..\n.?.\n..G\n")
+    assert main(["show", str(path)]) == 2
+    assert one_error_line(capsys) == (
+        f"warehouse: error: {path}:2:2: unknown character '?' (expected one of #.GPS)"
+    )
+
+
+def test_console_script_smoke():
+    """The installed ``warehouse`` script (from pyproject's [project.scripts]) runs."""
+    script = shutil.which("warehouse", path=str(Path(sys.executable).parent))
+    assert script is not None, "the warehouse console script is not installed"
+    out = subprocess.run(
+        [script, "solve", "simple_3"], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert out.returncode == 0 and out.stdout.startswith("16 steps, return 584: "), out.stderr
+
+
+# -- plugin commands through the "warehouse.commands" entry points ---------------------------
+
+
+class FakeEntryPoint:
+    """Stands in for an ``importlib.metadata.EntryPoint``: ``load()`` returns ``target`` or
+    raises it when it is an exception."""
+
+    def __init__(self, name: str, target) -> None:
+        self.name, self.target = name, target
+
+    def load(self):
+        if isinstance(self.target, BaseException):
+            raise self.target
+        return self.target
+
+
+def register_hello(sub) -> None:
+    p = sub.add_parser("hello", help="say hello")
+    p.add_argument("--name", default="world")
+    p.set_defaults(func=lambda args: print(f"hello {args.name}"))
+
+
+def register_then_fail(sub) -> None:
+    sub.add_parser("half", help="added before the plugin fails").set_defaults(func=print)
+    raise RuntimeError("broken plugin\nsecond line")
+
+
+@pytest.fixture
+def plugins(monkeypatch):
+    """Replace the installed entry points of the group with the given fakes."""
+
+    def install(*entries: FakeEntryPoint) -> None:
+        def entry_points(*, group: str):
+            assert group == COMMANDS_GROUP
+            return list(entries)
+
+        monkeypatch.setattr(warehouse.cli.metadata, "entry_points", entry_points)
+
+    return install
+
+
+def test_a_plugin_adds_a_command(plugins, capsys):
+    plugins(FakeEntryPoint("demo", register_hello))
+    assert main(["hello", "--name", "robots"]) == 0
+    assert capsys.readouterr().out == "hello robots\n"
+    assert warehouse.cli.build_parser().plugin_failures == {}
+
+
+def test_a_failing_plugin_leaves_the_world_commands_working(plugins, capsys):
+    plugins(
+        FakeEntryPoint("missing", ModuleNotFoundError("No module named 'torch'")),
+        FakeEntryPoint("half", register_then_fail),
+        FakeEntryPoint("demo", register_hello),
+    )
+    parser = warehouse.cli.build_parser()
+    assert parser.plugin_failures == {
+        "missing": "ModuleNotFoundError: No module named 'torch'",
+        "half": "RuntimeError: broken plugin",
+    }
+    assert main(["solve", "simple_1"]) == 0 and "12 steps" in capsys.readouterr().out
+    assert main(["hello"]) == 0 and capsys.readouterr().out == "hello world\n"
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert "half" not in commands.choices, "a failed plugin's commands are taken out again"
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "half" not in capsys.readouterr().out
+
+
+def test_a_failing_plugin_is_reported_only_for_an_unknown_command(plugins, capsys):
+    plugins(FakeEntryPoint("trainers", ModuleNotFoundError("No module named 'torch'")))
+    assert main(["train"]) == 2
+    line = one_error_line(capsys)
+    assert "invalid choice: 'train'" in line
+    assert line.endswith(
+        "(plugin 'trainers' failed to load: ModuleNotFoundError: No module named 'torch')"
+    )
+    assert main(["solve"]) == 2
+    assert "failed to load" not in one_error_line(capsys), "a known command's error is its own"
+
+
+def test_the_trainers_commands_are_declared_as_an_entry_point():
+    """pyproject.toml declares ``trainers.cli:register``; read from the installed metadata
+    without importing it."""
+    entries = {e.name: e.value for e in metadata.entry_points(group=COMMANDS_GROUP)}
+    assert entries.get("trainers") == "trainers.cli:register"

@@ -1,0 +1,121 @@
+"""Packaging promises: the world is the bottom layer (it imports neither trainers nor torch);
+the public names exist."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import warehouse
+
+PACKAGE = Path(warehouse.__file__).resolve().parent
+
+
+def test_import_warehouse_imports_neither_trainers_nor_torch():
+    """In a fresh interpreter, ``import warehouse`` loads no module of the layers above."""
+    code = "import warehouse, sys; print('trainers' in sys.modules, 'torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+
+
+def trainers_imports(source: str) -> list[int]:
+    """Line numbers of the statements in ``source`` that import ``trainers`` or a submodule,
+    wherever they stand (module level, inside functions, under ``if``)."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names = [node.module or ""]
+        else:
+            continue
+        if any(name.split(".")[0] == "trainers" for name in names):
+            lines.append(node.lineno)
+    return lines
+
+
+def test_no_module_of_warehouse_imports_trainers():
+    """The world never depends on the trainers, not even lazily: every module of warehouse/
+    is parsed and every import statement looked at."""
+    offenders = {
+        str(path.relative_to(PACKAGE)): lines
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if (lines := trainers_imports(path.read_text()))
+    }
+    assert offenders == {}
+
+
+@pytest.mark.parametrize(
+    "source, found",
+    [
+        ("import trainers", [1]),
+        ("import os, trainers.cli", [1]),
+        ("from trainers import cli", [1]),
+        ("from trainers.cli import register", [1]),
+        ("def f():\n    if True:\n        import trainers", [3]),
+        ("from . import trainers_like\nimport trainers_extra\nfrom .trainers import x", []),
+    ],
+)
+def test_the_import_check_finds_every_form(source, found):
+    assert trainers_imports(source) == found
+
+
+def test_import_warehouse_does_not_import_torch_or_rendering():
+    code = (
+        "import sys, warehouse, warehouse.cli;"
+        "env = warehouse.parallel_env(); env.reset(); env.step({'robot_0': 1});"
+        "bad = [m for m in ('torch', 'torchrl', 'matplotlib', 'pygame') if m in sys.modules];"
+        "print(bad)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_rule_modules_import_no_adapter_torch_or_rendering_library():
+    """The world's rules are pure: only numpy and the standard library."""
+    package = PACKAGE
+    forbidden = {"pettingzoo", "gymnasium", "torch", "torchrl", "matplotlib", "pygame"}
+    for module in ("types", "maps", "rules", "tables", "solver", "render"):
+        tree = ast.parse((package / f"{module}.py").read_text())
+        imported = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                imported.add(node.module.split(".")[0])
+        if module == "render":
+            imported.discard("matplotlib")  # imported lazily inside Window only
+            assert (
+                "import matplotlib"
+                not in (package / "render.py").read_text().split("class Window")[0]
+            )
+        assert not imported & forbidden, (module, imported & forbidden)
+
+
+def test_public_api():
+    for name in (
+        "parallel_env",
+        "env",
+        "load_map",
+        "MapError",
+        "solve",
+        "classify",
+        "UP",
+        "DOWN",
+        "LEFT",
+        "RIGHT",
+        "Rewards",
+        "ObservationConfig",
+        "TaskResult",
+        "Action",
+        "N_ACTIONS",
+    ):
+        assert hasattr(warehouse, name)
+    assert issubclass(warehouse.MapError, ValueError)
+    assert warehouse.N_ACTIONS == len(warehouse.Action) == len(warehouse.ACTION_NAMES) == 4
+    assert (warehouse.UP, warehouse.DOWN, warehouse.LEFT, warehouse.RIGHT) == (0, 1, 2, 3)
+    assert warehouse.UP is warehouse.Action.UP and warehouse.ACTION_NAMES[warehouse.LEFT] == "left"
