@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_env import machine  # noqa: E402
+from trainers.runs.provenance import machine
 
 
 def rss_mb() -> float:

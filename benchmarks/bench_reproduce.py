@@ -11,13 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_env import machine  # noqa: E402
+from trainers.runs.provenance import machine
 
 
 def main() -> None:
@@ -27,7 +25,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=500)
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
-    from trainers.reproduce import ReproduceOptions, reproduce
+    from trainers.experiments.reproduce import reproduce
+    from trainers.experiments.thesis import ReproduceOptions
 
     experiments = [int(x) for x in args.experiments.split(",")]
     print(f"machine: {machine()}")
@@ -39,7 +38,7 @@ def main() -> None:
         results = reproduce(options, progress=lambda line: None)
         total = time.perf_counter() - start
         sims = {
-            e: [json.loads(p.read_text()) for p in Path(out, "simulations").glob(f"exp{e}-*")]
+            e: [json.loads(p.read_text()) for p in Path(out, "simulations").glob(f"exp{e}-*.json")]
             for e in experiments
         }
     print(

@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_env import machine  # noqa: E402
+from trainers.runs.provenance import machine
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -27,7 +25,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=60, help="episodes per trial (60)")
     parser.add_argument("--seeds", type=int, default=2)
     args = parser.parse_args()
-    from trainers.sweep import load_grid, sweep
+    from trainers.experiments.sweep import load_grid, sweep
 
     grid = load_grid(args.grid)
     grid.fixed["episodes"] = args.episodes

@@ -6,7 +6,8 @@
     'optimally performed'
 
 ``trainers.config`` imports no torch, so the command line can build its options cheaply;
-``train`` and ``TrainResult`` load torch when first used.
+``train``, ``TrainResult`` and ``load_agent`` (the greedy agent of any run directory or
+checkpoint) load torch when first used.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 
 from .config import ConfigError, TrainConfig, load_toml
 
-__all__ = ["ConfigError", "TrainConfig", "TrainResult", "load_toml", "train"]
+__all__ = ["ConfigError", "TrainConfig", "TrainResult", "load_agent", "load_toml", "train"]
 
 
 def __getattr__(name: str) -> Any:
@@ -23,4 +24,8 @@ def __getattr__(name: str) -> Any:
         from . import training as module
 
         return getattr(module, name)
+    if name == "load_agent":
+        from .agents import load_agent
+
+        return load_agent
     raise AttributeError(f"module 'trainers' has no attribute {name!r}")

@@ -1,16 +1,44 @@
-"""``warehouse train`` and ``warehouse evaluate``: thin command lines over the trainers.
+"""The training subcommands of ``warehouse``: train, evaluate, reproduce, report, sweep.
 
-Options are generated from :class:`TrainConfig`'s fields (``--buffer-size``, ``--no-position``,
-...), each with its docstring as help. Precedence: defaults < ``--config FILE`` < flags.
+They join the ``warehouse`` command through the ``warehouse.commands`` entry point
+(:func:`register`); the world package never imports this module. Options of ``train`` are
+generated from :class:`TrainConfig`'s fields (``--buffer-size``, ``--no-position``, ...), each
+with its docstring as help; precedence: defaults < ``--config FILE`` < flags. Nothing here
+imports torch until a command runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import typing
+from collections.abc import Iterator
+from pathlib import Path
 
 from .config import ConfigError, TrainConfig, field_docs, load_toml
+
+TRAIN_HINT = "pip install 'warehouse-rl[train]'"
+
+
+def register(sub) -> None:
+    """Add the training subcommands to the ``warehouse`` command's subparsers."""
+    add_train_parser(sub)
+    add_evaluate_parser(sub)
+    add_reproduce_parser(sub)
+    add_report_parser(sub)
+    add_sweep_parser(sub)
+
+
+def require_training(command: str) -> None:
+    """One line naming the extra to install when torch or TorchRL is missing."""
+    for module in ("torch", "torchrl", "tensordict"):
+        try:
+            found = importlib.util.find_spec(module) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            raise ConfigError(f"warehouse {command} needs {module}: {TRAIN_HINT}")
 
 
 def add_train_parser(sub) -> None:
@@ -76,6 +104,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 def cmd_train(args: argparse.Namespace) -> None:
     import sys
 
+    require_training("train")
     from .training import resume, train
 
     if args.resume:
@@ -126,12 +155,48 @@ def add_evaluate_parser(sub) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    from .evaluate import evaluate_run
-
+    require_training("evaluate")
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
     for line in evaluate_run(args.run_dir, args.episodes, args.render == "ansi", args.gif):
         print(line)
+
+
+def evaluate_run(
+    path: str | Path, episodes: int = 1, render: bool = False, gif: str | None = None
+) -> Iterator[str]:
+    import warehouse
+
+    from .agents import load_agent
+    from .evaluation import run_greedy_episode
+
+    agent = load_agent(path)
+    act = agent.act
+    mode = "ansi" if render else None
+    world = agent.world(render_mode=mode)
+    optimum = warehouse.solve(world.layout.with_robots(1))
+    frames: list | None = [] if gif else None
+    for i in range(episodes):
+        episode = run_greedy_episode(world, act, render=render, rgb=frames if i == 0 else None)
+        if render:
+            yield from episode.frames
+        gap = optimum.total_return - episode.total_return
+        yield (
+            f"episode {i + 1}: {episode.result}, return {episode.total_return:g} in "
+            f"{episode.steps} steps, {episode.pieces} of {world.layout.n_pieces} pieces; "
+            f"optimum {optimum.total_return:g} in {optimum.steps} steps (gap {gap:g})"
+        )
+    if gif:
+        write_gif(frames, gif)
+        yield f"animation written to {gif}"
+
+
+def write_gif(frames: list, path: str, duration_ms: int = 250) -> None:
+    import numpy as np
+    from PIL import Image
+
+    images = [Image.fromarray(np.asarray(f)) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=duration_ms, loop=0)
 
 
 def add_reproduce_parser(sub) -> None:
@@ -155,20 +220,29 @@ def add_reproduce_parser(sub) -> None:
         metavar="FILE",
         help="TOML of agent fields (target, double, lr, pieces_array, ...)",
     )
-    p.add_argument("--jobs", type=int, default=2, help="processes, one batch each (2)")
+    p.add_argument("--jobs", type=int, default=2, help="processes running batches (2)")
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        help="simulations per batch (default: the pending ones split into --jobs batches); "
+        "1 trains each simulation alone, exactly as warehouse train would",
+    )
     p.add_argument(
         "--checkpoint-every",
         type=int,
-        default=500,
-        help="collector batches between checkpoints of a running batch (500)",
+        default=100,
+        metavar="EPISODES",
+        help="episodes (of a batch's slowest simulation) between checkpoints of a running "
+        "batch (100)",
     )
     p.set_defaults(func=cmd_reproduce)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
-    from pathlib import Path
-
-    from .reproduce import ReproduceOptions, reproduce, results_markdown
+    require_training("reproduce")
+    from .experiments.reproduce import reproduce
+    from .experiments.results import results_markdown
+    from .experiments.thesis import ReproduceOptions, agent_config
 
     try:
         experiments = [int(x) for x in args.experiments.split(",") if x.strip()]
@@ -176,9 +250,16 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         raise ConfigError(
             f"--experiments must be ids like 1,3,7, got {args.experiments!r}"
         ) from None
-    agent = TrainConfig(**load_toml(args.config)) if args.config else TrainConfig()
+    agent = agent_config(load_toml(args.config), args.config) if args.config else TrainConfig()
     options = ReproduceOptions(
-        experiments, args.seeds, args.episodes, Path(args.out), agent, args.jobs
+        experiments=experiments,
+        seeds=args.seeds,
+        episodes=args.episodes,
+        out=Path(args.out),
+        agent=agent,
+        jobs=args.jobs,
+        checkpoint_every=args.checkpoint_every,
+        batch_size=args.batch_size,
     )
     results = reproduce(options)
     print(results_markdown(results).split("\n\nGreedy")[0])
@@ -196,15 +277,19 @@ def add_report_parser(sub) -> None:
         "given as LABEL=DIR; every number comes from those files.",
     )
     p.add_argument("runs", nargs="+", metavar="LABEL=DIR", help="a section per reproduction")
-    p.add_argument("--out", default="docs/REPRODUCTION.md", help="report file")
+    p.add_argument(
+        "--out",
+        help="report file (default: REPORT.md in the first reproduction folder); a file "
+        "not written by warehouse report is replaced only with --force",
+    )
     p.add_argument("--notes", help="markdown file included verbatim before the tables")
+    p.add_argument("--title", default="Reproduction", help="the report's heading")
+    p.add_argument("--force", action="store_true", help="replace --out even if foreign")
     p.set_defaults(func=cmd_report)
 
 
 def cmd_report(args: argparse.Namespace) -> None:
-    from pathlib import Path
-
-    from .report import build_report
+    from .experiments.report import build_report
 
     sections = []
     for item in args.runs:
@@ -212,8 +297,10 @@ def cmd_report(args: argparse.Namespace) -> None:
         if not sep or not label or not folder:
             raise ConfigError(f"runs must look like LABEL=DIR, got {item!r}")
         sections.append((label, Path(folder)))
-    build_report(sections, Path(args.out), Path(args.notes) if args.notes else None)
-    print(f"written: {args.out}")
+    out = Path(args.out) if args.out else sections[0][1] / "REPORT.md"
+    notes = Path(args.notes) if args.notes else None
+    build_report(sections, out, notes, title=args.title, force=args.force)
+    print(f"written: {out}")
 
 
 def add_sweep_parser(sub) -> None:
@@ -232,9 +319,7 @@ def add_sweep_parser(sub) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> None:
-    from pathlib import Path
-
-    from .sweep import load_grid, sweep
+    from .experiments.sweep import load_grid, sweep
 
     if args.cpus is not None and args.cpus < 1:
         raise ConfigError(f"--cpus must be at least 1, got {args.cpus}")

@@ -1,4 +1,4 @@
-"""The typed training configuration: defaults are the thesis's (SPEC section 4, Table 4.1).
+"""The typed training configuration: defaults are the thesis's (docs/RULES.md, "The agent").
 
 Every field has a docstring; the command line and TOML files are built from these fields, and
 ``validate`` rejects bad values before any work starts, naming the field and the allowed range.
@@ -19,7 +19,25 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 AGENTS = ("dqn", "tabular")
+ENGINES = ("pettingzoo", "batched")
 TARGETS = ("none", "hard", "soft")
+#: Fields only the DQN agent reads; ``agent = "tabular"`` refuses them unless left at default.
+DQN_FIELDS = (
+    "engine",
+    "hidden",
+    "lr",
+    "batch_size",
+    "updates_per_step",
+    "frames_per_batch",
+    "target",
+    "target_interval",
+    "tau",
+    "double",
+    "pieces_array",
+    "position",
+)
+#: Fields only the tabular agent reads.
+TABULAR_FIELDS = ("tabular_lr",)
 
 
 class ConfigError(ValueError):
@@ -32,6 +50,10 @@ class TrainConfig:
 
     agent: str = "dqn"
     """Learner: "dqn" (the thesis's MLP on TorchRL) or "tabular" (Q-table baseline)."""
+    engine: str = "pettingzoo"
+    """How the DQN steps: "pettingzoo" (the env through TorchRL's PettingZooWrapper, any
+    robots) or "batched" (the compiled tables as a batch of one; one robot). Both give exactly
+    the same run."""
     map: str = "simple_3"
     """Bundled map name or map file path."""
     vision: int = 3
@@ -85,7 +107,8 @@ class TrainConfig:
     out: str | None = None
     """Run directory; None makes runs/<map>-<agent>-seed<seed>-<time>."""
     checkpoint_every: int = 50
-    """Episodes between checkpoints (one is always written at the end)."""
+    """Episodes between checkpoints (one is always written at the end). In a batch of
+    simulations: episodes of the slowest simulation still learning."""
     tensorboard: bool = False
     """Also log scalars through TorchRL's TensorboardLogger (needs tensorboard)."""
     quiet: bool = False
@@ -93,8 +116,22 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         """Check every field; raises :class:`ConfigError` naming the first bad one."""
+        for name in BOOL_FIELDS:
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(
+                    f"{name} must be a boolean (true or false), got {getattr(self, name)!r}"
+                )
         _choice("agent", self.agent, AGENTS)
+        _choice("engine", self.engine, ENGINES)
         _choice("target", self.target, TARGETS)
+        foreign = TABULAR_FIELDS if self.agent == "dqn" else DQN_FIELDS
+        defaults = TrainConfig.__dataclass_fields__
+        for name in foreign:
+            if getattr(self, name) != defaults[name].default:
+                raise ConfigError(
+                    f"{name} is not used by agent = {self.agent}; drop it (it applies to "
+                    f"agent = {'tabular' if self.agent == 'dqn' else 'dqn'})"
+                )
         _int("vision", self.vision, 0)
         if self.vision and self.vision % 2 == 0:
             raise ConfigError(f"vision must be 0 or a positive odd integer, got {self.vision}")
@@ -129,33 +166,14 @@ class TrainConfig:
             )
         if self.double and self.target == "none":
             raise ConfigError("double = true needs a target network: set target to hard or soft")
-        for name in (
-            "pieces_array",
-            "position",
-            "double",
-            "truncation_as_terminal",
-            "tensorboard",
-            "quiet",
-        ):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not isinstance(self.map, str) or not self.map:
             raise ConfigError(f"map must be a map name or path, got {self.map!r}")
+        if self.agent == "dqn" and not (self.vision or self.pieces_array or self.position):
+            raise ConfigError(
+                "the observation is empty: vision = 0 with pieces_array and position off; "
+                "keep at least one"
+            )
         return self
-
-    def world(self, render_mode: str | None = None):
-        """The PettingZoo env (``warehouse.WarehouseEnv``) this config trains on."""
-        import warehouse
-
-        return warehouse.parallel_env(
-            map=self.map,
-            vision=self.vision,
-            max_steps=self.max_steps,
-            n_robots=self.n_robots,
-            pieces_array=self.pieces_array,
-            position=self.position,
-            render_mode=render_mode,
-        )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -165,6 +183,16 @@ class TrainConfig:
         if unknown:
             raise ConfigError(f"unknown config field {sorted(unknown)[0]!r}")
         return dataclasses.replace(self, **changes)
+
+
+BOOL_FIELDS = (
+    "pieces_array",
+    "position",
+    "double",
+    "truncation_as_terminal",
+    "tensorboard",
+    "quiet",
+)
 
 
 def field_names() -> set[str]:
@@ -194,6 +222,8 @@ def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
         raise ConfigError(f"{path}: cannot read the {what} ({error.strerror})") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a text file (the {what} must be UTF-8 TOML)") from None
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

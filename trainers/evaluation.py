@@ -1,4 +1,4 @@
-"""Greedy episodes of a trained policy and their Table 3.1 result."""
+"""Greedy episodes of a trained policy, their Table 3.1 result, and a run's summary."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 import warehouse
 from warehouse import TaskResult
@@ -78,3 +79,48 @@ def run_greedy_episode(
         reached_goal, n_pieces, steps, world.layout.n_pieces, solution.min_steps
     )
     return GreedyEpisode(total, steps, n_pieces, reached_goal, result, tuple(frames))
+
+
+def greedy_actor(net: torch.nn.Module):
+    """``act(world, observations [n, D] float32) -> actions [n]``: argmax of the Q-values."""
+
+    def act(world, obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return net(torch.as_tensor(obs)).argmax(dim=-1).numpy()
+
+    return act
+
+
+def make_summary(
+    config,
+    layout: warehouse.Layout,
+    env_steps: int,
+    wall: float,
+    updates: int,
+    layers: list[int] | None,
+    greedy: GreedyEpisode | dict,
+    **extra,
+) -> dict:
+    """The content of ``summary.json`` (every agent kind writes the same fields)."""
+    greedy = greedy if isinstance(greedy, dict) else greedy.as_dict()
+    optimum = warehouse.solve(layout.with_robots(1))
+    return {
+        "map": config.map,
+        "agent": config.agent,
+        "engine": config.engine,
+        "vision": config.vision,
+        "episodes": config.episodes,
+        "seed": config.seed,
+        "env_steps": env_steps,
+        "updates": updates,
+        "wall_time_s": round(wall, 3),
+        "env_steps_per_s": round(env_steps / wall, 1) if wall > 0 else None,
+        "network_layers": layers,
+        **extra,
+        "greedy": greedy,
+        "optimal": {
+            "return": optimum.total_return,
+            "steps": optimum.steps,
+            "min_steps_all_pieces": optimum.min_steps,
+        },
+    }

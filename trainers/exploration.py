@@ -1,17 +1,18 @@
-"""The thesis's three-phase exploration as a TorchRL module.
+"""The acting policy of every DQN engine: Q-network, argmax and the thesis's exploration in one
+TorchRL module.
 
-TorchRL's ``EGreedyModule`` anneals linearly per frame; the thesis (section 5.1) is different:
+TorchRL's ``EGreedyModule`` anneals linearly per frame; the thesis's schedule is per episode
+(:mod:`trainers.schedule`). ``ThesisPolicy`` reads observations ``[S * n, D]`` laid out as S
+simulations of n robots (one run: ``[n, D]`` with S = 1; the batched engine: ``[S, D]`` with
+n = 1), computes the Q-values of every member with the shared :class:`~trainers.network.QNetwork`,
+takes the argmax and, under ``ExplorationType.RANDOM``, replaces it by a random action with each
+simulation's epsilon. It learns of a new episode from the env's step counter (0 on an
+episode's first step), so the schedule is exact whatever the collector's batch size, and it
+writes the epsilon it used under ``"epsilon"``.
 
-1. fully random actions until the replay memory is full;
-2. then epsilon-greedy from ``eps_init``, epsilon multiplied by ``eps_decay`` after each episode
-   that ends with the memory full;
-3. down to the floor ``eps_min``.
-
-The module sits after the Q-value module in the policy. It learns of a new episode from the
-env's ``steps`` info (0 on the first step of an episode), so the schedule is exact whatever the
-collector's batch size. It writes the epsilon it used under ``"epsilon"`` so the training loop
-can log it per episode. Its counters and random generator are part of its state for
-checkpoints. Under ``ExplorationType.DETERMINISTIC`` it does nothing.
+Random numbers come from one generator per simulation (seed ``s + EXPLORATION_SEED``), drawn
+in blocks of ``block`` steps, so a simulation's stream is the same whatever else runs beside
+it. Counters, generators and undrawn numbers are its state for checkpoints.
 """
 
 from __future__ import annotations
@@ -21,84 +22,108 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-GROUP = "robot"
-ACTION_KEY = (GROUP, "action")
-STEPS_KEY = (GROUP, "info", "steps")
-MASK_KEY = (GROUP, "mask")
-EPSILON_KEY = "epsilon"
+from warehouse import N_ACTIONS
+
+from .keys import EPSILON_KEY
+from .network import QNetwork
+from .schedule import ThesisSchedule
 
 
-class ThesisEpsilonGreedy(TensorDictModuleBase):
-    """Three-phase epsilon-greedy over ``("robot", "action")`` of shape ``[n_robots]``.
+class ThesisPolicy(TensorDictModuleBase):
+    """Greedy-or-random actions for S simulations of n robots.
 
     Args:
-        n_actions: size of the discrete action space (4).
-        capacity: replay memory capacity in transitions (phase 1 lasts until this many).
-        eps_init, eps_decay, eps_min: the phase 2 and 3 schedule.
-        seed: seed of the module's own random generator.
-        use_mask: count only live robots (``("robot", "mask")``) as transitions.
+        net: the members' Q-network (S members).
+        schedule: the members' epsilon schedule.
+        seeds: one exploration seed per member.
+        robots: n, robots per simulation.
+        obs_key, action_key, steps_key: where observations ``[S * n, D]`` float32 are read,
+            actions ``[S * n]`` int64 written and step counters ``[S * n]`` int64 read.
+        mask_key: where ``[S * n]`` bool live-robot flags are read (fleets), or None.
+        value_key: where Q-values ``[S * n, 4]`` are written, or None.
     """
 
     def __init__(
         self,
-        n_actions: int,
-        capacity: int,
-        eps_init: float = 1.0,
-        eps_decay: float = 0.995,
-        eps_min: float = 0.2,
-        seed: int = 0,
-        use_mask: bool = False,
+        net: QNetwork,
+        schedule: ThesisSchedule,
+        seeds: list[int],
+        robots: int = 1,
+        obs_key="observation",
+        action_key="action",
+        steps_key="steps",
+        mask_key=None,
+        value_key=None,
+        block: int = 512,
     ) -> None:
         super().__init__()
-        self.in_keys = [ACTION_KEY, STEPS_KEY] + ([MASK_KEY] if use_mask else [])
-        self.out_keys = [ACTION_KEY, EPSILON_KEY]
-        self.n_actions = n_actions
-        self.capacity = capacity
-        self.eps_decay = eps_decay
-        self.eps_min = eps_min
-        self.use_mask = use_mask
-        self.register_buffer("eps", torch.tensor(float(eps_init), dtype=torch.float64))
-        self.register_buffer("transitions", torch.tensor(0, dtype=torch.int64))
-        self.register_buffer("episodes", torch.tensor(0, dtype=torch.int64))
-        self.register_buffer("calls", torch.tensor(0, dtype=torch.int64))
-        self.generator = torch.Generator().manual_seed(seed)
-
-    @property
-    def memory_full(self) -> bool:
-        return int(self.transitions) >= self.capacity
-
-    def current_epsilon(self) -> float:
-        """The probability of a random action at the next step."""
-        return float(self.eps) if self.memory_full else 1.0
+        self.net, self.schedule = net, schedule
+        self.members, self.robots, self.block = len(seeds), robots, block
+        self.obs_key, self.action_key, self.steps_key = obs_key, action_key, steps_key
+        self.mask_key, self.value_key = mask_key, value_key
+        self.in_keys = [obs_key, steps_key] + ([mask_key] if mask_key else [])
+        self.out_keys = [action_key, EPSILON_KEY] + ([value_key] if value_key else [])
+        self.calls = 0
+        self.generators = [torch.Generator().manual_seed(s) for s in seeds]
+        self._uniform = torch.empty(self.members, block, robots)
+        self._random = torch.empty(self.members, block, robots, dtype=torch.int64)
+        self._cursor = block
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if exploration_type() not in (ExplorationType.RANDOM, None):
-            return tensordict
-        first_step = tensordict.get(STEPS_KEY) == 0  # finished robots read 0 too: mask them
-        if self.use_mask:
-            first_step = first_step & tensordict.get(MASK_KEY).reshape(first_step.shape)
-        if int(self.calls) > 0 and bool(first_step.any()):
-            self.episodes += 1  # the previous episode has ended
-            if self.memory_full:
-                self.eps.fill_(max(self.eps_min, float(self.eps) * self.eps_decay))
-        epsilon = self.current_epsilon()
-        action = tensordict.get(ACTION_KEY)
-        explore = torch.rand(action.shape, generator=self.generator) < epsilon
-        random = torch.randint(self.n_actions, action.shape, generator=self.generator)
-        tensordict.set(ACTION_KEY, torch.where(explore, random, action))
-        tensordict.set(EPSILON_KEY, torch.full(tensordict.shape + (1,), epsilon))
-        alive = tensordict.get(MASK_KEY).sum() if self.use_mask else action.numel()
-        self.transitions += int(alive)
-        self.calls += 1
+        obs = tensordict.get(self.obs_key)
+        shape = obs.shape[:-1]
+        with torch.no_grad():
+            q = self.net(obs.reshape(self.members, self.robots, obs.shape[-1]))
+        action = q.argmax(dim=-1)  # [S, n]
+        if self.value_key is not None:
+            tensordict.set(self.value_key, q.reshape(*shape, q.shape[-1]))
+        if exploration_type() in (ExplorationType.RANDOM, None):
+            action = self._explore(tensordict, action)
+        tensordict.set(self.action_key, action.reshape(shape))
         return tensordict
 
-    def extra_state(self) -> dict:
-        """Counters and the generator state, as tensors (for ``weights_only`` loading)."""
+    def _explore(self, tensordict: TensorDictBase, greedy: torch.Tensor) -> torch.Tensor:
+        members, robots = self.members, self.robots
+        if self.mask_key is not None:
+            alive = tensordict.get(self.mask_key).reshape(members, robots)
+        else:
+            alive = torch.ones(members, robots, dtype=torch.bool)
+        if self.calls > 0:
+            first_step = tensordict.get(self.steps_key).reshape(members, robots) == 0
+            self.schedule.end_episodes((first_step & alive).any(dim=1).numpy())
+        epsilon = torch.from_numpy(self.schedule.epsilon())
+        if self._cursor == self.block:
+            self._refill()
+        explore = self._uniform[:, self._cursor] < epsilon[:, None]
+        action = torch.where(explore, self._random[:, self._cursor], greedy)
+        self._cursor += 1
+        self.schedule.record(alive.sum(dim=1).numpy())
+        self.calls += 1
+        batch = tensordict.shape
+        tensordict.set(EPSILON_KEY, epsilon.to(torch.float32).reshape(*batch, 1))
+        return action
+
+    def _refill(self) -> None:
+        shape = (self.block, self.robots)
+        for i, generator in enumerate(self.generators):
+            self._uniform[i] = torch.rand(shape, generator=generator)
+            self._random[i] = torch.randint(N_ACTIONS, shape, generator=generator)
+        self._cursor = 0
+
+    def exploration_state(self) -> dict:
+        """Schedule, counters, generators and undrawn numbers, as tensors and plain data."""
         return {
-            "generator": self.generator.get_state(),
-            **{k: v.clone() for k, v in self.state_dict().items()},
+            "schedule": self.schedule.state_dict(),
+            "calls": self.calls,
+            "generators": [g.get_state() for g in self.generators],
+            "uniform": self._uniform.clone(),
+            "random": self._random.clone(),
+            "cursor": self._cursor,
         }
 
-    def load_extra_state(self, state: dict) -> None:
-        self.generator.set_state(state["generator"])
-        self.load_state_dict({k: v for k, v in state.items() if k != "generator"})
+    def load_exploration_state(self, state: dict) -> None:
+        self.schedule.load_state_dict(state["schedule"])
+        self.calls, self._cursor = int(state["calls"]), int(state["cursor"])
+        for g, s in zip(self.generators, state["generators"]):
+            g.set_state(s)
+        self._uniform, self._random = state["uniform"].clone(), state["random"].clone()

@@ -1,4 +1,9 @@
-"""``train(config) -> TrainResult``: the entry point of every training run."""
+"""``train(config) -> TrainResult`` and ``resume(run_dir)``: the entry points of every run.
+
+Both validate, build the world once (a bad map fails before any file is written), pick the
+engine from the agent registry (:mod:`trainers.agents`), run it, and write ``summary.json``
+and ``learning_curve.png``.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +13,10 @@ from pathlib import Path
 
 import torch
 
-import warehouse
-
+from .agents import kind_of
 from .config import ConfigError, TrainConfig
-from .runs import RunDir
+from .runs.rundir import RunDir
+from .worlds import make_world
 
 
 @dataclass(frozen=True)
@@ -22,61 +27,56 @@ class TrainResult:
     summary: dict
 
 
-def check_world(config: TrainConfig) -> None:
-    """Build the env once so a bad map or option fails before any file is written."""
-    try:
-        config.world()
-    except warehouse.MapError as error:
-        raise ConfigError(f"map: {error}") from None
-
-
 def train(config: TrainConfig) -> TrainResult:
     """Train the agent of ``config`` and write its run directory.
 
     Raises :class:`ConfigError` (a ``ValueError``) for a bad config before any work starts.
     """
     config.validate()
-    check_world(config)
+    world = make_world(config)
+    if config.engine == "batched" and config.agent == "dqn" and len(world.possible_agents) != 1:
+        raise ConfigError(
+            f"engine = batched trains one robot; {config.map} has "
+            f"{len(world.possible_agents)} (use engine = pettingzoo or n_robots = 1)"
+        )
     if config.tensorboard:
         _require_tensorboard()
     _deterministic()
     run = RunDir.create(config)
-    return _run(config, run)
+    return _run(config, run, world)
 
 
 def _deterministic() -> None:
-    torch.set_num_threads(1)  # faster for this model size (TORCHRL_NOTES.md)
+    torch.set_num_threads(1)  # faster for this model size (docs/PERFORMANCE.md)
     torch.use_deterministic_algorithms(True, warn_only=True)
 
 
-def _run(config: TrainConfig, run: RunDir, resume: dict | None = None) -> TrainResult:
+def _run(config: TrainConfig, run: RunDir, world, resume: dict | None = None) -> TrainResult:
     logger = _tensorboard(run) if config.tensorboard else None
-    if config.agent == "tabular":
-        from .tabular import train_tabular
-
-        summary = train_tabular(config, run, logger, resume)
-    else:
-        from .dqn import train_dqn
-
-        summary = train_dqn(config, run, logger, resume)
+    summary = kind_of(config).engine().train(config, run, world, logger, resume)
     summary["run_dir"] = str(run.path)
     run.write_summary(summary)
     run.plot_learning_curve(f"{config.agent} on {Path(config.map).stem}, seed {config.seed}")
     return TrainResult(run.path, summary)
 
 
-def resume(run_dir: str | Path, warn=None) -> TrainResult:
-    """Continue the run in ``run_dir`` from its last good checkpoint (killed at any point,
-    even during a checkpoint write). A finished run is left as it is."""
-    from .checkpoint import CheckpointError, load_latest
-
-    run = RunDir(Path(run_dir))
+def read_run_config(run: RunDir) -> TrainConfig:
+    """The config a run directory was created with."""
     if not run.config_file.exists():
         raise ConfigError(f"resume: {run.path} holds no run (no config.json)")
     try:
-        config = TrainConfig(**json.loads(run.config_file.read_text())["config"]).validate()
+        return TrainConfig(**json.loads(run.config_file.read_text())["config"]).validate()
     except (KeyError, TypeError, json.JSONDecodeError) as error:
         raise ConfigError(f"resume: {run.config_file} is not a run config ({error})") from None
+
+
+def resume(run_dir: str | Path, warn=None) -> TrainResult:
+    """Continue the run in ``run_dir`` from its last good checkpoint (killed at any point,
+    even during a checkpoint write). A finished run is left as it is."""
+    from .runs.checkpoint import CheckpointError, load_latest
+
+    run = RunDir(Path(run_dir))
+    config = read_run_config(run)
     if run.summary_file.exists():
         return TrainResult(run.path, json.loads(run.summary_file.read_text()))
     run.remove_stale_temporaries()
@@ -86,11 +86,17 @@ def resume(run_dir: str | Path, warn=None) -> TrainResult:
         if "no such checkpoint" not in str(error):
             raise
         state = None  # killed before the first checkpoint: start over in the same folder
+    if state is not None and state.get("agent") != kind_of(config).name:
+        raise CheckpointError(
+            f"{run.checkpoint_file}: holds a {state.get('agent')!r} agent, the run's config "
+            f"trains {kind_of(config).name!r}"
+        )
     if config.tensorboard:
         _require_tensorboard()
     _deterministic()
+    world = make_world(config)
     run.truncate_metrics(int(state["episodes"]) if state else 0)
-    return _run(config, run, state)
+    return _run(config, run, world, state)
 
 
 def _require_tensorboard() -> None:

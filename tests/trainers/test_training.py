@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -13,9 +12,12 @@ import sys
 import pytest
 import torch
 
-from trainers import TrainConfig, train
+from trainers import TrainConfig, load_agent, train
+from trainers.runs.checkpoint import CheckpointError
 
-TINY = dict(map="simple_1", episodes=6, buffer_size=300, batch_size=32, max_steps=100, quiet=True)
+from .helpers import TINY
+from .helpers import read_metrics as metrics
+
 CLI = [sys.executable, "-m", "warehouse"]
 
 
@@ -23,9 +25,9 @@ def run_cli(*args, timeout=600):
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
 
 
-def metrics(run_dir):
-    with open(os.path.join(run_dir, "metrics.csv"), newline="") as handle:
-        return list(csv.DictReader(handle))
+def collected(env_steps: int, frames_per_batch: int = 10) -> int:
+    """Env steps collected by the end of the batch in which the last episode ended."""
+    return math.ceil(env_steps / frames_per_batch) * frames_per_batch
 
 
 def test_cli_train_and_evaluate_smoke(tmp_path):
@@ -100,7 +102,7 @@ def test_no_learning_before_the_memory_is_full(tmp_path):
     result = train(TrainConfig(**TINY, out=str(tmp_path / "r")))
     rows = metrics(result.run_dir)
     summary = result.summary
-    assert summary["updates"] == summary["env_steps"] - 300 + 1
+    assert summary["updates"] == collected(summary["env_steps"]) - 300 + 1
     for row in rows:
         if int(row["env_steps"]) < 300:
             assert math.isnan(float(row["mean_loss"])) and float(row["epsilon"]) == 1.0
@@ -110,8 +112,8 @@ def test_no_learning_before_the_memory_is_full(tmp_path):
 def test_updates_per_step_multiplies_updates(tmp_path):
     one = train(TrainConfig(**TINY, out=str(tmp_path / "one"))).summary
     two = train(TrainConfig(**TINY, updates_per_step=2, out=str(tmp_path / "two"))).summary
-    assert one["updates"] == one["env_steps"] - 299
-    assert two["updates"] == 2 * (two["env_steps"] - 299)
+    assert one["updates"] == collected(one["env_steps"]) - 299
+    assert two["updates"] == 2 * (collected(two["env_steps"]) - 299)
 
 
 @pytest.mark.parametrize(
@@ -136,7 +138,8 @@ def test_fleet_shares_one_network(tmp_path):
     )
     assert result.summary["network_layers"] == [4 * 9 + 4 + 2, 50, 4]
     data = torch.load(result.run_dir / "checkpoint.pt", weights_only=True)
-    assert data["network"]["0.weight"].shape == (50, 42)
+    assert data["network"]["w1"].shape == (1, 42, 50), "one network for the three robots"
+    assert load_agent(result.run_dir).kind == "dqn"
 
 
 def test_tensorboard_logging_through_torchrl(tmp_path):
@@ -150,12 +153,12 @@ def test_tensorboard_logging_through_torchrl(tmp_path):
     assert events
 
 
-def test_existing_run_is_never_overwritten(tmp_path):
+def test_existing_run_is_never_overwritten(tmp_path, cli):
     out = tmp_path / "r"
     train(TrainConfig(**TINY, out=str(out)))
     before = (out / "metrics.csv").read_bytes()
-    done = run_cli("train", "--map", "simple_1", "--episodes", "1", "--out", str(out))
-    assert done.returncode == 2 and "already holds a run" in done.stderr
+    code, _, err = cli("train", "--map", "simple_1", "--episodes", "1", "--out", out)
+    assert code == 2 and "already holds a run" in err
     assert (out / "metrics.csv").read_bytes() == before
 
 
@@ -166,40 +169,53 @@ def test_existing_run_is_never_overwritten(tmp_path):
         (["train", "--gamma", "2"], "gamma must be a number in [0.0, 1.0]"),
         (["train", "--vision", "4"], "vision must be 0 or a positive odd integer"),
         (["train", "--target", "magic"], "target must be one of none, hard, soft"),
+        (["train", "--engine", "gpu"], "engine must be one of pettingzoo, batched"),
         (["train", "--map", "atlantis"], "map: atlantis: no such map file or bundled map"),
         (["train", "--config", "/nonexistent.toml"], "cannot read the config file"),
         (["train", "--batch-size", "20000"], "batch_size (20000) must not exceed buffer_size"),
+        (["train", "--engine", "batched", "--map", "fleet_3"], "engine = batched trains one"),
+        (["train", "--agent", "tabular", "--double"], "double is not used by agent = tabular"),
+        (
+            ["train", "--vision", "0", "--no-pieces-array", "--no-position"],
+            "the observation is empty",
+        ),
         (["evaluate", "/nonexistent"], "no such checkpoint file"),
+        (["evaluate", "x", "--episodes", "0"], "--episodes must be at least 1"),
     ],
 )
-def test_bad_input_exits_2_with_one_line(args, message):
-    done = run_cli(*args)
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], done.stderr
+def test_bad_input_exits_2_with_one_line(cli, args, message):
+    code, _, err = cli(*args)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], err
 
 
-def test_toml_config_and_precedence(tmp_path):
+def test_toml_config_and_precedence(tmp_path, cli):
     path = tmp_path / "c.toml"
     path.write_text(
         'map = "simple_1"\nepisodes = 3\nbuffer_size = 200\nbatch_size = 16\n'
         "max_steps = 60\nlr = 0.01\n"
     )
     out = tmp_path / "r"
-    done = run_cli("train", "--config", str(path), "--lr", "0.02", "--out", str(out), "--quiet")
-    assert done.returncode == 0, done.stderr
+    code, _, err = cli("train", "--config", path, "--lr", "0.02", "--out", out, "--quiet")
+    assert code == 0, err
     config = json.loads((out / "config.json").read_text())["config"]
     assert (config["map"], config["episodes"], config["lr"]) == ("simple_1", 3, 0.02)
     path.write_text("colour = 3\n")
-    done = run_cli("train", "--config", str(path))
-    assert done.returncode == 2 and "unknown config field 'colour'" in done.stderr
+    code, _, err = cli("train", "--config", path)
+    assert code == 2 and "unknown config field 'colour'" in err
+    path.write_text('double = "no"\n')
+    code, _, err = cli("train", "--config", path)
+    assert code == 2 and "double must be a boolean (true or false), got 'no'" in err
 
 
-def test_evaluate_refuses_truncated_foreign_and_malicious_files(tmp_path):
+def test_evaluate_refuses_truncated_foreign_and_malicious_files(tmp_path, cli):
     result = train(TrainConfig(**TINY, out=str(tmp_path / "r")))
     good = (result.run_dir / "checkpoint.pt").read_bytes()
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(good[: len(good) // 2])
+    random_bytes = tmp_path / "random.pt"
+    random_bytes.write_bytes(bytes(range(256)) * 8)
     foreign = tmp_path / "foreign.pt"
     torch.save([1, 2, 3], foreign)
     marker = tmp_path / "pwned"
@@ -215,14 +231,15 @@ def test_evaluate_refuses_truncated_foreign_and_malicious_files(tmp_path):
     torch.save({"format": "warehouse-checkpoint", "x": Exploit()}, torch_malicious)
     marker.unlink(missing_ok=True)
     for path, message in [
-        (truncated, "truncated or corrupt checkpoint"),
+        (truncated, "not a warehouse checkpoint (truncated"),
+        (random_bytes, "not a warehouse checkpoint"),
         (foreign, "not a warehouse checkpoint"),
         (malicious, "refused to load"),
         (torch_malicious, "refused to load"),
     ]:
-        done = run_cli("evaluate", str(path))
-        assert done.returncode == 2, (path, done.stderr)
-        assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr
+        code, _, err = cli("evaluate", path)
+        assert code == 2, (path, err)
+        assert message in err and str(path) in err and len(err.strip().splitlines()) == 1, err
     assert not marker.exists(), "the crafted checkpoint's code must not run"
 
 
@@ -240,3 +257,28 @@ def test_dqn_learns_simple_1_optimally_within_the_thesis_schedule(tmp_path):
     assert result.summary["episodes"] == 500
     assert result.summary["greedy"]["result"] == "optimally performed"
     assert result.summary["greedy"]["return"] == 188.0
+
+
+def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path):
+    for changes, kind in [({}, "dqn"), ({"engine": "batched"}, "dqn-batched")]:
+        result = train(TrainConfig(**TINY, **changes, out=str(tmp_path / kind)))
+        agent = load_agent(result.run_dir)
+        assert agent.kind == kind and agent.config.map == "simple_1"
+        world = agent.world()
+        obs, _ = world.reset()
+        assert agent.act(world, obs["robot_0"][None]).shape == (1,)
+    tab = train(TrainConfig(agent="tabular", map="simple_1", episodes=3, out=str(tmp_path / "t")))
+    assert load_agent(tab.run_dir).kind == "tabular"
+    from trainers.runs.checkpoint import save_checkpoint
+
+    batch = tmp_path / "batch.pt"
+    save_checkpoint(batch, {"agent": "dqn-batched", "specs": [{}, {}]})
+    with pytest.raises(CheckpointError, match="no usable config"):
+        load_agent(batch)
+    save_checkpoint(batch, {"agent": "dqn-batched", "config": TrainConfig().to_dict(),
+                            "specs": [{}, {}]})  # fmt: skip
+    with pytest.raises(CheckpointError, match="a batch of 2 simulations in progress"):
+        load_agent(batch)
+    save_checkpoint(batch, {"agent": "ppo", "config": TrainConfig().to_dict()})
+    with pytest.raises(CheckpointError, match="unknown agent kind 'ppo'"):
+        load_agent(batch)

@@ -27,8 +27,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import ConfigError, TrainConfig, field_names, read_toml
-from .runs import atomic_write, machine, versions, write_json
+from ..config import ConfigError, TrainConfig, field_names, read_toml
+from ..runs.files import atomic_write, write_json
+from ..runs.provenance import machine, versions
 
 INSTALL_HINT = "warehouse sweep needs Ray: pip install 'warehouse-rl[distributed]'"
 #: Unix socket paths must stay under 108 bytes; Ray puts its sockets deep in its temp folder.
@@ -96,39 +97,12 @@ def load_grid(path: str | Path) -> Grid:
     return result
 
 
-def _ray_temp_dir(out: Path) -> str:
+def ray_temp_dir(out: Path) -> str:
     inside = (out / ".ray").resolve()
     if len(str(inside)) <= MAX_RAY_TEMP:
         inside.mkdir(parents=True, exist_ok=True)
         return str(inside)
     return tempfile.mkdtemp(prefix="wh-ray-")  # a deep --out would overflow Ray's socket paths
-
-
-def _run_trial(config: dict) -> dict:
-    """One trial, in a Ray worker: train, or resume an interrupted run; never raises."""
-    import torch
-
-    from .training import resume, train
-
-    torch.set_num_threads(1)
-    start = time.perf_counter()
-    run_dir = Path(config["out"])
-    try:
-        if (run_dir / "config.json").exists():
-            result = resume(run_dir)
-        else:
-            result = train(TrainConfig(**config))
-        return {
-            "status": "finished",
-            "summary": result.summary,
-            "wall_s": time.perf_counter() - start,
-        }
-    except Exception as error:  # noqa: BLE001 - a failed trial must not stop the sweep
-        return {
-            "status": "failed",
-            "error": f"{type(error).__name__}: {error}",
-            "wall_s": time.perf_counter() - start,
-        }
 
 
 def _ray_available() -> bool:
@@ -145,9 +119,9 @@ def sweep(
 ) -> dict:
     """Run the grid into ``out``; returns the summary written to ``results.json``.
 
-    The Ray driver runs in a fresh interpreter (``python -m trainers.sweep``): Ray reads its
-    settings when it is imported, and the caller's process (which may have imported Ray
-    through TorchRL) is left without Ray state. Its progress lines come back through
+    The Ray driver runs in a fresh interpreter (:mod:`.ray_driver`): Ray reads its settings
+    when it is imported, and the caller's process (which may have imported Ray through
+    TorchRL) is left without Ray state. Its progress lines come back through
     ``progress``."""
     if not _ray_available():
         raise ConfigError(INSTALL_HINT)
@@ -168,7 +142,7 @@ def sweep(
             # A private cluster bound to the loopback address needs no token (Ray would
             # otherwise keep one in ~/.ray).
             env.setdefault("RAY_AUTH_MODE", "disabled")
-        command = [sys.executable, "-m", "trainers.sweep", str(out)]
+        command = [sys.executable, "-m", "trainers.experiments.ray_driver", str(out)]
         command += ["--address", address] if address else []
         command += ["--cpus", str(cpus)] if cpus else []
         with subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env) as driver:
@@ -180,48 +154,6 @@ def sweep(
     status_file = out / "status.json"
     status = json.loads(status_file.read_text()) if status_file.exists() else {}
     return collect(trials, status, out, wall if todo else None)
-
-
-def _drive(out: Path, address: str | None, cpus: int | None) -> None:
-    """The Ray driver: run the unfinished trials of ``out/grid.json`` as Ray tasks."""
-    import ray
-
-    data = json.loads((out / "grid.json").read_text())
-    grid = Grid(data["fixed"], data["grid"], data["seeds"])
-    todo = [t for t in grid.trials(out) if not (Path(t.config["out"]) / "summary.json").exists()]
-    status_file = out / "status.json"
-    status = json.loads(status_file.read_text()) if status_file.exists() else {}
-    if address:
-        ray.init(address=address, log_to_driver=False)
-    else:
-        ray.init(
-            num_cpus=cpus or os.cpu_count(),
-            include_dashboard=False,
-            _node_ip_address="127.0.0.1",
-            _temp_dir=_ray_temp_dir(out),
-            log_to_driver=False,
-            configure_logging=False,
-        )
-    try:
-        task = ray.remote(num_cpus=1)(_run_trial)
-        pending = {task.remote(t.config): t for t in todo}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            trial = pending.pop(ready[0])
-            outcome = ray.get(ready[0])
-            status[trial.name] = {k: v for k, v in outcome.items() if k != "summary"}
-            write_json(status_file, status)
-            if outcome["status"] == "failed":
-                print(f"{trial.name} failed: {outcome['error']}", flush=True)
-            else:
-                greedy = outcome["summary"]["greedy"]
-                print(
-                    f"{trial.name} finished in {outcome['wall_s']:.1f} s, greedy episode "
-                    f"{greedy['result']} (return {greedy['return']:g})",
-                    flush=True,
-                )
-    finally:
-        ray.shutdown()
 
 
 def _final_return(run_dir: Path) -> float | None:
@@ -341,14 +273,3 @@ def _plot(rows: list[dict], params: list[str], path: Path) -> None:
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)
-
-
-if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(description="The Ray driver of warehouse sweep (internal).")
-    parser.add_argument("out")
-    parser.add_argument("--address")
-    parser.add_argument("--cpus", type=int)
-    options = parser.parse_args()
-    _drive(Path(options.out), options.address, options.cpus)

@@ -12,26 +12,15 @@ int64 ``[S]``, ``reward`` float32 ``[S, 1]``, ``done`` / ``terminated`` / ``trun
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-import warehouse
-from warehouse import ObservationConfig, Rewards
+from warehouse import N_ACTIONS, ObservationConfig, Rewards
 from warehouse.tables import compile_observations, compile_transitions
 
-
-@dataclass(frozen=True)
-class WorldSpec:
-    """One world of the batch."""
-
-    map: str
-    vision: int = 3
-    pieces_array: bool = True
-    position: bool = True
+from ..worlds import WorldSpec
 
 
 class BatchedWarehouseEnv(EnvBase):
@@ -46,7 +35,12 @@ class BatchedWarehouseEnv(EnvBase):
         tables, cache = [], {}
         total = 0
         for spec in self.worlds:
-            layout = warehouse.load_map(spec.map).with_robots(1)
+            layout = spec.layout()
+            if layout.n_robots != 1:
+                raise ValueError(
+                    f"the batched engine steps one robot per world; "
+                    f"{spec.map} has {layout.n_robots}"
+                )
             config = ObservationConfig(spec.vision, spec.pieces_array, spec.position)
             key = (layout, config)
             if key not in cache:
@@ -83,7 +77,7 @@ class BatchedWarehouseEnv(EnvBase):
             carrying=Unbounded((s,), dtype=torch.int64),
             shape=(s,),
         )
-        self.action_spec = Categorical(4, shape=(s,), dtype=torch.int64)
+        self.action_spec = Categorical(N_ACTIONS, shape=(s,), dtype=torch.int64)
         self.reward_spec = Unbounded((s, 1), dtype=torch.float32)
         self.done_spec = Composite(
             done=Categorical(2, (s, 1), dtype=torch.bool),

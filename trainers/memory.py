@@ -1,9 +1,12 @@
-"""Per-simulation replay: one TorchRL storage ``[capacity, S]``, one minibatch per simulation.
+"""Replay memory per simulation: one TorchRL storage ``[capacity, S]``, one minibatch each.
 
-The storage is TorchRL's ``LazyTensorStorage`` written round-robin along time (oldest replaced
-first); ``PerSimulationSampler`` is a TorchRL ``Sampler`` that draws, for every simulation, its
-own uniform time indices from its own generator, so simulation ``i`` sees only its own
-transitions. ``ReplayBuffer.sample(n)`` then returns ``[S, n]``.
+The storage is TorchRL's ``LazyTensorStorage``, written round-robin (oldest replaced first);
+a row holds one transition of each of the S simulations. ``PerSimulationSampler`` is a
+TorchRL ``Sampler`` that draws, for every simulation, uniform row indices from its own
+generator, so simulation ``i`` sees only its own transitions and its draws do not depend on
+the other members. ``ReplayBuffer.sample(n)`` returns ``[S, n]``.
+
+One run (S = 1) stores one row per robot transition, so a fleet's robots fill one memory.
 """
 
 from __future__ import annotations
@@ -26,11 +29,11 @@ class PerSimulationSampler(Sampler):
         size = len(storage)
         if size == 0:
             raise RuntimeError("cannot sample from an empty replay memory")
-        times = torch.stack(
+        rows = torch.stack(
             [torch.randint(size, (batch_size,), generator=g) for g in self.generators]
         )
-        sims = torch.arange(len(self.generators)).unsqueeze(1).expand_as(times)
-        return (times, sims), {}
+        sims = torch.arange(len(self.generators)).unsqueeze(1).expand_as(rows)
+        return (rows, sims), {}
 
     def _empty(self) -> None:
         pass
@@ -42,16 +45,14 @@ class PerSimulationSampler(Sampler):
         for g, s in zip(self.generators, state_dict["generators"]):
             g.set_state(s)
 
-    def dumps(self, path) -> None:  # pragma: no cover - not used
+    def dumps(self, path) -> None:  # pragma: no cover - TorchRL's file API, not used
         torch.save(self.state_dict(), path)
 
-    def loads(self, path) -> None:  # pragma: no cover - not used
+    def loads(self, path) -> None:  # pragma: no cover - TorchRL's file API, not used
         self.load_state_dict(torch.load(path, weights_only=True))
 
 
 def make_memory(capacity: int, seeds: list[int]) -> ReplayBuffer:
-    """A replay buffer of ``capacity`` steps of S simulations, sampled per simulation."""
-    return ReplayBuffer(
-        storage=LazyTensorStorage(capacity),
-        sampler=PerSimulationSampler(seeds),
-    )
+    """A replay buffer of ``capacity`` rows of S simulations (one seed each), sampled per
+    simulation."""
+    return ReplayBuffer(storage=LazyTensorStorage(capacity), sampler=PerSimulationSampler(seeds))

@@ -12,7 +12,7 @@ import pytest
 
 import warehouse.cli
 from trainers import ConfigError
-from trainers.sweep import load_grid, sweep
+from trainers.experiments.sweep import load_grid, sweep
 
 GRID = """
 map = "simple_1"
@@ -33,7 +33,7 @@ def _grid(tmp_path, text=GRID):
     return path
 
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "grids"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "grids"
 
 
 def test_example_grids_load():

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from trainers import TrainConfig, train
-from trainers.checkpoint import PAUSE_ENV, CheckpointError, load_checkpoint, previous_path
+from trainers.runs.checkpoint import PAUSE_ENV, CheckpointError, load_checkpoint, previous_path
 
 ARGS = [
     "--map",
@@ -55,7 +55,7 @@ def _metrics_without_wall(path: Path) -> list[list[str]]:
 
 
 def _weights(path: Path) -> dict:
-    return torch.load(path / "checkpoint.pt", weights_only=True)["network"]
+    return torch.load(path / "checkpoint.pt", weights_only=True)["network"]  # QNetwork
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +143,7 @@ def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference):
     data = (out / "checkpoint.pt").read_bytes()
     (out / "checkpoint.pt").write_bytes(data[: len(data) // 3])
     stderr = _resume_and_compare(out, reference)
-    assert "truncated or corrupt checkpoint" in stderr and "falling back to" in stderr
+    assert "not a warehouse checkpoint (truncated" in stderr and "falling back to" in stderr
     assert str(out / "checkpoint.pt") in stderr
 
 

@@ -1,0 +1,20 @@
+"""Helpers of the trainer tests (test files never import each other)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+#: A run that fills a small memory early and learns for a while: seconds, not minutes.
+TINY = dict(map="simple_1", episodes=6, buffer_size=300, batch_size=32, max_steps=100, quiet=True)
+
+
+def read_metrics(run_dir: str | Path) -> list[dict[str, str]]:
+    with open(Path(run_dir) / "metrics.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def metrics_without_wall(run_dir: str | Path) -> list[list[str]]:
+    """``metrics.csv`` less its wall-time column."""
+    lines = (Path(run_dir) / "metrics.csv").read_text().splitlines()
+    return [line.split(",")[:-1] for line in lines]

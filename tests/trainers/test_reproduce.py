@@ -1,0 +1,173 @@
+"""``warehouse reproduce`` and ``warehouse report``: results, resume, batches of one, refusals."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from trainers import ConfigError, TrainConfig, load_agent, train
+from trainers.experiments.reproduce import reproduce
+from trainers.experiments.thesis import ReproduceOptions
+
+from .helpers import read_metrics
+
+
+def test_reproduce_writes_results_and_resumes(tmp_path):
+    options = ReproduceOptions(
+        [1, 4],
+        seeds=2,
+        episodes=8,
+        out=tmp_path / "r",
+        agent=TrainConfig(buffer_size=200, batch_size=32, max_steps=60),
+    )
+    lines = []
+    results = reproduce(options, progress=lines.append)
+    assert lines[-1] == "4 simulations: 0 already finished, 4 to run"
+    data = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert set(data) >= {"machine", "experiments"}
+    first = data["experiments"][0]
+    for key in (
+        "id",
+        "map",
+        "vision",
+        "simulations",
+        "episodes",
+        "final_mean_return",
+        "final_stderr",
+        "mean_time_per_simulation_s",
+        "optimally_performed",
+        "results",
+        "thesis",
+    ):
+        assert key in first
+    assert (first["id"], first["map"], first["vision"], first["simulations"]) == (
+        1,
+        "simple_1",
+        3,
+        2,
+    )
+    assert first["thesis"] == {
+        "final_mean_return": 165.4,
+        "stderr": 19.2,
+        "time_s": 388,
+        "note": "",
+    }
+    assert data["experiments"][1]["thesis"]["note"] == "did not converge"
+    assert len(first["results"]) == 2
+    for name in ("results.md", "figure_returns.png", "figure_epsilon.png"):
+        assert (tmp_path / "r" / name).exists()
+    kept = (tmp_path / "r" / "simulations" / "exp1-seed0.json").read_text()
+    redo = tmp_path / "r" / "simulations" / "exp4-seed1.json"
+    before = json.loads(redo.read_text())
+    redo.unlink()
+    lines.clear()
+    again = reproduce(options, progress=lines.append)
+    assert lines[-1] == "4 simulations: 3 already finished, 1 to run"
+    assert (tmp_path / "r" / "simulations" / "exp1-seed0.json").read_text() == kept
+    assert json.loads(redo.read_text())["returns"] == before["returns"]
+    assert (
+        again["experiments"][1]["final_mean_return"]
+        == results["experiments"][1]["final_mean_return"]
+    )
+    other = ReproduceOptions([1], seeds=2, episodes=9, out=tmp_path / "r")
+    with pytest.raises(ConfigError, match="holds a reproduction with other settings"):
+        reproduce(other, progress=lines.append)
+
+
+def test_reproduce_and_report_command_lines(tmp_path, cli):
+    out = tmp_path / "rep"
+    code, stdout, err = cli(
+        "reproduce", "--experiments", "3,8", "--seeds", "2", "--episodes", "3", "--out", out
+    )
+    assert code == 0, err
+    assert "| 3 | simple_3 | 3x3 |" in stdout and "| 8 | complex_4 | none |" in stdout
+    notes = tmp_path / "notes.md"
+    notes.write_text("Some notes.")
+    report = tmp_path / "docs" / "REPRODUCTION.md"
+    code, _, err = cli("report", f"thesis={out}", "--out", report, "--notes", notes)
+    assert code == 0, err
+    text = report.read_text()
+    assert "Some notes." in text and "## thesis" in text and "| 8 | complex_4 | none |" in text
+    assert (report.parent / "reproduction" / "thesis" / "figure_returns.png").exists()
+    code, _, err = cli("report", f"thesis={out}", "--out", report)
+    assert code == 0, "a report it wrote itself is replaced"
+    code, stdout, _ = cli("report", f"thesis={out}")
+    assert code == 0 and (out / "REPORT.md").exists(), "the default is inside the folder"
+    foreign = tmp_path / "README.md"
+    foreign.write_text("# mine\n")
+    code, _, err = cli("report", f"thesis={out}", "--out", foreign)
+    assert code == 2 and "was not written by warehouse report" in err
+    assert foreign.read_text() == "# mine\n", "a file it did not write is never replaced"
+    assert cli("report", f"thesis={out}", "--out", foreign, "--force")[0] == 0
+    code, stdout, err = cli("evaluate", out / "simulations" / "exp3-seed1.pt")
+    assert code == 0 and "episode 1:" in stdout, err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["reproduce", "--experiments", "9"], "experiments must be ids"),
+        (["reproduce", "--experiments", "x"], "--experiments must be ids"),
+        (["reproduce", "--seeds", "0"], "seeds must be an integer >= 1"),
+        (["reproduce", "--batch-size", "0"], "batch_size must be an integer >= 1"),
+        (["reproduce", "--checkpoint-every", "0"], "checkpoint_every must be an integer >= 1"),
+        (["report", "nolabel"], "LABEL=DIR"),
+        (["report", "a=/nonexistent"], "no results.json"),
+    ],
+)
+def test_bad_reproduce_and_report_arguments_exit_2_with_one_line(cli, args, message):
+    code, _, err = cli(*args)
+    assert code == 2 and message in err, (args, err)
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "line, field",
+    [
+        ('map = "simple_3"', "map"),
+        ("vision = 5", "vision"),
+        ("seed = 4", "seed"),
+        ("n_robots = 2", "n_robots"),
+        ("episodes = 20", "episodes"),
+        ('agent = "tabular"', "agent"),
+        ("checkpoint_every = 3", "checkpoint_every"),
+    ],
+)
+def test_reproduce_config_refuses_fields_it_decides_itself(tmp_path, cli, line, field):
+    path = tmp_path / "agent.toml"
+    path.write_text(line + "\n")
+    code, _, err = cli("reproduce", "--config", path, "--out", tmp_path / "r")
+    assert code == 2 and f"{path}: {field} cannot be set for a reproduction" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists(), "nothing is written"
+
+
+def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path):
+    agent = TrainConfig(buffer_size=200, batch_size=32, max_steps=60)
+    options = ReproduceOptions(
+        [1, 6], seeds=2, episodes=8, out=tmp_path / "r", agent=agent, batch_size=1, jobs=1
+    )
+    reproduce(options, progress=lambda line: None)
+    for experiment, map_name, vision in [(1, "simple_1", 3), (6, "complex_2", 0)]:
+        for seed in (0, 1):
+            run = train(
+                agent.replace(
+                    map=map_name, vision=vision, seed=seed, episodes=8, quiet=True,
+                    out=str(tmp_path / f"t{experiment}-{seed}"),
+                )
+            )  # fmt: skip
+            sim = json.loads(
+                (tmp_path / "r/simulations" / f"exp{experiment}-seed{seed}.json").read_text()
+            )
+            rows = read_metrics(run.run_dir)
+            assert sim["returns"] == [float(r["return"]) for r in rows]
+            assert sim["steps"] == [int(r["steps"]) for r in rows]
+            assert sim["greedy"] == run.summary["greedy"]
+            weights = torch.load(run.run_dir / "checkpoint.pt", weights_only=True)["network"]
+            pt = tmp_path / "r/simulations" / f"exp{experiment}-seed{seed}.pt"
+            kept = torch.load(pt, weights_only=True)["network"]
+            assert all(torch.equal(weights[k], kept[k]) for k in weights)
+            agent_back = load_agent(pt)
+            assert (agent_back.config.map, agent_back.config.seed) == (map_name, seed)

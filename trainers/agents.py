@@ -1,0 +1,118 @@
+"""The one registry of agent kinds: what ``train``, ``--resume``, ``evaluate`` and
+:func:`load_agent` dispatch on.
+
+A kind names an engine module (with ``train(config, run, world, logger, resume) -> summary``)
+and how its checkpoints become a greedy actor. The kind is written into every checkpoint as
+``"agent"``. Engines are imported only when used, so the command line starts without torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .config import ConfigError, TrainConfig
+
+
+@dataclass(frozen=True)
+class AgentKind:
+    name: str
+    module: str
+    """The engine module: ``train(config, run, world, logger, resume) -> summary``."""
+    description: str
+
+    def engine(self):
+        return importlib.import_module(self.module)
+
+
+AGENT_KINDS: dict[str, AgentKind] = {
+    kind.name: kind
+    for kind in (
+        AgentKind("dqn", "trainers.engines.single", "DQN through the PettingZoo env"),
+        AgentKind("dqn-batched", "trainers.engines.batched", "DQN over the compiled tables"),
+        AgentKind("tabular", "trainers.engines.tabular", "Q-table baseline"),
+    )
+}
+
+
+def kind_of(config: TrainConfig) -> AgentKind:
+    """The agent kind a config trains."""
+    if config.agent == "tabular":
+        return AGENT_KINDS["tabular"]
+    return AGENT_KINDS["dqn-batched" if config.engine == "batched" else "dqn"]
+
+
+@dataclass(frozen=True)
+class LoadedAgent:
+    """A trained agent: its kind, the config it was trained with, and its greedy actor
+    ``act(world, observations [n, D] float32) -> actions [n]``."""
+
+    kind: str
+    config: TrainConfig
+    act: Callable[[Any, Any], Any]
+    path: Path
+
+    def world(self, render_mode: str | None = None):
+        """A fresh PettingZoo env of the agent's world."""
+        from .worlds import make_world
+
+        return make_world(self.config, render_mode)
+
+
+def load_agent(path: str | Path) -> LoadedAgent:
+    """The greedy agent of a run directory or checkpoint file (any kind). Raises
+    :class:`~trainers.runs.checkpoint.CheckpointError` (a ``ValueError``) saying what is
+    wrong with the file."""
+    from .runs.checkpoint import CheckpointError, load_checkpoint
+
+    data = load_checkpoint(path)
+    kind = data.get("agent")
+    if kind not in AGENT_KINDS:
+        raise CheckpointError(f"{path}: unknown agent kind {kind!r} in the checkpoint")
+    try:
+        config = TrainConfig(**data["config"]).validate()
+    except (KeyError, TypeError, ConfigError) as error:
+        raise CheckpointError(f"{path}: checkpoint has no usable config ({error})") from None
+    if kind == "tabular":
+        act = _tabular_actor(data, config, path)
+    else:
+        act = _network_actor(data, config, path)
+    return LoadedAgent(kind, config, act, Path(path))
+
+
+def _network_actor(data: dict, config: TrainConfig, path) -> Callable:
+    from .evaluation import greedy_actor
+    from .network import QNetwork
+    from .runs.checkpoint import CheckpointError
+
+    if "network" not in data:
+        members = len(data.get("specs", []))
+        raise CheckpointError(
+            f"{path}: holds a batch of {members} simulations in progress, not one agent; "
+            "evaluate a finished simulation's file (DIR/simulations/exp<E>-seed<S>.pt)"
+        )
+    try:
+        net = QNetwork([int(data["n_inputs"])], [0], config.hidden)
+        net.load_state_dict(data["network"])
+    except (RuntimeError, KeyError, ValueError, TypeError) as error:
+        reason = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
+        raise CheckpointError(f"{path}: network weights do not fit ({reason})") from None
+    return greedy_actor(net.member(0))
+
+
+def _tabular_actor(data: dict, config: TrainConfig, path) -> Callable:
+    import warehouse
+
+    from .engines.tabular import greedy_table_actor
+    from .runs.checkpoint import CheckpointError
+    from .worlds import make_world
+
+    world = make_world(config)
+    table = warehouse.compile_transitions(world.layout, world.rewards)
+    q = data["q_table"].numpy()
+    if q.shape != (table.n_states, warehouse.N_ACTIONS):
+        raise CheckpointError(f"{path}: Q-table shape {tuple(q.shape)} does not fit the map")
+    return greedy_table_actor(q, table)

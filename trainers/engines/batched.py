@@ -1,0 +1,256 @@
+"""S single-robot simulations trained together as one batched computation.
+
+TorchRL's ``Collector`` steps :class:`~trainers.engines.batched_env.BatchedWarehouseEnv` (the
+compiled tables, batch ``[S]``) with the acting policy of all members; each env step stores one
+row ``[S]`` of transitions; each update samples a minibatch per simulation and runs one
+``DQNLoss`` call over all of them (the one :class:`~trainers.learner.Learner`). Every
+simulation draws only from its own generators (weights, exploration, minibatches), so a batch
+of one computes exactly what the PettingZoo engine computes, and a batch of k gives the
+episodes of k separate runs up to float rounding: the batched matmuls of a larger or padded
+batch may round the last bit differently, and over hundreds of episodes such a bit can flip
+an argmax (docs/REPRODUCTION.md measures how often that changes a result).
+
+A simulation that reaches its episode count is finished at once: its weights are copied, its
+greedy episode is run and its result is handed to ``on_finish``; it keeps stepping with the
+others but no longer learns.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+
+import warehouse
+from warehouse import N_ACTIONS
+
+from ..config import TrainConfig
+from ..evaluation import greedy_actor, make_summary, run_greedy_episode
+from ..keys import TRANSITION_KEYS
+from ..learner import NonFiniteLoss
+from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
+from ..runs.rundir import RunDir
+from ..worlds import WorldSpec
+from .batched_env import BatchedWarehouseEnv
+from .dqn import DQNParts, checkpoint_due
+from .episodes import EpisodeRow, StepArrays
+
+KIND = "dqn-batched"
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """One simulation: its world, its seed (network ``seed``, exploration ``seed + 1``,
+    replay ``seed + 2``, as in every engine) and a free label (the experiment id)."""
+
+    world: WorldSpec
+    seed: int = 0
+    tag: str = ""
+
+    def as_dict(self) -> dict:
+        return {"world": asdict(self.world), "seed": self.seed, "tag": self.tag}
+
+
+@dataclass
+class SimulationResult:
+    """A finished simulation: its episodes, its greedy episode and its final weights."""
+
+    spec: SimulationSpec
+    rows: list[EpisodeRow]
+    env_steps: int
+    wall_s: float
+    greedy: dict
+    network: dict[str, torch.Tensor]  # a one-member QNetwork state dict
+    updates: int
+
+    def as_dict(self) -> dict:
+        """Plain data (no weights) for the reproduction's simulation files."""
+        return {
+            "spec": self.spec.as_dict(),
+            "returns": [r.total_return for r in self.rows],
+            "steps": [r.steps for r in self.rows],
+            "pieces": [r.pieces for r in self.rows],
+            "reached_goal": [r.reached_goal for r in self.rows],
+            "epsilon": [r.epsilon for r in self.rows],
+            "env_steps": self.env_steps,
+            "wall_s": self.wall_s,
+            "greedy": self.greedy,
+        }
+
+
+def stored_transitions(steps, truncation_as_terminal: bool):
+    """The transitions ``[T, S]`` to store from time-major steps ``[T, S]``. With
+    ``truncation_as_terminal`` the step limit stops bootstrapping, as in the thesis."""
+    stored = steps.select(*TRANSITION_KEYS)
+    if truncation_as_terminal:
+        stored.set(("next", "terminated"), stored.get(("next", "done")).clone())
+    return stored
+
+
+def batch_step_arrays(steps) -> StepArrays:
+    """Time-major steps ``[T, S]`` of the batched env as ``StepArrays`` (n = 1)."""
+    nxt = steps.get("next")
+    done = nxt.get("done")[..., 0].numpy()
+    return StepArrays(
+        reward=nxt.get("reward")[..., 0].numpy(),
+        done=done,
+        finishing=done[..., None],
+        terminated=nxt.get("terminated").numpy(),
+        carrying=nxt.get("carrying")[..., None].numpy(),
+        epsilon=steps.get("epsilon")[..., 0].numpy(),
+    )
+
+
+def train_simulations(
+    specs: list[SimulationSpec],
+    config: TrainConfig,
+    on_finish: Callable[[SimulationResult], None] | None = None,
+    checkpoint: Path | None = None,
+    on_episode: Callable[[int, EpisodeRow], None] | None = None,
+    keep_checkpoint: bool = False,
+) -> list[SimulationResult]:
+    """Train every simulation of ``specs`` with the agent settings of ``config`` (its world
+    fields and seed are not used: each spec has its own).
+
+    With ``checkpoint``, the whole batch is saved there every ``config.checkpoint_every``
+    episodes of its slowest learning simulation, and a call that finds the file continues from
+    it exactly (simulations already finished are not reported again). The file is removed when
+    every simulation is done, unless ``keep_checkpoint`` (then the last state is saved there).
+    Returns the results of the simulations finished in this call."""
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    torch.set_num_threads(1)
+    env = BatchedWarehouseEnv([s.world for s in specs], config.max_steps)
+    parts = DQNParts.build(config, env.obs_widths, [s.seed for s in specs])
+    episodes = parts.episodes
+    results: list[SimulationResult | None] = [None] * len(specs)
+    wall_before = 0.0
+    wanted = [s.as_dict() for s in specs]
+    if checkpoint is not None and Path(checkpoint).exists():
+        state = load_latest(Path(checkpoint))
+        if state.get("specs") != wanted:
+            raise CheckpointError(f"{checkpoint}: holds other simulations than this batch")
+        parts.load_state_dict(state["parts"])
+        env.restore_on_next_reset(state["env"])
+        wall_before = float(state["wall_s"])
+    collector = parts.collector(env, len(specs) * config.frames_per_batch)
+    start = time.perf_counter()
+
+    def save() -> None:
+        payload = {
+            "agent": KIND,
+            "specs": wanted,
+            "config": config.to_dict(),
+            "parts": parts.state_dict(),
+            "env": env.snapshot(),
+            "wall_s": wall_before + time.perf_counter() - start,
+            "episodes": int(episodes.count.min()),
+        }
+        if len(specs) == 1:
+            payload.update(n_inputs=env.obs_widths[0], network=parts.net.member_state(0))
+        if not parts.learner.weights_finite():
+            raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
+        save_checkpoint(Path(checkpoint), payload)
+
+    try:
+        if episodes.learning.any():
+            for batch in collector:
+                steps = batch.transpose(0, 1)  # [T, S]: time-major, as the storage is written
+                stored = stored_transitions(steps, config.truncation_as_terminal)
+                before = episodes.count.copy()
+                parts.learn(stored, torch.ones(steps.shape[0], dtype=torch.int64))
+                for i, row in episodes.consume(batch_step_arrays(steps)):
+                    if on_episode is not None:
+                        on_episode(i, row)
+                    if row.episode == episodes.limit:
+                        wall = wall_before + time.perf_counter() - start
+                        results[i] = _finish(specs[i], i, parts, wall, config)
+                        if on_finish is not None:
+                            on_finish(results[i])
+                if not episodes.learning.any():
+                    break
+                if checkpoint is not None and checkpoint_due(
+                    before, episodes, config.checkpoint_every
+                ):
+                    save()
+    finally:
+        collector.shutdown()
+    if keep_checkpoint:  # a finished run's result, even when its checkpoint was complete
+        for i in range(len(specs)):
+            if results[i] is None and not episodes.learning[i]:
+                wall = wall_before + time.perf_counter() - start
+                results[i] = _finish(specs[i], i, parts, wall, config)
+    if checkpoint is not None:
+        if keep_checkpoint:
+            save()
+        else:
+            for path in (Path(checkpoint), previous_path(Path(checkpoint))):
+                path.unlink(missing_ok=True)
+    return [r for r in results if r is not None]
+
+
+def _finish(
+    spec: SimulationSpec, i: int, parts: DQNParts, wall: float, config: TrainConfig
+) -> SimulationResult:
+    world = spec.world.build()
+    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(i)))
+    return SimulationResult(
+        spec=spec,
+        rows=list(parts.episodes.rows[i]),
+        env_steps=int(parts.episodes.env_steps[i]),
+        wall_s=wall,
+        greedy=greedy.as_dict(),
+        network=parts.net.member_state(i),
+        updates=parts.learner.updates,
+    )
+
+
+def train(
+    config: TrainConfig,
+    run: RunDir,
+    world: warehouse.WarehouseEnv,
+    logger=None,
+    resume: dict | None = None,
+) -> dict:
+    """``warehouse train --engine batched``: one simulation as a batch of one, into ``run``
+    (the same files, metrics and weights as the PettingZoo engine)."""
+    from ..runs.progress import Progress
+    from .single import log_scalars
+
+    if len(world.possible_agents) != 1:
+        raise ValueError("engine = batched trains one robot; use engine = pettingzoo for fleets")
+    spec = SimulationSpec(WorldSpec.of(config), config.seed)
+    progress = Progress(config.episodes, enabled=not config.quiet)
+    start = time.perf_counter()
+    wall_before = float(resume["wall_s"]) if resume is not None else 0.0
+
+    def on_episode(i: int, row: EpisodeRow) -> None:
+        metrics = row.as_metrics()
+        metrics["wall_s"] = wall_before + time.perf_counter() - start
+        run.log_episode(metrics)
+        log_scalars(logger, metrics)
+        progress.update(metrics)
+
+    try:
+        results = train_simulations(
+            [spec],
+            config,
+            checkpoint=run.checkpoint_file,
+            on_episode=on_episode,
+            keep_checkpoint=True,
+        )
+    finally:
+        progress.close()
+    result = results[0]
+    return make_summary(
+        config,
+        world.layout,
+        result.env_steps,
+        result.wall_s,
+        result.updates,
+        [world.observation_space(world.possible_agents[0]).shape[0], config.hidden, N_ACTIONS],
+        result.greedy,
+    )

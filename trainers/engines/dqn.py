@@ -1,0 +1,117 @@
+"""What every DQN engine is made of, built and checkpointed in one place.
+
+An engine (one run through PettingZoo, or S simulations over the compiled tables) differs only
+in its env and in how it turns a collected batch into stored transitions and ``StepArrays``.
+Everything else is here: the members' network, the one :class:`~trainers.learner.Learner`, the
+schedule and acting policy, the per-simulation memory, the episode log, the collector, the
+learning step after each batch and the checkpoint rule.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import ReplayBuffer
+
+from ..config import TrainConfig
+from ..exploration import ThesisPolicy
+from ..keys import EXPLORATION_SEED, NETWORK_SEED, REPLAY_SEED
+from ..learner import Learner
+from ..memory import make_memory
+from ..network import QNetwork
+from ..schedule import ThesisSchedule
+from .episodes import EpisodeLog
+
+
+@dataclass
+class DQNParts:
+    """The learning side of S simulations (seeds ``seeds``) of ``robots`` robots each."""
+
+    net: QNetwork
+    learner: Learner
+    policy: ThesisPolicy
+    memory: ReplayBuffer
+    episodes: EpisodeLog
+
+    @classmethod
+    def build(
+        cls,
+        config: TrainConfig,
+        widths: list[int],
+        seeds: list[int],
+        robots: int = 1,
+        **policy_keys,
+    ) -> DQNParts:
+        net = QNetwork(widths, [s + NETWORK_SEED for s in seeds], config.hidden)
+        schedule = ThesisSchedule(
+            len(seeds), config.buffer_size, config.eps_init, config.eps_decay, config.eps_min
+        )
+        policy = ThesisPolicy(
+            net, schedule, [s + EXPLORATION_SEED for s in seeds], robots, **policy_keys
+        )
+        return cls(
+            net=net,
+            learner=Learner(config, net),
+            policy=policy,
+            memory=make_memory(config.buffer_size, [s + REPLAY_SEED for s in seeds]),
+            episodes=EpisodeLog(len(seeds), robots, config.episodes),
+        )
+
+    def learn(self, stored: TensorDictBase, added: torch.Tensor) -> None:
+        """The learning step after a collector batch, for every engine: store ``stored``
+        (``[rows, S]`` transitions; ``added`` ``[T]`` rows per env step), then run the updates
+        now due on the members still learning, and count their losses in the running
+        episodes."""
+        due = self.learner.updates_due(len(self.memory), added)
+        self.memory.extend(stored)
+        learning = torch.from_numpy(self.episodes.learning)
+        losses = self.learner.update(self.memory, due, None if learning.all() else learning)
+        self.episodes.add_losses(losses.numpy())
+
+    def collector(self, env, frames_per_batch: int) -> Collector:
+        """TorchRL's collector over ``env`` with the acting policy. The collector calls the
+        policy once to discover its output keys; what that probe did to the exploration
+        state is undone."""
+        state = self.policy.exploration_state()
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=DeprecationWarning)
+            collector = Collector(
+                env,
+                self.policy,
+                frames_per_batch=frames_per_batch,
+                total_frames=-1,
+                auto_register_policy_transforms=False,
+            )
+        self.policy.load_exploration_state(state)
+        return collector
+
+    def state_dict(self) -> dict:
+        """Learner, exploration, replay memory (with its cursor and generators), episodes."""
+        return {
+            "learner": self.learner.state_dict(),
+            "exploration": self.policy.exploration_state(),
+            "memory": self.memory.state_dict(),
+            "episodes": self.episodes.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.learner.load_state_dict(state["learner"])
+        self.policy.load_exploration_state(state["exploration"])
+        self.memory.load_state_dict(state["memory"])
+        self.episodes.load_state_dict(state["episodes"])
+
+
+def checkpoint_due(counts_before: np.ndarray, episodes: EpisodeLog, every: int) -> bool:
+    """A checkpoint is due at the end of a batch in which the slowest simulation that was
+    learning finished a multiple of ``every`` episodes (one run: every ``every``-th episode)."""
+    was_learning = counts_before < episodes.limit
+    if not was_learning.any():
+        return False
+    before = int(counts_before[was_learning].min())
+    after = int(episodes.count[was_learning].min())
+    return after // every > before // every and after < episodes.limit

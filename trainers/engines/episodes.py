@@ -1,0 +1,128 @@
+"""Episode bookkeeping of S simulations of n robots, from the steps of collected batches.
+
+Every DQN engine converts its collected batch into the same arrays (``StepArrays``) and feeds
+them here, so a simulation's metrics rows are computed by one piece of code whatever engine ran
+it. A simulation stops counting once it has ``limit`` episodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EpisodeRow:
+    """One finished episode: a row of ``metrics.csv`` (less the wall time)."""
+
+    episode: int
+    total_return: float
+    steps: int
+    pieces: int
+    reached_goal: bool
+    epsilon: float
+    mean_loss: float
+    env_steps: int
+
+    def as_metrics(self) -> dict:
+        row = asdict(self)
+        row["return"] = row.pop("total_return")
+        return row
+
+
+class StepArrays(NamedTuple):
+    """T env steps of S simulations of n robots, as numpy arrays."""
+
+    reward: np.ndarray  # (T, S) float: the team's reward (sum over robots)
+    done: np.ndarray  # (T, S) bool: the episode ended at this step
+    finishing: np.ndarray  # (T, S, n) bool: the robot finished at this step
+    terminated: np.ndarray  # (T, S, n) bool: it finished by reaching the goal
+    carrying: np.ndarray  # (T, S, n) int: pieces it carries after the step
+    epsilon: np.ndarray  # (T, S) float: the epsilon the step was taken with
+
+
+class EpisodeLog:
+    """Running episodes of S simulations; ``rows[i]`` are simulation ``i``'s finished ones."""
+
+    def __init__(self, members: int, robots: int, limit: int) -> None:
+        self.limit = limit
+        self.count = np.zeros(members, dtype=np.int64)
+        self.env_steps = np.zeros(members, dtype=np.int64)
+        self._return = np.zeros(members)
+        self._steps = np.zeros(members, dtype=np.int64)
+        self._loss_sum = np.zeros(members)
+        self._loss_count = np.zeros(members, dtype=np.int64)
+        self._pieces = np.zeros((members, robots), dtype=np.int64)
+        self._reached = np.zeros((members, robots), dtype=bool)
+        self.rows: list[list[EpisodeRow]] = [[] for _ in range(members)]
+
+    @property
+    def learning(self) -> np.ndarray:
+        """(S,) bool: simulations that have not reached their episode count."""
+        return self.count < self.limit
+
+    def add_losses(self, losses: np.ndarray) -> None:
+        """``losses`` (U, S): the loss of each update, counted in each running episode."""
+        if len(losses):
+            self._loss_sum += losses.sum(axis=0, dtype=np.float64)
+            self._loss_count += len(losses)
+
+    def consume(self, steps: StepArrays) -> list[tuple[int, EpisodeRow]]:
+        """Feed T steps; returns ``(simulation, row)`` for each episode that ended in them."""
+        ended = []
+        for t in range(steps.reward.shape[0]):
+            live = self.learning
+            self.env_steps += live
+            self._return += steps.reward[t]
+            self._steps += 1
+            finishing = steps.finishing[t]
+            self._pieces = np.where(finishing, steps.carrying[t], self._pieces)
+            self._reached = np.where(finishing, steps.terminated[t], self._reached)
+            for i in np.flatnonzero(steps.done[t] & live):
+                self.count[i] += 1
+                losses = self._loss_count[i]
+                row = EpisodeRow(
+                    episode=int(self.count[i]),
+                    total_return=float(self._return[i]),
+                    steps=int(self._steps[i]),
+                    pieces=int(self._pieces[i].sum()),
+                    reached_goal=bool(self._reached[i].all()),
+                    epsilon=float(steps.epsilon[t, i]),
+                    mean_loss=float(self._loss_sum[i] / losses) if losses else float("nan"),
+                    env_steps=int(self.env_steps[i]),
+                )
+                self.rows[i].append(row)
+                ended.append((int(i), row))
+            done = steps.done[t]
+            for array in (self._return, self._steps, self._loss_sum, self._loss_count):
+                array[done] = 0
+            self._pieces[done] = 0
+            self._reached[done] = False
+        return ended
+
+    def state_dict(self) -> dict:
+        """Plain data for a checkpoint."""
+        return {
+            "count": self.count.tolist(),
+            "env_steps": self.env_steps.tolist(),
+            "return": self._return.tolist(),
+            "steps": self._steps.tolist(),
+            "loss_sum": self._loss_sum.tolist(),
+            "loss_count": self._loss_count.tolist(),
+            "pieces": self._pieces.tolist(),
+            "reached": self._reached.tolist(),
+            "rows": [[list(asdict(r).values()) for r in rows] for rows in self.rows],
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.count = np.array(state["count"], dtype=np.int64)
+        self.env_steps = np.array(state["env_steps"], dtype=np.int64)
+        self._return = np.array(state["return"], dtype=np.float64)
+        self._steps = np.array(state["steps"], dtype=np.int64)
+        self._loss_sum = np.array(state["loss_sum"], dtype=np.float64)
+        self._loss_count = np.array(state["loss_count"], dtype=np.int64)
+        self._pieces = np.array(state["pieces"], dtype=np.int64)
+        self._reached = np.array(state["reached"], dtype=bool)
+        self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]

@@ -1,0 +1,149 @@
+"""One simulation through the PettingZoo env: TorchRL's collector feeds the learner.
+
+The loop, after TorchRL's ``sota-implementations/dqn``: collect ``frames_per_batch`` env
+steps through :class:`~trainers.engines.wrapper.WarehouseWrapper`, store the per-robot
+transitions, run the updates due (none until the memory is full), log each episode that ended,
+checkpoint at the end of the batch in which every ``checkpoint_every``-th episode ended.
+Any number of robots; a fleet's robots share one network and one memory.
+
+The run is a batch of one of the parts every engine shares (:mod:`trainers.engines.dqn`), so
+it computes exactly what the batched engine computes for the same seed. A checkpoint holds
+those parts, the episode in progress in the world and the wall time, so ``resume`` continues a
+killed run exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import warehouse
+
+from ..config import TrainConfig
+from ..evaluation import greedy_actor, make_summary, run_greedy_episode
+from ..keys import ACTION_KEY, MASK_KEY, OBS_KEY, STEPS_KEY
+from ..learner import NonFiniteLoss
+from ..runs.checkpoint import save_checkpoint
+from ..runs.progress import Progress
+from ..runs.rundir import RunDir
+from .dqn import DQNParts, checkpoint_due
+from .wrapper import flatten_transitions, live_robots, make_env, step_arrays
+
+KIND = "dqn"
+
+
+def build(config: TrainConfig, world: warehouse.WarehouseEnv):
+    """``(env, parts)``: the wrapped env and the learning parts of one simulation."""
+    env = make_env(world, config.seed)
+    robots = len(world.possible_agents)
+    width = int(env.observation_spec[OBS_KEY].shape[-1])
+    parts = DQNParts.build(
+        config,
+        [width],
+        [config.seed],
+        robots,
+        obs_key=OBS_KEY,
+        action_key=ACTION_KEY,
+        steps_key=STEPS_KEY,
+        mask_key=MASK_KEY if env.use_mask else None,
+    )
+    return env, parts
+
+
+def train(
+    config: TrainConfig,
+    run: RunDir,
+    world: warehouse.WarehouseEnv,
+    logger=None,
+    resume: dict | None = None,
+) -> dict:
+    """Train per ``config`` on ``world`` into ``run`` (continuing checkpoint ``resume`` if
+    given); returns the summary dictionary."""
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
+    env, parts = build(config, world)
+    episodes, learner = parts.episodes, parts.learner
+    wall_before = 0.0
+    if resume is not None:
+        parts.load_state_dict(resume["parts"])
+        wall_before = float(resume["wall_s"])
+        world.restore_on_next_reset(resume["world"])  # the collector's first reset continues it
+    collector = parts.collector(env, config.frames_per_batch)
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=int(episodes.count[0]))
+    start = time.perf_counter()
+
+    def checkpoint() -> None:
+        if not learner.weights_finite():
+            raise NonFiniteLoss(
+                f"non-finite weights after episode {int(episodes.count[0])}; the last good "
+                "checkpoint is kept"
+            )
+        save_checkpoint(
+            run.checkpoint_file,
+            {
+                "agent": KIND,
+                "config": config.to_dict(),
+                "n_inputs": parts.net.widths[0],
+                "network": parts.net.state_dict(),
+                "parts": parts.state_dict(),
+                "world": world.snapshot(),
+                "episodes": int(episodes.count[0]),
+                "wall_s": wall_before + time.perf_counter() - start,
+            },
+        )
+
+    try:
+        if episodes.learning[0]:
+            for batch in collector:
+                before = episodes.count.copy()
+                try:
+                    parts.learn(
+                        flatten_transitions(batch, config.truncation_as_terminal),
+                        live_robots(batch),
+                    )
+                except NonFiniteLoss:
+                    raise NonFiniteLoss(
+                        f"non-finite loss in episode {int(episodes.count[0]) + 1}, between env "
+                        f"steps {int(episodes.env_steps[0]) + 1} and "
+                        f"{int(episodes.env_steps[0]) + len(batch)}; the last good checkpoint "
+                        "is kept"
+                    ) from None
+                for _, row in episodes.consume(step_arrays(batch)):
+                    metrics = row.as_metrics()
+                    metrics["wall_s"] = wall_before + time.perf_counter() - start
+                    run.log_episode(metrics)
+                    log_scalars(logger, metrics)
+                    progress.update(metrics)
+                if not episodes.learning[0]:
+                    break
+                if checkpoint_due(before, episodes, config.checkpoint_every):
+                    checkpoint()
+    finally:
+        collector.shutdown()
+        progress.close()
+    wall = wall_before + time.perf_counter() - start
+    checkpoint()
+    world.restore_on_next_reset(None)  # the greedy episode starts afresh
+    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(0)))
+    return make_summary(
+        config,
+        world.layout,
+        int(episodes.env_steps[0]),
+        wall,
+        learner.updates,
+        parts.net.layers,
+        greedy,
+    )
+
+
+def log_scalars(logger, row: dict) -> None:
+    """Episode scalars to a TorchRL logger (TensorBoard), if any."""
+    if logger is None:
+        return
+    for key in ("return", "steps", "pieces", "epsilon", "mean_loss"):
+        value = row[key]
+        if not (isinstance(value, float) and math.isnan(value)):
+            logger.log_scalar(key, float(value), step=row["episode"])
+
+
+__all__ = ["KIND", "build", "train"]

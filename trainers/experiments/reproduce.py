@@ -1,0 +1,158 @@
+"""``warehouse reproduce``: the thesis's Table 4.2 experiments, batched, with table and figures.
+
+Every simulation (experiment x seed) is a :class:`~trainers.engines.batched.SimulationSpec`;
+pending ones are split into batches (vision and no-vision runs apart, since their lengths and
+widths differ; at most ``batch_size`` each when given), each batch trained as one batched
+computation, in a pool of ``jobs`` processes. A finished simulation is written at once to
+``DIR/simulations/exp<id>-seed<k>.json`` (its episodes and greedy result) and ``.pt`` (its
+weights, which ``warehouse evaluate`` loads); running the command again skips those, and a
+batch that was interrupted resumes from its checkpoint in ``DIR/checkpoints/``.
+``results.json``, ``results.md`` and the figures are then rebuilt from the files
+(:mod:`.results`).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from pathlib import Path
+
+from ..config import ConfigError, TrainConfig
+from ..runs.files import write_json
+from .results import collect_results, plot_figures, results_markdown, sim_file
+from .thesis import EXPERIMENTS, ReproduceOptions
+
+Pair = tuple[int, int]  # (experiment id, seed)
+
+
+def _groups(pending: list[Pair], jobs: int, batch_size: int | None) -> list[list[Pair]]:
+    """Split (experiment, seed) pairs into batches, vision and no vision apart when there are
+    two or more jobs (their episode lengths and widths differ most): into ``jobs`` batches, or
+    into batches of at most ``batch_size``."""
+    if not pending:
+        return []
+    vision = [p for p in pending if EXPERIMENTS[p[0]].vision > 0]
+    blind = [p for p in pending if EXPERIMENTS[p[0]].vision == 0]
+    parts = [g for g in (vision, blind) if g] if jobs >= 2 or batch_size else [pending]
+    if batch_size is not None:
+        return [g[i : i + batch_size] for g in parts for i in range(0, len(g), batch_size)]
+    while len(parts) < min(jobs, len(pending)):
+        parts.sort(key=len)
+        largest = parts.pop()
+        parts += [largest[::2], largest[1::2]]
+    return parts
+
+
+def _group_checkpoint(out: Path, group: list[tuple[int, int]]) -> Path:
+    name = "-".join(f"{e}.{s}" for e, s in sorted(group))
+    return out / "checkpoints" / f"batch-{name}.pt"
+
+
+def _saved_groups(out: Path, pending: list[tuple[int, int]]) -> list[list[tuple[int, int]]]:
+    """Batches that were interrupted: their checkpoints name their simulations."""
+    groups = []
+    for path in sorted((out / "checkpoints").glob("batch-*.pt")):
+        if ".prev" in path.name:
+            continue
+        group = [
+            tuple(int(x) for x in item.split("."))
+            for item in path.stem.removeprefix("batch-").split("-")
+        ]
+        if any(tuple(g) in pending for g in group):
+            groups.append([tuple(g) for g in group])
+    return groups
+
+
+def _run_group(group: list[Pair], agent: dict, out: str) -> float:
+    from ..engines.batched import SimulationSpec, train_simulations
+    from ..runs.checkpoint import save_checkpoint
+    from ..worlds import WorldSpec
+
+    config = TrainConfig(**agent)
+    specs = [
+        SimulationSpec(
+            WorldSpec(
+                EXPERIMENTS[e].map,
+                EXPERIMENTS[e].vision,
+                config.pieces_array,
+                config.position,
+                config.max_steps,
+            ),
+            seed,
+            tag=str(e),
+        )
+        for e, seed in group
+    ]
+    start = time.perf_counter()
+
+    def save(result) -> None:
+        experiment, seed = int(result.spec.tag), result.spec.seed
+        world = result.spec.world
+        simulation = config.replace(map=world.map, vision=world.vision, seed=seed)
+        save_checkpoint(
+            sim_file(Path(out), experiment, seed, ".pt"),
+            {
+                "agent": "dqn-batched",
+                "config": simulation.to_dict(),
+                "n_inputs": int(result.network["w1"].shape[1]),
+                "network": result.network,
+                "episodes": len(result.rows),
+            },
+        )
+        data = result.as_dict()
+        data["experiment"] = experiment
+        data["batch_size"] = len(group)
+        write_json(sim_file(Path(out), experiment, seed), data)
+
+    checkpoint = _group_checkpoint(Path(out), group)
+    checkpoint.parent.mkdir(parents=True, exist_ok=True)
+    train_simulations(specs, config, on_finish=save, checkpoint=checkpoint)
+    return time.perf_counter() - start
+
+
+def reproduce(options: ReproduceOptions, progress=print) -> dict:
+    """Run (or resume) the reproduction into ``options.out``; returns ``results.json``'s dict."""
+    options.validate()
+    out = Path(options.out)
+    (out / "simulations").mkdir(parents=True, exist_ok=True)
+    settings_file = out / "settings.json"
+    if settings_file.exists():
+        previous = json.loads(settings_file.read_text())
+        if previous != options.settings():
+            raise ConfigError(
+                f"out: {out} holds a reproduction with other settings; choose another --out"
+            )
+    else:
+        write_json(settings_file, options.settings())
+    wanted = [(e, s) for e in options.experiments for s in range(options.seeds)]
+    pending = [p for p in wanted if not sim_file(out, *p).exists()]
+    done = len(wanted) - len(pending)
+    progress(f"{len(wanted)} simulations: {done} already finished, {len(pending)} to run")
+    resumed = _saved_groups(out, pending)
+    in_resumed = {p for g in resumed for p in g}
+    groups = resumed + _groups(
+        [p for p in pending if p not in in_resumed], options.jobs, options.batch_size
+    )
+    if resumed:
+        progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")
+    agent = options.agent.to_dict()
+    start = time.perf_counter()
+    if len(groups) == 1:
+        _run_group(groups[0], agent, str(out))
+    elif groups:
+        # The pool's resource tracker (a separate process) would print a warning about
+        # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
+        os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(min(len(groups), options.jobs)) as pool:
+            waits = [pool.apply_async(_run_group, (g, agent, str(out))) for g in groups]
+            for wait in waits:
+                wait.get()
+    wall = time.perf_counter() - start
+    results = collect_results(options, out, wall if pending else None)
+    write_json(out / "results.json", results)
+    (out / "results.md").write_text(results_markdown(results))
+    plot_figures(results, options, out)
+    return results

@@ -1,0 +1,189 @@
+"""The reproduction's results: ``results.json`` (structured rows), ``results.md`` and figures.
+
+Everything here reads the per-simulation files a reproduction wrote; nothing is computed twice,
+and ``warehouse report`` reuses the same rows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from warehouse import TaskResult
+
+from ..runs.provenance import machine, versions
+from .thesis import EXPERIMENTS, ReproduceOptions
+
+#: Table 3.1's classes, worst first.
+RESULT_CLASSES = tuple(r.value for r in TaskResult)
+
+
+def sim_file(out: Path, experiment: int, seed: int, suffix: str = ".json") -> Path:
+    """Where simulation (experiment, seed) of a reproduction in ``out`` is written."""
+    return out / "simulations" / f"exp{experiment}-seed{seed}{suffix}"
+
+
+def collect_results(options: ReproduceOptions, out: Path, wall: float | None) -> dict:
+    """``results.json``'s dict: one structured row per experiment, from the simulation files."""
+    import warehouse
+
+    experiments = []
+    for e in options.experiments:
+        x = EXPERIMENTS[e]
+        name, vision = x.map, x.vision
+        sims = [json.loads(sim_file(out, e, s).read_text()) for s in range(options.seeds)]
+        finals = np.array([sim["returns"][-1] for sim in sims], dtype=float)
+        classes = [sim["greedy"]["result"] for sim in sims]
+        optimum = warehouse.solve(name)
+        stderr = float(finals.std(ddof=1) / math.sqrt(len(finals))) if len(finals) > 1 else None
+        experiments.append(
+            {
+                "id": e,
+                "map": name,
+                "vision": vision,
+                "simulations": len(sims),
+                "episodes": options.episodes,
+                "final_mean_return": float(finals.mean()),
+                "final_stderr": stderr,
+                "mean_time_per_simulation_s": float(
+                    np.mean([s["wall_s"] / s["batch_size"] for s in sims])
+                ),
+                "mean_env_steps": float(np.mean([s["env_steps"] for s in sims])),
+                "optimally_performed": classes.count("optimally performed"),
+                "results": classes,
+                "greedy_mean_return": float(np.mean([s["greedy"]["return"] for s in sims])),
+                "optimal_return": optimum.total_return,
+                "optimal_steps": optimum.steps,
+                "thesis": {
+                    "final_mean_return": x.thesis_return,
+                    "stderr": x.thesis_stderr,
+                    "time_s": x.thesis_seconds,
+                    "note": x.note,
+                },
+                "mean_return_per_episode": np.mean([s["returns"] for s in sims], axis=0).tolist(),
+                "stderr_per_episode": (
+                    np.std([s["returns"] for s in sims], axis=0, ddof=1) / math.sqrt(len(sims))
+                ).tolist()
+                if len(sims) > 1
+                else None,
+                "mean_epsilon_per_episode": np.mean([s["epsilon"] for s in sims], axis=0).tolist(),
+            }
+        )
+    return {
+        "machine": {**machine(), "versions": versions()},
+        "seeds": list(range(options.seeds)),
+        "settings": options.settings(),
+        "wall_time_s": wall,
+        "experiments": experiments,
+    }
+
+
+def results_markdown(results: dict) -> str:
+    m = results["machine"]
+    lines = [
+        "# Reproduction of the thesis's Table 4.2",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores; torch {m['versions'].get('torch')}, "
+        f"torchrl {m['versions'].get('torchrl')}, Python {m['versions'].get('python')}. "
+        f"Seeds {results['seeds'][0]}..{results['seeds'][-1]} per experiment.",
+        "",
+    ]
+    if results.get("wall_time_s") is not None:
+        lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    lines += [
+        "| # | map | vision | final mean return | std. error | s / simulation | optimally "
+        "performed | greedy mean return (optimum) | thesis return | thesis s.e. | thesis s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for x in results["experiments"]:
+        t = x["thesis"]
+        thesis_return = (
+            f"{t['final_mean_return']}" if t["final_mean_return"] is not None else t["note"]
+        )
+        if t["final_mean_return"] is not None and t["note"]:
+            thesis_return += f" ({t['note']})"
+        se = f"{x['final_stderr']:.1f}" if x["final_stderr"] is not None else "-"
+        lines.append(
+            f"| {x['id']} | {x['map']} | {'3x3' if x['vision'] else 'none'} | "
+            f"{x['final_mean_return']:.1f} | {se} | {x['mean_time_per_simulation_s']:.1f} | "
+            f"{x['optimally_performed']} of {x['simulations']} | "
+            f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}) | {thesis_return} | "
+            f"{t['stderr'] if t['stderr'] is not None else '-'} | "
+            f"{t['time_s'] if t['time_s'] is not None else '-'} |"
+        )
+    lines += ["", "Greedy Table 3.1 result of each simulation:", ""]
+    for x in results["experiments"]:
+        counts = ", ".join(
+            f"{x['results'].count(c)} {c}" for c in RESULT_CLASSES if x["results"].count(c)
+        )
+        lines.append(f"- experiment {x['id']} ({x['map']}, vision {x['vision']}): {counts}")
+    lines += [
+        "",
+        "s / simulation is the batch's elapsed time when the simulation finished divided by "
+        "the simulations trained together in that batch (the cost of one simulation when many "
+        "share one computation).",
+        "",
+        "![mean return per episode](figure_returns.png)",
+        "",
+        "![exploration rate](figure_epsilon.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def plot_figures(results: dict, options: ReproduceOptions, out: Path) -> None:
+    """``figure_returns.png`` (Figs. 5.2-5.3: mean return per episode with standard-error bands,
+    one panel per map, vision and none) and ``figure_epsilon.png`` (Fig. 5.1)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    maps = list(dict.fromkeys(x["map"] for x in results["experiments"]))
+    columns = min(2, len(maps))
+    rows = math.ceil(len(maps) / columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(6 * columns, 3.8 * rows), squeeze=False)
+    for ax, name in zip(axes.flat, maps):
+        for x in results["experiments"]:
+            if x["map"] != name:
+                continue
+            mean = np.array(x["mean_return_per_episode"])
+            episodes = np.arange(1, len(mean) + 1)
+            label = f"exp {x['id']}: {'3x3 vision' if x['vision'] else 'no vision'}"
+            (line,) = ax.plot(episodes, mean, linewidth=1.2, label=label)
+            if x["stderr_per_episode"] is not None:
+                se = np.array(x["stderr_per_episode"])
+                ax.fill_between(episodes, mean - se, mean + se, alpha=0.25, color=line.get_color())
+        ax.axhline(
+            results["experiments"][[x["map"] for x in results["experiments"]].index(name)][
+                "optimal_return"
+            ],
+            color="k",
+            linestyle=":",
+            linewidth=1,
+            label="optimum",
+        )
+        ax.set_title(name)
+        ax.set_xlabel("episode")
+        ax.set_ylabel("mean return")
+        ax.legend(fontsize=8, loc="lower right")
+    for ax in list(axes.flat)[len(maps) :]:
+        ax.set_visible(False)
+    figure.tight_layout()
+    figure.savefig(out / "figure_returns.png", dpi=100)
+    plt.close(figure)
+
+    figure, ax = plt.subplots(figsize=(7, 4))
+    for x in results["experiments"]:
+        eps = x["mean_epsilon_per_episode"]
+        ax.plot(np.arange(1, len(eps) + 1), eps, linewidth=1.2, label=f"exp {x['id']}")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("exploration rate (mean over simulations)")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=8, ncol=2)
+    figure.tight_layout()
+    figure.savefig(out / "figure_epsilon.png", dpi=100)
+    plt.close(figure)

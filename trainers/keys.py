@@ -1,0 +1,34 @@
+"""Names shared by every engine: TensorDict keys and the offsets of a simulation's seeds.
+
+A simulation with seed ``s`` draws its network weights from ``s + NETWORK_SEED``, its
+exploration from ``s + EXPLORATION_SEED`` and its minibatches from ``s + REPLAY_SEED``, each
+from its own ``torch.Generator``, whatever engine runs it and whatever else runs beside it.
+"""
+
+from __future__ import annotations
+
+#: The PettingZoo group of the robots (TorchRL's ``PettingZooWrapper`` names it after the
+#: agents ``robot_0 ..``).
+GROUP = "robot"
+OBS_KEY = (GROUP, "observation")
+ACTION_KEY = (GROUP, "action")
+ACTION_VALUE_KEY = (GROUP, "action_value")
+STEPS_KEY = (GROUP, "info", "steps")
+CARRYING_KEY = (GROUP, "info", "carrying")
+MASK_KEY = (GROUP, "mask")
+#: Written by the acting policy: the epsilon it used at each step, float32 ``[..., 1]``.
+EPSILON_KEY = "epsilon"
+
+#: The keys of a stored transition (flat, the layout ``DQNLoss`` reads by default).
+TRANSITION_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+NETWORK_SEED = 0
+EXPLORATION_SEED = 1
+REPLAY_SEED = 2

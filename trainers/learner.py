@@ -1,0 +1,141 @@
+"""The one DQN learner of every engine: loss, target updater, optimiser, update step, state.
+
+``Learner`` wraps the members' :class:`~trainers.network.QNetwork` in TorchRL's ``DQNLoss``
+(MSE, TD(0) with the config's gamma; ``reduction="none"`` so that each simulation's loss is the
+mean over its own minibatch), an optional ``HardUpdate`` / ``SoftUpdate`` target network and
+one fused Adam over all members. One update draws a minibatch ``[S, B]`` per simulation from
+the per-simulation memory and steps the sum of the members' mean losses: every member gets
+exactly its own gradient, and Adam's per-parameter update keeps members independent. One run
+is a batch of one, so the single-run engine and the batched engine compute identical numbers.
+
+``updates_due`` is the thesis's "no learning until the memory is full" rule for every engine:
+``updates_per_step`` updates for each env step after which the memory was full.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.modules import QValueModule
+from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
+
+from .config import TrainConfig
+from .network import QNetwork
+
+
+class NonFiniteLoss(ArithmeticError):
+    """A loss or a weight that is NaN or infinite."""
+
+
+def make_value_network(net: QNetwork) -> TensorDictSequential:
+    """``observation`` ``[S, B, D]`` -> ``action_value`` ``[S, B, 4]`` and the greedy
+    ``action``: the Q-value actor ``DQNLoss`` evaluates."""
+    return TensorDictSequential(
+        TensorDictModule(net, in_keys=["observation"], out_keys=["action_value"]),
+        QValueModule(action_space="categorical"),
+    )
+
+
+def make_loss(
+    config: TrainConfig, value_network: TensorDictSequential
+) -> tuple[DQNLoss, HardUpdate | SoftUpdate | None]:
+    """``DQNLoss`` (MSE per sample, TD(0) with ``config.gamma``, Double DQN if asked) and its
+    target updater: None for ``target = "none"`` (the thesis), else hard or soft."""
+    loss = DQNLoss(
+        value_network,
+        loss_function="l2",
+        delay_value=config.target != "none",
+        double_dqn=config.double,
+        action_space="categorical",
+        reduction="none",
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
+    if config.target == "hard":
+        updater = HardUpdate(loss, value_network_update_interval=config.target_interval)
+    elif config.target == "soft":
+        updater = SoftUpdate(loss, tau=config.tau)
+    else:
+        updater = None
+    return loss, updater
+
+
+def updates_due(stored_before: int, added: torch.Tensor, capacity: int, per_step: int) -> int:
+    """Updates to run after a collector batch: ``per_step`` for each env step after which the
+    memory held ``capacity`` transitions.
+
+    Args:
+        stored_before: transitions a member had stored before the batch.
+        added: ``[T]`` transitions a member stored at each env step of the batch.
+    """
+    stored = stored_before + torch.cumsum(added, 0)
+    return int((stored >= capacity).sum()) * per_step
+
+
+class Learner:
+    """The DQN update of S members (see the module doc)."""
+
+    def __init__(self, config: TrainConfig, net: QNetwork) -> None:
+        self.config = config
+        self.net = net
+        self.value_network = make_value_network(net)
+        self.loss, self.target_updater = make_loss(config, self.value_network)
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.lr, fused=True)
+        self.updates = 0
+
+    def updates_due(self, stored_before: int, added: torch.Tensor) -> int:
+        return updates_due(
+            stored_before, added, self.config.buffer_size, self.config.updates_per_step
+        )
+
+    def update(self, memory, n_updates: int, learning: torch.Tensor | None = None) -> torch.Tensor:
+        """Run ``n_updates`` updates on minibatches drawn together from ``memory`` (one
+        sampling call: independent uniform draws, exactly as if drawn one by one, since
+        nothing is stored in between). ``learning`` ``[S]`` bool masks members that no longer
+        learn. Returns each update's per-member loss, ``[n_updates, S]`` float32.
+
+        Raises :class:`NonFiniteLoss` naming the members whose loss is NaN or infinite."""
+        members = self.net.members
+        if n_updates == 0:
+            return torch.zeros(0, members)
+        batch_size = self.config.batch_size
+        draws = memory.sample(batch_size * n_updates)  # [S, n * B]
+        losses = []
+        for minibatch in draws.split(batch_size, dim=1):
+            per_sample = self.loss(minibatch)["loss"]
+            per_member = per_sample.reshape(members, -1).mean(dim=1)
+            finite = torch.isfinite(per_member)
+            if learning is not None:
+                finite |= ~learning
+                per_member = torch.where(learning, per_member, torch.zeros_like(per_member))
+            if not bool(finite.all()):
+                bad = torch.nonzero(~finite).flatten().tolist()
+                raise NonFiniteLoss(f"non-finite loss in simulation(s) {bad}")
+            self.optimizer.zero_grad(set_to_none=True)
+            per_member.sum().backward()
+            self.optimizer.step()
+            if self.target_updater is not None:
+                self.target_updater.step()
+            losses.append(per_member.detach())
+        self.updates += n_updates
+        return torch.stack(losses)
+
+    def weights_finite(self) -> bool:
+        return all(bool(torch.isfinite(p).all()) for p in self.net.parameters())
+
+    def state_dict(self) -> dict:
+        """Network, loss (target parameters), optimiser, target counter, update count."""
+        return {
+            "network": self.net.state_dict(),
+            "loss": self.loss.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "target_counter": int(getattr(self.target_updater, "counter", 0)),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.net.load_state_dict(state["network"])
+        self.loss.load_state_dict(state["loss"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.target_updater is not None:
+            self.target_updater.counter = int(state["target_counter"])
+        self.updates = int(state["updates"])

@@ -1,0 +1,72 @@
+"""The thesis's three-phase exploration schedule (thesis section 5.1, docs/RULES.md), once.
+
+1. fully random actions until the replay memory is full (``capacity`` stored transitions);
+2. then epsilon-greedy from ``eps_init``, epsilon multiplied by ``eps_decay`` after each
+   episode that ends with the memory full;
+3. down to the floor ``eps_min``.
+
+One schedule per simulation, held as arrays over S members (a single run is a batch of one).
+Plain numpy: the DQN's acting module (:mod:`trainers.exploration`) and the tabular baseline
+both step it, so "memory full" is counted the same way everywhere: by stored transitions,
+one per live robot per env step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class ThesisSchedule:
+    """Epsilon of S simulations.
+
+    Args:
+        members: S, the number of simulations.
+        capacity: replay memory capacity in transitions (phase 1 lasts until this many).
+        eps_init, eps_decay, eps_min: phases 2 and 3.
+    """
+
+    def __init__(
+        self,
+        members: int,
+        capacity: int,
+        eps_init: float = 1.0,
+        eps_decay: float = 0.995,
+        eps_min: float = 0.2,
+    ) -> None:
+        self.capacity = int(capacity)
+        self.eps_decay, self.eps_min = float(eps_decay), float(eps_min)
+        self.eps = np.full(members, float(eps_init), dtype=np.float64)  # (S,) phase-2 epsilon
+        self.transitions = np.zeros(members, dtype=np.int64)  # (S,) stored so far
+        self.episodes = np.zeros(members, dtype=np.int64)  # (S,) episodes ended so far
+
+    @property
+    def memory_full(self) -> np.ndarray:
+        """(S,) bool: the simulation's memory holds ``capacity`` transitions."""
+        return self.transitions >= self.capacity
+
+    def epsilon(self) -> np.ndarray:
+        """(S,) float64: the probability of a random action at the next step."""
+        return np.where(self.memory_full, self.eps, 1.0)
+
+    def record(self, transitions: np.ndarray | int) -> None:
+        """Count the transitions (live robots) each simulation stored at this env step."""
+        self.transitions += transitions
+
+    def end_episodes(self, ended: np.ndarray) -> None:
+        """Episodes ended where ``ended`` (S,) bool; epsilon decays where the memory is full."""
+        ended = np.asarray(ended, dtype=bool)
+        self.episodes += ended
+        decayed = np.maximum(self.eps_min, self.eps * self.eps_decay)
+        self.eps = np.where(ended & self.memory_full, decayed, self.eps)
+
+    def state_dict(self) -> dict:
+        return {
+            "eps": self.eps.tolist(),
+            "transitions": self.transitions.tolist(),
+            "episodes": self.episodes.tolist(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.eps = np.array(state["eps"], dtype=np.float64)
+        self.transitions = np.array(state["transitions"], dtype=np.int64)
+        self.episodes = np.array(state["episodes"], dtype=np.int64)
