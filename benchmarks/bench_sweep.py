@@ -41,10 +41,31 @@ def main() -> None:
     print(f"{'CPUs':>4} {'trials':>6} {'wall s':>8}")
     for cpus, wall in rows:
         print(f"{cpus:>4} {n:>6} {wall:>8.1f}")
+    startup = ray_startup_seconds()
     print(
         f"speed-up: {rows[0][1] / rows[1][1]:.2f}x with {rows[1][0]} CPUs "
-        "(wall times include starting Ray, about 3 s)"
+        f"(wall times include starting Ray in a fresh interpreter: {startup:.1f} s measured "
+        "here, import and ray.init to shutdown)"
     )
+
+
+def ray_startup_seconds() -> float:
+    """Seconds a fresh interpreter takes to import Ray, start a local cluster and stop it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import time; t = time.perf_counter(); import ray; "
+        "ray.init(num_cpus=1, include_dashboard=False, _node_ip_address='127.0.0.1', "
+        "log_to_driver=False, configure_logging=False); ray.shutdown(); "
+        "print(time.perf_counter() - t)"
+    )
+    env = {**os.environ, "RAY_AUTH_MODE": os.environ.get("RAY_AUTH_MODE", "disabled")}
+    with tempfile.TemporaryDirectory(dir="/tmp") as temp:
+        done = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, cwd=temp, env=env
+        )
+    return float(done.stdout.strip().splitlines()[-1])
 
 
 if __name__ == "__main__":

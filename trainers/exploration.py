@@ -17,6 +17,7 @@ it. Counters, generators and undrawn numbers are its state for checkpoints.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -57,73 +58,104 @@ class ThesisPolicy(TensorDictModuleBase):
         block: int = 512,
     ) -> None:
         super().__init__()
-        self.net, self.schedule = net, schedule
-        self.members, self.robots, self.block = len(seeds), robots, block
-        self.obs_key, self.action_key, self.steps_key = obs_key, action_key, steps_key
-        self.mask_key, self.value_key = mask_key, value_key
+        self.net = net
         self.in_keys = [obs_key, steps_key] + ([mask_key] if mask_key else [])
         self.out_keys = [action_key, EPSILON_KEY] + ([value_key] if value_key else [])
-        self.calls = 0
-        self.generators = [torch.Generator().manual_seed(s) for s in seeds]
-        self._uniform = torch.empty(self.members, block, robots)
-        self._random = torch.empty(self.members, block, robots, dtype=torch.int64)
-        self._cursor = block
+        # Plain attributes, out of nn.Module's __setattr__ path (this runs every env step).
+        self.__dict__["_s"] = _PolicyState(
+            schedule, len(seeds), robots, block, obs_key, action_key, steps_key, mask_key,
+            value_key, [torch.Generator().manual_seed(s) for s in seeds],
+        )  # fmt: skip
+
+    @property
+    def schedule(self) -> ThesisSchedule:
+        return self._s.schedule
+
+    @property
+    def generators(self) -> list[torch.Generator]:
+        return self._s.generators
+
+    @property
+    def calls(self) -> int:
+        return self._s.calls
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        obs = tensordict.get(self.obs_key)
+        s = self._s
+        obs = tensordict.get(s.obs_key)
         shape = obs.shape[:-1]
         with torch.no_grad():
-            q = self.net(obs.reshape(self.members, self.robots, obs.shape[-1]))
+            q = self.net(obs.reshape(s.members, s.robots, obs.shape[-1]))
         action = q.argmax(dim=-1)  # [S, n]
-        if self.value_key is not None:
-            tensordict.set(self.value_key, q.reshape(*shape, q.shape[-1]))
+        if s.value_key is not None:
+            tensordict.set(s.value_key, q.reshape(*shape, q.shape[-1]))
         if exploration_type() in (ExplorationType.RANDOM, None):
-            action = self._explore(tensordict, action)
-        tensordict.set(self.action_key, action.reshape(shape))
+            action = self._explore(tensordict, action.numpy())
+        tensordict.set(s.action_key, action.reshape(shape))
         return tensordict
 
-    def _explore(self, tensordict: TensorDictBase, greedy: torch.Tensor) -> torch.Tensor:
-        members, robots = self.members, self.robots
-        if self.mask_key is not None:
-            alive = tensordict.get(self.mask_key).reshape(members, robots)
+    def _explore(self, tensordict: TensorDictBase, greedy: np.ndarray) -> torch.Tensor:
+        s = self._s
+        members, robots = s.members, s.robots
+        if s.mask_key is not None:
+            alive = tensordict.get(s.mask_key).numpy().reshape(members, robots)
         else:
-            alive = torch.ones(members, robots, dtype=torch.bool)
-        if self.calls > 0:
-            first_step = tensordict.get(self.steps_key).reshape(members, robots) == 0
-            self.schedule.end_episodes((first_step & alive).any(dim=1).numpy())
-        epsilon = torch.from_numpy(self.schedule.epsilon())
-        if self._cursor == self.block:
-            self._refill()
-        explore = self._uniform[:, self._cursor] < epsilon[:, None]
-        action = torch.where(explore, self._random[:, self._cursor], greedy)
-        self._cursor += 1
-        self.schedule.record(alive.sum(dim=1).numpy())
-        self.calls += 1
-        batch = tensordict.shape
-        tensordict.set(EPSILON_KEY, epsilon.to(torch.float32).reshape(*batch, 1))
-        return action
-
-    def _refill(self) -> None:
-        shape = (self.block, self.robots)
-        for i, generator in enumerate(self.generators):
-            self._uniform[i] = torch.rand(shape, generator=generator)
-            self._random[i] = torch.randint(N_ACTIONS, shape, generator=generator)
-        self._cursor = 0
+            alive = None
+        if s.calls > 0:
+            first = tensordict.get(s.steps_key).numpy().reshape(members, robots) == 0
+            if alive is not None:
+                first &= alive
+            s.schedule.end_episodes(first.any(axis=1))
+        epsilon = s.schedule.epsilon()
+        if s.cursor == s.block:
+            s.refill()
+        explore = s.uniform[:, s.cursor] < epsilon[:, None]
+        action = np.where(explore, s.random[:, s.cursor], greedy)
+        s.cursor += 1
+        s.schedule.record(robots if alive is None else alive.sum(axis=1))
+        s.calls += 1
+        eps = torch.from_numpy(epsilon.astype(np.float32))
+        tensordict.set(EPSILON_KEY, eps.reshape(*tensordict.shape, 1))
+        return torch.from_numpy(action)
 
     def exploration_state(self) -> dict:
         """Schedule, counters, generators and undrawn numbers, as tensors and plain data."""
+        s = self._s
         return {
-            "schedule": self.schedule.state_dict(),
-            "calls": self.calls,
-            "generators": [g.get_state() for g in self.generators],
-            "uniform": self._uniform.clone(),
-            "random": self._random.clone(),
-            "cursor": self._cursor,
+            "schedule": s.schedule.state_dict(),
+            "calls": s.calls,
+            "generators": [g.get_state() for g in s.generators],
+            "uniform": torch.from_numpy(s.uniform.copy()),
+            "random": torch.from_numpy(s.random.copy()),
+            "cursor": s.cursor,
         }
 
     def load_exploration_state(self, state: dict) -> None:
-        self.schedule.load_state_dict(state["schedule"])
-        self.calls, self._cursor = int(state["calls"]), int(state["cursor"])
-        for g, s in zip(self.generators, state["generators"]):
-            g.set_state(s)
-        self._uniform, self._random = state["uniform"].clone(), state["random"].clone()
+        s = self._s
+        s.schedule.load_state_dict(state["schedule"])
+        s.calls, s.cursor = int(state["calls"]), int(state["cursor"])
+        for g, saved in zip(s.generators, state["generators"]):
+            g.set_state(saved)
+        s.uniform, s.random = state["uniform"].numpy().copy(), state["random"].numpy().copy()
+
+
+class _PolicyState:
+    """The policy's per-step state: counters, keys and the undrawn random numbers
+    ``[S, block, n]`` (uniform float32, actions int64) of each member's generator."""
+
+    def __init__(
+        self, schedule, members, robots, block, obs_key, action_key, steps_key, mask_key,
+        value_key, generators,
+    ) -> None:  # fmt: skip
+        self.schedule, self.members, self.robots, self.block = schedule, members, robots, block
+        self.obs_key, self.action_key, self.steps_key = obs_key, action_key, steps_key
+        self.mask_key, self.value_key, self.generators = mask_key, value_key, generators
+        self.calls, self.cursor = 0, block
+        self.uniform = np.empty((members, block, robots), dtype=np.float32)
+        self.random = np.empty((members, block, robots), dtype=np.int64)
+
+    def refill(self) -> None:
+        shape = (self.block, self.robots)
+        for i, generator in enumerate(self.generators):
+            self.uniform[i] = torch.rand(shape, generator=generator).numpy()
+            self.random[i] = torch.randint(N_ACTIONS, shape, generator=generator).numpy()
+        self.cursor = 0

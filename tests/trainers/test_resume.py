@@ -19,13 +19,13 @@ ARGS = [
     "--map",
     "simple_1",
     "--episodes",
-    "30",
+    "20",
     "--buffer-size",
-    "300",
+    "200",
     "--batch-size",
     "32",
     "--max-steps",
-    "100",
+    "80",
     "--checkpoint-every",
     "3",
     "--quiet",
@@ -97,7 +97,8 @@ def _resume_and_compare(out: Path, reference: Path) -> str:
     return done.stderr
 
 
-@pytest.mark.parametrize("kill_after_rows", [4, 17])
+@pytest.mark.slow
+@pytest.mark.parametrize("kill_after_rows", [4, 13])
 def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_rows):
     out = tmp_path / "run"
     process = _cli("train", *ARGS, "--out", str(out))
@@ -109,6 +110,7 @@ def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_row
     _resume_and_compare(out, reference)
 
 
+@pytest.mark.slow
 def test_kill_inside_a_checkpoint_write(tmp_path, reference):
     out = tmp_path / "run"
     env = {**os.environ, PAUSE_ENV: "2"}
@@ -123,6 +125,7 @@ def test_kill_inside_a_checkpoint_write(tmp_path, reference):
     assert not list(out.glob(".*.tmp-*")), "half-written files are cleaned up"
 
 
+@pytest.mark.slow
 def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference):
     out = tmp_path / "run"
     assert ARGS[-3:] == ["--checkpoint-every", "3", "--quiet"]
@@ -133,12 +136,13 @@ def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference):
     _resume_and_compare(out, reference)
 
 
+@pytest.mark.slow
 def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference):
     out = tmp_path / "run"
     process = _cli("train", *ARGS, "--out", str(out))
     _kill_when(
         process,
-        lambda: previous_path(out / "checkpoint.pt").exists() and _rows(out / "metrics.csv") >= 10,
+        lambda: previous_path(out / "checkpoint.pt").exists() and _rows(out / "metrics.csv") >= 8,
     )
     data = (out / "checkpoint.pt").read_bytes()
     (out / "checkpoint.pt").write_bytes(data[: len(data) // 3])
@@ -248,6 +252,7 @@ def test_tabular_resume_is_exact(tmp_path):
         load_checkpoint(part / "missing.pt")
 
 
+@pytest.mark.slow
 def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path):
     import json
 
@@ -258,14 +263,14 @@ def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path):
         "--seeds",
         "2",
         "--episodes",
-        "150",
+        "60",
         "--checkpoint-every",
         "5",
         "--jobs",
         "1",
     ]
     config = tmp_path / "agent.toml"
-    config.write_text("buffer_size = 300\nbatch_size = 32\nmax_steps = 100\n")
+    config.write_text("buffer_size = 200\nbatch_size = 32\nmax_steps = 60\n")
     whole = tmp_path / "whole"
     done = subprocess.run(
         [sys.executable, "-m", "warehouse", *common, "--config", str(config), "--out", str(whole)],

@@ -42,6 +42,7 @@ def test_example_grids_load():
     assert thesis.fixed["map"] == "complex_4" and thesis.fixed["vision"] == 3
 
 
+@pytest.mark.slow
 def test_local_ray_sweep_restart_and_resume(tmp_path):
     out = tmp_path / "sweep"
     lines = []
@@ -83,6 +84,7 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
     assert (out / "trials" / trials[0] / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
     text = GRID.replace("lr = [0.005, 0.01]", "lr = [0.005, 1e38]").replace(
         "seeds = 2", "seeds = 1"

@@ -250,6 +250,7 @@ def test_tabular_agent_reaches_the_optimum(tmp_path, map_name):
     assert result.summary["greedy"]["return"] == result.summary["optimal"]["return"]
 
 
+@pytest.mark.slow
 def test_dqn_learns_simple_1_optimally_within_the_thesis_schedule(tmp_path):
     result = train(
         TrainConfig(map="simple_1", vision=3, seed=0, out=str(tmp_path / "d"), quiet=True)

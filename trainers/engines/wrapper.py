@@ -20,7 +20,7 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 import warehouse
 
-from ..keys import CARRYING_KEY, EPSILON_KEY, GROUP, MASK_KEY, OBS_KEY
+from ..keys import ACTION_KEY, CARRYING_KEY, EPSILON_KEY, GROUP, MASK_KEY, OBS_KEY
 from .episodes import StepArrays
 
 
@@ -39,82 +39,95 @@ class WarehouseWrapper(PettingZooWrapper):
 
     def _init_env(self):
         super()._init_env()
-        names = self.group_map[GROUP]
         if list(self.group_map) != [GROUP] or any(self.has_action_mask.values()):
             raise ValueError("WarehouseWrapper expects the one group 'robot' and no masks")
-        self._names = list(names)
-        self._info_keys = list(self.observation_spec[GROUP, "info"].keys())
+        self._names = list(self.group_map[GROUP])
+        self._index = {a: i for i, a in enumerate(self._names)}
+        self._width = int(self.observation_spec[OBS_KEY].shape[-1])
+        info = self.observation_spec[GROUP, "info"]
+        #: (key, first column, per-robot shape) of each info entry in one float row
+        self._info_layout, column = [], 0
+        for key in list(info.keys()):
+            shape = tuple(info[key].shape[1:])
+            size = int(np.prod(shape)) if shape else 1
+            self._info_layout.append((key, column, shape, size))
+            column += size
+        self._info_width = column
+        self._info_dtype = next(iter(info.values())).dtype if column else torch.float32
 
     def _update_action_mask(self, td, observation_dict, info_dict):
         return observation_dict, info_dict  # the warehouse has no action masks
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions = tensordict.get((GROUP, "action")).tolist()
-        live = self._env.agents
-        step = dict(zip(live, (actions[i] for i in self._live_index(live))))
-        obs, rewards, terms, truncs, infos = self._env.step(step)
+        actions = tensordict.get(ACTION_KEY).tolist()
         names, n = self._names, len(self._names)
+        live = self._env.agents
+        if len(live) == n:
+            step = dict(zip(names, actions))
+        else:
+            step = {a: actions[self._index[a]] for a in live}
+        obs, rewards, terms, truncs, infos = self._env.step(step)
         if len(obs) == n:  # every robot acted: the common case
             observation = np.stack([obs[a] for a in names])
             reward = [rewards[a] for a in names]
-            term = [terms[a] for a in names]
-            trunc = [truncs[a] for a in names]
+            flags = [[terms[a] for a in names], [truncs[a] for a in names]]
             info = [infos[a] for a in names]
-        else:
-            zero = np.zeros(self.observation_spec[OBS_KEY].shape[-1], dtype=np.float32)
+        else:  # robots that finished earlier: zeros, and done, as TorchRL's wrapper does
+            zero = np.zeros(self._width, dtype=np.float32)
             observation = np.stack([obs.get(a, zero) for a in names])
             reward = [rewards.get(a, 0.0) for a in names]
-            # robots that finished earlier: done, as TorchRL's wrapper reports them
-            term = [terms.get(a, True) for a in names]
-            trunc = [truncs.get(a, True) for a in names]
+            flags = [[terms.get(a, True) for a in names], [truncs.get(a, True) for a in names]]
             info = [infos.get(a) for a in names]
-        term_t = torch.tensor(term, dtype=torch.bool).unsqueeze(-1)
-        trunc_t = torch.tensor(trunc, dtype=torch.bool).unsqueeze(-1)
-        done_t = term_t | trunc_t
+        flags = torch.tensor(flags, dtype=torch.bool).unsqueeze(-1)  # [2, n, 1]
+        terminated, truncated = flags[0], flags[1]
+        done = terminated | truncated
         group = {
             "observation": torch.from_numpy(observation),
             "reward": torch.tensor(reward, dtype=torch.float32).unsqueeze(-1),
-            "done": done_t,
-            "terminated": term_t,
-            "truncated": trunc_t,
+            "done": done,
+            "terminated": terminated,
+            "truncated": truncated,
             "info": self._infos(info),
         }
         if self.use_mask:
-            group["mask"] = torch.tensor([a in self._env.agents for a in names])
+            alive = self._env.agents
+            group["mask"] = torch.tensor([a in alive for a in names])
         if self.done_on_any:
-            ends = (done_t.any(), term_t.any(), trunc_t.any())
+            ends = (done.any(), terminated.any(), truncated.any())
         else:
-            ends = (done_t.all(), term_t.all(), trunc_t.all())
-        out = TensorDict(
-            {
-                GROUP: TensorDict(group, batch_size=[n]),
+            ends = (done.all(), terminated.all(), truncated.all())
+        size = torch.Size([n])
+        return TensorDict._new_unsafe(
+            source={
+                GROUP: TensorDict._new_unsafe(source=group, batch_size=size, nested=False),
                 "done": ends[0].reshape(1),
                 "terminated": ends[1].reshape(1),
                 "truncated": ends[2].reshape(1),
             },
-            batch_size=[],
+            batch_size=torch.Size([]),
+            nested=False,
         )
-        return out
-
-    def _live_index(self, live: list[str]) -> list[int]:
-        if len(live) == len(self._names):
-            return range(len(live))
-        index = {a: i for i, a in enumerate(self._names)}
-        return [index[a] for a in live]
 
     def _infos(self, info: list) -> TensorDict:
-        spec = self.observation_spec[GROUP, "info"]
-        columns = {}
-        for key in self._info_keys:
-            values = [row[key] if row is not None else None for row in info]
-            if any(v is None for v in values):
-                zero = spec[key].zero()[0]
-                columns[key] = torch.stack(
-                    [zero if v is None else torch.as_tensor(v, dtype=zero.dtype) for v in values]
-                )
-            else:
-                columns[key] = torch.as_tensor(np.array(values), dtype=spec[key].dtype)
-        return TensorDict(columns, batch_size=[len(info)])
+        """The robots' info dicts as one ``[n, columns]`` tensor, one view per key."""
+        rows = np.zeros((len(info), self._info_width), dtype=np.float64)
+        for r, entries in enumerate(info):
+            if entries is None:
+                continue  # a robot that finished earlier: zeros
+            for key, column, _, size in self._info_layout:
+                value = entries[key]
+                if size == 1:
+                    rows[r, column] = value
+                else:
+                    rows[r, column : column + size] = np.ravel(value)
+        table = torch.from_numpy(rows).to(self._info_dtype)
+        columns = {
+            key: table[:, column : column + size].reshape(len(info), *shape)
+            for key, column, shape, size in self._info_layout
+        }
+        return TensorDict._new_unsafe(
+            source=columns, batch_size=torch.Size([len(info)]), nested=False
+        )
 
 
 def make_env(world: warehouse.WarehouseEnv, seed: int) -> WarehouseWrapper:
