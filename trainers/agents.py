@@ -54,19 +54,23 @@ class LoadedAgent:
     config: TrainConfig
     act: Callable[[Any, Any], Any]
     path: Path
+    layout: Any = None
+    """The run's kept copy of its map, when it has one (``map.txt``)."""
 
     def world(self, render_mode: str | None = None):
         """A fresh PettingZoo env of the agent's world."""
         from .worlds import make_world
 
-        return make_world(self.config, render_mode)
+        return make_world(self.config, render_mode, self.layout)
 
 
-def load_agent(path: str | Path) -> LoadedAgent:
+def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> LoadedAgent:
     """The greedy agent of a run directory or checkpoint file (any kind). Raises
     :class:`~trainers.runs.checkpoint.CheckpointError` (a ``ValueError``) saying what is
-    wrong with the file."""
+    wrong with the file. The run's kept map (``map.txt``) is used when there is one; ``warn``
+    receives one line if the original map has changed since."""
     from .runs.checkpoint import CheckpointError, load_checkpoint
+    from .runs.rundir import RunDir
 
     data = load_checkpoint(path)
     kind = data.get("agent")
@@ -76,11 +80,13 @@ def load_agent(path: str | Path) -> LoadedAgent:
         config = TrainConfig(**data["config"]).validate()
     except (KeyError, TypeError, ConfigError) as error:
         raise CheckpointError(f"{path}: checkpoint has no usable config ({error})") from None
+    folder = Path(path) if Path(path).is_dir() else Path(path).parent
+    layout = RunDir(folder).kept_layout(config.map, warn)
     if kind == "tabular":
-        act = _tabular_actor(data, config, path)
+        act = _tabular_actor(data, config, path, layout)
     else:
         act = _network_actor(data, config, path)
-    return LoadedAgent(kind, config, act, Path(path))
+    return LoadedAgent(kind, config, act, Path(path), layout)
 
 
 def _network_actor(data: dict, config: TrainConfig, path) -> Callable:
@@ -103,14 +109,14 @@ def _network_actor(data: dict, config: TrainConfig, path) -> Callable:
     return greedy_actor(net.member(0))
 
 
-def _tabular_actor(data: dict, config: TrainConfig, path) -> Callable:
+def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     import warehouse
 
     from .engines.tabular import greedy_table_actor
     from .runs.checkpoint import CheckpointError
     from .worlds import make_world
 
-    world = make_world(config)
+    world = make_world(config, layout=layout)
     table = warehouse.compile_transitions(world.layout, world.rewards)
     q = data["q_table"].numpy()
     if q.shape != (table.n_states, warehouse.N_ACTIONS):

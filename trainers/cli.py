@@ -30,6 +30,12 @@ def register(sub) -> None:
     add_sweep_parser(sub)
 
 
+def _warn(line: str) -> None:
+    import sys
+
+    print(f"warehouse: warning: {line}", file=sys.stderr)
+
+
 def require_training(command: str) -> None:
     """One line naming the extra to install when torch or TorchRL is missing."""
     for module in ("torch", "torchrl", "tensordict"):
@@ -52,7 +58,8 @@ def add_train_parser(sub) -> None:
     p.add_argument(
         "--resume",
         metavar="RUN_DIR",
-        help="continue a killed run from its last good checkpoint (its own config)",
+        help="continue a killed run from its last good checkpoint (its own config); with "
+        "--episodes N, extend a run to N episodes",
     )
     docs = field_docs()
     hints = typing.get_type_hints(TrainConfig)
@@ -111,17 +118,47 @@ def cmd_train(args: argparse.Namespace) -> None:
         given = [
             f.name
             for f in dataclasses.fields(TrainConfig)
-            if getattr(args, f.name, None) is not None and f.name != "quiet"
+            if getattr(args, f.name, None) is not None and f.name not in ("quiet", "episodes")
         ]
         if given or args.config:
             flag = "--config" if args.config else "--" + given[0].replace("_", "-")
-            raise ConfigError(f"--resume continues the run with its own config; drop {flag}")
+            raise ConfigError(
+                f"--resume continues the run with its own config (only --episodes may extend "
+                f"it); drop {flag}"
+            )
         result = resume(
-            args.resume, warn=lambda line: print(f"warehouse: warning: {line}", file=sys.stderr)
+            args.resume,
+            warn=lambda line: print(f"warehouse: warning: {line}", file=sys.stderr),
+            episodes=args.episodes,
         )
     else:
         result = train(config_from_args(args))
     print(format_summary(result.summary))
+    warning = learning_warning(result.summary)
+    if warning:
+        print(f"warehouse: warning: {warning}", file=sys.stderr)
+
+
+def settings_note(summary: dict) -> str:
+    """Whether the run used the thesis's settings, and which fields it changed."""
+    changed = summary.get("changed_settings") or {}
+    if not changed:
+        return "the thesis's (docs/RULES.md section 7)"
+    return "the thesis's except " + ", ".join(f"{k} = {v}" for k, v in changed.items())
+
+
+def learning_warning(summary: dict) -> str | None:
+    """One line when a DQN run learnt from (almost) nothing, with the fix."""
+    if summary.get("agent") != "dqn":
+        return None
+    updates, steps = summary.get("updates", 0), summary.get("env_steps", 0)
+    if updates >= max(100, steps // 100):
+        return None
+    what = "no learning updates" if updates == 0 else f"only {updates} learning updates"
+    return (
+        f"this run made {what} in {steps} env steps: learning starts once the replay memory "
+        f"holds buffer_size transitions; use a smaller --buffer-size or more --episodes"
+    )
 
 
 def format_summary(summary: dict) -> str:
@@ -132,10 +169,14 @@ def format_summary(summary: dict) -> str:
         [
             f"{summary['agent']} ({net}) on {summary['map']}, vision {summary['vision']}, "
             f"seed {summary['seed']}: {greedy['result']}",
-            f"  greedy return {greedy['return']:g} in {greedy['steps']} steps, {greedy['pieces']} "
-            f"pieces; optimum {optimal['return']:g} in {optimal['steps']} steps",
-            f"  {summary['episodes']} episodes, {summary['env_steps']} env steps, "
-            f"{summary['wall_time_s']:.1f} s ({summary.get('env_steps_per_s')} env steps/s)",
+            f"  greedy return {greedy['return']:g} in {_count(greedy['steps'], 'step')}, "
+            f"{_count(greedy['pieces'], 'piece')}; optimum {optimal['return']:g} in "
+            f"{_count(optimal['steps'], 'step')}",
+            f"  {_count(summary['episodes'], 'episode')}, "
+            f"{_count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
+            f"({summary.get('env_steps_per_s')} env steps/s, "
+            f"{_count(summary.get('updates', 0), 'learning update')})",
+            f"  settings: {settings_note(summary)}",
             f"  run directory: {summary['run_dir']}",
         ]
     )
@@ -148,9 +189,20 @@ def add_evaluate_parser(sub) -> None:
         description="Load RUN_DIR/checkpoint.pt (weights only) and run greedy episodes.",
     )
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory or a checkpoint file")
-    p.add_argument("--episodes", type=int, default=1, help="greedy episodes to run (1)")
-    p.add_argument("--render", choices=("ansi",), help="print every step of the episode")
-    p.add_argument("--gif", metavar="FILE", help="write an animation of the episode")
+    p.add_argument("--episodes", type=int, default=1, help="episodes to run (1)")
+    p.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.0,
+        help="probability of a random action per step (0: greedy; the greedy policy and the "
+        "world are deterministic, so greedy episodes are all the same)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the --epsilon draws (0)")
+    p.add_argument("--render", choices=("ansi",), help="print every step of each episode")
+    p.add_argument("--gif", metavar="FILE", help="write an animation of every episode")
+    p.add_argument(
+        "--scale", type=int, default=2, help="GIF size: pixels per cell = 24 x SCALE (2)"
+    )
     p.set_defaults(func=cmd_evaluate)
 
 
@@ -158,45 +210,90 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     require_training("evaluate")
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
-    for line in evaluate_run(args.run_dir, args.episodes, args.render == "ansi", args.gif):
+    if not 0.0 <= args.epsilon <= 1.0:
+        raise ConfigError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+    if not 1 <= args.scale <= 16:
+        raise ConfigError(f"--scale must be an integer from 1 to 16, got {args.scale}")
+    for line in evaluate_run(
+        args.run_dir,
+        args.episodes,
+        args.render == "ansi",
+        args.gif,
+        epsilon=args.epsilon,
+        seed=args.seed,
+        scale=args.scale,
+    ):
         print(line)
 
 
 def evaluate_run(
-    path: str | Path, episodes: int = 1, render: bool = False, gif: str | None = None
+    path: str | Path,
+    episodes: int = 1,
+    render: bool = False,
+    gif: str | None = None,
+    epsilon: float = 0.0,
+    seed: int = 0,
+    scale: int = 2,
 ) -> Iterator[str]:
+    """Lines of ``warehouse evaluate``: each episode's Table 3.1 result against the optimum."""
     import warehouse
 
     from .agents import load_agent
-    from .evaluation import run_greedy_episode
+    from .evaluation import epsilon_actor, run_greedy_episode
 
-    agent = load_agent(path)
-    act = agent.act
+    agent = load_agent(path, warn=_warn)
+    act = epsilon_actor(agent.act, epsilon, seed)
     mode = "ansi" if render else None
     world = agent.world(render_mode=mode)
     optimum = warehouse.solve(world.layout.with_robots(1))
+    if episodes > 1 and epsilon == 0:
+        yield (
+            f"note: the greedy policy and the world are deterministic, so the {episodes} "
+            "episodes are the same; --epsilon E evaluates with random actions"
+        )
     frames: list | None = [] if gif else None
     for i in range(episodes):
-        episode = run_greedy_episode(world, act, render=render, rgb=frames if i == 0 else None)
+        start = len(frames) if frames is not None else 0
+        episode = run_greedy_episode(world, act, render=render, rgb=frames)
+        if frames is not None:
+            frames[start:] = [(f, f"episode {i + 1}  {c}") for f, c in frames[start:]]
         if render:
             yield from episode.frames
         gap = optimum.total_return - episode.total_return
         yield (
             f"episode {i + 1}: {episode.result}, return {episode.total_return:g} in "
-            f"{episode.steps} steps, {episode.pieces} of {world.layout.n_pieces} pieces; "
-            f"optimum {optimum.total_return:g} in {optimum.steps} steps (gap {gap:g})"
+            f"{_count(episode.steps, 'step')}, {episode.pieces} of "
+            f"{_count(world.layout.n_pieces, 'piece')}; optimum {optimum.total_return:g} in "
+            f"{_count(optimum.steps, 'step')} (gap {gap:g})"
         )
     if gif:
-        write_gif(frames, gif)
-        yield f"animation written to {gif}"
+        write_gif(frames, gif, scale=scale)
+        yield f"animation written to {gif} ({len(frames)} frames)"
 
 
-def write_gif(frames: list, path: str, duration_ms: int = 250) -> None:
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def write_gif(frames: list, path: str, duration_ms: int = 250, scale: int = 2) -> None:
+    """An animated GIF of ``(frame, caption)`` pairs: one frame per step, each enlarged
+    ``scale`` times and captioned below, played once per loop."""
     import numpy as np
-    from PIL import Image
+    from PIL import Image, ImageDraw
 
-    images = [Image.fromarray(np.asarray(f)) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=duration_ms, loop=0)
+    images = []
+    for frame, caption in frames:
+        picture = Image.fromarray(np.asarray(frame)).resize(
+            (frame.shape[1] * scale, frame.shape[0] * scale), Image.NEAREST
+        )
+        canvas = Image.new("RGB", (max(picture.width, 260), picture.height + 18), "white")
+        canvas.paste(picture, (0, 0))
+        ImageDraw.Draw(canvas).text((4, picture.height + 3), caption, fill="black")
+        images.append(canvas)
+    images[0].save(
+        path, save_all=True, append_images=images[1:], duration=duration_ms, loop=0,
+        optimize=False,
+    )  # fmt: skip
 
 
 def add_reproduce_parser(sub) -> None:

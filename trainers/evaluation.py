@@ -43,15 +43,23 @@ def run_greedy_episode(
     live robots (in ``world.agents`` order).
 
     ``world`` must have been built with ``render_mode="ansi"`` for ``render``; ``rgb``, when
-    given, receives an RGB frame (``H x W x 3`` uint8) of every step.
+    given, receives ``(frame, caption)`` for the start and every step: an RGB frame
+    (``H x W x 3`` uint8) and a line with the step, the return so far and the pieces.
     """
     from warehouse.render import to_rgb
 
     observations, infos = world.reset(seed=0)
     names = world.possible_agents
     frames = [world.render()] if render else []
+    n_pieces_map = world.layout.n_pieces
+
+    def caption(step: int) -> str:
+        total = sum(world.episode_returns.values())
+        carried = int((world.state_arrays.owner[0] != -1).sum())
+        return f"step {step}  return {total:g}  pieces {carried}/{n_pieces_map}"
+
     if rgb is not None:
-        rgb.append(to_rgb(world.layout, world.state_arrays))
+        rgb.append((to_rgb(world.layout, world.state_arrays), caption(0)))
     pieces = {a: 0 for a in names}
     reached = {a: False for a in names}
     steps = 0
@@ -69,7 +77,7 @@ def run_greedy_episode(
         if render:
             frames.append(world.render())
         if rgb is not None:
-            rgb.append(to_rgb(world.layout, world.state_arrays))
+            rgb.append((to_rgb(world.layout, world.state_arrays), caption(steps)))
     returns = world.episode_returns
     total = float(sum(returns.values()))
     n_pieces = sum(pieces.values())
@@ -116,6 +124,7 @@ def make_summary(
         "wall_time_s": round(wall, 3),
         "env_steps_per_s": round(env_steps / wall, 1) if wall > 0 else None,
         "network_layers": layers,
+        "changed_settings": changed_settings(config),
         **extra,
         "greedy": greedy,
         "optimal": {
@@ -123,4 +132,37 @@ def make_summary(
             "steps": optimum.steps,
             "min_steps_all_pieces": optimum.min_steps,
         },
+    }
+
+
+def epsilon_actor(act, epsilon: float, seed: int = 0):
+    """``act`` with a random action instead, with probability ``epsilon`` per robot and step
+    (stochastic evaluation; seeded, so the same seed gives the same episodes)."""
+    if epsilon <= 0:
+        return act
+    rng = np.random.default_rng(seed)
+
+    def noisy(world, obs: np.ndarray) -> np.ndarray:
+        chosen = np.asarray(act(world, obs))
+        explore = rng.random(chosen.shape) < epsilon
+        return np.where(explore, rng.integers(0, warehouse.N_ACTIONS, chosen.shape), chosen)
+
+    return noisy
+
+
+#: Fields that do not decide what is learnt (where files go, logging, the engine, which gives
+#: the same numbers) and the world's own settings, printed separately.
+NOT_SETTINGS = ("map", "vision", "seed", "episodes", "out", "quiet", "tensorboard", "engine",
+                "checkpoint_every", "agent")  # fmt: skip
+
+
+def changed_settings(config) -> dict:
+    """The training fields of ``config`` that differ from the thesis's defaults."""
+    from .config import TrainConfig
+
+    defaults = TrainConfig()
+    return {
+        k: v
+        for k, v in config.to_dict().items()
+        if k not in NOT_SETTINGS and getattr(defaults, k) != v
     }

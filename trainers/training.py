@@ -42,7 +42,7 @@ def train(config: TrainConfig) -> TrainResult:
     if config.tensorboard:
         _require_tensorboard()
     _deterministic()
-    run = RunDir.create(config)
+    run = RunDir.create(config, world.layout)
     return _run(config, run, world)
 
 
@@ -70,13 +70,26 @@ def read_run_config(run: RunDir) -> TrainConfig:
         raise ConfigError(f"resume: {run.config_file} is not a run config ({error})") from None
 
 
-def resume(run_dir: str | Path, warn=None) -> TrainResult:
+def resume(run_dir: str | Path, warn=None, episodes: int | None = None) -> TrainResult:
     """Continue the run in ``run_dir`` from its last good checkpoint (killed at any point,
-    even during a checkpoint write). A finished run is left as it is."""
+    even during a checkpoint write). A finished run is left as it is, unless ``episodes``
+    extends it: then it continues from its final checkpoint up to ``episodes`` episodes,
+    exactly as a run of that length would have gone."""
     from .runs.checkpoint import CheckpointError, load_latest
 
     run = RunDir(Path(run_dir))
     config = read_run_config(run)
+    if episodes is not None and episodes != config.episodes:
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise ConfigError(f"episodes must be an integer >= 1, got {episodes!r}")
+        if episodes < config.episodes:
+            raise ConfigError(
+                f"--episodes {episodes}: the run in {run.path} already has "
+                f"{config.episodes}; resume can only extend it"
+            )
+        config = config.replace(episodes=episodes).validate()
+        run.set_config(config)
+        run.summary_file.unlink(missing_ok=True)
     if run.summary_file.exists():
         return TrainResult(run.path, json.loads(run.summary_file.read_text()))
     run.remove_stale_temporaries()
@@ -94,7 +107,7 @@ def resume(run_dir: str | Path, warn=None) -> TrainResult:
     if config.tensorboard:
         _require_tensorboard()
     _deterministic()
-    world = make_world(config)
+    world = make_world(config, layout=run.kept_layout(config.map, warn))
     run.truncate_metrics(int(state["episodes"]) if state else 0)
     return _run(config, run, world, state)
 

@@ -36,11 +36,14 @@ class WorldSpec:
             config.n_robots,
         )
 
-    def build(self, render_mode: str | None = None) -> warehouse.WarehouseEnv:
-        """The PettingZoo env of these settings; a bad map raises :class:`ConfigError`."""
+    def build(
+        self, render_mode: str | None = None, layout: warehouse.Layout | None = None
+    ) -> warehouse.WarehouseEnv:
+        """The PettingZoo env of these settings (on ``layout`` instead of loading ``map``, when
+        given: a run's kept copy); a bad map raises :class:`ConfigError`."""
         try:
             return warehouse.parallel_env(
-                map=self.map,
+                map=self.map if layout is None else layout,
                 vision=self.vision,
                 max_steps=self.max_steps,
                 n_robots=self.n_robots,
@@ -56,6 +59,11 @@ class WorldSpec:
         return layout if self.n_robots is None else layout.with_robots(self.n_robots)
 
 
-def make_world(config: TrainConfig, render_mode: str | None = None) -> warehouse.WarehouseEnv:
-    """The PettingZoo env ``config`` trains on (raises :class:`ConfigError` for a bad map)."""
-    return WorldSpec.of(config).build(render_mode)
+def make_world(
+    config: TrainConfig,
+    render_mode: str | None = None,
+    layout: warehouse.Layout | None = None,
+) -> warehouse.WarehouseEnv:
+    """The PettingZoo env ``config`` trains on (raises :class:`ConfigError` for a bad map);
+    ``layout`` replaces the map file (a run's kept copy)."""
+    return WorldSpec.of(config).build(render_mode, layout)

@@ -200,7 +200,7 @@ def _finish(
     return SimulationResult(
         spec=spec,
         rows=list(parts.episodes.rows[i]),
-        env_steps=int(parts.episodes.env_steps[i]),
+        env_steps=parts.episodes.rows[i][-1].env_steps,  # up to the end of its last episode
         wall_s=wall,
         greedy=greedy.as_dict(),
         network=parts.net.member_state(i),

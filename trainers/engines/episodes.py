@@ -2,7 +2,8 @@
 
 Every DQN engine converts its collected batch into the same arrays (``StepArrays``) and feeds
 them here, so a simulation's metrics rows are computed by one piece of code whatever engine ran
-it. A simulation stops counting once it has ``limit`` episodes.
+it. A simulation stops recording rows once it has ``limit`` episodes, but keeps counting the
+episode in progress, so a finished run can be extended exactly (``--resume --episodes``).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class EpisodeLog:
     """Running episodes of S simulations; ``rows[i]`` are simulation ``i``'s finished ones."""
 
     def __init__(self, members: int, robots: int, limit: int) -> None:
+        #: Episodes to record per simulation; may be raised to extend finished runs.
         self.limit = limit
         self.count = np.zeros(members, dtype=np.int64)
         self.env_steps = np.zeros(members, dtype=np.int64)
@@ -74,7 +76,7 @@ class EpisodeLog:
         ended = []
         for t in range(steps.reward.shape[0]):
             live = self.learning
-            self.env_steps += live
+            self.env_steps += 1
             self._return += steps.reward[t]
             self._steps += 1
             finishing = steps.finishing[t]

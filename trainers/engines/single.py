@@ -125,10 +125,11 @@ def train(
     checkpoint()
     world.restore_on_next_reset(None)  # the greedy episode starts afresh
     greedy = run_greedy_episode(world, greedy_actor(parts.net.member(0)))
+    rows = episodes.rows[0]
     return make_summary(
         config,
         world.layout,
-        int(episodes.env_steps[0]),
+        rows[-1].env_steps if rows else 0,  # the env steps of the run's episodes
         wall,
         learner.updates,
         parts.net.layers,

@@ -1,0 +1,118 @@
+"""What a newcomer meets first: no silent no-op, no traceback, runs that travel, runs that
+extend, evaluation that says what it does."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import pytest
+import torch
+
+from trainers import TrainConfig, train
+
+from .helpers import TINY, metrics_without_wall
+
+
+def test_a_run_that_never_learns_says_so_with_the_fix(tmp_path, cli):
+    out = tmp_path / "r"
+    code, stdout, err = cli("train", "--map", "simple_1", "--episodes", "2", "--out", out)
+    assert code == 0
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "no learning updates" in lines[0] and "--buffer-size" in lines[0]
+    assert json.loads((out / "summary.json").read_text())["updates"] == 0
+    assert "2 episodes" in stdout and "0 learning updates" in stdout
+    assert "settings: the thesis's" in stdout
+    code, stdout, err = cli("train", *_tiny_flags(), "--out", tmp_path / "ok")
+    assert code == 0 and "warning" not in err, "a run that learns gets no warning"
+
+
+def _tiny_flags() -> list[str]:
+    return sum(([f"--{k.replace('_', '-')}", str(v)] for k, v in TINY.items() if k != "quiet"), [])
+
+
+@pytest.mark.parametrize("command", [["train"], ["evaluate", "x"], ["reproduce"]])
+def test_without_the_train_extra_each_command_says_what_to_install(monkeypatch, cli, command):
+    real = importlib.util.find_spec
+
+    def missing_torch(name, *args, **kwargs):
+        return None if name == "torch" else real(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib.util, "find_spec", missing_torch)
+    code, _, err = cli(*command)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert "needs torch" in lines[0] and "pip install 'warehouse-rl[train]'" in lines[0]
+
+
+def test_a_run_keeps_its_map_and_says_when_the_file_changed(tmp_path, cli, monkeypatch):
+    maps = tmp_path / "maps"
+    maps.mkdir()
+    (maps / "mine.txt").write_text("S.P\n...\n..G\n")
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run"
+    code, _, err = cli("train", *_tiny_flags()[2:], "--map", "maps/mine.txt", "--out", out)
+    assert code == 0, err
+    assert (out / "map.txt").read_text().splitlines()[-3:] == ["S.P", "...", "..G"]
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # the relative path no longer resolves
+    code, stdout, err = cli("evaluate", out)
+    assert code == 0 and "of 1 piece;" in stdout and err == "", err
+    monkeypatch.chdir(tmp_path)
+    (maps / "mine.txt").write_text("S..\n.P.\nP.G\n")  # edited: 2 pieces now
+    code, stdout, err = cli("evaluate", out)
+    assert code == 0 and "of 1 piece;" in stdout, "the kept copy is what is replayed"
+    assert "has changed since this run started" in err and str(out / "map.txt") in err
+
+
+@pytest.mark.parametrize("agent", ["dqn", "tabular"])
+def test_resume_with_more_episodes_extends_a_finished_run_exactly(tmp_path, cli, agent):
+    base = dict(TINY, episodes=8) if agent == "dqn" else dict(agent="tabular", map="simple_1")
+    base = {**base, "episodes": 8, "checkpoint_every": 3, "quiet": True}
+    longer = train(TrainConfig(**{**base, "episodes": 12}, out=str(tmp_path / "long")))
+    short = train(TrainConfig(**base, out=str(tmp_path / "short"))).run_dir
+    code, stdout, err = cli("train", "--resume", short, "--episodes", "12")
+    assert code == 0, err
+    assert metrics_without_wall(short) == metrics_without_wall(longer.run_dir)
+    a = torch.load(short / "checkpoint.pt", weights_only=True)
+    b = torch.load(longer.run_dir / "checkpoint.pt", weights_only=True)
+    key = "network" if agent == "dqn" else "q_table"
+    if agent == "dqn":
+        assert all(torch.equal(a[key][k], b[key][k]) for k in a[key])
+    else:
+        assert torch.equal(a[key], b[key])
+    assert json.loads((short / "config.json").read_text())["config"]["episodes"] == 12
+    code, _, err = cli("train", "--resume", short, "--episodes", "5")
+    assert code == 2 and "can only extend it" in err
+
+
+def test_evaluate_says_greedy_repeats_offers_epsilon_and_draws_every_step(tmp_path, cli):
+    from PIL import Image
+
+    run = train(TrainConfig(**TINY, out=str(tmp_path / "r"))).run_dir
+    code, stdout, _ = cli("evaluate", run, "--episodes", "3")
+    assert code == 0 and "the 3 episodes are the same" in stdout
+    episodes = [line for line in stdout.splitlines() if line.startswith("episode")]
+    assert len(episodes) == 3 and len({e.split(":", 1)[1] for e in episodes}) == 1
+    gif = tmp_path / "a.gif"
+    code, stdout, _ = cli(
+        "evaluate", run, "--episodes", "2", "--epsilon", "0.5", "--seed", "3", "--gif", gif,
+        "--scale", "3",
+    )  # fmt: skip
+    assert code == 0 and "are the same" not in stdout
+    steps = [int(line.split(" in ")[1].split()[0]) for line in stdout.splitlines()
+             if line.startswith("episode")]  # fmt: skip
+    image = Image.open(gif)
+    assert image.n_frames == sum(s + 1 for s in steps), "one frame per step, every episode"
+    assert image.size[0] >= 5 * 24 * 3 and image.size[1] > 5 * 24 * 3
+    code, again, _ = cli("evaluate", run, "--episodes", "2", "--epsilon", "0.5", "--seed", "3")
+    assert [x for x in again.splitlines() if x.startswith("episode")] == [
+        x for x in stdout.splitlines() if x.startswith("episode")
+    ], "seeded"
+    for args, message in [
+        (["--epsilon", "2"], "--epsilon must be in [0, 1]"),
+        (["--scale", "0"], "--scale must be an integer from 1 to 16"),
+    ]:
+        code, _, err = cli("evaluate", run, *args)
+        assert code == 2 and message in err

@@ -1,0 +1,1 @@
+"""Run files: run directories, checkpoints, atomic writes, provenance, plots, progress."""
