@@ -332,6 +332,11 @@ def add_reproduce_parser(sub) -> None:
         help="episodes (of a batch's slowest simulation) between checkpoints of a running "
         "batch (100)",
     )
+    p.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="log every simulation to OUT/tensorboard/exp<E>-seed<S> (needs tensorboard)",
+    )
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -357,6 +362,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         jobs=args.jobs,
         checkpoint_every=args.checkpoint_every,
         batch_size=args.batch_size,
+        tensorboard=args.tensorboard,
     )
     results = reproduce(options)
     print(results_markdown(results).split("\n\nGreedy")[0])
@@ -412,6 +418,11 @@ def add_sweep_parser(sub) -> None:
     p.add_argument("--out", required=True, metavar="SWEEP_DIR", help="output folder")
     p.add_argument("--address", help="join this Ray cluster instead of starting one locally")
     p.add_argument("--cpus", type=int, help="CPUs a local Ray may use (default: all)")
+    p.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="log every trial to TensorBoard in its run directory (needs tensorboard)",
+    )
     p.set_defaults(func=cmd_sweep)
 
 
@@ -421,11 +432,18 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     if args.cpus is not None and args.cpus < 1:
         raise ConfigError(f"--cpus must be at least 1, got {args.cpus}")
     grid = load_grid(args.grid)
+    if args.tensorboard:
+        if importlib.util.find_spec("tensorboard") is None:
+            raise ConfigError(
+                "--tensorboard needs the tensorboard package: pip install tensorboard"
+            )
+        grid.fixed["tensorboard"] = True
     results = sweep(grid, Path(args.out), address=args.address, cpus=args.cpus)
     best = results["combinations"][0] if results["combinations"] else None
-    if best is not None:
+    if best is not None and best["trials"]:
         print(
-            f"best: {', '.join(f'{k}={best[k]}' for k in grid.grid)}: mean final return "
-            f"{best['final_return_mean']}"
+            f"best: {', '.join(f'{k}={best[k]}' for k in grid.grid)}: "
+            f"{best['optimal_rate']:.0%} optimally performed, mean greedy return "
+            f"{best['greedy_return_mean']:g}"
         )
     print(f"written: {Path(args.out) / 'results.md'}, results.csv, results.png")

@@ -81,6 +81,10 @@ class Learner:
         self.loss, self.target_updater = make_loss(config, self.value_network)
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.lr, fused=True)
         self.updates = 0
+        #: Also measure the mean Q-value of the sampled actions and the mean |TD error| of
+        #: each update (for TensorBoard); ``last_stats`` then holds the last call's means.
+        self.track_values = False
+        self.last_stats: dict[str, torch.Tensor] = {}
 
     def updates_due(self, stored_before: int, added: torch.Tensor) -> int:
         return updates_due(
@@ -96,12 +100,20 @@ class Learner:
         Raises :class:`NonFiniteLoss` naming the members whose loss is NaN or infinite."""
         members = self.net.members
         if n_updates == 0:
+            self.last_stats = {}
             return torch.zeros(0, members)
         batch_size = self.config.batch_size
         draws = memory.sample(batch_size * n_updates)  # [S, n * B]
-        losses = []
+        losses, values, errors = [], [], []
         for minibatch in draws.split(batch_size, dim=1):
             per_sample = self.loss(minibatch)["loss"]
+            if self.track_values:
+                with torch.no_grad():
+                    q = self.net(minibatch.get("observation"))
+                    chosen = q.gather(-1, minibatch.get("action").unsqueeze(-1))
+                    values.append(chosen.reshape(members, -1).mean(dim=1))
+                    error = minibatch.get("td_error").sqrt()  # DQNLoss writes (y - Q)^2
+                    errors.append(error.reshape(members, -1).mean(dim=1))
             per_member = per_sample.reshape(members, -1).mean(dim=1)
             finite = torch.isfinite(per_member)
             if learning is not None:
@@ -117,7 +129,14 @@ class Learner:
                 self.target_updater.step()
             losses.append(per_member.detach())
         self.updates += n_updates
-        return torch.stack(losses)
+        losses = torch.stack(losses)
+        if self.track_values:
+            self.last_stats = {
+                "loss": losses.mean(dim=0),
+                "mean_q": torch.stack(values).mean(dim=0),
+                "td_error": torch.stack(errors).mean(dim=0),
+            }
+        return losses
 
     def weights_finite(self) -> bool:
         return all(bool(torch.isfinite(p).all()) for p in self.net.parameters())

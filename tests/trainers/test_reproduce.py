@@ -171,3 +171,16 @@ def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path)
             assert all(torch.equal(weights[k], kept[k]) for k in weights)
             agent_back = load_agent(pt)
             assert (agent_back.config.map, agent_back.config.seed) == (map_name, seed)
+
+
+def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboard(tmp_path, capsys):
+    options = ReproduceOptions(
+        [1, 2], seeds=2, episodes=5, out=tmp_path / "r", jobs=2, tensorboard=True,
+        agent=TrainConfig(buffer_size=200, batch_size=32, max_steps=60),
+    )  # fmt: skip
+    reproduce(options, progress=lambda line: None)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and err[-1].startswith("4/4 simulations, ")
+    assert "20/20 episodes" in err[-1] and "elapsed" in err[-1] and "optimal" in err[-1]
+    logged = sorted(p.name for p in (tmp_path / "r" / "tensorboard").iterdir())
+    assert logged == ["exp1-seed0", "exp1-seed1", "exp2-seed0", "exp2-seed1"]

@@ -60,12 +60,18 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
     with open(out / "results.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [float(r["lr"]) for r in rows] and len(rows) == 2
-    means = [float(r["final_return_mean"]) for r in rows]
-    assert means == sorted(means, reverse=True), "best first"
+    ranks = [(float(r["optimal_rate"]), float(r["greedy_return_mean"])) for r in rows]
+    assert ranks == sorted(ranks, reverse=True), "best greedy result first"
+    for row in rows:
+        for value in row.values():
+            assert len(value) < 12, f"no float noise in the CSV: {value}"
+    means = [float(r["greedy_return_mean"]) for r in rows]
     assert all(r["trials"] == "2" for r in rows)
     assert (out / "results.md").read_text().startswith("# Sweep results")
     assert (out / "results.png").read_bytes()[:4] == b"\x89PNG"
-    assert results["combinations"][0]["final_return_mean"] == means[0]
+    assert results["combinations"][0]["greedy_return_mean"] == means[0]
+    assert sum(line.startswith("[1/4, ") for line in lines) == 1, "trials done of total"
+    assert any("ETA" in line for line in lines)
     assert had_token or not token.exists(), "nothing is written under the home directory"
     assert (out / ".ray").is_dir() or len(str(out)) > 48, "Ray's files stay in the sweep"
 
@@ -124,3 +130,12 @@ def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, c
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pip install 'warehouse-rl[distributed]'" in err[0]
+
+
+def test_no_cluster_at_the_address_is_one_line_and_exit_2(tmp_path, cli):
+    code, _, err = cli(
+        "sweep", _grid(tmp_path), "--out", tmp_path / "s", "--address", "auto"
+    )
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert "cannot start or reach a Ray cluster at auto" in lines[0]

@@ -142,15 +142,24 @@ def test_fleet_shares_one_network(tmp_path):
     assert load_agent(result.run_dir).kind == "dqn"
 
 
-def test_tensorboard_logging_through_torchrl(tmp_path):
-    result = train(TrainConfig(**TINY, tensorboard=True, out=str(tmp_path / "tb")))
-    events = [
-        f
-        for _, _, files in os.walk(result.run_dir)
-        for f in files
-        if f.startswith("events.out.tfevents")
-    ]
-    assert events
+@pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
+def test_tensorboard_logs_episodes_loss_q_values_and_td_error(tmp_path, engine):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    result = train(TrainConfig(**TINY, engine=engine, tensorboard=True, out=str(tmp_path / "tb")))
+    folders = {root for root, _, files in os.walk(result.run_dir)
+               if any(f.startswith("events.out.tfevents") for f in files)}  # fmt: skip
+    assert len(folders) == 1
+    events = EventAccumulator(folders.pop())
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    for name in ("return", "steps", "pieces", "epsilon", "mean_loss", "updates"):
+        assert f"episode/{name}" in tags, name
+    assert {"learning/loss", "learning/mean_q", "learning/td_error"} <= tags
+    returns = [e.value for e in events.Scalars("episode/return")]
+    assert returns == [float(r["return"]) for r in metrics(result.run_dir)]
+    for loss, error in zip(events.Scalars("learning/loss"), events.Scalars("learning/td_error")):
+        assert error.value <= math.sqrt(loss.value) * (1 + 1e-4), "mean |d| <= sqrt(mean d^2)"
 
 
 def test_existing_run_is_never_overwritten(tmp_path, cli):

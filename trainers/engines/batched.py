@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 import warehouse
@@ -34,6 +35,7 @@ from ..keys import TRANSITION_KEYS
 from ..learner import NonFiniteLoss
 from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..runs.rundir import RunDir
+from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
 from .batched_env import BatchedWarehouseEnv
 from .dqn import DQNParts, checkpoint_due
@@ -110,8 +112,9 @@ def train_simulations(
     config: TrainConfig,
     on_finish: Callable[[SimulationResult], None] | None = None,
     checkpoint: Path | None = None,
-    on_episode: Callable[[int, EpisodeRow], None] | None = None,
+    on_episode: Callable[[int, EpisodeRow, int], None] | None = None,
     keep_checkpoint: bool = False,
+    tensorboard: Callable[[int], object] | None = None,
 ) -> list[SimulationResult]:
     """Train every simulation of ``specs`` with the agent settings of ``config`` (its world
     fields and seed are not used: each spec has its own).
@@ -120,11 +123,15 @@ def train_simulations(
     episodes of its slowest learning simulation, and a call that finds the file continues from
     it exactly (simulations already finished are not reported again). The file is removed when
     every simulation is done, unless ``keep_checkpoint`` (then the last state is saved there).
+    ``on_episode(i, row, updates)`` receives each episode simulation ``i`` finishes.
+    ``tensorboard(i)``, when given, returns simulation ``i``'s TorchRL logger: its learning
+    scalars go there (episode scalars are ``on_episode``'s to log).
     Returns the results of the simulations finished in this call."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.set_num_threads(1)
     env = BatchedWarehouseEnv([s.world for s in specs], config.max_steps)
     parts = DQNParts.build(config, env.obs_widths, [s.seed for s in specs])
+    parts.learner.track_values = tensorboard is not None
     episodes = parts.episodes
     results: list[SimulationResult | None] = [None] * len(specs)
     wall_before = 0.0
@@ -162,9 +169,12 @@ def train_simulations(
                 stored = stored_transitions(steps, config.truncation_as_terminal)
                 before = episodes.count.copy()
                 parts.learn(stored, torch.ones(steps.shape[0], dtype=torch.int64))
+                if tensorboard is not None:
+                    for i in np.flatnonzero(episodes.learning):
+                        log_learning(tensorboard(int(i)), parts.learner, int(i))
                 for i, row in episodes.consume(batch_step_arrays(steps)):
                     if on_episode is not None:
-                        on_episode(i, row)
+                        on_episode(i, row, parts.learner.updates)
                     if row.episode == episodes.limit:
                         wall = wall_before + time.perf_counter() - start
                         results[i] = _finish(specs[i], i, parts, wall, config)
@@ -218,7 +228,6 @@ def train(
     """``warehouse train --engine batched``: one simulation as a batch of one, into ``run``
     (the same files, metrics and weights as the PettingZoo engine)."""
     from ..runs.progress import Progress
-    from .single import log_scalars
 
     if len(world.possible_agents) != 1:
         raise ValueError("engine = batched trains one robot; use engine = pettingzoo for fleets")
@@ -227,11 +236,11 @@ def train(
     start = time.perf_counter()
     wall_before = float(resume["wall_s"]) if resume is not None else 0.0
 
-    def on_episode(i: int, row: EpisodeRow) -> None:
+    def on_episode(i: int, row: EpisodeRow, updates: int) -> None:
         metrics = row.as_metrics()
         metrics["wall_s"] = wall_before + time.perf_counter() - start
         run.log_episode(metrics)
-        log_scalars(logger, metrics)
+        log_scalars(logger, metrics, updates)
         progress.update(metrics)
 
     try:
@@ -241,6 +250,7 @@ def train(
             checkpoint=run.checkpoint_file,
             on_episode=on_episode,
             keep_checkpoint=True,
+            tensorboard=(lambda i: logger) if logger is not None else None,
         )
     finally:
         progress.close()

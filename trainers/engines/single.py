@@ -15,7 +15,6 @@ killed run exactly.
 from __future__ import annotations
 
 import logging
-import math
 import time
 
 import warehouse
@@ -27,6 +26,7 @@ from ..learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
+from ..runs.scalars import log_learning, log_scalars
 from .dqn import DQNParts, checkpoint_due
 from .wrapper import flatten_transitions, live_robots, make_env, step_arrays
 
@@ -63,6 +63,7 @@ def train(
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
     env, parts = build(config, world)
     episodes, learner = parts.episodes, parts.learner
+    learner.track_values = logger is not None
     wall_before = 0.0
     if resume is not None:
         parts.load_state_dict(resume["parts"])
@@ -108,11 +109,12 @@ def train(
                         f"{int(episodes.env_steps[0]) + len(batch)}; the last good checkpoint "
                         "is kept"
                     ) from None
+                log_learning(logger, learner, 0)
                 for _, row in episodes.consume(step_arrays(batch)):
                     metrics = row.as_metrics()
                     metrics["wall_s"] = wall_before + time.perf_counter() - start
                     run.log_episode(metrics)
-                    log_scalars(logger, metrics)
+                    log_scalars(logger, metrics, learner.updates)
                     progress.update(metrics)
                 if not episodes.learning[0]:
                     break
@@ -135,16 +137,6 @@ def train(
         parts.net.layers,
         greedy,
     )
-
-
-def log_scalars(logger, row: dict) -> None:
-    """Episode scalars to a TorchRL logger (TensorBoard), if any."""
-    if logger is None:
-        return
-    for key in ("return", "steps", "pieces", "epsilon", "mean_loss"):
-        value = row[key]
-        if not (isinstance(value, float) and math.isnan(value)):
-            logger.log_scalar(key, float(value), step=row["episode"])
 
 
 __all__ = ["KIND", "build", "train"]

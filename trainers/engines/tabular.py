@@ -25,6 +25,7 @@ from ..evaluation import make_summary, run_greedy_episode
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
+from ..runs.scalars import log_scalars
 from ..schedule import ThesisSchedule
 
 KIND = "tabular"
@@ -103,8 +104,7 @@ def train(
             "wall_s": wall_before + time.perf_counter() - start,
         }
         run.log_episode(row)
-        if logger is not None:
-            logger.log_scalar("return", float(total), step=episode)
+        log_scalars(logger, row, int(schedule.transitions[0]))
         progress.update(row)
         if episode % config.checkpoint_every == 0 or episode == config.episodes:
             save_checkpoint(

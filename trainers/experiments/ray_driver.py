@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
 from ..config import TrainConfig
 from ..runs.files import write_json
-from .sweep import Grid, ray_temp_dir
+from .sweep import NO_CLUSTER, Grid, ray_temp_dir
 
 
 def run_trial(config: dict) -> dict:
@@ -45,8 +46,11 @@ def run_trial(config: dict) -> dict:
         }
 
 
-def drive(out: Path, address: str | None, cpus: int | None) -> None:
-    """The Ray driver: run the unfinished trials of ``out/grid.json`` as Ray tasks."""
+def drive(out: Path, address: str | None, cpus: int | None) -> int:
+    """The Ray driver: run the unfinished trials of ``out/grid.json`` as Ray tasks; prints one
+    line per finished trial with the count done and an ETA. Returns the exit status."""
+    import logging
+
     import ray
 
     data = json.loads((out / "grid.json").read_text())
@@ -54,17 +58,27 @@ def drive(out: Path, address: str | None, cpus: int | None) -> None:
     todo = [t for t in grid.trials(out) if not (Path(t.config["out"]) / "summary.json").exists()]
     status_file = out / "status.json"
     status = json.loads(status_file.read_text()) if status_file.exists() else {}
-    if address:
-        ray.init(address=address, log_to_driver=False)
-    else:
-        ray.init(
-            num_cpus=cpus or os.cpu_count(),
-            include_dashboard=False,
-            _node_ip_address="127.0.0.1",
-            _temp_dir=ray_temp_dir(out),
-            log_to_driver=False,
-            configure_logging=False,
-        )
+    # Ray warns that token authentication is off; on the private loopback cluster this
+    # command starts, nothing else can reach it (docs/DISTRIBUTED.md), so the warning is noise.
+    logging.getLogger("ray").setLevel(logging.ERROR)
+    try:
+        if address:
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        else:
+            ray.init(
+                num_cpus=cpus or os.cpu_count(),
+                include_dashboard=False,
+                _node_ip_address="127.0.0.1",
+                _temp_dir=ray_temp_dir(out),
+                log_to_driver=False,
+                configure_logging=False,
+            )
+    except Exception as error:  # noqa: BLE001 - any failure to reach a cluster is one line
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        where = f"at {address}" if address else "locally"
+        print(f"cannot start or reach a Ray cluster {where}: {reason[:200]}", file=sys.stderr)
+        return NO_CLUSTER
+    start, done, total = time.perf_counter(), 0, len(todo)
     try:
         task = ray.remote(num_cpus=1)(run_trial)
         pending = {task.remote(t.config): t for t in todo}
@@ -74,25 +88,38 @@ def drive(out: Path, address: str | None, cpus: int | None) -> None:
             outcome = ray.get(ready[0])
             status[trial.name] = {k: v for k, v in outcome.items() if k != "summary"}
             write_json(status_file, status)
+            done += 1
+            elapsed = time.perf_counter() - start
+            eta = elapsed / done * (total - done)
+            count = f"[{done}/{total}, {elapsed:.0f} s elapsed, ETA {eta:.0f} s]"
             if outcome["status"] == "failed":
-                print(f"{trial.name} failed: {outcome['error']}", flush=True)
+                print(f"{count} {trial.name} failed: {outcome['error']}", flush=True)
             else:
                 greedy = outcome["summary"]["greedy"]
                 print(
-                    f"{trial.name} finished in {outcome['wall_s']:.1f} s, greedy episode "
-                    f"{greedy['result']} (return {greedy['return']:g})",
+                    f"{count} {trial.name} finished in {outcome['wall_s']:.1f} s, greedy "
+                    f"episode {greedy['result']} (return {greedy['return']:g})",
                     flush=True,
                 )
+    except KeyboardInterrupt:
+        return 130  # the caller says "interrupted"; finished trials are kept
     finally:
         ray.shutdown()
+    return 0
 
 
 if __name__ == "__main__":
     import argparse
+    import signal
 
     parser = argparse.ArgumentParser(description="The Ray driver of warehouse sweep (internal).")
     parser.add_argument("out")
     parser.add_argument("--address")
     parser.add_argument("--cpus", type=int)
     options = parser.parse_args()
-    drive(Path(options.out), options.address, options.cpus)
+    try:
+        code = drive(Path(options.out), options.address, options.cpus)
+    except KeyboardInterrupt:
+        code = 130
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not print a traceback
+    sys.exit(code)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from ..config import ConfigError, TrainConfig
 from ..runs.files import write_json
+from ..runs.progress import BatchProgress
 from .results import collect_results, plot_figures, results_markdown, sim_file
 from .thesis import EXPERIMENTS, ReproduceOptions
 
@@ -65,9 +66,32 @@ def _saved_groups(out: Path, pending: list[tuple[int, int]]) -> list[list[tuple[
     return groups
 
 
-def _run_group(group: list[Pair], agent: dict, out: str) -> float:
+class _Direct:
+    """Events of a batch run in this process, straight to the progress display."""
+
+    def __init__(self, progress) -> None:
+        self.progress = progress
+
+    def put(self, event: tuple[str, int]) -> None:
+        _apply(self.progress, event)
+
+
+def _apply(progress, event: tuple[str, int]) -> None:
+    kind, value = event
+    if kind == "episodes":
+        progress.update(episodes=value)
+    else:
+        progress.update(finished=1, optimal=value)
+
+
+def _run_group(
+    group: list[Pair], agent: dict, out: str, events=None, tensorboard: bool = False
+) -> float:
+    """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
+    second and ``("finished", 1 if optimally performed else 0)`` per simulation."""
     from ..engines.batched import SimulationSpec, train_simulations
     from ..runs.checkpoint import save_checkpoint
+    from ..runs.scalars import log_scalars
     from ..worlds import WorldSpec
 
     config = TrainConfig(**agent)
@@ -86,6 +110,27 @@ def _run_group(group: list[Pair], agent: dict, out: str) -> float:
         for e, seed in group
     ]
     start = time.perf_counter()
+    pending = {"episodes": 0, "sent": time.perf_counter()}
+    loggers: dict[int, object] = {}
+
+    def logger(i: int):
+        if i not in loggers:
+            from torchrl.record.loggers import TensorboardLogger
+
+            e, seed = group[i]
+            loggers[i] = TensorboardLogger(
+                exp_name=f"exp{e}-seed{seed}", log_dir=str(Path(out) / "tensorboard")
+            )
+        return loggers[i]
+
+    def on_episode(i: int, row, updates: int) -> None:
+        if tensorboard:
+            log_scalars(logger(i), row.as_metrics(), updates)
+        pending["episodes"] += 1
+        now = time.perf_counter()
+        if events is not None and now - pending["sent"] > 0.5:
+            events.put(("episodes", pending["episodes"]))
+            pending["episodes"], pending["sent"] = 0, now
 
     def save(result) -> None:
         experiment, seed = int(result.spec.tag), result.spec.seed
@@ -105,11 +150,35 @@ def _run_group(group: list[Pair], agent: dict, out: str) -> float:
         data["experiment"] = experiment
         data["batch_size"] = len(group)
         write_json(sim_file(Path(out), experiment, seed), data)
+        if events is not None:
+            events.put(("episodes", pending["episodes"]))
+            pending["episodes"] = 0
+            events.put(("finished", int(result.greedy["result"] == "optimally performed")))
 
     checkpoint = _group_checkpoint(Path(out), group)
     checkpoint.parent.mkdir(parents=True, exist_ok=True)
-    train_simulations(specs, config, on_finish=save, checkpoint=checkpoint)
+    train_simulations(
+        specs,
+        config,
+        on_finish=save,
+        checkpoint=checkpoint,
+        on_episode=on_episode,
+        tensorboard=logger if tensorboard else None,
+    )
     return time.perf_counter() - start
+
+
+def _drain(events, display, timeout: float) -> None:
+    """Apply every event waiting in ``events`` (waiting up to ``timeout`` for the first)."""
+    import queue
+
+    try:
+        event = events.get(timeout=timeout) if timeout else events.get_nowait()
+        while True:
+            _apply(display, event)
+            event = events.get_nowait()
+    except queue.Empty:
+        pass
 
 
 def reproduce(options: ReproduceOptions, progress=print) -> dict:
@@ -139,17 +208,29 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")
     agent = options.agent.to_dict()
     start = time.perf_counter()
-    if len(groups) == 1:
-        _run_group(groups[0], agent, str(out))
-    elif groups:
-        # The pool's resource tracker (a separate process) would print a warning about
-        # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
-        os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
-        context = multiprocessing.get_context("spawn")
-        with context.Pool(min(len(groups), options.jobs)) as pool:
-            waits = [pool.apply_async(_run_group, (g, agent, str(out))) for g in groups]
-            for wait in waits:
-                wait.get()
+    display = BatchProgress(len(wanted), options.episodes, done=done) if pending else None
+    tb = options.tensorboard
+    try:
+        if len(groups) == 1:
+            _run_group(groups[0], agent, str(out), _Direct(display), tb)
+        elif groups:
+            # The pool's resource tracker (a separate process) would print a warning about
+            # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
+            os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
+            context = multiprocessing.get_context("spawn")
+            with context.Manager() as manager, context.Pool(min(len(groups), options.jobs)) as pool:
+                events = manager.Queue()
+                waits = [
+                    pool.apply_async(_run_group, (g, agent, str(out), events, tb)) for g in groups
+                ]
+                while not all(w.ready() for w in waits):
+                    _drain(events, display, timeout=0.5)
+                _drain(events, display, timeout=0)
+                for wait in waits:
+                    wait.get()
+    finally:
+        if display is not None:
+            display.close()
     wall = time.perf_counter() - start
     results = collect_results(options, out, wall if pending else None)
     write_json(out / "results.json", results)

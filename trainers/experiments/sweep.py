@@ -31,6 +31,8 @@ from ..config import ConfigError, TrainConfig, field_names, read_toml
 from ..runs.files import atomic_write, write_json
 from ..runs.provenance import machine, versions
 
+NO_CLUSTER = 3  # the Ray driver's exit status when no cluster can be reached
+
 INSTALL_HINT = "warehouse sweep needs Ray: pip install 'warehouse-rl[distributed]'"
 #: Unix socket paths must stay under 108 bytes; Ray puts its sockets deep in its temp folder.
 MAX_RAY_TEMP = 48
@@ -145,11 +147,29 @@ def sweep(
         command = [sys.executable, "-m", "trainers.experiments.ray_driver", str(out)]
         command += ["--address", address] if address else []
         command += ["--cpus", str(cpus)] if cpus else []
-        with subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env) as driver:
-            for line in driver.stdout:
-                progress(line.rstrip("\n"))
+        with subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+        ) as driver:
+            try:
+                for line in driver.stdout:
+                    progress(line.rstrip("\n"))
+                errors = driver.stderr.read()
+            except KeyboardInterrupt:
+                # Ctrl-C reached the driver too: let it shut Ray down, quietly.
+                try:
+                    driver.wait(timeout=30)
+                except (subprocess.TimeoutExpired, KeyboardInterrupt):
+                    driver.kill()
+                raise KeyboardInterrupt from None
+        if driver.returncode == 130:
+            raise KeyboardInterrupt
+        last = errors.strip().splitlines()[-1] if errors.strip() else ""
+        if driver.returncode == NO_CLUSTER:
+            raise ConfigError(last + (" (start one with 'ray start --head')" if address else ""))
         if driver.returncode != 0:
-            raise RuntimeError(f"the Ray driver stopped with status {driver.returncode}")
+            raise RuntimeError(
+                f"the Ray driver stopped with status {driver.returncode}: {last}".rstrip(": ")
+            )
     wall = time.perf_counter() - start
     status_file = out / "status.json"
     status = json.loads(status_file.read_text()) if status_file.exists() else {}
@@ -165,18 +185,41 @@ def _final_return(run_dir: Path) -> float | None:
     return float(rows[-1]["return"]) if rows else None
 
 
+def _mean_stderr(values: list[float]) -> tuple[float | None, float | None]:
+    n = len(values)
+    if not n:
+        return None, None
+    mean = sum(values) / n
+    if n == 1:
+        return mean, None
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1)) / math.sqrt(n)
+
+
+def _tidy(value: Any) -> Any:
+    """Floats rounded to 6 significant digits (no 2.4204999999999997 in the files)."""
+    return float(f"{value:.6g}") if isinstance(value, float) else value
+
+
 def collect(trials: list[Trial], status: dict, out: Path, wall: float | None) -> dict:
-    """Aggregate per combination and write ``results.csv``, ``results.md``, ``results.png``."""
+    """Aggregate per combination and write ``results.csv``, ``results.md``, ``results.png``.
+
+    Combinations are ranked by what each trial's greedy episode achieved (the result every
+    trial prints): the fraction optimally performed, then the mean greedy return; the
+    exploring return of the last training episode comes after, for reference."""
     combos: dict[int, dict] = {}
     for t in trials:
         entry = combos.setdefault(
             t.combination,
-            {"params": t.params, "finals": [], "optimal": 0, "steps": [], "wall": [], "failed": []},
-        )
+            {"params": t.params, "finals": [], "greedy": [], "optimal": 0, "steps": [],
+             "wall": [], "failed": []},
+        )  # fmt: skip
         summary_file = Path(t.config["out"]) / "summary.json"
         if summary_file.exists():
             summary = json.loads(summary_file.read_text())
-            entry["finals"].append(_final_return(Path(t.config["out"])))
+            final = _final_return(Path(t.config["out"]))
+            if final is not None:
+                entry["finals"].append(final)
+            entry["greedy"].append(float(summary["greedy"]["return"]))
             entry["optimal"] += summary["greedy"]["result"] == "optimally performed"
             entry["steps"].append(summary["env_steps"])
             entry["wall"].append(summary["wall_time_s"])
@@ -184,37 +227,31 @@ def collect(trials: list[Trial], status: dict, out: Path, wall: float | None) ->
             entry["failed"].append(f"{t.name}: {status[t.name]['error']}")
     rows = []
     for entry in combos.values():
-        finals = [f for f in entry["finals"] if f is not None]
-        n = len(finals)
-        mean = sum(finals) / n if n else None
-        stderr = (
-            math.sqrt(sum((f - mean) ** 2 for f in finals) / (n - 1)) / math.sqrt(n)
-            if n > 1
-            else None
+        n = len(entry["greedy"])
+        greedy_mean, greedy_se = _mean_stderr(entry["greedy"])
+        final_mean, final_se = _mean_stderr(entry["finals"])
+        row = {
+            **entry["params"],
+            "trials": n,
+            "optimal_rate": entry["optimal"] / n if n else None,
+            "greedy_return_mean": greedy_mean,
+            "greedy_return_stderr": greedy_se,
+            "final_return_mean": final_mean,
+            "final_return_stderr": final_se,
+            "mean_env_steps": sum(entry["steps"]) / n if n else None,
+            "mean_wall_s": sum(entry["wall"]) / n if n else None,
+            "failed": len(entry["failed"]),
+        }
+        rows.append({k: _tidy(v) for k, v in row.items()})
+    rows.sort(
+        key=lambda r: (
+            r["trials"] == 0,
+            -(r["optimal_rate"] or 0),
+            -(r["greedy_return_mean"] or -math.inf),
         )
-        rows.append(
-            {
-                **entry["params"],
-                "trials": n,
-                "final_return_mean": mean,
-                "final_return_stderr": stderr,
-                "optimal_rate": entry["optimal"] / n if n else None,
-                "mean_env_steps": sum(entry["steps"]) / n if n else None,
-                "mean_wall_s": sum(entry["wall"]) / n if n else None,
-                "failed": len(entry["failed"]),
-            }
-        )
-    rows.sort(key=lambda r: (r["final_return_mean"] is None, -(r["final_return_mean"] or 0)))
+    )
     params = list(trials[0].params) if trials else []
-    fields = params + [
-        "trials",
-        "final_return_mean",
-        "final_return_stderr",
-        "optimal_rate",
-        "mean_env_steps",
-        "mean_wall_s",
-        "failed",
-    ]
+    fields = params + [k for k in rows[0] if k not in params] if rows else params
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=fields)
     writer.writeheader()
@@ -242,7 +279,13 @@ def _fmt(value: Any) -> str:
 
 
 def _markdown(rows: list[dict], fields: list[str], failures: list[str], wall: float | None) -> str:
-    lines = ["# Sweep results", "", "One row per combination, best mean final return first.", ""]
+    lines = [
+        "# Sweep results",
+        "",
+        "One row per combination, best first: by the fraction of trials whose greedy episode "
+        "is optimally performed, then by the mean greedy return.",
+        "",
+    ]
     if wall is not None:
         lines += [f"Wall time of this run: {wall:.0f} s.", ""]
     lines += ["| " + " | ".join(fields) + " |", "|" + " --- |" * len(fields)]
@@ -253,23 +296,33 @@ def _markdown(rows: list[dict], fields: list[str], failures: list[str], wall: fl
 
 
 def _plot(rows: list[dict], params: list[str], path: Path) -> None:
+    """Mean greedy return (with standard-error bars) against each grid field's values, in
+    value order."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    shown = [r for r in rows if r["final_return_mean"] is not None]
+    shown = [r for r in rows if r["greedy_return_mean"] is not None]
     figure, axes = plt.subplots(
         1, max(1, len(params)), figsize=(4 * max(1, len(params)), 3.5), squeeze=False
     )
     for ax, name in zip(axes[0], params):
-        values = [r[name] for r in shown]
-        labels = sorted({str(v) for v in values}, key=lambda s: (len(s), s))
-        x = [labels.index(str(v)) for v in values]
-        ax.scatter(x, [r["final_return_mean"] for r in shown], alpha=0.7)
-        ax.set_xticks(range(len(labels)), labels, rotation=30, fontsize=8)
+        values = sorted({r[name] for r in shown}, key=_order)
+        x = [values.index(r[name]) for r in shown]
+        y = [r["greedy_return_mean"] for r in shown]
+        err = [r["greedy_return_stderr"] or 0.0 for r in shown]
+        ax.errorbar(x, y, yerr=err, fmt="o", alpha=0.7, capsize=3)
+        ax.set_xticks(range(len(values)), [str(v) for v in values], rotation=30, fontsize=8)
         ax.set_xlabel(name)
-        ax.set_ylabel("mean final return")
+        ax.set_ylabel("mean greedy return")
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)
+
+
+def _order(value: Any) -> tuple:
+    """Numbers by value, then everything else by its text."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return (0, float(value), "")
+    return (1, 0.0, str(value))

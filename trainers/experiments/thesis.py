@@ -73,7 +73,7 @@ DECIDED_FIELDS = {
     "engine": "the reproduction runs the batched engine",
     "out": "use --out",
     "checkpoint_every": "use --checkpoint-every",
-    "tensorboard": "not supported by the reproduction",
+    "tensorboard": "use --tensorboard",
     "quiet": "not used by the reproduction",
     "tabular_lr": "the reproduction trains the DQN agent",
 }
@@ -110,6 +110,8 @@ class ReproduceOptions:
     """Episodes (of a batch's slowest simulation) between checkpoints of a running batch."""
     batch_size: int | None = None
     """Simulations per batch; None splits the pending simulations into ``jobs`` batches."""
+    tensorboard: bool = False
+    """Log each simulation's scalars to ``out/tensorboard/exp<E>-seed<S>``."""
 
     def validate(self) -> ReproduceOptions:
         unknown = [e for e in self.experiments if e not in EXPERIMENTS]
@@ -130,6 +132,13 @@ class ReproduceOptions:
         ).validate()
         if self.agent.agent != "dqn":
             raise ConfigError("the reproduction trains the DQN agent; agent must be dqn")
+        if self.tensorboard:
+            import importlib.util
+
+            if importlib.util.find_spec("tensorboard") is None:
+                raise ConfigError(
+                    "--tensorboard needs the tensorboard package: pip install tensorboard"
+                )
         return self
 
     def settings(self) -> dict:

@@ -29,3 +29,76 @@ class Progress:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+class BatchProgress:
+    """Progress of many simulations or trials: a live bar on a terminal, else one plain line
+    every ``interval`` seconds (and one at the end), on stderr.
+
+    ``update(episodes=, finished=, optimal=)`` adds work done; the line shows simulations (or
+    trials) done of the total, episodes done of the total, elapsed time, an ETA from the
+    episode rate, and the running count of optimally performed greedy results.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        episodes_per_item: int,
+        what: str = "simulations",
+        done: int = 0,
+        interval: float = 5.0,
+        stream=None,
+    ) -> None:
+        import time
+
+        self.total, self.what, self.interval = total, what, interval
+        self.total_episodes = total * episodes_per_item
+        self.done, self.episodes, self.optimal = done, done * episodes_per_item, 0
+        self._start_episodes = self.episodes
+        self._stream = stream if stream is not None else sys.stderr
+        self._start = self._last = time.perf_counter()
+        self._bar = None
+        if self._stream.isatty():
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=self.total_episodes, initial=self.episodes, unit="ep", file=self._stream,
+                dynamic_ncols=True,
+            )  # fmt: skip
+
+    def update(self, episodes: int = 0, finished: int = 0, optimal: int = 0) -> None:
+        import time
+
+        self.episodes += episodes
+        self.done += finished
+        self.optimal += optimal
+        if self._bar is not None:
+            self._bar.set_postfix_str(self._counts(), refresh=False)
+            self._bar.update(episodes)
+            return
+        now = time.perf_counter()
+        if now - self._last >= self.interval:
+            self._last = now
+            print(self.line(), file=self._stream, flush=True)
+
+    def _counts(self) -> str:
+        return f"{self.done}/{self.total} {self.what}, {self.optimal} optimal"
+
+    def line(self) -> str:
+        import time
+
+        elapsed = time.perf_counter() - self._start
+        rate = (self.episodes - self._start_episodes) / elapsed if elapsed > 0 else 0.0
+        left = self.total_episodes - self.episodes
+        eta = f"ETA {left / rate:.0f} s" if rate > 0 else "ETA unknown"
+        return (
+            f"{self._counts()}, {self.episodes:,}/{self.total_episodes:,} episodes, "
+            f"{elapsed:.0f} s elapsed, {eta}"
+        )
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        else:
+            print(self.line(), file=self._stream, flush=True)
