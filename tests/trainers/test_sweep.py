@@ -133,9 +133,30 @@ def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, c
 
 
 def test_no_cluster_at_the_address_is_one_line_and_exit_2(tmp_path, cli):
-    code, _, err = cli(
-        "sweep", _grid(tmp_path), "--out", tmp_path / "s", "--address", "auto"
-    )
+    code, _, err = cli("sweep", _grid(tmp_path), "--out", tmp_path / "s", "--address", "auto")
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
     assert "cannot start or reach a Ray cluster at auto" in lines[0]
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
+    import signal
+    import subprocess
+    import time
+
+    text = GRID.replace("episodes = 4", "episodes = 200").replace("seeds = 2", "seeds = 4")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "warehouse", "sweep", str(_grid(tmp_path, text)), "--out",
+         str(tmp_path / "s"), "--cpus", "1"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    start = time.time()
+    while not list((tmp_path / "s" / "trials").glob("*/metrics.csv")):
+        assert process.poll() is None and time.time() - start < 120
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the whole foreground group
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert err.strip().splitlines() == ["warehouse: interrupted"], err
+    assert "Traceback" not in out + err
