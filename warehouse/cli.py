@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from importlib import metadata
 
 import numpy as np
 
+from . import __version__
 from .env import WarehouseEnv
 from .maps import bundled_maps, load_map
 from .solver import classify, solve
@@ -48,13 +50,27 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{message} (see '{self.prog} --help')")
 
 
+def count(n: int, word: str) -> str:
+    """``n`` and ``word``, plural unless ``n`` is 1: ``count(1, "piece") == "1 piece"``."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def version() -> str:
+    """``warehouse-rl X.Y.Z``: the installed distribution's version, else the package's."""
+    try:
+        number = metadata.version("warehouse-rl")
+    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        number = __version__
+    return f"warehouse-rl {number}"
+
+
 def cmd_maps(args: argparse.Namespace) -> None:
     rows = [("map", "size", "pieces", "robots", "optimum (steps, return)")]
     for name in bundled_maps():
         layout = load_map(name)
         try:
             plan = solve(layout)
-            optimum = f"{plan.steps} steps, {plan.total_return:g}"
+            optimum = f"{count(plan.steps, 'step')}, {plan.total_return:g}"
         except ValueError:
             optimum = "too large to solve"
         rows.append(
@@ -74,15 +90,15 @@ def cmd_maps(args: argparse.Namespace) -> None:
 def cmd_show(args: argparse.Namespace) -> None:
     layout = load_map(args.map)
     print(
-        f"{layout.name}: {layout.height}x{layout.width}, {layout.n_pieces} pieces, "
-        f"{layout.n_robots} robot(s)"
+        f"{layout.name}: {layout.height}x{layout.width}, {count(layout.n_pieces, 'piece')}, "
+        f"{count(layout.n_robots, 'robot')}"
     )
     print("\n".join(layout.rows))
     plan = solve(layout)
     moves = " ".join(ACTION_NAMES[a] for a in plan.actions)
     print(
-        f"optimal plan for robot_0: {plan.steps} steps, return {plan.total_return:g}, "
-        f"{plan.pieces} of {layout.n_pieces} pieces"
+        f"optimal plan for robot_0: {count(plan.steps, 'step')}, return "
+        f"{plan.total_return:g}, {plan.pieces} of {count(layout.n_pieces, 'piece')}"
     )
     print(f"actions: {moves}")
 
@@ -97,7 +113,7 @@ def cmd_solve(args: argparse.Namespace) -> None:
         )
     else:
         print(
-            f"{plan.steps} steps, return {plan.total_return:g}: "
+            f"{count(plan.steps, 'step')}, return {plan.total_return:g}: "
             + " ".join(ACTION_NAMES[a] for a in plan.actions)
         )
 
@@ -129,9 +145,9 @@ def cmd_rollout(args: argparse.Namespace) -> None:
     total = env.episode_returns["robot_0"]
     result = classify(terminated, info["carrying"], steps, env.layout.n_pieces, plan.min_steps)
     print(
-        f"{args.policy} policy on {env.layout.name}: {result}, return {total:g} in {steps} "
-        f"steps, {info['carrying']} of {env.layout.n_pieces} pieces "
-        f"(optimum {plan.total_return:g} in {plan.steps} steps)"
+        f"{args.policy} policy on {env.layout.name}: {result}, return {total:g} in "
+        f"{count(steps, 'step')}, {info['carrying']} of {count(env.layout.n_pieces, 'piece')} "
+        f"(optimum {plan.total_return:g} in {count(plan.steps, 'step')})"
     )
 
 
@@ -139,22 +155,43 @@ def build_parser() -> argparse.ArgumentParser:
     """The parser with the world commands and every plugin's; ``parser.plugin_failures``
     maps the name of each plugin that failed to its error, as one line."""
     parser = _Parser(prog="warehouse", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    p = sub.add_parser("maps", help="list the bundled maps with size, pieces, robots, optimum")
+    p = sub.add_parser(
+        "maps",
+        help="list the bundled maps with size, pieces, robots, optimum",
+        description="List the bundled maps, each with its size, number of pieces and robots, "
+        "and the exact optimum of its first robot (steps and return, Eq. 3.1).",
+    )
     p.set_defaults(func=cmd_maps)
 
-    p = sub.add_parser("show", help="print a map and its optimal plan")
+    p = sub.add_parser(
+        "show",
+        help="print a map and its optimal plan",
+        description="Print a map (bundled name or file) as text, and the optimal plan of its "
+        "first robot: steps, return, pieces collected and the actions.",
+    )
     p.add_argument("map", help="bundled map name or map file path")
     p.set_defaults(func=cmd_show)
 
-    p = sub.add_parser("solve", help="the exact optimum of a map (one robot)")
+    p = sub.add_parser(
+        "solve",
+        help="the exact optimum of a map (one robot)",
+        description="Solve a map exactly for one robot: the plan of highest return (ties: "
+        "fewest steps), printed as steps, return and actions, or as JSON.",
+    )
     p.add_argument("map", help="bundled map name or map file path")
     p.add_argument("--json", action="store_true", help='print {"steps", "return", "actions"}')
     p.set_defaults(func=cmd_solve)
 
-    p = sub.add_parser("rollout", help="run one episode of a random or the optimal policy")
+    p = sub.add_parser(
+        "rollout",
+        help="run one episode of a random or the optimal policy",
+        description="Run one episode of one robot with a random (seeded) or the optimal "
+        "policy and grade it by the thesis's Table 3.1.",
+    )
     p.add_argument("map", nargs="?", default="simple_3", help="map name or path (simple_3)")
     p.add_argument("--policy", choices=("random", "optimal"), default="random")
     p.add_argument("--vision", type=int, default=3, help="vision size k (odd, or 0)")
@@ -200,6 +237,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
         args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, where it is handled, not at exit
+    except BrokenPipeError:  # the reader left early (warehouse maps | head -1): not an error
+        _silence_stdout()
+        return 0
     except UsageError as error:
         failures = parser.plugin_failures
         if failures and _unknown_command(parser, argv):
@@ -220,6 +261,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("warehouse: interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so that nothing written later (nor the interpreter's
+    flush at exit) meets the closed pipe again (the Python docs' advice on SIGPIPE)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):  # stdout is no file (a test's stand-in)
+        sys.stdout = os.fdopen(devnull, "w")
+    else:
+        os.close(devnull)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,9 @@ installed ``warehouse`` console script.
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+import warehouse
 import warehouse.cli
 from warehouse.cli import COMMANDS_GROUP, main
 
@@ -184,3 +187,83 @@ def test_the_trainers_commands_are_declared_as_an_entry_point():
     without importing it."""
     entries = {e.name: e.value for e in metadata.entry_points(group=COMMANDS_GROUP)}
     assert entries.get("trainers") == "trainers.cli:register"
+
+
+# -- version, descriptions, closed pipes, counts ---------------------------------------------
+
+WORLD_COMMANDS = ("maps", "show", "solve", "rollout")
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert re.fullmatch(r"warehouse-rl \d+\.\d+\.\d+\n", out), out
+    assert out == f"warehouse-rl {metadata.version('warehouse-rl')}\n"
+    assert metadata.version("warehouse-rl") == warehouse.__version__, "one version number"
+
+
+@pytest.mark.parametrize("command", WORLD_COMMANDS)
+def test_every_world_command_has_a_description(command, capsys):
+    sub = next(
+        a
+        for a in warehouse.cli.build_parser()._actions
+        if isinstance(a, argparse._SubParsersAction)
+    )
+    description = sub.choices[command].description
+    assert description and len(description) > 40, "a sentence, not only the one-line help="
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert " ".join(description.split()) in help_text
+
+
+class ClosedPipe(io.TextIOBase):
+    """A stdout whose reader has gone: writing (or only flushing) raises BrokenPipeError."""
+
+    def __init__(self, on_write: bool) -> None:
+        self.on_write = on_write
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        if self.on_write:
+            raise BrokenPipeError(32, "Broken pipe")
+        return len(text)
+
+    def flush(self) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+@pytest.mark.parametrize("on_write", [True, False], ids=["on write", "on flush"])
+def test_a_closed_pipe_ends_quietly_with_status_0(on_write, monkeypatch, capsys):
+    """``warehouse maps | head -1``: no "Broken pipe" message, no traceback, exit 0."""
+    pipe = ClosedPipe(on_write)
+    monkeypatch.setattr(sys, "stdout", pipe)
+    assert main(["maps"]) == 0
+    assert sys.stdout is not pipe, "stdout now points at the null device"
+    print("more output goes nowhere")
+    sys.stdout.close()
+    assert capsys.readouterr().err == ""
+
+
+def test_counts_are_singular_for_one(tmp_path, capsys):
+    one = tmp_path / "one.txt"
+    one.write_text("SPG\n...\n")  # 1 piece, 1 robot, a plan of 2 steps
+    assert main(["show", str(one)]) == 0
+    out = capsys.readouterr().out
+    assert "2x3, 1 piece, 1 robot\n" in out
+    assert "optimal plan for robot_0: 2 steps, return 198, 1 of 1 piece\n" in out
+    step = tmp_path / "step.txt"
+    step.write_text("SG\n..\n")  # no piece, a plan of 1 step
+    assert main(["solve", str(step)]) == 0
+    assert capsys.readouterr().out == "1 step, return -1: right\n"
+    assert main(["rollout", str(step), "--policy", "optimal"]) == 0
+    out = capsys.readouterr().out
+    assert "return -1 in 1 step, 0 of 0 pieces (optimum -1 in 1 step)" in out
+    assert main(["show", "fleet_3"]) == 0
+    assert "7x9, 4 pieces, 3 robots\n" in capsys.readouterr().out
+    assert warehouse.cli.count(1, "episode") == "1 episode"
+    assert warehouse.cli.count(2, "episode") == "2 episodes"
