@@ -2,6 +2,7 @@
 
     >>> import warehouse
     >>> env = warehouse.parallel_env(map="simple_3", vision=3)   # PettingZoo ParallelEnv
+    >>> aec = warehouse.env(map="fleet_3", finished="stay")      # PettingZoo AEC
     >>> warehouse.solve("simple_3").total_return                 # exact optimum
     584.0
 
@@ -11,7 +12,7 @@ batched rules), :mod:`warehouse.tables` (rules compiled for one robot), :mod:`wa
 No module here imports torch.
 """
 
-from .env import WarehouseEnv, env, parallel_env
+from .env import WarehouseEnv, env, parallel_env, raw_env
 from .gym_env import ENV_ID, PieceCollectEnv, register
 from .maps import MapError, bundled_maps, format_layout, load_map, parse_map
 from .solver import Solution, SolverError, TaskResult, classify, classify_episode, solve
@@ -63,6 +64,7 @@ __all__ = [
     "load_map",
     "parallel_env",
     "parse_map",
+    "raw_env",
     "register",
     "solve",
 ]

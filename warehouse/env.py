@@ -1,26 +1,8 @@
 """The PettingZoo adapter: a thin stateful shell over :mod:`warehouse.rules`.
 
-The rules, rewards and observation it serves are stated in docs/RULES.md.
-
-| | |
-|---|---|
-| Agents | ``robot_0 ... robot_{n-1}``, robots numbered row-major by their ``S`` cell |
-| Actions | ``Discrete(N_ACTIONS)``, N_ACTIONS = 4: :class:`Action` 0 up, 1 down, 2 left, 3 right |
-| Observations | ``Box(0, 1, (D,), float32)``, ``D = L k^2 + n_pieces + 2``, L = 3 (4 in fleets) |
-| Rewards | Eq. 3.1: +100 per piece collected, +100 per piece delivered, -10 bump, -1 per step |
-| Terminated | the robot entered the goal |
-| Truncated | ``max_steps`` steps without reaching the goal |
-| Infos | ``position`` (int64 (2,)); ints ``carrying``, ``blocked``, ``bumped``, ``steps`` |
-
-Arguments: ``map`` (bundled name, file path or Layout), ``vision`` (odd k or 0), ``max_steps``,
-``render_mode`` (``"ansi"``, ``"rgb_array"``, ``"human"`` or None), ``n_robots`` (default: the
-map's ``S`` count; see :meth:`Layout.with_robots`), ``rewards`` (a :class:`Rewards` or a dict of
-its fields), ``pieces_array`` and ``position`` (observation switches), ``backend`` (``"auto"``,
-``"table"`` or ``"rules"``: a single robot steps through compiled tables when the state space is
-small; both give identical transitions).
-
-The world is deterministic: ``reset(seed=s)`` seeds the action spaces' ``sample()`` and nothing
-else, and global ``random``, ``numpy`` and ``torch`` seeds have no effect.
+The rules, rewards and observation it serves are stated in docs/RULES.md; what a user needs
+(spaces, rewards, episode end, arguments, versions) is the docstring of :class:`WarehouseEnv`,
+which :func:`parallel_env`, :func:`raw_env` and :func:`env` share (``help(warehouse.env)``).
 
 Example::
 
@@ -36,12 +18,13 @@ Example::
 
 from __future__ import annotations
 
+import inspect
 import operator
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
 
 from . import rules
 from .maps import load_map
@@ -49,10 +32,137 @@ from .tables import MAX_TABLE_STATES, compile_observations, compile_transitions,
 from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State
 
 RENDER_MODES = ("ansi", "rgb_array", "human")
+#: The step limit when neither ``max_steps`` nor ``max_cycles`` is given (thesis Table 4.3).
+DEFAULT_MAX_STEPS = 500
+#: What a robot that finished does until the episode ends (see ``WarehouseEnv``).
+FINISHED_MODES = ("leave", "stay")
 
 
 class WarehouseEnv(ParallelEnv):
-    """The piece-collecting warehouse as a PettingZoo ``ParallelEnv`` (see the module doc)."""
+    """Piece collecting warehouse: robots collect pieces and bring them to the goal.
+
+    PettingZoo ``warehouse_v0``, a ``ParallelEnv`` (``warehouse.env()`` gives its AEC form):
+    the world of the master's thesis "Performing a piece collecting task with a Q-Learning
+    agent"; the rules are stated in docs/RULES.md.
+
+    Description
+    -----------
+    A grid of walls, floor, pieces and one goal, read from a map (``#`` wall, ``.`` floor,
+    ``P`` piece, ``G`` goal, one ``S`` per robot). Robots ``robot_0 ... robot_{n-1}``,
+    numbered row-major by their ``S`` cell, move at once, one action each per step. A robot
+    that enters a piece's cell collects it; a robot that enters the goal delivers what it
+    carries and finishes. The task: collect every piece and reach the goal in as few steps
+    as possible (``warehouse.solve(map)`` gives the optimum). Pieces are shared by a fleet,
+    and robots block each other (docs/RULES.md section 6).
+
+    Action Space
+    ------------
+    ``Discrete(4)`` per robot, :class:`warehouse.Action`:
+
+    | Num | Name  | Action               |
+    |-----|-------|----------------------|
+    | 0   | up    | move to row - 1      |
+    | 1   | down  | move to row + 1      |
+    | 2   | left  | move to column - 1   |
+    | 3   | right | move to column + 1   |
+
+    A move into a wall, off the grid or into another robot is refused: the robot stays, and
+    the step counts.
+
+    Observation
+    -----------
+    ``Box(0, 1, (D,), float32)`` per robot, these parts in this order:
+
+    1. vision: the k x k window centred on the robot (``vision=k``), one row-major layer
+       each for the walls (outside the grid counts as wall), the goal, the pieces still in
+       the world and, in a fleet, the other robots on the grid;
+    2. the pieces array (``pieces_array=True``): one entry per piece, in row-major order of
+       the map: 0 in the world, 1 collected by this robot, 0.5 collected by another robot;
+    3. the position (``position=True``): ``row / (M - 1)`` and ``col / (N - 1)``.
+
+    Length ``D = L k^2 + n_pieces + 2``, ``L = 3`` layers for one robot and 4 for a fleet,
+    less the parts switched off: 32 on ``simple_3``, 42 on ``fleet_3``. ``state()`` is every
+    robot's observation concatenated, with ``state_space = Box(0, 1, (n_robots * D,),
+    float32)``. Infos: ``position`` (int64 (2,)) and the ints ``carrying``, ``blocked``,
+    ``bumped``, ``steps``.
+
+    Rewards
+    -------
+    The thesis's Eq. 3.1, per robot and step: the energy cost -1 on every step, plus at most
+    one of: +100 per carried piece on reaching the goal (``delivery``), +100 for collecting
+    a piece (``piece``), -10 for a move refused by a wall or the border (``bump``), the bump
+    cost for a move refused by another robot (``robot_block``). Every term can be changed:
+    ``rewards={"bump": -5}``. With the defaults, a plan of L steps that collects all n
+    pieces returns ``200 n - L``.
+
+    Starting State
+    --------------
+    Every robot on its ``S`` cell, every piece in the world, step 0. The world has no
+    randomness: ``reset(seed=s)`` seeds the spaces' ``sample()`` and nothing else.
+
+    Episode End
+    -----------
+    A robot is **terminated** when it enters the goal, and **truncated** when the step limit
+    (``max_steps``, alias ``max_cycles``; 500) is reached before it does; reaching the goal
+    on the last step is a termination. The episode ends when every robot is done or at the
+    step limit; ``agents`` is then empty. Until then a finished robot does what
+    ``finished`` says:
+
+    - ``"leave"`` (the default): it reports its flag once, then leaves the grid and
+      ``agents`` and is absent from the next steps' dicts.
+    - ``"stay"``: it leaves the grid (it blocks no one, no one sees it) but stays in
+      ``agents``; its actions are accepted and ignored, its reward is 0, its observation is
+      a copy of the last one it had (taken at the goal), and it reports
+      ``terminated = truncated = False`` until the step the episode ends. On that step every
+      robot reports its outcome: terminated if it reached the goal during the episode,
+      truncated if not. For consumers that need the same agents at every step (TorchRL's
+      ``PettingZooWrapper`` with default arguments, SuperSuit; docs/ECOSYSTEM.md).
+
+    With one robot the two are the same.
+
+    Arguments
+    ---------
+    map: a bundled map name (below), a map file path or a :class:`Layout` (``"simple_3"``).
+    vision: the side k of the vision window, odd, or 0 for no vision (3).
+    max_steps: the step limit; None for 500 (the thesis's) or ``max_cycles``.
+    render_mode: ``"ansi"`` (text), ``"rgb_array"`` (a uint8 image), ``"human"`` (a
+        matplotlib window; without matplotlib the ansi text, printed to stdout) or None.
+    n_robots: the number of robots; None for the map's ``S`` count (extra robots start on
+        the nearest free floor cells, :meth:`Layout.with_robots`).
+    rewards: a :class:`Rewards` or a dict of some of its fields (``piece``, ``delivery``,
+        ``bump``, ``energy``, ``robot_block``); None for the thesis's.
+    pieces_array: include the pieces array in the observation (True).
+    position: include the position in the observation (True).
+    backend: ``"auto"``, ``"table"`` or ``"rules"``: a single robot on a small map steps
+        through compiled tables, which ``"auto"`` picks; both give identical transitions.
+    finished: ``"leave"`` or ``"stay"``, what a robot that finished does (Episode End).
+    max_cycles: PettingZoo's name of ``max_steps``; giving both with different values
+        raises ``ValueError``.
+
+    Registered Configurations
+    -------------------------
+    The bundled maps (``warehouse maps`` prints their optima):
+
+    | map             | size  | pieces | robots | note                                  |
+    |-----------------|-------|--------|--------|---------------------------------------|
+    | simple_1        | 5x5   | 1      | 1      | thesis experiments 1-2                |
+    | simple_3        | 5x5   | 3      | 1      | thesis experiments 3-4 (the default)  |
+    | complex_2       | 7x7   | 2      | 1      | thesis experiments 5-6                |
+    | complex_4       | 7x7   | 4      | 1      | thesis experiments 7-8                |
+    | fleet_3         | 7x9   | 4      | 3      | a fleet                               |
+    | warehouse_10x12 | 10x12 | 5      | 1      | a larger map                          |
+
+    Gymnasium: ``gymnasium.make("warehouse/PieceCollect-v0", map=...)``, one robot, the same
+    arguments, ``max_episode_steps`` 500.
+
+    Version History
+    ---------------
+    - v0 (``warehouse_v0``; Gymnasium ``warehouse/PieceCollect-v0``): the initial version.
+
+    Any change to the observations, the rewards or the dynamics for the same arguments bumps
+    the version (``warehouse_v1``, ``PieceCollect-v1``); a new option whose default keeps
+    the old behaviour does not.
+    """
 
     metadata = {
         "name": "warehouse_v0",
@@ -65,35 +175,43 @@ class WarehouseEnv(ParallelEnv):
         self,
         map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
         vision: int = 3,
-        max_steps: int = 500,
+        max_steps: int | None = None,
         render_mode: str | None = None,
         n_robots: int | None = None,
         rewards: Rewards | dict | None = None,
         pieces_array: bool = True,
         position: bool = True,
         backend: str = "auto",
+        finished: str = "leave",
+        max_cycles: int | None = None,
     ) -> None:
         layout = load_map(map)
         if n_robots is not None:
             layout = layout.with_robots(_positive_int("n_robots", n_robots))
         self.layout = layout
-        self.max_steps = _positive_int("max_steps", max_steps)
+        self.max_steps = _step_limit(max_steps, max_cycles)
         self.rewards = _rewards(rewards)
         self.obs_config = ObservationConfig(vision, bool(pieces_array), bool(position))
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
                 f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
             )
+        if finished not in FINISHED_MODES:
+            raise ValueError(f"finished must be 'leave' or 'stay', got {finished!r}")
         self.render_mode = render_mode
+        self.finished = finished
         self.possible_agents = [f"robot_{i}" for i in range(layout.n_robots)]
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
         self.agents: list[str] = []
+        self._live: list[str] = []  # the robots on the grid; ``agents`` with "leave"
         size = self.obs_config.size(layout)
         # One space object per robot, returned on every call.
         self.observation_spaces = {
             a: spaces.Box(0.0, 1.0, (size,), np.float32) for a in self.possible_agents
         }
         self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
+        #: What :meth:`state` returns: every robot's observation, concatenated.
+        self.state_space = spaces.Box(0.0, 1.0, (layout.n_robots * size,), np.float32)
         self.backend = _choose_backend(backend, layout)
         if self.backend == "table":
             self._setup_tables()
@@ -102,6 +220,16 @@ class WarehouseEnv(ParallelEnv):
         self._started = False
         self._pending_snapshot: dict | None = None
         self._viewer = None
+        self._last_obs: list[np.ndarray | None] = [None] * layout.n_robots
+
+    @property
+    def max_cycles(self) -> int:
+        """PettingZoo's name of :attr:`max_steps` (setting one sets the other)."""
+        return self.max_steps
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.max_steps = _positive_int("max_cycles", value)
 
     def _setup_tables(self) -> None:
         """Python lists of the compiled tables: scalar lookups in lists beat numpy indexing."""
@@ -142,6 +270,8 @@ class WarehouseEnv(ParallelEnv):
         self._bumped = np.zeros(n, dtype=bool)
         self._returns = np.zeros(n)
         self.agents = list(self.possible_agents)
+        self._live = self.agents if self.finished == "leave" else list(self.possible_agents)
+        self._last_obs = [None] * n
         if self.backend == "table":
             self._s, self._t, self._done = self._table.start, 0, False
             self._state = None
@@ -160,7 +290,7 @@ class WarehouseEnv(ParallelEnv):
         if not self._started:
             raise RuntimeError("call reset() first")
         state = self._current_state()
-        return {
+        snapshot = {
             "positions": state.positions[0].tolist(),
             "owner": state.owner[0].tolist(),
             "active": state.active[0].tolist(),
@@ -169,6 +299,11 @@ class WarehouseEnv(ParallelEnv):
             "bumped": self._bumped.tolist(),
             "returns": self._returns.tolist(),
         }
+        if self.finished == "stay":  # what the robots waiting at the goal keep reporting
+            snapshot["last_observations"] = [
+                None if obs is None else obs.tolist() for obs in self._last_obs
+            ]
+        return snapshot
 
     def restore_on_next_reset(self, snapshot: dict[str, Any]) -> None:
         """Make ``reset()`` continue ``snapshot`` instead of starting afresh, until the next
@@ -188,6 +323,13 @@ class WarehouseEnv(ParallelEnv):
         self._bumped = np.array(snap["bumped"], dtype=bool)
         self._returns = np.array(snap["returns"], dtype=float)
         self.agents = [a for i, a in enumerate(self.possible_agents) if state.active[0, i]]
+        self._live = self.agents
+        if self.finished == "stay":
+            self.agents = list(self.possible_agents)
+            self._last_obs = [
+                None if obs is None else np.array(obs, dtype=np.float32)
+                for obs in snap.get("last_observations", [None] * n)
+            ]
         self._started = True
         if self.backend == "table":
             row, col = state.positions[0, 0]
@@ -198,6 +340,9 @@ class WarehouseEnv(ParallelEnv):
         else:
             self._state = state
             observations = self._rule_observations(self.agents)
+            for agent, last in zip(self.possible_agents, self._last_obs):
+                if last is not None and agent in observations:  # waiting ("stay")
+                    observations[agent] = last.copy()
         infos = {agent: self._info(self._index[agent]) for agent in self.agents}
         return observations, infos
 
@@ -248,7 +393,8 @@ class WarehouseEnv(ParallelEnv):
         )
 
     def _step_rules(self, actions: dict[str, Any]):
-        chosen = _check_actions(actions, self._index, self.agents)
+        live = self._live
+        chosen = _check_actions(actions, self._index, live)
         before = self._state.active[0].copy()
         self._state, outcome = rules.step(
             self.layout, self._state, chosen[None, :], self.rewards, self.max_steps
@@ -256,7 +402,9 @@ class WarehouseEnv(ParallelEnv):
         self._blocked = np.where(before, outcome.blocked[0], self._blocked)
         self._bumped = np.where(before, outcome.bumped[0], self._bumped)
         self._returns += outcome.reward[0]
-        live = self.agents
+        self._live = [a for a in live if self._state.active[0, self._index[a]]]
+        if self.finished == "stay":
+            return self._report_all(outcome)
         observations = self._rule_observations(live)
         rewards, terminations, truncations, infos = {}, {}, {}, {}
         for agent in live:
@@ -265,7 +413,29 @@ class WarehouseEnv(ParallelEnv):
             terminations[agent] = bool(outcome.terminated[0, i])
             truncations[agent] = bool(outcome.truncated[0, i])
             infos[agent] = self._info(i)
-        self.agents = [a for a in live if self._state.active[0, self._index[a]]]
+        self.agents = self._live
+        return observations, rewards, terminations, truncations, infos
+
+    def _report_all(self, outcome):
+        """``finished="stay"``: the step's dicts for every robot. The rules have already made
+        the finished robots inactive (off the grid, reward 0); here they keep their last
+        observation, and the flags wait for the end of the episode."""
+        observations = self._rule_observations(self.agents)
+        ended = not self._live
+        rewards, terminations, truncations, infos = {}, {}, {}, {}
+        for agent in self.agents:
+            i = self._index[agent]
+            if outcome.terminated[0, i]:  # reached the goal this step: the view it keeps
+                self._last_obs[i] = observations[agent].copy()
+            elif self._last_obs[i] is not None:
+                observations[agent] = self._last_obs[i].copy()
+            rewards[agent] = float(outcome.reward[0, i])
+            reached = self._last_obs[i] is not None
+            terminations[agent] = ended and reached
+            truncations[agent] = ended and not reached
+            infos[agent] = self._info(i)
+        if ended:
+            self.agents = []
         return observations, rewards, terminations, truncations, infos
 
     def _rule_observations(self, agents: list[str]) -> dict[str, np.ndarray]:
@@ -311,7 +481,8 @@ class WarehouseEnv(ParallelEnv):
         return {a: float(self._returns[i]) for i, a in enumerate(self.possible_agents)}
 
     def state(self) -> np.ndarray:
-        """A global view for centralised critics: every robot's observation, concatenated."""
+        """A global view for centralised critics: every robot's observation (as the rules
+        compute it now, also for robots that finished), concatenated; in :attr:`state_space`."""
         obs = rules.observe(self.layout, self._current_state(), self.obs_config)[0]
         return obs.reshape(-1)
 
@@ -328,12 +499,11 @@ class WarehouseEnv(ParallelEnv):
         state = self._current_state()
         if self.render_mode == "ansi":
             return render.to_ansi(self.layout, state)
-        frame = render.to_rgb(self.layout, state)
         if self.render_mode == "rgb_array":
-            return frame
+            return render.to_rgb(self.layout, state)
         if self._viewer is None:
-            self._viewer = render.Window(self.metadata["name"], self.metadata["render_fps"])
-        self._viewer.show(frame)
+            self._viewer = render.open_window(self.metadata["name"], self.metadata["render_fps"])
+        self._viewer.show(self.layout, state)
         return None
 
     def close(self) -> None:
@@ -385,6 +555,22 @@ def _positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
+def _step_limit(max_steps: int | None, max_cycles: int | None) -> int:
+    """``max_steps``, or its PettingZoo name ``max_cycles``; they must agree when both are
+    given; 500 when neither is."""
+    if max_steps is None and max_cycles is None:
+        return DEFAULT_MAX_STEPS
+    if max_cycles is None:
+        return _positive_int("max_steps", max_steps)
+    cycles = _positive_int("max_cycles", max_cycles)
+    if max_steps is not None and _positive_int("max_steps", max_steps) != cycles:
+        raise ValueError(
+            f"max_steps={max_steps!r} and max_cycles={max_cycles!r} disagree: they name the "
+            "same step limit; give one of them"
+        )
+    return cycles
+
+
 def _rewards(rewards: Rewards | dict | None) -> Rewards:
     if rewards is None:
         return Rewards()
@@ -412,13 +598,105 @@ def _choose_backend(backend: str, layout: Layout) -> str:
     return backend
 
 
-def parallel_env(**kwargs: Any) -> WarehouseEnv:
-    """A :class:`WarehouseEnv` (PettingZoo Parallel API); keyword arguments as documented."""
-    return WarehouseEnv(**kwargs)
+def _shares_the_env_doc(factory):
+    """Append :class:`WarehouseEnv`'s documentation to ``factory``'s one-line docstring."""
+    if factory.__doc__ and WarehouseEnv.__doc__:
+        body = inspect.cleandoc(WarehouseEnv.__doc__).split("\n", 1)[1]
+        factory.__doc__ = inspect.cleandoc(factory.__doc__) + "\n" + body
+    return factory
 
 
-def env(**kwargs: Any):
-    """The same world under PettingZoo's AEC API (``parallel_to_aec`` of :func:`parallel_env`)."""
+@_shares_the_env_doc
+def parallel_env(
+    map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
+    vision: int = 3,
+    max_steps: int | None = None,
+    render_mode: str | None = None,
+    n_robots: int | None = None,
+    rewards: Rewards | dict | None = None,
+    pieces_array: bool = True,
+    position: bool = True,
+    backend: str = "auto",
+    finished: str = "leave",
+    max_cycles: int | None = None,
+) -> WarehouseEnv:
+    """The warehouse under PettingZoo's Parallel API: a :class:`WarehouseEnv`."""
+    return WarehouseEnv(
+        map=map,
+        vision=vision,
+        max_steps=max_steps,
+        render_mode=render_mode,
+        n_robots=n_robots,
+        rewards=rewards,
+        pieces_array=pieces_array,
+        position=position,
+        backend=backend,
+        finished=finished,
+        max_cycles=max_cycles,
+    )
+
+
+@_shares_the_env_doc
+def raw_env(
+    map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
+    vision: int = 3,
+    max_steps: int | None = None,
+    render_mode: str | None = None,
+    n_robots: int | None = None,
+    rewards: Rewards | dict | None = None,
+    pieces_array: bool = True,
+    position: bool = True,
+    backend: str = "auto",
+    finished: str = "leave",
+    max_cycles: int | None = None,
+) -> WarehouseEnv:
+    """The unwrapped env, PettingZoo's ``raw_env``: the :class:`WarehouseEnv` (a
+    ``ParallelEnv``) that :func:`parallel_env` returns too, as this env has no wrappers."""
+    return WarehouseEnv(
+        map=map,
+        vision=vision,
+        max_steps=max_steps,
+        render_mode=render_mode,
+        n_robots=n_robots,
+        rewards=rewards,
+        pieces_array=pieces_array,
+        position=position,
+        backend=backend,
+        finished=finished,
+        max_cycles=max_cycles,
+    )
+
+
+@_shares_the_env_doc
+def env(
+    map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
+    vision: int = 3,
+    max_steps: int | None = None,
+    render_mode: str | None = None,
+    n_robots: int | None = None,
+    rewards: Rewards | dict | None = None,
+    pieces_array: bool = True,
+    position: bool = True,
+    backend: str = "auto",
+    finished: str = "leave",
+    max_cycles: int | None = None,
+) -> AECEnv:
+    """The warehouse under PettingZoo's AEC API: ``parallel_to_aec`` of the
+    :class:`WarehouseEnv` (robots act in turn, the world steps after the last one)."""
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(WarehouseEnv(**kwargs))
+    return parallel_to_aec(
+        WarehouseEnv(
+            map=map,
+            vision=vision,
+            max_steps=max_steps,
+            render_mode=render_mode,
+            n_robots=n_robots,
+            rewards=rewards,
+            pieces_array=pieces_array,
+            position=position,
+            backend=backend,
+            finished=finished,
+            max_cycles=max_cycles,
+        )
+    )

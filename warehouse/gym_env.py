@@ -6,6 +6,8 @@ one robot; every keyword argument passes through (``map``, ``vision``, ``max_ste
 
     import gymnasium, warehouse
     env = gymnasium.make("warehouse/PieceCollect-v0", map="complex_4", vision=3)
+
+``env.spec.max_episode_steps`` is 500, the world's own step limit (see :func:`register`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Any
 
 import gymnasium
 
-from .env import RENDER_MODES, WarehouseEnv
+from .env import DEFAULT_MAX_STEPS, RENDER_MODES, WarehouseEnv
 
 ENV_ID = "warehouse/PieceCollect-v0"
 
@@ -67,9 +69,19 @@ class PieceCollectEnv(gymnasium.Env):
 
 
 def register() -> None:
-    """Register ``warehouse/PieceCollect-v0`` with Gymnasium (idempotent)."""
+    """Register ``warehouse/PieceCollect-v0`` with Gymnasium (idempotent).
+
+    The spec's ``max_episode_steps`` is the world's default step limit, 500, so the
+    ``TimeLimit`` that ``gymnasium.make`` adds ends an episode on the same step as the world
+    does (``truncated=True`` once). A limit above 500 needs both ``max_steps=N`` and
+    ``max_episode_steps=N``; a lower ``max_steps`` alone is enough.
+    """
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="warehouse.gym_env:PieceCollectEnv")
+        gymnasium.register(
+            id=ENV_ID,
+            entry_point="warehouse.gym_env:PieceCollectEnv",
+            max_episode_steps=DEFAULT_MAX_STEPS,
+        )
 
 
 __all__ = ["ENV_ID", "PieceCollectEnv", "register"]

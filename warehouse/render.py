@@ -1,10 +1,13 @@
 """Rendering, kept apart from the rules: text, numpy images and an optional window.
 
-``to_ansi`` and ``to_rgb`` need only numpy. ``Window`` imports matplotlib when it is created,
-so matplotlib is needed only for ``render_mode="human"``.
+``to_ansi`` and ``to_rgb`` need only numpy. ``render_mode="human"`` opens a matplotlib
+``Window`` when matplotlib is installed (``pip install 'warehouse-rl[render]'``) and otherwise
+prints the text of ``to_ansi`` to stdout (``TextWindow``), so every install can render.
 """
 
 from __future__ import annotations
+
+import sys
 
 import numpy as np
 
@@ -90,12 +93,8 @@ class Window:
     """A matplotlib window for ``render_mode="human"`` (matplotlib is imported here)."""
 
     def __init__(self, title: str, fps: int) -> None:
-        try:
-            import matplotlib.pyplot as plt
-        except ImportError:  # pragma: no cover - depends on the installation
-            raise RuntimeError(
-                "render_mode='human' needs matplotlib: pip install 'warehouse-rl[render]'"
-            ) from None
+        import matplotlib.pyplot as plt
+
         self._plt = plt
         self._pause = 1.0 / fps
         self._figure, axes = plt.subplots(num=title)
@@ -103,7 +102,8 @@ class Window:
         self._axes = axes
         self._image = None
 
-    def show(self, frame: np.ndarray) -> None:
+    def show(self, layout: Layout, state: State) -> None:
+        frame = to_rgb(layout, state)
         if self._image is None:
             self._image = self._axes.imshow(frame)
         else:
@@ -113,3 +113,25 @@ class Window:
 
     def close(self) -> None:
         self._plt.close(self._figure)
+
+
+class TextWindow:
+    """``render_mode="human"`` without matplotlib: each frame's :func:`to_ansi` text, printed
+    to stdout (a blank line between frames)."""
+
+    def show(self, layout: Layout, state: State) -> None:
+        sys.stdout.write(to_ansi(layout, state) + "\n")
+        sys.stdout.flush()
+
+    def close(self) -> None:
+        pass
+
+
+def open_window(title: str, fps: int) -> Window | TextWindow:
+    """The viewer of ``render_mode="human"``: a matplotlib :class:`Window` when matplotlib can
+    be imported, else a :class:`TextWindow` on stdout."""
+    try:
+        import matplotlib.pyplot  # noqa: F401
+    except ImportError:
+        return TextWindow()
+    return Window(title, fps)

@@ -4,6 +4,8 @@ the public names exist."""
 from __future__ import annotations
 
 import ast
+import inspect
+import pydoc
 import subprocess
 import sys
 from pathlib import Path
@@ -99,6 +101,7 @@ def test_rule_modules_import_no_adapter_torch_or_rendering_library():
 def test_public_api():
     for name in (
         "parallel_env",
+        "raw_env",
         "env",
         "load_map",
         "MapError",
@@ -119,3 +122,65 @@ def test_public_api():
     assert warehouse.N_ACTIONS == len(warehouse.Action) == len(warehouse.ACTION_NAMES) == 4
     assert (warehouse.UP, warehouse.DOWN, warehouse.LEFT, warehouse.RIGHT) == (0, 1, 2, 3)
     assert warehouse.UP is warehouse.Action.UP and warehouse.ACTION_NAMES[warehouse.LEFT] == "left"
+
+
+FACTORIES = ("parallel_env", "raw_env", "env")
+
+
+@pytest.mark.parametrize("name", FACTORIES)
+def test_factories_show_the_env_parameters(name):
+    """``help(warehouse.parallel_env)`` shows real parameters: exactly those of
+    ``WarehouseEnv.__init__``, keyword by keyword, with the same defaults."""
+    factory = getattr(warehouse, name)
+    expected = list(inspect.signature(warehouse.WarehouseEnv.__init__).parameters.values())[1:]
+    parameters = list(inspect.signature(factory).parameters.values())
+    assert [(p.name, p.default, p.kind) for p in parameters] == [
+        (p.name, p.default, p.kind) for p in expected
+    ]
+    assert "max_cycles" in {p.name for p in parameters} and "finished" in {
+        p.name for p in parameters
+    }
+
+
+@pytest.mark.parametrize("name", FACTORIES)
+def test_factories_are_documented_in_minigrids_sections(name):
+    text = pydoc.render_doc(getattr(warehouse, name), renderer=pydoc.plaintext)
+    assert "map: 'str | Layout' = 'simple_3'" in text.splitlines()[2], "the signature"
+    for section in (
+        "Description",
+        "Action Space",
+        "Observation",
+        "Rewards",
+        "Starting State",
+        "Episode End",
+        "Arguments",
+        "Registered Configurations",
+        "Version History",
+    ):
+        assert f"\n    {section}\n    {'-' * len(section)}\n" in text, section
+    for fact in ("Eq. 3.1", "terminated", "truncated", "warehouse_v0", warehouse.ENV_ID, "bump"):
+        assert fact in text
+    for argument in inspect.signature(warehouse.WarehouseEnv.__init__).parameters:
+        if argument != "self":
+            assert f"\n    {argument}" in text, f"argument {argument} is described"
+    for map_name in warehouse.bundled_maps():
+        assert f"| {map_name} " in text, f"{map_name} is listed"
+
+
+def test_the_documented_observation_lengths_hold():
+    doc = warehouse.WarehouseEnv.__doc__
+    assert "32 on ``simple_3``, 42 on ``fleet_3``" in doc
+    assert warehouse.parallel_env(map="simple_3").observation_space("robot_0").shape == (32,)
+    assert warehouse.parallel_env(map="fleet_3").observation_space("robot_0").shape == (42,)
+
+
+def test_raw_env_is_the_unwrapped_parallel_env():
+    from pettingzoo import AECEnv, ParallelEnv
+
+    raw = warehouse.raw_env(map="fleet_3", vision=5)
+    assert isinstance(raw, warehouse.WarehouseEnv) and isinstance(raw, ParallelEnv)
+    assert raw.unwrapped is raw and raw.observation_space("robot_0").shape == (4 * 25 + 4 + 2,)
+    aec = warehouse.env(map="fleet_3", finished="stay", max_cycles=9)
+    assert isinstance(aec, AECEnv)
+    assert aec.unwrapped.finished == "stay" and aec.unwrapped.max_steps == 9
+    assert "raw_env" in warehouse.__all__

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -66,3 +68,16 @@ def test_render_without_mode_warns_and_returns_none():
     env.reset()
     with pytest.warns(UserWarning, match="without a render_mode"):
         assert env.render() is None
+
+
+def test_human_mode_without_matplotlib_prints_the_text(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)
+    env = warehouse.parallel_env(map="simple_1", render_mode="human")
+    env.reset()  # renders the start
+    env.step({"robot_0": RIGHT})  # and every step
+    assert env.render() is None
+    env.close()
+    frames = capsys.readouterr().out.split("\n\n")
+    assert frames[0].startswith("0.#..\n") and "step 0: robot_0 carries 0" in frames[0]
+    assert frames[1].startswith(".0#..\n") and "step 1:" in frames[1]

@@ -1,0 +1,281 @@
+"""The env under outside libraries, with the settings docs/ECOSYSTEM.md gives: PettingZoo's own
+tests (max_cycles, state), TorchRL's ``PettingZooWrapper`` (skipped without torchrl) and
+Gymnasium's checker on a base install."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+import types
+import warnings
+from functools import partial
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import max_cycles_test, state_test
+
+import warehouse
+from tests.helpers import ROOT
+from warehouse import LEFT, RIGHT, UP
+
+pytestmark = pytest.mark.filterwarnings("ignore:PettingZoo in TorchRL is tested:UserWarning")
+
+# -- PettingZoo: max_cycles and the global state ----------------------------------------------
+
+
+def test_pettingzoo_max_cycles_test_on_the_package():
+    """PettingZoo's test calls ``mod.parallel_env(max_cycles=4)`` and ``mod.env(...)``."""
+    max_cycles_test(warehouse)
+
+
+def test_pettingzoo_max_cycles_test_on_a_fleet_that_stays():
+    fleet = types.SimpleNamespace(
+        parallel_env=partial(warehouse.parallel_env, map="fleet_3", finished="stay"),
+        env=partial(warehouse.env, map="fleet_3", finished="stay"),
+    )
+    max_cycles_test(fleet)
+
+
+def test_max_cycles_is_an_alias_of_max_steps():
+    env = warehouse.parallel_env(max_cycles=7)
+    assert env.max_steps == env.max_cycles == 7
+    assert warehouse.parallel_env(max_steps=7, max_cycles=7).max_steps == 7
+    assert warehouse.parallel_env().max_cycles == 500
+    env.max_cycles = 9  # what PettingZoo's parallel_api_test does
+    assert env.max_steps == 9
+    with pytest.raises(ValueError, match="max_steps=5 and max_cycles=7 disagree"):
+        warehouse.parallel_env(max_steps=5, max_cycles=7)
+    with pytest.raises(ValueError, match="max_cycles must be a positive integer"):
+        warehouse.parallel_env(max_cycles=0)
+
+
+@pytest.mark.parametrize("name, n_robots", [("simple_3", 1), ("fleet_3", 3)])
+def test_state_space_holds_every_state_of_a_random_rollout(name, n_robots):
+    env = warehouse.parallel_env(map=name, max_steps=150)
+    space = env.state_space
+    size = env.observation_space("robot_0").shape[0]
+    assert isinstance(space, gymnasium.spaces.Box) and space.dtype == np.float32
+    assert space.shape == (n_robots * size,)
+    assert (space.low.min(), space.low.max(), space.high.min(), space.high.max()) == (0, 0, 1, 1)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    states = [env.state()]
+    for _ in range(400):
+        if not env.agents:
+            env.reset()
+        env.step({a: int(rng.integers(4)) for a in env.agents})
+        states.append(env.state())
+    for state in states:
+        assert state.dtype == np.float32 and space.contains(state)
+    state_test(warehouse.env(map=name), warehouse.parallel_env(map=name))
+
+
+# -- TorchRL's PettingZooWrapper --------------------------------------------------------------
+
+#: Rollouts per check. TorchRL's wrapper costs about 2.5 ms a step (the env 0.25 ms), so 20
+#: random rollouts of 600 steps take 30 to 60 s; they were run by hand (no early end, no
+#: error). The suite keeps one, with a robot that finishes early, to stay under 30 s.
+ROLLOUTS = 1
+
+
+@pytest.fixture(scope="module")
+def torchrl():
+    pytest.importorskip("torchrl")
+    import torch
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    return types.SimpleNamespace(torch=torch, Wrapper=PettingZooWrapper)
+
+
+def random_but_robot_2_goes_down(torch, seed: int):
+    """A policy for the group "robot" of fleet_3: random, except that robot_2 always moves
+    down, which takes it from (3, 4) to the goal (6, 4) in 3 steps."""
+    generator = torch.Generator().manual_seed(seed)
+
+    def policy(td):
+        actions = torch.randint(0, 4, (3,), generator=generator)
+        actions[2] = warehouse.DOWN
+        return td.set(("robot", "action"), actions)
+
+    return policy
+
+
+def test_torchrl_default_wrapper_runs_a_fleet_that_stays(torchrl):
+    """Default arguments (no mask, done on any robot): every episode ends only when every
+    robot is done or at the step limit, although robot_2 finishes at step 3."""
+    env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3", finished="stay"))
+    assert env.use_mask is False and env.done_on_any is True
+    resets = 0
+    for seed in range(ROLLOUTS):
+        td = env.rollout(
+            600,
+            policy=random_but_robot_2_goes_down(torchrl.torch, seed),
+            break_when_any_done=False,
+        )
+        assert td.batch_size == (600,)
+        done = td["next", "done"].squeeze(-1)
+        robots = td["next", "robot"]
+        all_done = robots["done"].squeeze(-1).all(-1)
+        steps = robots["info", "steps"][:, 0]
+        at_limit = steps == 500
+        assert bool((done == all_done).all()), "the episode ends exactly when every robot is"
+        assert bool((~done | robots["terminated"].squeeze(-1).all(-1) | at_limit).all())
+        rewards = robots["reward"].squeeze(-1)
+        start = 0
+        for end in [*done.nonzero().squeeze(-1).tolist(), None]:
+            episode = rewards[start:end]
+            if len(episode) > 3:  # robot_2 waits with reward 0 while the others go on
+                assert episode[3:, 2].abs().sum() == 0 and episode[3:, :2].abs().sum() > 0
+            start = None if end is None else end + 1
+        resets += int(done.sum())
+    assert resets >= ROLLOUTS, "episodes ended and were reset inside the rollouts"
+
+
+def test_torchrl_default_wrapper_ends_a_leaving_fleet_at_the_first_robot(torchrl):
+    """Why fleets need ``finished="stay"`` or ``use_mask=True, done_on_any=False``: the
+    default ends (and resets) the episode when robot_2 reaches the goal."""
+    policy = random_but_robot_2_goes_down(torchrl.torch, 0)
+    env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3"))
+    td = env.rollout(12, policy=policy, break_when_any_done=False)
+    assert td["next", "done"].squeeze(-1).nonzero().squeeze(-1).tolist() == [2, 5, 8, 11]
+    env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3"), use_mask=True, done_on_any=False)
+    td = env.rollout(12, policy=policy, break_when_any_done=False)
+    assert not td["next", "done"].any()
+    assert td["next", "robot", "mask"][2:].tolist() == [[True, True, False]] * 10
+
+
+def test_torchrl_reads_the_state_space(torchrl):
+    env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3", finished="stay"), return_state=True)
+    spec = env.observation_spec["state"]
+    assert spec.shape == (3 * 42,) and spec.dtype == torchrl.torch.float32
+    assert float(spec.space.low.min()) == 0.0 and float(spec.space.high.max()) == 1.0
+    td = env.rollout(5)
+    assert td["state"].shape == (5, 3 * 42) and spec.is_in(td["state"][0])
+
+
+def test_torchrl_aec_wrapper_runs_a_fleet_that_stays(torchrl):
+    """TorchRL refuses an AEC env without ``use_mask=True``; with it, "stay" runs through
+    several episodes, where "leave" fails PettingZoo's ``assert action is None``."""
+    with pytest.raises(ValueError, match="use_mask=True"):
+        torchrl.Wrapper(warehouse.env(map="fleet_3", finished="stay"))
+    torch = torchrl.torch
+    generator = torch.Generator().manual_seed(0)
+
+    def policy(td):
+        for robot in ("robot_0", "robot_1", "robot_2"):
+            td.set((robot, "action"), torch.randint(0, 4, (1,), generator=generator))
+        return td.set(("robot_2", "action"), torch.tensor([warehouse.DOWN]))
+
+    env = torchrl.Wrapper(
+        warehouse.env(map="fleet_3", finished="stay", max_steps=40), use_mask=True
+    )
+    for _ in range(ROLLOUTS):
+        td = env.rollout(300, policy=policy, break_when_any_done=False)  # 100 cycles each
+        ends = td["next", "done"].squeeze(-1).nonzero().squeeze(-1).tolist()
+        assert len(ends) >= 2 and all(b - a == 120 for a, b in zip(ends, ends[1:]))
+    leaving = torchrl.Wrapper(warehouse.env(map="fleet_3", max_steps=40), use_mask=True)
+    with pytest.raises(AssertionError):
+        leaving.rollout(30, policy=policy, break_when_any_done=False)
+
+
+# -- Gymnasium ---------------------------------------------------------------------------------
+
+
+def test_check_env_passes_without_matplotlib(monkeypatch, capsys):
+    """``human`` is advertised; without matplotlib it prints the ansi text to stdout."""
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)
+    env = gymnasium.make(warehouse.ENV_ID)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*different from the unwrapped version")
+        check_env(env)
+    assert "human" in env.metadata["render_modes"]
+    assert "0..#P\n.#...\n" in capsys.readouterr().out, "human mode printed the grid"
+
+
+def test_the_gymnasium_spec_has_the_step_limit():
+    assert gymnasium.spec(warehouse.ENV_ID).max_episode_steps == 500
+    assert gymnasium.make(warehouse.ENV_ID).spec.max_episode_steps == 500
+
+
+def test_a_random_episode_truncates_once_at_exactly_500_steps():
+    """The world and Gymnasium's TimeLimit truncate on the same step. The random policy
+    keeps to row 0 of simple_3 (up, left, right), so it never reaches the goal."""
+    env = gymnasium.make(warehouse.ENV_ID, map="simple_3")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    flags = []
+    while not flags or not any(flags[-1]):
+        _, _, terminated, truncated, info = env.step(int(rng.choice([UP, LEFT, RIGHT])))
+        flags.append((terminated, truncated))
+    assert len(flags) == 500 and flags[-1] == (False, True) and info["steps"] == 500
+    with pytest.raises(RuntimeError, match="episode is over"):
+        env.unwrapped.step(UP)
+    env = gymnasium.make(warehouse.ENV_ID, map="simple_3", max_steps=40)
+    env.reset(seed=0)
+    steps = 1
+    while not env.step(UP)[3]:
+        steps += 1
+    assert steps == 40, "a lower max_steps is the world's own limit"
+
+
+# -- docs/ECOSYSTEM.md -------------------------------------------------------------------------
+
+
+def test_the_version_is_stated_in_one_place_per_api_and_documented():
+    """The PettingZoo name and the Gymnasium id carry the same version, and both the env's
+    docstring and docs/ECOSYSTEM.md have the version history."""
+    name = warehouse.WarehouseEnv.metadata["name"]
+    assert name == "warehouse_v0" and warehouse.ENV_ID.endswith("-v" + name.rsplit("_v")[1])
+    text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
+    for doc in (text, warehouse.WarehouseEnv.__doc__):
+        assert "Version history" in doc or "Version History" in doc
+        assert name in doc and warehouse.ENV_ID in doc
+        assert "bump" in doc
+
+
+def test_the_snippets_of_ecosystem_md_run(torchrl):
+    """Each ``python`` block of docs/ECOSYSTEM.md, in order in one namespace; the SuperSuit
+    block only when SuperSuit is installed."""
+    text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) == 5
+    namespace: dict = {}
+    for block in blocks:
+        if "import supersuit" in block and importlib.util.find_spec("supersuit") is None:
+            continue
+        exec(compile(block, "docs/ECOSYSTEM.md", "exec"), namespace)
+    assert namespace["td"].batch_size == (60,), "the AEC rollout ran"
+    assert namespace["observation"].shape == (3 * 9 + 4 + 2,)
+
+
+def test_supersuit_vector_env_needs_robots_that_stay():
+    supersuit = pytest.importorskip("supersuit")
+    vec = supersuit.pettingzoo_env_to_vec_env_v1(
+        warehouse.parallel_env(map="fleet_3", finished="stay", max_steps=20)
+    )
+    observations, _ = vec.reset(seed=0)
+    assert observations.shape == (3, 42)
+    down = np.full(3, warehouse.DOWN)  # robot_2 finishes at step 3, the others bump
+    for step in range(1, 41):
+        observations, rewards, terminated, truncated, _ = vec.step(down)
+        assert observations.shape == (3, 42)
+        if step in (3, 23):
+            assert rewards[2] == 99.0
+        assert bool(terminated.any() or truncated.any()) == (step % 20 == 0), step
+    leaving = supersuit.pettingzoo_env_to_vec_env_v1(warehouse.parallel_env(map="fleet_3"))
+    leaving.reset(seed=0)
+    with pytest.raises(AssertionError, match="varying numbers of active agents"):
+        for _ in range(4):
+            leaving.step(down)
+    # black_death_v3 (3.11) ends an episode only when every robot is terminated and
+    # truncated at once: never here, so its episode runs past the world's end.
+    dead = supersuit.black_death_v3(warehouse.parallel_env(map="fleet_3", finished="stay"))
+    dead.reset(seed=0)
+    dead.unwrapped.max_steps = 2
+    dead.step({a: warehouse.UP for a in dead.agents})
+    dead.step({a: warehouse.UP for a in dead.agents})
+    assert dead.agents and not dead.unwrapped.agents
