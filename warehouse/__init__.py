@@ -7,12 +7,14 @@
     584.0
 
 Layers: :mod:`warehouse.types` and :mod:`warehouse.maps` (data), :mod:`warehouse.rules` (pure
-batched rules), :mod:`warehouse.tables` (rules compiled for one robot), :mod:`warehouse.solver`,
-:mod:`warehouse.env` (PettingZoo adapter), :mod:`warehouse.gym_env`, :mod:`warehouse.render`.
+batched rules), :mod:`warehouse.tables` (rules compiled for one robot), :mod:`warehouse.solver`
+and :mod:`warehouse.fleet_solver` (a fleet's team optimum), :mod:`warehouse.env` (PettingZoo
+adapter), :mod:`warehouse.gym_env`, :mod:`warehouse.render`.
 No module here imports torch.
 """
 
 from .env import WarehouseEnv, env, parallel_env, raw_env
+from .fleet_solver import FleetSolution
 from .gym_env import ENV_ID, PieceCollectEnv, register
 from .maps import MapError, bundled_maps, format_layout, load_map, parse_map
 from .solver import Solution, SolverError, TaskResult, classify, classify_episode, solve
@@ -44,6 +46,7 @@ __all__ = [
     "RIGHT",
     "UP",
     "Action",
+    "FleetSolution",
     "Layout",
     "MapError",
     "ObservationConfig",

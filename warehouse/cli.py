@@ -30,9 +30,10 @@ import numpy as np
 
 from . import __version__
 from .env import WarehouseEnv
+from .fleet_solver import FleetSolution
 from .maps import bundled_maps, load_map
-from .solver import classify, solve
-from .types import ACTION_NAMES, N_ACTIONS
+from .solver import SolverError, classify, solve
+from .types import ACTION_NAMES, N_ACTIONS, Layout
 
 EXIT_USAGE = 2
 #: The entry-point group through which other packages add subcommands.
@@ -64,13 +65,54 @@ def version() -> str:
     return f"warehouse-rl {number}"
 
 
+def _layout(args: argparse.Namespace) -> Layout:
+    """The map of ``args``, with ``--robots`` robots when given."""
+    layout = load_map(args.map)
+    robots = getattr(args, "robots", None)
+    if robots is None:
+        return layout
+    if robots < 1:
+        raise UsageError(f"--robots must be at least 1, got {robots}")
+    return layout.with_robots(robots)
+
+
+def _optimum(plan) -> str:
+    """``16 steps, 584``; a fleet's ``14 steps, 773 (team)``, or its plan and bound."""
+    text = f"{count(plan.steps, 'step')}, {plan.total_return:g}"
+    if not isinstance(plan, FleetSolution):
+        return text
+    if plan.exact:
+        return f"{text} (team)"
+    return f"at most {plan.bound:g} (team; a plan of {text})"
+
+
+def _team_summary(plan: FleetSolution) -> str:
+    what = "team optimum" if plan.exact else "best team plan found"
+    line = (
+        f"{what} for {count(plan.n_robots, 'robot')}: makespan {count(plan.makespan, 'step')}, "
+        f"{plan.sum_of_steps} robot-steps, return {plan.total_return:g}, {plan.pieces} of "
+        f"{count(plan.n_pieces, 'piece')}"
+    )
+    if not plan.exact:
+        line += f" (not proven optimal: the optimum is at most {plan.bound:g})"
+    return line
+
+
+def _robot_lines(plan: FleetSolution) -> list[str]:
+    """One line per robot: its steps, return and moves."""
+    lines = []
+    for i, (steps, ret) in enumerate(zip(plan.robot_steps, plan.returns)):
+        moves = " ".join(ACTION_NAMES[joint[i]] for joint in plan.actions[:steps])
+        lines.append(f"robot_{i}: {count(steps, 'step')}, return {ret:g}: {moves}")
+    return lines
+
+
 def cmd_maps(args: argparse.Namespace) -> None:
     rows = [("map", "size", "pieces", "robots", "optimum (steps, return)")]
     for name in bundled_maps():
         layout = load_map(name)
         try:
-            plan = solve(layout)
-            optimum = f"{count(plan.steps, 'step')}, {plan.total_return:g}"
+            optimum = _optimum(solve(layout))
         except ValueError:
             optimum = "too large to solve"
         rows.append(
@@ -88,13 +130,17 @@ def cmd_maps(args: argparse.Namespace) -> None:
 
 
 def cmd_show(args: argparse.Namespace) -> None:
-    layout = load_map(args.map)
+    layout = _layout(args)
     print(
         f"{layout.name}: {layout.height}x{layout.width}, {count(layout.n_pieces, 'piece')}, "
         f"{count(layout.n_robots, 'robot')}"
     )
     print("\n".join(layout.rows))
     plan = solve(layout)
+    if isinstance(plan, FleetSolution):
+        print(_team_summary(plan))
+        print("\n".join(_robot_lines(plan)))
+        return
     moves = " ".join(ACTION_NAMES[a] for a in plan.actions)
     print(
         f"optimal plan for robot_0: {count(plan.steps, 'step')}, return "
@@ -104,7 +150,16 @@ def cmd_show(args: argparse.Namespace) -> None:
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
-    plan = solve(load_map(args.map))
+    plan = solve(_layout(args))
+    if isinstance(plan, FleetSolution):
+        if args.json:
+            data = plan.as_dict()
+            keys = ("steps", "return", "actions", "makespan", "sum_of_steps", "exact", "bound")
+            print(json.dumps({key: data[key] for key in keys}))
+        else:
+            print(_team_summary(plan))
+            print("\n".join(_robot_lines(plan)))
+        return
     if args.json:
         print(
             json.dumps(
@@ -120,13 +175,16 @@ def cmd_solve(args: argparse.Namespace) -> None:
 
 def cmd_rollout(args: argparse.Namespace) -> None:
     """One episode of a random or the optimal policy, with its Table 3.1 class."""
+    layout = _layout(args)
     env = WarehouseEnv(
-        map=args.map,
+        map=layout,
         vision=args.vision,
         max_steps=args.max_steps,
-        n_robots=1,
         render_mode="ansi" if args.render else None,
     )
+    if layout.n_robots > 1:
+        _rollout_fleet(args, env)
+        return
     rng = np.random.default_rng(args.seed)
     plan = solve(env.layout)
     obs, infos = env.reset(seed=args.seed)
@@ -151,6 +209,52 @@ def cmd_rollout(args: argparse.Namespace) -> None:
     )
 
 
+def _rollout_fleet(args: argparse.Namespace, env: WarehouseEnv) -> None:
+    """A fleet's episode, graded against the team optimum (docs/RULES.md section 6.4)."""
+    rng = np.random.default_rng(args.seed)
+    plan = solve(env.layout)
+    index = {agent: i for i, agent in enumerate(env.possible_agents)}
+    env.reset(seed=args.seed)
+    reached = dict.fromkeys(env.possible_agents, False)
+    delivered, steps = 0, 0
+    while env.agents:
+        if args.policy == "optimal":
+            joint = plan.actions[steps] if steps < len(plan.actions) else (0,) * len(index)
+            actions = {agent: joint[index[agent]] for agent in env.agents}
+        else:
+            actions = {agent: int(rng.integers(N_ACTIONS)) for agent in env.agents}
+        _, _, terms, _, infos = env.step(actions)
+        steps += 1
+        for agent, done in terms.items():
+            if done:
+                reached[agent] = True
+                delivered += infos[agent]["carrying"]
+        if args.render:
+            print(env.render())
+    total = sum(env.episode_returns.values())
+    n_pieces = env.layout.n_pieces
+    try:
+        result = str(
+            classify(
+                list(reached.values()), delivered, steps, n_pieces, team_return=total, optimum=plan
+            )
+        )
+    except SolverError as error:
+        result = f"not graded ({error})"
+    optimum = (
+        f"optimum {plan.total_return:g}"
+        if plan.exact
+        else (f"best known plan {plan.total_return:g}, optimum at most {plan.bound:g},")
+    )
+    print(
+        f"{args.policy} policy on {env.layout.name} with {count(len(index), 'robot')}: "
+        f"{result}, team return {total:g} in {count(steps, 'step')}, {delivered} of "
+        f"{count(n_pieces, 'piece')} delivered, {sum(reached.values())} of "
+        f"{count(len(index), 'robot')} at the goal ({optimum} in "
+        f"{count(plan.makespan, 'step')})"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser with the world commands and every plugin's; ``parser.plugin_failures``
     maps the name of each plugin that failed to its error, as one line."""
@@ -163,7 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
         "maps",
         help="list the bundled maps with size, pieces, robots, optimum",
         description="List the bundled maps, each with its size, number of pieces and robots, "
-        "and the exact optimum of its first robot (steps and return, Eq. 3.1).",
+        "and the exact optimum (steps and return, Eq. 3.1) of all its robots: a fleet's team "
+        "optimum, or a bound and a plan where the team search is too large.",
     )
     p.set_defaults(func=cmd_maps)
 
@@ -171,28 +276,39 @@ def build_parser() -> argparse.ArgumentParser:
         "show",
         help="print a map and its optimal plan",
         description="Print a map (bundled name or file) as text, and the optimal plan of its "
-        "first robot: steps, return, pieces collected and the actions.",
+        "robots: steps, return, pieces collected and the actions (a fleet's team plan, one "
+        "line per robot).",
     )
     p.add_argument("map", help="bundled map name or map file path")
+    p.add_argument("--robots", type=int, help="number of robots (the map's S count)")
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser(
         "solve",
-        help="the exact optimum of a map (one robot)",
-        description="Solve a map exactly for one robot: the plan of highest return (ties: "
-        "fewest steps), printed as steps, return and actions, or as JSON.",
+        help="the exact optimum of a map (one robot or a fleet)",
+        description="Solve a map exactly: the plan of highest return (ties: fewest steps), "
+        "printed as steps, return and actions, or as JSON. For a fleet the team plan in which "
+        "every robot reaches the goal: one joint action per step, the makespan and the sum "
+        "of steps.",
     )
     p.add_argument("map", help="bundled map name or map file path")
-    p.add_argument("--json", action="store_true", help='print {"steps", "return", "actions"}')
+    p.add_argument("--robots", type=int, help="number of robots (the map's S count)")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='print {"steps", "return", "actions"}; a fleet adds "makespan", "sum_of_steps", '
+        '"exact", "bound" and gives one [a_robot_0, a_robot_1, ...] per step',
+    )
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser(
         "rollout",
         help="run one episode of a random or the optimal policy",
-        description="Run one episode of one robot with a random (seeded) or the optimal "
-        "policy and grade it by the thesis's Table 3.1.",
+        description="Run one episode of the map's robots with a random (seeded) or the optimal "
+        "policy and grade it by the thesis's Table 3.1 (a fleet against the team optimum).",
     )
     p.add_argument("map", nargs="?", default="simple_3", help="map name or path (simple_3)")
+    p.add_argument("--robots", type=int, help="number of robots (the map's S count)")
     p.add_argument("--policy", choices=("random", "optimal"), default="random")
     p.add_argument("--vision", type=int, default=3, help="vision size k (odd, or 0)")
     p.add_argument("--max-steps", type=int, default=500, help="step limit (500)")

@@ -141,7 +141,7 @@ class WarehouseEnv(ParallelEnv):
 
     Registered Configurations
     -------------------------
-    The bundled maps (``warehouse maps`` prints their optima):
+    The bundled maps (``warehouse maps`` prints their optima, a fleet's team optimum):
 
     | map             | size  | pieces | robots | note                                  |
     |-----------------|-------|--------|--------|---------------------------------------|
@@ -150,6 +150,9 @@ class WarehouseEnv(ParallelEnv):
     | complex_2       | 7x7   | 2      | 1      | thesis experiments 5-6                |
     | complex_4       | 7x7   | 4      | 1      | thesis experiments 7-8                |
     | fleet_3         | 7x9   | 4      | 3      | a fleet                               |
+    | fleet_4         | 10x10 | 6      | 4      | four robots, one goal in the middle   |
+    | fleet_corridor  | 4x13  | 2      | 2      | two robots, one must yield            |
+    | fleet_split     | 5x13  | 4      | 2      | two robots, splitting the pieces pays |
     | warehouse_10x12 | 10x12 | 5      | 1      | a larger map                          |
 
     Gymnasium: ``gymnasium.make("warehouse/PieceCollect-v0", map=...)``, one robot, the same

@@ -1,14 +1,18 @@
 """The exact solver (the thesis's "programmed robot") and the Table 3.1 task evaluation.
 
-The search runs over the single-robot state space (position x collected set), compiled from the
-rules by :mod:`warehouse.tables`, so the solver and the env can never disagree.
+For one robot the search runs over the single-robot state space (position x collected set),
+compiled from the rules by :mod:`warehouse.tables`, so the solver and the env can never
+disagree. For a fleet, :mod:`warehouse.fleet_solver` searches the joint states with
+:func:`warehouse.rules.step` for the team optimum (docs/RULES.md section 6.4).
 """
 
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,7 +20,11 @@ from .maps import load_map
 from .tables import StateSpaceTooLarge, Transitions, compile_transitions
 from .types import Layout, Rewards
 
-#: The exact search refuses layouts with more single-robot states than this.
+if TYPE_CHECKING:  # fleet_solver imports this module (SolverError, the single-robot values)
+    from .fleet_solver import FleetSolution
+
+#: The exact search refuses layouts with more single-robot states than this; a fleet's search
+#: holds at most this many joint states before it settles for a plan and a bound.
 MAX_SOLVER_STATES = 1 << 20
 
 
@@ -52,23 +60,40 @@ class SolverError(ValueError):
 
 
 def solve(
-    layout: Layout | str, rewards: Rewards = Rewards(), max_states: int = MAX_SOLVER_STATES
-) -> Solution:
-    """The optimal plan for robot 0 of ``layout``, alone on the map.
+    layout: Layout | str,
+    rewards: Rewards = Rewards(),
+    max_states: int = MAX_SOLVER_STATES,
+    n_robots: int | None = None,
+) -> Solution | FleetSolution:
+    """The optimal plan for the robots of ``layout`` (``n_robots`` of them if given).
 
-    It maximises the undiscounted return under ``rewards``; among plans of equal return it takes
-    the fewest steps, then the lowest actions. Under the default rewards on the bundled maps
-    this collects every piece in the fewest steps ``L``, for a return of ``200 n - L``.
+    One robot: a :class:`Solution`. It maximises the undiscounted return under ``rewards``;
+    among plans of equal return it takes the fewest steps, then the lowest actions. Under the
+    default rewards on the bundled maps this collects every piece in the fewest steps ``L``,
+    for a return of ``200 n - L``.
 
-    Raises :class:`SolverError` when the layout has more than ``max_states`` states, or when the
-    rewards make some cycle pay (positive energy), so no optimum exists.
+    Several robots (a map with several ``S``, or ``n_robots > 1``): a
+    :class:`~warehouse.fleet_solver.FleetSolution`, the team optimum -- the joint plan of the
+    highest total return in which every robot reaches the goal, under the env's fleet rules
+    (ties: the shortest makespan). When the joint search would hold more than ``max_states``
+    states, it has ``exact=False``, a plan and a proven ``bound``.
+
+    Raises :class:`SolverError` when the layout has more than ``max_states`` single-robot
+    states, when the rewards make some cycle pay (positive energy), so no optimum exists, or
+    when a fleet is beyond the fleet solver (the message names the limit).
     """
     layout = load_map(layout)
+    if n_robots is not None:
+        layout = layout.with_robots(n_robots)
     if rewards.energy > 0 or rewards.energy + rewards.bump > 0:
         raise SolverError(
             f"rewards with energy {rewards.energy} and bump {rewards.bump} let a robot earn "
             "without end by wandering; the solver needs energy <= 0 and energy + bump <= 0"
         )
+    if layout.n_robots > 1:
+        from .fleet_solver import solve_fleet
+
+        return solve_fleet(layout, rewards, max_states)
     return _solve(layout, rewards, max_states)
 
 
@@ -158,11 +183,34 @@ class TaskResult(str, enum.Enum):
 
 
 def classify(
-    reached_goal: bool, pieces: int, steps: int, n_pieces: int, min_steps: int
+    reached_goal: bool | Sequence[bool],
+    pieces: int,
+    steps: int,
+    n_pieces: int,
+    min_steps: int | None = None,
+    *,
+    team_return: float | None = None,
+    optimum: float | FleetSolution | None = None,
 ) -> TaskResult:
-    """Table 3.1 for one episode: failed if the goal is not reached or reached with no piece,
-    partially performed with some but not all pieces, suboptimally with all pieces in more than
-    ``min_steps`` steps, optimally with all pieces in ``min_steps``."""
+    """Table 3.1 for one episode.
+
+    One robot (``reached_goal`` a bool, or a number taken as one): failed if the goal is not
+    reached or reached with no piece, partially performed with some but not all pieces,
+    suboptimally with all pieces in more than ``min_steps`` steps, optimally with all pieces
+    in ``min_steps``.
+
+    A fleet (``reached_goal`` a sequence, one bool per robot; ``pieces`` delivered by the team,
+    ``team_return`` the sum of the robots' returns, ``optimum`` the team optimum or its
+    :class:`~warehouse.fleet_solver.FleetSolution`; ``steps`` is not used): failed if a robot
+    never reaches the goal or no piece is delivered, partially performed with some pieces,
+    suboptimally with all pieces and a lower return than the optimum, optimally with all
+    pieces and the optimum (docs/RULES.md section 6.4). Against a solution that is not
+    exact, a return between its plan and its bound cannot be graded: :class:`SolverError`.
+    """
+    if np.ndim(reached_goal) == 1:  # one flag per robot
+        return _classify_team(list(reached_goal), pieces, n_pieces, team_return, optimum)
+    if min_steps is None:
+        raise TypeError("classify() of one robot needs min_steps")
     if not reached_goal or (pieces == 0 and n_pieces > 0):
         return TaskResult.FAILED
     if pieces < n_pieces:
@@ -170,9 +218,53 @@ def classify(
     return TaskResult.OPTIMALLY if steps <= min_steps else TaskResult.SUBOPTIMALLY
 
 
+def _classify_team(reached, pieces, n_pieces, team_return, optimum) -> TaskResult:
+    if team_return is None or optimum is None:
+        raise TypeError("classify() of a fleet needs team_return= and optimum=")
+    if not reached or not all(reached) or (pieces == 0 and n_pieces > 0):
+        return TaskResult.FAILED
+    if pieces < n_pieces:
+        return TaskResult.PARTIALLY
+    best, bound = (
+        float(getattr(optimum, "total_return", optimum)),
+        float(getattr(optimum, "bound", optimum)),
+    )
+    if team_return >= bound - 1e-9:
+        return TaskResult.OPTIMALLY
+    if team_return < best - 1e-9 or best >= bound - 1e-9:
+        return TaskResult.SUBOPTIMALLY
+    raise SolverError(
+        f"a team return of {team_return:g} cannot be graded: the team optimum is only known "
+        f"to lie between {best:g} and {bound:g}"
+    )
+
+
 def classify_episode(
-    layout: Layout | str, reached_goal: bool, pieces: int, steps: int
+    layout: Layout | str,
+    reached_goal: bool | Sequence[bool],
+    pieces: int,
+    steps: int,
+    *,
+    team_return: float | None = None,
+    n_robots: int | None = None,
+    rewards: Rewards = Rewards(),
 ) -> TaskResult:
-    """Table 3.1 for an episode on ``layout``, with the minimum from the exact solver."""
+    """Table 3.1 for an episode on ``layout``, against the exact solver.
+
+    One robot: the minimum is :attr:`Solution.min_steps`. A fleet (the map's robots, or
+    ``n_robots``): ``reached_goal`` per robot and ``team_return``, graded against the team
+    optimum under ``rewards``.
+    """
     layout = load_map(layout)
-    return classify(reached_goal, pieces, steps, layout.n_pieces, solve(layout).min_steps)
+    if n_robots is not None:
+        layout = layout.with_robots(n_robots)
+    if layout.n_robots == 1 and np.ndim(reached_goal) == 0:
+        return classify(reached_goal, pieces, steps, layout.n_pieces, solve(layout).min_steps)
+    return classify(
+        reached_goal,
+        pieces,
+        steps,
+        layout.n_pieces,
+        team_return=team_return,
+        optimum=solve(layout, rewards),
+    )

@@ -81,7 +81,7 @@ def test_rule_modules_import_no_adapter_torch_or_rendering_library():
     """The world's rules are pure: only numpy and the standard library."""
     package = PACKAGE
     forbidden = {"pettingzoo", "gymnasium", "torch", "torchrl", "matplotlib", "pygame"}
-    for module in ("types", "maps", "rules", "tables", "solver", "render"):
+    for module in ("types", "maps", "rules", "tables", "solver", "fleet_solver", "render"):
         tree = ast.parse((package / f"{module}.py").read_text())
         imported = set()
         for node in ast.walk(tree):

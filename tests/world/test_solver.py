@@ -21,7 +21,9 @@ def replay(name_or_layout, actions, rewards=None):
 
 @pytest.mark.parametrize("name", ALL_MAPS)
 def test_plan_replayed_in_the_env_earns_the_optimum(name):
-    plan = solve(name)
+    """Robot 0 alone on every bundled map (fleets: tests/world/test_fleet_solver.py)."""
+    plan = solve(name, n_robots=1)
+    assert plan == solve(warehouse.load_map(name).with_robots(1))
     total, terminated, pieces = replay(warehouse.load_map(name).with_robots(1), plan.actions)
     assert terminated and pieces == plan.pieces == warehouse.load_map(name).n_pieces
     assert total == plan.total_return == 200 * plan.pieces - plan.steps

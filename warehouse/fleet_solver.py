@@ -1,0 +1,612 @@
+"""The team optimum of a fleet (docs/RULES.md section 6.4): an exact search over joint states.
+
+A joint state is the set of cells of the robots still on the grid and the set of pieces
+collected so far. Robots are interchangeable (the rules resolve moves order-independently
+and pay every robot alike), so the robots' cells are kept sorted: one state stands for every
+numbering of the same robots. Which robot carries which piece is not kept either: a plan
+counts here only when every robot reaches the goal, and then every collected piece is
+delivered, whoever carries it. The search books a piece's delivery at its collection and
+is otherwise paid exactly what :func:`warehouse.rules.step` pays.
+
+The dynamics are the env's: every expansion calls :func:`warehouse.rules.step` on a batch
+of joint states times joint actions (all of a search round at once). Collected pieces are
+handed to a robot index the batch does not have, so the rules treat them as collected and
+pay their delivery to no one; the rules' piece, energy, bump and robot-block terms are
+used as they come.
+
+Why the search is exact
+-----------------------
+It is an A* search that maximises the team return, with ties going to the shorter makespan.
+``g`` is the return so far; ``U(s)`` bounds from above what any continuation from ``s`` can
+still earn: the best way to share the remaining pieces among the robots on the grid, each
+robot earning what it could earn alone on the map with its share (the exact single-robot
+values over the tables of :mod:`warehouse.tables`, pieces outside its share counted as
+gone). ``U`` is *consistent*: one joint step pays at most ``U(s) - U(s')``, because each
+robot's own move, bump or refusal is a move a lone robot could make (a refusal keeps it in
+place at ``energy + robot_block <= 0``, which never raises a value) and the pieces it
+collects join its share. ``U`` is 0 once every robot has left. States are taken in order of
+``(g + U, steps)`` -- highest bound first, then fewest steps -- all states of the best key
+at once; every step adds one to ``steps`` so every key taken is final, as in Dijkstra. The
+first finished state taken is therefore a best plan, and among the best ones a plan of the
+fewest steps. Rewards must make every step cost something or nothing (``energy <= 0``,
+``energy + bump <= 0``, ``energy + robot_block <= 0``); with integer rewards the keys are
+compared exactly, otherwise up to rounding at 1e-9.
+
+When the search would hold more than ``max_states`` joint states it stops. The highest key
+still open is then a proven upper bound on the team return (every unexplored plan passes
+an open state, and keys only fall along a plan), and a beam search over the same rules
+(the ``beam_width`` best states by ``g + U`` at each step) supplies a plan: the solution
+then says ``exact=False`` and gives both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from itertools import product
+
+import numpy as np
+
+from . import rules
+from .solver import SolverError, _values
+from .tables import StateSpaceTooLarge, compile_transitions
+from .types import N_ACTIONS, Layout, Rewards, State
+
+#: Joint states the exact fleet search may hold before it settles for a plan and a bound.
+MAX_FLEET_STATES = 1 << 20
+#: States per step kept by the beam search that finds a plan when the exact search stops
+#: (fewer for large fleets: at most ``BEAM_WORLDS`` joint moves per step).
+BEAM_WIDTH = 512
+BEAM_WORLDS = 1 << 18
+#: The most robots the fleet search takes (4**n joint actions per state).
+MAX_FLEET_ROBOTS = 6
+#: The bound's table of robot pairs: at most this many entries (free cells^2 x 2^pieces) and
+#: this much work to build (free cells^2 x 3^pieces).
+MAX_PAIR_ENTRIES = 1 << 24
+MAX_PAIR_WORK = 3 * 10**8
+#: Worlds per call of ``rules.step`` (memory).
+_CHUNK = 1 << 18
+_DIGITS = 9  # keys are compared after rounding to this many decimals
+
+
+@dataclass(frozen=True)
+class FleetSolution:
+    """The team's best joint plan (or, with ``exact=False``, a plan and a bound)."""
+
+    actions: tuple[tuple[int, ...], ...]
+    """One joint action per step, ``(a_robot_0, ..., a_robot_{n-1})``; robots that have left
+    get 0 (ignored). Replayed in the env it earns ``total_return``."""
+    total_return: float
+    """The team's return: the sum of every robot's Eq. 3.1 return."""
+    makespan: int
+    """Steps until the last robot leaves (the length of ``actions``)."""
+    sum_of_steps: int
+    """Steps taken by all robots together."""
+    pieces: int
+    """Pieces the plan delivers."""
+    n_pieces: int
+    """Pieces on the map."""
+    returns: tuple[float, ...]
+    """Each robot's return, robot 0 first."""
+    robot_steps: tuple[int, ...]
+    """The step on which each robot reaches the goal."""
+    exact: bool
+    """True when ``total_return`` is proven the team optimum."""
+    bound: float
+    """A proven upper bound on the team optimum; ``total_return`` when ``exact``."""
+    states: int
+    """Joint states the exact search held (a measure of its work)."""
+
+    @property
+    def steps(self) -> int:
+        """The makespan, under the name a single robot's :class:`~warehouse.Solution` uses."""
+        return self.makespan
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.returns)
+
+    def as_dict(self) -> dict:
+        return {
+            "steps": self.makespan,
+            "return": self.total_return,
+            "actions": [list(a) for a in self.actions],
+            "makespan": self.makespan,
+            "sum_of_steps": self.sum_of_steps,
+            "exact": self.exact,
+            "bound": self.bound,
+            "pieces": self.pieces,
+            "returns": list(self.returns),
+        }
+
+
+def check_fleet_rewards(rewards: Rewards) -> None:
+    """Raise :class:`SolverError` unless every robot-step costs something or nothing."""
+    for name, value in (
+        ("energy", rewards.energy),
+        ("energy + bump", rewards.energy + rewards.bump),
+        ("energy + robot_block", rewards.energy + rewards.robot_block_cost),
+    ):
+        if value > 0:
+            raise SolverError(
+                f"rewards with {name} = {value:g} > 0 let robots earn without end; the fleet "
+                "solver needs energy <= 0, energy + bump <= 0 and energy + robot_block <= 0"
+            )
+
+
+def solve_fleet(
+    layout: Layout,
+    rewards: Rewards = Rewards(),
+    max_states: int = MAX_FLEET_STATES,
+    beam_width: int = BEAM_WIDTH,
+) -> FleetSolution:
+    """The team optimum of every robot of ``layout`` (see the module docstring)."""
+    check_fleet_rewards(rewards)
+    if layout.n_robots > MAX_FLEET_ROBOTS:
+        raise SolverError(
+            f"map {layout.name!r} has {layout.n_robots} robots; the fleet solver takes at most "
+            f"{MAX_FLEET_ROBOTS} (4^n joint actions per state)"
+        )
+    return _solve_fleet(layout, rewards, int(max_states), int(beam_width))
+
+
+@lru_cache(maxsize=32)
+def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: int):
+    search = _FleetSearch(layout, rewards)
+    found = search.astar(max_states)
+    if found is not None:
+        path, value = found
+        return search.solution(path, value, exact=True, bound=value)
+    bound = search.open_bound
+    path, value = search.beam(max(32, min(beam_width, BEAM_WORLDS >> 2 * layout.n_robots)))
+    exact = value >= bound  # the beam's plan may meet the bound: then it is optimal too
+    return search.solution(path, value, exact=exact, bound=max(bound, value))
+
+
+class _FleetSearch:
+    def __init__(self, layout: Layout, rewards: Rewards) -> None:
+        self.layout, self.rewards = layout, rewards
+        self.n = layout.n_robots
+        self.p = layout.n_pieces
+        self.full = (1 << self.p) - 1
+        free = np.argwhere(~layout.walls)
+        self.f = len(free)  # free cells; cell index f marks a robot that has left
+        pair_entries, pair_work = self.f**2 << self.p, self.f**2 * 3**self.p
+        if self.n >= 2 and (pair_entries > MAX_PAIR_ENTRIES or pair_work > MAX_PAIR_WORK):
+            raise SolverError(
+                f"map {layout.name!r} has {self.f} free cells and {self.p} pieces: the fleet "
+                f"solver's bound for robot pairs would need {pair_entries:,} entries "
+                f"(at most {MAX_PAIR_ENTRIES:,}) and {pair_work:,} steps of work "
+                f"(at most {MAX_PAIR_WORK:,})"
+            )
+        try:  # free cells x piece sets, for the bound; the search is bounded by max_states
+            table = compile_transitions(layout, rewards, max_states=1 << 22)
+        except StateSpaceTooLarge as error:
+            raise SolverError(f"{error}; the fleet solver does not search it") from None
+        self.rc = free.astype(np.int64)
+        self.cell_index = table.cell_index
+        if (self.f + 1) ** self.n * (1 << self.p) >= 1 << 62:
+            raise SolverError(f"map {layout.name!r} is too large for the fleet solver's keys")
+        self.radix = (self.f + 1) ** np.arange(self.n, dtype=np.int64) << self.p
+        self.weights = 1 << np.arange(self.p, dtype=np.int64)
+        # A move that bumps leaves a robot in place: one bumping action per cell is enough.
+        blocked = table.blocked[np.arange(self.f) << self.p]  # (F, A), mask 0
+        first = np.argmax(blocked, axis=1)
+        self.useful = ~blocked | (np.arange(N_ACTIONS)[None, :] == first[:, None])
+        self.joint = {
+            k: np.array(list(product(range(N_ACTIONS), repeat=k)), dtype=np.int64).reshape(-1, k)
+            for k in range(1, self.n + 1)
+        }
+        self.alone = _alone_values(table)  # (F, 2^P): best lone return with these pieces left
+        self.pairs = _pair_values(self.alone) if self.n >= 2 else None
+        starts = self.cell_index[tuple(np.array(layout.starts).T)]
+        stuck = np.flatnonzero(~np.isfinite(self.alone[starts, self.full]))
+        if stuck.size:
+            raise SolverError(f"map {layout.name!r}: robot_{stuck[0]} cannot reach the goal")
+        self.start_cells = np.sort(starts)
+        self.states = 0
+        self.open_bound = -np.inf
+
+    # -- states ----------------------------------------------------------------------------
+
+    def key(self, cells: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        """(B,) int64 keys of states: sorted cells (B, n), F for robots gone; masks (B,)."""
+        return (cells * self.radix).sum(axis=1) + masks
+
+    def upper(self, cells: np.ndarray, masks: np.ndarray) -> np.ndarray:
+        """(B,) float64: ``U``, the most the robots on the grid can still earn together."""
+        remaining = self.full ^ masks
+        k = (cells < self.f).sum(axis=1)
+        out = np.zeros(len(masks))
+        for kk in np.unique(k).tolist():
+            sel = np.flatnonzero(k == kk)
+            for lo in range(0, len(sel), 1 << 14):
+                part = sel[lo : lo + (1 << 14)]
+                out[part] = self._upper_k(cells[part, :kk], remaining[part])
+        return out
+
+    def _upper_k(self, cells: np.ndarray, remaining: np.ndarray) -> np.ndarray:
+        k = cells.shape[1]
+        if k == 0:
+            return np.zeros(len(remaining))
+        if k == 1:
+            return self.alone[cells[:, 0], remaining]
+        if k == 2:
+            return self.pairs[cells[:, 0], cells[:, 1], remaining]
+        groups = [self.pairs[cells[:, i], cells[:, i + 1]] for i in range(0, k - 1, 2)]
+        if k % 2:
+            groups.append(self.alone[cells[:, -1]])
+        acc = groups[0]
+        for group in groups[1:-1]:
+            acc = _merge(acc, group)
+        subsets = np.arange(1 << self.p)
+        mine = remaining[:, None] & subsets[None, :]
+        rest = remaining[:, None] & ~subsets[None, :]
+        rows = np.arange(len(remaining))[:, None]
+        return (acc[rows, rest] + groups[-1][rows, mine]).max(axis=1)
+
+    def expand(self, cells: np.ndarray, masks: np.ndarray):
+        """Every useful joint action from every state (B): yields (parent row, joint action
+        index, child cells, child masks, team reward) per batch of worlds."""
+        k_of = (cells < self.f).sum(axis=1)
+        for k in np.unique(k_of).tolist():
+            if k == 0:
+                continue
+            rows = np.flatnonzero(k_of == k)
+            joint = self.joint[k]
+            useful = self.useful[cells[rows, :k]]  # (B, k, A)
+            ok = useful[:, np.arange(k)[None, :], joint].all(axis=-1)  # (B, J)
+            parent, action = np.nonzero(ok)
+            for lo in range(0, len(parent), _CHUNK):
+                b, j = parent[lo : lo + _CHUNK], action[lo : lo + _CHUNK]
+                yield (rows[b], j, *self._step(cells[rows[b], :k], masks[rows[b]], joint[j]))
+
+    def _step(self, cells: np.ndarray, masks: np.ndarray, actions: np.ndarray):
+        size, k = cells.shape
+        collected = (masks[:, None] >> np.arange(self.p)) & 1 == 1
+        state = State(
+            positions=self.rc[cells],
+            owner=np.where(collected, k, -1),  # robot k is not in the batch: no one's delivery
+            active=np.ones((size, k), dtype=bool),
+            steps=np.zeros(size, dtype=np.int64),
+        )
+        after, out = rules.step(self.layout, state, actions, self.rewards)
+        reward = out.reward.astype(np.float64).sum(axis=1)
+        reward += self.rewards.delivery * out.collected.sum(axis=1)
+        here = self.cell_index[after.positions[..., 0], after.positions[..., 1]]
+        child = np.full((size, self.n), self.f, dtype=np.int64)
+        child[:, :k] = np.where(after.active, here, self.f)
+        child.sort(axis=1)
+        child_masks = ((after.owner != -1) * self.weights).sum(axis=1)
+        return child, child_masks, reward
+
+    # -- the exact search ------------------------------------------------------------------
+
+    def astar(self, max_states: int):
+        """The best plan as (path of (state id, joint action)), its return; None when the
+        search outgrew ``max_states`` (``open_bound`` then holds the proven bound)."""
+        store = _Store(self.n)
+        start_cells = np.full((1, self.n), self.f, dtype=np.int64)
+        start_cells[0, : len(self.start_cells)] = self.start_cells
+        start_mask = np.zeros(1, dtype=np.int64)
+        ids, _ = store.index.get_or_add(self.key(start_cells, start_mask))
+        store.add(ids, start_cells, start_mask, np.zeros(1), np.zeros(1, np.int64))
+        store.upper[ids] = self.upper(start_cells, start_mask)
+        buckets: dict[tuple[float, int], list[np.ndarray]] = {}
+        _push(buckets, store, ids)
+        while buckets:
+            best = max(buckets, key=lambda kt: (kt[0], -kt[1]))
+            ids = np.unique(np.concatenate(buckets.pop(best)))
+            ids = ids[~store.closed[ids]]
+            ids = ids[(store.t[ids] == best[1]) & (_rounded(store.priority(ids)) == best[0])]
+            if not ids.size:
+                continue
+            store.closed[ids] = True
+            self.states = store.index.size
+            done = ids[(store.cells[ids] == self.f).all(axis=1)]
+            if done.size:
+                end = int(done[0])
+                return store.path(end), float(store.g[end])
+            if store.index.size > max_states:
+                self.open_bound = best[0]
+                return None
+            self._relax(store, buckets, ids)
+        raise SolverError(f"map {self.layout.name!r}: no joint plan brings every robot home")
+
+    def _relax(self, store: _Store, buckets, ids: np.ndarray) -> None:
+        parts = list(self.expand(store.cells[ids], store.masks[ids]))
+        if not parts:
+            return
+        parent = ids[np.concatenate([p[0] for p in parts])]
+        action = np.concatenate([p[1] for p in parts])
+        cells = np.concatenate([p[2] for p in parts])
+        masks = np.concatenate([p[3] for p in parts])
+        g = store.g[parent] + np.concatenate([p[4] for p in parts])
+        keys = self.key(cells, masks)
+        order = np.lexsort((-g, keys))  # per child the best return first (stable: ties keep
+        keys, first = np.unique(keys[order], return_index=True)  # the lowest parent, action)
+        pick = order[first]
+        child, new = store.index.get_or_add(keys)
+        t = store.t[ids[0]] + 1
+        store.grow(store.index.size)
+        if new.any():
+            fresh = child[new]
+            store.add(fresh, cells[pick[new]], masks[pick[new]], np.full(new.sum(), -np.inf), 0)
+            store.upper[fresh] = self.upper(cells[pick[new]], masks[pick[new]])
+        better = ~store.closed[child] & (
+            (g[pick] > store.g[child]) | ((g[pick] == store.g[child]) & (t < store.t[child]))
+        )
+        better &= np.isfinite(store.upper[child])
+        chosen = child[better]
+        store.g[chosen] = g[pick[better]]
+        store.t[chosen] = t
+        store.parent[chosen] = parent[pick[better]]
+        store.action[chosen] = action[pick[better]]
+        _push(buckets, store, chosen)
+
+    # -- the plan when the exact search stops ----------------------------------------------
+
+    def beam(self, width: int):
+        """A plan by beam search: the ``width`` best states by ``g + U`` at each step; the
+        joint action indices from the start and the plan's return."""
+        cells = np.full((1, self.n), self.f, dtype=np.int64)
+        cells[0, : len(self.start_cells)] = self.start_cells
+        masks = np.zeros(1, dtype=np.int64)
+        g = np.zeros(1)
+        layers: list[tuple[np.ndarray, np.ndarray]] = []  # kept rows: parent row, action
+        best = None  # (return, depth, parent row, action) of the best finished plan
+        for depth in range(4 * (self.f + 1) * self.n):
+            parts = list(self.expand(cells, masks))
+            parent = np.concatenate([p[0] for p in parts])
+            action = np.concatenate([p[1] for p in parts])
+            c2 = np.concatenate([p[2] for p in parts])
+            m2 = np.concatenate([p[3] for p in parts])
+            g2 = g[parent] + np.concatenate([p[4] for p in parts])
+            keys = self.key(c2, m2)
+            order = np.lexsort((-g2, keys))
+            _, first = np.unique(keys[order], return_index=True)
+            pick = order[first]
+            parent, action, c2, m2, g2 = parent[pick], action[pick], c2[pick], m2[pick], g2[pick]
+            prio = g2 + self.upper(c2, m2)
+            alive = np.isfinite(prio)
+            finished = alive & (c2 == self.f).all(axis=1)
+            if finished.any():
+                row = np.flatnonzero(finished)[np.argmax(g2[finished])]
+                if best is None or g2[row] > best[0]:
+                    best = (float(g2[row]), depth, int(parent[row]), int(action[row]))
+            keep = np.flatnonzero(alive & ~finished)
+            if not keep.size or (best is not None and prio[keep].max() <= best[0]):
+                break
+            keep = keep[np.lexsort((-g2[keep], -prio[keep]))[:width]]
+            layers.append((parent[keep], action[keep]))
+            cells, masks, g = c2[keep], m2[keep], g2[keep]
+        if best is None:
+            raise SolverError(
+                f"map {self.layout.name!r}: the exact search outgrew its limit and the beam "
+                "search found no joint plan that brings every robot home"
+            )
+        value, depth, row, last = best
+        actions = [last]
+        for d in range(depth - 1, -1, -1):
+            parent, action = layers[d]
+            actions.append(int(action[row]))
+            row = int(parent[row])
+        return [(-1, a) for a in reversed(actions)], value
+
+    # -- the plan in the env's numbering ---------------------------------------------------
+
+    def solution(self, path, value: float, exact: bool, bound: float) -> FleetSolution:
+        """Replay the canonical plan through the rules with the real robots and owners."""
+        layout, n = self.layout, self.n
+        state = rules.initial_state(layout)
+        totals = np.zeros(n)
+        finish = np.zeros(n, dtype=np.int64)
+        plan = []
+        for step, (_, j) in enumerate(path, start=1):
+            live = np.flatnonzero(state.active[0])
+            here = self.cell_index[state.positions[0, live, 0], state.positions[0, live, 1]]
+            slots = live[np.argsort(here)]  # canonical slot i is robot slots[i]
+            joint = np.zeros(n, dtype=np.int64)
+            joint[slots] = self.joint[len(live)][j]
+            plan.append(tuple(int(a) for a in joint))
+            state, out = rules.step(layout, state, joint[None], self.rewards)
+            totals += out.reward[0]
+            finish[out.terminated[0]] = step
+        total = float(totals.sum())
+        if state.active.any() or not np.isclose(total, value, rtol=0, atol=1e-6):
+            raise RuntimeError(
+                f"fleet solver: the plan replays to {total} (robots left {state.active[0]}), "
+                f"the search expected {value}"
+            )
+        return FleetSolution(
+            actions=tuple(plan),
+            total_return=total,
+            makespan=len(plan),
+            sum_of_steps=int(finish.sum()),
+            pieces=int((state.owner[0] != -1).sum()),
+            n_pieces=layout.n_pieces,
+            returns=tuple(float(r) for r in totals),
+            robot_steps=tuple(int(s) for s in finish),
+            exact=exact,
+            bound=float(bound),
+            states=self.states,
+        )
+
+
+def _rounded(values: np.ndarray) -> np.ndarray:
+    return np.round(values, _DIGITS)
+
+
+def _push(buckets, store: _Store, ids: np.ndarray) -> None:
+    """File ``ids`` under their keys (rounded g + U, steps)."""
+    if not ids.size:
+        return
+    prio = _rounded(store.priority(ids))
+    t = store.t[ids]
+    for (p, tt), group in _group(prio, t, ids):
+        buckets.setdefault((p, tt), []).append(group)
+
+
+def _group(prio: np.ndarray, t: np.ndarray, ids: np.ndarray):
+    order = np.lexsort((t, prio))
+    prio, t, ids = prio[order], t[order], ids[order]
+    cut = np.flatnonzero((np.diff(prio) != 0) | (np.diff(t) != 0)) + 1
+    for lo, hi in zip(np.r_[0, cut], np.r_[cut, len(ids)]):
+        yield (float(prio[lo]), int(t[lo])), ids[lo:hi]
+
+
+class _Store:
+    """Per-state arrays of the exact search, indexed by dense state ids."""
+
+    def __init__(self, n: int, capacity: int = 1 << 12) -> None:
+        self.index = _Index()
+        self.n = n
+        self.cells = np.zeros((capacity, n), dtype=np.int64)
+        self.masks = np.zeros(capacity, dtype=np.int64)
+        self.g = np.full(capacity, -np.inf)
+        self.upper = np.zeros(capacity)
+        self.t = np.zeros(capacity, dtype=np.int64)
+        self.parent = np.full(capacity, -1, dtype=np.int64)
+        self.action = np.zeros(capacity, dtype=np.int64)
+        self.closed = np.zeros(capacity, dtype=bool)
+
+    def grow(self, size: int) -> None:
+        capacity = len(self.masks)
+        if size <= capacity:
+            return
+        while capacity < size:
+            capacity *= 2
+        for name in ("cells", "masks", "g", "upper", "t", "parent", "action", "closed"):
+            old = getattr(self, name)
+            fill = {"g": -np.inf, "parent": -1}.get(name, 0)
+            new = np.full((capacity, *old.shape[1:]), fill, dtype=old.dtype)
+            new[: len(old)] = old
+            setattr(self, name, new)
+
+    def add(self, ids, cells, masks, g, t) -> None:
+        self.grow(int(ids.max()) + 1)
+        self.cells[ids], self.masks[ids], self.g[ids], self.t[ids] = cells, masks, g, t
+
+    def priority(self, ids: np.ndarray) -> np.ndarray:
+        return self.g[ids] + self.upper[ids]
+
+    def path(self, end: int) -> list[tuple[int, int]]:
+        steps = []
+        while self.parent[end] >= 0:
+            steps.append((end, int(self.action[end])))
+            end = int(self.parent[end])
+        return steps[::-1]
+
+
+class _Index:
+    """int64 keys -> dense ids 0, 1, ...: a hash table with linear probing, vectorised."""
+
+    def __init__(self, capacity: int = 1 << 12) -> None:
+        self.keys = np.full(capacity, -1, dtype=np.int64)
+        self.ids = np.full(capacity, -1, dtype=np.int64)
+        self.size = 0
+
+    def _slots(self, keys: np.ndarray) -> np.ndarray:
+        mixed = keys.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+        return (mixed >> np.uint64(20)).astype(np.int64) & (len(self.keys) - 1)
+
+    def get_or_add(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ids of ``keys`` (distinct), adding the new ones; and which were new."""
+        while 2 * (self.size + len(keys)) > len(self.keys):
+            self._rehash(2 * len(self.keys))
+        ids = np.full(len(keys), -1, dtype=np.int64)
+        new = np.zeros(len(keys), dtype=bool)
+        slot = self._slots(keys)
+        todo = np.arange(len(keys))
+        while todo.size:
+            s = slot[todo]
+            there = self.keys[s]
+            hit = there == keys[todo]
+            ids[todo[hit]] = self.ids[s[hit]]
+            empty = there == -1
+            claim, claim_slot = todo[empty], s[empty]
+            won_slot, first = np.unique(claim_slot, return_index=True)
+            winners = claim[first]
+            self.keys[won_slot] = keys[winners]
+            fresh = self.size + np.arange(len(winners))
+            self.ids[won_slot] = fresh
+            ids[winners] = fresh
+            new[winners] = True
+            self.size += len(winners)
+            lost = np.setdiff1d(claim, winners, assume_unique=True)
+            occupied = todo[~hit & ~empty]
+            slot[occupied] = (slot[occupied] + 1) & (len(self.keys) - 1)
+            todo = np.concatenate([occupied, lost])
+        return ids, new
+
+    def _rehash(self, capacity: int) -> None:
+        used = self.keys != -1
+        keys, ids = self.keys[used], self.ids[used]
+        self.keys = np.full(capacity, -1, dtype=np.int64)
+        self.ids = np.full(capacity, -1, dtype=np.int64)
+        slot = self._slots(keys)
+        todo = np.arange(len(keys))
+        while todo.size:
+            s = slot[todo]
+            empty = self.keys[s] == -1
+            won_slot, first = np.unique(s[empty], return_index=True)
+            winners = todo[empty][first]
+            self.keys[won_slot], self.ids[won_slot] = keys[winners], ids[winners]
+            rest = np.setdiff1d(todo, winners, assume_unique=True)
+            blocked = rest[self.keys[slot[rest]] != -1]
+            slot[blocked] = (slot[blocked] + 1) & (capacity - 1)
+            todo = rest
+
+
+# -- the bound U: lone robots sharing the pieces ---------------------------------------------
+
+
+def _alone_values(table) -> np.ndarray:
+    """(F, 2^P) float64: the best return of a robot alone from each free cell when exactly
+    the pieces of the set ``A`` are still to be had, delivery booked at collection (as the
+    fleet search books it); -inf where the goal cannot be reached."""
+    value, _ = _values(table)
+    p = table.layout.n_pieces
+    full = (1 << p) - 1
+    masks = np.arange(1 << p)
+    gone = full ^ masks  # the table's collected set for "A still to be had"
+    cells = np.arange(len(value) >> p)
+    lone = value[(cells[:, None] << p) + gone[None, :]]
+    counts = np.array([bin(m).count("1") for m in gone])
+    return lone - table.rewards.delivery * counts[None, :]  # the table pays them at the goal
+
+
+@lru_cache(maxsize=8)
+def _subset_pairs(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All (A, S) with S a subset of A, sorted by A; and where each A's run starts."""
+    a_list, s_list = [], []
+    for a in range(1 << p):
+        s = a
+        while True:
+            a_list.append(a)
+            s_list.append(s)
+            if s == 0:
+                break
+            s = (s - 1) & a
+    a_arr, s_arr = np.array(a_list), np.array(s_list)
+    order = np.argsort(a_arr, kind="stable")
+    a_arr, s_arr = a_arr[order], s_arr[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(a_arr) != 0])
+    return a_arr, s_arr, starts
+
+
+def _merge(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """(..., 2^P): the best split of each piece set A between two groups of robots."""
+    p = left.shape[-1].bit_length() - 1
+    a, s, starts = _subset_pairs(p)
+    return np.maximum.reduceat(left[..., a ^ s] + right[..., s], starts, axis=-1)
+
+
+def _pair_values(alone: np.ndarray) -> np.ndarray:
+    """(F, F, 2^P): the best split of each piece set between two lone robots."""
+    f, size = alone.shape
+    out = np.empty((f, f, size))
+    step = max(1, (1 << 22) // max(1, f * len(_subset_pairs(size.bit_length() - 1)[0])))
+    for lo in range(0, f, step):
+        out[lo : lo + step] = _merge(alone[lo : lo + step, None, :], alone[None, :, :])
+    return out
