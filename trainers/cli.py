@@ -245,7 +245,8 @@ def evaluate_run(
     act = epsilon_actor(agent.act, epsilon, seed)
     mode = "ansi" if render else None
     world = agent.world(render_mode=mode)
-    optimum = warehouse.solve(world.layout.with_robots(1))
+    optimum = warehouse.solve(world.layout, world.rewards)
+    steps_of = getattr(optimum, "makespan", None) or optimum.steps
     if episodes > 1 and epsilon == 0:
         yield (
             f"note: the greedy policy and the world are deterministic, so the {episodes} "
@@ -264,7 +265,7 @@ def evaluate_run(
             f"episode {i + 1}: {episode.result}, return {episode.total_return:g} in "
             f"{_count(episode.steps, 'step')}, {episode.pieces} of "
             f"{_count(world.layout.n_pieces, 'piece')}; optimum {optimum.total_return:g} in "
-            f"{_count(optimum.steps, 'step')} (gap {gap:g})"
+            f"{_count(steps_of, 'step')} (gap {gap:g})"
         )
     if gif:
         write_gif(frames, gif, scale=scale)

@@ -82,10 +82,7 @@ def run_greedy_episode(
     total = float(sum(returns.values()))
     n_pieces = sum(pieces.values())
     reached_goal = all(reached.values())
-    solution = warehouse.solve(world.layout.with_robots(1))
-    result = warehouse.classify(
-        reached_goal, n_pieces, steps, world.layout.n_pieces, solution.min_steps
-    )
+    result = grade(world, [reached[a] for a in names], n_pieces, steps, total)
     return GreedyEpisode(total, steps, n_pieces, reached_goal, result, tuple(frames))
 
 
@@ -111,7 +108,8 @@ def make_summary(
 ) -> dict:
     """The content of ``summary.json`` (every agent kind writes the same fields)."""
     greedy = greedy if isinstance(greedy, dict) else greedy.as_dict()
-    optimum = warehouse.solve(layout.with_robots(1))
+    optimum = warehouse.solve(layout)
+    fleet = layout.n_robots > 1
     return {
         "map": config.map,
         "agent": config.agent,
@@ -127,12 +125,42 @@ def make_summary(
         "changed_settings": changed_settings(config),
         **extra,
         "greedy": greedy,
-        "optimal": {
-            "return": optimum.total_return,
-            "steps": optimum.steps,
-            "min_steps_all_pieces": optimum.min_steps,
-        },
+        "optimal": (
+            {
+                "return": optimum.total_return,
+                "steps": optimum.makespan,
+                "makespan": optimum.makespan,
+                "sum_of_steps": optimum.sum_of_steps,
+                "robots": layout.n_robots,
+                "exact": optimum.exact,
+            }
+            if fleet
+            else {
+                "return": optimum.total_return,
+                "steps": optimum.steps,
+                "min_steps_all_pieces": optimum.min_steps,
+            }
+        ),
     }
+
+
+def optimum_of(world: warehouse.WarehouseEnv):
+    """The exact optimum of ``world``: one robot's :class:`warehouse.Solution`, or a fleet's
+    team optimum (:class:`warehouse.FleetSolution`), under the world's rewards."""
+    return warehouse.solve(world.layout, world.rewards)
+
+
+def grade(world, reached: list[bool], pieces: int, steps: int, team_return: float):
+    """Table 3.1 for an episode of ``world``: against the single-robot minimum, or for a
+    fleet against the team optimum (docs/RULES.md sections 5 and 6.4)."""
+    layout = world.layout
+    if layout.n_robots == 1:
+        solution = warehouse.solve(layout, world.rewards)
+        return warehouse.classify(reached[0], pieces, steps, layout.n_pieces, solution.min_steps)
+    return warehouse.classify(
+        reached, pieces, steps, layout.n_pieces, team_return=team_return,
+        optimum=optimum_of(world),
+    )  # fmt: skip
 
 
 def epsilon_actor(act, epsilon: float, seed: int = 0):

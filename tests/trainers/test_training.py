@@ -140,6 +140,21 @@ def test_fleet_shares_one_network(tmp_path):
     data = torch.load(result.run_dir / "checkpoint.pt", weights_only=True)
     assert data["network"]["w1"].shape == (1, 42, 50), "one network for the three robots"
     assert load_agent(result.run_dir).kind == "dqn"
+    import warehouse
+
+    team = warehouse.solve("fleet_3")  # graded against the team optimum, not one robot's
+    optimal = result.summary["optimal"]
+    assert (optimal["return"], optimal["robots"], optimal["makespan"]) == (
+        team.total_return,
+        3,
+        team.makespan,
+    )
+    greedy = result.summary["greedy"]
+    expected = warehouse.classify_episode(
+        "fleet_3", [greedy["reached_goal"]] * 3, greedy["pieces"], greedy["steps"],
+        team_return=greedy["return"],
+    ) if greedy["reached_goal"] else warehouse.TaskResult.FAILED  # fmt: skip
+    assert greedy["result"] == expected.value
 
 
 @pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
