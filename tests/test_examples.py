@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +12,22 @@ from pathlib import Path
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def run_example(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    # One torch thread: the examples' networks are tiny, and on a busy 2-core machine a
+    # second thread makes each call many times slower instead of faster.
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=cwd,
+        env=env,
+    )
+    assert out.returncode == 0, out.stderr
+    return out
 
 
 @pytest.mark.parametrize(
@@ -20,12 +39,43 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
     ],
 )
 def test_example_runs(script, expected, tmp_path):
-    out = subprocess.run(
-        [sys.executable, str(EXAMPLES / script)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=tmp_path,
-    )
-    assert out.returncode == 0, out.stderr
-    assert expected in out.stdout
+    assert expected in run_example(script, cwd=tmp_path).stdout
+
+
+R = r"-?\d+(\.\d+)?"
+
+# The library examples (the ``examples`` and ``train`` extras), each on a budget too small to
+# learn: they check that the wiring runs end to end and what the last line says. The budgets
+# they are meant for, and what those reach, are in each script's docstring.
+# examples/benchmarl_task.py needs its own venv (examples/README.md) and is not run here.
+LIBRARY_EXAMPLES = [
+    ("sb3_dqn.py", ["--steps", "200"], "stable_baselines3", rf"greedy return {R}, optimum 188"),
+    (
+        "sb3_ppo.py",
+        ["--steps", "1", "--n-steps", "64"],
+        "stable_baselines3",
+        rf"greedy return {R}, optimum 188",
+    ),
+    (
+        "supersuit_ppo_fleet.py",
+        ["--steps", "1", "--n-steps", "32", "--max-steps", "50"],
+        "supersuit",
+        rf"greedy team return {R} \(robot_0 {R}, robot_1 {R}\)",
+    ),
+    (
+        "torchrl_iql.py",
+        ["--iters", "1", "--frames-per-batch", "100"],
+        "torchrl",
+        rf"greedy team return {R}",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "script, args, needs, last_line", LIBRARY_EXAMPLES, ids=[e[0] for e in LIBRARY_EXAMPLES]
+)
+def test_library_example_runs(script, args, needs, last_line, tmp_path):
+    if importlib.util.find_spec(needs) is None:
+        pytest.skip(f"{needs} is not installed (pip install -e '.[dev]')")
+    lines = run_example(script, *args, cwd=tmp_path).stdout.strip().splitlines()
+    assert lines and re.fullmatch(last_line, lines[-1]), lines[-1:]
