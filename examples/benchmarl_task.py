@@ -10,8 +10,9 @@ The task reuses BenchMARL's PettingZoo task class, which reads the specs from To
 ``PettingZooWrapper``; only the constructor and a few facts differ. ``finished="stay"``
 keeps both robots in every step, so the wrapper needs no mask. Run here in such a venv
 (BenchMARL 1.5.2, TorchRL 0.11.1, torch 2.13 CPU): IQL with the default 20 000 frames reached a
-greedy team return of 576 in 86 s (seed 0); QMIX and MAPPO ran on 2000 frames. The last line
-reads ``BenchMARL ALGORITHM on warehouse/fleet: greedy team return R after F frames``.
+greedy team return of 576 (team optimum 776) in 86 s (seed 0); QMIX and MAPPO ran on 2000
+frames. The last line reads ``BenchMARL ALGORITHM on warehouse/fleet: greedy team return R
+after F frames, team optimum 776``.
 """
 
 import argparse
@@ -86,7 +87,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the run (0)")
     args = parser.parse_args()
 
-    task = WarehouseTask.FLEET.get_task(config=dict(map="fleet_3", n_robots=2, max_steps=100))
+    fleet = dict(map="fleet_3", n_robots=2, max_steps=100)
+    task = WarehouseTask.FLEET.get_task(config=fleet)
     config = ExperimentConfig.get_from_yaml()
     config.max_n_frames = args.frames
     config.lr = 1e-3  # BenchMARL's 5e-5 suits its millions of frames, not a CPU minute
@@ -113,11 +115,14 @@ def main() -> None:
 
     # One greedy episode (the world has no randomness).
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = experiment.test_env.rollout(max_steps=100, policy=experiment.policy)
+        rollout = experiment.test_env.rollout(
+            max_steps=fleet["max_steps"], policy=experiment.policy
+        )
     team = rollout["next", "robot", "reward"].sum().item()
+    optimum = warehouse.solve(warehouse.load_map(fleet["map"]).with_robots(2)).total_return
     print(
         f"BenchMARL {args.algorithm} on warehouse/fleet: greedy team return {team:g} "
-        f"after {experiment.total_frames} frames"
+        f"after {experiment.total_frames} frames, team optimum {optimum:g}"
     )
 
 

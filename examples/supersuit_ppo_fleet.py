@@ -12,11 +12,11 @@ needs, since its black-death wrapper is broken in 3.11 (episodes never end).
 
 Measured here (2-core CPU, SB3 2.9.2, SuperSuit 3.11, ``OMP_NUM_THREADS=1``, 2-3 minutes a
 run): with the defaults (100 000 robot steps, rollouts of 256) the greedy team return is 776 on
-seed 0, which is the best split of the four pieces ignoring collisions, and 578 (three pieces
+seed 0, the team optimum (``warehouse.solve``), and 578 (three pieces
 delivered) on seeds 1 and 2; 200 000 steps gave 578 again on seed 1. SB3's rollouts of 2048
 did worse: 578 and a failure (no robot at the goal) on seeds 0 and 1 with 200 000 steps, and
 a failure on seeds 0 to 2 with a step limit of 100. The last line reads
-``greedy team return R (robot_0 a, robot_1 b)``.
+``greedy team return R (robot_0 a, robot_1 b), team optimum 776``.
 """
 
 import argparse
@@ -60,7 +60,8 @@ def main() -> None:
         )[0]
     returns = world.episode_returns
     detail = ", ".join(f"{a} {r:g}" for a, r in returns.items())
-    print(f"greedy team return {sum(returns.values()):g} ({detail})")
+    optimum = warehouse.solve(world.layout).total_return  # the best joint plan
+    print(f"greedy team return {sum(returns.values()):g} ({detail}), team optimum {optimum:g}")
 
 
 if __name__ == "__main__":

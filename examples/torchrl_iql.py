@@ -8,8 +8,8 @@ acting on its own observation, trained with ``DQNLoss`` on grouped keys. It foll
 ``sota-implementations/multiagent/iql.py`` in pytorch/rl line by line; each ``# recipe:``
 comment says where it differs and why (examples/README.md sums them up). Measured here
 (2-core CPU, TorchRL 0.15, seed 0, the default 40 x 1000 frames, about 3 minutes): greedy team
-return 390; the best split of the four pieces, ignoring collisions, returns 776. The last line
-reads ``greedy team return R``.
+return 390, against the team optimum 776. The last line reads
+``greedy team return R, team optimum 776``.
 """
 
 import argparse
@@ -36,6 +36,7 @@ import warehouse
 warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
 warnings.filterwarnings("ignore", message=".*missing transforms required by the policy")
 
+SETTINGS = dict(map="fleet_3", n_robots=2)
 MAX_STEPS = 100  # the recipe's episode length (env.max_steps)
 
 
@@ -44,7 +45,7 @@ def make_env(seed: int):
     # one device; the warehouse is one PettingZoo env, wrapped as it is. finished="stay"
     # keeps both robots in every step (a robot at the goal waits off the grid, reward 0),
     # so the default wrapper (no mask, one "robot" group) sees a fixed set of agents.
-    world = warehouse.parallel_env(map="fleet_3", n_robots=2, max_steps=MAX_STEPS, finished="stay")
+    world = warehouse.parallel_env(**SETTINGS, max_steps=MAX_STEPS, finished="stay")
     return PettingZooWrapper(world, categorical_actions=True, seed=seed)
 
 
@@ -155,7 +156,9 @@ def main() -> None:
 
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env_test.rollout(max_steps=MAX_STEPS, policy=qnet)
-    print(f"greedy team return {rollout['next', 'robot', 'reward'].sum().item():g}")
+    team = rollout["next", "robot", "reward"].sum().item()
+    optimum = warehouse.solve(warehouse.load_map(SETTINGS["map"]).with_robots(2)).total_return
+    print(f"greedy team return {team:g}, team optimum {optimum:g}")
 
 
 if __name__ == "__main__":

@@ -60,13 +60,13 @@ LIBRARY_EXAMPLES = [
         "supersuit_ppo_fleet.py",
         ["--steps", "1", "--n-steps", "32", "--max-steps", "50"],
         "supersuit",
-        rf"greedy team return {R} \(robot_0 {R}, robot_1 {R}\)",
+        rf"greedy team return {R} \(robot_0 {R}, robot_1 {R}\), team optimum 776",
     ),
     (
         "torchrl_iql.py",
         ["--iters", "1", "--frames-per-batch", "100"],
         "torchrl",
-        rf"greedy team return {R}",
+        rf"greedy team return {R}, team optimum 776",
     ),
 ]
 
