@@ -95,6 +95,14 @@ def breakdown(map_name: str, repeat: int) -> list[tuple[str, float]]:
         state["td"] = env.reset() if bool(out["done"]) else out
 
     t_wrapper = _time(wrapper_step, repeat) - t_env
+    action_td = env.reset().set(("robot", "action"), torch.zeros(1, dtype=torch.int64))
+
+    def lean_step():  # our _step alone (the env reset outside it when an episode ends)
+        if not world.agents:
+            world.reset()
+        env._step(action_td)
+
+    t_lean = _time(lean_step, repeat) - t_env
     td = env.reset()
     t_policy = _time(lambda: parts.policy(td.clone()), repeat)
     collector = parts.collector(env, 10)
@@ -134,7 +142,8 @@ def breakdown(map_name: str, repeat: int) -> list[tuple[str, float]]:
     t_optim = _time(optimiser, repeat)
     rows = [
         ("env (PettingZoo, table path)", t_env),
-        ("wrapper (PettingZooWrapper, less env)", t_wrapper),
+        ("wrapper: our lean _step (less env)", t_lean),
+        ("wrapper: TorchRL's EnvBase.step around it", t_wrapper - t_lean),
         ("policy (Q-network, argmax, epsilon)", t_policy),
         ("collector (less env, wrapper, policy)", t_collector),
         ("storing transitions (per step)", t_store + t_due),
@@ -222,10 +231,12 @@ def main() -> None:
     for name, us in rows:
         print(f"  {name:40} {us:8.1f}")
     total = sum(us for _, us in rows)
-    torchrl = sum(us for name, us in rows if name.split()[0] in ("wrapper", "collector",
-                                                                "DQNLoss", "sampling"))  # fmt: skip
+    torchrl = sum(us for name, us in rows if "TorchRL" in name or name.split()[0] in (
+        "collector", "DQNLoss", "sampling"))  # fmt: skip
+    ours = sum(us for name, us in rows if name.startswith(("wrapper: our", "policy", "storing")))
     print(f"  {'sum':40} {total:8.1f}  (= {1e6 / total:,.0f} env steps/s)")
-    print(f"  {'of which TorchRL (wrapper, collector, sampling, DQNLoss)':40} {torchrl:8.1f}")
+    print(f"  {'of which TorchRL (EnvBase, collector, sampling, DQNLoss)':40} {torchrl:8.1f}")
+    print(f"  {'of which ours (lean step, policy, storing)':40} {ours:8.1f}")
     plain = plain_loop(args.map, args.plain_steps)
     print(f"\n3. plain PyTorch loop, same algorithm and env: {plain:,.0f} env steps/s")
 
