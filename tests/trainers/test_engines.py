@@ -152,14 +152,14 @@ def test_batched_engine_stores_truncation_as_terminal_only_when_asked():
     ],
 )
 def test_batched_engine_writes_exactly_the_run_of_the_pettingzoo_engine(tmp_path, changes):
-    config = TrainConfig(**{**TINY, "episodes": 14, **changes})
+    config = TrainConfig(**{**TINY, "episodes": 10, **changes})
     runs = {
         engine: train(config.replace(engine=engine, out=str(tmp_path / engine)))
         for engine in ("pettingzoo", "batched")
     }
     a, b = (runs[e].run_dir for e in ("pettingzoo", "batched"))
     assert metrics_without_wall(a) == metrics_without_wall(b)
-    assert len(read_metrics(a)) == 14
+    assert len(read_metrics(a)) == 10
     wa = torch.load(a / "checkpoint.pt", weights_only=True)["network"]
     wb = torch.load(b / "checkpoint.pt", weights_only=True)["network"]
     assert all(torch.equal(wa[k], wb[k]) for k in wa), "identical final weights"

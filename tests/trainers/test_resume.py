@@ -15,6 +15,9 @@ import torch
 from trainers import TrainConfig, train
 from trainers.runs.checkpoint import PAUSE_ENV, CheckpointError, load_checkpoint, previous_path
 
+#: One worker runs this file, so the reference run is made once.
+pytestmark = pytest.mark.xdist_group("resume")
+
 ARGS = [
     "--map",
     "simple_1",

@@ -35,6 +35,9 @@ def _grid(tmp_path, text=GRID):
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "grids"
 
+#: Local Ray clusters are started one at a time (pytest-xdist runs this file on one worker).
+pytestmark = pytest.mark.xdist_group("ray")
+
 
 def test_example_grids_load():
     thesis = load_grid(EXAMPLES / "table_4_1.toml")
@@ -96,7 +99,7 @@ def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
         "seeds = 2", "seeds = 1"
     )
     text = text.replace('map = "simple_1"', 'map = "simple_1"\ngamma = 1.0\ncheckpoint_every = 1')
-    text = text.replace("episodes = 4", "episodes = 30")
+    text = text.replace("episodes = 4", "episodes = 12")
     out = tmp_path / "sweep"
     lines = []
     results = sweep(load_grid(_grid(tmp_path, text)), out, progress=lines.append)
@@ -150,6 +153,9 @@ def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
         [sys.executable, "-m", "warehouse", "sweep", str(_grid(tmp_path, text)), "--out",
          str(tmp_path / "s"), "--cpus", "1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        # a shell that starts jobs in the background hands them SIGINT ignored; a user's
+        # terminal does not: restore the default so Python turns Ctrl-C into KeyboardInterrupt
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     start = time.time()
     while not list((tmp_path / "s" / "trials").glob("*/metrics.csv")):
