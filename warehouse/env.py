@@ -624,19 +624,7 @@ def parallel_env(
     max_cycles: int | None = None,
 ) -> WarehouseEnv:
     """The warehouse under PettingZoo's Parallel API: a :class:`WarehouseEnv`."""
-    return WarehouseEnv(
-        map=map,
-        vision=vision,
-        max_steps=max_steps,
-        render_mode=render_mode,
-        n_robots=n_robots,
-        rewards=rewards,
-        pieces_array=pieces_array,
-        position=position,
-        backend=backend,
-        finished=finished,
-        max_cycles=max_cycles,
-    )
+    return WarehouseEnv(**locals())  # the explicit signature above, forwarded
 
 
 @_shares_the_env_doc
@@ -655,19 +643,7 @@ def raw_env(
 ) -> WarehouseEnv:
     """The unwrapped env, PettingZoo's ``raw_env``: the :class:`WarehouseEnv` (a
     ``ParallelEnv``) that :func:`parallel_env` returns too, as this env has no wrappers."""
-    return WarehouseEnv(
-        map=map,
-        vision=vision,
-        max_steps=max_steps,
-        render_mode=render_mode,
-        n_robots=n_robots,
-        rewards=rewards,
-        pieces_array=pieces_array,
-        position=position,
-        backend=backend,
-        finished=finished,
-        max_cycles=max_cycles,
-    )
+    return WarehouseEnv(**locals())  # the explicit signature above, forwarded
 
 
 @_shares_the_env_doc
@@ -686,20 +662,7 @@ def env(
 ) -> AECEnv:
     """The warehouse under PettingZoo's AEC API: ``parallel_to_aec`` of the
     :class:`WarehouseEnv` (robots act in turn, the world steps after the last one)."""
+    arguments = dict(locals())  # the explicit signature above
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(
-        WarehouseEnv(
-            map=map,
-            vision=vision,
-            max_steps=max_steps,
-            render_mode=render_mode,
-            n_robots=n_robots,
-            rewards=rewards,
-            pieces_array=pieces_array,
-            position=position,
-            backend=backend,
-            finished=finished,
-            max_cycles=max_cycles,
-        )
-    )
+    return parallel_to_aec(WarehouseEnv(**arguments))
