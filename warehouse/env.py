@@ -27,6 +27,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 
 from . import rules
+from .fleet_tables import FleetStepper, fleet_tables
 from .maps import load_map
 from .tables import MAX_TABLE_STATES, compile_observations, compile_transitions, n_states
 from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State
@@ -133,8 +134,11 @@ class WarehouseEnv(ParallelEnv):
         ``bump``, ``energy``, ``robot_block``); None for the thesis's.
     pieces_array: include the pieces array in the observation (True).
     position: include the position in the observation (True).
-    backend: ``"auto"``, ``"table"`` or ``"rules"``: a single robot on a small map steps
-        through compiled tables, which ``"auto"`` picks; both give identical transitions.
+    backend: ``"auto"``, ``"table"`` or ``"rules"``: ``"table"`` steps through lookups
+        compiled from the rules (one robot: its whole state space, up to 65,536 states; a
+        fleet: per-cell lookups and memoised blocking patterns and observations, any size),
+        ``"rules"`` through :func:`warehouse.rules.step`; ``"auto"`` picks ``"table"``
+        wherever it can. Both give identical transitions.
     finished: ``"leave"`` or ``"stay"``, what a robot that finished does (Episode End).
     max_cycles: PettingZoo's name of ``max_steps``; giving both with different values
         raises ``ValueError``.
@@ -216,8 +220,12 @@ class WarehouseEnv(ParallelEnv):
         #: What :meth:`state` returns: every robot's observation, concatenated.
         self.state_space = spaces.Box(0.0, 1.0, (layout.n_robots * size,), np.float32)
         self.backend = _choose_backend(backend, layout)
-        if self.backend == "table":
+        self._fleet: FleetStepper | None = None  # the fleet's world on the table backend
+        if self.backend == "table" and layout.n_robots == 1:
             self._setup_tables()
+        elif self.backend == "table":
+            self._fleet_tables = fleet_tables(layout, self.rewards, self.obs_config)
+            self._cell_positions = [np.array(rc, dtype=np.int64) for rc in self._fleet_tables.rc]
         self._agent0 = self.possible_agents[0]
         self._state: State | None = None
         self._started = False
@@ -269,16 +277,19 @@ class WarehouseEnv(ParallelEnv):
         if snapshot is not None and any(snapshot["active"]):
             return self._restore(snapshot)
         n = self.layout.n_robots
-        self._blocked = np.zeros(n, dtype=bool)
-        self._bumped = np.zeros(n, dtype=bool)
-        self._returns = np.zeros(n)
+        self._blocked = [False] * n  # per robot, the last step it took
+        self._bumped = [False] * n
+        self._returns = [0.0] * n
         self.agents = list(self.possible_agents)
         self._live = self.agents if self.finished == "leave" else list(self.possible_agents)
         self._last_obs = [None] * n
-        if self.backend == "table":
+        if self.backend == "table" and n == 1:
             self._s, self._t, self._done = self._table.start, 0, False
             self._state = None
             observations = {self._agent0: self._obs_rows[self._s].copy()}
+        elif self.backend == "table":
+            self._fleet = FleetStepper(self._fleet_tables)
+            observations = self._rule_observations(self.possible_agents)
         else:
             self._state = rules.initial_state(self.layout)
             observations = self._rule_observations(self.possible_agents)
@@ -298,9 +309,9 @@ class WarehouseEnv(ParallelEnv):
             "owner": state.owner[0].tolist(),
             "active": state.active[0].tolist(),
             "steps": int(state.steps[0]),
-            "blocked": self._blocked.tolist(),
-            "bumped": self._bumped.tolist(),
-            "returns": self._returns.tolist(),
+            "blocked": [bool(b) for b in self._blocked],
+            "bumped": [bool(b) for b in self._bumped],
+            "returns": [float(r) for r in self._returns],
         }
         if self.finished == "stay":  # what the robots waiting at the goal keep reporting
             snapshot["last_observations"] = [
@@ -322,9 +333,9 @@ class WarehouseEnv(ParallelEnv):
             active=np.array([snap["active"]], dtype=bool).reshape(1, n),
             steps=np.array([snap["steps"]], dtype=np.int64),
         )
-        self._blocked = np.array(snap["blocked"], dtype=bool)
-        self._bumped = np.array(snap["bumped"], dtype=bool)
-        self._returns = np.array(snap["returns"], dtype=float)
+        self._blocked = [bool(b) for b in snap["blocked"]]
+        self._bumped = [bool(b) for b in snap["bumped"]]
+        self._returns = [float(r) for r in snap["returns"]]
         self.agents = [a for i, a in enumerate(self.possible_agents) if state.active[0, i]]
         self._live = self.agents
         if self.finished == "stay":
@@ -334,14 +345,18 @@ class WarehouseEnv(ParallelEnv):
                 for obs in snap.get("last_observations", [None] * n)
             ]
         self._started = True
-        if self.backend == "table":
+        if self.backend == "table" and n == 1:
             row, col = state.positions[0, 0]
             mask = int(((state.owner[0] != -1) << np.arange(self.layout.n_pieces)).sum())
             self._s = self._table.state_index(int(row), int(col), mask)
             self._t, self._done, self._state = int(state.steps[0]), False, None
             observations = {self._agent0: self._obs_rows[self._s].copy()}
         else:
-            self._state = state
+            if self.backend == "table":
+                self._fleet = FleetStepper(self._fleet_tables)
+                self._fleet.set_state(state)
+            else:
+                self._state = state
             observations = self._rule_observations(self.agents)
             for agent, last in zip(self.possible_agents, self._last_obs):
                 if last is not None and agent in observations:  # waiting ("stay")
@@ -355,7 +370,9 @@ class WarehouseEnv(ParallelEnv):
             if not self._started:
                 raise RuntimeError("call reset() before step()")
             raise RuntimeError("the episode is over; call reset() before step()")
-        if self.backend == "table":
+        if self._fleet is not None:
+            result = self._step_fleet(actions)
+        elif self.backend == "table":
             result = self._step_table(actions)
         else:
             result = self._step_rules(actions)
@@ -402,12 +419,15 @@ class WarehouseEnv(ParallelEnv):
         self._state, outcome = rules.step(
             self.layout, self._state, chosen[None, :], self.rewards, self.max_steps
         )
-        self._blocked = np.where(before, outcome.blocked[0], self._blocked)
-        self._bumped = np.where(before, outcome.bumped[0], self._bumped)
-        self._returns += outcome.reward[0]
+        acted = np.flatnonzero(before).tolist()
+        for i, blocked, bumped in zip(
+            acted, outcome.blocked[0, acted].tolist(), outcome.bumped[0, acted].tolist()
+        ):
+            self._blocked[i], self._bumped[i] = blocked, bumped
+        self._returns = (np.array(self._returns) + outcome.reward[0]).tolist()
         self._live = [a for a in live if self._state.active[0, self._index[a]]]
         if self.finished == "stay":
-            return self._report_all(outcome)
+            return self._report_all(outcome.reward[0].tolist(), outcome.terminated[0].tolist())
         observations = self._rule_observations(live)
         rewards, terminations, truncations, infos = {}, {}, {}, {}
         for agent in live:
@@ -419,20 +439,72 @@ class WarehouseEnv(ParallelEnv):
         self.agents = self._live
         return observations, rewards, terminations, truncations, infos
 
-    def _report_all(self, outcome):
-        """``finished="stay"``: the step's dicts for every robot. The rules have already made
-        the finished robots inactive (off the grid, reward 0); here they keep their last
-        observation, and the flags wait for the end of the episode."""
+    def _step_fleet(self, actions: dict[str, Any]):
+        """A fleet through :class:`FleetStepper`: Python scalars, no array arithmetic."""
+        live, index, fleet = self._live, self._index, self._fleet
+        chosen = [0] * len(index)
+        try:
+            if actions.__class__ is not dict or len(actions) != len(live):
+                raise KeyError
+            for agent in live:
+                action = actions[agent]
+                if action.__class__ is not int or not 0 <= action < N_ACTIONS:
+                    action = _action_value(agent, action)
+                chosen[index[agent]] = action
+        except KeyError:  # finished robots' names, a missing robot, not a dict: the full check
+            chosen = _check_actions(actions, index, live).tolist()
+        results = fleet.step(chosen, self.max_steps)
+        blocked, bumped, returns = self._blocked, self._bumped, self._returns
+        if self.finished == "stay":
+            for agent in live:
+                i = index[agent]
+                reward, _, _, blocked[i], bumped[i] = results[i]
+                returns[i] += reward
+            self._live = [a for a in live if fleet.active[index[a]]]
+            return self._report_all([r[0] for r in results], [r[1] for r in results])
+        rewards, terminations, truncations, infos = {}, {}, {}, {}
+        cells, carrying, steps, positions = (
+            fleet.cells,
+            fleet.carrying,
+            fleet.steps,
+            self._cell_positions,
+        )
+        robots, still = [], []
+        for agent in live:  # one loop, no comprehensions: this is the hot path
+            i = index[agent]
+            reward, terminated, truncated, blocked_i, bumped_i = results[i]
+            blocked[i], bumped[i] = blocked_i, bumped_i
+            returns[i] += reward
+            rewards[agent], terminations[agent], truncations[agent] = reward, terminated, truncated
+            infos[agent] = {
+                "position": positions[cells[i]].copy(),
+                "carrying": carrying[i],
+                "blocked": int(blocked_i),
+                "bumped": int(bumped_i),
+                "steps": steps,
+            }
+            robots.append(i)
+            if not (terminated or truncated):
+                still.append(agent)
+        observations = dict(zip(live, fleet.observations(robots)))
+        self.agents = self._live = still
+        return observations, rewards, terminations, truncations, infos
+
+    def _report_all(self, reward: list[float], terminated: list[bool]):
+        """``finished="stay"``: the step's dicts for every robot, from this step's per-robot
+        ``reward`` and ``terminated``. The rules have already made the finished robots
+        inactive (off the grid, reward 0); here they keep their last observation, and the
+        flags wait for the end of the episode."""
         observations = self._rule_observations(self.agents)
         ended = not self._live
         rewards, terminations, truncations, infos = {}, {}, {}, {}
         for agent in self.agents:
             i = self._index[agent]
-            if outcome.terminated[0, i]:  # reached the goal this step: the view it keeps
+            if terminated[i]:  # reached the goal this step: the view it keeps
                 self._last_obs[i] = observations[agent].copy()
             elif self._last_obs[i] is not None:
                 observations[agent] = self._last_obs[i].copy()
-            rewards[agent] = float(outcome.reward[0, i])
+            rewards[agent] = float(reward[i])
             reached = self._last_obs[i] is not None
             terminations[agent] = ended and reached
             truncations[agent] = ended and not reached
@@ -442,10 +514,22 @@ class WarehouseEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def _rule_observations(self, agents: list[str]) -> dict[str, np.ndarray]:
+        if self._fleet is not None:
+            rows = self._fleet.observations([self._index[agent] for agent in agents])
+            return dict(zip(agents, rows))
         obs = rules.observe(self.layout, self._state, self.obs_config)[0]
         return {agent: obs[self._index[agent]] for agent in agents}
 
     def _info(self, i: int) -> dict[str, Any]:
+        fleet = self._fleet
+        if fleet is not None:
+            return {
+                "position": self._cell_positions[fleet.cells[i]].copy(),
+                "carrying": fleet.carrying[i],
+                "blocked": int(self._blocked[i]),
+                "bumped": int(self._bumped[i]),
+                "steps": fleet.steps,
+            }
         state = self._current_state()
         return {
             "position": state.positions[0, i].copy(),
@@ -456,6 +540,8 @@ class WarehouseEnv(ParallelEnv):
         }
 
     def _current_state(self) -> State:
+        if self._fleet is not None:
+            return self._fleet.state()
         if (
             self.backend == "rules"
             or self._state is not None
@@ -588,13 +674,15 @@ def _rewards(rewards: Rewards | dict | None) -> Rewards:
 
 
 def _choose_backend(backend: str, layout: Layout) -> str:
-    small = layout.n_robots == 1 and n_states(layout) <= MAX_TABLE_STATES
+    """One robot steps through tables of its whole state space (at most MAX_TABLE_STATES);
+    a fleet through per-cell lookups and memoised patterns, which have no size limit."""
+    small = layout.n_robots > 1 or n_states(layout) <= MAX_TABLE_STATES
     if backend == "auto":
         return "table" if small else "rules"
     if backend == "table" and not small:
         raise ValueError(
-            f"backend 'table' needs one robot and at most {MAX_TABLE_STATES} states; "
-            f"map {layout.name!r} has {layout.n_robots} robots and {n_states(layout)} states"
+            f"backend 'table' needs at most {MAX_TABLE_STATES} states for one robot; "
+            f"map {layout.name!r} has {n_states(layout)} states"
         )
     if backend not in ("table", "rules"):
         raise ValueError(f"backend must be 'auto', 'table' or 'rules', got {backend!r}")

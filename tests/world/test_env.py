@@ -16,6 +16,11 @@ import warehouse
 from tests.helpers import same
 from warehouse import DOWN, LEFT, RIGHT, UP
 
+#: One robot, 12 pieces: 88 free cells x 2^12 states, beyond the one-robot tables.
+BIG = warehouse.parse_map(
+    "\n".join(["S" + "." * 9, *["P" * 6 + "." * 4] * 2, *["." * 10] * 6, "." * 9 + "G"])
+)
+
 
 @pytest.mark.parametrize("n_robots", [1, 2, 4])
 def test_pettingzoo_api(map_name, n_robots):
@@ -203,7 +208,7 @@ def test_gymnasium_view():
         ({"rewards": {"bonus": 1}}, "bad rewards"),
         ({"rewards": {"piece": float("nan")}}, "reward piece must be finite"),
         ({"backend": "gpu"}, "backend must be"),
-        ({"map": "fleet_3", "backend": "table"}, "backend 'table' needs one robot"),
+        ({"map": BIG, "backend": "table"}, "backend 'table' needs at most 65536 states"),
         ({"n_robots": 0}, "n_robots must be a positive integer"),
         ({"map": "nowhere"}, "no such map"),
     ],
