@@ -5,13 +5,20 @@
 Prints the machine and a table; each figure is the best of ``R`` timed runs (default 3). Rows:
 
 * ``warehouse MAP`` with 1 robot: the PettingZoo env on its default backend (compiled tables);
-  with 2 and 4 robots: the PettingZoo env, which steps fleets through :func:`warehouse.rules.step`.
-* ``... backend rules``: one robot through the PettingZoo env forced onto the rules path.
+  with 2 and 4 robots: the PettingZoo env on its default backend, the fleet lookups of
+  ``warehouse/fleet_tables.py``.
+* ``... backend rules``: the PettingZoo env forced onto :func:`warehouse.rules.step`.
+* ``rware-tiny-2ag-v2`` / ``rware-tiny-4ag-v2``: RWARE (``pip install rware``), random actions
+  through its Gymnasium env without the checker, the same number of agents as the fleet rows;
+  fleet rows show ``x RWARE`` against the RWARE row with as many agents.
 * ``rules.step MAP, B worlds``: :func:`warehouse.rules.step` called directly on a batch of B
   worlds; steps/s counts world-steps (B per call).
 
-The target (docs/PERFORMANCE.md): at least 20 times MiniGrid's ``MiniGrid-Empty-5x5-v0`` rate
-for one robot on ``complex_4`` with vision.
+The targets (docs/PERFORMANCE.md): at least 20 times MiniGrid's ``MiniGrid-Empty-5x5-v0`` rate
+for one robot on ``complex_4`` with vision; at least 20 times RWARE's rate with 2 and 4 robots.
+Every figure is the steady rate of a process that has stepped the map before (the fleet
+lookups are memoised on first use; the first run of a row warms them and is kept only if it
+is the fastest).
 """
 
 from __future__ import annotations
@@ -98,6 +105,24 @@ def minigrid_rate(steps: int) -> float | None:
     return steps / (time.perf_counter() - start)
 
 
+def rware_rate(n_agents: int, steps: int) -> float | None:
+    """Random-action steps per second of ``rware-tiny-{n}ag-v2``; None without rware."""
+    try:
+        import gymnasium
+        import rware  # noqa: F401  (registers the envs)
+    except ImportError:
+        return None
+    env = gymnasium.make(f"rware-tiny-{n_agents}ag-v2", disable_env_checker=True).unwrapped
+    actions = np.random.default_rng(0).integers(0, 5, size=(steps, n_agents)).tolist()
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000, help="steps per single-robot row")
@@ -108,14 +133,27 @@ def main() -> None:
     mini = minigrid_rate(few)  # None without minigrid
     if mini is not None and args.repeat > 1:
         mini = max(mini, best_rate(args.repeat - 1, minigrid_rate, few))
+    rware = {n: rware_rate(n, few) for n in (2, 4)}
+    if args.repeat > 1 and None not in rware.values():
+        rware = {
+            n: max(rate, best_rate(args.repeat - 1, rware_rate, n, few))
+            for n, rate in rware.items()
+        }
     rows = []
+    fleet_steps = args.steps // 2
     for map_name, size in (("simple_3", "5x5"), ("complex_4", "7x7")):
         label = f"warehouse {map_name} ({size})"
         for n in (1, 2, 4):
-            steps = args.steps if n == 1 else few
+            steps = args.steps if n == 1 else fleet_steps
             rows.append((label, n, best_rate(args.repeat, warehouse_rate, map_name, n, steps)))
-        rate = best_rate(args.repeat, warehouse_rate, map_name, 1, few, "rules")
-        rows.append((f"{label} backend rules", 1, rate))
+        for n in (1, 2):
+            rate = best_rate(args.repeat, warehouse_rate, map_name, n, few, "rules")
+            rows.append((f"{label} backend rules", n, rate))
+    for map_name in ("fleet_corridor", "fleet_split", "fleet_3", "fleet_4"):
+        layout = warehouse.load_map(map_name)
+        label = f"warehouse {map_name} ({layout.height}x{layout.width})"
+        n = layout.n_robots
+        rows.append((label, n, best_rate(args.repeat, warehouse_rate, map_name, n, fleet_steps)))
     for batch in (1, 1024):
         calls = few if batch == 1 else max(few // 100, 10)
         for n in (1, 2, 4):
@@ -124,10 +162,15 @@ def main() -> None:
             rows.append((f"rules.step complex_4, {worlds}", n, rate))
     if mini is not None:
         rows.append(("MiniGrid-Empty-5x5-v0", 1, mini))
-    print(f"{'env':40} {'robots':>6} {'steps/s':>12} {'x MiniGrid':>11}")
+    for n, rate in rware.items():
+        if rate is not None:
+            rows.append((f"rware-tiny-{n}ag-v2", n, rate))
+    print(f"{'env':40} {'robots':>6} {'steps/s':>12} {'x MiniGrid':>11} {'x RWARE':>9}")
     for name, n, rate in rows:
         ratio = f"{rate / mini:10.1f}x" if mini else "       n/a"
-        print(f"{name:40} {n:>6} {rate:>12,.0f} {ratio}")
+        other = rware.get(n)
+        versus = f"{rate / other:8.1f}x" if other else "      n/a"
+        print(f"{name:40} {n:>6} {rate:>12,.0f} {ratio} {versus}")
 
 
 if __name__ == "__main__":
