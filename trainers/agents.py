@@ -85,11 +85,11 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
     if kind == "tabular":
         act = _tabular_actor(data, config, path, layout)
     else:
-        act = _network_actor(data, config, path)
+        act = _network_actor(data, config, path, layout)
     return LoadedAgent(kind, config, act, Path(path), layout)
 
 
-def _network_actor(data: dict, config: TrainConfig, path) -> Callable:
+def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     from .evaluation import greedy_actor
     from .network import QNetwork
     from .runs.checkpoint import CheckpointError
@@ -106,7 +106,10 @@ def _network_actor(data: dict, config: TrainConfig, path) -> Callable:
     except (RuntimeError, KeyError, ValueError, TypeError) as error:
         reason = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise CheckpointError(f"{path}: network weights do not fit ({reason})") from None
-    return greedy_actor(net.member(0))
+    from .worlds import WorldSpec
+
+    robots = config.n_robots or (layout or WorldSpec.of(config).layout()).n_robots
+    return greedy_actor(net.member(0), robots if config.agent_id and robots > 1 else 0)
 
 
 def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:

@@ -300,15 +300,23 @@ def write_gif(frames: list, path: str, duration_ms: int = 250, scale: int = 2) -
 def add_reproduce_parser(sub) -> None:
     p = sub.add_parser(
         "reproduce",
-        help="run the thesis's Table 4.2 experiments and write their table",
+        help="run the thesis's Table 4.2 experiments (or the fleets suite) and write their table",
         description="Train experiments 1-8 (each map with 3x3 vision and without, 10 "
         "simulations of 500 episodes) as batched computations; write results.json, "
-        "results.md and figures. Running it again resumes: finished simulations are kept.",
+        "results.md and figures. --suite fleets trains every bundled fleet map with the "
+        "learners dqn, vdn and qmix instead. Running it again resumes: finished simulations "
+        "are kept.",
+    )
+    p.add_argument(
+        "--suite",
+        choices=("thesis", "fleets"),
+        default="thesis",
+        help="thesis: Table 4.2 (experiments 1-8); fleets: every bundled fleet map x dqn, "
+        "vdn, qmix (experiments numbered from 1 in that order)",
     )
     p.add_argument(
         "--experiments",
-        default="1,2,3,4,5,6,7,8",
-        help="comma-separated experiment ids (1,2,...,8)",
+        help="comma-separated experiment ids of the suite (default: all)",
     )
     p.add_argument("--seeds", type=int, default=10, help="simulations per experiment (10)")
     p.add_argument("--episodes", type=int, default=500, help="episodes per simulation (500)")
@@ -348,7 +356,11 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from .experiments.thesis import ReproduceOptions, agent_config
 
     try:
-        experiments = [int(x) for x in args.experiments.split(",") if x.strip()]
+        experiments = (
+            None
+            if args.experiments is None
+            else [int(x) for x in args.experiments.split(",") if x.strip()]
+        )
     except ValueError:
         raise ConfigError(
             f"--experiments must be ids like 1,3,7, got {args.experiments!r}"
@@ -356,6 +368,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     agent = agent_config(load_toml(args.config), args.config) if args.config else TrainConfig()
     options = ReproduceOptions(
         experiments=experiments,
+        suite=args.suite,
         seeds=args.seeds,
         episodes=args.episodes,
         out=Path(args.out),

@@ -18,7 +18,10 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-AGENTS = ("dqn", "tabular")
+AGENTS = ("dqn", "vdn", "qmix", "tabular")
+#: The learners on the Q-network: independent robots sharing it ("dqn"), or a team value mixed
+#: from the robots' values by TorchRL's VDNMixer ("vdn") or QMixer ("qmix").
+NETWORK_AGENTS = ("dqn", "vdn", "qmix")
 ENGINES = ("pettingzoo", "batched")
 TARGETS = ("none", "hard", "soft")
 #: Fields only the DQN agent reads; ``agent = "tabular"`` refuses them unless left at default.
@@ -35,6 +38,8 @@ DQN_FIELDS = (
     "double",
     "pieces_array",
     "position",
+    "agent_id",
+    "mixing_embed",
 )
 #: Fields only the tabular agent reads.
 TABULAR_FIELDS = ("tabular_lr",)
@@ -49,11 +54,13 @@ class TrainConfig:
     """Everything that decides a training run."""
 
     agent: str = "dqn"
-    """Learner: "dqn" (the thesis's MLP on TorchRL) or "tabular" (Q-table baseline)."""
+    """Learner: "dqn" (the thesis's MLP on TorchRL; in a fleet, independent robots sharing
+    it), "vdn" / "qmix" (fleets: the team return through TorchRL's QMixerLoss with a VDNMixer
+    or a QMixer over the same MLP) or "tabular" (Q-table baseline, one robot)."""
     engine: str = "pettingzoo"
-    """How the DQN steps: "pettingzoo" (the env through TorchRL's PettingZooWrapper, any
-    robots) or "batched" (the compiled tables as a batch of one; one robot). Both give exactly
-    the same run."""
+    """How the DQN steps: "pettingzoo" (the env through TorchRL's PettingZooWrapper) or
+    "batched" (a batch of one of the batched engine: the compiled tables for one robot, the
+    batched rules for a fleet). Both give exactly the same run."""
     map: str = "simple_3"
     """Bundled map name or map file path."""
     vision: int = 3
@@ -98,7 +105,12 @@ class TrainConfig:
     tau: float = 0.01
     """Soft target update rate."""
     double: bool = False
-    """Double DQN (needs a target network)."""
+    """Double DQN (needs a target network; "dqn" only)."""
+    agent_id: bool = False
+    """Append a one-hot robot index to each robot's observation (fleets; off keeps the
+    thesis's input widths)."""
+    mixing_embed: int = 32
+    """Width of the QMixer's mixing layer ("qmix" only)."""
     truncation_as_terminal: bool = False
     """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
     tabular_lr: float = 1.0
@@ -124,14 +136,22 @@ class TrainConfig:
         _choice("agent", self.agent, AGENTS)
         _choice("engine", self.engine, ENGINES)
         _choice("target", self.target, TARGETS)
-        foreign = TABULAR_FIELDS if self.agent == "dqn" else DQN_FIELDS
+        network = self.agent in NETWORK_AGENTS
+        foreign = TABULAR_FIELDS if network else DQN_FIELDS
         defaults = TrainConfig.__dataclass_fields__
         for name in foreign:
             if getattr(self, name) != defaults[name].default:
                 raise ConfigError(
                     f"{name} is not used by agent = {self.agent}; drop it (it applies to "
-                    f"agent = {'tabular' if self.agent == 'dqn' else 'dqn'})"
+                    f"agent = {'tabular' if network else 'dqn'})"
                 )
+        if self.agent != "qmix" and self.mixing_embed != defaults["mixing_embed"].default:
+            raise ConfigError(f"mixing_embed is used by agent = qmix only, not {self.agent}")
+        if self.agent in ("vdn", "qmix") and self.double:
+            raise ConfigError(
+                f"double = true is for agent = dqn; {self.agent} (TorchRL's QMixerLoss) "
+                "takes the target network's own greedy action"
+            )
         _int("vision", self.vision, 0)
         if self.vision and self.vision % 2 == 0:
             raise ConfigError(f"vision must be 0 or a positive odd integer, got {self.vision}")
@@ -146,6 +166,7 @@ class TrainConfig:
             "frames_per_batch",
             "target_interval",
             "checkpoint_every",
+            "mixing_embed",
         ):
             _int(name, getattr(self, name), 1)
         _int("updates_per_step", self.updates_per_step, 0)
@@ -168,7 +189,7 @@ class TrainConfig:
             raise ConfigError("double = true needs a target network: set target to hard or soft")
         if not isinstance(self.map, str) or not self.map:
             raise ConfigError(f"map must be a map name or path, got {self.map!r}")
-        if self.agent == "dqn" and not (self.vision or self.pieces_array or self.position):
+        if network and not (self.vision or self.pieces_array or self.position):
             raise ConfigError(
                 "the observation is empty: vision = 0 with pieces_array and position off; "
                 "keep at least one"
@@ -189,6 +210,7 @@ BOOL_FIELDS = (
     "pieces_array",
     "position",
     "double",
+    "agent_id",
     "truncation_as_terminal",
     "tensorboard",
     "quiet",

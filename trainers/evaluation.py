@@ -22,6 +22,7 @@ class GreedyEpisode:
     reached_goal: bool
     result: TaskResult
     frames: tuple[str, ...] = ()  # ansi frames when rendered
+    robot_blocks: int = 0  # moves refused because of another robot, over all robots
 
     def as_dict(self) -> dict:
         return {
@@ -30,6 +31,7 @@ class GreedyEpisode:
             "pieces": self.pieces,
             "reached_goal": self.reached_goal,
             "result": self.result.value,
+            "robot_blocks": self.robot_blocks,
         }
 
 
@@ -62,7 +64,7 @@ def run_greedy_episode(
         rgb.append((to_rgb(world.layout, world.state_arrays), caption(0)))
     pieces = {a: 0 for a in names}
     reached = {a: False for a in names}
-    steps = 0
+    steps = blocks = 0
     while world.agents:
         live = list(world.agents)
         obs = np.stack([observations[a] for a in live])
@@ -74,6 +76,7 @@ def run_greedy_episode(
         for a in live:
             pieces[a] = infos[a]["carrying"]
             reached[a] = terms[a]
+            blocks += bool(infos[a]["blocked"] and not infos[a]["bumped"])
         if render:
             frames.append(world.render())
         if rgb is not None:
@@ -83,15 +86,22 @@ def run_greedy_episode(
     n_pieces = sum(pieces.values())
     reached_goal = all(reached.values())
     result = grade(world, [reached[a] for a in names], n_pieces, steps, total)
-    return GreedyEpisode(total, steps, n_pieces, reached_goal, result, tuple(frames))
+    return GreedyEpisode(total, steps, n_pieces, reached_goal, result, tuple(frames), blocks)
 
 
-def greedy_actor(net: torch.nn.Module):
-    """``act(world, observations [n, D] float32) -> actions [n]``: argmax of the Q-values."""
+def greedy_actor(net: torch.nn.Module, robot_ids: int = 0):
+    """``act(world, observations [n, D] float32) -> actions [n]``: argmax of the Q-values.
+    With ``robot_ids`` = N, each live robot's observation gets its one-hot index among the N
+    robots appended first (networks trained with ``agent_id``)."""
 
     def act(world, obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(obs)
+        if robot_ids:
+            names = world.possible_agents
+            index = torch.tensor([names.index(a) for a in world.agents])
+            x = torch.cat([x, torch.eye(robot_ids, dtype=x.dtype)[index]], dim=-1)
         with torch.no_grad():
-            return net(torch.as_tensor(obs)).argmax(dim=-1).numpy()
+            return net(x).argmax(dim=-1).numpy()
 
     return act
 

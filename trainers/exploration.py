@@ -26,7 +26,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from warehouse import N_ACTIONS
 
 from .keys import EPSILON_KEY
-from .network import QNetwork
+from .network import QNetwork, RobotQ
 from .schedule import ThesisSchedule
 
 
@@ -34,7 +34,8 @@ class ThesisPolicy(TensorDictModuleBase):
     """Greedy-or-random actions for S simulations of n robots.
 
     Args:
-        net: the members' Q-network (S members).
+        net: the members' Q-network (S members), or a module over ``[S, n, D]`` that
+            evaluates it per robot (:class:`~trainers.network.RobotQ`, for robot ids).
         schedule: the members' epsilon schedule.
         seeds: one exploration seed per member.
         robots: n, robots per simulation.
@@ -46,7 +47,7 @@ class ThesisPolicy(TensorDictModuleBase):
 
     def __init__(
         self,
-        net: QNetwork,
+        net: QNetwork | RobotQ,
         schedule: ThesisSchedule,
         seeds: list[int],
         robots: int = 1,
@@ -111,7 +112,7 @@ class ThesisPolicy(TensorDictModuleBase):
         explore = s.uniform[:, s.cursor] < epsilon[:, None]
         action = np.where(explore, s.random[:, s.cursor], greedy)
         s.cursor += 1
-        s.schedule.record(robots if alive is None else alive.sum(axis=1))
+        s.schedule.record(1)  # one stored row per simulation and env step (a team row in a fleet)
         s.calls += 1
         eps = torch.from_numpy(epsilon.astype(np.float32))
         tensordict.set(EPSILON_KEY, eps.reshape(*tensordict.shape, 1))

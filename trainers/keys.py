@@ -1,7 +1,8 @@
 """Names shared by every engine: TensorDict keys and the offsets of a simulation's seeds.
 
 A simulation with seed ``s`` draws its network weights from ``s + NETWORK_SEED``, its
-exploration from ``s + EXPLORATION_SEED`` and its minibatches from ``s + REPLAY_SEED``, each
+exploration from ``s + EXPLORATION_SEED``, its minibatches from ``s + REPLAY_SEED`` (and a
+QMIX mixer from ``s + MIXER_SEED``), each
 from its own ``torch.Generator``, whatever engine runs it and whatever else runs beside it.
 """
 
@@ -32,3 +33,5 @@ TRANSITION_KEYS = (
 NETWORK_SEED = 0
 EXPLORATION_SEED = 1
 REPLAY_SEED = 2
+#: QMIX's mixer of a member, from ``s + MIXER_SEED``.
+MIXER_SEED = 3

@@ -8,6 +8,12 @@ the per-simulation memory and steps the sum of the members' mean losses: every m
 exactly its own gradient, and Adam's per-parameter update keeps members independent. One run
 is a batch of one, so the single-run engine and the batched engine compute identical numbers.
 
+A fleet's memory holds team rows (one per env step, every robot's entries; see
+:func:`trainers.engines.fleet_rows.team_rows`). Agent "dqn" learns from each robot's own
+transition in them (independent learners sharing the network; robots that did not act are
+masked out of each member's mean); "vdn" and "qmix" learn the team value with TorchRL's
+``QMixerLoss`` (:mod:`trainers.mixers`).
+
 ``updates_due`` is the thesis's "no learning until the memory is full" rule for every engine:
 ``updates_per_step`` updates for each env step after which the memory was full.
 """
@@ -15,12 +21,13 @@ is a batch of one, so the single-run engine and the batched engine compute ident
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.modules import QValueModule
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
 
 from .config import TrainConfig
-from .network import QNetwork
+from .network import QNetwork, with_robot_ids
 
 
 class NonFiniteLoss(ArithmeticError):
@@ -50,13 +57,41 @@ def make_loss(
         reduction="none",
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
+    return loss, make_target_updater(config, loss)
+
+
+def make_target_updater(config: TrainConfig, loss) -> HardUpdate | SoftUpdate | None:
+    """The target updater of ``config.target``: None ("none", the thesis), hard or soft."""
     if config.target == "hard":
-        updater = HardUpdate(loss, value_network_update_interval=config.target_interval)
-    elif config.target == "soft":
-        updater = SoftUpdate(loss, tau=config.tau)
-    else:
-        updater = None
-    return loss, updater
+        return HardUpdate(loss, value_network_update_interval=config.target_interval)
+    if config.target == "soft":
+        return SoftUpdate(loss, tau=config.tau)
+    return None
+
+
+def robot_transitions(rows: TensorDictBase, agent_id: bool) -> tuple[TensorDict, torch.Tensor]:
+    """Each robot's own transition in team rows ``[S, B]``, as flat DQN transitions
+    ``[S, B * n]``, and ``[S, B * n]`` bool: the robots that acted (the others are padding)."""
+    members = rows.shape[0]
+    nxt = rows.get("next")
+
+    def flat(value: torch.Tensor, trailing: int) -> torch.Tensor:
+        return value.reshape(members, -1, *value.shape[value.dim() - trailing :])
+
+    view = TensorDict(
+        {
+            "observation": flat(with_robot_ids(rows.get("observation"), agent_id), 1),
+            "action": flat(rows.get("action"), 0),
+            "next": {
+                "observation": flat(with_robot_ids(nxt.get("observation"), agent_id), 1),
+                "reward": flat(nxt.get("robot_reward"), 1),
+                "done": flat(nxt.get("robot_done"), 1),
+                "terminated": flat(nxt.get("robot_terminated"), 1),
+            },
+        },
+        batch_size=[members, rows.get("action").numel() // members],
+    )
+    return view, flat(rows.get("mask"), 0)
 
 
 def updates_due(stored_before: int, added: torch.Tensor, capacity: int, per_step: int) -> int:
@@ -72,13 +107,32 @@ def updates_due(stored_before: int, added: torch.Tensor, capacity: int, per_step
 
 
 class Learner:
-    """The DQN update of S members (see the module doc)."""
+    """The DQN update of S members of ``robots`` robots each (see the module doc);
+    ``seeds`` (one per member) seed the QMIX mixers."""
 
-    def __init__(self, config: TrainConfig, net: QNetwork) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        net: QNetwork,
+        robots: int = 1,
+        seeds: list[int] | None = None,
+    ) -> None:
         self.config = config
         self.net = net
-        self.value_network = make_value_network(net)
-        self.loss, self.target_updater = make_loss(config, self.value_network)
+        self.robots = robots
+        #: "robot" (one robot: flat transitions), "independent" (a fleet's robots, each on
+        #: its own transition) or "team" (VDN / QMIX on the team transition)
+        self.mode = "robot" if robots == 1 and config.agent == "dqn" else "independent"
+        if config.agent in ("vdn", "qmix"):
+            from .mixers import make_mixer_loss
+
+            self.mode = "team"
+            seeds = list(range(net.members)) if seeds is None else seeds
+            self.loss, self.robot_q = make_mixer_loss(config, net, seeds, robots)
+            self.target_updater = make_target_updater(config, self.loss)
+        else:
+            self.value_network = make_value_network(net)
+            self.loss, self.target_updater = make_loss(config, self.value_network)
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=config.lr, fused=True)
         self.updates = 0
         #: Also measure the mean Q-value of the sampled actions and the mean |TD error| of
@@ -106,24 +160,18 @@ class Learner:
         draws = memory.sample(batch_size * n_updates)  # [S, n * B]
         losses, values, errors = [], [], []
         for minibatch in draws.split(batch_size, dim=1):
-            per_sample = self.loss(minibatch)["loss"]
+            per_member, objective, chosen, error = self._loss(minibatch, learning)
             if self.track_values:
-                with torch.no_grad():
-                    q = self.net(minibatch.get("observation"))
-                    chosen = q.gather(-1, minibatch.get("action").unsqueeze(-1))
-                    values.append(chosen.reshape(members, -1).mean(dim=1))
-                    error = minibatch.get("td_error").sqrt()  # DQNLoss writes (y - Q)^2
-                    errors.append(error.reshape(members, -1).mean(dim=1))
-            per_member = per_sample.reshape(members, -1).mean(dim=1)
+                values.append(chosen)
+                errors.append(error)
             finite = torch.isfinite(per_member)
             if learning is not None:
                 finite |= ~learning
-                per_member = torch.where(learning, per_member, torch.zeros_like(per_member))
             if not bool(finite.all()):
                 bad = torch.nonzero(~finite).flatten().tolist()
                 raise NonFiniteLoss(f"non-finite loss in simulation(s) {bad}")
             self.optimizer.zero_grad(set_to_none=True)
-            per_member.sum().backward()
+            objective.backward()
             self.optimizer.step()
             if self.target_updater is not None:
                 self.target_updater.step()
@@ -137,6 +185,48 @@ class Learner:
                 "td_error": torch.stack(errors).mean(dim=0),
             }
         return losses
+
+    def _loss(self, minibatch: TensorDictBase, learning: torch.Tensor | None):
+        """``(per_member [S], objective, mean Q [S], mean |TD error| [S])`` of one minibatch
+        ``[S, B]``; the objective's gradient is each learning member's own mean loss. The
+        last two only when ``track_values``."""
+        members = self.net.members
+        chosen = error = None
+        if self.mode == "team":
+            objective = self.loss(minibatch)["loss"] * members  # QMixerLoss: mean over all
+            squared = minibatch.get("td_error").reshape(members, -1)  # (y - Q_team)^2
+            per_member = squared.mean(dim=1)
+            if self.track_values:
+                with torch.no_grad():
+                    q = self.robot_q(minibatch.get("observation"), minibatch.get("mask"))
+                    taken = q.gather(-1, minibatch.get("action").unsqueeze(-1)).sum(dim=-2)
+                    chosen = taken.reshape(members, -1).mean(dim=1)
+                    error = squared.sqrt().mean(dim=1)
+            return per_member, objective, chosen, error
+        if self.mode == "independent":
+            transitions, acted = robot_transitions(minibatch, self.config.agent_id)
+        else:
+            transitions, acted = minibatch, None
+        per_sample = self.loss(transitions)["loss"].reshape(members, -1)
+        if acted is None:
+            per_member = per_sample.mean(dim=1)
+        else:
+            weight = acted.to(per_sample.dtype)
+            per_member = (per_sample * weight).sum(dim=1) / weight.sum(dim=1).clamp(min=1)
+        if self.track_values:
+            with torch.no_grad():
+                q = self.net(transitions.get("observation"))
+                taken = q.gather(-1, transitions.get("action").unsqueeze(-1)).reshape(members, -1)
+                td = transitions.get("td_error").reshape(members, -1).sqrt()  # DQNLoss: (y-Q)^2
+                if acted is None:
+                    chosen, error = taken.mean(dim=1), td.mean(dim=1)
+                else:
+                    count = acted.sum(dim=1).clamp(min=1)
+                    chosen = (taken * acted).sum(dim=1) / count
+                    error = (td * acted).sum(dim=1) / count
+        if learning is not None:
+            per_member = torch.where(learning, per_member, torch.zeros_like(per_member))
+        return per_member, per_member.sum(), chosen, error
 
     def weights_finite(self) -> bool:
         return all(bool(torch.isfinite(p).all()) for p in self.net.parameters())

@@ -90,3 +90,33 @@ class QNetwork(nn.Module):
 def _xavier(fan_out: int, fan_in: int, generator: torch.Generator) -> torch.Tensor:
     bound = math.sqrt(6.0 / (fan_in + fan_out))
     return (torch.rand(fan_out, fan_in, generator=generator) * 2 - 1) * bound
+
+
+class RobotQ(nn.Module):
+    """The members' Q-values of every robot of a fleet: ``[S, ..., n, D]`` -> ``[S, ..., n, 4]``.
+
+    With ``agent_id`` a one-hot robot index (n entries) is appended to each robot's
+    observation first, so the network's input width is ``D + n``. With ``masked``, the forward
+    takes a second input ``[S, ..., n]`` bool and zeroes the values of robots that are not on
+    the grid (the mixers' convention: a robot that has left adds nothing to the team value).
+    """
+
+    def __init__(self, net: QNetwork, robots: int, agent_id: bool = False) -> None:
+        super().__init__()
+        self.net, self.robots, self.agent_id = net, robots, agent_id
+
+    def forward(self, obs: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        obs = with_robot_ids(obs, self.agent_id)
+        members = obs.shape[0]
+        q = self.net(obs.reshape(members, -1, obs.shape[-1])).reshape(*obs.shape[:-1], -1)
+        return q if mask is None else q * mask.unsqueeze(-1).to(q.dtype)
+
+
+def with_robot_ids(obs: torch.Tensor, agent_id: bool) -> torch.Tensor:
+    """``obs`` ``[..., n, D]`` with a one-hot robot index appended (``[..., n, D + n]``) when
+    ``agent_id``, else unchanged."""
+    if not agent_id:
+        return obs
+    n = obs.shape[-2]
+    ids = torch.eye(n, dtype=obs.dtype).expand(*obs.shape[:-2], n, n)
+    return torch.cat([obs, ids], dim=-1)

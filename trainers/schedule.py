@@ -7,8 +7,8 @@
 
 One schedule per simulation, held as arrays over S members (a single run is a batch of one).
 Plain numpy: the DQN's acting module (:mod:`trainers.exploration`) and the tabular baseline
-both step it, so "memory full" is counted the same way everywhere: by stored transitions,
-one per live robot per env step.
+both step it, so "memory full" is counted the same way everywhere: by stored rows, one per
+env step (in a fleet, a team row holding every robot's transition).
 """
 
 from __future__ import annotations

@@ -34,16 +34,21 @@ def train(config: TrainConfig) -> TrainResult:
     """
     config.validate()
     world = make_world(config)
-    if config.engine == "batched" and config.agent == "dqn" and len(world.possible_agents) != 1:
-        raise ConfigError(
-            f"engine = batched trains one robot; {config.map} has "
-            f"{len(world.possible_agents)} (use engine = pettingzoo or n_robots = 1)"
-        )
+    check_robots(config, len(world.possible_agents))
     if config.tensorboard:
         _require_tensorboard()
     _deterministic()
     run = RunDir.create(config, world.layout)
     return _run(config, run, world)
+
+
+def check_robots(config: TrainConfig, robots: int) -> None:
+    """The team learners need a fleet; raises :class:`ConfigError` otherwise."""
+    if config.agent in ("vdn", "qmix") and robots == 1:
+        raise ConfigError(
+            f"agent = {config.agent} learns a team value and needs several robots; "
+            f"{config.map} has one (use agent = dqn, or n_robots = 2 or more)"
+        )
 
 
 def _deterministic() -> None:

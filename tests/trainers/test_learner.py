@@ -339,7 +339,7 @@ def test_learner_state_round_trips():
         ({"vision": -3}, "vision must be an integer >= 0"),
         ({"batch_size": 20_000}, "batch_size (20000) must not exceed buffer_size (10000)"),
         ({"target": "polyak"}, "target must be one of none, hard, soft"),
-        ({"agent": "ppo"}, "agent must be one of dqn, tabular"),
+        ({"agent": "ppo"}, "agent must be one of dqn, vdn, qmix, tabular"),
         ({"engine": "gpu"}, "engine must be one of pettingzoo, batched"),
         ({"double": True}, "double = true needs a target network"),
         ({"double": "no"}, "double must be a boolean (true or false), got 'no'"),

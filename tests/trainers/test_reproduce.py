@@ -184,3 +184,52 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
     assert "20/20 episodes" in err[-1] and "elapsed" in err[-1] and "optimal" in err[-1]
     logged = sorted(p.name for p in (tmp_path / "r" / "tensorboard").iterdir())
     assert logged == ["exp1-seed0", "exp1-seed1", "exp2-seed0", "exp2-seed1"]
+
+
+def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
+    import warehouse
+    from trainers.experiments.thesis import suite
+
+    fleets = sorted(m for m in warehouse.bundled_maps() if warehouse.load_map(m).n_robots > 1)
+    table = suite("fleets")
+    assert [(x.map, x.agent) for x in table.values()] == [
+        (m, a) for m in fleets for a in ("dqn", "vdn", "qmix")
+    ]
+    assert list(table) == list(range(1, len(table) + 1))
+    with pytest.raises(ConfigError, match="experiments must be ids from 1 to"):
+        ReproduceOptions([len(table) + 1], suite="fleets").validate()
+
+
+def test_fleet_suite_writes_team_results_and_resumes(tmp_path, cli):
+    import warehouse
+    from trainers.experiments.thesis import suite
+
+    table = suite("fleets")
+    ids = [i for i, x in table.items() if x.map == "fleet_corridor"]  # dqn, vdn, qmix
+    args = ["reproduce", "--suite", "fleets", "--experiments", ",".join(map(str, ids))]
+    args += ["--seeds", "2", "--episodes", "3", "--out", tmp_path / "f", "--jobs", "1"]
+    config = tmp_path / "agent.toml"
+    config.write_text("buffer_size = 100\nbatch_size = 16\nmax_steps = 30\ntarget = 'hard'\n")
+    code, out, err = cli(*args, "--config", config)
+    assert code == 0, err
+    assert "| learner |" in out and "fleet_corridor | 2 | qmix |" in out
+    data = json.loads((tmp_path / "f" / "results.json").read_text())
+    assert data["suite"] == "fleets" and data["settings"]["suite"] == "fleets"
+    optimum = warehouse.solve("fleet_corridor")
+    rows = data["experiments"]
+    assert [r["agent"] for r in rows] == ["dqn", "vdn", "qmix"]
+    for row in rows:
+        assert row["optimal_return"] == optimum.total_return == 380
+        assert row["optimal_makespan"] == optimum.makespan and row["optimum_exact"]
+        assert row["robots"] == 2 and len(row["results"]) == 2
+        assert row["greedy_mean_makespan"] <= 30 and row["final_robot_blocks_per_episode"] >= 0
+    sims = sorted(p.name for p in (tmp_path / "f" / "simulations").glob("*.json"))
+    assert len(sims) == 6
+    saved = json.loads((tmp_path / "f" / "simulations" / f"exp{ids[2]}-seed1.json").read_text())
+    assert len(saved["robot_blocks"]) == 3 and "robot_blocks" in saved["greedy"]
+    agent = load_agent(tmp_path / "f" / "simulations" / f"exp{ids[2]}-seed1.pt")
+    assert agent.config.agent == "qmix" and agent.config.map == "fleet_corridor"
+    code, out, err = cli(*args, "--config", config)  # again: everything is kept
+    assert code == 0 and "6 simulations: 6 already finished, 0 to run" in out + err
+    code, out, err = cli(*args)  # other agent settings: refused, nothing touched
+    assert code == 2 and "holds a reproduction with other settings" in err

@@ -88,6 +88,7 @@ def test_cli_train_and_evaluate_smoke(tmp_path):
         "epsilon",
         "mean_loss",
         "env_steps",
+        "robot_blocks",
         "wall_s",
     ]
 
@@ -197,7 +198,7 @@ def test_existing_run_is_never_overwritten(tmp_path, cli):
         (["train", "--map", "atlantis"], "map: atlantis: no such map file or bundled map"),
         (["train", "--config", "/nonexistent.toml"], "cannot read the config file"),
         (["train", "--batch-size", "20000"], "batch_size (20000) must not exceed buffer_size"),
-        (["train", "--engine", "batched", "--map", "fleet_3"], "engine = batched trains one"),
+        (["train", "--agent", "vdn", "--map", "simple_1"], "agent = vdn learns a team value"),
         (["train", "--agent", "tabular", "--double"], "double is not used by agent = tabular"),
         (
             ["train", "--vision", "0", "--no-pieces-array", "--no-position"],

@@ -1,14 +1,17 @@
-"""S single-robot simulations trained together as one batched computation.
+"""S simulations trained together as one batched computation.
 
-TorchRL's ``Collector`` steps :class:`~trainers.engines.batched_env.BatchedWarehouseEnv` (the
-compiled tables, batch ``[S]``) with the acting policy of all members; each env step stores one
-row ``[S]`` of transitions; each update samples a minibatch per simulation and runs one
-``DQNLoss`` call over all of them (the one :class:`~trainers.learner.Learner`). Every
-simulation draws only from its own generators (weights, exploration, minibatches), so a batch
-of one computes exactly what the PettingZoo engine computes, and a batch of k gives the
-episodes of k separate runs up to float rounding: the batched matmuls of a larger or padded
-batch may round the last bit differently, and over hundreds of episodes such a bit can flip
-an argmax (docs/REPRODUCTION.md measures how often that changes a result).
+TorchRL's ``Collector`` steps one env of batch ``[S]`` with the acting policy of all members:
+:class:`~trainers.engines.batched_env.BatchedWarehouseEnv` (the compiled tables) for one robot,
+:class:`~trainers.engines.fleet_env.BatchedFleetEnv` (the batched rules; every simulation on
+the same fleet world) for fleets. Each env step stores one row ``[S]`` of transitions (team
+rows in a fleet, :mod:`trainers.engines.fleet_rows`); each update samples a minibatch per
+simulation and runs one loss call over all of them (the one
+:class:`~trainers.learner.Learner`). Every simulation draws only from its own generators
+(weights, exploration, minibatches), so a batch of one computes exactly what the PettingZoo
+engine computes, and a batch of k gives the episodes of k separate runs up to float
+rounding: the batched matmuls of a larger or padded batch may round the last bit
+differently, and over hundreds of episodes such a bit can flip an argmax
+(docs/REPRODUCTION.md measures how often that changes a result).
 
 A simulation that reaches its episode count is finished at once: its weights are copied, its
 greedy episode is run and its result is handed to ``on_finish``; it keeps stepping with the
@@ -31,7 +34,7 @@ from warehouse import N_ACTIONS
 
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
-from ..keys import TRANSITION_KEYS
+from ..keys import ACTION_KEY, MASK_KEY, OBS_KEY, STEPS_KEY, TRANSITION_KEYS
 from ..learner import NonFiniteLoss
 from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..runs.rundir import RunDir
@@ -40,6 +43,8 @@ from ..worlds import WorldSpec
 from .batched_env import BatchedWarehouseEnv
 from .dqn import DQNParts, checkpoint_due
 from .episodes import EpisodeRow, StepArrays
+from .fleet_env import BatchedFleetEnv
+from .fleet_rows import fleet_step_arrays, team_rows
 
 KIND = "dqn-batched"
 
@@ -78,6 +83,7 @@ class SimulationResult:
             "pieces": [r.pieces for r in self.rows],
             "reached_goal": [r.reached_goal for r in self.rows],
             "epsilon": [r.epsilon for r in self.rows],
+            "robot_blocks": [r.robot_blocks for r in self.rows],
             "env_steps": self.env_steps,
             "wall_s": self.wall_s,
             "greedy": self.greedy,
@@ -129,8 +135,8 @@ def train_simulations(
     Returns the results of the simulations finished in this call."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.set_num_threads(1)
-    env = BatchedWarehouseEnv([s.world for s in specs], config.max_steps)
-    parts = DQNParts.build(config, env.obs_widths, [s.seed for s in specs])
+    env, parts = build(specs, config)
+    fleet = isinstance(env, BatchedFleetEnv)
     parts.learner.track_values = tensorboard is not None
     episodes = parts.episodes
     results: list[SimulationResult | None] = [None] * len(specs)
@@ -157,7 +163,7 @@ def train_simulations(
             "episodes": int(episodes.count.min()),
         }
         if len(specs) == 1:
-            payload.update(n_inputs=env.obs_widths[0], network=parts.net.member_state(0))
+            payload.update(n_inputs=parts.net.widths[0], network=parts.net.member_state(0))
         if not parts.learner.weights_finite():
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)
@@ -166,13 +172,17 @@ def train_simulations(
         if episodes.learning.any():
             for batch in collector:
                 steps = batch.transpose(0, 1)  # [T, S]: time-major, as the storage is written
-                stored = stored_transitions(steps, config.truncation_as_terminal)
+                if fleet:
+                    stored = team_rows(steps, config.truncation_as_terminal)
+                else:
+                    stored = stored_transitions(steps, config.truncation_as_terminal)
                 before = episodes.count.copy()
                 parts.learn(stored, torch.ones(steps.shape[0], dtype=torch.int64))
                 if tensorboard is not None:
                     for i in np.flatnonzero(episodes.learning):
                         log_learning(tensorboard(int(i)), parts.learner, int(i))
-                for i, row in episodes.consume(batch_step_arrays(steps)):
+                arrays = fleet_step_arrays(steps) if fleet else batch_step_arrays(steps)
+                for i, row in episodes.consume(arrays):
                     if on_episode is not None:
                         on_episode(i, row, parts.learner.updates)
                     if row.episode == episodes.limit:
@@ -202,11 +212,41 @@ def train_simulations(
     return [r for r in results if r is not None]
 
 
+def build(specs: list[SimulationSpec], config: TrainConfig):
+    """``(env, parts)`` of a batch: one robot per world over the compiled tables (each world
+    its own map and observation settings), or S copies of one fleet world over the rules."""
+    worlds = [s.world for s in specs]
+    seeds = [s.seed for s in specs]
+    robots = worlds[0].layout().n_robots
+    if robots == 1 and all(w.layout().n_robots == 1 for w in worlds):
+        env = BatchedWarehouseEnv(worlds, config.max_steps)
+        return env, DQNParts.build(config, env.obs_widths, seeds)
+    if any(w != worlds[0] for w in worlds):
+        raise ValueError(
+            "a batch of fleet simulations shares one world (map, robots and observation "
+            f"settings); got {sorted({w.map for w in worlds})}"
+        )
+    env = BatchedFleetEnv(worlds[0], len(specs))
+    parts = DQNParts.build(
+        config,
+        [env.width] * len(specs),
+        seeds,
+        robots,
+        obs_key=OBS_KEY,
+        action_key=ACTION_KEY,
+        steps_key=STEPS_KEY,
+        mask_key=MASK_KEY,
+    )
+    return env, parts
+
+
 def _finish(
     spec: SimulationSpec, i: int, parts: DQNParts, wall: float, config: TrainConfig
 ) -> SimulationResult:
     world = spec.world.build()
-    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(i)))
+    robots = len(world.possible_agents)
+    ids = robots if config.agent_id and robots > 1 else 0
+    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(i), ids))
     return SimulationResult(
         spec=spec,
         rows=list(parts.episodes.rows[i]),
@@ -229,8 +269,6 @@ def train(
     (the same files, metrics and weights as the PettingZoo engine)."""
     from ..runs.progress import Progress
 
-    if len(world.possible_agents) != 1:
-        raise ValueError("engine = batched trains one robot; use engine = pettingzoo for fleets")
     spec = SimulationSpec(WorldSpec.of(config), config.seed)
     progress = Progress(config.episodes, enabled=not config.quiet)
     start = time.perf_counter()
@@ -261,6 +299,6 @@ def train(
         result.env_steps,
         result.wall_s,
         result.updates,
-        [world.observation_space(world.possible_agents[0]).shape[0], config.hidden, N_ACTIONS],
+        [len(result.network["w1"][0]), config.hidden, N_ACTIONS],
         result.greedy,
     )

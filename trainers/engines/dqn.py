@@ -23,14 +23,15 @@ from ..exploration import ThesisPolicy
 from ..keys import EXPLORATION_SEED, NETWORK_SEED, REPLAY_SEED
 from ..learner import Learner
 from ..memory import make_memory
-from ..network import QNetwork
+from ..network import QNetwork, RobotQ
 from ..schedule import ThesisSchedule
 from .episodes import EpisodeLog
 
 
 @dataclass
 class DQNParts:
-    """The learning side of S simulations (seeds ``seeds``) of ``robots`` robots each."""
+    """The learning side of S simulations (seeds ``seeds``) of ``robots`` robots each; with
+    ``config.agent_id`` in a fleet, the network's inputs are the widths plus n."""
 
     net: QNetwork
     learner: Learner
@@ -47,16 +48,19 @@ class DQNParts:
         robots: int = 1,
         **policy_keys,
     ) -> DQNParts:
+        if config.agent_id and robots > 1:
+            widths = [w + robots for w in widths]  # the one-hot robot index
         net = QNetwork(widths, [s + NETWORK_SEED for s in seeds], config.hidden)
         schedule = ThesisSchedule(
             len(seeds), config.buffer_size, config.eps_init, config.eps_decay, config.eps_min
         )
+        robot_q = RobotQ(net, robots, config.agent_id and robots > 1)
         policy = ThesisPolicy(
-            net, schedule, [s + EXPLORATION_SEED for s in seeds], robots, **policy_keys
+            robot_q, schedule, [s + EXPLORATION_SEED for s in seeds], robots, **policy_keys
         )
         return cls(
             net=net,
-            learner=Learner(config, net),
+            learner=Learner(config, net, robots, seeds),
             policy=policy,
             memory=make_memory(config.buffer_size, [s + REPLAY_SEED for s in seeds]),
             episodes=EpisodeLog(len(seeds), robots, config.episodes),

@@ -26,6 +26,8 @@ class EpisodeRow:
     epsilon: float
     mean_loss: float
     env_steps: int
+    robot_blocks: int = 0
+    """Moves refused because of another robot, summed over the robots (0 for one robot)."""
 
     def as_metrics(self) -> dict:
         row = asdict(self)
@@ -42,6 +44,7 @@ class StepArrays(NamedTuple):
     terminated: np.ndarray  # (T, S, n) bool: it finished by reaching the goal
     carrying: np.ndarray  # (T, S, n) int: pieces it carries after the step
     epsilon: np.ndarray  # (T, S) float: the epsilon the step was taken with
+    robot_blocks: np.ndarray | None = None  # (T, S) int: robots refused by another robot
 
 
 class EpisodeLog:
@@ -56,6 +59,7 @@ class EpisodeLog:
         self._steps = np.zeros(members, dtype=np.int64)
         self._loss_sum = np.zeros(members)
         self._loss_count = np.zeros(members, dtype=np.int64)
+        self._blocks = np.zeros(members, dtype=np.int64)
         self._pieces = np.zeros((members, robots), dtype=np.int64)
         self._reached = np.zeros((members, robots), dtype=bool)
         self.rows: list[list[EpisodeRow]] = [[] for _ in range(members)]
@@ -79,6 +83,8 @@ class EpisodeLog:
             self.env_steps += 1
             self._return += steps.reward[t]
             self._steps += 1
+            if steps.robot_blocks is not None:
+                self._blocks += steps.robot_blocks[t]
             finishing = steps.finishing[t]
             self._pieces = np.where(finishing, steps.carrying[t], self._pieces)
             self._reached = np.where(finishing, steps.terminated[t], self._reached)
@@ -94,11 +100,18 @@ class EpisodeLog:
                     epsilon=float(steps.epsilon[t, i]),
                     mean_loss=float(self._loss_sum[i] / losses) if losses else float("nan"),
                     env_steps=int(self.env_steps[i]),
+                    robot_blocks=int(self._blocks[i]),
                 )
                 self.rows[i].append(row)
                 ended.append((int(i), row))
             done = steps.done[t]
-            for array in (self._return, self._steps, self._loss_sum, self._loss_count):
+            for array in (
+                self._return,
+                self._steps,
+                self._loss_sum,
+                self._loss_count,
+                self._blocks,
+            ):
                 array[done] = 0
             self._pieces[done] = 0
             self._reached[done] = False
@@ -113,6 +126,7 @@ class EpisodeLog:
             "steps": self._steps.tolist(),
             "loss_sum": self._loss_sum.tolist(),
             "loss_count": self._loss_count.tolist(),
+            "blocks": self._blocks.tolist(),
             "pieces": self._pieces.tolist(),
             "reached": self._reached.tolist(),
             "rows": [[list(asdict(r).values()) for r in rows] for rows in self.rows],
@@ -125,6 +139,7 @@ class EpisodeLog:
         self._steps = np.array(state["steps"], dtype=np.int64)
         self._loss_sum = np.array(state["loss_sum"], dtype=np.float64)
         self._loss_count = np.array(state["loss_count"], dtype=np.int64)
+        self._blocks = np.array(state.get("blocks", np.zeros_like(self.count)), dtype=np.int64)
         self._pieces = np.array(state["pieces"], dtype=np.int64)
         self._reached = np.array(state["reached"], dtype=bool)
         self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]

@@ -4,7 +4,8 @@ The loop, after TorchRL's ``sota-implementations/dqn``: collect ``frames_per_bat
 steps through :class:`~trainers.engines.wrapper.WarehouseWrapper`, store the per-robot
 transitions, run the updates due (none until the memory is full), log each episode that ended,
 checkpoint at the end of the batch in which every ``checkpoint_every``-th episode ended.
-Any number of robots; a fleet's robots share one network and one memory.
+Any number of robots: a fleet's robots share one network, and its memory holds one team row
+per env step (:mod:`trainers.engines.fleet_rows`), which every fleet learner reads.
 
 The run is a batch of one of the parts every engine shares (:mod:`trainers.engines.dqn`), so
 it computes exactly what the batched engine computes for the same seed. A checkpoint holds
@@ -17,6 +18,8 @@ from __future__ import annotations
 import logging
 import time
 
+import torch
+
 import warehouse
 
 from ..config import TrainConfig
@@ -28,7 +31,8 @@ from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from .dqn import DQNParts, checkpoint_due
-from .wrapper import flatten_transitions, live_robots, make_env, step_arrays
+from .fleet_rows import fleet_step_arrays, team_rows
+from .wrapper import flatten_transitions, make_env, step_arrays
 
 KIND = "dqn"
 
@@ -62,6 +66,7 @@ def train(
     given); returns the summary dictionary."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
     env, parts = build(config, world)
+    fleet = len(world.possible_agents) > 1
     episodes, learner = parts.episodes, parts.learner
     learner.track_values = logger is not None
     wall_before = 0.0
@@ -97,11 +102,12 @@ def train(
         if episodes.learning[0]:
             for batch in collector:
                 before = episodes.count.copy()
+                if fleet:
+                    stored = team_rows(batch.unsqueeze(1), config.truncation_as_terminal)
+                else:
+                    stored = flatten_transitions(batch, config.truncation_as_terminal)
                 try:
-                    parts.learn(
-                        flatten_transitions(batch, config.truncation_as_terminal),
-                        live_robots(batch),
-                    )
+                    parts.learn(stored, torch.ones(len(batch), dtype=torch.int64))
                 except NonFiniteLoss:
                     raise NonFiniteLoss(
                         f"non-finite loss in episode {int(episodes.count[0]) + 1}, between env "
@@ -110,7 +116,8 @@ def train(
                         "is kept"
                     ) from None
                 log_learning(logger, learner, 0)
-                for _, row in episodes.consume(step_arrays(batch)):
+                arrays = fleet_step_arrays(batch.unsqueeze(1)) if fleet else step_arrays(batch)
+                for _, row in episodes.consume(arrays):
                     metrics = row.as_metrics()
                     metrics["wall_s"] = wall_before + time.perf_counter() - start
                     run.log_episode(metrics)
@@ -126,7 +133,7 @@ def train(
     wall = wall_before + time.perf_counter() - start
     checkpoint()
     world.restore_on_next_reset(None)  # the greedy episode starts afresh
-    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(0)))
+    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(0), _ids(config, world)))
     rows = episodes.rows[0]
     return make_summary(
         config,
@@ -137,6 +144,12 @@ def train(
         parts.net.layers,
         greedy,
     )
+
+
+def _ids(config: TrainConfig, world: warehouse.WarehouseEnv) -> int:
+    """How many robot ids the network's inputs end with (0 without ``agent_id``)."""
+    robots = len(world.possible_agents)
+    return robots if config.agent_id and robots > 1 else 0
 
 
 __all__ = ["KIND", "build", "train"]

@@ -101,6 +101,7 @@ def train(
             "epsilon": epsilon,
             "mean_loss": sq_err / step,
             "env_steps": int(schedule.transitions[0]),
+            "robot_blocks": 0,
             "wall_s": wall_before + time.perf_counter() - start,
         }
         run.log_episode(row)

@@ -172,13 +172,6 @@ def flatten_transitions(batch: TensorDictBase, truncation_as_terminal: bool) -> 
     return flat.unsqueeze(-1)
 
 
-def live_robots(batch: TensorDictBase) -> torch.Tensor:
-    """``[T]`` int64: robots that acted at each step of a batch ``[T]``."""
-    if MASK_KEY in batch.keys(include_nested=True):
-        return batch.get(MASK_KEY).reshape(len(batch), -1).sum(-1)
-    return torch.full((len(batch),), batch.get((GROUP, "action")).shape[-1])
-
-
 def step_arrays(batch: TensorDictBase) -> StepArrays:
     """A batch ``[T]`` of one simulation as ``StepArrays`` (S = 1)."""
     t = len(batch)

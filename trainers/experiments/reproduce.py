@@ -1,8 +1,10 @@
-"""``warehouse reproduce``: the thesis's Table 4.2 experiments, batched, with table and figures.
+"""``warehouse reproduce``: a suite of experiments (the thesis's Table 4.2, or the fleets),
+batched, with table and figures.
 
 Every simulation (experiment x seed) is a :class:`~trainers.engines.batched.SimulationSpec`;
-pending ones are split into batches (vision and no-vision runs apart, since their lengths and
-widths differ; at most ``batch_size`` each when given), each batch trained as one batched
+pending ones are split into batches (thesis: vision and no-vision runs apart, since their
+lengths and widths differ; fleets: one experiment per batch, since a fleet batch shares one
+world and one learner; at most ``batch_size`` each when given), each batch trained as one batched
 computation, in a pool of ``jobs`` processes. A finished simulation is written at once to
 ``DIR/simulations/exp<id>-seed<k>.json`` (its episodes and greedy result) and ``.pt`` (its
 weights, which ``warehouse evaluate`` loads); running the command again skips those, and a
@@ -23,19 +25,29 @@ from ..config import ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.progress import BatchProgress
 from .results import collect_results, plot_figures, results_markdown, sim_file
-from .thesis import EXPERIMENTS, ReproduceOptions
+from .thesis import ReproduceOptions, suite
 
 Pair = tuple[int, int]  # (experiment id, seed)
 
 
-def _groups(pending: list[Pair], jobs: int, batch_size: int | None) -> list[list[Pair]]:
-    """Split (experiment, seed) pairs into batches, vision and no vision apart when there are
-    two or more jobs (their episode lengths and widths differ most): into ``jobs`` batches, or
-    into batches of at most ``batch_size``."""
+def _groups(
+    pending: list[Pair], jobs: int, batch_size: int | None, suite_name: str = "thesis"
+) -> list[list[Pair]]:
+    """Split (experiment, seed) pairs into batches: thesis, vision and no vision apart when
+    there are two or more jobs (their episode lengths and widths differ most), into ``jobs``
+    batches; fleets, one batch per experiment; either into batches of at most
+    ``batch_size`` when given."""
     if not pending:
         return []
-    vision = [p for p in pending if EXPERIMENTS[p[0]].vision > 0]
-    blind = [p for p in pending if EXPERIMENTS[p[0]].vision == 0]
+    table = suite(suite_name)
+    if suite_name != "thesis":
+        ids = list(dict.fromkeys(e for e, _ in pending))
+        parts = [[p for p in pending if p[0] == e] for e in ids]
+        if batch_size is None:
+            return parts
+        return [g[i : i + batch_size] for g in parts for i in range(0, len(g), batch_size)]
+    vision = [p for p in pending if table[p[0]].vision > 0]
+    blind = [p for p in pending if table[p[0]].vision == 0]
     parts = [g for g in (vision, blind) if g] if jobs >= 2 or batch_size else [pending]
     if batch_size is not None:
         return [g[i : i + batch_size] for g in parts for i in range(0, len(g), batch_size)]
@@ -85,7 +97,12 @@ def _apply(progress, event: tuple[str, int]) -> None:
 
 
 def _run_group(
-    group: list[Pair], agent: dict, out: str, events=None, tensorboard: bool = False
+    group: list[Pair],
+    agent: dict,
+    out: str,
+    events=None,
+    tensorboard: bool = False,
+    suite_name: str = "thesis",
 ) -> float:
     """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
     second and ``("finished", 1 if optimally performed else 0)`` per simulation."""
@@ -94,12 +111,16 @@ def _run_group(
     from ..runs.scalars import log_scalars
     from ..worlds import WorldSpec
 
-    config = TrainConfig(**agent)
+    table = suite(suite_name)
+    learners = {table[e].agent for e, _ in group}
+    if len(learners) != 1:
+        raise ValueError(f"a batch trains one learner; got {sorted(learners)}")
+    config = TrainConfig(**agent).replace(agent=learners.pop())
     specs = [
         SimulationSpec(
             WorldSpec(
-                EXPERIMENTS[e].map,
-                EXPERIMENTS[e].vision,
+                table[e].map,
+                table[e].vision,
                 config.pieces_array,
                 config.position,
                 config.max_steps,
@@ -202,7 +223,10 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     resumed = _saved_groups(out, pending)
     in_resumed = {p for g in resumed for p in g}
     groups = resumed + _groups(
-        [p for p in pending if p not in in_resumed], options.jobs, options.batch_size
+        [p for p in pending if p not in in_resumed],
+        options.jobs,
+        options.batch_size,
+        options.suite,
     )
     if resumed:
         progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")
@@ -212,7 +236,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     tb = options.tensorboard
     try:
         if len(groups) == 1:
-            _run_group(groups[0], agent, str(out), _Direct(display), tb)
+            _run_group(groups[0], agent, str(out), _Direct(display), tb, options.suite)
         elif groups:
             # The pool's resource tracker (a separate process) would print a warning about
             # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
@@ -221,7 +245,8 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             with context.Manager() as manager, context.Pool(min(len(groups), options.jobs)) as pool:
                 events = manager.Queue()
                 waits = [
-                    pool.apply_async(_run_group, (g, agent, str(out), events, tb)) for g in groups
+                    pool.apply_async(_run_group, (g, agent, str(out), events, tb, options.suite))
+                    for g in groups
                 ]
                 while not all(w.ready() for w in waits):
                     _drain(events, display, timeout=0.5)

@@ -15,8 +15,10 @@ import numpy as np
 from warehouse import TaskResult
 
 from ..runs.provenance import machine, versions
-from .thesis import EXPERIMENTS, ReproduceOptions
+from .thesis import ReproduceOptions
 
+#: Training episodes at the end of a simulation over which per-episode counts are averaged.
+FINAL_WINDOW = 50
 #: Table 3.1's classes, worst first.
 RESULT_CLASSES = tuple(r.value for r in TaskResult)
 
@@ -31,19 +33,37 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
     import warehouse
 
     experiments = []
+    table = options.table
     for e in options.experiments:
-        x = EXPERIMENTS[e]
+        x = table[e]
         name, vision = x.map, x.vision
         sims = [json.loads(sim_file(out, e, s).read_text()) for s in range(options.seeds)]
         finals = np.array([sim["returns"][-1] for sim in sims], dtype=float)
         classes = [sim["greedy"]["result"] for sim in sims]
         optimum = warehouse.solve(name)
+        robots = warehouse.load_map(name).n_robots
         stderr = float(finals.std(ddof=1) / math.sqrt(len(finals))) if len(finals) > 1 else None
+        fleet = {}
+        if robots > 1:
+            fleet = {
+                "optimal_makespan": optimum.makespan,
+                "optimal_sum_of_steps": optimum.sum_of_steps,
+                "optimum_exact": optimum.exact,
+                "greedy_mean_makespan": float(np.mean([s["greedy"]["steps"] for s in sims])),
+                "greedy_mean_robot_blocks": float(
+                    np.mean([s["greedy"].get("robot_blocks", 0) for s in sims])
+                ),
+                "final_robot_blocks_per_episode": float(
+                    np.mean([np.mean(s["robot_blocks"][-FINAL_WINDOW:]) for s in sims])
+                ),
+            }
         experiments.append(
             {
                 "id": e,
                 "map": name,
                 "vision": vision,
+                "agent": x.agent,
+                "robots": robots,
                 "simulations": len(sims),
                 "episodes": options.episodes,
                 "final_mean_return": float(finals.mean()),
@@ -70,9 +90,11 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
                 if len(sims) > 1
                 else None,
                 "mean_epsilon_per_episode": np.mean([s["epsilon"] for s in sims], axis=0).tolist(),
+                **fleet,
             }
         )
     return {
+        "suite": options.suite,
         "machine": {**machine(), "versions": versions()},
         "seeds": list(range(options.seeds)),
         "settings": options.settings(),
@@ -82,6 +104,8 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
 
 
 def results_markdown(results: dict) -> str:
+    if results.get("suite", "thesis") != "thesis":
+        return fleet_markdown(results)
     m = results["machine"]
     lines = [
         "# Reproduction of the thesis's Table 4.2",
@@ -134,6 +158,62 @@ def results_markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
+def fleet_markdown(results: dict) -> str:
+    """``results.md`` of the fleets suite: every learner on every fleet map against the team
+    optimum (docs/FLEETS.md explains the columns)."""
+    m = results["machine"]
+    lines = [
+        "# Fleets: every bundled fleet map x dqn, vdn, qmix",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores; torch {m['versions'].get('torch')}, "
+        f"torchrl {m['versions'].get('torchrl')}, Python {m['versions'].get('python')}. "
+        f"Seeds {results['seeds'][0]}..{results['seeds'][-1]} per experiment.",
+        "",
+    ]
+    if results.get("wall_time_s") is not None:
+        lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    lines += [
+        "| # | map | robots | learner | optimally performed | greedy mean team return "
+        "(team optimum) | greedy mean makespan (optimum) | final mean return | robot blocks "
+        "per episode, last 50 / greedy | s / simulation |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for x in results["experiments"]:
+        exact = "" if x["optimum_exact"] else ", bound"
+        lines.append(
+            f"| {x['id']} | {x['map']} | {x['robots']} | {x['agent']} | "
+            f"{x['optimally_performed']} of {x['simulations']} | "
+            f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}{exact}) | "
+            f"{x['greedy_mean_makespan']:.1f} ({x['optimal_makespan']}) | "
+            f"{x['final_mean_return']:.1f} | {x['final_robot_blocks_per_episode']:.1f} / "
+            f"{x['greedy_mean_robot_blocks']:.1f} | {x['mean_time_per_simulation_s']:.1f} |"
+        )
+    lines += ["", "Greedy fleet Table 3.1 result of each simulation:", ""]
+    for x in results["experiments"]:
+        counts = ", ".join(
+            f"{x['results'].count(c)} {c}" for c in RESULT_CLASSES if x["results"].count(c)
+        )
+        lines.append(f"- experiment {x['id']} ({x['map']}, {x['agent']}): {counts}")
+    lines += [
+        "",
+        "The greedy episode is one episode of every robot's argmax after the last training "
+        "episode; makespan is its steps until the last robot left. Robot blocks count the "
+        "moves refused because of another robot, summed over the robots.",
+        "",
+        "![mean team return per episode](figure_returns.png)",
+        "",
+        "![exploration rate](figure_epsilon.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _label(x: dict) -> str:
+    if x.get("robots", 1) > 1:
+        return f"exp {x['id']}: {x['agent']}"
+    return f"exp {x['id']}: {'3x3 vision' if x['vision'] else 'no vision'}"
+
+
 def plot_figures(results: dict, options: ReproduceOptions, out: Path) -> None:
     """``figure_returns.png`` (Figs. 5.2-5.3: mean return per episode with standard-error bands,
     one panel per map, vision and none) and ``figure_epsilon.png`` (Fig. 5.1)."""
@@ -152,7 +232,7 @@ def plot_figures(results: dict, options: ReproduceOptions, out: Path) -> None:
                 continue
             mean = np.array(x["mean_return_per_episode"])
             episodes = np.arange(1, len(mean) + 1)
-            label = f"exp {x['id']}: {'3x3 vision' if x['vision'] else 'no vision'}"
+            label = _label(x)
             (line,) = ax.plot(episodes, mean, linewidth=1.2, label=label)
             if x["stderr_per_episode"] is not None:
                 se = np.array(x["stderr_per_episode"])
@@ -179,7 +259,7 @@ def plot_figures(results: dict, options: ReproduceOptions, out: Path) -> None:
     figure, ax = plt.subplots(figsize=(7, 4))
     for x in results["experiments"]:
         eps = x["mean_epsilon_per_episode"]
-        ax.plot(np.arange(1, len(eps) + 1), eps, linewidth=1.2, label=f"exp {x['id']}")
+        ax.plot(np.arange(1, len(eps) + 1), eps, linewidth=1.2, label=_label(x))
     ax.set_xlabel("episode")
     ax.set_ylabel("exploration rate (mean over simulations)")
     ax.set_ylim(0, 1.05)

@@ -1,7 +1,10 @@
-"""The thesis's experiments (Table 4.2) and the options of a reproduction.
+"""The suites of experiments and the options of a reproduction.
 
-``EXPERIMENTS`` maps an experiment id to its map, vision and the thesis's published figures
-(Tables 5.1 and 5.2; docs/RULES.md, "Published results").
+``EXPERIMENTS`` (the "thesis" suite) maps an experiment id to its map, vision and the thesis's
+published figures (Tables 5.1 and 5.2; docs/RULES.md, "Published results"). The "fleets" suite
+is every bundled fleet map (sorted by name) x the learners dqn, vdn and qmix, with 5x5
+vision (``FLEET_VISION``; docs/FLEETS.md says why), numbered from 1 in that order
+(``suite("fleets")``).
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ class Experiment(NamedTuple):
     thesis_seconds: int | None
     """Average wall time of one thesis simulation (hardware unknown, Keras)."""
     note: str
+    agent: str = "dqn"
+    """The learner (fleets: dqn, vdn or qmix)."""
 
 
 EXPERIMENTS: dict[int, Experiment] = {
@@ -40,6 +45,29 @@ EXPERIMENTS: dict[int, Experiment] = {
         Experiment(8, "complex_4", 0, None, None, None, "did not converge"),
     )
 }
+
+SUITES = ("thesis", "fleets")
+FLEET_AGENTS = ("dqn", "vdn", "qmix")
+#: The fleets suite's vision: with 3x3 two robots two cells apart cannot see each other, and
+#: greedy robots that aim at the same cell (a junction, the goal) refuse each other forever.
+FLEET_VISION = 5
+
+
+def suite(name: str) -> dict[int, Experiment]:
+    """The experiments of suite ``name`` by id."""
+    if name == "thesis":
+        return EXPERIMENTS
+    if name != "fleets":
+        raise ConfigError(f"suite must be one of {', '.join(SUITES)}; got {name!r}")
+    import warehouse
+
+    maps = sorted(m for m in warehouse.bundled_maps() if warehouse.load_map(m).n_robots > 1)
+    pairs = [(m, a) for m in maps for a in FLEET_AGENTS]
+    return {
+        i: Experiment(i, m, FLEET_VISION, None, None, None, "", agent)
+        for i, (m, agent) in enumerate(pairs, start=1)
+    }
+
 
 #: Agent fields that decide a reproduction's numbers; a resumed run must not change them.
 AGENT_FIELDS = (
@@ -61,15 +89,17 @@ AGENT_FIELDS = (
     "max_steps",
     "pieces_array",
     "position",
+    "agent_id",
+    "mixing_embed",
 )
 #: Config fields a reproduction decides itself: a ``--config`` file naming one is refused.
 DECIDED_FIELDS = {
     "map": "each experiment has its map",
     "vision": "each experiment has its vision",
     "seed": "the seeds are 0..--seeds - 1",
-    "n_robots": "the thesis maps have one robot",
+    "n_robots": "each map has its robots",
     "episodes": "use --episodes",
-    "agent": "the reproduction trains the DQN agent",
+    "agent": "each experiment has its learner (the thesis suite: dqn)",
     "engine": "the reproduction runs the batched engine",
     "out": "use --out",
     "checkpoint_every": "use --checkpoint-every",
@@ -94,8 +124,10 @@ def agent_config(values: dict, source: str) -> TrainConfig:
 class ReproduceOptions:
     """What ``warehouse reproduce`` runs."""
 
-    experiments: list[int] = field(default_factory=lambda: list(EXPERIMENTS))
-    """Experiment ids (Table 4.2)."""
+    experiments: list[int] | None = None
+    """Experiment ids of the suite; None runs all of them."""
+    suite: str = "thesis"
+    """"thesis" (Table 4.2) or "fleets" (every bundled fleet map x dqn, vdn, qmix)."""
     seeds: int = 10
     """Simulations per experiment, seeds 0..seeds - 1."""
     episodes: int = 500
@@ -113,10 +145,21 @@ class ReproduceOptions:
     tensorboard: bool = False
     """Log each simulation's scalars to ``out/tensorboard/exp<E>-seed<S>``."""
 
+    @property
+    def table(self) -> dict[int, Experiment]:
+        """The suite's experiments by id."""
+        return suite(self.suite)
+
     def validate(self) -> ReproduceOptions:
-        unknown = [e for e in self.experiments if e not in EXPERIMENTS]
+        table = self.table
+        if self.experiments is None:
+            self.experiments = list(table)
+        unknown = [e for e in self.experiments if e not in table]
         if unknown or not self.experiments:
-            raise ConfigError(f"experiments must be ids from 1 to 8, got {self.experiments}")
+            raise ConfigError(
+                f"experiments must be ids from 1 to {len(table)} of the {self.suite} suite, "
+                f"got {self.experiments}"
+            )
         for name in ("seeds", "episodes", "jobs", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -131,7 +174,7 @@ class ReproduceOptions:
             episodes=self.episodes, checkpoint_every=self.checkpoint_every, engine="batched"
         ).validate()
         if self.agent.agent != "dqn":
-            raise ConfigError("the reproduction trains the DQN agent; agent must be dqn")
+            raise ConfigError("each experiment names its learner; agent cannot be set")
         if self.tensorboard:
             import importlib.util
 
@@ -143,10 +186,13 @@ class ReproduceOptions:
 
     def settings(self) -> dict:
         """What decides the numbers (a resumed reproduction must keep it)."""
-        return {
+        settings = {
             "episodes": self.episodes,
             "agent": {k: getattr(self.agent, k) for k in AGENT_FIELDS},
         }
+        if self.suite != "thesis":  # the thesis suite's files predate the field
+            settings["suite"] = self.suite
+        return settings
 
 
 __all__ = [
@@ -154,5 +200,7 @@ __all__ = [
     "EXPERIMENTS",
     "Experiment",
     "ReproduceOptions",
+    "SUITES",
     "agent_config",
+    "suite",
 ]

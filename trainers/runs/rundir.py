@@ -26,6 +26,7 @@ METRIC_FIELDS = (
     "epsilon",
     "mean_loss",
     "env_steps",
+    "robot_blocks",
     "wall_s",
 )
 

@@ -1,0 +1,156 @@
+"""The fleet engines: the batched fleet env against the PettingZoo wrapper, team rows, both
+engines computing the same run, a batch against separate runs, and a short learning run of
+every fleet learner."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+import warehouse
+from trainers import TrainConfig, train
+from trainers.engines.batched import SimulationSpec, train_simulations
+from trainers.engines.fleet_env import BatchedFleetEnv
+from trainers.engines.fleet_rows import team_rows
+from trainers.engines.wrapper import make_env
+from trainers.worlds import WorldSpec
+
+from .helpers import metrics_without_wall
+
+FLEET_TINY = dict(episodes=6, buffer_size=200, batch_size=16, max_steps=60, quiet=True)
+#: Two robots, two pieces, 3 steps and 4 steps apart from the goal (team optimum 393).
+TWO_ROOMS = "SP.G\nS.P.\n"
+
+
+def _same_entries(ours, theirs, where) -> None:
+    for key in theirs.keys(True, True):
+        expected = theirs.get(key)
+        got = ours.get(key)[0]
+        assert torch.equal(got.to(expected.dtype), expected), (where, key)
+
+
+@pytest.mark.parametrize(
+    "world", [WorldSpec("fleet_3", max_steps=40), WorldSpec("fleet_corridor", 5, max_steps=25)]
+)
+def test_batched_fleet_env_gives_what_the_pettingzoo_wrapper_gives(world):
+    wrapped = make_env(world.build(), seed=0)
+    batched = BatchedFleetEnv(world, 1)
+    check_env_specs(batched)
+    a, b = wrapped.reset(), batched.reset()
+    _same_entries(b, a, "reset")
+    rng = np.random.default_rng(3)
+    for t in range(300):
+        action = torch.as_tensor(rng.integers(0, 4, size=world.layout().n_robots))
+        a.set(("robot", "action"), action)
+        b.set(("robot", "action"), action[None])
+        a, b = wrapped.step(a), batched.step(b)
+        _same_entries(b["next"], a["next"], t)
+        if bool(a["next", "done"]):
+            a, b = wrapped.reset(), batched.reset()
+            _same_entries(b, a, f"reset after {t}")
+        else:
+            a, b = a["next"], b["next"]
+
+
+def test_batched_fleet_env_resets_only_the_finished_worlds():
+    env = BatchedFleetEnv(WorldSpec("fleet_corridor", max_steps=4), 3)
+    td = env.reset()
+    td.set(("robot", "action"), torch.tensor([[0, 0], [3, 2], [0, 0]]))
+    out = env.step(td)["next"]
+    out.set("_reset", torch.tensor([[True], [False], [False]]))
+    after = env.reset(out)
+    position = ("robot", "info", "position")
+    assert after[position][1].tolist() == out[position][1].tolist(), "world 1 goes on"
+    assert after[position][0].tolist() == [[0, 0], [0, 12]], "world 0 starts afresh"
+
+
+def test_team_rows_of_a_scripted_episode():
+    """fleet_corridor: robot 0 walks right along the top row onto the junction and down to
+    the goal; robot 1 bumps against the border until the step limit."""
+    world = WorldSpec("fleet_corridor", max_steps=12)
+    env = BatchedFleetEnv(world, 1)
+    td = env.reset()
+    steps = []
+    plan = [3, 3, 3, 3, 3, 3, 1, 1, 1] + [0] * 3  # robot 0; robot 1 always up (a bump)
+    for action in plan:
+        td.set(("robot", "action"), torch.tensor([[action, 0]]))
+        step = env.step(td)
+        steps.append(step.clone())
+        td = step["next"].exclude(("robot", "reward"))
+    rows = team_rows(torch.stack(steps), truncation_as_terminal=False)[:, 0]  # [T]
+    assert rows["mask"][:, 0].tolist() == [True] * 9 + [False] * 3
+    assert rows["next", "robot_terminated"][:, 0, 0].tolist() == [False] * 8 + [True] + [False] * 3
+    assert rows["next", "mask"][:, 0].tolist() == [True] * 8 + [False] * 4
+    assert rows["next", "mask"][:, 1].all(), "a robot cut off by the limit still bootstraps"
+    per_robot = rows["next", "robot_reward"].squeeze(-1)
+    assert torch.equal(rows["next", "reward"].squeeze(-1), per_robot.sum(-1))
+    assert per_robot[:, 1].tolist() == [-11.0] * 12
+    # robot 0: the piece at (0, 3) on step 3, the goal with it on step 9, then nothing
+    assert per_robot[:, 0].tolist() == [-1, -1, 99, -1, -1, -1, -1, -1, 99, 0, 0, 0]
+    assert rows["next", "done"].squeeze(-1).tolist() == [False] * 11 + [True]
+    assert not rows["next", "terminated"].any(), "robot 1 was truncated: the team bootstraps"
+    thesis = team_rows(torch.stack(steps), truncation_as_terminal=True)
+    assert thesis[-1, 0]["next", "terminated"].item()
+    assert thesis[-1, 0]["next", "robot_terminated"][1].item()
+
+
+@pytest.mark.parametrize(
+    "agent, extra",
+    [
+        ("dqn", {}),
+        ("dqn", {"agent_id": True, "target": "hard", "double": True, "updates_per_step": 2}),
+        ("vdn", {"target": "soft"}),
+        ("qmix", {"target": "hard", "target_interval": 7, "agent_id": True}),
+    ],
+)
+def test_fleet_engines_compute_the_same_run(agent, extra, tmp_path):
+    runs = []
+    for engine in ("pettingzoo", "batched"):
+        out = tmp_path / engine
+        config = TrainConfig(
+            map="fleet_corridor", agent=agent, engine=engine, out=str(out), **FLEET_TINY, **extra
+        )
+        runs.append(train(config))
+    pettingzoo, batched = (metrics_without_wall(tmp_path / e) for e in ("pettingzoo", "batched"))
+    assert pettingzoo == batched
+    assert runs[0].summary["greedy"] == runs[1].summary["greedy"]
+    first, second = (torch.load(r.run_dir / "checkpoint.pt", weights_only=False) for r in runs)
+    for key, value in first["network"].items():
+        assert torch.equal(value, second["network"][key]), key
+
+
+@pytest.mark.parametrize("agent", ["dqn", "qmix"])
+def test_a_fleet_batch_equals_its_simulations_run_apart(agent):
+    config = TrainConfig(agent=agent, target="hard", **FLEET_TINY)
+    specs = [SimulationSpec(WorldSpec("fleet_split", max_steps=60), seed) for seed in (0, 4, 9)]
+    together = train_simulations(specs, config)
+    for spec in specs:
+        (alone,) = train_simulations([spec], config)
+        (mine,) = [r for r in together if r.spec == spec]
+        assert [r.total_return for r in mine.rows] == [r.total_return for r in alone.rows]
+        assert [r.robot_blocks for r in mine.rows] == [r.robot_blocks for r in alone.rows]
+        for key, value in alone.network.items():
+            assert torch.allclose(value, mine.network[key], atol=1e-5), key
+
+
+def test_a_fleet_batch_must_share_one_world():
+    specs = [SimulationSpec(WorldSpec("fleet_split")), SimulationSpec(WorldSpec("fleet_3"))]
+    with pytest.raises(ValueError, match="shares one world"):
+        train_simulations(specs, TrainConfig(**FLEET_TINY))
+
+
+@pytest.mark.parametrize("agent", ["dqn", "vdn", "qmix"])
+def test_every_fleet_learner_learns_the_team_optimum_of_a_small_map(agent, tmp_path):
+    path = tmp_path / "two_rooms.txt"
+    path.write_text(TWO_ROOMS)
+    optimum = warehouse.solve(warehouse.load_map(str(path)))
+    config = TrainConfig(
+        map=str(path), agent=agent, episodes=150, buffer_size=500, batch_size=32,
+        max_steps=40, eps_decay=0.96, eps_min=0.05, target="hard", target_interval=50,
+        engine="batched", out=str(tmp_path / "run"), quiet=True,
+    )  # fmt: skip
+    summary = train(config).summary
+    assert summary["optimal"]["return"] == optimum.total_return
+    assert summary["greedy"]["result"] == "optimally performed", summary["greedy"]
