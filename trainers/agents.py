@@ -115,7 +115,7 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
 def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     import warehouse
 
-    from .engines.tabular import greedy_table_actor
+    from .engines.tabular import greedy_table_actor, greedy_values
     from .runs.checkpoint import CheckpointError
     from .worlds import make_world
 
@@ -124,4 +124,5 @@ def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     q = data["q_table"].numpy()
     if q.shape != (table.n_states, warehouse.N_ACTIONS):
         raise CheckpointError(f"{path}: Q-table shape {tuple(q.shape)} does not fit the map")
-    return greedy_table_actor(q, table)
+    tried = data["tried"].numpy() if "tried" in data else None
+    return greedy_table_actor(greedy_values(q, tried, config, table), table)

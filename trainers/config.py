@@ -42,7 +42,8 @@ DQN_FIELDS = (
     "mixing_embed",
 )
 #: Fields only the tabular agent reads.
-TABULAR_FIELDS = ("tabular_lr",)
+TABULAR_FIELDS = ("tabular_lr", "tabular_init")
+TABULAR_INITS = ("optimistic", "zero")
 
 
 class ConfigError(ValueError):
@@ -85,9 +86,11 @@ class TrainConfig:
     gamma: float = 0.95
     """Discount factor."""
     buffer_size: int = 10_000
-    """Replay memory capacity in transitions; no learning until it is full."""
+    """Replay memory capacity in transitions; no learning until it is full (a fleet's memory
+    is ceil(buffer_size / n_robots) team rows of n_robots transitions each)."""
     batch_size: int = 100
-    """Minibatch size of one update."""
+    """Minibatch size of one update, in transitions (a fleet's minibatch is
+    ceil(batch_size / n_robots) team rows of n_robots transitions each)."""
     updates_per_step: int = 1
     """Gradient updates per env step (the thesis did 100 single-transition steps)."""
     frames_per_batch: int = 10
@@ -115,6 +118,11 @@ class TrainConfig:
     """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
     tabular_lr: float = 1.0
     """Learning rate alpha of the tabular baseline (1 suits the deterministic world)."""
+    tabular_init: str = "optimistic"
+    """Initial Q-values of the tabular baseline: "optimistic" (every entry starts above any
+    return, so untried actions look best until tried, and the transitions seen are replayed
+    after each episode: the table explores every reachable state) or "zero" (the plain
+    Q-table, which can settle on part of the pieces)."""
 
     out: str | None = None
     """Run directory; None makes runs/<map>-<agent>-seed<seed>-<time>."""
@@ -136,6 +144,7 @@ class TrainConfig:
         _choice("agent", self.agent, AGENTS)
         _choice("engine", self.engine, ENGINES)
         _choice("target", self.target, TARGETS)
+        _choice("tabular_init", self.tabular_init, TABULAR_INITS)
         network = self.agent in NETWORK_AGENTS
         foreign = TABULAR_FIELDS if network else DQN_FIELDS
         defaults = TrainConfig.__dataclass_fields__

@@ -135,6 +135,7 @@ def make_summary(
         "changed_settings": changed_settings(config),
         **extra,
         "greedy": greedy,
+        "ceiling": _ceiling(layout, config.gamma),
         "optimal": (
             {
                 "return": optimum.total_return,
@@ -152,6 +153,17 @@ def make_summary(
             }
         ),
     }
+
+
+def _ceiling(layout: warehouse.Layout, gamma: float) -> dict | None:
+    """What the gamma-discounted optimal policy earns (one robot); None for a fleet or a map
+    beyond the solver."""
+    if layout.n_robots > 1:
+        return None
+    try:
+        return warehouse.gamma_ceiling(layout, gamma).as_dict()
+    except warehouse.SolverError:
+        return None
 
 
 def optimum_of(world: warehouse.WarehouseEnv):

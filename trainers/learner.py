@@ -9,10 +9,12 @@ exactly its own gradient, and Adam's per-parameter update keeps members independ
 is a batch of one, so the single-run engine and the batched engine compute identical numbers.
 
 A fleet's memory holds team rows (one per env step, every robot's entries; see
-:func:`trainers.engines.fleet_rows.team_rows`). Agent "dqn" learns from each robot's own
-transition in them (independent learners sharing the network; robots that did not act are
-masked out of each member's mean); "vdn" and "qmix" learn the team value with TorchRL's
-``QMixerLoss`` (:mod:`trainers.mixers`).
+:func:`trainers.engines.fleet_rows.team_rows`); a minibatch of ``batch_size`` transitions is
+``ceil(batch_size / n)`` team rows, so an update sees as many robot transitions as the
+thesis's, and the memory of ``buffer_size`` transitions is ``ceil(buffer_size / n)`` rows.
+Agent "dqn" learns from each robot's own transition in them (independent learners sharing
+the network; robots that did not act are masked out of each member's mean); "vdn" and
+"qmix" learn the team value with TorchRL's ``QMixerLoss`` (:mod:`trainers.mixers`).
 
 ``updates_due`` is the thesis's "no learning until the memory is full" rule for every engine:
 ``updates_per_step`` updates for each env step after which the memory was full.
@@ -120,6 +122,11 @@ class Learner:
         self.config = config
         self.net = net
         self.robots = robots
+        #: Rows per minibatch: ``batch_size`` counts robot transitions, as in the thesis; a
+        #: fleet's team row holds n of them, so a minibatch has ceil(batch_size / n) rows.
+        self.rows_per_minibatch = -(-config.batch_size // robots)
+        #: The memory's capacity in rows, likewise ceil(buffer_size / n).
+        self.capacity_rows = -(-config.buffer_size // robots)
         #: "robot" (one robot: flat transitions), "independent" (a fleet's robots, each on
         #: its own transition) or "team" (VDN / QMIX on the team transition)
         self.mode = "robot" if robots == 1 and config.agent == "dqn" else "independent"
@@ -141,9 +148,7 @@ class Learner:
         self.last_stats: dict[str, torch.Tensor] = {}
 
     def updates_due(self, stored_before: int, added: torch.Tensor) -> int:
-        return updates_due(
-            stored_before, added, self.config.buffer_size, self.config.updates_per_step
-        )
+        return updates_due(stored_before, added, self.capacity_rows, self.config.updates_per_step)
 
     def update(self, memory, n_updates: int, learning: torch.Tensor | None = None) -> torch.Tensor:
         """Run ``n_updates`` updates on minibatches drawn together from ``memory`` (one
@@ -156,7 +161,7 @@ class Learner:
         if n_updates == 0:
             self.last_stats = {}
             return torch.zeros(0, members)
-        batch_size = self.config.batch_size
+        batch_size = self.rows_per_minibatch
         draws = memory.sample(batch_size * n_updates)  # [S, n * B]
         losses, values, errors = [], [], []
         for minibatch in draws.split(batch_size, dim=1):

@@ -6,10 +6,11 @@ global state (here every robot's observation, concatenated). Both are trained on
 reward (the sum of the robots' rewards) with one TD target per team step; each robot still
 acts on its own Q-values, so the team's greedy action is every robot's argmax.
 
-The S members stay independent: each has its own mixer (``MemberMixers``, one TorchRL mixer
-per member, initialised from the member's seed), its own slice of the Q-network and its own
-minibatch. ``QMixerLoss`` averages over every member's samples; :class:`~trainers.learner.
-Learner` multiplies by S, so each member gets exactly the gradient of its own mean.
+The S members stay independent: each has its own mixer (VDN's has no parameters; QMIX's is
+:class:`MemberQMixer`, one TorchRL ``QMixer`` per member initialised from the member's seed),
+its own slice of the Q-network and its own minibatch. ``QMixerLoss`` averages over every
+member's samples; :class:`~trainers.learner.Learner` multiplies by S, so each member gets
+exactly the gradient of its own mean.
 
 Robots that have left the grid contribute 0 to the team value: their Q-values are masked by
 ``"mask"`` (the robots that acted) at the step and by ``("next", "mask")`` (the robots that
@@ -20,42 +21,67 @@ have not reached the goal) for the target. The team transitions are made by
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import QValueModule
-from torchrl.modules.models.multiagent import QMixer, VDNMixer
+from torchrl.modules.models.multiagent import Mixer, QMixer, VDNMixer
 from torchrl.objectives import QMixerLoss, ValueEstimators
 
 from .keys import MIXER_SEED
 from .network import QNetwork, RobotQ
 
 
-class MemberMixers(nn.Module):
-    """One TorchRL mixer per member: ``local_value`` ``[S, B, n, 1]`` and ``observation``
-    ``[S, B, n, D]`` -> the team value ``[S, B, 1]``."""
+class MemberQMixer(Mixer):
+    """S independent QMIX mixers (TorchRL's ``QMixer``, one per member) evaluated as batched
+    matmuls: ``local_value`` ``[S, B, n, 1]`` and ``observation`` ``[S, B, n, D]`` (the state
+    is every robot's observation, concatenated) -> the team value ``[S, B, 1]``.
 
-    def __init__(
-        self, kind: str, seeds: list[int], robots: int, width: int, embed: int = 32
-    ) -> None:
-        super().__init__()
+    Member ``i``'s weights are those of a TorchRL ``QMixer`` built under seed
+    ``seeds[i] + MIXER_SEED``, stacked; ``mix`` is ``QMixer.mix`` for every member at once
+    (tests/trainers/test_fleet_learners.py checks it against ``QMixer`` itself). A ModuleList
+    of S ``QMixer`` modules computes the same, but ``QMixerLoss`` swaps the parameters of
+    every small module in and out on each call, which made one update 20 times slower.
+    """
+
+    def __init__(self, seeds: list[int], robots: int, width: int, embed: int = 32) -> None:
+        state = robots * width
+        super().__init__(needs_state=True, state_shape=(state,), n_agents=robots, device="cpu")
+        self.embed = embed
         mixers = []
         for seed in seeds:
             with torch.random.fork_rng():
                 torch.manual_seed(seed + MIXER_SEED)
-                if kind == "vdn":
-                    mixers.append(VDNMixer(n_agents=robots, device="cpu"))
-                else:
-                    mixers.append(QMixer((robots * width,), embed, robots, device="cpu"))
-        self.mixers = nn.ModuleList(mixers)
-        self.needs_state = kind == "qmix"
+                mixers.append(QMixer((state,), embed, robots, device="cpu"))
+        layers = {
+            "w1": lambda m: m.hyper_w_1,
+            "b1": lambda m: m.hyper_b_1,
+            "final": lambda m: m.hyper_w_final,
+            "v1": lambda m: m.V[0],
+            "v2": lambda m: m.V[2],
+        }
+        for name, layer in layers.items():  # weight^T [S, in, out], bias [S, 1, out]
+            weight = torch.stack([layer(m).weight.detach().T for m in mixers])
+            bias = torch.stack([layer(m).bias.detach()[None] for m in mixers])
+            self.register_parameter(f"{name}_weight", nn.Parameter(weight.contiguous()))
+            self.register_parameter(f"{name}_bias", nn.Parameter(bias.contiguous()))
 
     def forward(self, local_value: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
-        state = observation.flatten(-2)  # [S, B, n * D]
-        values = [
-            mixer(local_value[i], state[i]) if self.needs_state else mixer(local_value[i])
-            for i, mixer in enumerate(self.mixers)
-        ]
-        return torch.stack(values)
+        return super().forward(local_value, observation.flatten(-2))
+
+    def _linear(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        weight, bias = getattr(self, f"{name}_weight"), getattr(self, f"{name}_bias")
+        flat = x.reshape(x.shape[0], -1, x.shape[-1])
+        return torch.baddbmm(bias, flat, weight).reshape(*x.shape[:-1], -1)
+
+    def mix(self, chosen_action_value: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        q = chosen_action_value.squeeze(-1).unsqueeze(-2)  # [S, B, 1, n]
+        w1 = self._linear("w1", state).abs().unflatten(-1, (self.n_agents, self.embed))
+        b1 = self._linear("b1", state).unsqueeze(-2)  # [S, B, 1, E]
+        hidden = F.elu(q @ w1 + b1)  # [S, B, 1, E]
+        w_final = self._linear("final", state).abs().unsqueeze(-1)  # [S, B, E, 1]
+        v = self._linear("v2", torch.relu(self._linear("v1", state)))  # [S, B, 1]
+        return (hidden @ w_final).squeeze(-1) + v
 
 
 def make_mixer_loss(
@@ -69,11 +95,18 @@ def make_mixer_loss(
         QValueModule(action_space="categorical"),
     )
     width = max(net.widths) - (robots if config.agent_id else 0)
-    mixer = TensorDictModule(
-        MemberMixers(config.agent, seeds, robots, width, config.mixing_embed),
-        in_keys=["chosen_action_value", "observation"],
-        out_keys=["global_value"],
-    )
+    if config.agent == "vdn":  # a sum over the robots: the same for every member
+        mixer = TensorDictModule(
+            VDNMixer(n_agents=robots, device="cpu"),
+            in_keys=["chosen_action_value"],
+            out_keys=["global_value"],
+        )
+    else:
+        mixer = TensorDictModule(
+            MemberQMixer(seeds, robots, width, config.mixing_embed),
+            in_keys=["chosen_action_value", "observation"],
+            out_keys=["global_value"],
+        )
     loss = QMixerLoss(local, mixer, delay_value=config.target != "none", action_space="categorical")
     loss.set_keys(
         action_value="action_value",

@@ -13,8 +13,10 @@ adapter), :mod:`warehouse.gym_env`, :mod:`warehouse.render`.
 No module here imports torch.
 """
 
+from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env
 from .fleet_solver import FleetSolution
+from .generator import GeneratorError, generate_map
 from .gym_env import ENV_ID, PieceCollectEnv, register
 from .maps import MapError, bundled_maps, format_layout, load_map, parse_map
 from .solver import Solution, SolverError, TaskResult, classify, classify_episode, solve
@@ -46,7 +48,9 @@ __all__ = [
     "RIGHT",
     "UP",
     "Action",
+    "Ceiling",
     "FleetSolution",
+    "GeneratorError",
     "Layout",
     "MapError",
     "ObservationConfig",
@@ -64,6 +68,8 @@ __all__ = [
     "compile_transitions",
     "env",
     "format_layout",
+    "gamma_ceiling",
+    "generate_map",
     "load_map",
     "parallel_env",
     "parse_map",

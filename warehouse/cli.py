@@ -29,8 +29,10 @@ from importlib import metadata
 import numpy as np
 
 from . import __version__
+from .ceiling import gamma_ceiling
 from .env import WarehouseEnv
 from .fleet_solver import FleetSolution
+from .generator import generate_map, generated_text, parse_size
 from .maps import bundled_maps, load_map
 from .solver import SolverError, classify, solve
 from .types import ACTION_NAMES, N_ACTIONS, Layout
@@ -86,6 +88,26 @@ def _optimum(plan) -> str:
     return f"at most {plan.bound:g} (team; a plan of {text})"
 
 
+def _gamma(value: float) -> float:
+    if not 0 < value <= 1:
+        raise UsageError(f"--gamma must be in (0, 1], got {value:g}")
+    return value
+
+
+def _ceiling_text(layout: Layout, gamma: float) -> str:
+    """``16 steps, 584`` (with its pieces when it leaves some), or why there is none."""
+    if layout.n_robots > 1:
+        return "n/a (fleet)"
+    try:
+        c = gamma_ceiling(layout, gamma)
+    except SolverError:
+        return "too large to solve"
+    text = f"{count(c.steps, 'step')}, {c.total_return:g}"
+    if c.pieces < layout.n_pieces:
+        text += f" ({c.pieces} of {layout.n_pieces} pieces)"
+    return text
+
+
 def _team_summary(plan: FleetSolution) -> str:
     what = "team optimum" if plan.exact else "best team plan found"
     line = (
@@ -108,7 +130,10 @@ def _robot_lines(plan: FleetSolution) -> list[str]:
 
 
 def cmd_maps(args: argparse.Namespace) -> None:
-    rows = [("map", "size", "pieces", "robots", "optimum (steps, return)")]
+    gamma = _gamma(args.gamma)
+    rows = [
+        ("map", "size", "pieces", "robots", "optimum (steps, return)", f"gamma {gamma:g} ceiling")
+    ]
     for name in bundled_maps():
         layout = load_map(name)
         try:
@@ -122,6 +147,7 @@ def cmd_maps(args: argparse.Namespace) -> None:
                 str(layout.n_pieces),
                 str(layout.n_robots),
                 optimum,
+                _ceiling_text(layout, gamma),
             )
         )
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
@@ -150,7 +176,11 @@ def cmd_show(args: argparse.Namespace) -> None:
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
-    plan = solve(_layout(args))
+    layout = _layout(args)
+    plan = solve(layout)
+    if args.gamma is not None and isinstance(plan, FleetSolution):
+        raise UsageError("--gamma: the ceiling is computed for one robot, not a fleet")
+    ceiling = gamma_ceiling(layout, _gamma(args.gamma)) if args.gamma is not None else None
     if isinstance(plan, FleetSolution):
         if args.json:
             data = plan.as_dict()
@@ -161,16 +191,44 @@ def cmd_solve(args: argparse.Namespace) -> None:
             print("\n".join(_robot_lines(plan)))
         return
     if args.json:
-        print(
-            json.dumps(
-                {"steps": plan.steps, "return": plan.total_return, "actions": list(plan.actions)}
-            )
-        )
+        data = {"steps": plan.steps, "return": plan.total_return, "actions": list(plan.actions)}
+        if ceiling is not None:
+            data["ceiling"] = {
+                "return": ceiling.total_return, "steps": ceiling.steps, "pieces": ceiling.pieces
+            }  # fmt: skip
+        print(json.dumps(data))
     else:
         print(
             f"{count(plan.steps, 'step')}, return {plan.total_return:g}: "
             + " ".join(ACTION_NAMES[a] for a in plan.actions)
         )
+        if ceiling is not None:
+            print(
+                f"gamma {ceiling.gamma:g} ceiling: {count(ceiling.steps, 'step')}, return "
+                f"{ceiling.total_return:g}, {count(ceiling.pieces, 'piece')} of "
+                f"{layout.n_pieces}, {ceiling.result.value}"
+            )
+
+
+def cmd_generate(args: argparse.Namespace) -> None:
+    rows, cols = parse_size(args.size)
+    layout = generate_map(rows, cols, args.pieces, args.robots, args.walls, args.seed)
+    command = (
+        f"warehouse generate --size {rows}x{cols} --pieces {args.pieces} --robots "
+        f"{args.robots} --walls {args.walls:g} --seed {args.seed}"
+    )
+    text = generated_text(layout, command)
+    if args.out is None:
+        print(text, end="")
+        return
+    from pathlib import Path
+
+    target = Path(args.out)
+    temporary = target.with_name(f".{target.name}.tmp")
+    temporary.write_text(text)
+    os.replace(temporary, target)  # a reader never sees half a map
+    print(f"wrote {target}: {rows}x{cols}, {count(args.pieces, 'piece')}, "
+          f"{count(args.robots, 'robot')}")  # fmt: skip
 
 
 def cmd_rollout(args: argparse.Namespace) -> None:
@@ -268,7 +326,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="list the bundled maps with size, pieces, robots, optimum",
         description="List the bundled maps, each with its size, number of pieces and robots, "
         "and the exact optimum (steps and return, Eq. 3.1) of all its robots: a fleet's team "
-        "optimum, or a bound and a plan where the team search is too large.",
+        "optimum, or a bound and a plan where the team search is too large; and, for one "
+        "robot, the ceiling of the discount: what the gamma-discounted optimal policy earns.",
+    )
+    p.add_argument(
+        "--gamma", type=float, default=0.95, help="discount of the ceiling column (0.95)"
     )
     p.set_defaults(func=cmd_maps)
 
@@ -299,7 +361,29 @@ def build_parser() -> argparse.ArgumentParser:
         help='print {"steps", "return", "actions"}; a fleet adds "makespan", "sum_of_steps", '
         '"exact", "bound" and gives one [a_robot_0, a_robot_1, ...] per step',
     )
+    p.add_argument(
+        "--gamma",
+        type=float,
+        help="also the ceiling of this discount (one robot): the undiscounted return, steps "
+        'and pieces of the gamma-discounted optimal policy (JSON: "ceiling")',
+    )
     p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser(
+        "generate",
+        help="a seeded random map that is valid and solvable",
+        description="Print (or write) a random map in the map format: walls with probability "
+        "--walls per cell, then the goal, the robot starts and the pieces on distinct free "
+        "cells, redrawn until one robot can collect every piece before entering the goal and "
+        "every robot can reach it. The same arguments give the same map.",
+    )
+    p.add_argument("--size", required=True, help="ROWSxCOLS, e.g. 7x9 (at least 2x2)")
+    p.add_argument("--pieces", type=int, required=True, help="number of pieces")
+    p.add_argument("--robots", type=int, default=1, help="number of robots (1)")
+    p.add_argument("--walls", type=float, default=0.2, help="wall fraction in [0, 1) (0.2)")
+    p.add_argument("--seed", type=int, required=True, help="seed of the draw")
+    p.add_argument("--out", help="write the map to this file instead of printing it")
+    p.set_defaults(func=cmd_generate)
 
     p = sub.add_parser(
         "rollout",

@@ -147,7 +147,7 @@ def test_every_fleet_learner_learns_the_team_optimum_of_a_small_map(agent, tmp_p
     path.write_text(TWO_ROOMS)
     optimum = warehouse.solve(warehouse.load_map(str(path)))
     config = TrainConfig(
-        map=str(path), agent=agent, episodes=150, buffer_size=500, batch_size=32,
+        map=str(path), agent=agent, episodes=150, buffer_size=1000, batch_size=64,
         max_steps=40, eps_decay=0.96, eps_min=0.05, target="hard", target_interval=50,
         engine="batched", out=str(tmp_path / "run"), quiet=True,
     )  # fmt: skip

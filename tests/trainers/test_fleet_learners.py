@@ -11,10 +11,11 @@ from tensordict import TensorDict
 from trainers import ConfigError, TrainConfig
 from trainers.learner import Learner
 from trainers.memory import make_memory
-from trainers.mixers import MemberMixers
+from trainers.mixers import MemberQMixer
 from trainers.network import QNetwork, RobotQ
 
 ROBOTS, WIDTH, MEMBERS = 2, 3, 2
+ROWS = 8  # batch_size 16 transitions = 8 team rows of 2 robots
 
 
 def team_batch(rows: int, seed: int = 0) -> TensorDict:
@@ -75,7 +76,7 @@ def test_independent_robots_loss_is_each_acting_robots_dqn_loss():
     memory.extend(data)
     losses = learner.update(memory, 1)
     for i, seed in enumerate([7, 8]):
-        b = data[drawn_rows(seed, 40, 16), i]  # [16] team rows, robots last
+        b = data[drawn_rows(seed, 40, ROWS), i]  # [8] team rows, robots last
         q_net = plain[i]
         with torch.no_grad():
             nxt = q_net(b["next", "observation"]).max(-1).values  # [16, n]
@@ -100,7 +101,7 @@ def test_vdn_loss_is_the_summed_team_value_against_the_team_target():
     memory.extend(data)
     losses = learner.update(memory, 1)
     for i, seed in enumerate([7, 8]):
-        b = data[drawn_rows(seed, 40, 16), i]
+        b = data[drawn_rows(seed, 40, ROWS), i]
         q_net = plain[i]
         with torch.no_grad():  # the target network starts as a copy of the online one
             best = q_net(b["next", "observation"]).max(-1).values * b["next", "mask"]
@@ -116,54 +117,63 @@ def test_vdn_loss_is_the_summed_team_value_against_the_team_target():
             assert torch.allclose(a, p, atol=1e-6)
 
 
-def qmix_by_hand(mixer, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-    """QMIX (Rashid et al. 2018, Eq. and Fig. 2) from a TorchRL QMixer's weights:
-    ``q`` [B, n], ``state`` [B, n * D] -> [B]."""
-    w1 = (state @ mixer.hyper_w_1.weight.T + mixer.hyper_w_1.bias).abs().reshape(-1, ROBOTS, 32)
-    b1 = state @ mixer.hyper_b_1.weight.T + mixer.hyper_b_1.bias
-    hidden = F.elu(torch.einsum("bn,bne->be", q, w1) + b1)
-    w_final = (state @ mixer.hyper_w_final.weight.T + mixer.hyper_w_final.bias).abs()
-    first, last = mixer.V[0], mixer.V[2]
-    v = torch.relu(state @ first.weight.T + first.bias) @ last.weight.T + last.bias
-    return (hidden * w_final).sum(-1) + v.squeeze(-1)
+def qmix_by_hand(w, i: int, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+    """QMIX (Rashid et al. 2018): member ``i``'s mixer from the stacked weights ``w``, for
+    ``q`` [B, n] and ``state`` [B, n * D] -> [B]."""
+
+    def linear(name, x):
+        return x @ w[f"{name}_weight"][i] + w[f"{name}_bias"][i, 0]
+
+    w1 = linear("w1", state).abs().reshape(-1, ROBOTS, 32)
+    hidden = F.elu(torch.einsum("bn,bne->be", q, w1) + linear("b1", state))
+    v = linear("v2", torch.relu(linear("v1", state))).squeeze(-1)
+    return (hidden * linear("final", state).abs()).sum(-1) + v
 
 
 def test_qmix_loss_is_the_monotonic_mix_against_the_team_target():
     config = config_for("qmix", target="hard", target_interval=1000)
     net = QNetwork([WIDTH] * MEMBERS, [0, 1], config.hidden)
     learner = Learner(config, net, ROBOTS, seeds=[0, 1])
-    mixers = learner.loss.mixer_network.module.mixers
+    mixer = learner.loss.mixer_network.module
     data = team_batch(40, seed=2)
     memory = make_memory(64, [7, 8])
     memory.extend(data)
     plain = [net.member(i) for i in range(MEMBERS)]
-    frozen = [[p.detach().clone() for p in m.parameters()] for m in mixers]
+    before = {k: v.detach().clone() for k, v in mixer.named_parameters()}
     losses = learner.update(memory, 1)
     for i, seed in enumerate([7, 8]):
-        b = data[drawn_rows(seed, 40, 16), i]
-        q_net, mixer = plain[i], mixers[i]
-        with torch.no_grad():  # the mixer as it was before the update
-            for p, saved in zip(mixer.parameters(), frozen[i]):
-                p.copy_(saved)
+        b = data[drawn_rows(seed, 40, ROWS), i]
+        q_net = plain[i]
+        with torch.no_grad():
             best = q_net(b["next", "observation"]).max(-1).values * b["next", "mask"]
-            nxt = qmix_by_hand(mixer, best, b["next", "observation"].flatten(-2))
+            nxt = qmix_by_hand(before, i, best, b["next", "observation"].flatten(-2))
             y = (
                 b["next", "reward"].squeeze(-1)
                 + 0.9 * (1 - b["next", "terminated"].squeeze(-1).float()) * nxt
             )
             q = q_net(b["observation"]).gather(-1, b["action"].unsqueeze(-1)).squeeze(-1)
-            team = qmix_by_hand(mixer, q * b["mask"], b["observation"].flatten(-2))
+            team = qmix_by_hand(before, i, q * b["mask"], b["observation"].flatten(-2))
         loss = ((y - team) ** 2).mean()
         assert float(losses[0, i]) == pytest.approx(loss.item(), rel=1e-5)
 
 
-def test_qmix_members_have_their_own_mixers_seeded_by_their_seeds():
-    a = MemberMixers("qmix", [0, 1], ROBOTS, WIDTH)
-    b = MemberMixers("qmix", [1, 5], ROBOTS, WIDTH)
-    first = [torch.cat([p.flatten() for p in m.parameters()]) for m in a.mixers]
-    second = [torch.cat([p.flatten() for p in m.parameters()]) for m in b.mixers]
-    assert not torch.equal(first[0], first[1])
-    assert torch.equal(first[1], second[0]), "a member's mixer depends on its seed only"
+def test_member_mixers_are_torchrls_qmixer_seeded_per_member():
+    from torchrl.modules.models.multiagent import QMixer
+
+    from trainers.keys import MIXER_SEED
+
+    seeds = [3, 8]
+    members = MemberQMixer(seeds, ROBOTS, WIDTH, embed=16)
+    q = torch.randn(MEMBERS, 5, ROBOTS, 1)
+    obs = torch.rand(MEMBERS, 5, ROBOTS, WIDTH)
+    together = members(q, obs)
+    for i, seed in enumerate(seeds):
+        torch.manual_seed(seed + MIXER_SEED)
+        theirs = QMixer((ROBOTS * WIDTH,), 16, ROBOTS, device="cpu")
+        expected = theirs(q[i], obs[i].flatten(-2))  # [5, 1]
+        assert torch.allclose(together[i], expected, atol=1e-5)
+    again = MemberQMixer([8], ROBOTS, WIDTH, embed=16)
+    assert torch.equal(again.w1_weight[0], members.w1_weight[1]), "depends on its seed only"
 
 
 def test_robot_ids_are_appended_one_hot():

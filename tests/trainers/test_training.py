@@ -12,6 +12,7 @@ import sys
 import pytest
 import torch
 
+import warehouse
 from trainers import TrainConfig, load_agent, train
 from trainers.runs.checkpoint import CheckpointError
 
@@ -273,6 +274,45 @@ def test_tabular_agent_reaches_the_optimum(tmp_path, map_name):
     result = train(TrainConfig(agent="tabular", map=map_name, out=str(tmp_path / "t"), quiet=True))
     assert result.summary["greedy"]["result"] == "optimally performed"
     assert result.summary["greedy"]["return"] == result.summary["optimal"]["return"]
+
+
+@pytest.mark.parametrize(
+    "map_name, gamma, grade",
+    [
+        ("warehouse_10x12", 0.99, "optimally performed"),  # the ceiling is the optimum
+        ("warehouse_10x12", 0.95, "partially performed"),  # the ceiling: 4 pieces of 5
+        ("generated-7x9-p4", 0.95, None),
+        ("generated-10x8-p5", 0.95, None),
+    ],
+)
+def test_optimistic_tabular_reaches_the_discounts_ceiling(tmp_path, map_name, gamma, grade):
+    if map_name.startswith("generated"):
+        size, pieces = map_name.split("-")[1:]
+        rows, cols = (int(x) for x in size.split("x"))
+        layout = warehouse.generate_map(rows, cols, int(pieces[1:]), walls=0.25, seed=7)
+        map_name = str(tmp_path / "m.txt")
+        (tmp_path / "m.txt").write_text(warehouse.format_layout(layout))
+    config = TrainConfig(agent="tabular", map=map_name, gamma=gamma, out=str(tmp_path / "t"))
+    summary = train(config.replace(quiet=True)).summary
+    ceiling = warehouse.gamma_ceiling(map_name, gamma)
+    assert summary["ceiling"] == ceiling.as_dict()
+    assert summary["greedy"]["return"] == ceiling.total_return
+    assert summary["greedy"]["result"] == (grade or ceiling.result.value)
+
+
+def test_tabular_init_switches_between_optimistic_and_zero(tmp_path):
+    """Untried entries keep the first value: the most an episode can earn (200 per piece on
+    simple_3), or 0 for the plain Q-table (``tabular_init = "zero"``, no replay)."""
+    config = TrainConfig(agent="tabular", map="simple_3", episodes=1, max_steps=5, quiet=True)
+    tables = {}
+    for init in ("optimistic", "zero"):
+        run = train(config.replace(tabular_init=init, out=str(tmp_path / init))).run_dir
+        data = torch.load(run / "checkpoint.pt", weights_only=True)
+        tables[init] = (data["q_table"], data["tried"])
+    q, tried = tables["optimistic"]
+    assert (q[~tried] == 600.0 / (1 - 0.95)).all() and tried.sum() <= 5
+    q, tried = tables["zero"]
+    assert (q[~tried] == 0.0).all()
 
 
 @pytest.mark.slow

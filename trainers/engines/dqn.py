@@ -52,7 +52,11 @@ class DQNParts:
             widths = [w + robots for w in widths]  # the one-hot robot index
         net = QNetwork(widths, [s + NETWORK_SEED for s in seeds], config.hidden)
         schedule = ThesisSchedule(
-            len(seeds), config.buffer_size, config.eps_init, config.eps_decay, config.eps_min
+            len(seeds),
+            memory_rows(config, robots),
+            config.eps_init,
+            config.eps_decay,
+            config.eps_min,
         )
         robot_q = RobotQ(net, robots, config.agent_id and robots > 1)
         policy = ThesisPolicy(
@@ -62,7 +66,7 @@ class DQNParts:
             net=net,
             learner=Learner(config, net, robots, seeds),
             policy=policy,
-            memory=make_memory(config.buffer_size, [s + REPLAY_SEED for s in seeds]),
+            memory=make_memory(memory_rows(config, robots), [s + REPLAY_SEED for s in seeds]),
             episodes=EpisodeLog(len(seeds), robots, config.episodes),
         )
 
@@ -108,6 +112,12 @@ class DQNParts:
         self.policy.load_exploration_state(state["exploration"])
         self.memory.load_state_dict(state["memory"])
         self.episodes.load_state_dict(state["episodes"])
+
+
+def memory_rows(config: TrainConfig, robots: int) -> int:
+    """The memory's capacity in rows: ``buffer_size`` counts robot transitions, as in the
+    thesis; a fleet's team row holds ``robots`` of them (ceil(buffer_size / robots) rows)."""
+    return -(-config.buffer_size // robots)
 
 
 def checkpoint_due(counts_before: np.ndarray, episodes: EpisodeLog, every: int) -> bool:

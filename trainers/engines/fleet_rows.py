@@ -5,8 +5,9 @@ Both fleet engines (one simulation through the PettingZoo wrapper, S simulations
 entries under ``"robot"`` with the agent dimension n last, ``("robot", "mask")`` the robots on
 the grid (before the step at the root, after it under ``"next"``), observations zero for a
 robot that left at an earlier step, episode flags at the root. Here they become, per env step
-and simulation, one **team row** (so a memory of ``buffer_size`` rows holds that many env steps
-of every simulation, and "memory full" comes at the same step for all of them):
+and simulation, one **team row** of n robot transitions (so a memory of ``buffer_size``
+transitions is ``ceil(buffer_size / n)`` rows, that many env steps of every simulation, and
+"memory full" comes at the same step for all of them):
 
 ===============================  ===========  ==============================================
 key                              shape        meaning

@@ -5,8 +5,15 @@ a batch of one): fully random for the first ``buffer_size`` env steps (the DQN f
 memory then), then epsilon from ``eps_init`` times ``eps_decay`` per episode down to
 ``eps_min``. The update is
 ``Q(s, a) += tabular_lr * (r + gamma * max Q(s') - Q(s, a))``, without the bootstrap at the
-goal (and at the step limit with ``truncation_as_terminal``). It steps the world through the
-compiled transition table, the same arrays the env's table backend uses. One robot only.
+goal (and at the step limit with ``truncation_as_terminal``). The table starts optimistic by
+default (``tabular_init``): every entry above any return, so an action looks best until it
+has been tried; the table then acts greedily (its optimism, not epsilon, explores: R-max's
+idea), replays every transition seen after each episode until it settles, and reaches the
+discount's ceiling (:func:`warehouse.gamma_ceiling`) where a zero start with the thesis's
+epsilon schedule settles on part of the pieces, or never leaves the random phase on maps
+whose goal lies next to the start. It steps the
+world through the compiled transition table, the same arrays the env's table backend uses.
+One robot only.
 """
 
 from __future__ import annotations
@@ -43,6 +50,59 @@ def greedy_table_actor(q: np.ndarray, table):
     return act
 
 
+def initial_value(config: TrainConfig, world: warehouse.WarehouseEnv) -> float:
+    """The Q-table's first entries: 0, or (``"optimistic"``, after R-max) what a robot would
+    earn if every step paid a whole episode's best, ``(piece + delivery) * n_pieces / (1 -
+    gamma)``: above any return, and still above one after the discount of a long walk, so
+    the table goes to an untried action however far it lies before it settles."""
+    if config.tabular_init == "zero":
+        return 0.0
+    rewards = world.rewards
+    best = max(1.0, (rewards.piece + rewards.delivery) * world.layout.n_pieces)
+    return best / (1.0 - config.gamma) if config.gamma < 1 else best * config.max_steps
+
+
+#: Sweeps over the transitions seen, after each episode, at most (they stop once settled).
+REPLAY_SWEEPS = 100
+
+
+def replay(
+    q: np.ndarray, tried: np.ndarray, table, config: TrainConfig, untried: float | None = None
+) -> None:
+    """Replay every transition seen so far until the table settles: the Q-learning update
+    applied to all of them at once, up to ``REPLAY_SWEEPS`` times (the world is deterministic,
+    so a seen transition is the world's own). Untried actions keep their optimistic value, so
+    the greedy policy heads for what it has not tried; tried ones carry exact returns back
+    to the start at once instead of one step per visit."""
+    going_on = ~table.terminated  # the step limit is no state: only the goal ends a return
+    reward = table.reward.astype(np.float64)
+    for _ in range(REPLAY_SWEEPS if untried is None else table.n_states + 1):
+        best = q.max(axis=1)[table.next_state]
+        target = reward + config.gamma * np.where(going_on, best, 0.0)
+        if untried is None:
+            new = np.where(tried, q + config.tabular_lr * (target - q), q)
+        else:  # the seen transitions alone, to the end: exact values of the known world
+            new = np.where(tried, target, untried)
+        finite = np.isfinite(new) & np.isfinite(q)
+        settled = np.array_equal(np.isfinite(new), np.isfinite(q)) and (
+            not finite.any() or np.abs(new[finite] - q[finite]).max() <= 1e-9
+        )
+        q[...] = new
+        if settled:
+            return
+
+
+def greedy_values(q: np.ndarray, tried: np.ndarray | None, config: TrainConfig, table):
+    """The table the greedy policy reads. Optimistic: the values of the transitions seen,
+    settled with the untried actions left out (their optimism is what drives exploration,
+    and a greedy episode does not learn, so it must not chase them); zero: ``q`` itself."""
+    if config.tabular_init == "zero" or tried is None:
+        return q
+    known = np.where(tried, q, -np.inf)
+    replay(known, tried, table, config, untried=-np.inf)
+    return known
+
+
 def train(
     config: TrainConfig,
     run: RunDir,
@@ -54,7 +114,9 @@ def train(
     if len(world.possible_agents) != 1:
         raise ConfigError("agent = tabular supports one robot; set n_robots = 1")
     table = compile_transitions(world.layout, world.rewards)
-    q = np.zeros((table.n_states, N_ACTIONS))
+    q = np.full((table.n_states, N_ACTIONS), initial_value(config, world))
+    optimistic = config.tabular_init == "optimistic"
+    tried = np.zeros((table.n_states, N_ACTIONS), dtype=bool)  # the transitions seen so far
     rng = np.random.default_rng(config.seed)
     schedule = ThesisSchedule(
         1, config.buffer_size, config.eps_init, config.eps_decay, config.eps_min
@@ -67,6 +129,7 @@ def train(
     first, wall_before = 1, 0.0
     if resume is not None:
         q = resume["q_table"].numpy().copy()
+        tried = resume["tried"].numpy().copy() if "tried" in resume else tried
         rng.bit_generator.state = resume["rng"]
         schedule.load_state_dict(resume["schedule"])
         first, wall_before = int(resume["episodes"]) + 1, float(resume["wall_s"])
@@ -75,7 +138,9 @@ def train(
     for episode in range(first, config.episodes + 1):
         s, total, sq_err, reached = table.start, 0.0, 0.0, False
         for step in range(1, config.max_steps + 1):
-            epsilon = float(schedule.epsilon()[0])
+            # the optimistic table explores by its optimism (greedy on untried actions); the
+            # zero-started one by the thesis's epsilon schedule
+            epsilon = 0.0 if optimistic else float(schedule.epsilon()[0])
             explore = rng.random() < epsilon
             a = int(rng.integers(N_ACTIONS)) if explore else int(q[s].argmax())
             schedule.record(1)
@@ -85,6 +150,7 @@ def train(
             target = r if stop else r + config.gamma * q[s2].max()
             error = target - q[s, a]
             q[s, a] += config.tabular_lr * error
+            tried[s, a] = True
             sq_err += error * error
             total += r
             s = s2
@@ -92,6 +158,8 @@ def train(
                 reached = True
                 break
         schedule.end_episodes(np.ones(1, dtype=bool))
+        if optimistic:
+            replay(q, tried, table, config)
         row = {
             "episode": episode,
             "return": total,
@@ -114,6 +182,7 @@ def train(
                     "agent": KIND,
                     "config": config.to_dict(),
                     "q_table": torch.from_numpy(q.copy()),
+                    "tried": torch.from_numpy(tried.copy()),
                     "rng": rng.bit_generator.state,
                     "schedule": schedule.state_dict(),
                     "episodes": episode,
@@ -122,7 +191,9 @@ def train(
             )
     progress.close()
     wall = wall_before + time.perf_counter() - start
-    greedy = run_greedy_episode(world, greedy_table_actor(q, table))
+    greedy = run_greedy_episode(
+        world, greedy_table_actor(greedy_values(q, tried, config, table), table)
+    )
     env_steps = int(schedule.transitions[0])
     return make_summary(
         config,

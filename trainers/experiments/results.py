@@ -44,7 +44,10 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
         robots = warehouse.load_map(name).n_robots
         stderr = float(finals.std(ddof=1) / math.sqrt(len(finals))) if len(finals) > 1 else None
         fleet = {}
-        if robots > 1:
+        if robots == 1:
+            ceiling = warehouse.gamma_ceiling(name, options.agent.gamma)
+            fleet = {"ceiling_return": ceiling.total_return, "ceiling_result": ceiling.result.value}
+        else:
             fleet = {
                 "optimal_makespan": optimum.makespan,
                 "optimal_sum_of_steps": optimum.sum_of_steps,
@@ -119,7 +122,8 @@ def results_markdown(results: dict) -> str:
         lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
     lines += [
         "| # | map | vision | final mean return | std. error | s / simulation | optimally "
-        "performed | greedy mean return (optimum) | thesis return | thesis s.e. | thesis s |",
+        "performed | greedy mean return (optimum, gamma ceiling) | thesis return | thesis s.e. "
+        "| thesis s |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for x in results["experiments"]:
@@ -134,7 +138,8 @@ def results_markdown(results: dict) -> str:
             f"| {x['id']} | {x['map']} | {'3x3' if x['vision'] else 'none'} | "
             f"{x['final_mean_return']:.1f} | {se} | {x['mean_time_per_simulation_s']:.1f} | "
             f"{x['optimally_performed']} of {x['simulations']} | "
-            f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}) | {thesis_return} | "
+            f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}, "
+            f"{_ceiling_cell(x)}) | {thesis_return} | "
             f"{t['stderr'] if t['stderr'] is not None else '-'} | "
             f"{t['time_s'] if t['time_s'] is not None else '-'} |"
         )
@@ -148,7 +153,9 @@ def results_markdown(results: dict) -> str:
         "",
         "s / simulation is the batch's elapsed time when the simulation finished divided by "
         "the simulations trained together in that batch (the cost of one simulation when many "
-        "share one computation).",
+        "share one computation). The gamma ceiling is the undiscounted return of the policy "
+        "that is exactly optimal for the agent's discount (`warehouse solve MAP --gamma G`): "
+        "no agent with that gamma can do better, however well it learns.",
         "",
         "![mean return per episode](figure_returns.png)",
         "",
@@ -156,6 +163,11 @@ def results_markdown(results: dict) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _ceiling_cell(x: dict) -> str:
+    """The gamma ceiling's return, or "-" in results written before it was reported."""
+    return f"{x['ceiling_return']:g}" if x.get("ceiling_return") is not None else "-"
 
 
 def fleet_markdown(results: dict) -> str:

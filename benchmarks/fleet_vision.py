@@ -1,0 +1,64 @@
+"""Why the fleets suite sees 5x5: the 2-robot fleet maps with 3x3 and 5x5 vision, side by side.
+
+    python benchmarks/fleet_vision.py [--seeds 10] [--episodes 500] [--jobs 2]
+
+Trains, for each 2-robot bundled fleet map and each learner named below, ``--seeds``
+simulations as one batch (the thesis's agent settings otherwise, as ``warehouse reproduce
+--suite fleets`` uses them) once with 3x3 and once with 5x5 vision, and prints the machine
+and a table: how many simulations end optimally performed, and how many greedy episodes end
+with both robots refusing each other until the step limit (a deadlock: greedy robots that aim
+at the same cell, seeing the same thing every step, aim at it again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import time
+
+COMBINATIONS = [("fleet_corridor", "dqn"), ("fleet_corridor", "vdn"), ("fleet_split", "dqn")]
+
+
+def run(args: tuple[str, str, int, int, int]) -> tuple[str, str, int, int, int, int, float]:
+    map_name, agent, vision, seeds, episodes = args
+    import logging
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    from trainers import TrainConfig
+    from trainers.engines.batched import SimulationSpec, train_simulations
+    from trainers.worlds import WorldSpec
+
+    config = TrainConfig(agent=agent, episodes=episodes, quiet=True)
+    specs = [SimulationSpec(WorldSpec(map_name, vision), seed) for seed in range(seeds)]
+    start = time.perf_counter()
+    results = train_simulations(specs, config)
+    optimal = sum(r.greedy["result"] == "optimally performed" for r in results)
+    deadlocked = sum(r.greedy["steps"] == config.max_steps for r in results)
+    return map_name, agent, vision, len(results), optimal, deadlocked, time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    from trainers.runs.provenance import machine
+
+    m = machine()
+    print(f"machine: {m['cpu']}, {m['cores']} cores")
+    work = [(mp, a, v, args.seeds, args.episodes) for mp, a in COMBINATIONS for v in (3, 5)]
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        rows = pool.map(run, work)
+    print(f"{'map':16} {'learner':8} {'vision':>6} {'optimal':>9} {'deadlocked':>11} {'s':>7}")
+    for map_name, agent, vision, n, optimal, deadlocked, wall in rows:
+        print(
+            f"{map_name:16} {agent:8} {vision:>4}x{vision} {optimal:>4} of {n:<2} "
+            f"{deadlocked:>6} of {n:<2} {wall:>7.0f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

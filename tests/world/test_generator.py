@@ -1,0 +1,176 @@
+"""The map generator (valid, solvable, reproducible) and the discount's ceiling."""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+
+import numpy as np
+import pytest
+
+import warehouse
+from warehouse import GeneratorError, Rewards, SolverError, TaskResult, gamma_ceiling
+from warehouse.cli import main
+from warehouse.generator import generated_text, parse_size
+
+
+def _reachable_without_goal(layout) -> set:
+    """Cells robot 0 can enter from its start without passing through the goal (a plain BFS
+    on the rows, independent of the generator's own check)."""
+    start, seen = layout.starts[0], {layout.starts[0]}
+    queue = deque([start])
+    while queue:
+        r, c = queue.popleft()
+        for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+            inside = 0 <= rr < layout.height and 0 <= cc < layout.width
+            if inside and layout.rows[rr][cc] not in "#G" and (rr, cc) not in seen:
+                seen.add((rr, cc))
+                queue.append((rr, cc))
+    return seen
+
+
+def test_thousands_of_generated_maps_parse_validate_and_are_solved_with_every_piece():
+    rng = np.random.default_rng(0)
+    for seed in range(2000):
+        rows, cols = (int(x) for x in rng.integers(2, 11, size=2))
+        pieces = int(rng.integers(0, min(5, rows * cols - 2) + 1))
+        walls = float(rng.choice([0.0, 0.1, 0.2, 0.3]))
+        layout = warehouse.generate_map(rows, cols, pieces, walls=walls, seed=seed)
+        assert layout.shape == (rows, cols) and layout.n_pieces == pieces
+        again = warehouse.parse_map(generated_text(layout))  # the text is a valid map file
+        assert again.rows == layout.rows
+        region = _reachable_without_goal(layout)
+        assert all(p in region for p in layout.pieces)
+        r, c = layout.goal
+        assert any(n in region for n in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)))
+        if seed % 10 == 0:  # the exact solver: every piece, then the goal
+            plan = warehouse.solve(layout)
+            assert plan.pieces == pieces and plan.steps == plan.min_steps
+
+
+def test_generated_fleets_have_a_team_plan():
+    for seed in range(30):
+        layout = warehouse.generate_map(4, 5, 2, robots=2, walls=0.15, seed=seed)
+        assert layout.n_robots == 2
+        plan = warehouse.solve(layout)
+        assert plan.pieces == 2 and all(s > 0 for s in plan.robot_steps)
+
+
+def test_same_arguments_same_text_and_other_seeds_other_maps():
+    first = generated_text(warehouse.generate_map(8, 9, 4, walls=0.25, seed=11))
+    assert first == generated_text(warehouse.generate_map(8, 9, 4, walls=0.25, seed=11))
+    others = {
+        generated_text(warehouse.generate_map(8, 9, 4, walls=0.25, seed=s)) for s in range(20)
+    }
+    assert len(others) == 20
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        ((1, 8, 1), "the size must be at least 2x2"),
+        ((3, 3, 9), "9 pieces, 1 robot and the goal need 11 cells; a 3x3 map has 9"),
+        ((5, 5, 1, 1, 1.0), "walls must be a fraction in [0, 1)"),
+        ((5, 5, -1), "pieces must be an integer >= 0"),
+        ((5, 5, 3, 1, 0.97), "no solvable 5x5 map with 3 pieces and 1 robot in 1000 draws"),
+    ],
+)
+def test_impossible_requests_name_the_problem(args, message):
+    with pytest.raises(GeneratorError) as info:
+        warehouse.generate_map(*args)
+    assert message in str(info.value)
+
+
+def test_generate_command_prints_writes_and_refuses_with_exit_2(tmp_path, capsys):
+    assert main(["generate", "--size", "6x7", "--pieces", "3", "--seed", "5"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("; warehouse generate --size 6x7 --pieces 3")
+    assert warehouse.parse_map(printed).rows == warehouse.generate_map(6, 7, 3, seed=5).rows
+    out = tmp_path / "m.txt"
+    assert (
+        main(["generate", "--size", "6x7", "--pieces", "3", "--seed", "5", "--out", str(out)]) == 0
+    )
+    assert out.read_text() == printed and "wrote" in capsys.readouterr().out
+    for bad in (["--size", "6by7"], ["--size", "1x7"], ["--size", "3x3", "--pieces", "12"]):
+        argv = ["generate", "--pieces", "3", "--seed", "1", *bad]
+        if bad[-1] == "12":
+            argv = ["generate", "--seed", "1", *bad]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("warehouse: error:")
+
+
+# -- the discount's ceiling --------------------------------------------------------------------
+
+
+def _discounted_best(layout, gamma: float, depth: int) -> float:
+    """The best discounted return by exhaustive search over action sequences (independent of
+    the value iteration), depth-limited: exact for tiny maps."""
+    from warehouse import rules
+
+    def best(state, left):
+        if left == 0:
+            return 0.0
+        values = []
+        for action in range(4):
+            nxt, out = rules.step(layout, state, np.array([[action]]))
+            reward = float(out.reward[0, 0])
+            values.append(reward if out.terminated[0, 0] else reward + gamma * best(nxt, left - 1))
+        return max(values)
+
+    return best(rules.initial_state(layout), depth)
+
+
+def test_ceiling_follows_the_discounted_optimum_found_by_brute_force():
+    layout = warehouse.parse_map("S.P\nP.G")
+    for gamma in (0.5, 0.9):
+        ceiling = gamma_ceiling(layout, gamma)
+        # replay the ceiling's episode and discount it: it must match the brute force
+        from warehouse.ceiling import _q_values
+        from warehouse.tables import compile_transitions
+
+        q = _q_values(compile_transitions(layout), gamma)
+        table = compile_transitions(layout)
+        brute = _discounted_best(layout, gamma, 7)  # the best plan takes 5 steps
+        assert q[table.start].max() == pytest.approx(brute, abs=1e-6)
+        assert ceiling.reached_goal
+
+
+def test_ceiling_of_the_thesis_discount_on_the_larger_map_and_with_gamma_099():
+    low = gamma_ceiling("warehouse_10x12", 0.95)
+    assert (low.total_return, low.steps, low.pieces) == (770.0, 30, 4)
+    assert low.result is TaskResult.PARTIALLY
+    high = gamma_ceiling("warehouse_10x12", 0.99)
+    assert (high.total_return, high.steps, high.pieces) == (960.0, 40, 5)
+    assert high.result is TaskResult.OPTIMALLY
+    for name in ("simple_1", "simple_3", "complex_2", "complex_4"):
+        assert gamma_ceiling(name, 0.95).total_return == warehouse.solve(name).total_return
+
+
+def test_ceiling_refuses_fleets_and_bad_gammas():
+    with pytest.raises(SolverError, match="one robot"):
+        gamma_ceiling("fleet_3", 0.95)
+    for gamma in (0, 1.5, -0.1):
+        with pytest.raises(SolverError, match="gamma must be a number in"):
+            gamma_ceiling("simple_3", gamma)
+    assert gamma_ceiling("simple_3", 1).total_return == 584
+    assert gamma_ceiling("simple_3", 0.95, Rewards(piece=10.0)).pieces <= 3
+
+
+def test_solve_and_maps_show_the_ceiling(capsys):
+    assert main(["solve", "warehouse_10x12", "--gamma", "0.95", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["return"] == 960 and data["ceiling"] == {"return": 770.0, "steps": 30, "pieces": 4}
+    assert main(["solve", "simple_3", "--json"]) == 0
+    assert "ceiling" not in json.loads(capsys.readouterr().out)
+    assert main(["maps"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "gamma 0.95 ceiling" in lines[0]
+    row = next(line for line in lines if line.startswith("warehouse_10x12"))
+    assert "30 steps, 770 (4 of 5 pieces)" in row
+    assert main(["maps", "--gamma", "0.99"]) == 0
+    row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("warehouse_10x12"))
+    assert row.rstrip().endswith("40 steps, 960")
+    assert main(["solve", "fleet_3", "--gamma", "0.9"]) == 2
+    assert main(["maps", "--gamma", "2"]) == 2
+    assert parse_size("7X9") == (7, 9)

@@ -1,0 +1,104 @@
+"""The discount's ceiling: what the gamma-discounted optimal policy earns, undiscounted.
+
+An agent that maximises the discounted return ``sum_t gamma^t r_t`` cannot do better, in the
+undiscounted return of Table 3.1, than the policy that is *exactly* optimal for that discount.
+With gamma = 0.95 that policy skips far pieces on larger maps (on ``warehouse_10x12`` it
+delivers 4 of 5 pieces), so a shortfall there is the objective's, not the learner's.
+``gamma_ceiling`` finds that policy by value iteration over the compiled single-robot table
+(:mod:`warehouse.tables`, the rules themselves), plays it from the start and grades the
+episode by Table 3.1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .maps import load_map
+from .solver import MAX_SOLVER_STATES, SolverError, TaskResult, classify, solve
+from .tables import StateSpaceTooLarge, compile_transitions
+from .types import Layout, Rewards
+
+#: Value-iteration stops when no value moves by more than this.
+TOLERANCE = 1e-10
+
+
+@dataclass(frozen=True)
+class Ceiling:
+    """The greedy episode of the gamma-optimal policy, in undiscounted terms."""
+
+    gamma: float
+    total_return: float
+    steps: int
+    pieces: int
+    reached_goal: bool
+    result: TaskResult
+
+    def as_dict(self) -> dict:
+        return {
+            "gamma": self.gamma,
+            "return": self.total_return,
+            "steps": self.steps,
+            "pieces": self.pieces,
+            "result": self.result.value,
+        }
+
+
+def gamma_ceiling(
+    layout: Layout | str,
+    gamma: float,
+    rewards: Rewards = Rewards(),
+    max_steps: int = 500,
+    max_states: int = MAX_SOLVER_STATES,
+) -> Ceiling:
+    """The ceiling of discount ``gamma`` (in (0, 1]) for the one robot of ``layout``.
+
+    Ties between actions of equal discounted value go to the lowest action, as an argmax does.
+    Raises :class:`~warehouse.solver.SolverError` for a fleet, a state space beyond
+    ``max_states``, or a gamma outside (0, 1].
+    """
+    layout = load_map(layout)
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
+        raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
+    if layout.n_robots != 1:
+        raise SolverError(
+            f"map {layout.name!r} has {layout.n_robots} robots; the gamma ceiling is computed "
+            "for one robot"
+        )
+    optimum = solve(layout, rewards, max_states)
+    try:
+        table = compile_transitions(layout, rewards, max_states=max_states)
+    except StateSpaceTooLarge as error:
+        raise SolverError(f"{error}; the ceiling is not computed") from None
+    if gamma == 1:  # the undiscounted optimum itself
+        return Ceiling(1.0, optimum.total_return, optimum.steps, optimum.pieces, True,
+                       classify(True, optimum.pieces, optimum.steps, layout.n_pieces,
+                                optimum.min_steps))  # fmt: skip
+    q = _q_values(table, float(gamma))
+    state, total, steps, reached = table.start, 0.0, 0, False
+    while steps < max_steps and not reached:
+        action = int(np.argmax(q[state] >= q[state].max() - TOLERANCE))
+        total += float(table.reward[state, action])
+        reached = bool(table.terminated[state, action])
+        state = int(table.next_state[state, action])
+        steps += 1
+    pieces = int(table.carrying[state])
+    result = classify(reached, pieces, steps, layout.n_pieces, optimum.min_steps)
+    return Ceiling(float(gamma), total, steps, pieces, reached, result)
+
+
+def _q_values(table, gamma: float) -> np.ndarray:
+    """(S, A) float64: the optimal discounted action values (value iteration to TOLERANCE)."""
+    reward = table.reward.astype(np.float64)
+    going_on = ~table.terminated
+    value = np.zeros(table.n_states)
+    while True:
+        q = reward + gamma * np.where(going_on, value[table.next_state], 0.0)
+        new = q.max(axis=1)
+        if np.abs(new - value).max() <= TOLERANCE:
+            return q
+        value = new
+
+
+__all__ = ["Ceiling", "gamma_ceiling"]

@@ -1,0 +1,128 @@
+"""Seeded random maps that are valid and solvable: test sets nobody tuned for.
+
+``generate_map(rows, cols, pieces, robots=1, walls=0.2, seed=0)`` draws walls (each cell with
+probability ``walls``), then the goal, the robot starts and the pieces on distinct free cells,
+and keeps the first draw in which the map is solvable: every piece and every start lie in one
+region that a robot can cross without entering the goal (the goal ends a robot's episode, so no
+piece may lie only behind it), and the goal borders that region. Then one robot can collect
+every piece before entering the goal, and every robot can reach the goal. A fleet's draw must
+also have a team plan (:func:`warehouse.solve`). Draws come from one
+``numpy.random.default_rng(seed)``, so the same arguments give the same map on every machine.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from .maps import format_layout, parse_map
+from .types import Layout
+
+#: Draws tried before a request is declared impossible.
+MAX_TRIES = 1000
+
+
+class GeneratorError(ValueError):
+    """A request no map can satisfy (too small, too many pieces, too many walls)."""
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"RxC"`` (e.g. ``"5x7"``) as ``(rows, cols)``; raises :class:`GeneratorError`."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise GeneratorError(f"size must be ROWSxCOLS like 5x7, got {text!r}")
+    return int(parts[0]), int(parts[1])
+
+
+def generate_map(
+    rows: int, cols: int, pieces: int, robots: int = 1, walls: float = 0.2, seed: int = 0
+) -> Layout:
+    """A valid, solvable map (see the module doc); raises :class:`GeneratorError` for an
+    impossible request, naming what is wrong."""
+    _check(rows, cols, pieces, robots, walls, seed)
+    rng = np.random.default_rng(seed)
+    wanted = 1 + robots + pieces
+    for _ in range(MAX_TRIES):
+        wall = rng.random((rows, cols)) < walls
+        free = np.flatnonzero(~wall)
+        if len(free) < wanted:
+            continue
+        chosen = rng.choice(free, size=wanted, replace=False)
+        goal, starts, spots = chosen[0], chosen[1 : 1 + robots], chosen[1 + robots :]
+        if not _solvable(wall, int(goal), starts.tolist(), spots.tolist()):
+            continue
+        grid = np.where(wall, "#", ".").astype("<U1")
+        grid.flat[goal] = "G"
+        grid.flat[starts] = "S"
+        grid.flat[spots] = "P"
+        text = "\n".join("".join(row) for row in grid)
+        name = f"generated-{rows}x{cols}-p{pieces}-r{robots}-w{walls:g}-s{seed}"
+        layout = parse_map(text, source=name, name=name)
+        if robots > 1 and not _has_team_plan(layout):
+            continue
+        return layout
+    raise GeneratorError(
+        f"no solvable {rows}x{cols} map with {_count(pieces, 'piece')} and "
+        f"{_count(robots, 'robot')} in {MAX_TRIES} draws with wall fraction {walls:g}; "
+        "lower --walls"
+    )
+
+
+def generated_text(layout: Layout, command: str | None = None) -> str:
+    """The map file text of a generated layout, with a comment saying how it was made."""
+    return format_layout(layout, command or layout.name)
+
+
+def _check(rows: int, cols: int, pieces: int, robots: int, walls: float, seed: int) -> None:
+    for name, value, low in (("rows", rows, 2), ("cols", cols, 2), ("pieces", pieces, 0),
+                             ("robots", robots, 1), ("seed", seed, 0)):  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            what = "the size must be at least 2x2" if name in ("rows", "cols") else ""
+            raise GeneratorError(what or f"{name} must be an integer >= {low}, got {value!r}")
+    if isinstance(walls, bool) or not isinstance(walls, (int, float)) or not 0 <= walls < 1:
+        raise GeneratorError(f"walls must be a fraction in [0, 1), got {walls!r}")
+    if 1 + robots + pieces > rows * cols:
+        raise GeneratorError(
+            f"{_count(pieces, 'piece')}, {_count(robots, 'robot')} and the goal need "
+            f"{1 + robots + pieces} cells; a {rows}x{cols} map has {rows * cols}"
+        )
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def _solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int]) -> bool:
+    """Every start and piece in the region of start 0 not entering the goal, which the goal
+    borders."""
+    rows, cols = wall.shape
+    seen = {starts[0]}
+    queue = deque(seen)
+    touches_goal = False
+    while queue:
+        cell = queue.popleft()
+        r, c = divmod(cell, cols)
+        for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+            if not (0 <= rr < rows and 0 <= cc < cols) or wall[rr, cc]:
+                continue
+            other = rr * cols + cc
+            if other == goal:
+                touches_goal = True
+            elif other not in seen:
+                seen.add(other)
+                queue.append(other)
+    return touches_goal and all(c in seen for c in starts) and all(p in seen for p in pieces)
+
+
+def _has_team_plan(layout: Layout) -> bool:
+    from .solver import SolverError, solve
+
+    try:
+        solve(layout)
+    except SolverError:
+        return False
+    return True
+
+
+__all__ = ["GeneratorError", "generate_map", "generated_text", "parse_size", "MAX_TRIES"]
