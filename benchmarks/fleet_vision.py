@@ -1,6 +1,6 @@
 """Why the fleets suite sees 5x5: the 2-robot fleet maps with 3x3 and 5x5 vision, side by side.
 
-    python benchmarks/fleet_vision.py [--seeds 10] [--episodes 500] [--jobs 2]
+    python benchmarks/fleet_vision.py [--seeds 10] [--episodes 500] [--jobs 2] [--visions 3,5]
 
 Trains, for each 2-robot bundled fleet map and each learner named below, ``--seeds``
 simulations as one batch (the thesis's agent settings otherwise, as ``warehouse reproduce
@@ -44,12 +44,14 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--episodes", type=int, default=500)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--visions", default="3,5", help="comma-separated window sizes")
     args = parser.parse_args()
     from trainers.runs.provenance import machine
 
     m = machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores")
-    work = [(mp, a, v, args.seeds, args.episodes) for mp, a in COMBINATIONS for v in (3, 5)]
+    visions = [int(v) for v in args.visions.split(",")]
+    work = [(mp, a, v, args.seeds, args.episodes) for mp, a in COMBINATIONS for v in visions]
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         rows = pool.map(run, work)
     print(f"{'map':16} {'learner':8} {'vision':>6} {'optimal':>9} {'deadlocked':>11} {'s':>7}")

@@ -233,3 +233,26 @@ def test_fleet_suite_writes_team_results_and_resumes(tmp_path, cli):
     assert code == 0 and "6 simulations: 6 already finished, 0 to run" in out + err
     code, out, err = cli(*args)  # other agent settings: refused, nothing touched
     assert code == 2 and "holds a reproduction with other settings" in err
+
+
+def test_a_folder_written_before_new_agent_fields_still_resumes(tmp_path):
+    """settings.json of an older version lacks the fields added since (agent_id, ...): they
+    had their defaults then, so the folder is the same reproduction."""
+    options = ReproduceOptions(
+        [1], seeds=1, episodes=2, out=tmp_path / "r",
+        agent=TrainConfig(buffer_size=100, batch_size=16, max_steps=20),
+    )  # fmt: skip
+    reproduce(options, progress=lambda line: None)
+    settings = tmp_path / "r" / "settings.json"
+    data = json.loads(settings.read_text())
+    del data["agent"]["agent_id"], data["agent"]["mixing_embed"]
+    settings.write_text(json.dumps(data))
+    lines = []
+    reproduce(options, progress=lines.append)
+    assert lines[-1] == "1 simulations: 1 already finished, 0 to run"
+    changed = ReproduceOptions(
+        [1], seeds=1, episodes=2, out=tmp_path / "r",
+        agent=TrainConfig(buffer_size=100, batch_size=16, max_steps=20, agent_id=True),
+    )  # fmt: skip
+    with pytest.raises(ConfigError, match="other settings"):
+        reproduce(changed, progress=lambda line: None)

@@ -210,6 +210,10 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     settings_file = out / "settings.json"
     if settings_file.exists():
         previous = json.loads(settings_file.read_text())
+        # fields added since the folder was written had their defaults then
+        defaults = TrainConfig()
+        for name in set(options.settings()["agent"]) - set(previous.get("agent", {})):
+            previous.setdefault("agent", {})[name] = getattr(defaults, name)
         if previous != options.settings():
             raise ConfigError(
                 f"out: {out} holds a reproduction with other settings; choose another --out"
@@ -257,7 +261,10 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         if display is not None:
             display.close()
     wall = time.perf_counter() - start
-    results = collect_results(options, out, wall if pending else None)
+    if not pending:  # a rebuild keeps the time of the run that trained them, if it knew it
+        previous = out / "results.json"
+        wall = json.loads(previous.read_text()).get("wall_time_s") if previous.exists() else None
+    results = collect_results(options, out, wall)
     write_json(out / "results.json", results)
     (out / "results.md").write_text(results_markdown(results))
     plot_figures(results, options, out)

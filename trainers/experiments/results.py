@@ -120,6 +120,7 @@ def results_markdown(results: dict) -> str:
     ]
     if results.get("wall_time_s") is not None:
         lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    gamma = results.get("settings", {}).get("agent", {}).get("gamma", 0.95)
     lines += [
         "| # | map | vision | final mean return | std. error | s / simulation | optimally "
         "performed | greedy mean return (optimum, gamma ceiling) | thesis return | thesis s.e. "
@@ -139,7 +140,7 @@ def results_markdown(results: dict) -> str:
             f"{x['final_mean_return']:.1f} | {se} | {x['mean_time_per_simulation_s']:.1f} | "
             f"{x['optimally_performed']} of {x['simulations']} | "
             f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}, "
-            f"{_ceiling_cell(x)}) | {thesis_return} | "
+            f"{_ceiling_cell(x, gamma)}) | {thesis_return} | "
             f"{t['stderr'] if t['stderr'] is not None else '-'} | "
             f"{t['time_s'] if t['time_s'] is not None else '-'} |"
         )
@@ -165,9 +166,13 @@ def results_markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
-def _ceiling_cell(x: dict) -> str:
-    """The gamma ceiling's return, or "-" in results written before it was reported."""
-    return f"{x['ceiling_return']:g}" if x.get("ceiling_return") is not None else "-"
+def _ceiling_cell(x: dict, gamma: float) -> str:
+    """The gamma ceiling's return (computed here for results written before it was kept)."""
+    if x.get("ceiling_return") is None:
+        import warehouse
+
+        return f"{warehouse.gamma_ceiling(x['map'], gamma).total_return:g}"
+    return f"{x['ceiling_return']:g}"
 
 
 def fleet_markdown(results: dict) -> str:
