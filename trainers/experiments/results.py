@@ -109,17 +109,7 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
 def results_markdown(results: dict) -> str:
     if results.get("suite", "thesis") != "thesis":
         return fleet_markdown(results)
-    m = results["machine"]
-    lines = [
-        "# Reproduction of the thesis's Table 4.2",
-        "",
-        f"Machine: {m['cpu']}, {m['cores']} cores; torch {m['versions'].get('torch')}, "
-        f"torchrl {m['versions'].get('torchrl')}, Python {m['versions'].get('python')}. "
-        f"Seeds {results['seeds'][0]}..{results['seeds'][-1]} per experiment.",
-        "",
-    ]
-    if results.get("wall_time_s") is not None:
-        lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    lines = _heading(results, "Reproduction of the thesis's Table 4.2")
     gamma = results.get("settings", {}).get("agent", {}).get("gamma", 0.95)
     lines += [
         "| # | map | vision | final mean return | std. error | s / simulation | optimally "
@@ -145,11 +135,7 @@ def results_markdown(results: dict) -> str:
             f"{t['time_s'] if t['time_s'] is not None else '-'} |"
         )
     lines += ["", "Greedy Table 3.1 result of each simulation:", ""]
-    for x in results["experiments"]:
-        counts = ", ".join(
-            f"{x['results'].count(c)} {c}" for c in RESULT_CLASSES if x["results"].count(c)
-        )
-        lines.append(f"- experiment {x['id']} ({x['map']}, vision {x['vision']}): {counts}")
+    lines += _grades(results, lambda x: f"vision {x['vision']}")
     lines += [
         "",
         "s / simulation is the batch's elapsed time when the simulation finished divided by "
@@ -166,6 +152,33 @@ def results_markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _heading(results: dict, title: str) -> list[str]:
+    """The title, the machine and versions, the seeds and (when known) the wall time."""
+    m = results["machine"]
+    lines = [
+        f"# {title}",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores; torch {m['versions'].get('torch')}, "
+        f"torchrl {m['versions'].get('torchrl')}, Python {m['versions'].get('python')}. "
+        f"Seeds {results['seeds'][0]}..{results['seeds'][-1]} per experiment.",
+        "",
+    ]
+    if results.get("wall_time_s") is not None:
+        lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    return lines
+
+
+def _grades(results: dict, describe) -> list[str]:
+    """One line per experiment: how many simulations got each Table 3.1 class."""
+    lines = []
+    for x in results["experiments"]:
+        counts = ", ".join(
+            f"{x['results'].count(c)} {c}" for c in RESULT_CLASSES if x["results"].count(c)
+        )
+        lines.append(f"- experiment {x['id']} ({x['map']}, {describe(x)}): {counts}")
+    return lines
+
+
 def _ceiling_cell(x: dict, gamma: float) -> str:
     """The gamma ceiling's return (computed here for results written before it was kept)."""
     if x.get("ceiling_return") is None:
@@ -178,17 +191,7 @@ def _ceiling_cell(x: dict, gamma: float) -> str:
 def fleet_markdown(results: dict) -> str:
     """``results.md`` of the fleets suite: every learner on every fleet map against the team
     optimum (docs/FLEETS.md explains the columns)."""
-    m = results["machine"]
-    lines = [
-        "# Fleets: every bundled fleet map x dqn, vdn, qmix",
-        "",
-        f"Machine: {m['cpu']}, {m['cores']} cores; torch {m['versions'].get('torch')}, "
-        f"torchrl {m['versions'].get('torchrl')}, Python {m['versions'].get('python')}. "
-        f"Seeds {results['seeds'][0]}..{results['seeds'][-1]} per experiment.",
-        "",
-    ]
-    if results.get("wall_time_s") is not None:
-        lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    lines = _heading(results, "Fleets: every bundled fleet map x dqn, vdn, qmix")
     lines += [
         "| # | map | robots | learner | optimally performed | greedy mean team return "
         "(team optimum) | greedy mean makespan (optimum) | final mean return | robot blocks "
@@ -206,11 +209,7 @@ def fleet_markdown(results: dict) -> str:
             f"{x['greedy_mean_robot_blocks']:.1f} | {x['mean_time_per_simulation_s']:.1f} |"
         )
     lines += ["", "Greedy fleet Table 3.1 result of each simulation:", ""]
-    for x in results["experiments"]:
-        counts = ", ".join(
-            f"{x['results'].count(c)} {c}" for c in RESULT_CLASSES if x["results"].count(c)
-        )
-        lines.append(f"- experiment {x['id']} ({x['map']}, {x['agent']}): {counts}")
+    lines += _grades(results, lambda x: x["agent"])
     lines += [
         "",
         "The greedy episode is one episode of every robot's argmax after the last training "
