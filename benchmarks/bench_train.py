@@ -68,7 +68,7 @@ def breakdown(map_name: str, repeat: int) -> list[tuple[str, float]]:
     """Microseconds per env step of each component of the PettingZoo path."""
     from trainers import TrainConfig
     from trainers.engines import single
-    from trainers.engines.wrapper import flatten_transitions, live_robots
+    from trainers.engines.wrapper import flatten_transitions
     from trainers.worlds import make_world
 
     config = TrainConfig(map=map_name, buffer_size=2000)
@@ -112,7 +112,7 @@ def breakdown(map_name: str, repeat: int) -> list[tuple[str, float]]:
     t_collector = t_collect - t_env - t_wrapper - t_policy
     batch = next(batches)
     stored = flatten_transitions(batch, False)
-    added = live_robots(batch)
+    added = torch.ones(len(batch), dtype=torch.int64)  # one row per env step (one robot)
     for _ in range(config.buffer_size // 10 + 1):
         parts.memory.extend(flatten_transitions(next(batches), False))
     collector.shutdown()
