@@ -175,7 +175,7 @@ class FleetStepper:
         for the robots that were active before the step.
         """
         t = self.tables
-        n, cells, active, owner, carrying = self.n, self.cells, self.active, self.owner, self.mine
+        n, cells, active, owner, mine = self.n, self.cells, self.active, self.owner, self.mine
         target_of, bump_of = t.target, t.bump
         targets, bumps, moving = [0] * n, [False] * n, [False] * n
         for i in range(n):
@@ -201,7 +201,7 @@ class FleetStepper:
                 if piece >= 0 and owner[piece] < 0:
                     owner[piece], got = i, True
                     self.taken |= 1 << piece
-                    self.mine[i] |= 1 << piece
+                    mine[i] |= 1 << piece
                     carrying[i] += 1
                 reached = cell == goal
             truncated = out_of_time and not reached
