@@ -55,6 +55,7 @@ def add_train_parser(sub) -> None:
         "checkpoint.pt, learning_curve.png, summary.json).",
     )
     p.add_argument("--config", metavar="FILE", help="TOML file of config fields")
+    add_preset_argument(p)
     p.add_argument(
         "--resume",
         metavar="RUN_DIR",
@@ -85,6 +86,17 @@ def add_train_parser(sub) -> None:
     p.set_defaults(func=cmd_train)
 
 
+def add_preset_argument(p) -> None:
+    from .presets import PRESET_NAMES
+
+    p.add_argument(
+        "--preset",
+        choices=PRESET_NAMES,
+        help="start from a named set of training fields: thesis (the defaults) or strong "
+        "(docs/SCIENCE.md); --config fields and flags still change single fields",
+    )
+
+
 def _optional(base):
     def convert(text: str):
         return None if text.lower() in ("none", "") else base(text)
@@ -94,9 +106,12 @@ def _optional(base):
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    values = {}
+    from .presets import preset_fields
+
+    preset = getattr(args, "preset", None)
+    values = preset_fields(preset) if preset else {}
     if args.config:
-        values.update(load_toml(args.config))
+        values = load_toml(args.config, preset)
     for f in dataclasses.fields(TrainConfig):
         given = getattr(args, f.name, None)
         if given is not None:
@@ -120,8 +135,14 @@ def cmd_train(args: argparse.Namespace) -> None:
             for f in dataclasses.fields(TrainConfig)
             if getattr(args, f.name, None) is not None and f.name not in ("quiet", "episodes")
         ]
-        if given or args.config:
-            flag = "--config" if args.config else "--" + given[0].replace("_", "-")
+        if given or args.config or args.preset:
+            flag = (
+                "--config"
+                if args.config
+                else "--preset"
+                if args.preset
+                else "--" + given[0].replace("_", "-")
+            )
             raise ConfigError(
                 f"--resume continues the run with its own config (only --episodes may extend "
                 f"it); drop {flag}"
@@ -141,10 +162,16 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 def settings_note(summary: dict) -> str:
     """Whether the run used the thesis's settings, and which fields it changed."""
-    changed = summary.get("changed_settings") or {}
+    preset = summary.get("preset", "thesis")
+    if preset == "thesis":
+        changed = summary.get("changed_settings") or {}
+        name, source = "the thesis's", "docs/RULES.md section 7"
+    else:
+        changed = summary.get("preset_changes") or {}
+        name, source = f"the {preset} preset", "docs/SCIENCE.md"
     if not changed:
-        return "the thesis's (docs/RULES.md section 7)"
-    return "the thesis's except " + ", ".join(f"{k} = {v}" for k, v in changed.items())
+        return f"{name} ({source})"
+    return name + " except " + ", ".join(f"{k} = {v}" for k, v in changed.items())
 
 
 def learning_warning(summary: dict) -> str | None:
@@ -304,15 +331,22 @@ def add_reproduce_parser(sub) -> None:
         description="Train experiments 1-8 (each map with 3x3 vision and without, 10 "
         "simulations of 500 episodes) as batched computations; write results.json, "
         "results.md and figures. --suite fleets trains every bundled fleet map with the "
-        "learners dqn, vdn and qmix instead. Running it again resumes: finished simulations "
-        "are kept.",
+        "learners dqn, vdn and qmix instead, --suite generated maps nobody tuned for. "
+        "Running it again resumes: finished simulations are kept.",
     )
     p.add_argument(
         "--suite",
-        choices=("thesis", "fleets"),
+        choices=("thesis", "fleets", "generated"),
         default="thesis",
         help="thesis: Table 4.2 (experiments 1-8); fleets: every bundled fleet map x dqn, "
-        "vdn, qmix (experiments numbered from 1 in that order)",
+        "vdn, qmix (experiments numbered from 1 in that order); generated: --maps generated "
+        "single-robot maps of 5x5 to 10x10 with 1-5 pieces, each with 3x3 vision (odd "
+        "experiments) and without (even)",
+    )
+    p.add_argument(
+        "--maps",
+        type=int,
+        help="maps of the generated suite (20); their generator seeds are 1000, 1001, ...",
     )
     p.add_argument(
         "--experiments",
@@ -326,6 +360,7 @@ def add_reproduce_parser(sub) -> None:
         metavar="FILE",
         help="TOML of agent fields (target, double, lr, pieces_array, ...)",
     )
+    add_preset_argument(p)
     p.add_argument("--jobs", type=int, default=2, help="processes running batches (2)")
     p.add_argument(
         "--batch-size",
@@ -365,10 +400,14 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         raise ConfigError(
             f"--experiments must be ids like 1,3,7, got {args.experiments!r}"
         ) from None
-    agent = agent_config(load_toml(args.config), args.config) if args.config else TrainConfig()
+    if args.config:
+        agent = agent_config(load_toml(args.config, args.preset), args.config)
+    else:
+        agent = TrainConfig.preset(args.preset or "thesis")
     options = ReproduceOptions(
         experiments=experiments,
         suite=args.suite,
+        maps=args.maps,
         seeds=args.seeds,
         episodes=args.episodes,
         out=Path(args.out),

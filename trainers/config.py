@@ -205,6 +205,14 @@ class TrainConfig:
             )
         return self
 
+    @classmethod
+    def preset(cls, name: str, **changes: Any) -> TrainConfig:
+        """The config of preset ``name`` ("thesis" or "strong"; :mod:`trainers.presets`)
+        with ``changes`` on top, e.g. ``TrainConfig.preset("strong", map="complex_4")``."""
+        from .presets import preset_fields
+
+        return cls().replace(**{**preset_fields(name), **changes})
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
@@ -257,13 +265,17 @@ def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
         raise ConfigError(f"{path}: not a text file (the {what} must be UTF-8 TOML)") from None
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Config fields from a TOML file (top-level keys); unknown keys are errors."""
+def load_toml(path: str | Path, preset: str | None = None) -> dict[str, Any]:
+    """Config fields from a TOML file (top-level keys); unknown keys are errors. A
+    ``preset = "NAME"`` key fills in that preset's fields under the file's own (``preset``,
+    a command line's ``--preset``, replaces the file's choice)."""
+    from .presets import expand_preset
+
     data = read_toml(path)
-    unknown = set(data) - field_names()
+    unknown = set(data) - field_names() - {"preset"}
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
-    return data
+    return expand_preset(data, str(path), preset)
 
 
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:

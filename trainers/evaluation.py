@@ -133,6 +133,7 @@ def make_summary(
         "env_steps_per_s": round(env_steps / wall, 1) if wall > 0 else None,
         "network_layers": layers,
         "changed_settings": changed_settings(config),
+        **preset_entries(config),
         **extra,
         "greedy": greedy,
         "ceiling": _ceiling(layout, config.gamma),
@@ -216,3 +217,12 @@ def changed_settings(config) -> dict:
         for k, v in config.to_dict().items()
         if k not in NOT_SETTINGS and getattr(defaults, k) != v
     }
+
+
+def preset_entries(config) -> dict:
+    """``preset``: the named preset the run's fields follow (trainers.presets), and
+    ``preset_changes``: the fields it changes from that preset."""
+    from .presets import matching_preset
+
+    name, changes = matching_preset(config)
+    return {"preset": name, "preset_changes": changes}

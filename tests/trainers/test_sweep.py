@@ -92,6 +92,22 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
     assert lines[0] == "4 trials: 3 finished, 1 to resume, 0 to start"
     assert (out / "trials" / trials[0] / "summary.json").exists()
 
+    from trainers.experiments.report import build_report
+
+    text = build_report([("ablation", out)], tmp_path / "docs" / "SCIENCE.md", title="Science")
+    table = [line for line in text.splitlines() if line.startswith("| ")]
+    assert table[0] == "| lr | all |"
+    for lr in (0.005, 0.01):
+        summaries = [
+            json.loads((out / "trials" / n / "summary.json").read_text())
+            for n in trials
+            if json.loads((out / "trials" / n / "config.json").read_text())["config"]["lr"] == lr
+        ]
+        optimal = sum(x["greedy"]["result"] == "optimally performed" for x in summaries)
+        mean = sum(x["greedy"]["return"] for x in summaries) / len(summaries)
+        assert f"| {lr:g} | {optimal} of 2 ({mean:.4g}) |" in table, table
+    assert (tmp_path / "docs" / "reproduction" / "ablation" / "grid.json").exists()
+
 
 @pytest.mark.slow
 def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):

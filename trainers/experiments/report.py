@@ -1,7 +1,9 @@
 """``warehouse report``: ``docs/REPRODUCTION.md`` assembled from reproduction folders.
 
 Every number and figure in the report comes from a ``results.json`` written by ``warehouse
-reproduce``; the only hand-written part is the notes file, included verbatim.
+reproduce`` (or by ``warehouse sweep``: a folder with a ``grid.json`` becomes an ablation
+table, :func:`~trainers.experiments.sweep.ablation_markdown`); the only hand-written part is
+the notes file, included verbatim.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 from ..config import ConfigError, TrainConfig
 from ..runs.files import atomic_write
 from .results import results_markdown
+from .sweep import ablation_markdown
 
 #: The first line of every report this command writes; a file without it is never replaced
 #: unless ``force``.
@@ -40,7 +43,8 @@ def build_report(
     for _, folder in sections:
         if not (Path(folder) / "results.json").exists():
             raise ConfigError(
-                f"{Path(folder) / 'results.json'}: no results.json (run warehouse reproduce first)"
+                f"{Path(folder) / 'results.json'}: no results.json (run warehouse reproduce "
+                "or warehouse sweep first)"
             )
     if notes is not None and not Path(notes).is_file():
         raise ConfigError(f"{notes}: no such notes file")
@@ -61,6 +65,11 @@ def build_report(
         target = out.parent / "reproduction" / label
         target.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(source, target / "results.json")
+        if (folder / "grid.json").exists():  # a sweep: its ablation table
+            grid = json.loads((folder / "grid.json").read_text())
+            shutil.copyfile(folder / "grid.json", target / "grid.json")
+            parts += [f"## {label}", "", ablation_markdown(results, grid).strip(), ""]
+            continue
         for figure in ("figure_returns.png", "figure_epsilon.png"):
             if (folder / figure).exists():
                 shutil.copyfile(folder / figure, target / figure)

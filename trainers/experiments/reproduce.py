@@ -1,14 +1,14 @@
-"""``warehouse reproduce``: a suite of experiments (the thesis's Table 4.2, or the fleets),
-batched, with table and figures.
+"""``warehouse reproduce``: a suite of experiments (the thesis's Table 4.2, the fleets, or
+generated maps), batched, with table and figures.
 
 Every simulation (experiment x seed) is a :class:`~trainers.engines.batched.SimulationSpec`;
-pending ones are split into batches (thesis: vision and no-vision runs apart, since their
-lengths and widths differ; fleets: one experiment per batch, since a fleet batch shares one
-world and one learner; at most ``batch_size`` each when given), each batch trained as one batched
-computation, in a pool of ``jobs`` processes. A finished simulation is written at once to
-``DIR/simulations/exp<id>-seed<k>.json`` (its episodes and greedy result) and ``.pt`` (its
-weights, which ``warehouse evaluate`` loads); running the command again skips those, and a
-batch that was interrupted resumes from its checkpoint in ``DIR/checkpoints/``.
+pending ones are split into batches (thesis and generated: vision and no-vision runs apart,
+since their lengths and widths differ; fleets: one experiment per batch, since a fleet batch
+shares one world and one learner; at most ``batch_size`` each when given), each batch trained
+as one batched computation, in a pool of ``jobs`` processes. A finished simulation is written
+at once to ``DIR/simulations/exp<id>-seed<k>.json`` (its episodes and greedy result) and
+``.pt`` (its weights, which ``warehouse evaluate`` loads); running the command again skips
+those, and a batch that was interrupted resumes from its checkpoint in ``DIR/checkpoints/``.
 ``results.json``, ``results.md`` and the figures are then rebuilt from the files
 (:mod:`.results`).
 """
@@ -25,22 +25,26 @@ from ..config import ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.progress import BatchProgress
 from .results import collect_results, plot_figures, results_markdown, sim_file
-from .thesis import ReproduceOptions, suite
+from .thesis import GENERATED_MAPS, ReproduceOptions, suite
 
 Pair = tuple[int, int]  # (experiment id, seed)
 
 
 def _groups(
-    pending: list[Pair], jobs: int, batch_size: int | None, suite_name: str = "thesis"
+    pending: list[Pair],
+    jobs: int,
+    batch_size: int | None,
+    suite_name: str = "thesis",
+    maps: int = GENERATED_MAPS,
 ) -> list[list[Pair]]:
     """Split (experiment, seed) pairs into batches: thesis, vision and no vision apart when
     there are two or more jobs (their episode lengths and widths differ most), into ``jobs``
-    batches; fleets, one batch per experiment; either into batches of at most
-    ``batch_size`` when given."""
+    batches (the generated suite likewise); fleets, one batch per experiment; either into
+    batches of at most ``batch_size`` when given."""
     if not pending:
         return []
-    table = suite(suite_name)
-    if suite_name != "thesis":
+    table = suite(suite_name, maps)
+    if suite_name == "fleets":
         ids = list(dict.fromkeys(e for e, _ in pending))
         parts = [[p for p in pending if p[0] == e] for e in ids]
         if batch_size is None:
@@ -103,6 +107,7 @@ def _run_group(
     events=None,
     tensorboard: bool = False,
     suite_name: str = "thesis",
+    maps: int = GENERATED_MAPS,
 ) -> float:
     """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
     second and ``("finished", 1 if optimally performed else 0)`` per simulation."""
@@ -111,7 +116,7 @@ def _run_group(
     from ..runs.scalars import log_scalars
     from ..worlds import WorldSpec
 
-    table = suite(suite_name)
+    table = suite(suite_name, maps)
     learners = {table[e].agent for e, _ in group}
     if len(learners) != 1:
         raise ValueError(f"a batch trains one learner; got {sorted(learners)}")
@@ -220,6 +225,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             )
     else:
         write_json(settings_file, options.settings())
+    maps = options.maps or GENERATED_MAPS
     wanted = [(e, s) for e in options.experiments for s in range(options.seeds)]
     pending = [p for p in wanted if not sim_file(out, *p).exists()]
     done = len(wanted) - len(pending)
@@ -231,6 +237,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         options.jobs,
         options.batch_size,
         options.suite,
+        maps,
     )
     if resumed:
         progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")
@@ -238,9 +245,10 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     start = time.perf_counter()
     display = BatchProgress(len(wanted), options.episodes, done=done) if pending else None
     tb = options.tensorboard
+    run_args = (tb, options.suite, maps)
     try:
         if len(groups) == 1:
-            _run_group(groups[0], agent, str(out), _Direct(display), tb, options.suite)
+            _run_group(groups[0], agent, str(out), _Direct(display), *run_args)
         elif groups:
             # The pool's resource tracker (a separate process) would print a warning about
             # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
@@ -249,7 +257,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             with context.Manager() as manager, context.Pool(min(len(groups), options.jobs)) as pool:
                 events = manager.Queue()
                 waits = [
-                    pool.apply_async(_run_group, (g, agent, str(out), events, tb, options.suite))
+                    pool.apply_async(_run_group, (g, agent, str(out), events, *run_args))
                     for g in groups
                 ]
                 while not all(w.ready() for w in waits):

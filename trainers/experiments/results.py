@@ -78,6 +78,7 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
                 "optimally_performed": classes.count("optimally performed"),
                 "results": classes,
                 "greedy_mean_return": float(np.mean([s["greedy"]["return"] for s in sims])),
+                "greedy_returns": [float(s["greedy"]["return"]) for s in sims],
                 "optimal_return": optimum.total_return,
                 "optimal_steps": optimum.steps,
                 "thesis": {
@@ -107,8 +108,10 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
 
 
 def results_markdown(results: dict) -> str:
-    if results.get("suite", "thesis") != "thesis":
+    if results.get("suite", "thesis") == "fleets":
         return fleet_markdown(results)
+    if results.get("suite") == "generated":
+        return generated_markdown(results)
     lines = _heading(results, "Reproduction of the thesis's Table 4.2")
     gamma = results.get("settings", {}).get("agent", {}).get("gamma", 0.95)
     lines += [
@@ -165,7 +168,29 @@ def _heading(results: dict, title: str) -> list[str]:
     ]
     if results.get("wall_time_s") is not None:
         lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    agent = results.get("settings", {}).get("agent")
+    if agent is not None:
+        lines += [f"Settings: {settings_line(agent)}.", ""]
     return lines
+
+
+def settings_line(agent: dict) -> str:
+    """The agent settings of a reproduction in words: the preset they follow (listing its
+    fields) and what they change from it."""
+    from ..config import TrainConfig
+    from ..presets import matching_preset, preset_fields
+
+    known = {k: v for k, v in agent.items() if k in TrainConfig.__dataclass_fields__}
+    name, changes = matching_preset(TrainConfig(**known))
+
+    def listed(values: dict) -> str:
+        return ", ".join(f"{k} = {v}" for k, v in values.items())
+
+    if name == "thesis":
+        text = "the thesis's"
+    else:
+        text = f"the {name} preset ({listed(preset_fields(name))})"
+    return text + (f" except {listed(changes)}" if changes else "")
 
 
 def _grades(results: dict, describe) -> list[str]:
@@ -186,6 +211,85 @@ def _ceiling_cell(x: dict, gamma: float) -> str:
 
         return f"{warehouse.gamma_ceiling(x['map'], gamma).total_return:g}"
     return f"{x['ceiling_return']:g}"
+
+
+def generated_summary(results: dict) -> list[dict]:
+    """The generated suite in figures, per vision: simulations, how many were optimally
+    performed and how many reached the gamma ceiling, the mean of greedy return / optimum
+    (each experiment weighted alike), and the maps whose ceiling is below the optimum."""
+    rows = []
+    for vision in sorted({x["vision"] for x in results["experiments"]}, reverse=True):
+        group = [x for x in results["experiments"] if x["vision"] == vision]
+        sims = sum(x["simulations"] for x in group)
+        at_ceiling = sum(sum(r >= x["ceiling_return"] for r in x["greedy_returns"]) for x in group)
+        rows.append(
+            {
+                "vision": vision,
+                "maps": len(group),
+                "simulations": sims,
+                "optimally_performed": sum(x["optimally_performed"] for x in group),
+                "at_ceiling": int(at_ceiling),
+                "mean_fraction_of_optimum": float(
+                    np.mean([x["greedy_mean_return"] / x["optimal_return"] for x in group])
+                ),
+                "ceiling_below_optimum": sum(
+                    x["ceiling_return"] < x["optimal_return"] for x in group
+                ),
+            }
+        )
+    return rows
+
+
+def generated_markdown(results: dict) -> str:
+    """``results.md`` of the generated suite: the summary per vision, then every map."""
+    import warehouse
+
+    count = len({x["map"] for x in results["experiments"]})
+    lines = _heading(results, f"Generated maps: {count} single-robot maps nobody tuned for")
+    lines += [
+        "| vision | maps | optimally performed | at the gamma ceiling | mean greedy return / "
+        "optimum | maps with ceiling < optimum |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in generated_summary(results):
+        share = r["optimally_performed"] / r["simulations"]
+        lines.append(
+            f"| {'3x3' if r['vision'] else 'none'} | {r['maps']} | "
+            f"{r['optimally_performed']} of {r['simulations']} ({share:.0%}) | "
+            f"{r['at_ceiling']} of {r['simulations']} | {r['mean_fraction_of_optimum']:.3f} | "
+            f"{r['ceiling_below_optimum']} |"
+        )
+    lines += [
+        "",
+        "| # | map | size | pieces | vision | optimally performed | greedy mean return "
+        "(optimum, gamma ceiling) | greedy / optimum | final mean return | s / simulation |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for x in results["experiments"]:
+        layout = warehouse.load_map(x["map"])
+        lines.append(
+            f"| {x['id']} | {x['map']} | {layout.height}x{layout.width} | {layout.n_pieces} | "
+            f"{'3x3' if x['vision'] else 'none'} | {x['optimally_performed']} of "
+            f"{x['simulations']} | {x['greedy_mean_return']:.1f} ({x['optimal_return']:g}, "
+            f"{x['ceiling_return']:g}) | {x['greedy_mean_return'] / x['optimal_return']:.3f} | "
+            f"{x['final_mean_return']:.1f} | {x['mean_time_per_simulation_s']:.1f} |"
+        )
+    lines += ["", "Greedy Table 3.1 result of each simulation:", ""]
+    lines += _grades(results, lambda x: f"vision {x['vision']}")
+    lines += [
+        "",
+        "Each map is loadable by its name (`warehouse show MAP`, `warehouse solve MAP`): the "
+        "name holds the generator's arguments, and its seed also drew the size and piece "
+        "count. Greedy / optimum is the greedy return over the exact optimum, averaged over "
+        "the simulations (negative where the robot never reached the goal); the summary's "
+        "mean weights every map alike.",
+        "",
+        "![mean return per episode over the optimum](figure_returns.png)",
+        "",
+        "![exploration rate](figure_epsilon.png)",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def fleet_markdown(results: dict) -> str:
@@ -238,6 +342,9 @@ def plot_figures(results: dict, options: ReproduceOptions, out: Path) -> None:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    if results.get("suite") == "generated":
+        _plot_generated(results, out, plt)
+        return
     maps = list(dict.fromkeys(x["map"] for x in results["experiments"]))
     columns = min(2, len(maps))
     rows = math.ceil(len(maps) / columns)
@@ -283,3 +390,32 @@ def plot_figures(results: dict, options: ReproduceOptions, out: Path) -> None:
     figure.tight_layout()
     figure.savefig(out / "figure_epsilon.png", dpi=100)
     plt.close(figure)
+
+
+def _plot_generated(results: dict, out: Path, plt) -> None:
+    """The generated suite's figures: the mean over maps of return / optimum per episode,
+    and the mean exploration rate, one line per vision."""
+    groups = {}
+    for x in results["experiments"]:
+        groups.setdefault(x["vision"], []).append(x)
+    for name, key, ylabel in (
+        ("figure_returns.png", "mean_return_per_episode", "mean return / optimum"),
+        ("figure_epsilon.png", "mean_epsilon_per_episode", "exploration rate (mean)"),
+    ):
+        figure, ax = plt.subplots(figsize=(7, 4))
+        for vision, group in sorted(groups.items(), reverse=True):
+            scale = [x["optimal_return"] if key.startswith("mean_return") else 1 for x in group]
+            curve = np.mean([np.array(x[key]) / s for x, s in zip(group, scale)], axis=0)
+            label = f"{'3x3 vision' if vision else 'no vision'} ({len(group)} maps)"
+            ax.plot(np.arange(1, len(curve) + 1), curve, linewidth=1.2, label=label)
+        if key.startswith("mean_return"):
+            ax.axhline(1, color="k", linestyle=":", linewidth=1, label="optimum")
+            ax.set_ylim(-1, 1.1)
+        else:
+            ax.set_ylim(0, 1.05)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=8, loc="lower right")
+        figure.tight_layout()
+        figure.savefig(out / name, dpi=100)
+        plt.close(figure)

@@ -1,13 +1,14 @@
 """``warehouse sweep``: every combination of a grid of config fields, as Ray tasks.
 
 A grid file (TOML) holds fixed config fields at the top level, ``seeds = N``, and a ``[grid]``
-table of field -> list of values. Each (combination, seed) is a trial: a normal training run
-writing a normal run directory under ``SWEEP_DIR/trials/``. Trials run as Ray tasks, one CPU
-each, locally (``ray.init`` on this machine, no dashboard, temporary files under the output
-folder) or on an existing cluster (``address``). A trial whose run directory has a summary is
-skipped; one that was interrupted resumes from its checkpoint; one that fails is reported with
-its error without stopping the others. ``results.csv``, ``results.md`` and ``results.png``
-summarise the combinations, best first.
+table of field -> list of values; a ``preset`` (fixed, or a list in the grid) fills in that
+preset's fields under the explicit ones (:mod:`trainers.presets`). Each (combination, seed)
+is a trial: a normal training run writing a normal run directory under ``SWEEP_DIR/trials/``.
+Trials run as Ray tasks, one CPU each, locally (``ray.init`` on this machine, no dashboard,
+temporary files under the output folder) or on an existing cluster (``address``). A trial
+whose run directory has a summary is skipped; one that was interrupted resumes from its
+checkpoint; one that fails is reported with its error without stopping the others.
+``results.csv``, ``results.md`` and ``results.png`` summarise the combinations, best first.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import ConfigError, TrainConfig, field_names, read_toml
+from ..presets import expand_preset
 from ..runs.files import atomic_write, write_json
 from ..runs.provenance import machine, versions
 
@@ -62,8 +64,7 @@ class Grid:
             for seed in range(self.seeds):
                 name = f"c{index:04d}-{digest}-seed{seed}"
                 config = {
-                    **self.fixed,
-                    **params,
+                    **expand_preset({**self.fixed, **params}, "grid"),
                     "seed": self.fixed.get("seed", 0) + seed,
                     "out": str(out / "trials" / name),
                     "quiet": True,
@@ -81,7 +82,7 @@ def load_grid(path: str | Path) -> Grid:
         raise ConfigError(f"{path}: needs a [grid] table of field = [values]")
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"{path}: seeds must be an integer >= 1, got {seeds!r}")
-    known = field_names() - {"out", "quiet"}
+    known = (field_names() - {"out", "quiet"}) | {"preset"}
     for name in list(data) + list(grid):
         if name not in known:
             raise ConfigError(f"{path}: unknown config field {name!r}")
@@ -91,7 +92,11 @@ def load_grid(path: str | Path) -> Grid:
         if name in data:
             raise ConfigError(f"{path}: {name!r} is both fixed and in the grid")
     result = Grid(data, grid, seeds)
-    for trial in result.trials(Path("check")):
+    try:
+        trials = result.trials(Path("check"))
+    except ConfigError as error:  # a preset name that is not one
+        raise ConfigError(f"{path}: {str(error).removeprefix('grid: ')}") from None
+    for trial in trials:
         try:
             TrainConfig(**trial.config).validate()
         except ConfigError as error:
@@ -292,6 +297,51 @@ def _markdown(rows: list[dict], fields: list[str], failures: list[str], wall: fl
     lines += ["| " + " | ".join(_fmt(r[f]) for f in fields) + " |" for r in rows]
     if failures:
         lines += ["", "Failed trials:", ""] + [f"- {f}" for f in failures]
+    return "\n".join(lines) + "\n"
+
+
+def ablation_markdown(results: dict, grid: dict) -> str:
+    """A sweep's combinations as an ablation table: one row per combination of the grid's
+    training fields, one column per map (and vision) in the grid; each cell is how many
+    trials were optimally performed and their mean greedy return."""
+    world = [k for k in ("map", "vision") if k in grid["grid"]]
+    knobs = [k for k in grid["grid"] if k not in world]
+    columns = sorted({tuple(r[k] for k in world) for r in results["combinations"]},
+                     key=lambda c: tuple(_order(v) for v in c))  # fmt: skip
+    rows = sorted({tuple(r[k] for k in knobs) for r in results["combinations"]},
+                  key=lambda c: tuple(_order(v) for v in c))  # fmt: skip
+    cells = {
+        (tuple(r[k] for k in knobs), tuple(r[k] for k in world)): r for r in results["combinations"]
+    }
+
+    def heading(column: tuple) -> str:
+        named = dict(zip(world, column))
+        vision = named.get("vision")
+        shown = [str(named["map"])] if "map" in named else []
+        if vision is not None:
+            shown.append(f"{vision}x{vision} vision" if vision else "no vision")
+        return ", ".join(shown) or "all"
+
+    fixed = ", ".join(f"{k} = {_fmt(v)}" for k, v in grid["fixed"].items()) or "none"
+    lines = [
+        f"Fixed fields: {fixed}; {grid['seeds']} seed(s) per cell. Each cell: trials "
+        "optimally performed of trials run, then the mean greedy return.",
+        "",
+        "| " + " | ".join(knobs + [heading(c) for c in columns]) + " |",
+        "|" + " --- |" * (len(knobs) + len(columns)),
+    ]
+    for row in rows:
+        shown = []
+        for column in columns:
+            r = cells.get((row, column))
+            if r is None or not r["trials"]:
+                shown.append("-")
+                continue
+            optimal = round(r["optimal_rate"] * r["trials"])
+            shown.append(f"{optimal} of {r['trials']} ({_fmt(r['greedy_return_mean'])})")
+        lines.append("| " + " | ".join([_fmt(v) for v in row] + shown) + " |")
+    if results.get("wall_time_s") is not None:
+        lines += ["", f"Wall time of the sweep: {results['wall_time_s']:.0f} s."]
     return "\n".join(lines) + "\n"
 
 

@@ -46,17 +46,47 @@ EXPERIMENTS: dict[int, Experiment] = {
     )
 }
 
-SUITES = ("thesis", "fleets")
+SUITES = ("thesis", "fleets", "generated")
+#: The generated suite's maps come from generator seeds GENERATED_SEED, GENERATED_SEED + 1,
+#: ...; seeds below it (0-99) are the ones the strong preset was tuned on (docs/SCIENCE.md).
+GENERATED_SEED = 1000
+#: Sizes (rows and columns each) and piece counts of the generated suite, both ends included.
+GENERATED_SIZES = (5, 10)
+GENERATED_PIECES = (1, 5)
+GENERATED_MAPS = 20
 FLEET_AGENTS = ("dqn", "vdn", "qmix")
 #: The fleets suite's vision: with 3x3 two robots two cells apart cannot see each other, and
 #: greedy robots that aim at the same cell (a junction, the goal) refuse each other forever.
 FLEET_VISION = 5
 
 
-def suite(name: str) -> dict[int, Experiment]:
-    """The experiments of suite ``name`` by id."""
+def generated_maps(count: int = GENERATED_MAPS, first_seed: int = GENERATED_SEED) -> list[str]:
+    """The names of ``count`` generated single-robot maps (loadable by name): map i has
+    generator seed ``first_seed + i``, and that seed also draws its size (rows and columns
+    in 5..10) and piece count (1..5)."""
+    import numpy as np
+
+    import warehouse
+
+    names = []
+    for seed in range(first_seed, first_seed + count):
+        rng = np.random.default_rng(seed)
+        rows, cols = (int(x) for x in rng.integers(GENERATED_SIZES[0], GENERATED_SIZES[1] + 1, 2))
+        pieces = int(rng.integers(GENERATED_PIECES[0], GENERATED_PIECES[1] + 1))
+        names.append(warehouse.generate_map(rows, cols, pieces, seed=seed).name)
+    return names
+
+
+def suite(name: str, maps: int = GENERATED_MAPS) -> dict[int, Experiment]:
+    """The experiments of suite ``name`` by id (``maps``: the generated suite's map count;
+    its experiment 2i - 1 is map i with 3x3 vision, 2i the same map without)."""
     if name == "thesis":
         return EXPERIMENTS
+    if name == "generated":
+        pairs = [(m, v) for m in generated_maps(maps) for v in (3, 0)]
+        return {
+            i: Experiment(i, m, v, None, None, None, "") for i, (m, v) in enumerate(pairs, start=1)
+        }
     if name != "fleets":
         raise ConfigError(f"suite must be one of {', '.join(SUITES)}; got {name!r}")
     import warehouse
@@ -127,7 +157,10 @@ class ReproduceOptions:
     experiments: list[int] | None = None
     """Experiment ids of the suite; None runs all of them."""
     suite: str = "thesis"
-    """"thesis" (Table 4.2) or "fleets" (every bundled fleet map x dqn, vdn, qmix)."""
+    """"thesis" (Table 4.2), "fleets" (every bundled fleet map x dqn, vdn, qmix) or
+    "generated" (``maps`` generated single-robot maps, each with 3x3 vision and without)."""
+    maps: int | None = None
+    """Maps of the generated suite (None: 20); only for that suite."""
     seeds: int = 10
     """Simulations per experiment, seeds 0..seeds - 1."""
     episodes: int = 500
@@ -148,9 +181,16 @@ class ReproduceOptions:
     @property
     def table(self) -> dict[int, Experiment]:
         """The suite's experiments by id."""
-        return suite(self.suite)
+        return suite(self.suite, self.maps or GENERATED_MAPS)
 
     def validate(self) -> ReproduceOptions:
+        if self.maps is not None:
+            if self.suite != "generated":
+                raise ConfigError(f"maps is for the generated suite, not {self.suite}")
+            if isinstance(self.maps, bool) or not isinstance(self.maps, int) or self.maps < 1:
+                raise ConfigError(f"maps must be an integer >= 1, got {self.maps!r}")
+        if self.suite not in SUITES:
+            raise ConfigError(f"suite must be one of {', '.join(SUITES)}; got {self.suite!r}")
         table = self.table
         if self.experiments is None:
             self.experiments = list(table)
@@ -192,6 +232,8 @@ class ReproduceOptions:
         }
         if self.suite != "thesis":  # the thesis suite's files predate the field
             settings["suite"] = self.suite
+        if self.suite == "generated":
+            settings["maps"] = self.maps or GENERATED_MAPS
         return settings
 
 
@@ -199,8 +241,10 @@ __all__ = [
     "AGENT_FIELDS",
     "EXPERIMENTS",
     "Experiment",
+    "GENERATED_SEED",
     "ReproduceOptions",
     "SUITES",
     "agent_config",
+    "generated_maps",
     "suite",
 ]

@@ -1,0 +1,100 @@
+"""Presets: ``TrainConfig.preset``, TOML ``preset = ...``, ``--preset``, and what runs report."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from trainers import ConfigError, TrainConfig, train
+from trainers.experiments.sweep import load_grid
+from trainers.presets import PRESETS
+
+from .helpers import TINY
+
+#: The strong preset as docs/SCIENCE.md states it (written out, not read from the code).
+STRONG = {"updates_per_step": 4, "target": "hard", "target_interval": 100, "double": True,
+          "gamma": 0.99}  # fmt: skip
+
+
+def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
+    assert TrainConfig.preset("thesis") == TrainConfig()
+    strong = TrainConfig.preset("strong")
+    assert PRESETS["strong"] == STRONG
+    changed = {k: v for k, v in strong.to_dict().items() if v != getattr(TrainConfig(), k)}
+    assert {k: getattr(strong, k) for k in STRONG} == STRONG
+    assert changed == {k: v for k, v in STRONG.items() if k != "target_interval"}, "the rest"
+    assert (strong.hidden, strong.episodes, strong.max_steps) == (50, 500, 500)
+    assert TrainConfig.preset("strong", gamma=0.95, map="complex_4").gamma == 0.95
+    strong.validate()
+    with pytest.raises(ConfigError, match="preset must be one of thesis, strong; got 'best'"):
+        TrainConfig.preset("best")
+
+
+def test_precedence_defaults_preset_file_flags(tmp_path, cli):
+    from trainers.cli import config_from_args
+    from warehouse.cli import build_parser
+
+    path = tmp_path / "run.toml"
+    path.write_text('preset = "strong"\nlr = 0.001\n')
+
+    def config(*args):
+        return config_from_args(build_parser().parse_args(["train", *map(str, args)]))
+
+    from_file = config("--config", path)
+    assert (from_file.gamma, from_file.updates_per_step, from_file.lr) == (0.99, 4, 0.001)
+    flagged = config("--config", path, "--gamma", "0.9", "--lr", "0.002")
+    assert (flagged.gamma, flagged.updates_per_step, flagged.lr) == (0.9, 4, 0.002)
+    replaced = config("--config", path, "--preset", "thesis")
+    assert (replaced.gamma, replaced.updates_per_step, replaced.lr) == (0.95, 1, 0.001)
+    assert config("--preset", "strong") == TrainConfig.preset("strong").validate()
+    path.write_text('preset = "best"\n')
+    code, _, err = cli("train", "--config", path)
+    assert code == 2 and f"{path}: preset must be one of thesis, strong" in err
+    assert len(err.strip().splitlines()) == 1
+    code, _, err = cli("train", "--preset", "best")
+    assert code == 2 and "--preset" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_run_says_which_preset_it_followed(tmp_path, capsys):
+    from trainers.cli import settings_note
+
+    result = train(TrainConfig.preset("strong", **TINY, out=str(tmp_path / "s")))
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert summary["preset"] == "strong"
+    assert summary["preset_changes"] == {"buffer_size": 300, "batch_size": 32, "max_steps": 100}
+    assert settings_note(result.summary).startswith("the strong preset except max_steps = 100")
+    thesis = train(TrainConfig(**TINY, out=str(tmp_path / "t")))
+    assert thesis.summary["preset"] == "thesis"
+    assert settings_note(thesis.summary).startswith("the thesis's except max_steps = 100")
+    exact = {"preset": "strong", "preset_changes": {}, "changed_settings": STRONG}
+    assert settings_note(exact) == "the strong preset (docs/SCIENCE.md)"
+
+
+def test_reproduce_with_the_preset_records_its_fields(tmp_path, cli):
+    out = tmp_path / "r"
+    code, stdout, err = cli("reproduce", "--preset", "strong", "--experiments", "1",
+                            "--seeds", "1", "--episodes", "2", "--out", out)  # fmt: skip
+    assert code == 0, err
+    agent = json.loads((out / "settings.json").read_text())["agent"]
+    assert {k: agent[k] for k in STRONG} == STRONG
+    assert "Settings: the strong preset (updates_per_step = 4" in (out / "results.md").read_text()
+    code, _, err = cli("reproduce", "--experiments", "1", "--seeds", "1", "--episodes", "2",
+                       "--out", out)  # fmt: skip
+    assert code == 2 and "other settings" in err, "the thesis's settings cannot resume it"
+
+
+def test_a_grid_may_name_a_preset_and_its_fields_still_vary(tmp_path):
+    path = tmp_path / "grid.toml"
+    path.write_text('preset = "strong"\nepisodes = 3\n[grid]\ngamma = [0.95, 0.99]\n')
+    trials = load_grid(path).trials(tmp_path)
+    assert [t.config["gamma"] for t in trials] == [0.95, 0.99]
+    for t in trials:
+        assert t.config["updates_per_step"] == 4 and t.config["double"] is True
+        assert "preset" not in t.config
+    path.write_text('episodes = 3\n[grid]\npreset = ["thesis", "strong"]\n')
+    configs = [TrainConfig(**t.config) for t in load_grid(path).trials(tmp_path)]
+    assert [c.updates_per_step for c in configs] == [1, 4]
+    path.write_text('preset = "best"\n[grid]\ngamma = [0.9]\n')
+    with pytest.raises(ConfigError, match="preset must be one of"):
+        load_grid(path)

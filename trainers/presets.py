@@ -1,0 +1,82 @@
+"""Named sets of training fields: "thesis" (the defaults) and "strong" (docs/SCIENCE.md).
+
+A preset only sets fields of :class:`~trainers.config.TrainConfig`; the network (D-50-4) and
+the budget (500 episodes of at most 500 steps) are the same in every preset. Precedence
+everywhere: defaults < preset < the fields of a config file < command-line flags, so a
+preset is a starting point that single fields can still change.
+
+The strong preset was chosen on the thesis's four bundled maps (experiments 3, 4 and 8 of
+Table 4.2) and generated maps of the generator's seeds 0-99 (the tuning seeds); the
+generated suite's maps come from seeds 1000 and up, which no tuning looked at
+(docs/SCIENCE.md).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: Each preset's fields (the thesis's are the config defaults, so it changes none).
+PRESETS: dict[str, dict[str, Any]] = {
+    "thesis": {},
+    "strong": {
+        # Four updates per env step (the thesis's Algorithm 3 did 100 single-transition
+        # steps; one minibatch update per step is our default), stabilised by a target
+        # network copied every 100 updates and Double DQN's action selection.
+        "updates_per_step": 4,
+        "target": "hard",
+        "target_interval": 100,
+        "double": True,
+        # gamma 0.99: at 0.95 the detour for a far piece is worth little more than going
+        # home (simple_3: 17% at the start), and on larger maps the 0.95-optimal policy
+        # skips pieces outright (the gamma ceiling); at 0.99 both go away.
+        "gamma": 0.99,
+    },
+}
+PRESET_NAMES = tuple(PRESETS)
+
+
+def preset_fields(name: str) -> dict[str, Any]:
+    """The fields preset ``name`` sets; an unknown name raises ``ConfigError``."""
+    from .config import ConfigError
+
+    if name not in PRESETS:
+        raise ConfigError(f"preset must be one of {', '.join(PRESET_NAMES)}; got {name!r}")
+    return dict(PRESETS[name])
+
+
+def expand_preset(values: dict[str, Any], source: str, preset: str | None = None) -> dict:
+    """``values`` (fields of a config file, which may name ``preset``) with the preset's
+    fields filled in underneath: the file's own fields win. ``preset`` (a command-line
+    ``--preset``) replaces the file's choice. ``source`` names the file in errors."""
+    from .config import ConfigError
+
+    values = dict(values)
+    named = values.pop("preset", None)
+    if named is not None and not isinstance(named, str):
+        raise ConfigError(f"{source}: preset must be a preset name string, got {named!r}")
+    chosen = preset if preset is not None else named
+    if chosen is None:
+        return values
+    try:
+        return {**preset_fields(chosen), **values}
+    except ConfigError as error:
+        raise ConfigError(f"{source}: {error}") from None
+
+
+def matching_preset(config) -> tuple[str, dict[str, Any]]:
+    """The preset ``config`` is closest to and the fields it changes from it: the named
+    preset whose fields it keeps with the fewest other changes ("thesis" on a tie)."""
+    from .evaluation import changed_settings
+
+    changed = changed_settings(config)
+    best = ("thesis", changed)
+    for name, fields in PRESETS.items():
+        if name == "thesis" or any(getattr(config, k) != v for k, v in fields.items()):
+            continue
+        extra = {k: v for k, v in changed.items() if k not in fields}
+        if len(extra) < len(best[1]):
+            best = (name, extra)
+    return best
+
+
+__all__ = ["PRESETS", "PRESET_NAMES", "preset_fields", "expand_preset", "matching_preset"]
