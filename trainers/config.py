@@ -101,6 +101,11 @@ class TrainConfig:
     """Factor applied to epsilon after each episode that ends with the memory full."""
     eps_min: float = 0.2
     """Floor of epsilon."""
+    warmup_episodes: int | None = None
+    """Episodes after which learning and the epsilon decay begin even if the replay memory
+    is not full yet; None: only once it is full (the thesis). On a map whose random
+    episodes are short, 500 episodes may never fill the memory, and the thesis's agent
+    never learns."""
     target: str = "none"
     """Target network: "none" (the thesis), "hard" (copy every target_interval updates), "soft"."""
     target_interval: int = 100
@@ -166,6 +171,8 @@ class TrainConfig:
             raise ConfigError(f"vision must be 0 or a positive odd integer, got {self.vision}")
         if self.n_robots is not None:
             _int("n_robots", self.n_robots, 1)
+        if self.warmup_episodes is not None:
+            _int("warmup_episodes", self.warmup_episodes, 1)
         for name in (
             "max_steps",
             "episodes",

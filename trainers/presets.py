@@ -26,10 +26,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         "target": "hard",
         "target_interval": 100,
         "double": True,
-        # gamma 0.99: at 0.95 the detour for a far piece is worth little more than going
-        # home (simple_3: 17% at the start), and on larger maps the 0.95-optimal policy
-        # skips pieces outright (the gamma ceiling); at 0.99 both go away.
-        "gamma": 0.99,
+        # gamma 0.98: at 0.95 the detour for a far piece is worth little more than going
+        # home (simple_3 without vision settles for two of three pieces), and on larger maps
+        # the 0.95-optimal policy skips pieces outright (the gamma ceiling); at 0.99 the
+        # gaps between good and second-best actions shrink below what the network resolves
+        # without vision (complex_2 takes a route two steps longer). docs/SCIENCE.md.
+        "gamma": 0.98,
+        # Learning starts after 100 episodes even if the memory of 10,000 is not full: on a
+        # map whose goal lies next to the start, random episodes take a few steps, and 500
+        # of them never fill it (the thesis's agent then never learns). On the thesis's
+        # maps the memory fills sooner, so this changes nothing there.
+        "warmup_episodes": 100,
     },
 }
 PRESET_NAMES = tuple(PRESETS)

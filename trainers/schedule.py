@@ -1,8 +1,9 @@
 """The thesis's three-phase exploration schedule (thesis section 5.1, docs/RULES.md), once.
 
-1. fully random actions until the replay memory is full (``capacity`` stored transitions);
+1. fully random actions until the replay memory is full (``capacity`` stored transitions)
+   or, when ``warmup_episodes`` is set, until that many episodes have ended;
 2. then epsilon-greedy from ``eps_init``, epsilon multiplied by ``eps_decay`` after each
-   episode that ends with the memory full;
+   episode that ends in phase 2;
 3. down to the floor ``eps_min``.
 
 One schedule per simulation, held as arrays over S members (a single run is a batch of one).
@@ -23,6 +24,7 @@ class ThesisSchedule:
         members: S, the number of simulations.
         capacity: replay memory capacity in transitions (phase 1 lasts until this many).
         eps_init, eps_decay, eps_min: phases 2 and 3.
+        warmup_episodes: phase 1 also ends after this many episodes (None: never).
     """
 
     def __init__(
@@ -32,8 +34,10 @@ class ThesisSchedule:
         eps_init: float = 1.0,
         eps_decay: float = 0.995,
         eps_min: float = 0.2,
+        warmup_episodes: int | None = None,
     ) -> None:
         self.capacity = int(capacity)
+        self.warmup_episodes = warmup_episodes
         self.eps_decay, self.eps_min = float(eps_decay), float(eps_min)
         self.eps = np.full(members, float(eps_init), dtype=np.float64)  # (S,) phase-2 epsilon
         self.transitions = np.zeros(members, dtype=np.int64)  # (S,) stored so far
@@ -44,20 +48,30 @@ class ThesisSchedule:
         """(S,) bool: the simulation's memory holds ``capacity`` transitions."""
         return self.transitions >= self.capacity
 
+    @property
+    def started(self) -> np.ndarray:
+        """(S,) bool: phase 1 is over (the memory is full, or the warm-up episodes ended):
+        the simulation learns and its epsilon decays."""
+        if self.warmup_episodes is None:
+            return self.memory_full
+        return self.memory_full | (self.episodes >= self.warmup_episodes)
+
     def epsilon(self) -> np.ndarray:
         """(S,) float64: the probability of a random action at the next step."""
-        return np.where(self.memory_full, self.eps, 1.0)
+        return np.where(self.started, self.eps, 1.0)
 
     def record(self, transitions: np.ndarray | int) -> None:
         """Count the transitions (live robots) each simulation stored at this env step."""
         self.transitions += transitions
 
     def end_episodes(self, ended: np.ndarray) -> None:
-        """Episodes ended where ``ended`` (S,) bool; epsilon decays where the memory is full."""
+        """Episodes ended where ``ended`` (S,) bool; epsilon decays where they ended in
+        phase 2 (the episode that ends the warm-up does not decay it)."""
         ended = np.asarray(ended, dtype=bool)
+        started = self.started
         self.episodes += ended
         decayed = np.maximum(self.eps_min, self.eps * self.eps_decay)
-        self.eps = np.where(ended & self.memory_full, decayed, self.eps)
+        self.eps = np.where(ended & started, decayed, self.eps)
 
     def state_dict(self) -> dict:
         return {

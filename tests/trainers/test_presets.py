@@ -14,7 +14,8 @@ from .helpers import TINY
 
 #: The strong preset as docs/SCIENCE.md states it (written out, not read from the code).
 STRONG = {"updates_per_step": 4, "target": "hard", "target_interval": 100, "double": True,
-          "gamma": 0.99}  # fmt: skip
+          "warmup_episodes": 100,
+          "gamma": 0.98}  # fmt: skip
 
 
 def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
@@ -42,7 +43,7 @@ def test_precedence_defaults_preset_file_flags(tmp_path, cli):
         return config_from_args(build_parser().parse_args(["train", *map(str, args)]))
 
     from_file = config("--config", path)
-    assert (from_file.gamma, from_file.updates_per_step, from_file.lr) == (0.99, 4, 0.001)
+    assert (from_file.gamma, from_file.updates_per_step, from_file.lr) == (0.98, 4, 0.001)
     flagged = config("--config", path, "--gamma", "0.9", "--lr", "0.002")
     assert (flagged.gamma, flagged.updates_per_step, flagged.lr) == (0.9, 4, 0.002)
     replaced = config("--config", path, "--preset", "thesis")
@@ -98,3 +99,31 @@ def test_a_grid_may_name_a_preset_and_its_fields_still_vary(tmp_path):
     path.write_text('preset = "best"\n[grid]\ngamma = [0.9]\n')
     with pytest.raises(ConfigError, match="preset must be one of"):
         load_grid(path)
+
+
+#: A map whose goal lies next to the start: random episodes take a few steps.
+SHORT = "generated-6x6-p1-r1-w0.2-s1011"
+
+
+@pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
+def test_the_warm_up_starts_learning_where_the_memory_never_fills(tmp_path, engine):
+    from .helpers import read_metrics
+
+    base = dict(map=SHORT, episodes=30, quiet=True, frames_per_batch=1, engine=engine)
+    thesis = train(TrainConfig(**base, out=str(tmp_path / "t")))
+    assert thesis.summary["updates"] == 0, "30 short episodes never fill 10,000 transitions"
+    warm = train(TrainConfig(**base, warmup_episodes=5, updates_per_step=2,
+                             out=str(tmp_path / "w")))  # fmt: skip
+    rows = read_metrics(tmp_path / "w")
+    epsilon = [float(r["epsilon"]) for r in rows]
+    assert epsilon[:5] == [1.0] * 5, "fully random during the warm-up"
+    assert epsilon[5:8] == pytest.approx([1.0, 0.995, 0.995**2]), "then the thesis's decay"
+    after = sum(int(r["steps"]) for r in rows[5:])
+    assert warm.summary["updates"] == 2 * after, "updates_per_step for every step after it"
+    assert all(r["mean_loss"] == "nan" for r in rows[:5])
+    assert all(r["mean_loss"] != "nan" for r in rows[5:])
+
+
+def test_warmup_episodes_must_be_a_positive_integer():
+    with pytest.raises(ConfigError, match="warmup_episodes must be an integer >= 1, got 0"):
+        TrainConfig(warmup_episodes=0).validate()

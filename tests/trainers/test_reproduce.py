@@ -256,3 +256,30 @@ def test_a_folder_written_before_new_agent_fields_still_resumes(tmp_path):
     )  # fmt: skip
     with pytest.raises(ConfigError, match="other settings"):
         reproduce(changed, progress=lambda line: None)
+
+
+def test_a_report_of_several_reproductions_starts_with_their_overview(tmp_path, cli):
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["--seeds", "2", "--episodes", "2", "--jobs", "1"]
+    assert cli("reproduce", "--experiments", "1,2", *common, "--out", a)[0] == 0
+    assert cli("reproduce", "--experiments", "2", "--preset", "strong", *common, "--out", b)[0] == 0
+    report = tmp_path / "R.md"
+    code, _, err = cli("report", f"thesis={a}", f"strong={b}", "--out", report)
+    assert code == 0, err
+    lines = report.read_text().splitlines()
+    rows = [line for line in lines if line.startswith("| ") and not line.startswith("| ---")]
+    assert "## Overview (thesis suite)" in lines
+    assert rows[0] == "| run | settings | exp 1 | exp 2 | wall s |"
+
+    def optimal(folder, experiment):
+        return sum(
+            json.loads((folder / "simulations" / f"exp{experiment}-seed{s}.json").read_text())[
+                "greedy"
+            ]["result"]
+            == "optimally performed"
+            for s in range(2)
+        )
+
+    assert rows[1].startswith(f"| thesis | the thesis's | {optimal(a, 1)}/2 | {optimal(a, 2)}/2 |")
+    assert rows[2].startswith("| strong | the strong preset (updates_per_step = 4")
+    assert f"| - | {optimal(b, 2)}/2 |" in rows[2]

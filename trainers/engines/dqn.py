@@ -57,6 +57,7 @@ class DQNParts:
             config.eps_init,
             config.eps_decay,
             config.eps_min,
+            config.warmup_episodes,
         )
         robot_q = RobotQ(net, robots, config.agent_id and robots > 1)
         policy = ThesisPolicy(
@@ -78,6 +79,14 @@ class DQNParts:
         due = self.learner.updates_due(len(self.memory), added)
         self.memory.extend(stored)
         learning = torch.from_numpy(self.episodes.learning)
+        schedule = self.policy.schedule
+        if schedule.warmup_episodes is not None and not schedule.memory_full.all():
+            # members past their warm-up learn before the memory is full: the updates of
+            # every step of the batch, masked to them (docs/SCIENCE.md, "warm-up")
+            started = torch.from_numpy(schedule.started)
+            if bool(started.any()):
+                due = max(due, self.learner.config.updates_per_step * len(added))
+            learning = learning & started
         losses = self.learner.update(self.memory, due, None if learning.all() else learning)
         self.episodes.add_losses(losses.numpy())
 

@@ -119,8 +119,9 @@ def train(
     tried = np.zeros((table.n_states, N_ACTIONS), dtype=bool)  # the transitions seen so far
     rng = np.random.default_rng(config.seed)
     schedule = ThesisSchedule(
-        1, config.buffer_size, config.eps_init, config.eps_decay, config.eps_min
-    )
+        1, config.buffer_size, config.eps_init, config.eps_decay, config.eps_min,
+        config.warmup_episodes,
+    )  # fmt: skip
     next_state, reward, terminal = (
         table.next_state,
         table.reward.astype(np.float64),

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..config import ConfigError, TrainConfig
 from ..runs.files import atomic_write
-from .results import results_markdown
+from .results import results_markdown, settings_line
 from .sweep import ablation_markdown
 
 #: The first line of every report this command writes; a file without it is never replaced
@@ -58,6 +58,7 @@ def build_report(
     ]
     if notes is not None:
         parts += [Path(notes).read_text().strip(), ""]
+    parts += overview_markdown(sections)
     for label, folder in sections:
         folder = Path(folder)
         source = folder / "results.json"
@@ -90,3 +91,49 @@ def build_report(
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(out, text.encode())
     return text
+
+
+def overview_markdown(sections: list[tuple[str, Path]]) -> list[str]:
+    """For each suite with two or more reproductions among ``sections`` (and at most
+    ``OVERVIEW_COLUMNS`` experiments): one row per reproduction, its settings and how many
+    simulations of each experiment were optimally performed ("-" where it did not run that
+    experiment), and its wall time."""
+    by_suite: dict[str, list[tuple[str, dict]]] = {}
+    for label, folder in sections:
+        if (Path(folder) / "grid.json").exists():
+            continue
+        results = json.loads((Path(folder) / "results.json").read_text())
+        by_suite.setdefault(results.get("suite", "thesis"), []).append((label, results))
+    lines: list[str] = []
+    for suite_name, runs in by_suite.items():
+        ids = sorted({x["id"] for _, r in runs for x in r["experiments"]})
+        if len(runs) < 2 or len(ids) > OVERVIEW_COLUMNS:
+            continue
+        lines += [
+            f"## Overview ({suite_name} suite)",
+            "",
+            "Simulations optimally performed per experiment, from each section's results.json.",
+            "",
+            "| run | settings | " + " | ".join(f"exp {i}" for i in ids) + " | wall s |",
+            "|" + " --- |" * (len(ids) + 3),
+        ]
+        for label, results in runs:
+            by_id = {x["id"]: x for x in results["experiments"]}
+            cells = [
+                f"{by_id[i]['optimally_performed']}/{by_id[i]['simulations']}"
+                if i in by_id
+                else "-"
+                for i in ids
+            ]
+            wall = results.get("wall_time_s")
+            settings = settings_line(results.get("settings", {}).get("agent", {}))
+            lines.append(
+                f"| {label} | {settings} | " + " | ".join(cells) + f" | "
+                f"{'-' if wall is None else f'{wall:.0f}'} |"
+            )
+        lines.append("")
+    return lines
+
+
+#: Suites with more experiments than this get no overview table (it would not fit a page).
+OVERVIEW_COLUMNS = 12

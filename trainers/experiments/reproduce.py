@@ -63,20 +63,36 @@ def _groups(
 
 
 def _group_checkpoint(out: Path, group: list[tuple[int, int]]) -> Path:
-    name = "-".join(f"{e}.{s}" for e, s in sorted(group))
-    return out / "checkpoints" / f"batch-{name}.pt"
+    """Where batch ``group`` keeps its checkpoint: ``batch-<digest>.pt``, with the list of its
+    (experiment, seed) pairs in ``batch-<digest>.json`` beside it (a name listing them all
+    would outgrow a file name's 255 bytes for large batches)."""
+    import hashlib
+
+    pairs = sorted(group)
+    digest = hashlib.sha1(json.dumps(pairs).encode()).hexdigest()[:16]
+    path = out / "checkpoints" / f"batch-{digest}.pt"
+    listing = path.with_suffix(".json")
+    if not listing.exists():
+        listing.parent.mkdir(parents=True, exist_ok=True)
+        write_json(listing, {"simulations": pairs})
+    return path
 
 
 def _saved_groups(out: Path, pending: list[tuple[int, int]]) -> list[list[tuple[int, int]]]:
-    """Batches that were interrupted: their checkpoints name their simulations."""
+    """Batches that were interrupted: the listing beside each checkpoint names its
+    simulations (checkpoints written before the listings name them in the file name)."""
     groups = []
     for path in sorted((out / "checkpoints").glob("batch-*.pt")):
         if ".prev" in path.name:
             continue
-        group = [
-            tuple(int(x) for x in item.split("."))
-            for item in path.stem.removeprefix("batch-").split("-")
-        ]
+        listing = path.with_suffix(".json")
+        if listing.exists():
+            group = [tuple(p) for p in json.loads(listing.read_text())["simulations"]]
+        else:
+            group = [
+                tuple(int(x) for x in item.split("."))
+                for item in path.stem.removeprefix("batch-").split("-")
+            ]
         if any(tuple(g) in pending for g in group):
             groups.append([tuple(g) for g in group])
     return groups

@@ -111,6 +111,7 @@ AGENT_FIELDS = (
     "eps_init",
     "eps_decay",
     "eps_min",
+    "warmup_episodes",
     "target",
     "target_interval",
     "tau",
