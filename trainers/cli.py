@@ -120,6 +120,15 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         config = TrainConfig(**values)
     except TypeError as error:  # pragma: no cover - load_toml checks names
         raise ConfigError(str(error)) from None
+    if args.config and preset is None:
+        from .config import read_toml
+
+        preset = read_toml(args.config).get("preset")
+    if preset not in (None, "thesis") and config.agent != "dqn":
+        raise ConfigError(
+            f"the {preset} preset is for agent = dqn (its fields train the Q-network); "
+            f"drop it for agent = {config.agent}"
+        )
     return config.validate()
 
 

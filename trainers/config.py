@@ -173,6 +173,12 @@ class TrainConfig:
             _int("n_robots", self.n_robots, 1)
         if self.warmup_episodes is not None:
             _int("warmup_episodes", self.warmup_episodes, 1)
+            if self.agent in ("vdn", "qmix"):
+                raise ConfigError(
+                    f"warmup_episodes is for agent = dqn or tabular; {self.agent} (TorchRL's "
+                    "QMixerLoss, one loss over a batch of simulations) starts once the memory "
+                    "is full"
+                )
         for name in (
             "max_steps",
             "episodes",

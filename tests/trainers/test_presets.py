@@ -55,6 +55,11 @@ def test_precedence_defaults_preset_file_flags(tmp_path, cli):
     assert len(err.strip().splitlines()) == 1
     code, _, err = cli("train", "--preset", "best")
     assert code == 2 and "--preset" in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli("train", "--preset", "strong", "--agent", "tabular")
+    assert code == 2 and "the strong preset is for agent = dqn" in err
+    path.write_text('preset = "strong"\nagent = "tabular"\n')
+    code, _, err = cli("train", "--config", path)
+    assert code == 2 and "the strong preset is for agent = dqn" in err
 
 
 def test_a_run_says_which_preset_it_followed(tmp_path, capsys):
@@ -127,3 +132,5 @@ def test_the_warm_up_starts_learning_where_the_memory_never_fills(tmp_path, engi
 def test_warmup_episodes_must_be_a_positive_integer():
     with pytest.raises(ConfigError, match="warmup_episodes must be an integer >= 1, got 0"):
         TrainConfig(warmup_episodes=0).validate()
+    with pytest.raises(ConfigError, match="warmup_episodes is for agent = dqn or tabular"):
+        TrainConfig(map="fleet_split", agent="vdn", warmup_episodes=5).validate()

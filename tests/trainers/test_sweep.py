@@ -43,6 +43,17 @@ def test_example_grids_load():
     thesis = load_grid(EXAMPLES / "table_4_1.toml")
     assert len(thesis.trials(Path("x"))) == 960
     assert thesis.fixed["map"] == "complex_4" and thesis.fixed["vision"] == 3
+    for name in ("ablation_thesis_maps.toml", "ablation_generated.toml"):
+        trials = load_grid(EXAMPLES / name).trials(Path("x"))
+        assert len(trials) == 8
+        assert {(t.config["gamma"], t.config["updates_per_step"]) for t in trials} == {
+            (0.95, 1), (0.95, 4), (0.98, 1), (0.98, 4)
+        }  # fmt: skip
+        assert all(t.config["double"] and t.config["warmup_episodes"] == 100 for t in trials)
+    for path in sorted((EXAMPLES / "search").glob("*.toml")):
+        from trainers.config import TrainConfig, load_toml
+
+        TrainConfig(**load_toml(path)).validate()
 
 
 @pytest.mark.slow
