@@ -27,7 +27,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--episodes", type=int, default=500)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--preset", default="thesis")
+    parser.add_argument("--preset", default="thesis", choices=("thesis", "strong"))
     parser.add_argument("--from", dest="source", help="a finished reproduction folder to read")
     args = parser.parse_args()
     if args.source:
@@ -66,7 +66,8 @@ def report(folder: Path) -> None:
     table(results, folder)
     wall = results.get("wall_time_s")
     n = sum(x["simulations"] for x in results["experiments"])
-    print(f"total: {wall:.1f} s for {n} simulations (recorded wall time)")
+    shown = "not recorded" if wall is None else f"{wall:.1f} s"
+    print(f"total: {shown} for {n} simulations (recorded wall time)")
 
 
 def table(results: dict, folder: Path) -> None:

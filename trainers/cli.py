@@ -193,7 +193,8 @@ def learning_warning(summary: dict) -> str | None:
     what = "no learning updates" if updates == 0 else f"only {updates} learning updates"
     return (
         f"this run made {what} in {steps} env steps: learning starts once the replay memory "
-        f"holds buffer_size transitions; use a smaller --buffer-size or more --episodes"
+        f"holds buffer_size transitions; use a smaller --buffer-size, --warmup-episodes N "
+        "or more --episodes"
     )
 
 

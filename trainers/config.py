@@ -102,8 +102,8 @@ class TrainConfig:
     eps_min: float = 0.2
     """Floor of epsilon."""
     warmup_episodes: int | None = None
-    """Episodes after which learning and the epsilon decay begin even if the replay memory
-    is not full yet; None: only once it is full (the thesis). On a map whose random
+    """Episodes after which the epsilon decay (and, for the DQN, learning) begins even if the
+    replay memory is not full yet; None: only once it is full (the thesis). On a map whose random
     episodes are short, 500 episodes may never fill the memory, and the thesis's agent
     never learns."""
     target: str = "none"

@@ -113,6 +113,7 @@ def test_reproduce_and_report_command_lines(tmp_path, cli):
         (["reproduce", "--seeds", "0"], "seeds must be an integer >= 1"),
         (["reproduce", "--batch-size", "0"], "batch_size must be an integer >= 1"),
         (["reproduce", "--checkpoint-every", "0"], "checkpoint_every must be an integer >= 1"),
+        (["reproduce", "--suite", "fleets", "--preset", "strong"], "the qmix experiments: double"),
         (["report", "nolabel"], "LABEL=DIR"),
         (["report", "a=/nonexistent"], "no results.json"),
     ],
@@ -283,3 +284,19 @@ def test_a_report_of_several_reproductions_starts_with_their_overview(tmp_path, 
     assert rows[1].startswith(f"| thesis | the thesis's | {optimal(a, 1)}/2 | {optimal(a, 2)}/2 |")
     assert rows[2].startswith("| strong | the strong preset (updates_per_step = 4")
     assert f"| - | {optimal(b, 2)}/2 |" in rows[2]
+
+
+def test_batch_checkpoints_are_named_by_digest_and_older_names_still_resume(tmp_path):
+    from trainers.experiments.reproduce import _group_checkpoint, _saved_groups
+
+    big = [(e, s) for e in range(1, 41) for s in range(3)]
+    path = _group_checkpoint(tmp_path, big)
+    assert len(path.name) < 40 and json.loads(path.with_suffix(".json").read_text()) == {
+        "simulations": [list(p) for p in sorted(big)]
+    }
+    path.write_bytes(b"x")
+    assert _saved_groups(tmp_path, [(40, 2)]) == [sorted(big)]
+    older = tmp_path / "checkpoints" / "batch-1.0-1.1.pt"
+    older.write_bytes(b"x")
+    assert _group_checkpoint(tmp_path, [(1, 1), (1, 0)]) == older, "an interrupted older batch"
+    assert [(1, 0), (1, 1)] in _saved_groups(tmp_path, [(1, 1)])

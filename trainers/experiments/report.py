@@ -12,7 +12,7 @@ import json
 import shutil
 from pathlib import Path
 
-from ..config import ConfigError, TrainConfig
+from ..config import ConfigError
 from ..runs.files import atomic_write
 from .results import results_markdown, settings_line
 from .sweep import ablation_markdown
@@ -74,15 +74,10 @@ def build_report(
         for figure in ("figure_returns.png", "figure_epsilon.png"):
             if (folder / figure).exists():
                 shutil.copyfile(folder / figure, target / figure)
-        settings = results.get("settings", {}).get("agent", {})
-        defaults = TrainConfig()
-        changed = {k: v for k, v in settings.items() if getattr(defaults, k, v) != v}
         body = results_markdown(results).split("\n", 2)[2]  # drop the generic heading
         body = body.replace("](figure_", f"](reproduction/{label}/figure_")
         parts += [
             f"## {label}",
-            "",
-            f"Agent settings beyond the thesis defaults: {changed or 'none'}.",
             "",
             body.strip(),
             "",

@@ -69,6 +69,9 @@ def _group_checkpoint(out: Path, group: list[tuple[int, int]]) -> Path:
     import hashlib
 
     pairs = sorted(group)
+    older = out / "checkpoints" / ("batch-" + "-".join(f"{e}.{s}" for e, s in pairs) + ".pt")
+    if len(older.name) <= 255 and older.exists():  # written before the listings: keep using it
+        return older
     digest = hashlib.sha1(json.dumps(pairs).encode()).hexdigest()[:16]
     path = out / "checkpoints" / f"batch-{digest}.pt"
     listing = path.with_suffix(".json")

@@ -216,6 +216,11 @@ class ReproduceOptions:
         ).validate()
         if self.agent.agent != "dqn":
             raise ConfigError("each experiment names its learner; agent cannot be set")
+        for learner in sorted({table[e].agent for e in self.experiments}):
+            try:
+                self.agent.replace(agent=learner).validate()
+            except ConfigError as error:
+                raise ConfigError(f"the {learner} experiments: {error}") from None
         if self.tensorboard:
             import importlib.util
 
