@@ -49,6 +49,10 @@ def test_precedence_defaults_preset_file_flags(tmp_path, cli):
     replaced = config("--config", path, "--preset", "thesis")
     assert (replaced.gamma, replaced.updates_per_step, replaced.lr) == (0.95, 1, 0.001)
     assert config("--preset", "strong") == TrainConfig.preset("strong").validate()
+    own = tmp_path / "own.toml"
+    own.write_text('preset = "strong"\ngamma = 0.9\nupdates_per_step = 2\n')
+    mine = config("--config", own)
+    assert (mine.gamma, mine.updates_per_step, mine.double) == (0.9, 2, True), "file wins"
     path.write_text('preset = "best"\n')
     code, _, err = cli("train", "--config", path)
     assert code == 2 and f"{path}: preset must be one of thesis, strong" in err
