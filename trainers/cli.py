@@ -106,12 +106,15 @@ def _optional(base):
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    from .config import config_values, read_toml
     from .presets import preset_fields
 
-    preset = getattr(args, "preset", None)
-    values = preset_fields(preset) if preset else {}
+    given_preset = getattr(args, "preset", None)
+    preset, values = given_preset, preset_fields(given_preset) if given_preset else {}
     if args.config:
-        values = load_toml(args.config, preset)
+        data = read_toml(args.config)
+        preset = given_preset if given_preset is not None else data.get("preset")
+        values = config_values(data, args.config, given_preset)
     for f in dataclasses.fields(TrainConfig):
         given = getattr(args, f.name, None)
         if given is not None:
@@ -120,10 +123,6 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         config = TrainConfig(**values)
     except TypeError as error:  # pragma: no cover - load_toml checks names
         raise ConfigError(str(error)) from None
-    if args.config and preset is None:
-        from .config import read_toml
-
-        preset = read_toml(args.config).get("preset")
     if preset not in (None, "thesis") and config.agent != "dqn":
         raise ConfigError(
             f"the {preset} preset is for agent = dqn (its fields train the Q-network); "

@@ -282,9 +282,13 @@ def load_toml(path: str | Path, preset: str | None = None) -> dict[str, Any]:
     """Config fields from a TOML file (top-level keys); unknown keys are errors. A
     ``preset = "NAME"`` key fills in that preset's fields under the file's own (``preset``,
     a command line's ``--preset``, replaces the file's choice)."""
+    return config_values(read_toml(path), path, preset)
+
+
+def config_values(data: dict[str, Any], path: str | Path, preset: str | None = None) -> dict:
+    """:func:`load_toml` on a document already read from ``path``."""
     from .presets import expand_preset
 
-    data = read_toml(path)
     unknown = set(data) - field_names() - {"preset"}
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
