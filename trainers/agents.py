@@ -77,7 +77,7 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
     if kind not in AGENT_KINDS:
         raise CheckpointError(f"{path}: unknown agent kind {kind!r} in the checkpoint")
     try:
-        config = TrainConfig(**data["config"]).validate()
+        config = TrainConfig.from_saved(data["config"]).validate()
     except (KeyError, TypeError, ConfigError) as error:
         raise CheckpointError(f"{path}: checkpoint has no usable config ({error})") from None
     folder = Path(path) if Path(path).is_dir() else Path(path).parent

@@ -92,8 +92,9 @@ def add_preset_argument(p) -> None:
     p.add_argument(
         "--preset",
         choices=PRESET_NAMES,
-        help="start from a named set of training fields: thesis (the defaults) or strong "
-        "(docs/SCIENCE.md); --config fields and flags still change single fields",
+        help="start from a named set of training fields: thesis (the defaults), strong (one "
+        "robot, docs/SCIENCE.md) or fleets (docs/FLEETS.md; the fleets suite's default); "
+        "--config fields and flags still change single fields",
     )
 
 
@@ -107,7 +108,7 @@ def _optional(base):
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     from .config import config_values, read_toml
-    from .presets import preset_fields
+    from .presets import check_preset_agent, preset_fields
 
     given_preset = getattr(args, "preset", None)
     preset, values = given_preset, preset_fields(given_preset) if given_preset else {}
@@ -123,11 +124,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         config = TrainConfig(**values)
     except TypeError as error:  # pragma: no cover - load_toml checks names
         raise ConfigError(str(error)) from None
-    if preset not in (None, "thesis") and config.agent != "dqn":
-        raise ConfigError(
-            f"the {preset} preset is for agent = dqn (its fields train the Q-network); "
-            f"drop it for agent = {config.agent}"
-        )
+    check_preset_agent(preset, config.agent)
     return config.validate()
 
 
@@ -398,6 +395,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from .experiments.reproduce import reproduce
     from .experiments.results import results_markdown
     from .experiments.thesis import ReproduceOptions, agent_config
+    from .presets import SUITE_PRESETS
 
     try:
         experiments = (
@@ -409,10 +407,11 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         raise ConfigError(
             f"--experiments must be ids like 1,3,7, got {args.experiments!r}"
         ) from None
+    default = SUITE_PRESETS.get(args.suite)  # the fleets suite: the fleets preset
     if args.config:
-        agent = agent_config(load_toml(args.config, args.preset), args.config)
+        agent = agent_config(load_toml(args.config, args.preset, default), args.config)
     else:
-        agent = TrainConfig.preset(args.preset or "thesis")
+        agent = TrainConfig.preset(args.preset or default or "thesis")
     options = ReproduceOptions(
         experiments=experiments,
         suite=args.suite,

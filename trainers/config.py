@@ -40,10 +40,20 @@ DQN_FIELDS = (
     "position",
     "agent_id",
     "mixing_embed",
+    "mixing_state",
 )
+#: Fields only QMIX reads (its mixer); every other agent refuses them unless at default.
+QMIX_FIELDS = ("mixing_embed", "mixing_state")
 #: Fields only the tabular agent reads.
 TABULAR_FIELDS = ("tabular_lr", "tabular_init")
 TABULAR_INITS = ("optimistic", "zero")
+MIXING_STATES = ("compact", "observations")
+#: Fields whose default changed after runs were saved without them: the value that
+#: reproduces how those runs trained, and the agents it applies to (a saved config of such an
+#: agent without the field gets that value, not the current default).
+FORMER_DEFAULTS: dict[str, tuple[Any, tuple[str, ...]]] = {
+    "mixing_state": ("observations", ("qmix",))
+}
 
 
 class ConfigError(ValueError):
@@ -119,6 +129,10 @@ class TrainConfig:
     thesis's input widths)."""
     mixing_embed: int = 32
     """Width of the QMixer's mixing layer ("qmix" only)."""
+    mixing_state: str = "compact"
+    """The global state QMIX's hypernetworks read ("qmix" only): "compact", every robot's
+    pieces array and position (the map is fixed, so they fix what every window shows; n x
+    (P + 2) numbers), or "observations", every robot's whole observation (n x D)."""
     truncation_as_terminal: bool = False
     """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
     tabular_lr: float = 1.0
@@ -161,6 +175,18 @@ class TrainConfig:
                 )
         if self.agent != "qmix" and self.mixing_embed != defaults["mixing_embed"].default:
             raise ConfigError(f"mixing_embed is used by agent = qmix only, not {self.agent}")
+        _choice("mixing_state", self.mixing_state, MIXING_STATES)
+        if self.agent != "qmix" and self.mixing_state != defaults["mixing_state"].default:
+            raise ConfigError(f"mixing_state is used by agent = qmix only, not {self.agent}")
+        if (
+            self.agent == "qmix"
+            and self.mixing_state == "compact"
+            and not (self.pieces_array or self.position)
+        ):
+            raise ConfigError(
+                "mixing_state = 'compact' reads each robot's pieces array and position; "
+                "with pieces_array and position both false use mixing_state = 'observations'"
+            )
         if self.agent in ("vdn", "qmix") and self.double:
             raise ConfigError(
                 f"double = true is for agent = dqn; {self.agent} (TorchRL's QMixerLoss) "
@@ -226,6 +252,28 @@ class TrainConfig:
 
         return cls().replace(**{**preset_fields(name), **changes})
 
+    @classmethod
+    def from_saved(cls, data: dict[str, Any]) -> TrainConfig:
+        """The config a run saved (``config.json``, a checkpoint): fields it predates get the
+        value they had then (``FORMER_DEFAULTS``), so an older run resumes as it trained."""
+        agent = data.get("agent", cls.agent)
+        former = {
+            name: value
+            for name, (value, agents) in FORMER_DEFAULTS.items()
+            if name not in data and agent in agents
+        }
+        return cls(**{**former, **data})
+
+    def for_agent(self, agent: str) -> TrainConfig:
+        """These settings for ``agent`` (a suite's experiment's learner): QMIX's mixer fields
+        (``QMIX_FIELDS``) back at their defaults for any other agent, which does not read
+        them."""
+        changes: dict[str, Any] = {"agent": agent}
+        if agent != "qmix":
+            defaults = TrainConfig.__dataclass_fields__
+            changes.update({name: defaults[name].default for name in QMIX_FIELDS})
+        return self.replace(**changes)
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
@@ -278,21 +326,29 @@ def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
         raise ConfigError(f"{path}: not a text file (the {what} must be UTF-8 TOML)") from None
 
 
-def load_toml(path: str | Path, preset: str | None = None) -> dict[str, Any]:
+def load_toml(
+    path: str | Path, preset: str | None = None, default_preset: str | None = None
+) -> dict[str, Any]:
     """Config fields from a TOML file (top-level keys); unknown keys are errors. A
     ``preset = "NAME"`` key fills in that preset's fields under the file's own (``preset``,
-    a command line's ``--preset``, replaces the file's choice)."""
-    return config_values(read_toml(path), path, preset)
+    a command line's ``--preset``, replaces the file's choice; ``default_preset`` applies
+    when neither names one)."""
+    return config_values(read_toml(path), path, preset, default_preset)
 
 
-def config_values(data: dict[str, Any], path: str | Path, preset: str | None = None) -> dict:
+def config_values(
+    data: dict[str, Any],
+    path: str | Path,
+    preset: str | None = None,
+    default_preset: str | None = None,
+) -> dict:
     """:func:`load_toml` on a document already read from ``path``."""
     from .presets import expand_preset
 
     unknown = set(data) - field_names() - {"preset"}
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
-    return expand_preset(data, str(path), preset)
+    return expand_preset(data, str(path), preset, default_preset)
 
 
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:

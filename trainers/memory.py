@@ -52,7 +52,27 @@ class PerSimulationSampler(Sampler):
         self.load_state_dict(torch.load(path, weights_only=True))
 
 
+class MemberStorage(LazyTensorStorage):
+    """TorchRL's ``LazyTensorStorage`` ``[capacity, S]`` whose draws ``(rows, members)`` (both
+    ``[S, B]``, from :class:`PerSimulationSampler`) are gathered by one ``index_select`` per
+    entry over the ``capacity * S`` flattened rows: the same elements as
+    ``storage[rows, members]``, about three times faster than advanced indexing over two
+    dimensions (the sampling of a fleet's wide observations was a tenth of an update)."""
+
+    def get(self, index: Any) -> Any:
+        if not (isinstance(index, tuple) and len(index) == 2 and self.initialized):
+            return super().get(index)
+        rows, members = index
+        storage = self._storage
+        flat = (rows * storage.shape[1] + members).reshape(-1)
+
+        def gather(entry: torch.Tensor) -> torch.Tensor:
+            return entry.flatten(0, 1).index_select(0, flat).unflatten(0, rows.shape)
+
+        return storage.apply(gather, batch_size=rows.shape)
+
+
 def make_memory(capacity: int, seeds: list[int]) -> ReplayBuffer:
     """A replay buffer of ``capacity`` rows of S simulations (one seed each), sampled per
     simulation."""
-    return ReplayBuffer(storage=LazyTensorStorage(capacity), sampler=PerSimulationSampler(seeds))
+    return ReplayBuffer(storage=MemberStorage(capacity), sampler=PerSimulationSampler(seeds))

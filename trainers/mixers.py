@@ -31,11 +31,18 @@ from torchrl.objectives import QMixerLoss, ValueEstimators
 from .keys import MIXER_SEED
 from .network import QNetwork, RobotQ
 
+#: The hypernetworks of QMixer that read the state, in the order of ``state_weight``'s columns.
+STATE_LAYERS = ("w1", "b1", "final", "v1")
+
 
 class MemberQMixer(Mixer):
     """S independent QMIX mixers (TorchRL's ``QMixer``, one per member) evaluated as batched
     matmuls: ``local_value`` ``[S, B, n, 1]`` and ``observation`` ``[S, B, n, D]`` (the state
     is every robot's observation, concatenated) -> the team value ``[S, B, 1]``.
+
+    The state is each robot's observation from column ``skip`` on, concatenated (``skip`` 0:
+    whole observations; the vision windows' width: each robot's pieces array and position,
+    the config's ``mixing_state = "compact"``), so ``width`` is the columns kept per robot.
 
     Member ``i``'s weights are those of a TorchRL ``QMixer`` built under seed
     ``seeds[i] + MIXER_SEED``, stacked; ``mix`` is ``QMixer.mix`` for every member at once
@@ -44,10 +51,12 @@ class MemberQMixer(Mixer):
     every small module in and out on each call, which made one update 20 times slower.
     """
 
-    def __init__(self, seeds: list[int], robots: int, width: int, embed: int = 32) -> None:
+    def __init__(
+        self, seeds: list[int], robots: int, width: int, embed: int = 32, skip: int = 0
+    ) -> None:
         state = robots * width
         super().__init__(needs_state=True, state_shape=(state,), n_agents=robots, device="cpu")
-        self.embed = embed
+        self.embed, self.skip = embed, skip
         mixers = []
         for seed in seeds:
             with torch.random.fork_rng():
@@ -60,41 +69,68 @@ class MemberQMixer(Mixer):
             "v1": lambda m: m.V[0],
             "v2": lambda m: m.V[2],
         }
+        weights, biases = {}, {}
         for name, layer in layers.items():  # weight^T [S, in, out], bias [S, 1, out]
-            weight = torch.stack([layer(m).weight.detach().T for m in mixers])
-            bias = torch.stack([layer(m).bias.detach()[None] for m in mixers])
-            self.register_parameter(f"{name}_weight", nn.Parameter(weight.contiguous()))
-            self.register_parameter(f"{name}_bias", nn.Parameter(bias.contiguous()))
+            weights[name] = torch.stack([layer(m).weight.detach().T for m in mixers])
+            biases[name] = torch.stack([layer(m).bias.detach()[None] for m in mixers])
+        # the four hypernetworks that read the state, side by side: one batched matmul
+        self.state_weight = nn.Parameter(torch.cat([weights[k] for k in STATE_LAYERS], -1))
+        self.state_bias = nn.Parameter(torch.cat([biases[k] for k in STATE_LAYERS], -1))
+        self.v2_weight = nn.Parameter(weights["v2"].contiguous())
+        self.v2_bias = nn.Parameter(biases["v2"].contiguous())
+
+    def layer(self, name: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(weight^T [S, in, out], bias [S, 1, out])`` of hypernetwork ``name``: "w1",
+        "b1", "final", "v1" (QMixer's ``hyper_w_1``, ``hyper_b_1``, ``hyper_w_final``,
+        ``V[0]``) or "v2" (``V[2]``)."""
+        if name == "v2":
+            return self.v2_weight, self.v2_bias
+        sizes = self._sizes()
+        start = sum(sizes[: STATE_LAYERS.index(name)])
+        width = sizes[STATE_LAYERS.index(name)]
+        return (
+            self.state_weight[..., start : start + width],
+            self.state_bias[..., start : start + width],
+        )
+
+    def _sizes(self) -> list[int]:
+        return [self.n_agents * self.embed, self.embed, self.embed, self.embed]
 
     def forward(self, local_value: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
-        return super().forward(local_value, observation.flatten(-2))
-
-    def _linear(self, name: str, x: torch.Tensor) -> torch.Tensor:
-        weight, bias = getattr(self, f"{name}_weight"), getattr(self, f"{name}_bias")
-        flat = x.reshape(x.shape[0], -1, x.shape[-1])
-        return torch.baddbmm(bias, flat, weight).reshape(*x.shape[:-1], -1)
+        return super().forward(local_value, observation[..., self.skip :].flatten(-2))
 
     def mix(self, chosen_action_value: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        q = chosen_action_value.squeeze(-1).unsqueeze(-2)  # [S, B, 1, n]
-        w1 = self._linear("w1", state).abs().unflatten(-1, (self.n_agents, self.embed))
-        b1 = self._linear("b1", state).unsqueeze(-2)  # [S, B, 1, E]
-        hidden = F.elu(q @ w1 + b1)  # [S, B, 1, E]
-        w_final = self._linear("final", state).abs().unsqueeze(-1)  # [S, B, E, 1]
-        v = self._linear("v2", torch.relu(self._linear("v1", state)))  # [S, B, 1]
-        return (hidden @ w_final).squeeze(-1) + v
+        flat = state.reshape(state.shape[0], -1, state.shape[-1])  # [S, B, state]
+        out = torch.baddbmm(self.state_bias, flat, self.state_weight)
+        out = out.reshape(*state.shape[:-1], -1)
+        w1, b1, w_final, v1 = out.split(self._sizes(), dim=-1)
+        w1 = w1.abs().unflatten(-1, (self.n_agents, self.embed))  # [S, B, n, E]
+        # sums of products rather than matmuls of [1, n] by [n, E] per sample: the same
+        # numbers up to rounding, fewer and larger operations (forward and backward)
+        hidden = F.elu((chosen_action_value * w1).sum(-2) + b1)  # [S, B, E]
+        relu = torch.relu(v1).reshape(state.shape[0], -1, self.embed)
+        v = torch.baddbmm(self.v2_bias, relu, self.v2_weight).reshape(*state.shape[:-1], 1)
+        return (hidden * w_final.abs()).sum(-1, keepdim=True) + v
 
 
 def make_mixer_loss(
-    config, net: QNetwork, seeds: list[int], robots: int
+    config, net: QNetwork, seeds: list[int], robots: int, vision_columns: int = 0
 ) -> tuple[QMixerLoss, RobotQ]:
     """``QMixerLoss`` over the members' masked robot values and their mixers (``config.agent``
-    "vdn" or "qmix"), TD(0) with ``config.gamma``; a target network per ``config.target``."""
+    "vdn" or "qmix"), TD(0) with ``config.gamma``; a target network per ``config.target``.
+    ``vision_columns``: the leading columns of each observation that hold the vision
+    windows, which ``mixing_state = "compact"`` leaves out of QMIX's state."""
     robot_q = RobotQ(net, robots, config.agent_id)
     local = TensorDictSequential(
         TensorDictModule(robot_q, in_keys=["observation", "mask"], out_keys=["action_value"]),
         QValueModule(action_space="categorical"),
     )
     width = max(net.widths) - (robots if config.agent_id else 0)
+    skip = vision_columns if config.mixing_state == "compact" else 0
+    if config.agent == "qmix" and width - skip <= 0:
+        raise ValueError(
+            "mixing_state = 'compact': the observation has no pieces array or position"
+        )
     if config.agent == "vdn":  # a sum over the robots: the same for every member
         mixer = TensorDictModule(
             VDNMixer(n_agents=robots, device="cpu"),
@@ -103,7 +139,7 @@ def make_mixer_loss(
         )
     else:
         mixer = TensorDictModule(
-            MemberQMixer(seeds, robots, width, config.mixing_embed),
+            MemberQMixer(seeds, robots, width - skip, config.mixing_embed, skip),
             in_keys=["chosen_action_value", "observation"],
             out_keys=["global_value"],
         )

@@ -1,9 +1,14 @@
-"""Named sets of training fields: "thesis" (the defaults) and "strong" (docs/SCIENCE.md).
+"""Named sets of training fields: "thesis" (the defaults), "strong" (one robot,
+docs/SCIENCE.md) and "fleets" (the fleet learners, docs/FLEETS.md).
 
 A preset only sets fields of :class:`~trainers.config.TrainConfig`; the network (D-50-4) and
 the budget (500 episodes of at most 500 steps) are the same in every preset. Precedence
 everywhere: defaults < preset < the fields of a config file < command-line flags, so a
 preset is a starting point that single fields can still change.
+
+A preset may serve some agents only (``PRESET_AGENTS``); ``warehouse reproduce --suite
+fleets`` starts from the fleets preset unless ``--preset`` or its config file names another
+(``SUITE_PRESETS``).
 
 The strong preset was chosen on the thesis's four bundled maps (experiments 3, 4 and 8 of
 Table 4.2) and generated maps of the generator's seeds 0-99 (the tuning seeds); the
@@ -38,8 +43,23 @@ PRESETS: dict[str, dict[str, Any]] = {
         # maps the memory fills sooner, so this changes nothing there.
         "warmup_episodes": 100,
     },
+    "fleets": {
+        # A soft target network (tau 0.01): without one, QMIX's bootstrapped team value runs
+        # away on every fleet map (2 of 10 seeds on fleet_corridor, training episodes to the
+        # step limit); with it, it is 5 of 5 there. The other learners train as well or better.
+        "target": "soft",
+        # A one-hot robot index in each observation: two robots that see the same window
+        # can then act differently, so greedy robots that aim at the same cell stop refusing
+        # each other forever (VDN deadlocked in 6 of 10 seeds on fleet_4 without it).
+        "agent_id": True,
+    },
 }
 PRESET_NAMES = tuple(PRESETS)
+#: Agents a preset is for (presets not listed serve every network agent).
+PRESET_AGENTS: dict[str, tuple[str, ...]] = {"strong": ("dqn",)}
+#: The preset a reproduction suite starts from when neither ``--preset`` nor its config file
+#: names one (suites not listed: the thesis's settings).
+SUITE_PRESETS: dict[str, str] = {"fleets": "fleets"}
 
 
 def preset_fields(name: str) -> dict[str, Any]:
@@ -51,17 +71,20 @@ def preset_fields(name: str) -> dict[str, Any]:
     return dict(PRESETS[name])
 
 
-def expand_preset(values: dict[str, Any], source: str, preset: str | None = None) -> dict:
+def expand_preset(
+    values: dict[str, Any], source: str, preset: str | None = None, default: str | None = None
+) -> dict:
     """``values`` (fields of a config file, which may name ``preset``) with the preset's
     fields filled in underneath: the file's own fields win. ``preset`` (a command-line
-    ``--preset``) replaces the file's choice. ``source`` names the file in errors."""
+    ``--preset``) replaces the file's choice; ``default`` applies when neither names one.
+    ``source`` names the file in errors."""
     from .config import ConfigError
 
     values = dict(values)
     named = values.pop("preset", None)
     if named is not None and not isinstance(named, str):
         raise ConfigError(f"{source}: preset must be a preset name string, got {named!r}")
-    chosen = preset if preset is not None else named
+    chosen = preset if preset is not None else named if named is not None else default
     if chosen is None:
         return values
     try:
@@ -86,4 +109,25 @@ def matching_preset(config) -> tuple[str, dict[str, Any]]:
     return best
 
 
-__all__ = ["PRESETS", "PRESET_NAMES", "preset_fields", "expand_preset", "matching_preset"]
+def check_preset_agent(preset: str | None, agent: str) -> None:
+    """Refuse a preset for an agent it does not serve (``PRESET_AGENTS``), in one line."""
+    from .config import ConfigError
+
+    allowed = PRESET_AGENTS.get(preset or "thesis")
+    if allowed is not None and agent not in allowed:
+        raise ConfigError(
+            f"the {preset} preset is for agent = {' or '.join(allowed)} (its fields train the "
+            f"Q-network); drop it for agent = {agent}"
+        )
+
+
+__all__ = [
+    "PRESETS",
+    "PRESET_NAMES",
+    "PRESET_AGENTS",
+    "SUITE_PRESETS",
+    "preset_fields",
+    "expand_preset",
+    "matching_preset",
+    "check_preset_agent",
+]

@@ -70,7 +70,7 @@ def read_run_config(run: RunDir) -> TrainConfig:
     if not run.config_file.exists():
         raise ConfigError(f"resume: {run.path} holds no run (no config.json)")
     try:
-        return TrainConfig(**json.loads(run.config_file.read_text())["config"]).validate()
+        return TrainConfig.from_saved(json.loads(run.config_file.read_text())["config"]).validate()
     except (KeyError, TypeError, json.JSONDecodeError) as error:
         raise ConfigError(f"resume: {run.config_file} is not a run config ({error})") from None
 

@@ -146,11 +146,44 @@ def test_every_fleet_learner_learns_the_team_optimum_of_a_small_map(agent, tmp_p
     path = tmp_path / "two_rooms.txt"
     path.write_text(TWO_ROOMS)
     optimum = warehouse.solve(warehouse.load_map(str(path)))
+    # settings under which each learner was optimally performed in seeds 0-3 (QMIX with a
+    # hard target every 50 updates and lr 0.005 was only in 1 of 4)
     config = TrainConfig(
-        map=str(path), agent=agent, episodes=150, buffer_size=1000, batch_size=64,
-        max_steps=40, eps_decay=0.96, eps_min=0.05, target="hard", target_interval=50,
+        map=str(path), agent=agent, episodes=300, buffer_size=1000, batch_size=64,
+        max_steps=40, eps_decay=0.96, eps_min=0.05, target="soft", lr=0.001,
         engine="batched", out=str(tmp_path / "run"), quiet=True,
     )  # fmt: skip
     summary = train(config).summary
     assert summary["optimal"]["return"] == optimum.total_return
     assert summary["greedy"]["result"] == "optimally performed", summary["greedy"]
+
+
+@pytest.mark.parametrize("world", [WorldSpec("fleet_split", 5), WorldSpec("fleet_4", 3)])
+def test_the_compact_mixing_state_is_each_robots_pieces_array_and_position(world):
+    """QMIX's compact state (``mixing_state = "compact"``) skips ``vision_columns`` columns of
+    each observation; what is left must be the robot's pieces array (1 its own, 0.5
+    another's, 0 on the floor) and its position over (M - 1, N - 1), computed here from the
+    world's state."""
+    from trainers.engines.dqn import vision_columns
+
+    env = BatchedFleetEnv(world, 2)
+    layout = env.layout
+    skip = vision_columns(layout, env.config)
+    assert skip == 4 * world.vision**2
+    rng = np.random.default_rng(0)
+    td = env.reset()
+    owners_seen = set()
+    for _ in range(60):
+        state = env._state
+        obs = td["robot", "observation"].numpy()
+        for s in range(2):
+            for i in np.flatnonzero(state.active[s]):
+                owner = state.owner[s]
+                pieces = [1.0 if o == i else 0.5 if o >= 0 else 0.0 for o in owner]
+                row, col = state.positions[s, i]
+                place = [row / (layout.height - 1), col / (layout.width - 1)]
+                assert obs[s, i, skip:].tolist() == pytest.approx(pieces + place)
+                owners_seen.update(owner.tolist())
+        td.set(("robot", "action"), torch.from_numpy(rng.integers(0, 4, (2, layout.n_robots))))
+        td = env.step_and_maybe_reset(td)[1]
+    assert len(owners_seen) > 1, "some piece was collected on the way"

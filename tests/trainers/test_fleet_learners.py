@@ -3,6 +3,8 @@ of team rows, robot ids, the team rows themselves, and refusals."""
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -122,7 +124,8 @@ def qmix_by_hand(w, i: int, q: torch.Tensor, state: torch.Tensor) -> torch.Tenso
     ``q`` [B, n] and ``state`` [B, n * D] -> [B]."""
 
     def linear(name, x):
-        return x @ w[f"{name}_weight"][i] + w[f"{name}_bias"][i, 0]
+        weight, bias = w.layer(name)
+        return x @ weight[i] + bias[i, 0]
 
     w1 = linear("w1", state).abs().reshape(-1, ROBOTS, 32)
     hidden = F.elu(torch.einsum("bn,bne->be", q, w1) + linear("b1", state))
@@ -130,29 +133,33 @@ def qmix_by_hand(w, i: int, q: torch.Tensor, state: torch.Tensor) -> torch.Tenso
     return (hidden * linear("final", state).abs()).sum(-1) + v
 
 
-def test_qmix_loss_is_the_monotonic_mix_against_the_team_target():
-    config = config_for("qmix", target="hard", target_interval=1000)
+@pytest.mark.parametrize("state, skip", [("observations", 0), ("compact", 1)])
+def test_qmix_loss_is_the_monotonic_mix_against_the_team_target(state, skip):
+    """With ``mixing_state = "compact"`` the hypernetworks read each robot's observation
+    without its first ``vision_columns`` (here 1) columns."""
+    config = config_for("qmix", target="hard", target_interval=1000, mixing_state=state)
     net = QNetwork([WIDTH] * MEMBERS, [0, 1], config.hidden)
-    learner = Learner(config, net, ROBOTS, seeds=[0, 1])
+    learner = Learner(config, net, ROBOTS, seeds=[0, 1], vision_columns=1)
+    assert learner.loss.mixer_network.module.state_weight.shape[1] == ROBOTS * (WIDTH - skip)
     mixer = learner.loss.mixer_network.module
     data = team_batch(40, seed=2)
     memory = make_memory(64, [7, 8])
     memory.extend(data)
     plain = [net.member(i) for i in range(MEMBERS)]
-    before = {k: v.detach().clone() for k, v in mixer.named_parameters()}
+    before = copy.deepcopy(mixer)
     losses = learner.update(memory, 1)
     for i, seed in enumerate([7, 8]):
         b = data[drawn_rows(seed, 40, ROWS), i]
         q_net = plain[i]
         with torch.no_grad():
             best = q_net(b["next", "observation"]).max(-1).values * b["next", "mask"]
-            nxt = qmix_by_hand(before, i, best, b["next", "observation"].flatten(-2))
+            nxt = qmix_by_hand(before, i, best, b["next", "observation"][..., skip:].flatten(-2))
             y = (
                 b["next", "reward"].squeeze(-1)
                 + 0.9 * (1 - b["next", "terminated"].squeeze(-1).float()) * nxt
             )
             q = q_net(b["observation"]).gather(-1, b["action"].unsqueeze(-1)).squeeze(-1)
-            team = qmix_by_hand(before, i, q * b["mask"], b["observation"].flatten(-2))
+            team = qmix_by_hand(before, i, q * b["mask"], b["observation"][..., skip:].flatten(-2))
         loss = ((y - team) ** 2).mean()
         assert float(losses[0, i]) == pytest.approx(loss.item(), rel=1e-5)
 
@@ -173,7 +180,7 @@ def test_member_mixers_are_torchrls_qmixer_seeded_per_member():
         expected = theirs(q[i], obs[i].flatten(-2))  # [5, 1]
         assert torch.allclose(together[i], expected, atol=1e-5)
     again = MemberQMixer([8], ROBOTS, WIDTH, embed=16)
-    assert torch.equal(again.w1_weight[0], members.w1_weight[1]), "depends on its seed only"
+    assert torch.equal(again.layer("w1")[0][0], members.layer("w1")[0][1]), "its seed only"
 
 
 def test_robot_ids_are_appended_one_hot():
@@ -193,6 +200,12 @@ def test_robot_ids_are_appended_one_hot():
         ({"agent": "dqn", "mixing_embed": 8}, "mixing_embed is used by agent = qmix"),
         ({"agent": "tabular", "agent_id": True}, "agent_id is not used by agent = tabular"),
         ({"agent": "qmix", "mixing_embed": 0}, "mixing_embed must be an integer >= 1"),
+        ({"agent": "vdn", "mixing_state": "observations"}, "mixing_state is used by agent = qmix"),
+        ({"agent": "qmix", "mixing_state": "global"}, "mixing_state must be one of compact"),
+        (
+            {"agent": "qmix", "pieces_array": False, "position": False},
+            "mixing_state = 'compact' reads each robot's pieces array and position",
+        ),
         ({"agent": "iql"}, "agent must be one of dqn, vdn, qmix, tabular"),
     ],
 )

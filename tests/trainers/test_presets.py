@@ -28,7 +28,7 @@ def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
     assert (strong.hidden, strong.episodes, strong.max_steps) == (50, 500, 500)
     assert TrainConfig.preset("strong", gamma=0.95, map="complex_4").gamma == 0.95
     strong.validate()
-    with pytest.raises(ConfigError, match="preset must be one of thesis, strong; got 'best'"):
+    with pytest.raises(ConfigError, match="preset must be one of thesis, strong, fleets; got"):
         TrainConfig.preset("best")
 
 
@@ -55,7 +55,7 @@ def test_precedence_defaults_preset_file_flags(tmp_path, cli):
     assert (mine.gamma, mine.updates_per_step, mine.double) == (0.9, 2, True), "file wins"
     path.write_text('preset = "best"\n')
     code, _, err = cli("train", "--config", path)
-    assert code == 2 and f"{path}: preset must be one of thesis, strong" in err
+    assert code == 2 and f"{path}: preset must be one of thesis, strong, fleets" in err
     assert len(err.strip().splitlines()) == 1
     code, _, err = cli("train", "--preset", "best")
     assert code == 2 and "--preset" in err and len(err.strip().splitlines()) == 1
@@ -92,6 +92,35 @@ def test_reproduce_with_the_preset_records_its_fields(tmp_path, cli):
     code, _, err = cli("reproduce", "--experiments", "1", "--seeds", "1", "--episodes", "2",
                        "--out", out)  # fmt: skip
     assert code == 2 and "other settings" in err, "the thesis's settings cannot resume it"
+
+
+def test_the_fleets_preset_is_the_fleet_suites_default_and_serves_every_learner(tmp_path, cli):
+    from trainers.cli import config_from_args
+    from warehouse.cli import build_parser
+
+    assert PRESETS["fleets"] == {"target": "soft", "agent_id": True}
+    for agent in ("dqn", "vdn", "qmix"):
+        args = ["train", "--map", "fleet_corridor", "--agent", agent, "--preset", "fleets"]
+        config = config_from_args(build_parser().parse_args(args))
+        assert (config.target, config.agent_id, config.agent) == ("soft", True, agent)
+    path = tmp_path / "short.toml"
+    path.write_text("max_steps = 20\nbuffer_size = 100\nbatch_size = 16\n")
+    out = tmp_path / "f"
+    args = ["reproduce", "--suite", "fleets", "--experiments", "9", "--seeds", "1",
+            "--episodes", "1", "--jobs", "1", "--out", out, "--config", path]  # fmt: skip
+    code, _, err = cli(*args)
+    assert code == 0, err
+    agent = json.loads((out / "settings.json").read_text())["agent"]
+    assert (agent["target"], agent["agent_id"], agent["max_steps"]) == ("soft", True, 20)
+    assert "Settings: the fleets preset" in (out / "results.md").read_text()
+    code, _, err = cli(*args, "--preset", "thesis")  # the thesis's settings: another folder
+    assert code == 2 and "other settings" in err
+    thesis = tmp_path / "t"
+    code, _, err = cli("reproduce", "--experiments", "1", "--seeds", "1", "--episodes", "1",
+                       "--out", thesis, "--config", path)  # fmt: skip
+    assert code == 0, err
+    agent = json.loads((thesis / "settings.json").read_text())["agent"]
+    assert (agent["target"], agent["agent_id"]) == ("none", False), "the thesis suite: thesis"
 
 
 def test_a_grid_may_name_a_preset_and_its_fields_still_vary(tmp_path):

@@ -246,7 +246,7 @@ def test_a_folder_written_before_new_agent_fields_still_resumes(tmp_path):
     reproduce(options, progress=lambda line: None)
     settings = tmp_path / "r" / "settings.json"
     data = json.loads(settings.read_text())
-    del data["agent"]["agent_id"], data["agent"]["mixing_embed"]
+    del data["agent"]["agent_id"], data["agent"]["mixing_embed"], data["agent"]["mixing_state"]
     settings.write_text(json.dumps(data))
     lines = []
     reproduce(options, progress=lines.append)
@@ -257,6 +257,49 @@ def test_a_folder_written_before_new_agent_fields_still_resumes(tmp_path):
     )  # fmt: skip
     with pytest.raises(ConfigError, match="other settings"):
         reproduce(changed, progress=lambda line: None)
+
+
+def test_a_qmix_folder_written_before_mixing_state_keeps_whole_observations(tmp_path):
+    """QMIX read whole observations before ``mixing_state`` existed: a fleets folder (it has
+    QMIX experiments) or a QMIX run saved without the field is that, not the new default."""
+    options = ReproduceOptions(
+        [9], suite="fleets", seeds=1, episodes=1, out=tmp_path / "f",
+        agent=TrainConfig(buffer_size=100, batch_size=16, max_steps=10),
+    )  # fmt: skip
+    reproduce(options, progress=lambda line: None)
+    settings = tmp_path / "f" / "settings.json"
+    data = json.loads(settings.read_text())
+    del data["agent"]["mixing_state"]
+    settings.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="other settings"):
+        reproduce(options, progress=lambda line: None)
+    before = options.agent.replace(mixing_state="observations")
+    lines = []
+    reproduce(ReproduceOptions([9], suite="fleets", seeds=1, episodes=1, out=tmp_path / "f",
+                               agent=before), progress=lines.append)  # fmt: skip
+    assert lines[-1] == "1 simulations: 1 already finished, 0 to run"
+    saved = torch.load(tmp_path / "f" / "simulations" / "exp9-seed0.pt", weights_only=False)
+    assert saved["config"]["mixing_state"] == "compact", "what it trained with"
+    thesis = TrainConfig(mixing_state="observations")
+    with pytest.raises(ConfigError, match="mixing_state is used by agent = qmix only; no exp"):
+        ReproduceOptions([1], agent=thesis).validate()
+    both = ReproduceOptions([7, 9], suite="fleets", agent=thesis).validate()
+    assert both.agent.for_agent("dqn").mixing_state == "compact", "dqn does not carry it"
+    assert TrainConfig.from_saved({"agent": "qmix"}).mixing_state == "observations"
+    assert TrainConfig.from_saved({"agent": "dqn"}).mixing_state == "compact"
+    saved = {"agent": "qmix", "mixing_state": "compact"}
+    assert TrainConfig.from_saved(saved).mixing_state == "compact"
+
+
+def test_fleet_batches_run_the_dearest_first():
+    """More robots first, QMIX first among maps of as many robots (the bundled fleets:
+    fleet_3 is experiments 1-3, fleet_4 4-6, fleet_corridor 7-9, fleet_split 10-12)."""
+    from trainers.experiments.reproduce import _groups
+
+    pending = [(e, s) for e in range(1, 13) for s in range(3)]
+    groups = _groups(pending, jobs=2, batch_size=None, suite_name="fleets")
+    assert [g[0][0] for g in groups] == [6, 4, 5, 3, 1, 2, 9, 12, 7, 8, 10, 11]
+    assert all(len(g) == 3 and len({e for e, _ in g}) == 1 for g in groups)
 
 
 def test_a_report_of_several_reproductions_starts_with_their_overview(tmp_path, cli):

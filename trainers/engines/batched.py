@@ -41,7 +41,7 @@ from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
 from .batched_env import BatchedWarehouseEnv
-from .dqn import DQNParts, checkpoint_due
+from .dqn import DQNParts, checkpoint_due, vision_columns
 from .episodes import EpisodeRow, StepArrays
 from .fleet_env import BatchedFleetEnv
 from .fleet_rows import fleet_step_arrays, team_rows
@@ -232,6 +232,7 @@ def build(specs: list[SimulationSpec], config: TrainConfig):
         [env.width] * len(specs),
         seeds,
         robots,
+        vision_columns(env.layout, env.config),
         obs_key=OBS_KEY,
         action_key=ACTION_KEY,
         steps_key=STEPS_KEY,

@@ -18,6 +18,8 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import ReplayBuffer
 
+from warehouse import Layout, ObservationConfig
+
 from ..config import TrainConfig
 from ..exploration import ThesisPolicy
 from ..keys import EXPLORATION_SEED, NETWORK_SEED, REPLAY_SEED
@@ -31,7 +33,9 @@ from .episodes import EpisodeLog
 @dataclass
 class DQNParts:
     """The learning side of S simulations (seeds ``seeds``) of ``robots`` robots each; with
-    ``config.agent_id`` in a fleet, the network's inputs are the widths plus n."""
+    ``config.agent_id`` in a fleet, the network's inputs are the widths plus n.
+    ``vision_columns``: the observation's leading columns that hold the vision windows
+    (:func:`vision_columns`)."""
 
     net: QNetwork
     learner: Learner
@@ -46,6 +50,7 @@ class DQNParts:
         widths: list[int],
         seeds: list[int],
         robots: int = 1,
+        vision_columns: int = 0,
         **policy_keys,
     ) -> DQNParts:
         if config.agent_id and robots > 1:
@@ -65,7 +70,7 @@ class DQNParts:
         )
         return cls(
             net=net,
-            learner=Learner(config, net, robots, seeds),
+            learner=Learner(config, net, robots, seeds, vision_columns),
             policy=policy,
             memory=make_memory(memory_rows(config, robots), [s + REPLAY_SEED for s in seeds]),
             episodes=EpisodeLog(len(seeds), robots, config.episodes),
@@ -103,6 +108,7 @@ class DQNParts:
                 frames_per_batch=frames_per_batch,
                 total_frames=-1,
                 auto_register_policy_transforms=False,
+                track_traj_ids=False,  # nothing reads them; a tenth of a fleet step's time
             )
         self.policy.load_exploration_state(state)
         return collector
@@ -121,6 +127,12 @@ class DQNParts:
         self.policy.load_exploration_state(state["exploration"])
         self.memory.load_state_dict(state["memory"])
         self.episodes.load_state_dict(state["episodes"])
+
+
+def vision_columns(layout: Layout, observation: ObservationConfig) -> int:
+    """The leading columns of each robot's observation that hold its vision windows (layers x
+    k x k; docs/RULES.md section 3): the rest is its pieces array and position."""
+    return observation.layers(layout.n_robots) * observation.vision**2
 
 
 def memory_rows(config: TrainConfig, robots: int) -> int:

@@ -20,6 +20,8 @@ Worlds reset individually (TorchRL's ``"_reset"`` masks).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -90,7 +92,7 @@ class BatchedFleetEnv(EnvBase):
                 mask = tensordict.get((GROUP, "_reset")).reshape(len(self._state.steps), -1).any(-1)
         if mask is None and self._pending is not None:
             self._restore(self._pending)
-            return self._last.clone()
+            return self._output(self._last)
         worlds = len(self._state.steps)
         chosen = np.ones(worlds, dtype=bool) if mask is None else mask.reshape(-1).numpy()
         fresh = rules.initial_state(self.layout, worlds)
@@ -102,7 +104,7 @@ class BatchedFleetEnv(EnvBase):
             steps=np.where(chosen, fresh.steps, state.steps),
         )
         self._last = self._reset_output(chosen, self._last)
-        return self._last.clone()
+        return self._output(self._last)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._pending = None
@@ -115,19 +117,13 @@ class BatchedFleetEnv(EnvBase):
         left = ~acted
         terminated = out.terminated | left
         truncated = out.truncated | left
-        done = terminated | truncated
         steps = np.repeat(self._state.steps[:, None], self.robots, axis=1)
         columns = [out.blocked, out.bumped, self._state.carrying(), steps]
         info = np.stack(columns, axis=-1).astype(np.float32) * acted[..., None]
         position = self._state.positions.astype(np.float32) * acted[..., None]
-        self._last = self._output(obs, self._state.active, terminated, truncated, info, position)
-        step = self._last.clone()
+        self._last = _Outputs(obs, self._state.active.copy(), terminated, truncated, info, position)
         reward = (out.reward * acted)[..., None].astype(np.float32)
-        step.set((GROUP, "reward"), torch.from_numpy(reward))
-        step.set("done", torch.from_numpy(done.all(-1, keepdims=True)))
-        step.set("terminated", torch.from_numpy(terminated.all(-1, keepdims=True)))
-        step.set("truncated", torch.from_numpy(truncated.all(-1, keepdims=True)))
-        return step
+        return self._output(self._last, reward)
 
     def _set_seed(self, seed: int | None) -> None:
         """The worlds are deterministic; nothing to seed."""
@@ -142,7 +138,7 @@ class BatchedFleetEnv(EnvBase):
             "owner": torch.from_numpy(state.owner.copy()),
             "active": torch.from_numpy(state.active.copy()),
             "steps": torch.from_numpy(state.steps.copy()),
-            "last": self._last.clone(),
+            "last": self._output(self._last),
         }
 
     def restore_on_next_reset(self, snapshot: dict) -> None:
@@ -156,47 +152,80 @@ class BatchedFleetEnv(EnvBase):
             active=snapshot["active"].numpy().copy(),
             steps=snapshot["steps"].numpy().copy(),
         )
-        self._last = snapshot["last"].clone()
+        group = snapshot["last"].get(GROUP)
+        info = group.get("info")
+        self._last = _Outputs(
+            group.get("observation").numpy().copy(),
+            group.get("mask").numpy().copy(),
+            group.get("terminated").numpy()[..., 0].copy(),
+            group.get("truncated").numpy()[..., 0].copy(),
+            np.stack([info.get(key).numpy() for key in INFO_COLUMNS], axis=-1),
+            info.get("position").numpy().copy(),
+        )
 
     # -- outputs ---------------------------------------------------------------------------
 
-    def _reset_output(self, chosen: np.ndarray, last: TensorDict | None) -> TensorDict:
+    def _reset_output(self, chosen: np.ndarray, last: _Outputs | None) -> _Outputs:
         """The reset output: fresh worlds where ``chosen``, the last output elsewhere."""
         state = self._state
         worlds = len(state.steps)
-        obs = rules.observe(self.layout, state, self.config)
-        info = np.zeros((worlds, self.robots, 4), dtype=np.float32)
-        position = state.positions.astype(np.float32)
         no = np.zeros((worlds, self.robots), dtype=bool)
-        fresh = self._output(obs, state.active, no, no, info, position)
+        fresh = _Outputs(
+            rules.observe(self.layout, state, self.config),
+            state.active.copy(),
+            no,
+            no,
+            np.zeros((worlds, self.robots, len(INFO_COLUMNS)), dtype=np.float32),
+            state.positions.astype(np.float32),
+        )
         if last is None:
             return fresh
-        where = torch.from_numpy(chosen)
-        return fresh.apply(lambda new, old: _pick(where, new, old), last)
+        return _Outputs(*(_pick(chosen, new, old) for new, old in zip(fresh, last)))
 
-    def _output(self, obs, active, terminated, truncated, info, position) -> TensorDict:
-        """Every entry but the reward (a reset has none)."""
+    def _output(self, last: _Outputs, reward: np.ndarray | None = None) -> TensorDict:
+        """The TensorDict of ``last``: a step's (with ``reward`` ``[S, n, 1]`` and the root
+        flags: every robot's) or a reset's (no reward; root flags False)."""
         s, n = self.batch_size[0], self.robots
-        columns = {key: torch.from_numpy(info[..., k].copy()) for k, key in enumerate(INFO_COLUMNS)}
-        columns["position"] = torch.from_numpy(position)
-        group = TensorDict(
-            {
-                "observation": torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)),
-                "mask": torch.from_numpy(active.copy()),
-                "done": torch.from_numpy((terminated | truncated)[..., None]),
-                "terminated": torch.from_numpy(terminated[..., None].copy()),
-                "truncated": torch.from_numpy(truncated[..., None].copy()),
-                "info": TensorDict(columns, batch_size=[s, n]),
-            },
-            batch_size=[s, n],
-        )
-        zeros = torch.zeros(s, 1, dtype=torch.bool)
-        return TensorDict(
-            {GROUP: group, "done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()},
-            batch_size=[s],
-        )
+        terminated, truncated = last.terminated, last.truncated
+        columns = {
+            key: torch.from_numpy(last.info[..., k].copy()) for k, key in enumerate(INFO_COLUMNS)
+        }
+        columns["position"] = torch.from_numpy(last.position.copy())
+        group = {
+            "observation": torch.from_numpy(np.ascontiguousarray(last.obs, dtype=np.float32)),
+            "mask": torch.from_numpy(last.active.copy()),
+            "done": torch.from_numpy((terminated | truncated)[..., None]),
+            "terminated": torch.from_numpy(terminated[..., None].copy()),
+            "truncated": torch.from_numpy(truncated[..., None].copy()),
+            "info": TensorDict._new_unsafe(columns, batch_size=torch.Size([s, n])),
+        }
+        if reward is None:
+            zeros = torch.zeros(s, 1, dtype=torch.bool)
+            flags = {"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()}
+        else:
+            group["reward"] = torch.from_numpy(reward)
+            flags = {
+                "done": torch.from_numpy((terminated | truncated).all(-1, keepdims=True)),
+                "terminated": torch.from_numpy(terminated.all(-1, keepdims=True)),
+                "truncated": torch.from_numpy(truncated.all(-1, keepdims=True)),
+            }
+        robots = TensorDict._new_unsafe(group, batch_size=torch.Size([s, n]))
+        return TensorDict._new_unsafe({GROUP: robots, **flags}, batch_size=torch.Size([s]))
 
 
-def _pick(where: torch.Tensor, new: torch.Tensor, old: torch.Tensor) -> torch.Tensor:
-    mask = where.reshape(-1, *([1] * (new.dim() - 1)))
-    return torch.where(mask, new, old)
+class _Outputs(NamedTuple):
+    """The last output of S worlds as arrays: ``obs`` float32 ``[S, n, D]``, ``active``,
+    ``terminated``, ``truncated`` bool ``[S, n]``, ``info`` float32 ``[S, n, 4]`` (the
+    ``INFO_COLUMNS``), ``position`` float32 ``[S, n, 2]``."""
+
+    obs: np.ndarray
+    active: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    info: np.ndarray
+    position: np.ndarray
+
+
+def _pick(where: np.ndarray, new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """``new`` in the worlds ``where`` ``[S]`` is True, ``old`` in the others."""
+    return np.where(where.reshape(-1, *([1] * (new.ndim - 1))), new, old)

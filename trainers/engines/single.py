@@ -30,7 +30,7 @@ from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
-from .dqn import DQNParts, checkpoint_due
+from .dqn import DQNParts, checkpoint_due, vision_columns
 from .fleet_rows import fleet_step_arrays, team_rows
 from .wrapper import flatten_transitions, make_env, step_arrays
 
@@ -47,6 +47,7 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
         [width],
         [config.seed],
         robots,
+        vision_columns(world.layout, world.obs_config),
         obs_key=OBS_KEY,
         action_key=ACTION_KEY,
         steps_key=STEPS_KEY,

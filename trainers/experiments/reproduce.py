@@ -21,7 +21,7 @@ import os
 import time
 from pathlib import Path
 
-from ..config import ConfigError, TrainConfig
+from ..config import FORMER_DEFAULTS, ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.progress import BatchProgress
 from .results import collect_results, plot_figures, results_markdown, sim_file
@@ -45,7 +45,12 @@ def _groups(
         return []
     table = suite(suite_name, maps)
     if suite_name == "fleets":
-        ids = list(dict.fromkeys(e for e, _ in pending))
+        # the dearest batches first, so that the pool's last batches are short ones: more
+        # robots, then QMIX (its hypernetworks), before fewer
+        ids = sorted(
+            dict.fromkeys(e for e, _ in pending),
+            key=lambda e: (-_robots(table[e].map), table[e].agent != "qmix", e),
+        )
         parts = [[p for p in pending if p[0] == e] for e in ids]
         if batch_size is None:
             return parts
@@ -60,6 +65,12 @@ def _groups(
         largest = parts.pop()
         parts += [largest[::2], largest[1::2]]
     return parts
+
+
+def _robots(map_name: str) -> int:
+    import warehouse
+
+    return warehouse.load_map(map_name).n_robots
 
 
 def _group_checkpoint(out: Path, group: list[tuple[int, int]]) -> Path:
@@ -139,7 +150,7 @@ def _run_group(
     learners = {table[e].agent for e, _ in group}
     if len(learners) != 1:
         raise ValueError(f"a batch trains one learner; got {sorted(learners)}")
-    config = TrainConfig(**agent).replace(agent=learners.pop())
+    config = TrainConfig(**agent).for_agent(learners.pop())
     specs = [
         SimulationSpec(
             WorldSpec(
@@ -234,10 +245,15 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     settings_file = out / "settings.json"
     if settings_file.exists():
         previous = json.loads(settings_file.read_text())
-        # fields added since the folder was written had their defaults then
+        # fields added since the folder was written had their defaults then (or the value
+        # that reproduces how it trained, FORMER_DEFAULTS)
         defaults = TrainConfig()
+        learners = {x.agent for x in options.table.values()}
         for name in set(options.settings()["agent"]) - set(previous.get("agent", {})):
-            previous.setdefault("agent", {})[name] = getattr(defaults, name)
+            value = getattr(defaults, name)
+            if name in FORMER_DEFAULTS and learners & set(FORMER_DEFAULTS[name][1]):
+                value = FORMER_DEFAULTS[name][0]
+            previous.setdefault("agent", {})[name] = value
         if previous != options.settings():
             raise ConfigError(
                 f"out: {out} holds a reproduction with other settings; choose another --out"

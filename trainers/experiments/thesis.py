@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from ..config import ConfigError, TrainConfig
+from ..config import QMIX_FIELDS, ConfigError, TrainConfig
 
 
 class Experiment(NamedTuple):
@@ -122,6 +122,7 @@ AGENT_FIELDS = (
     "position",
     "agent_id",
     "mixing_embed",
+    "mixing_state",
 )
 #: Config fields a reproduction decides itself: a ``--config`` file naming one is refused.
 DECIDED_FIELDS = {
@@ -213,12 +214,18 @@ class ReproduceOptions:
             raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size!r}")
         self.agent = self.agent.replace(
             episodes=self.episodes, checkpoint_every=self.checkpoint_every, engine="batched"
-        ).validate()
+        )
         if self.agent.agent != "dqn":
             raise ConfigError("each experiment names its learner; agent cannot be set")
-        for learner in sorted({table[e].agent for e in self.experiments}):
+        self.agent.for_agent("dqn").validate()
+        learners = sorted({table[e].agent for e in self.experiments})
+        defaults = TrainConfig()
+        for name in QMIX_FIELDS:
+            if getattr(self.agent, name) != getattr(defaults, name) and "qmix" not in learners:
+                raise ConfigError(f"{name} is used by agent = qmix only; no experiment here is")
+        for learner in learners:
             try:
-                self.agent.replace(agent=learner).validate()
+                self.agent.for_agent(learner).validate()
             except ConfigError as error:
                 raise ConfigError(f"the {learner} experiments: {error}") from None
         if self.tensorboard:
