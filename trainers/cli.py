@@ -395,7 +395,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     from .experiments.reproduce import reproduce
     from .experiments.results import results_markdown
     from .experiments.thesis import ReproduceOptions, agent_config
-    from .presets import SUITE_PRESETS
+    from .presets import PRESET_AGENTS, SUITE_PRESETS
 
     try:
         experiments = (
@@ -412,6 +412,11 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         agent = agent_config(load_toml(args.config, args.preset, default), args.config)
     else:
         agent = TrainConfig.preset(args.preset or default or "thesis")
+    if args.preset in PRESET_AGENTS and args.suite == "fleets":
+        raise ConfigError(
+            f"--preset {args.preset} is for agent = {' or '.join(PRESET_AGENTS[args.preset])}; "
+            "the fleets suite trains vdn and qmix too (use --preset fleets or thesis)"
+        )
     options = ReproduceOptions(
         experiments=experiments,
         suite=args.suite,
