@@ -16,7 +16,7 @@ import typing
 from collections.abc import Iterator
 from pathlib import Path
 
-from .config import ConfigError, TrainConfig, field_docs, load_toml
+from .config import ConfigError, TrainConfig, field_docs
 
 TRAIN_HINT = "pip install 'warehouse-rl[train]'"
 
@@ -392,9 +392,10 @@ def add_reproduce_parser(sub) -> None:
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
     require_training("reproduce")
+    from .config import config_values, read_toml
     from .experiments.reproduce import reproduce
     from .experiments.results import results_markdown
-    from .experiments.thesis import ReproduceOptions, agent_config
+    from .experiments.thesis import ReproduceOptions, agent_config, suite
     from .presets import PRESET_AGENTS, SUITE_PRESETS
 
     try:
@@ -408,15 +409,24 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
             f"--experiments must be ids like 1,3,7, got {args.experiments!r}"
         ) from None
     default = SUITE_PRESETS.get(args.suite)  # the fleets suite: the fleets preset
+    chosen = args.preset or default
     if args.config:
-        agent = agent_config(load_toml(args.config, args.preset, default), args.config)
+        data = read_toml(args.config)
+        named = data.get("preset")
+        chosen = args.preset or (named if isinstance(named, str) else None) or default
+        agent = agent_config(config_values(data, args.config, args.preset, default), args.config)
     else:
-        agent = TrainConfig.preset(args.preset or default or "thesis")
-    if args.preset in PRESET_AGENTS and args.suite == "fleets":
-        raise ConfigError(
-            f"--preset {args.preset} is for agent = {' or '.join(PRESET_AGENTS[args.preset])}; "
-            "the fleets suite trains vdn and qmix too (use --preset fleets or thesis)"
-        )
+        agent = TrainConfig.preset(chosen or "thesis")
+    if chosen in PRESET_AGENTS and args.suite == "fleets":
+        table = suite("fleets")
+        learners = {table[e].agent for e in (experiments or table) if e in table}
+        others = sorted(learners - set(PRESET_AGENTS[chosen]))
+        if others:
+            raise ConfigError(
+                f"the {chosen} preset is for agent = {' or '.join(PRESET_AGENTS[chosen])}; "
+                f"these fleets experiments train {' and '.join(others)} (use the fleets or "
+                "thesis preset)"
+            )
     options = ReproduceOptions(
         experiments=experiments,
         suite=args.suite,

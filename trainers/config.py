@@ -256,6 +256,8 @@ class TrainConfig:
     def from_saved(cls, data: dict[str, Any]) -> TrainConfig:
         """The config a run saved (``config.json``, a checkpoint): fields it predates get the
         value they had then (``FORMER_DEFAULTS``), so an older run resumes as it trained."""
+        if not isinstance(data, dict):
+            raise TypeError(f"a saved config is a table of fields, got {type(data).__name__}")
         agent = data.get("agent", cls.agent)
         former = {
             name: value

@@ -249,6 +249,14 @@ class Learner:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        if any(key.endswith("w1_weight") for key in state["loss"]):
+            from .runs.checkpoint import CheckpointError
+
+            raise CheckpointError(
+                "the checkpoint holds QMIX's mixer in the layout before mixing_state (one "
+                "parameter per hypernetwork); it cannot be resumed by this version (its "
+                "weights still evaluate)"
+            )
         self.net.load_state_dict(state["network"])
         self.loss.load_state_dict(state["loss"])
         self.optimizer.load_state_dict(state["optimizer"])

@@ -60,7 +60,15 @@ class MemberStorage(LazyTensorStorage):
     dimensions (the sampling of a fleet's wide observations was a tenth of an update)."""
 
     def get(self, index: Any) -> Any:
-        if not (isinstance(index, tuple) and len(index) == 2 and self.initialized):
+        ours = (
+            isinstance(index, tuple)
+            and len(index) == 2
+            and all(isinstance(i, torch.Tensor) and i.dim() >= 1 for i in index)
+            and index[0].shape == index[1].shape
+            and self.initialized
+            and self._storage.batch_dims == 2
+        )
+        if not ours:
             return super().get(index)
         rows, members = index
         storage = self._storage

@@ -221,3 +221,16 @@ def test_team_learners_refuse_a_single_robot_world(agent, tmp_path):
     with pytest.raises(ConfigError, match=f"agent = {agent} learns a team value"):
         train(TrainConfig(agent=agent, map="simple_1", out=str(tmp_path / "r"), quiet=True))
     assert not (tmp_path / "r").exists()
+
+
+def test_a_checkpoint_of_the_older_qmix_mixer_layout_is_refused_in_one_line():
+    """Before ``mixing_state`` the mixer held one parameter per hypernetwork (``w1_weight``,
+    ...); such a checkpoint cannot be loaded into the fused layout, and says so."""
+    from trainers.runs.checkpoint import CheckpointError
+
+    learner = Learner(config_for("qmix"), QNetwork([WIDTH] * MEMBERS, [0, 1], 8), ROBOTS, [0, 1])
+    state = learner.state_dict()
+    state["loss"] = {k.replace("state_weight", "w1_weight"): v for k, v in state["loss"].items()}
+    with pytest.raises(CheckpointError, match="layout before mixing_state"):
+        learner.load_state_dict(state)
+    learner.load_state_dict(learner.state_dict())  # its own layout loads

@@ -114,8 +114,12 @@ def test_the_fleets_preset_is_the_fleet_suites_default_and_serves_every_learner(
     assert (agent["target"], agent["agent_id"], agent["max_steps"]) == ("soft", True, 20)
     assert "Settings: the fleets preset" in (out / "results.md").read_text()
     code, _, err = cli("reproduce", "--suite", "fleets", "--preset", "strong", "--out", out)
-    assert code == 2 and "--preset strong is for agent = dqn; the fleets suite" in err
+    assert code == 2 and "the strong preset is for agent = dqn; these fleets experiments" in err
     assert len(err.strip().splitlines()) == 1
+    strong = tmp_path / "strong.toml"
+    strong.write_text('preset = "strong"\n')
+    code, _, err = cli("reproduce", "--suite", "fleets", "--config", strong, "--out", out)
+    assert code == 2 and "train qmix and vdn" in err, "the file's preset, too"
     code, _, err = cli(*args, "--preset", "thesis")  # the thesis's settings: another folder
     assert code == 2 and "other settings" in err
     thesis = tmp_path / "t"

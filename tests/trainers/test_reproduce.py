@@ -113,7 +113,10 @@ def test_reproduce_and_report_command_lines(tmp_path, cli):
         (["reproduce", "--seeds", "0"], "seeds must be an integer >= 1"),
         (["reproduce", "--batch-size", "0"], "batch_size must be an integer >= 1"),
         (["reproduce", "--checkpoint-every", "0"], "checkpoint_every must be an integer >= 1"),
-        (["reproduce", "--suite", "fleets", "--preset", "strong"], "the qmix experiments: double"),
+        (
+            ["reproduce", "--suite", "fleets", "--preset", "strong"],
+            "the strong preset is for agent = dqn; these fleets",
+        ),
         (["report", "nolabel"], "LABEL=DIR"),
         (["report", "a=/nonexistent"], "no results.json"),
     ],
@@ -281,8 +284,9 @@ def test_a_qmix_folder_written_before_mixing_state_keeps_whole_observations(tmp_
     saved = torch.load(tmp_path / "f" / "simulations" / "exp9-seed0.pt", weights_only=False)
     assert saved["config"]["mixing_state"] == "compact", "what it trained with"
     thesis = TrainConfig(mixing_state="observations")
-    with pytest.raises(ConfigError, match="mixing_state is used by agent = qmix only; no exp"):
+    with pytest.raises(ConfigError, match="mixing_state is used by agent = qmix only; this sui"):
         ReproduceOptions([1], agent=thesis).validate()
+    ReproduceOptions([7], suite="fleets", agent=thesis).validate()  # an old folder's dqn rows
     both = ReproduceOptions([7, 9], suite="fleets", agent=thesis).validate()
     assert both.agent.for_agent("dqn").mixing_state == "compact", "dqn does not carry it"
     assert TrainConfig.from_saved({"agent": "qmix"}).mixing_state == "observations"

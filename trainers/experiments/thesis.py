@@ -220,9 +220,10 @@ class ReproduceOptions:
         self.agent.for_agent("dqn").validate()
         learners = sorted({table[e].agent for e in self.experiments})
         defaults = TrainConfig()
+        in_suite = {x.agent for x in table.values()}  # a folder's settings cover its suite
         for name in QMIX_FIELDS:
-            if getattr(self.agent, name) != getattr(defaults, name) and "qmix" not in learners:
-                raise ConfigError(f"{name} is used by agent = qmix only; no experiment here is")
+            if getattr(self.agent, name) != getattr(defaults, name) and "qmix" not in in_suite:
+                raise ConfigError(f"{name} is used by agent = qmix only; this suite has none")
         for learner in learners:
             try:
                 self.agent.for_agent(learner).validate()
