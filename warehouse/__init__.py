@@ -23,6 +23,8 @@ from .solver import Solution, SolverError, TaskResult, classify, classify_episod
 from .tables import compile_observations, compile_transitions
 from .types import (
     ACTION_NAMES,
+    COLLECT,
+    COLLECT_MODES,
     DOWN,
     LEFT,
     N_ACTIONS,
@@ -30,9 +32,11 @@ from .types import (
     UP,
     Action,
     Layout,
+    LayoutSet,
     ObservationConfig,
     Rewards,
     State,
+    n_actions,
 )
 
 __version__ = "0.1.0"
@@ -41,6 +45,8 @@ register()
 
 __all__ = [
     "ACTION_NAMES",
+    "COLLECT",
+    "COLLECT_MODES",
     "DOWN",
     "ENV_ID",
     "LEFT",
@@ -52,6 +58,7 @@ __all__ = [
     "FleetSolution",
     "GeneratorError",
     "Layout",
+    "LayoutSet",
     "MapError",
     "ObservationConfig",
     "PieceCollectEnv",
@@ -71,6 +78,7 @@ __all__ = [
     "gamma_ceiling",
     "generate_map",
     "load_map",
+    "n_actions",
     "parallel_env",
     "parse_map",
     "raw_env",

@@ -41,9 +41,9 @@ class FleetTables:
         self.layout, self.config, self.rewards = layout, config, rewards
         self.width = layout.width
         #: cell * N_ACTIONS + action -> target cell id (the same cell when the move bumps)
-        self.target: list[int] = geo.target.ravel().tolist()
+        self.target: list[int] = geo.target[:, :N_ACTIONS].ravel().tolist()
         #: cell * N_ACTIONS + action -> the move hits a wall or the border
-        self.bump: list[bool] = geo.bump.ravel().tolist()
+        self.bump: list[bool] = geo.bump[:, :N_ACTIONS].ravel().tolist()
         self.piece_at: list[int] = geo.piece_at.tolist()
         self.goal = int(geo.goal)
         self.rc = [tuple(rc) for rc in geo.rc.tolist()]

@@ -1,19 +1,27 @@
-"""The rules of the world as pure functions over B worlds at once (docs/RULES.md, 1-3 and 6).
+"""The rules of the world as pure functions over B worlds at once (docs/RULES.md, 1-3 and 6-8).
 
-``step`` and ``observe`` take and return plain numpy arrays with a leading batch dimension;
-they never mutate their inputs. The PettingZoo env (one world) and the compiled transition
-tables (every single-robot state at once) both call these functions, so each rule lives here
-and only here.
+``step``, ``observe`` and ``move_pieces`` take and return plain numpy arrays with a leading
+batch dimension; they never mutate their inputs. The PettingZoo env, the vector env and the
+compiled transition tables (every single-robot state at once) all call these functions, so
+each rule lives here and only here.
+
+The B worlds share one :class:`~warehouse.types.Layout`, or each plays its own layout of a
+:class:`~warehouse.types.LayoutSet` (``state.layout_id``): cells are numbered across the set's
+layouts (each layout's cells ``row * N + col`` after the cells of the layouts before it), so
+one gather steps every world whatever its map, and the one-layout case is the same code with
+offset 0.
 
 ``step`` is a chain of named stages, one rule each: ``_checked_actions`` (validation),
 ``_move`` (target cell, wall and border bumps), ``_block`` (robot-robot blocking),
-``_collect`` (pieces), ``_deliver`` (the goal), ``_reward`` (Eq. 3.1) and ``_truncate`` (the
-step limit).
+``_collect`` (pieces: on entering a cell, or by the COLLECT action), ``_deliver`` (the goal),
+``_reward`` (Eq. 3.1) and ``_truncate`` (the step limit). ``move_pieces`` is the moving-pieces
+rule (thesis 6.2.2), applied after a step by whoever owns the random stream.
 
 Fleet moves (docs/RULES.md section 6) resolve order-independently: a move is refused when its
 target is a wall or the border, when two robots aim at the same cell, when two robots would
 swap cells, or (repeated until nothing changes, which settles chains) when the target holds a
-robot that ends the step there. Robots moving round a cycle of three or more all move.
+robot that ends the step there. Robots moving round a cycle of three or more all move. A robot
+that collects (``collect="action"``) stays where it is and blocks whoever aims at its cell.
 """
 
 from __future__ import annotations
@@ -22,56 +30,114 @@ from functools import lru_cache
 
 import numpy as np
 
-from .types import MOVES, N_ACTIONS, Layout, ObservationConfig, Rewards, State, StepOutcome
+from .types import (
+    ABSENT,
+    COLLECT,
+    MOVES,
+    Layout,
+    LayoutSet,
+    ObservationConfig,
+    Rewards,
+    State,
+    StepOutcome,
+    n_actions,
+)
+
+#: The moves of ``MOVES`` and a fifth column for COLLECT (the robot stays, no bump).
+_ACTION_MOVES = np.concatenate([MOVES, np.zeros((1, 2), dtype=np.int64)])
 
 
-def initial_state(layout: Layout, batch_size: int = 1) -> State:
-    """B copies of the start of an episode: robots on their starts, every piece in the world."""
+def initial_state(
+    layout: Layout | LayoutSet,
+    batch_size: int = 1,
+    layout_id: np.ndarray | None = None,
+    moving_pieces: bool = False,
+) -> State:
+    """B worlds at the start of an episode: robots on their starts, every piece in the world.
+
+    ``layout`` a :class:`Layout`: B copies of it (``moving_pieces`` gives the state its piece
+    cells, which :func:`move_pieces` needs). A :class:`LayoutSet`: world ``b`` plays
+    ``layout[layout_id[b]]`` (``layout_id`` (B,) ints; ``batch_size`` is then its length),
+    with padded piece slots :data:`~warehouse.types.ABSENT` and the piece cells always kept.
+    """
+    if isinstance(layout, LayoutSet):
+        geo = _geometry(layout)
+        ids = np.asarray(layout_id, dtype=np.int64).reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= len(layout)):
+            raise ValueError(f"layout_id must lie in 0..{len(layout) - 1}")
+        return State(
+            positions=geo.starts[ids].copy(),
+            owner=geo.owner0[ids].copy(),
+            active=np.ones((len(ids), layout.n_robots), dtype=bool),
+            steps=np.zeros(len(ids), dtype=np.int64),
+            pieces=geo.piece_rc[ids].copy(),
+            layout_id=ids.copy(),
+        )
     starts = np.array(layout.starts, dtype=np.int64).reshape(1, -1, 2)
     n = starts.shape[1]
+    pieces = None
+    if moving_pieces:
+        cells = np.array(layout.pieces, dtype=np.int64).reshape(1, -1, 2)
+        pieces = np.repeat(cells, batch_size, axis=0)
     return State(
         positions=np.repeat(starts, batch_size, axis=0),
         owner=np.full((batch_size, layout.n_pieces), -1, dtype=np.int64),
         active=np.ones((batch_size, n), dtype=bool),
         steps=np.zeros(batch_size, dtype=np.int64),
+        pieces=pieces,
     )
 
 
 def step(
-    layout: Layout,
+    layout: Layout | LayoutSet,
     state: State,
     actions: np.ndarray,
     rewards: Rewards = Rewards(),
     max_steps: int | None = None,
+    collect: str = "step",
 ) -> tuple[State, StepOutcome]:
     """Advance B worlds by one step (docs/RULES.md sections 1 and 6).
 
     Args:
-        layout: the map shared by the B worlds.
+        layout: the map shared by the B worlds, or the :class:`LayoutSet` that
+            ``state.layout_id`` indexes.
         state: the current state; not modified.
-        actions: (B, n_robots) integers in ``0..N_ACTIONS-1`` (:class:`~warehouse.types.Action`);
-            entries of inactive robots are ignored.
+        actions: (B, n_robots) integers in ``0..n_actions(collect)-1``
+            (:class:`~warehouse.types.Action`); entries of inactive robots are ignored.
         rewards: the Eq. 3.1 reward terms.
         max_steps: the step limit; a robot still active when the world's step count reaches it
             is truncated. ``None`` for no limit.
+        collect: ``"step"`` (entering a piece's cell collects it, the thesis's rule) or
+            ``"action"`` (only COLLECT on the piece's cell does; docs/RULES.md section 1.5).
 
     Returns:
         The next state and the per-robot outcome, all arrays (B, n_robots).
     """
     geo = _geometry(layout)
     active = state.active
-    actions = _checked_actions(actions, active)
-    here = state.positions[..., 0] * layout.width + state.positions[..., 1]  # (B, n) cell ids
+    actions = _checked_actions(actions, active, n_actions(collect))
+    here = _cells(geo, state.positions, state.layout_id)  # (B, n) cell ids
     target, bumped = _move(geo, here, actions, active)
     moving = active & ~bumped
+    if collect == "action":
+        collecting = active & (actions == COLLECT)
+        moving = moving & ~collecting  # a collecting robot stays: it blocks, it is not blocked
     robot_blocked = _block(here, target, moving, active)
     moved = moving & ~robot_blocked
     there = np.where(moved, target, here)
-    owner, collected = _collect(geo, state.owner, there, moved)
-    reached = _deliver(geo, there, moved)
+    takers = moved if collect == "step" else collecting
+    owner, collected = _collect(geo, state, there, takers)
+    reached = _deliver(geo, state, there, moved)
     reward = _reward(rewards, owner, active, reached, bumped, robot_blocked, collected)
     steps, truncated = _truncate(state.steps, active, reached, max_steps)
-    next_state = State(geo.rc[there], owner, active & ~reached & ~truncated, steps)
+    next_state = State(
+        geo.rc[there],
+        owner,
+        active & ~reached & ~truncated,
+        steps,
+        state.pieces,
+        state.layout_id,
+    )
     outcome = StepOutcome(
         reward=reward,
         terminated=reached,
@@ -83,17 +149,34 @@ def step(
     return next_state, outcome
 
 
-def _checked_actions(actions: np.ndarray, active: np.ndarray) -> np.ndarray:
+def _checked_actions(actions: np.ndarray, active: np.ndarray, n: int) -> np.ndarray:
     """(B, n) int64 actions, 0 for inactive robots; raises ``ValueError`` on a bad shape or
-    an action outside ``0..N_ACTIONS-1`` of an active robot."""
+    an action outside ``0..n-1`` of an active robot."""
     actions = np.asarray(actions, dtype=np.int64)
     if actions.shape != active.shape:
         raise ValueError(f"actions must have shape {active.shape}, got {actions.shape}")
     checked = np.where(active, actions, 0)
     # One reduction for both bounds: seen as unsigned, a negative action is huge.
-    if checked.size and checked.view(np.uint64).max() >= N_ACTIONS:
-        raise ValueError("actions must be 0 (up), 1 (down), 2 (left) or 3 (right)")
+    if checked.size and checked.view(np.uint64).max() >= n:
+        extra = " or 4 (collect)" if n > 4 else ""
+        raise ValueError(f"actions must be 0 (up), 1 (down), 2 (left), 3 (right){extra}")
     return checked
+
+
+def _cells(geo: _Geometry, positions: np.ndarray, layout_id: np.ndarray | None) -> np.ndarray:
+    """Cell ids (B, k) of (row, col) positions (B, k, 2) of each world's layout."""
+    if layout_id is None:
+        return positions[..., 0] * geo.width + positions[..., 1]
+    return (
+        geo.offset[layout_id][:, None]
+        + positions[..., 0] * geo.widths[layout_id][:, None]
+        + positions[..., 1]
+    )
+
+
+def _goal(geo: _Geometry, state: State) -> np.ndarray | int:
+    """The goal's cell id: one int for one layout, (B, 1) for a set."""
+    return geo.goal if state.layout_id is None else geo.goals[state.layout_id][:, None]
 
 
 def _move(
@@ -101,34 +184,47 @@ def _move(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each robot's own move, ignoring the others (docs/RULES.md section 1.4).
 
-    Returns the target cell ids (B, n), the robot's own cell when the move bumps, and
-    ``bumped`` (B, n): an active robot's move into a wall or the border is refused.
+    Returns the target cell ids (B, n), the robot's own cell when the move bumps (and for
+    COLLECT), and ``bumped`` (B, n): an active robot's move into a wall or the border is
+    refused.
     """
     return geo.target[here, actions], active & geo.bump[here, actions]
 
 
 def _collect(
-    geo: _Geometry, owner: np.ndarray, there: np.ndarray, moved: np.ndarray
+    geo: _Geometry, state: State, there: np.ndarray, takers: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pieces collected by robots that moved onto them (docs/RULES.md section 1.5).
+    """Pieces taken by ``takers`` (B, n) on their cells ``there`` (docs/RULES.md section 1.5):
+    robots that moved onto a piece (``collect="step"``) or that chose COLLECT on one.
 
     Returns the new ``owner`` (B, P), a copy only when something was collected, and
-    ``collected`` (B, n). Two robots never enter the same cell, so no piece has two takers.
+    ``collected`` (B, n). Two robots never share a cell, so no piece has two takers.
     """
+    owner = state.owner
     if not owner.shape[1]:
-        return owner, np.zeros_like(moved)
-    piece = geo.piece_at[there]  # (B, n), -1 where there is none
-    collected = moved & (piece >= 0) & (owner[_world_ids(len(owner)), np.maximum(piece, 0)] == -1)
+        return owner, np.zeros_like(takers)
+    if state.pieces is None:  # the layout's own cells
+        piece = geo.piece_at[there]  # (B, n), -1 where there is none
+        world = _world_ids(len(owner))
+        collected = takers & (piece >= 0) & (owner[world, np.maximum(piece, 0)] == -1)
+        if collected.any():
+            owner = owner.copy()
+            b_idx, r_idx = np.nonzero(collected)
+            owner[b_idx, piece[b_idx, r_idx]] = r_idx
+        return owner, collected
+    cells = _cells(geo, state.pieces, state.layout_id)  # (B, P)
+    hit = (there[:, :, None] == cells[:, None, :]) & (owner == -1)[:, None, :] & takers[..., None]
+    collected = hit.any(axis=2)
     if collected.any():
         owner = owner.copy()
-        b_idx, r_idx = np.nonzero(collected)
-        owner[b_idx, piece[b_idx, r_idx]] = r_idx
+        b_idx, r_idx, p_idx = np.nonzero(hit)
+        owner[b_idx, p_idx] = r_idx
     return owner, collected
 
 
-def _deliver(geo: _Geometry, there: np.ndarray, moved: np.ndarray) -> np.ndarray:
+def _deliver(geo: _Geometry, state: State, there: np.ndarray, moved: np.ndarray) -> np.ndarray:
     """(B, n) bool: robots that moved into the goal; they terminate (docs/RULES.md 1.6)."""
-    return moved & (there == geo.goal)
+    return moved & (there == _goal(geo, state))
 
 
 def _reward(
@@ -167,27 +263,102 @@ def _truncate(
     return steps, active & ~reached & (steps >= max_steps)[:, None]
 
 
-class _Geometry:
-    """Per-layout lookup arrays over flat cell ids ``row * N + col`` (C = M * N cells)."""
+def move_pieces(
+    layout: Layout | LayoutSet, state: State, probability: float, draws: np.ndarray
+) -> State:
+    """Moving pieces (docs/RULES.md section 8.2): after the robots' step, each piece in the
+    world moves with ``probability`` to one of its free neighbouring cells, chosen uniformly.
 
-    def __init__(self, layout: Layout) -> None:
-        height, width = layout.shape
-        rc = np.argwhere(np.ones(layout.shape, dtype=bool)).astype(np.int64)  # (C, 2) row-major
-        moved = rc[:, None, :] + MOVES[None, :, :]  # (C, A, 2): a move, before the wall rule
-        inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
-        clipped = np.clip(moved, 0, [height - 1, width - 1])
-        #: (C, A) bool, A = N_ACTIONS: the move hits the border or a wall, so it is not applied.
-        self.bump = ~inside | layout.walls[clipped[..., 0], clipped[..., 1]]
-        here = np.arange(height * width)[:, None]
+    A cell is free when it is floor inside the grid, not the goal, not a robot on the grid and
+    not a piece in the world (all as before the pieces move); two pieces that choose the same
+    cell both stay, so the result does not depend on the pieces' order. ``draws`` (B, P, 2)
+    floats in [0, 1): ``[..., 0] < probability`` decides that a piece moves, ``[..., 1]``
+    picks among its free cells (in the order up, down, left, right). ``state.pieces`` must be
+    set (:func:`initial_state` with ``moving_pieces=True``). Returns a new state.
+    """
+    if state.pieces is None:
+        raise ValueError("move_pieces needs a state with piece cells (moving_pieces=True)")
+    if not state.owner.shape[1] or probability <= 0:
+        return state
+    geo = _geometry(layout)
+    in_world = state.owner == -1
+    cells = _cells(geo, state.pieces, state.layout_id)  # (B, P)
+    neighbour = geo.target[cells][..., :4]  # (B, P, 4): a bump leaves the piece on its cell
+    robots = np.where(state.active, _cells(geo, state.positions, state.layout_id), -1)
+    lying = np.where(in_world, cells, -1)
+    goal = _goal(geo, state)
+    free = (
+        ~geo.bump[cells][..., :4]
+        & (neighbour != (goal if np.ndim(goal) == 0 else goal[..., None]))
+        & ~(neighbour[..., None] == robots[:, None, None, :]).any(-1)
+        & ~(neighbour[..., None] == lying[:, None, None, :]).any(-1)
+    )
+    count = free.sum(-1)  # (B, P)
+    wants = in_world & (draws[..., 0] < probability) & (count > 0)
+    pick = np.minimum((draws[..., 1] * count).astype(np.int64), np.maximum(count - 1, 0))
+    choice = (np.cumsum(free, axis=-1) > pick[..., None]).argmax(-1)
+    target = np.where(wants, np.take_along_axis(neighbour, choice[..., None], -1)[..., 0], cells)
+    n_pieces = cells.shape[1]
+    clash = (target[:, :, None] == target[:, None, :]) & wants[:, :, None] & wants[:, None, :]
+    clash &= ~np.eye(n_pieces, dtype=bool)[None]
+    final = np.where(wants & ~clash.any(-1), target, cells)
+    moved = state.copy()
+    moved.pieces = np.where(in_world[..., None], geo.rc[final], state.pieces)
+    return moved
+
+
+class _Geometry:
+    """Lookup arrays over cell ids (C cells in all): for one layout ``row * N + col``; for a
+    :class:`LayoutSet` each layout's cells after those of the layouts before it."""
+
+    def __init__(self, layout: Layout | LayoutSet) -> None:
+        layouts = layout.layouts if isinstance(layout, LayoutSet) else (layout,)
+        target, bump, rc, piece_at, offsets, goals = [], [], [], [], [], []
+        offset = 0
+        for one in layouts:
+            height, width = one.shape
+            cells = np.argwhere(np.ones(one.shape, dtype=bool)).astype(np.int64)  # row-major
+            moved = cells[:, None, :] + _ACTION_MOVES[None, :, :]  # (C, A, 2), before walls
+            inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
+            clipped = np.clip(moved, 0, [height - 1, width - 1])
+            hits = ~inside | one.walls[clipped[..., 0], clipped[..., 1]]
+            own = np.arange(height * width)[:, None]
+            target.append(offset + np.where(hits, own, clipped[..., 0] * width + clipped[..., 1]))
+            bump.append(hits)
+            rc.append(cells)
+            piece_at.append(one.piece_index.ravel())
+            offsets.append(offset)
+            goals.append(offset + one.goal[0] * width + one.goal[1])
+            offset += height * width
+        #: (C, A) bool, A = 5: the move hits the border or a wall, so it is not applied
+        #: (never for the fifth column, COLLECT, which stays).
+        self.bump = np.concatenate(bump)
         #: (C, A) int64: the cell a move leads to, the same cell when it bumps.
-        self.target = np.where(self.bump, here, clipped[..., 0] * width + clipped[..., 1])
-        self.rc = rc  # (C, 2) int64: (row, col) of each cell id
-        self.piece_at = layout.piece_index.ravel()  # (C,) int64
-        self.goal = layout.goal[0] * width + layout.goal[1]
+        self.target = np.concatenate(target)
+        self.rc = np.concatenate(rc)  # (C, 2) int64: (row, col) of each cell id in its layout
+        self.piece_at = np.concatenate(piece_at)  # (C,) int64: the layout's piece index, or -1
+        self.width = layouts[0].width  # one layout: N
+        self.goal = int(goals[0])  # one layout: the goal's cell id
+        # A set: per layout (L,) arrays, and what a world of each layout starts with.
+        self.offset = np.array(offsets, dtype=np.int64)
+        self.widths = np.array([one.width for one in layouts], dtype=np.int64)
+        self.goals = np.array(goals, dtype=np.int64)
+        self.scale = np.array([(one.height - 1, one.width - 1) for one in layouts], np.float32)
+        if isinstance(layout, LayoutSet):
+            n, p = layout.n_robots, layout.n_pieces
+            self.starts = np.array([one.starts for one in layouts], dtype=np.int64).reshape(
+                len(layouts), n, 2
+            )
+            self.piece_rc = np.zeros((len(layouts), p, 2), dtype=np.int64)
+            self.owner0 = np.full((len(layouts), p), ABSENT, dtype=np.int64)
+            for i, one in enumerate(layouts):
+                if one.n_pieces:
+                    self.piece_rc[i, : one.n_pieces] = one.pieces
+                self.owner0[i, : one.n_pieces] = -1
 
 
 @lru_cache(maxsize=64)
-def _geometry(layout: Layout) -> _Geometry:
+def _geometry(layout: Layout | LayoutSet) -> _Geometry:
     return _Geometry(layout)
 
 
@@ -241,42 +412,129 @@ def _block(
     return blocked
 
 
-def observe(layout: Layout, state: State, config: ObservationConfig) -> np.ndarray:
-    """(B, n_robots, D) float32: each robot's observation vector, in the order of
-    docs/RULES.md section 3.
+def observe(layout: Layout | LayoutSet, state: State, config: ObservationConfig) -> np.ndarray:
+    """(B, n_robots, D) float32: each robot's observation vector (docs/RULES.md section 3).
 
-    Vision layers (k x k each, row-major): walls (outside the grid counts as wall), goal,
-    uncollected pieces and, with several robots, the other active robots. Then the pieces
-    array: 0 = in the world, 1 = collected by this robot, 0.5 = collected by another robot
-    (only possible in a fleet). Then row / (M - 1) and col / (N - 1).
+    The thesis's kind: vision layers (k x k each, row-major): walls (outside the grid counts
+    as wall), goal, uncollected pieces and, with several robots, the other active robots.
+    Then the pieces array: 0 = in the world (or a padding slot of a smaller layout of a set),
+    1 = collected by this robot, 0.5 = collected by another robot (only in a fleet). Then
+    row / (M - 1) and col / (N - 1) of the world's own map.
+
+    The agnostic kind (docs/RULES.md section 3.4): the same layers over the whole-map view
+    of ``config.view`` cells centred on the robot, then the robot's carried pieces divided by
+    ``config.max_pieces``.
     """
+    if config.agnostic:
+        return _observe_agnostic(layout, state, config)
     pos = state.positions
     batch, n = state.active.shape
     parts = []
     k = config.vision
     if k:
-        cells = pos[..., 0] * layout.width + pos[..., 1]
+        geo = _geometry(layout)
+        cells = _cells(geo, pos, state.layout_id)
         parts.append(_static_windows(layout, k)[cells])
         pieces = np.zeros((batch, n, k * k + 1), dtype=np.float32)
-        if layout.n_pieces:
+        if state.owner.shape[1] and state.pieces is None:
             slots = _piece_slots(layout, k)[cells]  # (B, n, P), k*k when out of sight
             in_world = np.broadcast_to((state.owner == -1)[:, None, :], slots.shape)
             b_idx, r_idx, p_idx = np.nonzero(in_world)
             pieces[b_idx, r_idx, slots[b_idx, r_idx, p_idx]] = 1.0
+        elif state.owner.shape[1]:
+            half = k // 2
+            rel = state.pieces[:, None, :, :] - pos[:, :, None, :]  # (B, n, P, 2)
+            seen = (np.abs(rel) <= half).all(-1) & (state.owner == -1)[:, None, :]
+            b_idx, r_idx, p_idx = np.nonzero(seen)
+            rel = rel[b_idx, r_idx, p_idx]
+            pieces[b_idx, r_idx, (rel[:, 0] + half) * k + rel[:, 1] + half] = 1.0
         parts.append(pieces[..., : k * k])
         if n > 1:
             parts.append(_robots_layer(pos, state.active, k))
     if config.pieces_array:
         mine = state.owner[:, None, :] == _robot_ids(n)
-        taken = (state.owner != -1)[:, None, :]
+        taken = (state.owner >= 0)[:, None, :]
         other = 0.5 if n > 1 else 1.0
         parts.append(np.where(mine, 1.0, np.where(taken, other, 0.0)).astype(np.float32))
     if config.position:
-        scale = np.array([layout.height - 1, layout.width - 1], dtype=np.float32)
+        if state.layout_id is None:
+            scale = np.array([layout.height - 1, layout.width - 1], dtype=np.float32)
+        else:
+            scale = _geometry(layout).scale[state.layout_id][:, None, :]
         parts.append(pos.astype(np.float32) / scale)
     if not parts:
         return np.zeros((batch, n, 0), dtype=np.float32)
     return np.concatenate(parts, axis=-1).astype(np.float32, copy=False)
+
+
+def _observe_agnostic(
+    layout: Layout | LayoutSet, state: State, config: ObservationConfig
+) -> np.ndarray:
+    """The agnostic observation (see :func:`observe`): V = view rows x cols cells per layer."""
+    pos = state.positions
+    batch, n = state.active.shape
+    rows, cols = config.view
+    half_r, half_c = config.max_rows - 1, config.max_cols - 1
+    view = rows * cols
+    layers = config.layers(n)
+    out = np.zeros((batch, n, layers * view + 1), dtype=np.float32)
+    canvas = _canvases(layout, config.max_rows, config.max_cols)
+    lid = 0 if state.layout_id is None else state.layout_id[:, None]
+    base = lid * canvas.stride + pos[..., 0] * canvas.width + pos[..., 1]  # (B, n)
+    index = base[..., None] + canvas.window  # (B, n, V): the view's cells on the canvases
+    out[..., :view] = canvas.walls[index]
+    out[..., view : 2 * view] = canvas.goal[index]
+    if state.owner.shape[1]:
+        pieces = state.pieces
+        if pieces is None:
+            pieces = np.broadcast_to(
+                np.array(layout.pieces, dtype=np.int64)[None], (batch, layout.n_pieces, 2)
+            )
+        rel = pieces[:, None, :, :] - pos[:, :, None, :]  # (B, n, P, 2), inside the view
+        b_idx, r_idx, p_idx = np.nonzero(
+            np.broadcast_to((state.owner == -1)[:, None, :], rel.shape[:3])
+        )
+        rel = rel[b_idx, r_idx, p_idx]
+        out[b_idx, r_idx, 2 * view + (rel[:, 0] + half_r) * cols + rel[:, 1] + half_c] = 1.0
+    if n > 1:
+        rel = pos[:, None, :, :] - pos[:, :, None, :]  # (B, n, n, 2): robot j from robot i
+        seen = state.active[:, None, :] & _not_self(n)
+        b_idx, i_idx, j_idx = np.nonzero(np.broadcast_to(seen, rel.shape[:3]))
+        rel = rel[b_idx, i_idx, j_idx]
+        out[b_idx, i_idx, 3 * view + (rel[:, 0] + half_r) * cols + rel[:, 1] + half_c] = 1.0
+    carrying = (state.owner[:, None, :] == _robot_ids(n)).sum(-1)
+    out[..., -1] = carrying / config.max_pieces
+    return out
+
+
+class _Canvases:
+    """Each layout's walls and goal padded by the view's half-size, flattened and stacked, so
+    a robot's view is one gather: ``walls[base + window]``."""
+
+    def __init__(self, layout: Layout | LayoutSet, max_rows: int, max_cols: int) -> None:
+        layouts = layout.layouts if isinstance(layout, LayoutSet) else (layout,)
+        pad_r, pad_c = max_rows - 1, max_cols - 1
+        height = max(one.height for one in layouts) + 2 * pad_r
+        self.width = max(one.width for one in layouts) + 2 * pad_c
+        walls = np.ones((len(layouts), height, self.width), dtype=np.float32)
+        goal = np.zeros_like(walls)
+        for i, one in enumerate(layouts):
+            if one.height > max_rows or one.width > max_cols:
+                raise ValueError(
+                    f"map {one.name!r} is {one.height}x{one.width}, larger than the agnostic "
+                    f"observation's maximum {max_rows}x{max_cols}"
+                )
+            walls[i, pad_r : pad_r + one.height, pad_c : pad_c + one.width] = one.walls
+            goal[i, pad_r + one.goal[0], pad_c + one.goal[1]] = 1.0
+        self.stride = height * self.width
+        self.walls, self.goal = walls.ravel(), goal.ravel()
+        rows, cols = 2 * max_rows - 1, 2 * max_cols - 1
+        self.window = (np.arange(rows)[:, None] * self.width + np.arange(cols)[None, :]).ravel()
+
+
+@lru_cache(maxsize=64)
+def _canvases(layout: Layout | LayoutSet, max_rows: int, max_cols: int) -> _Canvases:
+    return _Canvases(layout, max_rows, max_cols)
 
 
 def _robots_layer(pos: np.ndarray, active: np.ndarray, k: int) -> np.ndarray:
@@ -306,8 +564,12 @@ def _piece_slots(layout: Layout, k: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _static_windows(layout: Layout, k: int) -> np.ndarray:
-    """(M * N, 2 * k * k) float32: the wall and goal windows around every cell."""
+def _static_windows(layout: Layout | LayoutSet, k: int) -> np.ndarray:
+    """(C, 2 * k * k) float32: the wall and goal windows around every cell id."""
+    if isinstance(layout, LayoutSet):
+        out = np.concatenate([_static_windows(one, k) for one in layout.layouts])
+        out.setflags(write=False)
+        return out
     half = k // 2
     walls = np.pad(layout.walls, half, constant_values=True).astype(np.float32)
     goal = np.zeros(layout.shape, dtype=np.float32)

@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import rules
-from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State
+from .types import Layout, ObservationConfig, Rewards, State, n_actions
 
 #: The largest state space the env compiles into tables; larger maps step through the rules.
 MAX_TABLE_STATES = 1 << 16
@@ -35,19 +35,25 @@ def n_states(layout: Layout) -> int:
 
 @dataclass(frozen=True)
 class Transitions:
-    """The single-robot dynamics; arrays (S, N_ACTIONS) are indexed by [state, action]."""
+    """The single-robot dynamics; arrays (S, A) are indexed by [state, action], A = 4 actions
+    (5 under ``collect="action"``)."""
 
     layout: Layout
     rewards: Rewards
-    next_state: np.ndarray  # (S, N_ACTIONS) int64
-    reward: np.ndarray  # (S, N_ACTIONS) float32
-    terminated: np.ndarray  # (S, N_ACTIONS) bool: the move enters the goal
-    blocked: np.ndarray  # (S, N_ACTIONS) bool: the move is refused (wall or border)
-    collected: np.ndarray  # (S, N_ACTIONS) bool: the move collects a piece
+    next_state: np.ndarray  # (S, A) int64
+    reward: np.ndarray  # (S, A) float32
+    terminated: np.ndarray  # (S, A) bool: the move enters the goal
+    blocked: np.ndarray  # (S, A) bool: the move is refused (wall or border)
+    collected: np.ndarray  # (S, A) bool: the move collects a piece
     position: np.ndarray  # (S, 2) int64: (row, col) of each state
     mask: np.ndarray  # (S,) int64: collected-set bit mask of each state
     carrying: np.ndarray  # (S,) int64: number of collected pieces of each state
     cell_index: np.ndarray  # (M, N) int64: free-cell index of each cell, -1 on walls
+    collect: str = "step"  # the collect mode the table was compiled under
+
+    @property
+    def n_actions(self) -> int:
+        return self.next_state.shape[1]
 
     @property
     def n_states(self) -> int:
@@ -90,9 +96,13 @@ def _readonly(**arrays: np.ndarray) -> dict[str, np.ndarray]:
 
 @lru_cache(maxsize=32)
 def compile_transitions(
-    layout: Layout, rewards: Rewards = Rewards(), max_states: int = MAX_TABLE_STATES
+    layout: Layout,
+    rewards: Rewards = Rewards(),
+    max_states: int = MAX_TABLE_STATES,
+    collect: str = "step",
 ) -> Transitions:
-    """Tabulate :func:`rules.step` for every single-robot state and action.
+    """Tabulate :func:`rules.step` for every single-robot state and action (the four moves,
+    and COLLECT under ``collect="action"``).
 
     Raises :class:`StateSpaceTooLarge` when the layout has more than ``max_states`` states.
     """
@@ -112,8 +122,8 @@ def compile_transitions(
     batch = _single_robot_states(position, mask, layout.n_pieces)
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("next", "rew", "term", "blk", "col")}
     weights = 1 << np.arange(layout.n_pieces, dtype=np.int64)
-    for action in range(N_ACTIONS):
-        after, out = rules.step(layout, batch, np.full((size, 1), action), rewards)
+    for action in range(n_actions(collect)):
+        after, out = rules.step(layout, batch, np.full((size, 1), action), rewards, None, collect)
         new_pos = after.positions[:, 0]
         new_mask = ((after.owner != -1) * weights).sum(axis=1)
         columns["next"].append(cell_index[new_pos[:, 0], new_pos[:, 1]] * n_masks + new_mask)
@@ -125,6 +135,7 @@ def compile_transitions(
     return Transitions(
         layout=layout,
         rewards=rewards,
+        collect=collect,
         **_readonly(
             next_state=stack["next"].astype(np.int64),
             reward=stack["rew"].astype(np.float32),

@@ -8,17 +8,32 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
-#: The number of actions: ``Discrete(N_ACTIONS)``.
+#: The number of moves, the thesis's ``Discrete(N_ACTIONS)``; ``collect="action"`` adds
+#: :attr:`Action.COLLECT` (``n_actions("action") == 5``).
 N_ACTIONS = 4
+#: How pieces are collected (docs/RULES.md section 1.5): ``"step"``, the thesis's rule (entering
+#: a piece's cell collects it), or ``"action"``, thesis 6.2.3 (only :attr:`Action.COLLECT` does).
+COLLECT_MODES = ("step", "action")
+
+
+def n_actions(collect: str = "step") -> int:
+    """The size of the action space under a collect mode: 4, or 5 with ``"action"``."""
+    if collect not in COLLECT_MODES:
+        raise ValueError(f"collect must be 'step' or 'action', got {collect!r}")
+    return N_ACTIONS + (collect == "action")
 
 
 class Action(enum.IntEnum):
-    """The four moves, in the thesis order (docs/RULES.md section 1.3); they are plain ints."""
+    """The four moves in the thesis order, then COLLECT (docs/RULES.md section 1.3); plain ints.
+
+    COLLECT exists only under ``collect="action"``; the thesis's action space is the four moves.
+    """
 
     UP = 0
     """row - 1"""
@@ -28,11 +43,13 @@ class Action(enum.IntEnum):
     """col - 1"""
     RIGHT = 3
     """col + 1"""
+    COLLECT = 4
+    """stay and pick up the piece on this cell (``collect="action"`` only)"""
 
 
 #: Module-level aliases of the :class:`Action` members.
-UP, DOWN, LEFT, RIGHT = Action.UP, Action.DOWN, Action.LEFT, Action.RIGHT
-#: ``ACTION_NAMES[a]`` is the lower-case name of action ``a``.
+UP, DOWN, LEFT, RIGHT, COLLECT = Action.UP, Action.DOWN, Action.LEFT, Action.RIGHT, Action.COLLECT
+#: ``ACTION_NAMES[a]`` is the lower-case name of action ``a`` (the four moves, then collect).
 ACTION_NAMES = tuple(action.name.lower() for action in Action)
 #: ``MOVES[a]`` is the ``(d_row, d_col)`` of action ``a``; shape (N_ACTIONS, 2), int64.
 MOVES = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.int64)
@@ -193,6 +210,11 @@ class Rewards:
         return self.bump if self.robot_block is None else self.robot_block
 
 
+#: The observation kinds (docs/RULES.md section 3): the thesis's, tied to one map, and the
+#: map-agnostic one, the same length for every map up to a stated maximum.
+OBSERVATION_KINDS = ("thesis", "agnostic")
+
+
 @dataclass(frozen=True)
 class ObservationConfig:
     """What the preprocessing stage puts in each robot's observation (docs/RULES.md section 3)."""
@@ -203,24 +225,106 @@ class ObservationConfig:
     """Include the collected-pieces array (one entry per piece)."""
     position: bool = True
     """Include the normalised position (row / (M - 1), col / (N - 1))."""
+    kind: str = "thesis"
+    """``"thesis"`` (the three parts above) or ``"agnostic"``: a whole-map egocentric view of
+    ``(2 max_rows - 1) x (2 max_cols - 1)`` cells centred on the robot and the pieces it
+    carries; ``vision``, ``pieces_array`` and ``position`` are then not used."""
+    max_rows: int = 10
+    """The agnostic observation's largest map height M."""
+    max_cols: int = 10
+    """The agnostic observation's largest map width N."""
+    max_pieces: int = 5
+    """The agnostic observation's largest piece count (it scales the carried count)."""
 
     def __post_init__(self) -> None:
         k = self.vision
         if isinstance(k, bool) or not isinstance(k, int) or k < 0 or (k > 0 and k % 2 == 0):
             raise ValueError(f"vision must be 0 or a positive odd integer, got {k!r}")
+        if self.kind not in OBSERVATION_KINDS:
+            raise ValueError(f"observation must be 'thesis' or 'agnostic', got {self.kind!r}")
+        for name, low in (("max_rows", 2), ("max_cols", 2), ("max_pieces", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+    @property
+    def agnostic(self) -> bool:
+        return self.kind == "agnostic"
+
+    @property
+    def view(self) -> tuple[int, int]:
+        """The agnostic view's (rows, cols): ``(2 max_rows - 1, 2 max_cols - 1)``."""
+        return (2 * self.max_rows - 1, 2 * self.max_cols - 1)
 
     def layers(self, n_robots: int) -> int:
         """Number of vision layers: walls, goal, pieces, and robots when there are several."""
         return 4 if n_robots > 1 else 3
 
-    def size(self, layout: Layout, n_robots: int | None = None) -> int:
-        """Length D of the observation vector for ``layout``."""
+    def size(self, layout: Layout | LayoutSet, n_robots: int | None = None) -> int:
+        """Length D of the observation vector for ``layout`` (a set: its largest piece count)."""
         n = layout.n_robots if n_robots is None else n_robots
+        if self.agnostic:
+            rows, cols = self.view
+            return self.layers(n) * rows * cols + 1
         return (
             self.layers(n) * self.vision**2
             + (layout.n_pieces if self.pieces_array else 0)
             + (2 if self.position else 0)
         )
+
+    def check(self, layout: Layout) -> None:
+        """Raise ``ValueError`` when ``layout`` exceeds the agnostic observation's maximum."""
+        if not self.agnostic:
+            return
+        if layout.height > self.max_rows or layout.width > self.max_cols:
+            raise ValueError(
+                f"map {layout.name!r} is {layout.height}x{layout.width}, larger than the "
+                f"agnostic observation's maximum {self.max_rows}x{self.max_cols} "
+                "(raise observation_max)"
+            )
+        if layout.n_pieces > self.max_pieces:
+            raise ValueError(
+                f"map {layout.name!r} has {layout.n_pieces} pieces, more than the agnostic "
+                f"observation's maximum {self.max_pieces} (raise observation_max)"
+            )
+
+
+class LayoutSet:
+    """Several layouts stepped as one batch: world ``b`` plays ``layouts[state.layout_id[b]]``.
+
+    Every layout has the same robot count; pieces are padded to the largest count
+    (``n_pieces``), the grid to the largest height and width. Compared by identity, so the
+    rules can cache what they compile from it (docs/RULES.md section 8).
+    """
+
+    def __init__(self, layouts: Sequence[Layout]) -> None:
+        self.layouts = tuple(layouts)
+        if not self.layouts:
+            raise ValueError("a LayoutSet needs at least one layout")
+        robots = sorted({layout.n_robots for layout in self.layouts})
+        if len(robots) > 1:
+            raise ValueError(
+                f"the layouts mix robot counts ({', '.join(map(str, robots))}); "
+                "every layout of one source must have the same number of robots"
+            )
+        self.n_robots = robots[0]
+        self.n_pieces = max(layout.n_pieces for layout in self.layouts)
+        self.height = max(layout.height for layout in self.layouts)
+        self.width = max(layout.width for layout in self.layouts)
+
+    def __len__(self) -> int:
+        return len(self.layouts)
+
+    def __getitem__(self, index: int) -> Layout:
+        return self.layouts[index]
+
+    def __repr__(self) -> str:
+        return f"LayoutSet({len(self.layouts)} layouts)"
+
+
+#: ``State.owner`` of a piece slot that the world's layout does not have (worlds of a
+#: :class:`LayoutSet` with fewer pieces than the set's largest).
+ABSENT = -2
 
 
 @dataclass
@@ -228,13 +332,19 @@ class State:
     """The state of B worlds at once; every array has the batch dimension first.
 
     Pieces are tracked by owner: -1 while a piece lies in the world, else the index of the
-    robot that collected it. A robot that reached the goal is inactive and off the grid.
+    robot that collected it (:data:`ABSENT`, -2, for a padding slot). A robot that reached
+    the goal is inactive and off the grid. ``pieces`` is ``None`` while the pieces lie where
+    the layout puts them; moving pieces (and worlds of a :class:`LayoutSet`) carry their
+    cells. ``layout_id`` is ``None`` for worlds of one :class:`Layout`, else each world's
+    index into the :class:`LayoutSet`.
     """
 
     positions: np.ndarray  # (B, n_robots, 2) int64, (row, col)
-    owner: np.ndarray  # (B, n_pieces) int64, -1 = in the world, i = collected by robot i
+    owner: np.ndarray  # (B, P) int64, -1 = in the world, i = collected by robot i, -2 = absent
     active: np.ndarray  # (B, n_robots) bool, False once the robot reached the goal or timed out
     steps: np.ndarray  # (B,) int64, steps taken in the current episode
+    pieces: np.ndarray | None = None  # (B, P, 2) int64 (row, col) of each piece, or None
+    layout_id: np.ndarray | None = None  # (B,) int64 index into a LayoutSet, or None
 
     @property
     def batch_size(self) -> int:
@@ -251,7 +361,23 @@ class State:
 
     def copy(self) -> State:
         return State(
-            self.positions.copy(), self.owner.copy(), self.active.copy(), self.steps.copy()
+            self.positions.copy(),
+            self.owner.copy(),
+            self.active.copy(),
+            self.steps.copy(),
+            None if self.pieces is None else self.pieces.copy(),
+            None if self.layout_id is None else self.layout_id.copy(),
+        )
+
+    def take(self, worlds: np.ndarray) -> State:
+        """The worlds ``worlds`` (an index or a bool mask over B), as a new state."""
+        return State(
+            self.positions[worlds],
+            self.owner[worlds],
+            self.active[worlds],
+            self.steps[worlds],
+            None if self.pieces is None else self.pieces[worlds],
+            None if self.layout_id is None else self.layout_id[worlds],
         )
 
 

@@ -131,7 +131,7 @@ def test_action_members_step_exactly_like_their_ints(backend):
         logs.append(log)
         assert env.episode_returns == {"robot_0": 584.0}
     assert same(logs[0], logs[1])
-    assert warehouse.Action(3) is warehouse.RIGHT and [*warehouse.Action] == [0, 1, 2, 3]
+    assert warehouse.Action(3) is warehouse.RIGHT and [*warehouse.Action] == [0, 1, 2, 3, 4]
 
 
 def test_actions_of_finished_robots_are_ignored():

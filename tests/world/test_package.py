@@ -119,7 +119,9 @@ def test_public_api():
     ):
         assert hasattr(warehouse, name)
     assert issubclass(warehouse.MapError, ValueError)
-    assert warehouse.N_ACTIONS == len(warehouse.Action) == len(warehouse.ACTION_NAMES) == 4
+    assert warehouse.N_ACTIONS == 4 and len(warehouse.Action) == len(warehouse.ACTION_NAMES) == 5
+    assert warehouse.n_actions("step") == 4 and warehouse.n_actions("action") == 5
+    assert warehouse.COLLECT == 4 and warehouse.ACTION_NAMES[warehouse.COLLECT] == "collect"
     assert (warehouse.UP, warehouse.DOWN, warehouse.LEFT, warehouse.RIGHT) == (0, 1, 2, 3)
     assert warehouse.UP is warehouse.Action.UP and warehouse.ACTION_NAMES[warehouse.LEFT] == "left"
 
