@@ -28,9 +28,11 @@ from pettingzoo import AECEnv, ParallelEnv
 
 from . import rules
 from .fleet_tables import FleetStepper, fleet_tables
+from .layouts import SPLITS, LayoutSource, LayoutSpec, layout_source
 from .maps import load_map
+from .stepper import RulesStepper
 from .tables import MAX_TABLE_STATES, compile_observations, compile_transitions, n_states
-from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State
+from .types import COLLECT_MODES, Layout, ObservationConfig, Rewards, State, n_actions
 
 RENDER_MODES = ("ansi", "rgb_array", "human")
 #: The step limit when neither ``max_steps`` nor ``max_cycles`` is given (thesis Table 4.3).
@@ -68,7 +70,9 @@ class WarehouseEnv(ParallelEnv):
     | 3   | right | move to column + 1   |
 
     A move into a wall, off the grid or into another robot is refused: the robot stays, and
-    the step counts.
+    the step counts. With ``collect="action"`` the space is ``Discrete(5)``: action 4,
+    ``Action.COLLECT``, stays and picks up the piece on the robot's cell (the only way to
+    collect; on a cell without a piece it costs the energy of a step).
 
     Observation
     -----------
@@ -82,7 +86,13 @@ class WarehouseEnv(ParallelEnv):
     3. the position (``position=True``): ``row / (M - 1)`` and ``col / (N - 1)``.
 
     Length ``D = L k^2 + n_pieces + 2``, ``L = 3`` layers for one robot and 4 for a fleet,
-    less the parts switched off: 32 on ``simple_3``, 42 on ``fleet_3``. ``state()`` is every
+    less the parts switched off: 32 on ``simple_3``, 42 on ``fleet_3``. With ``layouts`` the
+    pieces array has the source's largest piece count (0 in the slots a smaller layout lacks).
+
+    ``observation="agnostic"`` gives instead a whole-map egocentric view: the same layers over
+    ``(2 R - 1) x (2 C - 1)`` cells centred on the robot (``observation_max = (R, C, P)``,
+    default ``(10, 10, 5)``), then the pieces the robot carries divided by P; its length
+    ``L (2R - 1)(2C - 1) + 1`` (1,084 for one robot) is the same for every map that fits. ``state()`` is every
     robot's observation concatenated, with ``state_space = Box(0, 1, (n_robots * D,),
     float32)``. Infos: ``position`` (int64 (2,)) and the ints ``carrying``, ``blocked``,
     ``bumped``, ``steps``.
@@ -98,8 +108,13 @@ class WarehouseEnv(ParallelEnv):
 
     Starting State
     --------------
-    Every robot on its ``S`` cell, every piece in the world, step 0. The world has no
-    randomness: ``reset(seed=s)`` seeds the spaces' ``sample()`` and nothing else.
+    Every robot on its ``S`` cell, every piece in the world, step 0. A fixed map has no
+    randomness: ``reset(seed=s)`` seeds the spaces' ``sample()``. With ``layouts`` or
+    ``piece_motion`` it also seeds the env's stream (``numpy.random.default_rng(s)``), from
+    which each reset draws the episode's layout and each step the pieces' moves; a reset
+    without a seed goes on with the stream. Infos then add ``layout`` (the layout's name,
+    which ``warehouse show`` loads) and ``optimum`` (its exact optimum return; the static
+    map's when pieces move).
 
     Episode End
     -----------
@@ -123,7 +138,8 @@ class WarehouseEnv(ParallelEnv):
 
     Arguments
     ---------
-    map: a bundled map name (below), a map file path or a :class:`Layout` (``"simple_3"``).
+    map: a bundled map name (below), a map file path or a :class:`Layout` (``"simple_3"``;
+        not needed with ``layouts``).
     vision: the side k of the vision window, odd, or 0 for no vision (3).
     max_steps: the step limit; None for 500 (the thesis's) or ``max_cycles``.
     render_mode: ``"ansi"`` (text), ``"rgb_array"`` (a uint8 image), ``"human"`` (a
@@ -142,6 +158,18 @@ class WarehouseEnv(ParallelEnv):
     finished: ``"leave"`` or ``"stay"``, what a robot that finished does (Episode End).
     max_cycles: PettingZoo's name of ``max_steps``; giving both with different values
         raises ``ValueError``.
+    layouts: a layout source, drawn from at every reset: a generator spec
+        (``"generated:5-7x5-7:p1-3:w0.2"``, optional ``:r2`` robots, ``:n100`` training
+        levels; or the same as a dict), or maps (names, files, a folder, a list of them);
+        docs/RULES.md section 8.1. None: the one ``map``.
+    split: ``"train"`` or ``"test"``: the generator seeds a spec draws from (disjoint).
+    observation: ``"thesis"`` (the default, above) or ``"agnostic"``.
+    observation_max: the agnostic view's largest map and piece count, ``(rows, cols,
+        pieces)`` or ``"10x10:p5"``; a larger map raises ``ValueError``.
+    piece_motion: the probability p that each piece in the world steps to a random free
+        neighbouring cell after every step (docs/RULES.md section 8.2); 0.
+    collect: ``"step"`` (entering a piece's cell collects it, the thesis's) or ``"action"``
+        (only COLLECT does; docs/RULES.md section 8.3).
 
     Registered Configurations
     -------------------------
@@ -164,6 +192,10 @@ class WarehouseEnv(ParallelEnv):
 
     Version History
     ---------------
+    - v1 (``warehouse_v1``; Gymnasium ``warehouse/PieceCollect-v1``): the dynamic warehouse,
+      thesis 6.2.2-6.2.3: ``layouts`` and ``split``, the agnostic observation, moving pieces,
+      the collect action (``Action.COLLECT``). The defaults are v0's, transition for
+      transition, so ``warehouse/PieceCollect-v0`` stays registered as the same class.
     - v0 (``warehouse_v0``; Gymnasium ``warehouse/PieceCollect-v0``): the initial version.
 
     Any change to the observations, the rewards or the dynamics for the same arguments bumps
@@ -172,7 +204,7 @@ class WarehouseEnv(ParallelEnv):
     """
 
     metadata = {
-        "name": "warehouse_v0",
+        "name": "warehouse_v1",
         "render_modes": list(RENDER_MODES),
         "render_fps": 4,
         "is_parallelizable": True,
@@ -180,7 +212,7 @@ class WarehouseEnv(ParallelEnv):
 
     def __init__(
         self,
-        map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
+        map: str | Layout | None = None,  # noqa: A002 - the name users pass
         vision: int = 3,
         max_steps: int | None = None,
         render_mode: str | None = None,
@@ -191,14 +223,43 @@ class WarehouseEnv(ParallelEnv):
         backend: str = "auto",
         finished: str = "leave",
         max_cycles: int | None = None,
+        layouts: LayoutSpec | None = None,
+        split: str = "train",
+        observation: str = "thesis",
+        observation_max: tuple[int, int, int] | str | None = None,
+        piece_motion: float = 0.0,
+        collect: str = "step",
     ) -> None:
-        layout = load_map(map)
-        if n_robots is not None:
-            layout = layout.with_robots(_positive_int("n_robots", n_robots))
+        if collect not in COLLECT_MODES:
+            raise ValueError(f"collect must be 'step' or 'action', got {collect!r}")
+        self.collect = collect
+        self.piece_motion = _probability(piece_motion)
+        if split not in SPLITS:
+            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        self.split = split
+        max_rows, max_cols, max_pieces = _observation_max(observation_max)
+        self.obs_config = ObservationConfig(
+            vision, bool(pieces_array), bool(position), observation, max_rows, max_cols, max_pieces
+        )
+        self.source: LayoutSource | None = None
+        if layouts is not None:
+            self.source = layout_source(layouts)
+            if n_robots is not None and _positive_int("n_robots", n_robots) != self.source.n_robots:
+                raise ValueError(
+                    f"n_robots={n_robots} disagrees with the layouts' {self.source.n_robots} robots"
+                )
+            _check_fits(self.obs_config, self.source)
+            layout = self.source.layout(0, split)
+        else:
+            layout = load_map("simple_3" if map is None else map)
+            if n_robots is not None:
+                layout = layout.with_robots(_positive_int("n_robots", n_robots))
+            self.obs_config.check(layout)
         self.layout = layout
         self.max_steps = _step_limit(max_steps, max_cycles)
         self.rewards = _rewards(rewards)
-        self.obs_config = ObservationConfig(vision, bool(pieces_array), bool(position))
+        self._n_actions = n_actions(collect)
+        self._rng = np.random.default_rng()
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
                 f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
@@ -211,16 +272,19 @@ class WarehouseEnv(ParallelEnv):
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._live: list[str] = []  # the robots on the grid; ``agents`` with "leave"
-        size = self.obs_config.size(layout)
+        #: Piece slots of every episode's state (the source's largest piece count).
+        self._piece_slots = self.source.max_pieces if self.source else layout.n_pieces
+        size = self.obs_config.size(layout, n_pieces=self._piece_slots)
         # One space object per robot, returned on every call.
         self.observation_spaces = {
             a: spaces.Box(0.0, 1.0, (size,), np.float32) for a in self.possible_agents
         }
-        self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Discrete(self._n_actions) for a in self.possible_agents}
         #: What :meth:`state` returns: every robot's observation, concatenated.
         self.state_space = spaces.Box(0.0, 1.0, (layout.n_robots * size,), np.float32)
-        self.backend = _choose_backend(backend, layout)
+        self.backend = _choose_backend(backend, layout, self._table_refusal())
         self._fleet: FleetStepper | None = None  # the fleet's world on the table backend
+        self._stepper: RulesStepper | None = None  # the world on the rules backend
         if self.backend == "table" and layout.n_robots == 1:
             self._setup_tables()
         elif self.backend == "table":
@@ -233,6 +297,32 @@ class WarehouseEnv(ParallelEnv):
         self._viewer = None
         self._last_obs: list[np.ndarray | None] = [None] * layout.n_robots
 
+    def _new_stepper(self) -> RulesStepper:
+        """The rules stepper of this episode's layout (B = 1)."""
+        return RulesStepper(
+            self.layout,
+            1,
+            self.rewards,
+            self.obs_config,
+            self.max_steps,
+            self.collect,
+            self.piece_motion,
+            self._piece_slots,
+        )
+
+    def optimum(self, layout: Layout | None = None) -> float:
+        """The exact optimum return of ``layout`` (this episode's when None) under the env's
+        rewards and collect mode: one robot's best return, a fleet's team optimum; NaN
+        where the solver cannot answer. With moving pieces it is the static map's."""
+        from .solver import SolverError, solve
+
+        try:
+            return float(
+                solve(layout or self.layout, self.rewards, collect=self.collect).total_return
+            )
+        except SolverError:
+            return float("nan")
+
     @property
     def max_cycles(self) -> int:
         """PettingZoo's name of :attr:`max_steps` (setting one sets the other)."""
@@ -242,9 +332,21 @@ class WarehouseEnv(ParallelEnv):
     def max_cycles(self, value: int) -> None:
         self.max_steps = _positive_int("max_cycles", value)
 
+    def _table_refusal(self) -> str | None:
+        """Why the options rule out the table backend, or None when it serves them."""
+        if self.source is not None:
+            return "a new layout every episode (layouts=)"
+        if self.piece_motion > 0:
+            return "moving pieces (piece_motion > 0)"
+        if self.layout.n_robots > 1 and self.collect == "action":
+            return "a fleet with the collect action"
+        if self.layout.n_robots > 1 and self.obs_config.agnostic:
+            return "a fleet with the agnostic observation"
+        return None
+
     def _setup_tables(self) -> None:
         """Python lists of the compiled tables: scalar lookups in lists beat numpy indexing."""
-        table = compile_transitions(self.layout, self.rewards)
+        table = compile_transitions(self.layout, self.rewards, collect=self.collect)
         self._table = table
         self._moves = list(
             zip(
@@ -273,9 +375,13 @@ class WarehouseEnv(ParallelEnv):
             for i, agent in enumerate(self.possible_agents):
                 self.action_spaces[agent].seed(seed + i)
                 self.observation_spaces[agent].seed(seed + i)
+            self._rng = np.random.default_rng(seed)  # layout draws and moving pieces
         snapshot = (options or {}).get("snapshot") or self._pending_snapshot
         if snapshot is not None and any(snapshot["active"]):
             return self._restore(snapshot)
+        if self.source is not None:
+            self.layout = self.source.draw(self._rng, self.split)
+            self.obs_config.check(self.layout)
         n = self.layout.n_robots
         self._blocked = [False] * n  # per robot, the last step it took
         self._bumped = [False] * n
@@ -291,7 +397,8 @@ class WarehouseEnv(ParallelEnv):
             self._fleet = FleetStepper(self._fleet_tables)
             observations = self._rule_observations(self.possible_agents)
         else:
-            self._state = rules.initial_state(self.layout)
+            self._stepper = self._new_stepper()
+            self._state = self._stepper.state
             observations = self._rule_observations(self.possible_agents)
         self._started = True
         infos = {agent: self._info(i) for i, agent in enumerate(self.possible_agents)}
@@ -313,6 +420,10 @@ class WarehouseEnv(ParallelEnv):
             "bumped": [bool(b) for b in self._bumped],
             "returns": [float(r) for r in self._returns],
         }
+        if self.source is not None or self.piece_motion > 0:  # what a fixed map keeps implicit
+            snapshot["layout"] = self.layout.name
+            snapshot["pieces"] = state.pieces[0].tolist()
+            snapshot["rng"] = self._rng.bit_generator.state
         if self.finished == "stay":  # what the robots waiting at the goal keep reporting
             snapshot["last_observations"] = [
                 None if obs is None else obs.tolist() for obs in self._last_obs
@@ -326,13 +437,19 @@ class WarehouseEnv(ParallelEnv):
         self._pending_snapshot = snapshot
 
     def _restore(self, snap: dict[str, Any]):
+        if "layout" in snap:
+            self.layout = load_map(snap["layout"])
+            self._rng.bit_generator.state = snap["rng"]
         n = self.layout.n_robots
+        width = len(snap["owner"])
         state = State(
             positions=np.array([snap["positions"]], dtype=np.int64).reshape(1, n, 2),
-            owner=np.array([snap["owner"]], dtype=np.int64).reshape(1, self.layout.n_pieces),
+            owner=np.array([snap["owner"]], dtype=np.int64).reshape(1, width),
             active=np.array([snap["active"]], dtype=bool).reshape(1, n),
             steps=np.array([snap["steps"]], dtype=np.int64),
         )
+        if "pieces" in snap:
+            state.pieces = np.array([snap["pieces"]], dtype=np.int64).reshape(1, width, 2)
         self._blocked = [bool(b) for b in snap["blocked"]]
         self._bumped = [bool(b) for b in snap["bumped"]]
         self._returns = [float(r) for r in snap["returns"]]
@@ -356,7 +473,9 @@ class WarehouseEnv(ParallelEnv):
                 self._fleet = FleetStepper(self._fleet_tables)
                 self._fleet.set_state(state)
             else:
-                self._state = state
+                self._stepper = self._new_stepper()
+                self._stepper.set_state(state)
+                self._state = self._stepper.state
             observations = self._rule_observations(self.agents)
             for agent, last in zip(self.possible_agents, self._last_obs):
                 if last is not None and agent in observations:  # waiting ("stay")
@@ -384,11 +503,12 @@ class WarehouseEnv(ParallelEnv):
         """One robot through the compiled tables: a lookup per step, no array arithmetic."""
         agent = self._agent0
         if actions.__class__ is not dict or len(actions) != 1 or agent not in actions:
-            _check_actions(actions, self._index, self.agents)  # raises with the reason
+            _check_actions(actions, self._index, self.agents, self._n_actions)  # says why
         action = actions[agent]
-        if action.__class__ is not int or not 0 <= action < N_ACTIONS:
-            action = _action_value(agent, action)  # numpy integers, Action members, errors
-        s2, reward, terminated, blocked = self._moves[self._s * N_ACTIONS + action]
+        n_act = self._n_actions
+        if action.__class__ is not int or not 0 <= action < n_act:
+            action = _action_value(agent, action, n_act)  # numpy integers, Action members, errors
+        s2, reward, terminated, blocked = self._moves[self._s * n_act + action]
         self._t += 1
         truncated = not terminated and self._t >= self.max_steps
         self._s = s2
@@ -414,11 +534,10 @@ class WarehouseEnv(ParallelEnv):
 
     def _step_rules(self, actions: dict[str, Any]):
         live = self._live
-        chosen = _check_actions(actions, self._index, live)
+        chosen = _check_actions(actions, self._index, live, self._n_actions)
         before = self._state.active[0].copy()
-        self._state, outcome = rules.step(
-            self.layout, self._state, chosen[None, :], self.rewards, self.max_steps
-        )
+        outcome = self._stepper.step(chosen[None, :], self._rng)
+        self._state = self._stepper.state
         acted = np.flatnonzero(before).tolist()
         for i, blocked, bumped in zip(
             acted, outcome.blocked[0, acted].tolist(), outcome.bumped[0, acted].tolist()
@@ -448,11 +567,11 @@ class WarehouseEnv(ParallelEnv):
                 raise KeyError
             for agent in live:
                 action = actions[agent]
-                if action.__class__ is not int or not 0 <= action < N_ACTIONS:
-                    action = _action_value(agent, action)
+                if action.__class__ is not int or not 0 <= action < 4:
+                    action = _action_value(agent, action, 4)
                 chosen[index[agent]] = action
         except KeyError:  # finished robots' names, a missing robot, not a dict: the full check
-            chosen = _check_actions(actions, index, live).tolist()
+            chosen = _check_actions(actions, index, live, 4).tolist()
         results = fleet.step(chosen, self.max_steps)
         blocked, bumped, returns = self._blocked, self._bumped, self._returns
         if self.finished == "stay":
@@ -517,7 +636,7 @@ class WarehouseEnv(ParallelEnv):
         if self._fleet is not None:
             rows = self._fleet.observations([self._index[agent] for agent in agents])
             return dict(zip(agents, rows))
-        obs = rules.observe(self.layout, self._state, self.obs_config)[0]
+        obs = self._stepper.observe()[0]
         return {agent: obs[self._index[agent]] for agent in agents}
 
     def _info(self, i: int) -> dict[str, Any]:
@@ -531,13 +650,17 @@ class WarehouseEnv(ParallelEnv):
                 "steps": fleet.steps,
             }
         state = self._current_state()
-        return {
+        info = {
             "position": state.positions[0, i].copy(),
             "carrying": int((state.owner[0] == i).sum()),
             "blocked": int(self._blocked[i]),
             "bumped": int(self._bumped[i]),
             "steps": int(state.steps[0]),
         }
+        if self.source is not None:  # which layout this episode plays, and its optimum
+            info["layout"] = self.layout.name
+            info["optimum"] = self.optimum()
+        return info
 
     def _current_state(self) -> State:
         if self._fleet is not None:
@@ -572,8 +695,10 @@ class WarehouseEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """A global view for centralised critics: every robot's observation (as the rules
         compute it now, also for robots that finished), concatenated; in :attr:`state_space`."""
-        obs = rules.observe(self.layout, self._current_state(), self.obs_config)[0]
-        return obs.reshape(-1)
+        if self._stepper is not None:
+            return self._stepper.observe()[0].reshape(-1)
+        state = self._current_state()
+        return rules.observe(self.layout, state, self.obs_config)[0].reshape(-1)
 
     def render(self):
         if self.render_mode is None:
@@ -601,7 +726,7 @@ class WarehouseEnv(ParallelEnv):
             self._viewer = None
 
 
-def _check_actions(actions: Any, index: dict[str, int], live: list[str]) -> np.ndarray:
+def _check_actions(actions: Any, index: dict[str, int], live: list[str], n: int = 4) -> np.ndarray:
     """Validate an action dict; returns (n_robots,) int64 with 0 for robots not acting."""
     if not isinstance(actions, dict):
         raise ValueError(
@@ -614,14 +739,14 @@ def _check_actions(actions: Any, index: dict[str, int], live: list[str]) -> np.n
     for agent in live:  # robots that already finished are not looked at
         if agent not in actions:
             raise ValueError(f"no action for {agent}; every live robot needs one")
-        chosen[index[agent]] = _action_value(agent, actions[agent])
+        chosen[index[agent]] = _action_value(agent, actions[agent], n)
     return chosen
 
 
-def _action_value(agent: str, action: Any) -> int:
-    """``action`` as a plain int in ``0..N_ACTIONS-1``: ints, :class:`Action` members, numpy
+def _action_value(agent: str, action: Any, n: int = 4) -> int:
+    """``action`` as a plain int in ``0..n-1``: ints, :class:`Action` members, numpy
     integers and 0-d integer arrays are accepted; bools, floats and the rest raise."""
-    if type(action) is int and 0 <= action < N_ACTIONS:
+    if type(action) is int and 0 <= action < n:
         return action
     try:
         if isinstance(action, (bool, np.bool_)) or np.ndim(action) != 0:
@@ -629,13 +754,52 @@ def _action_value(agent: str, action: Any) -> int:
         value = operator.index(action.item() if isinstance(action, np.ndarray) else action)
     except TypeError:
         raise ValueError(
-            f"invalid action {action!r} for {agent}: expected an integer 0..{N_ACTIONS - 1}"
+            f"invalid action {action!r} for {agent}: expected an integer 0..{n - 1}"
         ) from None
-    if not 0 <= value < N_ACTIONS:
-        raise ValueError(
-            f"invalid action {action!r} for {agent}: expected an integer 0..{N_ACTIONS - 1}"
-        )
+    if not 0 <= value < n:
+        raise ValueError(f"invalid action {action!r} for {agent}: expected an integer 0..{n - 1}")
     return value
+
+
+def _probability(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+        raise ValueError(f"piece_motion must be a probability in [0, 1], got {value!r}")
+    return float(value)
+
+
+#: The agnostic observation's default maximum: maps up to 10x10 with up to 5 pieces.
+DEFAULT_OBSERVATION_MAX = (10, 10, 5)
+
+
+def _observation_max(value: Any) -> tuple[int, int, int]:
+    """``(rows, cols, pieces)`` from a tuple or ``"RxC:pP"``; None gives the default."""
+    if value is None:
+        return DEFAULT_OBSERVATION_MAX
+    if isinstance(value, str):
+        try:
+            size, pieces = value.lower().split(":p")
+            rows, cols = size.split("x")
+            return (int(rows), int(cols), int(pieces))
+        except ValueError:
+            raise ValueError(
+                f"observation_max must be ROWSxCOLS:pPIECES like 10x10:p5, got {value!r}"
+            ) from None
+    if isinstance(value, (tuple, list)) and len(value) == 3:
+        return tuple(value)  # ObservationConfig checks each number
+    raise ValueError(f"observation_max must be (rows, cols, pieces) or 'RxC:pP', got {value!r}")
+
+
+def _check_fits(config: ObservationConfig, source: LayoutSource) -> None:
+    """An agnostic observation must hold every layout the source can draw."""
+    rows, cols = source.max_shape
+    if config.agnostic and (
+        rows > config.max_rows or cols > config.max_cols or source.max_pieces > config.max_pieces
+    ):
+        raise ValueError(
+            f"layouts {source.spec} reach {rows}x{cols} with {source.max_pieces} pieces, beyond "
+            f"the agnostic observation's maximum {config.max_rows}x{config.max_cols} with "
+            f"{config.max_pieces} pieces (raise observation_max)"
+        )
 
 
 def _positive_int(name: str, value: Any) -> int:
@@ -673,9 +837,16 @@ def _rewards(rewards: Rewards | dict | None) -> Rewards:
     raise ValueError(f"rewards must be a Rewards or a dict, got {type(rewards).__name__}")
 
 
-def _choose_backend(backend: str, layout: Layout) -> str:
+def _choose_backend(backend: str, layout: Layout, refusal: str | None = None) -> str:
     """One robot steps through tables of its whole state space (at most MAX_TABLE_STATES);
-    a fleet through per-cell lookups and memoised patterns, which have no size limit."""
+    a fleet through per-cell lookups and memoised patterns, which have no size limit. The
+    dynamic options (``refusal`` says which) step through the rules."""
+    if backend not in ("auto", "table", "rules"):
+        raise ValueError(f"backend must be 'auto', 'table' or 'rules', got {backend!r}")
+    if refusal is not None:
+        if backend == "table":
+            raise ValueError(f"backend 'table' does not serve {refusal}; use 'rules' or 'auto'")
+        return "rules"
     small = layout.n_robots > 1 or n_states(layout) <= MAX_TABLE_STATES
     if backend == "auto":
         return "table" if small else "rules"
@@ -699,7 +870,7 @@ def _shares_the_env_doc(factory):
 
 @_shares_the_env_doc
 def parallel_env(
-    map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
+    map: str | Layout | None = None,  # noqa: A002 - the name users pass
     vision: int = 3,
     max_steps: int | None = None,
     render_mode: str | None = None,
@@ -710,6 +881,12 @@ def parallel_env(
     backend: str = "auto",
     finished: str = "leave",
     max_cycles: int | None = None,
+    layouts: LayoutSpec | None = None,
+    split: str = "train",
+    observation: str = "thesis",
+    observation_max: tuple[int, int, int] | str | None = None,
+    piece_motion: float = 0.0,
+    collect: str = "step",
 ) -> WarehouseEnv:
     """The warehouse under PettingZoo's Parallel API: a :class:`WarehouseEnv`."""
     return WarehouseEnv(**locals())  # the explicit signature above, forwarded
@@ -717,7 +894,7 @@ def parallel_env(
 
 @_shares_the_env_doc
 def raw_env(
-    map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
+    map: str | Layout | None = None,  # noqa: A002 - the name users pass
     vision: int = 3,
     max_steps: int | None = None,
     render_mode: str | None = None,
@@ -728,6 +905,12 @@ def raw_env(
     backend: str = "auto",
     finished: str = "leave",
     max_cycles: int | None = None,
+    layouts: LayoutSpec | None = None,
+    split: str = "train",
+    observation: str = "thesis",
+    observation_max: tuple[int, int, int] | str | None = None,
+    piece_motion: float = 0.0,
+    collect: str = "step",
 ) -> WarehouseEnv:
     """The unwrapped env, PettingZoo's ``raw_env``: the :class:`WarehouseEnv` (a
     ``ParallelEnv``) that :func:`parallel_env` returns too, as this env has no wrappers."""
@@ -736,7 +919,7 @@ def raw_env(
 
 @_shares_the_env_doc
 def env(
-    map: str | Layout = "simple_3",  # noqa: A002 - the name users pass
+    map: str | Layout | None = None,  # noqa: A002 - the name users pass
     vision: int = 3,
     max_steps: int | None = None,
     render_mode: str | None = None,
@@ -747,6 +930,12 @@ def env(
     backend: str = "auto",
     finished: str = "leave",
     max_cycles: int | None = None,
+    layouts: LayoutSpec | None = None,
+    split: str = "train",
+    observation: str = "thesis",
+    observation_max: tuple[int, int, int] | str | None = None,
+    piece_motion: float = 0.0,
+    collect: str = "step",
 ) -> AECEnv:
     """The warehouse under PettingZoo's AEC API: ``parallel_to_aec`` of the
     :class:`WarehouseEnv` (robots act in turn, the world steps after the last one)."""

@@ -1,4 +1,4 @@
-"""A Gymnasium single-robot view, registered as ``warehouse/PieceCollect-v0``.
+"""A Gymnasium single-robot view, registered as ``warehouse/PieceCollect-v1`` (and ``-v0``).
 
 For Stable-Baselines3, CleanRL and other single-agent code. It wraps :class:`WarehouseEnv` with
 one robot; every keyword argument passes through (``map``, ``vision``, ``max_steps``,
@@ -18,7 +18,9 @@ import gymnasium
 
 from .env import DEFAULT_MAX_STEPS, RENDER_MODES, WarehouseEnv
 
-ENV_ID = "warehouse/PieceCollect-v0"
+ENV_ID = "warehouse/PieceCollect-v1"
+#: The ids registered: the current one, and v0, whose arguments give v0's env unchanged.
+ENV_IDS = ("warehouse/PieceCollect-v0", ENV_ID)
 
 
 class PieceCollectEnv(gymnasium.Env):
@@ -30,7 +32,7 @@ class PieceCollectEnv(gymnasium.Env):
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         kwargs.setdefault("n_robots", 1)
         if kwargs["n_robots"] != 1:
-            raise ValueError("PieceCollect-v0 has one robot; use warehouse.parallel_env for fleets")
+            raise ValueError("PieceCollect has one robot; use warehouse.parallel_env for fleets")
         self._env = WarehouseEnv(render_mode=render_mode, **kwargs)
         self.render_mode = render_mode
         self._agent = self._env.possible_agents[0]
@@ -76,12 +78,13 @@ def register() -> None:
     does (``truncated=True`` once). A limit above 500 needs both ``max_steps=N`` and
     ``max_episode_steps=N``; a lower ``max_steps`` alone is enough.
     """
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=ENV_ID,
-            entry_point="warehouse.gym_env:PieceCollectEnv",
-            max_episode_steps=DEFAULT_MAX_STEPS,
-        )
+    for env_id in ENV_IDS:
+        if env_id not in gymnasium.registry:
+            gymnasium.register(
+                id=env_id,
+                entry_point="warehouse.gym_env:PieceCollectEnv",
+                max_episode_steps=DEFAULT_MAX_STEPS,
+            )
 
 
 __all__ = ["ENV_ID", "PieceCollectEnv", "register"]

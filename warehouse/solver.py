@@ -18,7 +18,7 @@ import numpy as np
 
 from .maps import load_map
 from .tables import StateSpaceTooLarge, Transitions, compile_transitions
-from .types import Layout, Rewards
+from .types import COLLECT_MODES, Layout, Rewards
 
 if TYPE_CHECKING:  # fleet_solver imports this module (SolverError, the single-robot values)
     from .fleet_solver import FleetSolution
@@ -33,7 +33,8 @@ class Solution:
     """An optimal plan for one robot from its start."""
 
     actions: tuple[int, ...]
-    """The plan, actions 0..3; replayed in the env it earns ``total_return``."""
+    """The plan, actions 0..3 (and 4, COLLECT, under ``collect="action"``); replayed in the env
+    it earns ``total_return``."""
     steps: int
     """Length of the plan."""
     total_return: float
@@ -64,6 +65,7 @@ def solve(
     rewards: Rewards = Rewards(),
     max_states: int = MAX_SOLVER_STATES,
     n_robots: int | None = None,
+    collect: str = "step",
 ) -> Solution | FleetSolution:
     """The optimal plan for the robots of ``layout`` (``n_robots`` of them if given).
 
@@ -90,17 +92,24 @@ def solve(
             f"rewards with energy {rewards.energy} and bump {rewards.bump} let a robot earn "
             "without end by wandering; the solver needs energy <= 0 and energy + bump <= 0"
         )
+    if collect not in COLLECT_MODES:
+        raise SolverError(f"collect must be 'step' or 'action', got {collect!r}")
     if layout.n_robots > 1:
+        if collect != "step":
+            raise SolverError(
+                "the fleet solver plans under the thesis's collect rule only (collect='step'); "
+                "a fleet's optimum with the collect action is not computed"
+            )
         from .fleet_solver import solve_fleet
 
         return solve_fleet(layout, rewards, max_states)
-    return _solve(layout, rewards, max_states)
+    return _solve(layout, rewards, max_states, collect)
 
 
-@lru_cache(maxsize=64)
-def _solve(layout: Layout, rewards: Rewards, max_states: int) -> Solution:
+@lru_cache(maxsize=4096)
+def _solve(layout: Layout, rewards: Rewards, max_states: int, collect: str = "step") -> Solution:
     try:
-        table = compile_transitions(layout, rewards, max_states=max_states)
+        table = compile_transitions(layout, rewards, max_states=max_states, collect=collect)
     except StateSpaceTooLarge as error:
         raise SolverError(f"{error}; the exact solver does not search it") from None
     value, length = _values(table)

@@ -260,15 +260,18 @@ class ObservationConfig:
         """Number of vision layers: walls, goal, pieces, and robots when there are several."""
         return 4 if n_robots > 1 else 3
 
-    def size(self, layout: Layout | LayoutSet, n_robots: int | None = None) -> int:
-        """Length D of the observation vector for ``layout`` (a set: its largest piece count)."""
+    def size(
+        self, layout: Layout | LayoutSet, n_robots: int | None = None, n_pieces: int | None = None
+    ) -> int:
+        """Length D of the observation vector for ``layout`` (a set: its largest piece count;
+        ``n_pieces``: the piece slots, when more)."""
         n = layout.n_robots if n_robots is None else n_robots
         if self.agnostic:
             rows, cols = self.view
             return self.layers(n) * rows * cols + 1
         return (
             self.layers(n) * self.vision**2
-            + (layout.n_pieces if self.pieces_array else 0)
+            + (max(layout.n_pieces, n_pieces or 0) if self.pieces_array else 0)
             + (2 if self.position else 0)
         )
 

@@ -229,7 +229,7 @@ def test_the_version_is_stated_in_one_place_per_api_and_documented():
     """The PettingZoo name and the Gymnasium id carry the same version, and both the env's
     docstring and docs/ECOSYSTEM.md have the version history."""
     name = warehouse.WarehouseEnv.metadata["name"]
-    assert name == "warehouse_v0" and warehouse.ENV_ID.endswith("-v" + name.rsplit("_v")[1])
+    assert name == "warehouse_v1" and warehouse.ENV_ID.endswith("-v" + name.rsplit("_v")[1])
     text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
     for doc in (text, warehouse.WarehouseEnv.__doc__):
         assert "Version history" in doc or "Version History" in doc

@@ -147,7 +147,7 @@ def test_factories_show_the_env_parameters(name):
 @pytest.mark.parametrize("name", FACTORIES)
 def test_factories_are_documented_in_minigrids_sections(name):
     text = pydoc.render_doc(getattr(warehouse, name), renderer=pydoc.plaintext)
-    assert "map: 'str | Layout' = 'simple_3'" in text.splitlines()[2], "the signature"
+    assert "map: 'str | Layout | None' = None" in text.splitlines()[2], "the signature"
     for section in (
         "Description",
         "Action Space",
@@ -160,7 +160,7 @@ def test_factories_are_documented_in_minigrids_sections(name):
         "Version History",
     ):
         assert f"\n    {section}\n    {'-' * len(section)}\n" in text, section
-    for fact in ("Eq. 3.1", "terminated", "truncated", "warehouse_v0", warehouse.ENV_ID, "bump"):
+    for fact in ("Eq. 3.1", "terminated", "truncated", "warehouse_v1", warehouse.ENV_ID, "bump"):
         assert fact in text
     for argument in inspect.signature(warehouse.WarehouseEnv.__init__).parameters:
         if argument != "self":
