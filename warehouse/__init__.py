@@ -18,6 +18,7 @@ from .env import WarehouseEnv, env, parallel_env, raw_env
 from .fleet_solver import FleetSolution
 from .generator import GeneratorError, generate_map
 from .gym_env import ENV_ID, PieceCollectEnv, register
+from .layouts import LayoutSourceError, layout_source
 from .maps import MapError, bundled_maps, format_layout, load_map, parse_map
 from .solver import Solution, SolverError, TaskResult, classify, classify_episode, solve
 from .tables import compile_observations, compile_transitions
@@ -38,6 +39,7 @@ from .types import (
     State,
     n_actions,
 )
+from .vector import WarehouseVectorEnv, vector_env
 
 __version__ = "0.1.0"
 
@@ -59,6 +61,7 @@ __all__ = [
     "GeneratorError",
     "Layout",
     "LayoutSet",
+    "LayoutSourceError",
     "MapError",
     "ObservationConfig",
     "PieceCollectEnv",
@@ -68,6 +71,7 @@ __all__ = [
     "State",
     "TaskResult",
     "WarehouseEnv",
+    "WarehouseVectorEnv",
     "bundled_maps",
     "classify",
     "classify_episode",
@@ -77,6 +81,7 @@ __all__ = [
     "format_layout",
     "gamma_ceiling",
     "generate_map",
+    "layout_source",
     "load_map",
     "n_actions",
     "parallel_env",
@@ -84,4 +89,5 @@ __all__ = [
     "raw_env",
     "register",
     "solve",
+    "vector_env",
 ]

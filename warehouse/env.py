@@ -92,7 +92,8 @@ class WarehouseEnv(ParallelEnv):
     ``observation="agnostic"`` gives instead a whole-map egocentric view: the same layers over
     ``(2 R - 1) x (2 C - 1)`` cells centred on the robot (``observation_max = (R, C, P)``,
     default ``(10, 10, 5)``), then the pieces the robot carries divided by P; its length
-    ``L (2R - 1)(2C - 1) + 1`` (1,084 for one robot) is the same for every map that fits. ``state()`` is every
+    ``L (2R - 1)(2C - 1) + 1`` (1,084 for one robot) is the same for every map that fits.
+    ``state()`` is every
     robot's observation concatenated, with ``state_space = Box(0, 1, (n_robots * D,),
     float32)``. Infos: ``position`` (int64 (2,)) and the ints ``carrying``, ``blocked``,
     ``bumped``, ``steps``.
@@ -536,7 +537,7 @@ class WarehouseEnv(ParallelEnv):
         live = self._live
         chosen = _check_actions(actions, self._index, live, self._n_actions)
         before = self._state.active[0].copy()
-        outcome = self._stepper.step(chosen[None, :], self._rng)
+        outcome = self._stepper.step(chosen[None, :], self._stepper.motion_draws(self._rng))
         self._state = self._stepper.state
         acted = np.flatnonzero(before).tolist()
         for i, blocked, bumped in zip(

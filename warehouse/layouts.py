@@ -4,7 +4,7 @@ A source is a generator spec or a list of maps. ``layout_source(...)`` reads any
 
 - ``"generated:5-7x5-7:p1-3:w0.2"``: rows 5 to 7, columns 5 to 7, 1 to 3 pieces, wall
   fraction 0.2; optional ``:r2`` (robots, default 1) and ``:n100`` (only the first 100
-  layouts of the training split: a fixed set of training levels, as in Procgen). A single
+  levels of each split: a fixed set of levels, as in Procgen). A single
   number stands for a range of one (``generated:7x7:p4``). The same as a TOML table /
   dict: ``{"rows": [5, 7], "cols": "5-7", "pieces": [1, 3], "walls": 0.2, "robots": 1}``.
 - a list of maps: bundled names, map files, :class:`~warehouse.types.Layout` objects or
@@ -79,7 +79,7 @@ class GeneratorSource:
     walls: float = 0.2
     robots: int = 1
     levels: int | None = None
-    """Training levels (``n``): the train split uses levels 0..levels-1 only."""
+    """Levels per split (``n``): each split draws from its levels 0..levels-1 only."""
 
     def __post_init__(self) -> None:
         w = self.walls
@@ -181,7 +181,7 @@ class GeneratorSource:
     def levels_in(self, split: str) -> int:
         """How many distinct layouts ``split`` draws from."""
         _check_split(split)
-        return self.levels if (split == "train" and self.levels) else LEVELS_PER_SPLIT
+        return self.levels or LEVELS_PER_SPLIT
 
     def seed(self, level: int, split: str = "train") -> int:
         """The generator seed of ``level`` in ``split``."""

@@ -429,42 +429,46 @@ def observe(layout: Layout | LayoutSet, state: State, config: ObservationConfig)
         return _observe_agnostic(layout, state, config)
     pos = state.positions
     batch, n = state.active.shape
-    parts = []
+    n_pieces = state.owner.shape[1]
     k = config.vision
+    width = config.size(layout, n, n_pieces)
+    out = np.empty((batch, n, width), dtype=np.float32)
+    at = 0
     if k:
         geo = _geometry(layout)
         cells = _cells(geo, pos, state.layout_id)
-        parts.append(_static_windows(layout, k)[cells])
+        out[..., : 2 * k * k] = _static_windows(layout, k)[cells]
         pieces = np.zeros((batch, n, k * k + 1), dtype=np.float32)
-        if state.owner.shape[1] and state.pieces is None:
+        if n_pieces and state.pieces is None:
             slots = _piece_slots(layout, k)[cells]  # (B, n, P), k*k when out of sight
             in_world = np.broadcast_to((state.owner == -1)[:, None, :], slots.shape)
             b_idx, r_idx, p_idx = np.nonzero(in_world)
             pieces[b_idx, r_idx, slots[b_idx, r_idx, p_idx]] = 1.0
-        elif state.owner.shape[1]:
+        elif n_pieces:  # piece cells in the state: one scatter, unseen pieces to slot k*k
             half = k // 2
             rel = state.pieces[:, None, :, :] - pos[:, :, None, :]  # (B, n, P, 2)
             seen = (np.abs(rel) <= half).all(-1) & (state.owner == -1)[:, None, :]
-            b_idx, r_idx, p_idx = np.nonzero(seen)
-            rel = rel[b_idx, r_idx, p_idx]
-            pieces[b_idx, r_idx, (rel[:, 0] + half) * k + rel[:, 1] + half] = 1.0
-        parts.append(pieces[..., : k * k])
+            slot = np.where(seen, (rel[..., 0] + half) * k + rel[..., 1] + half, k * k)
+            rows = np.arange(batch * n, dtype=np.int64).reshape(batch, n, 1) * (k * k + 1)
+            pieces.reshape(-1)[(rows + slot).ravel()] = 1.0
+        out[..., 2 * k * k : 3 * k * k] = pieces[..., : k * k]
+        at = 3 * k * k
         if n > 1:
-            parts.append(_robots_layer(pos, state.active, k))
+            out[..., at : at + k * k] = _robots_layer(pos, state.active, k)
+            at += k * k
     if config.pieces_array:
         mine = state.owner[:, None, :] == _robot_ids(n)
         taken = (state.owner >= 0)[:, None, :]
         other = 0.5 if n > 1 else 1.0
-        parts.append(np.where(mine, 1.0, np.where(taken, other, 0.0)).astype(np.float32))
+        out[..., at : at + n_pieces] = np.where(mine, 1.0, np.where(taken, other, 0.0))
+        at += n_pieces
     if config.position:
         if state.layout_id is None:
             scale = np.array([layout.height - 1, layout.width - 1], dtype=np.float32)
         else:
             scale = _geometry(layout).scale[state.layout_id][:, None, :]
-        parts.append(pos.astype(np.float32) / scale)
-    if not parts:
-        return np.zeros((batch, n, 0), dtype=np.float32)
-    return np.concatenate(parts, axis=-1).astype(np.float32, copy=False)
+        np.divide(pos, scale, out=out[..., at : at + 2], casting="unsafe")
+    return out
 
 
 def _observe_agnostic(

@@ -72,28 +72,34 @@ class RulesStepper:
         """Start a new episode in the worlds ``worlds`` ((B,) bool; None: all), playing
         ``layout_id`` ((B,) ints into the layouts; None: layout 0)."""
         ids = np.zeros(self.batch, np.int64) if layout_id is None else np.asarray(layout_id)
-        fresh = self._fresh(ids.astype(np.int64))
         if worlds is None:
-            self.state = fresh
+            self.state = self._fresh(ids.astype(np.int64))
             return
-        state, w = self.state, np.asarray(worlds, dtype=bool)
-        state.positions[w] = fresh.positions[w]
-        state.owner[w] = fresh.owner[w]
+        state, w = self.state, np.flatnonzero(worlds)
+        fresh = self._fresh(ids[w].astype(np.int64))
+        state.positions[w] = fresh.positions
+        state.owner[w] = fresh.owner
         state.active[w] = True
         state.steps[w] = 0
-        state.pieces[w] = fresh.pieces[w]
-        state.layout_id[w] = fresh.layout_id[w]
+        state.pieces[w] = fresh.pieces
+        state.layout_id[w] = fresh.layout_id
 
-    def step(self, actions: np.ndarray, rng: np.random.Generator | None = None) -> StepOutcome:
-        """One step of every world: ``actions`` (B, n) ints; ``rng`` draws the moving pieces
-        (needed when ``piece_motion > 0``). Inactive robots' actions are ignored."""
+    def step(self, actions: np.ndarray, draws: np.ndarray | None = None) -> StepOutcome:
+        """One step of every world: ``actions`` (B, n) ints, inactive robots' ignored;
+        ``draws`` (B, P, 2) floats in [0, 1) for the moving pieces (:func:`rules.move_pieces`;
+        needed when ``piece_motion > 0``; ``draws[b, :, 0] = 1`` keeps world b's pieces)."""
         self.state, outcome = rules.step(
             self.layouts, self.state, actions, self.rewards, self.max_steps, self.collect
         )
         if self.piece_motion > 0:
-            draws = rng.random((*self.state.owner.shape, 2))
             self.state = rules.move_pieces(self.layouts, self.state, self.piece_motion, draws)
         return outcome
+
+    def motion_draws(self, rng: np.random.Generator) -> np.ndarray | None:
+        """One world's draws for :meth:`step` from ``rng``, (1, P, 2); None without motion."""
+        if self.piece_motion <= 0:
+            return None
+        return rng.random((1, self.n_pieces, 2))
 
     def observe(self) -> np.ndarray:
         """(B, n, D) float32: every robot's observation."""
