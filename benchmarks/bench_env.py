@@ -14,6 +14,14 @@ Prints the machine and a table; each figure is the best of ``R`` timed runs (def
 * ``rules.step MAP, B worlds``: :func:`warehouse.rules.step` called directly on a batch of B
   worlds; steps/s counts world-steps (B per call).
 
+A second table (``--vector`` prints only it): ``warehouse.vector_env`` with 1,024 worlds on
+one core, random actions, observations and Gymnasium's autoreset, beside
+``gymnasium.vector.SyncVectorEnv`` over 1,024 ``PieceCollectEnv`` with the same arguments, and
+the ratio. ``new layout`` rows draw every episode's layout from a seeded pool of 1,024
+generated levels (``generated:5-7x5-7:p1-3:w0.2:n1024``), made once when the env is built and
+not timed; the resets and the draws are timed. Targets: at least 1 M steps/s and at least 50x
+SyncVectorEnv.
+
 The targets (docs/PERFORMANCE.md): at least 20 times MiniGrid's ``MiniGrid-Empty-5x5-v0`` rate
 for one robot on ``complex_4`` with vision; at least 20 times RWARE's rate with 2 and 4 robots.
 Every figure is the steady rate of a process that has stepped the map before (the fleet
@@ -88,6 +96,55 @@ def batched_rules_rate(map_name: str, n_robots: int, batch: int, calls: int) -> 
     return calls * batch / (time.perf_counter() - start)
 
 
+VECTOR_ROWS = (
+    ("fixed map complex_4, thesis obs", dict(map="complex_4")),
+    ("new layout, thesis obs", dict(layouts="generated:5-7x5-7:p1-3:w0.2:n1024")),
+    (
+        "new layout, agnostic obs (7x7:p3)",
+        dict(
+            layouts="generated:5-7x5-7:p1-3:w0.2:n1024",
+            observation="agnostic",
+            observation_max=(7, 7, 3),
+        ),
+    ),
+)
+
+
+def vector_rate(kwargs: dict, envs: int, calls: int) -> float:
+    """World-steps per second of ``warehouse.vector_env`` (autoreset included)."""
+    vec = warehouse.vector_env(envs, **kwargs)
+    actions = np.random.default_rng(0).integers(0, 4, size=(calls, envs))
+    vec.reset(seed=0)
+    start = time.perf_counter()
+    for a in actions:
+        vec.step(a)
+    return calls * envs / (time.perf_counter() - start)
+
+
+def sync_rate(kwargs: dict, envs: int, calls: int) -> float:
+    """World-steps per second of ``SyncVectorEnv`` over ``PieceCollectEnv``."""
+    import gymnasium
+
+    vec = gymnasium.vector.SyncVectorEnv(
+        [lambda: warehouse.PieceCollectEnv(**kwargs) for _ in range(envs)]
+    )
+    actions = np.random.default_rng(0).integers(0, 4, size=(calls, envs))
+    vec.reset(seed=0)
+    start = time.perf_counter()
+    for a in actions:
+        vec.step(a)
+    return calls * envs / (time.perf_counter() - start)
+
+
+def vector_table(repeat: int, envs: int = 1024) -> None:
+    print(f"{'vector env, ' + str(envs) + ' worlds':40} {'steps/s':>12} {'Sync steps/s':>13} "
+          f"{'x Sync':>8}")  # fmt: skip
+    for name, kwargs in VECTOR_ROWS:
+        ours = best_rate(repeat, vector_rate, kwargs, envs, 300)
+        theirs = best_rate(max(repeat - 1, 1), sync_rate, kwargs, envs, 10)
+        print(f"{name:40} {ours:>12,.0f} {theirs:>13,.0f} {ours / theirs:>7.0f}x")
+
+
 def minigrid_rate(steps: int) -> float | None:
     try:
         import gymnasium
@@ -127,8 +184,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000, help="steps per single-robot row")
     parser.add_argument("--repeat", type=int, default=3, help="timed runs per row, best kept")
+    parser.add_argument("--vector", action="store_true", help="only the vector-env table")
     args = parser.parse_args()
     print(f"machine: {machine()}")
+    if args.vector:
+        vector_table(args.repeat)
+        return
     few = max(args.steps // 10, 1000)  # the rules path is slower: fewer steps per row
     mini = minigrid_rate(few)  # None without minigrid
     if mini is not None and args.repeat > 1:
@@ -171,6 +232,8 @@ def main() -> None:
         other = rware.get(n)
         versus = f"{rate / other:8.1f}x" if other else "      n/a"
         print(f"{name:40} {n:>6} {rate:>12,.0f} {ratio} {versus}")
+    print()
+    vector_table(args.repeat)
 
 
 if __name__ == "__main__":

@@ -51,8 +51,10 @@ def gamma_ceiling(
     rewards: Rewards = Rewards(),
     max_steps: int = 500,
     max_states: int = MAX_SOLVER_STATES,
+    collect: str = "step",
 ) -> Ceiling:
-    """The ceiling of discount ``gamma`` (in (0, 1]) for the one robot of ``layout``.
+    """The ceiling of discount ``gamma`` (in (0, 1]) for the one robot of ``layout`` (under
+    the collect mode ``collect``).
 
     Ties between actions of equal discounted value go to the lowest action, as an argmax does.
     Raises :class:`~warehouse.solver.SolverError` for a fleet, a state space beyond
@@ -66,9 +68,9 @@ def gamma_ceiling(
             f"map {layout.name!r} has {layout.n_robots} robots; the gamma ceiling is computed "
             "for one robot"
         )
-    optimum = solve(layout, rewards, max_states)
+    optimum = solve(layout, rewards, max_states, collect=collect)
     try:
-        table = compile_transitions(layout, rewards, max_states=max_states)
+        table = compile_transitions(layout, rewards, max_states=max_states, collect=collect)
     except StateSpaceTooLarge as error:
         raise SolverError(f"{error}; the ceiling is not computed") from None
     if gamma == 1:  # the undiscounted optimum itself

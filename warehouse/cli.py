@@ -33,9 +33,10 @@ from .ceiling import gamma_ceiling
 from .env import WarehouseEnv
 from .fleet_solver import FleetSolution
 from .generator import generate_map, generated_text, parse_size
+from .layouts import SPLITS, layout_source
 from .maps import bundled_maps, load_map
 from .solver import SolverError, classify, solve
-from .types import ACTION_NAMES, N_ACTIONS, Layout
+from .types import ACTION_NAMES, COLLECT_MODES, N_ACTIONS, Layout, n_actions
 
 EXIT_USAGE = 2
 #: The entry-point group through which other packages add subcommands.
@@ -65,6 +66,24 @@ def version() -> str:
     except metadata.PackageNotFoundError:  # run from a source tree that is not installed
         number = __version__
     return f"warehouse-rl {number}"
+
+
+def _is_source(text: str) -> bool:
+    """A layout source rather than one map: a generator spec, a folder or a comma list."""
+    return text.startswith("generated:") or "," in text or os.path.isdir(text)
+
+
+def _layouts(args: argparse.Namespace) -> list[Layout]:
+    """The map of ``args``, or ``--count`` layouts drawn from a layout source (seeded by
+    ``--seed``, from ``--split``), printed by the callers one after the other."""
+    if not _is_source(args.map):
+        return [_layout(args)]
+    source = layout_source(args.map)
+    rng = np.random.default_rng(args.seed)
+    drawn = [source.draw(rng, args.split) for _ in range(args.count)]
+    print(f"{count(len(drawn), 'layout')} drawn from {source.spec} ({args.split} split, "
+          f"seed {args.seed})")  # fmt: skip
+    return drawn
 
 
 def _layout(args: argparse.Namespace) -> Layout:
@@ -156,13 +175,17 @@ def cmd_maps(args: argparse.Namespace) -> None:
 
 
 def cmd_show(args: argparse.Namespace) -> None:
-    layout = _layout(args)
+    for layout in _layouts(args):
+        _show(layout, args)
+
+
+def _show(layout: Layout, args: argparse.Namespace) -> None:
     print(
         f"{layout.name}: {layout.height}x{layout.width}, {count(layout.n_pieces, 'piece')}, "
         f"{count(layout.n_robots, 'robot')}"
     )
     print("\n".join(layout.rows))
-    plan = solve(layout)
+    plan = solve(layout, collect=args.collect)
     if isinstance(plan, FleetSolution):
         print(_team_summary(plan))
         print("\n".join(_robot_lines(plan)))
@@ -176,11 +199,17 @@ def cmd_show(args: argparse.Namespace) -> None:
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
-    layout = _layout(args)
-    plan = solve(layout)
+    for layout in _layouts(args):
+        _solve(layout, args)
+
+
+def _solve(layout: Layout, args: argparse.Namespace) -> None:
+    plan = solve(layout, collect=args.collect)
     if args.gamma is not None and isinstance(plan, FleetSolution):
         raise UsageError("--gamma: the ceiling is computed for one robot, not a fleet")
-    ceiling = gamma_ceiling(layout, _gamma(args.gamma)) if args.gamma is not None else None
+    ceiling = None
+    if args.gamma is not None:
+        ceiling = gamma_ceiling(layout, _gamma(args.gamma), collect=args.collect)
     if isinstance(plan, FleetSolution):
         if args.json:
             data = plan.as_dict()
@@ -192,6 +221,8 @@ def cmd_solve(args: argparse.Namespace) -> None:
         return
     if args.json:
         data = {"steps": plan.steps, "return": plan.total_return, "actions": list(plan.actions)}
+        if _is_source(args.map):
+            data["layout"] = layout.name
         if ceiling is not None:
             data["ceiling"] = {
                 "return": ceiling.total_return, "steps": ceiling.steps, "pieces": ceiling.pieces
@@ -232,19 +263,25 @@ def cmd_generate(args: argparse.Namespace) -> None:
 
 
 def cmd_rollout(args: argparse.Namespace) -> None:
-    """One episode of a random or the optimal policy, with its Table 3.1 class."""
-    layout = _layout(args)
+    """One episode of a random or the optimal policy, with its Table 3.1 class, on the map
+    or on each layout drawn from a layout source."""
+    for layout in _layouts(args):
+        _rollout(layout, args)
+
+
+def _rollout(layout: Layout, args: argparse.Namespace) -> None:
     env = WarehouseEnv(
         map=layout,
         vision=args.vision,
         max_steps=args.max_steps,
         render_mode="ansi" if args.render else None,
+        collect=args.collect,
     )
     if layout.n_robots > 1:
         _rollout_fleet(args, env)
         return
     rng = np.random.default_rng(args.seed)
-    plan = solve(env.layout)
+    plan = solve(env.layout, collect=args.collect)
     obs, infos = env.reset(seed=args.seed)
     steps, info = 0, infos["robot_0"]
     terminated = False
@@ -252,7 +289,7 @@ def cmd_rollout(args: argparse.Namespace) -> None:
         if args.policy == "optimal":
             action = plan.actions[steps]
         else:
-            action = int(rng.integers(N_ACTIONS))
+            action = int(rng.integers(n_actions(args.collect)))
         _, _, terms, _, infos = env.step({"robot_0": action})
         steps += 1
         terminated, info = terms["robot_0"], infos["robot_0"]
@@ -313,6 +350,36 @@ def _rollout_fleet(args: argparse.Namespace, env: WarehouseEnv) -> None:
     )
 
 
+MAP_HELP = (
+    "a bundled map name or map file path, or a layout source (generated:5-7x5-7:p1-3:w0.2, "
+    "a folder of maps, or names a,b,c): then --count layouts drawn from it"
+)
+
+
+def _source_options(p: argparse.ArgumentParser, seed: bool = True) -> None:
+    """--count, --split, --seed (the draws from a layout source) and --collect."""
+    p.add_argument("--count", type=_positive, default=3, help="layouts drawn from a source (3)")
+    p.add_argument("--split", choices=SPLITS, default="train", help="the source's split (train)")
+    if seed:
+        p.add_argument("--seed", type=int, default=0, help="seed of the draws (0)")
+    p.add_argument(
+        "--collect",
+        choices=COLLECT_MODES,
+        default="step",
+        help="step: entering a piece's cell collects it (the thesis); action: only COLLECT does",
+    )
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser with the world commands and every plugin's; ``parser.plugin_failures``
     maps the name of each plugin that failed to its error, as one line."""
@@ -341,8 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
         "robots: steps, return, pieces collected and the actions (a fleet's team plan, one "
         "line per robot).",
     )
-    p.add_argument("map", help="bundled map name or map file path")
+    p.add_argument("map", help=MAP_HELP)
     p.add_argument("--robots", type=int, help="number of robots (the map's S count)")
+    _source_options(p)
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser(
@@ -353,8 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
         "every robot reaches the goal: one joint action per step, the makespan and the sum "
         "of steps.",
     )
-    p.add_argument("map", help="bundled map name or map file path")
+    p.add_argument("map", help=MAP_HELP)
     p.add_argument("--robots", type=int, help="number of robots (the map's S count)")
+    _source_options(p)
     p.add_argument(
         "--json",
         action="store_true",
@@ -391,8 +460,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run one episode of the map's robots with a random (seeded) or the optimal "
         "policy and grade it by the thesis's Table 3.1 (a fleet against the team optimum).",
     )
-    p.add_argument("map", nargs="?", default="simple_3", help="map name or path (simple_3)")
+    p.add_argument("map", nargs="?", default="simple_3", help=MAP_HELP + " (simple_3)")
     p.add_argument("--robots", type=int, help="number of robots (the map's S count)")
+    _source_options(p, seed=False)
     p.add_argument("--policy", choices=("random", "optimal"), default="random")
     p.add_argument("--vision", type=int, default=3, help="vision size k (odd, or 0)")
     p.add_argument("--max-steps", type=int, default=500, help="step limit (500)")

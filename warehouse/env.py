@@ -383,6 +383,7 @@ class WarehouseEnv(ParallelEnv):
         if self.source is not None:
             self.layout = self.source.draw(self._rng, self.split)
             self.obs_config.check(self.layout)
+            self._episode_optimum = self.optimum()
         n = self.layout.n_robots
         self._blocked = [False] * n  # per robot, the last step it took
         self._bumped = [False] * n
@@ -441,6 +442,8 @@ class WarehouseEnv(ParallelEnv):
         if "layout" in snap:
             self.layout = load_map(snap["layout"])
             self._rng.bit_generator.state = snap["rng"]
+            if self.source is not None:
+                self._episode_optimum = self.optimum()
         n = self.layout.n_robots
         width = len(snap["owner"])
         state = State(
@@ -660,7 +663,7 @@ class WarehouseEnv(ParallelEnv):
         }
         if self.source is not None:  # which layout this episode plays, and its optimum
             info["layout"] = self.layout.name
-            info["optimum"] = self.optimum()
+            info["optimum"] = self._episode_optimum
         return info
 
     def _current_state(self) -> State:
