@@ -162,15 +162,15 @@ class WarehouseEnv(ParallelEnv):
     layouts: a layout source, drawn from at every reset: a generator spec
         (``"generated:5-7x5-7:p1-3:w0.2"``, optional ``:r2`` robots, ``:n100`` training
         levels; or the same as a dict), or maps (names, files, a folder, a list of them);
-        docs/RULES.md section 8.1. None: the one ``map``.
+        docs/RULES.md section 10.1. None: the one ``map``.
     split: ``"train"`` or ``"test"``: the generator seeds a spec draws from (disjoint).
     observation: ``"thesis"`` (the default, above) or ``"agnostic"``.
     observation_max: the agnostic view's largest map and piece count, ``(rows, cols,
         pieces)`` or ``"10x10:p5"``; a larger map raises ``ValueError``.
     piece_motion: the probability p that each piece in the world steps to a random free
-        neighbouring cell after every step (docs/RULES.md section 8.2); 0.
+        neighbouring cell after every step (docs/RULES.md section 10.2); 0.
     collect: ``"step"`` (entering a piece's cell collects it, the thesis's) or ``"action"``
-        (only COLLECT does; docs/RULES.md section 8.3).
+        (only COLLECT does; docs/RULES.md section 10.3).
 
     Registered Configurations
     -------------------------

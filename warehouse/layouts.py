@@ -1,4 +1,4 @@
-"""Layout sources: where an env's episodes take their maps from (docs/RULES.md section 8.1).
+"""Layout sources: where an env's episodes take their maps from (docs/RULES.md section 10.1).
 
 A source is a generator spec or a list of maps. ``layout_source(...)`` reads any of:
 

@@ -1,4 +1,4 @@
-"""The rules of the world as pure functions over B worlds at once (docs/RULES.md, 1-3 and 6-8).
+"""The rules of the world as pure functions over B worlds at once (docs/RULES.md, 1-3, 6 and 10).
 
 ``step``, ``observe`` and ``move_pieces`` take and return plain numpy arrays with a leading
 batch dimension; they never mutate their inputs. The PettingZoo env, the vector env and the
@@ -108,7 +108,7 @@ def step(
         max_steps: the step limit; a robot still active when the world's step count reaches it
             is truncated. ``None`` for no limit.
         collect: ``"step"`` (entering a piece's cell collects it, the thesis's rule) or
-            ``"action"`` (only COLLECT on the piece's cell does; docs/RULES.md section 1.5).
+            ``"action"`` (only COLLECT on the piece's cell does; docs/RULES.md section 10.3).
 
     Returns:
         The next state and the per-robot outcome, all arrays (B, n_robots).
@@ -266,7 +266,7 @@ def _truncate(
 def move_pieces(
     layout: Layout | LayoutSet, state: State, probability: float, draws: np.ndarray
 ) -> State:
-    """Moving pieces (docs/RULES.md section 8.2): after the robots' step, each piece in the
+    """Moving pieces (docs/RULES.md section 10.2): after the robots' step, each piece in the
     world moves with ``probability`` to one of its free neighbouring cells, chosen uniformly.
 
     A cell is free when it is floor inside the grid, not the goal, not a robot on the grid and
@@ -421,7 +421,7 @@ def observe(layout: Layout | LayoutSet, state: State, config: ObservationConfig)
     1 = collected by this robot, 0.5 = collected by another robot (only in a fleet). Then
     row / (M - 1) and col / (N - 1) of the world's own map.
 
-    The agnostic kind (docs/RULES.md section 3.4): the same layers over the whole-map view
+    The agnostic kind (docs/RULES.md section 10.4): the same layers over the whole-map view
     of ``config.view`` cells centred on the robot, then the robot's carried pieces divided by
     ``config.max_pieces``.
     """

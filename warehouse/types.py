@@ -17,8 +17,9 @@ import numpy as np
 #: The number of moves, the thesis's ``Discrete(N_ACTIONS)``; ``collect="action"`` adds
 #: :attr:`Action.COLLECT` (``n_actions("action") == 5``).
 N_ACTIONS = 4
-#: How pieces are collected (docs/RULES.md section 1.5): ``"step"``, the thesis's rule (entering
-#: a piece's cell collects it), or ``"action"``, thesis 6.2.3 (only :attr:`Action.COLLECT` does).
+#: How pieces are collected (docs/RULES.md sections 1.5, 10.3): ``"step"``, the thesis's rule
+#: (entering a piece's cell collects it), or ``"action"``, thesis 6.2.3 (only
+#: :attr:`Action.COLLECT` does).
 COLLECT_MODES = ("step", "action")
 
 
@@ -297,7 +298,7 @@ class LayoutSet:
 
     Every layout has the same robot count; pieces are padded to the largest count
     (``n_pieces``), the grid to the largest height and width. Compared by identity, so the
-    rules can cache what they compile from it (docs/RULES.md section 8).
+    rules can cache what they compile from it (docs/RULES.md section 10.1).
     """
 
     def __init__(self, layouts: Sequence[Layout]) -> None:

@@ -1,4 +1,4 @@
-"""The dynamic warehouse (docs/RULES.md section 8): layouts as data, a new layout every
+"""The dynamic warehouse (docs/RULES.md section 10): layouts as data, a new layout every
 episode, the agnostic observation, moving pieces and the collect action."""
 
 from __future__ import annotations
@@ -168,7 +168,7 @@ def test_a_list_of_maps_and_a_folder_are_sources(tmp_path):
 
 
 def _agnostic_by_hand(layout, robot, pieces_left, carrying, rows, cols, max_pieces):
-    """The agnostic view built cell by cell (docs/RULES.md section 3.4)."""
+    """The agnostic view built cell by cell (docs/RULES.md section 10.4)."""
     vr, vc = 2 * rows - 1, 2 * cols - 1
     walls, goal, pieces = np.ones((vr, vc)), np.zeros((vr, vc)), np.zeros((vr, vc))
     for i in range(vr):
