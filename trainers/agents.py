@@ -120,9 +120,9 @@ def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     from .worlds import make_world
 
     world = make_world(config, layout=layout)
-    table = warehouse.compile_transitions(world.layout, world.rewards)
+    table = warehouse.compile_transitions(world.layout, world.rewards, collect=world.collect)
     q = data["q_table"].numpy()
-    if q.shape != (table.n_states, warehouse.N_ACTIONS):
+    if q.shape != (table.n_states, table.n_actions):
         raise CheckpointError(f"{path}: Q-table shape {tuple(q.shape)} does not fit the map")
     tried = data["tried"].numpy() if "tried" in data else None
     return greedy_table_actor(greedy_values(q, tried, config, table), table)

@@ -278,7 +278,7 @@ def evaluate_run(
     act = epsilon_actor(agent.act, epsilon, seed)
     mode = "ansi" if render else None
     world = agent.world(render_mode=mode)
-    optimum = warehouse.solve(world.layout, world.rewards)
+    optimum = warehouse.solve(world.layout, world.rewards, collect=world.collect)
     steps_of = getattr(optimum, "makespan", None) or optimum.steps
     if episodes > 1 and epsilon == 0:
         yield (

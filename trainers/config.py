@@ -19,6 +19,8 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 AGENTS = ("dqn", "vdn", "qmix", "tabular")
+#: How pieces are collected (warehouse.COLLECT_MODES; the world package is not imported here).
+COLLECT_MODES = ("step", "action")
 #: The learners on the Q-network: independent robots sharing it ("dqn"), or a team value mixed
 #: from the robots' values by TorchRL's VDNMixer ("vdn") or QMixer ("qmix").
 NETWORK_AGENTS = ("dqn", "vdn", "qmix")
@@ -82,6 +84,9 @@ class TrainConfig:
     """Include the collected-pieces array in the observation."""
     position: bool = True
     """Include the normalised position in the observation."""
+    collect: str = "step"
+    """How pieces are collected: "step" (entering a piece's cell, the thesis) or "action" (only
+    the fifth action, COLLECT, does: thesis 6.2.3; the network's output layer has 5 units)."""
     max_steps: int = 500
     """Step limit of an episode (truncation)."""
     episodes: int = 500
@@ -164,6 +169,7 @@ class TrainConfig:
         _choice("engine", self.engine, ENGINES)
         _choice("target", self.target, TARGETS)
         _choice("tabular_init", self.tabular_init, TABULAR_INITS)
+        _choice("collect", self.collect, COLLECT_MODES)
         network = self.agent in NETWORK_AGENTS
         foreign = TABULAR_FIELDS if network else DQN_FIELDS
         defaults = TrainConfig.__dataclass_fields__

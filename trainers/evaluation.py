@@ -118,7 +118,7 @@ def make_summary(
 ) -> dict:
     """The content of ``summary.json`` (every agent kind writes the same fields)."""
     greedy = greedy if isinstance(greedy, dict) else greedy.as_dict()
-    optimum = warehouse.solve(layout)
+    optimum = warehouse.solve(layout, collect=config.collect)
     fleet = layout.n_robots > 1
     return {
         "map": config.map,
@@ -136,7 +136,7 @@ def make_summary(
         **preset_entries(config),
         **extra,
         "greedy": greedy,
-        "ceiling": _ceiling(layout, config.gamma),
+        "ceiling": _ceiling(layout, config.gamma, config.collect),
         "optimal": (
             {
                 "return": optimum.total_return,
@@ -156,13 +156,13 @@ def make_summary(
     }
 
 
-def _ceiling(layout: warehouse.Layout, gamma: float) -> dict | None:
+def _ceiling(layout: warehouse.Layout, gamma: float, collect: str = "step") -> dict | None:
     """What the gamma-discounted optimal policy earns (one robot); None for a fleet or a map
     beyond the solver."""
     if layout.n_robots > 1:
         return None
     try:
-        return warehouse.gamma_ceiling(layout, gamma).as_dict()
+        return warehouse.gamma_ceiling(layout, gamma, collect=collect).as_dict()
     except warehouse.SolverError:
         return None
 
@@ -170,7 +170,7 @@ def _ceiling(layout: warehouse.Layout, gamma: float) -> dict | None:
 def optimum_of(world: warehouse.WarehouseEnv):
     """The exact optimum of ``world``: one robot's :class:`warehouse.Solution`, or a fleet's
     team optimum (:class:`warehouse.FleetSolution`), under the world's rewards."""
-    return warehouse.solve(world.layout, world.rewards)
+    return warehouse.solve(world.layout, world.rewards, collect=world.collect)
 
 
 def grade(world, reached: list[bool], pieces: int, steps: int, team_return: float):
@@ -178,7 +178,7 @@ def grade(world, reached: list[bool], pieces: int, steps: int, team_return: floa
     fleet against the team optimum (docs/RULES.md sections 5 and 6.4)."""
     layout = world.layout
     if layout.n_robots == 1:
-        solution = warehouse.solve(layout, world.rewards)
+        solution = optimum_of(world)
         return warehouse.classify(reached[0], pieces, steps, layout.n_pieces, solution.min_steps)
     return warehouse.classify(
         reached, pieces, steps, layout.n_pieces, team_return=team_return,
@@ -196,7 +196,8 @@ def epsilon_actor(act, epsilon: float, seed: int = 0):
     def noisy(world, obs: np.ndarray) -> np.ndarray:
         chosen = np.asarray(act(world, obs))
         explore = rng.random(chosen.shape) < epsilon
-        return np.where(explore, rng.integers(0, warehouse.N_ACTIONS, chosen.shape), chosen)
+        random = rng.integers(0, warehouse.n_actions(world.collect), chosen.shape)
+        return np.where(explore, random, chosen)
 
     return noisy
 

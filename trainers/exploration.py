@@ -23,8 +23,6 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from warehouse import N_ACTIONS
-
 from .keys import EPSILON_KEY
 from .network import QNetwork, RobotQ
 from .schedule import ThesisSchedule
@@ -65,7 +63,7 @@ class ThesisPolicy(TensorDictModuleBase):
         # Plain attributes, out of nn.Module's __setattr__ path (this runs every env step).
         self.__dict__["_s"] = _PolicyState(
             schedule, len(seeds), robots, block, obs_key, action_key, steps_key, mask_key,
-            value_key, [torch.Generator().manual_seed(s) for s in seeds],
+            value_key, [torch.Generator().manual_seed(s) for s in seeds], net.n_actions,
         )  # fmt: skip
 
     @property
@@ -145,9 +143,10 @@ class _PolicyState:
 
     def __init__(
         self, schedule, members, robots, block, obs_key, action_key, steps_key, mask_key,
-        value_key, generators,
+        value_key, generators, n_actions=4,
     ) -> None:  # fmt: skip
         self.schedule, self.members, self.robots, self.block = schedule, members, robots, block
+        self.n_actions = n_actions  # random actions are drawn from 0..n_actions-1
         self.obs_key, self.action_key, self.steps_key = obs_key, action_key, steps_key
         self.mask_key, self.value_key, self.generators = mask_key, value_key, generators
         self.calls, self.cursor = 0, block
@@ -158,5 +157,5 @@ class _PolicyState:
         shape = (self.block, self.robots)
         for i, generator in enumerate(self.generators):
             self.uniform[i] = torch.rand(shape, generator=generator).numpy()
-            self.random[i] = torch.randint(N_ACTIONS, shape, generator=generator).numpy()
+            self.random[i] = torch.randint(self.n_actions, shape, generator=generator).numpy()
         self.cursor = 0

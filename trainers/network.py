@@ -52,6 +52,11 @@ class QNetwork(nn.Module):
         return self.w1.shape[0]
 
     @property
+    def n_actions(self) -> int:
+        """The output width: 4 moves, 5 with the collect action."""
+        return self.w2.shape[2]
+
+    @property
     def layers(self) -> list[int]:
         """``[D, hidden, 4]`` of member 0 (the thesis's 32-50-4 on simple_3)."""
         return [self.widths[0], self.w1.shape[2], self.w2.shape[2]]
@@ -104,6 +109,10 @@ class RobotQ(nn.Module):
     def __init__(self, net: QNetwork, robots: int, agent_id: bool = False) -> None:
         super().__init__()
         self.net, self.robots, self.agent_id = net, robots, agent_id
+
+    @property
+    def n_actions(self) -> int:
+        return self.net.n_actions
 
     def forward(self, obs: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         obs = with_robot_ids(obs, self.agent_id)

@@ -24,6 +24,7 @@ class WorldSpec:
     position: bool = True
     max_steps: int = 500
     n_robots: int | None = None
+    collect: str = "step"
 
     @classmethod
     def of(cls, config: TrainConfig) -> WorldSpec:
@@ -34,6 +35,7 @@ class WorldSpec:
             config.position,
             config.max_steps,
             config.n_robots,
+            config.collect,
         )
 
     def build(
@@ -50,6 +52,7 @@ class WorldSpec:
                 pieces_array=self.pieces_array,
                 position=self.position,
                 render_mode=render_mode,
+                collect=self.collect,
             )
         except warehouse.MapError as error:
             raise ConfigError(f"map: {error}") from None

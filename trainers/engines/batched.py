@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 import warehouse
-from warehouse import N_ACTIONS
+from warehouse import n_actions
 
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
@@ -300,6 +300,6 @@ def train(
         result.env_steps,
         result.wall_s,
         result.updates,
-        [len(result.network["w1"][0]), config.hidden, N_ACTIONS],
+        [len(result.network["w1"][0]), config.hidden, n_actions(config.collect)],
         result.greedy,
     )

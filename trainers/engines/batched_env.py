@@ -17,7 +17,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from warehouse import N_ACTIONS, ObservationConfig, Rewards
+from warehouse import ObservationConfig, Rewards, n_actions
 from warehouse.tables import compile_observations, compile_transitions
 
 from ..worlds import WorldSpec
@@ -42,9 +42,9 @@ class BatchedWarehouseEnv(EnvBase):
                     f"{spec.map} has {layout.n_robots}"
                 )
             config = ObservationConfig(spec.vision, spec.pieces_array, spec.position)
-            key = (layout, config)
+            key = (layout, config, spec.collect)
             if key not in cache:
-                table = compile_transitions(layout, rewards)
+                table = compile_transitions(layout, rewards, collect=spec.collect)
                 cache[key] = (table, compile_observations(layout, config), total)
                 total += table.n_states
             tables.append(cache[key])
@@ -77,7 +77,10 @@ class BatchedWarehouseEnv(EnvBase):
             carrying=Unbounded((s,), dtype=torch.int64),
             shape=(s,),
         )
-        self.action_spec = Categorical(N_ACTIONS, shape=(s,), dtype=torch.int64)
+        modes = {spec.collect for spec in self.worlds}
+        if len(modes) != 1:
+            raise ValueError("a batch of simulations shares one collect mode")
+        self.action_spec = Categorical(n_actions(modes.pop()), shape=(s,), dtype=torch.int64)
         self.reward_spec = Unbounded((s, 1), dtype=torch.float32)
         self.done_spec = Composite(
             done=Categorical(2, (s, 1), dtype=torch.bool),

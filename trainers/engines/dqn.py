@@ -18,7 +18,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import ReplayBuffer
 
-from warehouse import Layout, ObservationConfig
+from warehouse import Layout, ObservationConfig, n_actions
 
 from ..config import TrainConfig
 from ..exploration import ThesisPolicy
@@ -55,7 +55,8 @@ class DQNParts:
     ) -> DQNParts:
         if config.agent_id and robots > 1:
             widths = [w + robots for w in widths]  # the one-hot robot index
-        net = QNetwork(widths, [s + NETWORK_SEED for s in seeds], config.hidden)
+        actions = n_actions(config.collect)
+        net = QNetwork(widths, [s + NETWORK_SEED for s in seeds], config.hidden, actions)
         schedule = ThesisSchedule(
             len(seeds),
             memory_rows(config, robots),

@@ -28,7 +28,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from warehouse import N_ACTIONS, ObservationConfig, Rewards, rules
+from warehouse import ObservationConfig, Rewards, n_actions, rules
 from warehouse.types import State
 
 from ..keys import GROUP
@@ -68,7 +68,8 @@ class BatchedFleetEnv(EnvBase):
         )
         self.observation_spec = Composite({GROUP: robot}, shape=(s,))
         self.action_spec = Composite(
-            {GROUP: Composite(action=Categorical(N_ACTIONS, (s, n)), shape=(s, n))}, shape=(s,)
+            {GROUP: Composite(action=Categorical(n_actions(world.collect), (s, n)), shape=(s, n))},
+            shape=(s,),
         )
         self.reward_spec = Composite(
             {GROUP: Composite(reward=Unbounded((s, n, 1)), shape=(s, n))}, shape=(s,)
@@ -111,7 +112,7 @@ class BatchedFleetEnv(EnvBase):
         actions = tensordict.get((GROUP, "action")).numpy()
         acted = self._state.active
         self._state, out = rules.step(
-            self.layout, self._state, actions, self.rewards, self.max_steps
+            self.layout, self._state, actions, self.rewards, self.max_steps, self.world.collect
         )
         obs = rules.observe(self.layout, self._state, self.config) * acted[..., None]
         left = ~acted

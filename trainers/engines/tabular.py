@@ -24,7 +24,6 @@ import numpy as np
 import torch
 
 import warehouse
-from warehouse import N_ACTIONS
 from warehouse.tables import compile_transitions
 
 from ..config import ConfigError, TrainConfig
@@ -113,10 +112,11 @@ def train(
     """Train the Q-table per ``config`` on ``world`` into ``run``; returns the summary."""
     if len(world.possible_agents) != 1:
         raise ConfigError("agent = tabular supports one robot; set n_robots = 1")
-    table = compile_transitions(world.layout, world.rewards)
-    q = np.full((table.n_states, N_ACTIONS), initial_value(config, world))
+    table = compile_transitions(world.layout, world.rewards, collect=world.collect)
+    actions = table.n_actions
+    q = np.full((table.n_states, actions), initial_value(config, world))
     optimistic = config.tabular_init == "optimistic"
-    tried = np.zeros((table.n_states, N_ACTIONS), dtype=bool)  # the transitions seen so far
+    tried = np.zeros((table.n_states, actions), dtype=bool)  # the transitions seen so far
     rng = np.random.default_rng(config.seed)
     schedule = ThesisSchedule(
         1, config.buffer_size, config.eps_init, config.eps_decay, config.eps_min,
@@ -143,7 +143,7 @@ def train(
             # zero-started one by the thesis's epsilon schedule
             epsilon = 0.0 if optimistic else float(schedule.epsilon()[0])
             explore = rng.random() < epsilon
-            a = int(rng.integers(N_ACTIONS)) if explore else int(q[s].argmax())
+            a = int(rng.integers(actions)) if explore else int(q[s].argmax())
             schedule.record(1)
             s2, r = int(next_state[s, a]), reward[s, a]
             done = bool(terminal[s, a])
@@ -204,5 +204,5 @@ def train(
         env_steps,
         None,
         greedy,
-        q_table_shape=[table.n_states, N_ACTIONS],
+        q_table_shape=[table.n_states, actions],
     )
