@@ -367,6 +367,12 @@ def add_reproduce_parser(sub) -> None:
         help="TOML of agent fields (target, double, lr, pieces_array, ...)",
     )
     add_preset_argument(p)
+    p.add_argument(
+        "--collect",
+        choices=("step", "action"),
+        help="step: entering a piece's cell collects it (the thesis); action: only the fifth "
+        "action, COLLECT, does (thesis 6.2.3); overrides the config file's collect",
+    )
     p.add_argument("--jobs", type=int, default=2, help="processes running batches (2)")
     p.add_argument(
         "--batch-size",
@@ -427,6 +433,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
                 f"these fleets experiments train {' and '.join(others)} (use the fleets or "
                 "thesis preset)"
             )
+    if args.collect is not None:
+        agent = agent.replace(collect=args.collect)
     options = ReproduceOptions(
         experiments=experiments,
         suite=args.suite,

@@ -50,7 +50,7 @@ import numpy as np
 from . import rules
 from .solver import SolverError, _values
 from .tables import StateSpaceTooLarge, compile_transitions
-from .types import N_ACTIONS, Layout, Rewards, State
+from .types import Layout, Rewards, State
 
 #: Joint states the exact fleet search may hold before it settles for a plan and a bound.
 MAX_FLEET_STATES = 1 << 20
@@ -139,20 +139,22 @@ def solve_fleet(
     rewards: Rewards = Rewards(),
     max_states: int = MAX_FLEET_STATES,
     beam_width: int = BEAM_WIDTH,
+    collect: str = "step",
 ) -> FleetSolution:
-    """The team optimum of every robot of ``layout`` (see the module docstring)."""
+    """The team optimum of every robot of ``layout`` (see the module docstring), under the
+    collect mode ``collect`` (with ``"action"`` COLLECT is a fifth action: 5^n joint ones)."""
     check_fleet_rewards(rewards)
     if layout.n_robots > MAX_FLEET_ROBOTS:
         raise SolverError(
             f"map {layout.name!r} has {layout.n_robots} robots; the fleet solver takes at most "
             f"{MAX_FLEET_ROBOTS} (4^n joint actions per state)"
         )
-    return _solve_fleet(layout, rewards, int(max_states), int(beam_width))
+    return _solve_fleet(layout, rewards, int(max_states), int(beam_width), collect)
 
 
 @lru_cache(maxsize=32)
-def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: int):
-    search = _FleetSearch(layout, rewards)
+def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: int, collect: str):
+    search = _FleetSearch(layout, rewards, collect)
     found = search.astar(max_states)
     if found is not None:
         path, value = found
@@ -164,8 +166,8 @@ def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: 
 
 
 class _FleetSearch:
-    def __init__(self, layout: Layout, rewards: Rewards) -> None:
-        self.layout, self.rewards = layout, rewards
+    def __init__(self, layout: Layout, rewards: Rewards, collect: str = "step") -> None:
+        self.layout, self.rewards, self.collect = layout, rewards, collect
         self.n = layout.n_robots
         self.p = layout.n_pieces
         self.full = (1 << self.p) - 1
@@ -180,7 +182,7 @@ class _FleetSearch:
                 f"(at most {MAX_PAIR_WORK:,})"
             )
         try:  # free cells x piece sets, for the bound; the search is bounded by max_states
-            table = compile_transitions(layout, rewards, max_states=1 << 22)
+            table = compile_transitions(layout, rewards, max_states=1 << 22, collect=collect)
         except StateSpaceTooLarge as error:
             raise SolverError(f"{error}; the fleet solver does not search it") from None
         self.rc = free.astype(np.int64)
@@ -192,9 +194,10 @@ class _FleetSearch:
         # A move that bumps leaves a robot in place: one bumping action per cell is enough.
         blocked = table.blocked[np.arange(self.f) << self.p]  # (F, A), mask 0
         first = np.argmax(blocked, axis=1)
-        self.useful = ~blocked | (np.arange(N_ACTIONS)[None, :] == first[:, None])
+        actions = table.n_actions
+        self.useful = ~blocked | (np.arange(actions)[None, :] == first[:, None])
         self.joint = {
-            k: np.array(list(product(range(N_ACTIONS), repeat=k)), dtype=np.int64).reshape(-1, k)
+            k: np.array(list(product(range(actions), repeat=k)), dtype=np.int64).reshape(-1, k)
             for k in range(1, self.n + 1)
         }
         self.alone = _alone_values(table)  # (F, 2^P): best lone return with these pieces left
@@ -270,7 +273,7 @@ class _FleetSearch:
             active=np.ones((size, k), dtype=bool),
             steps=np.zeros(size, dtype=np.int64),
         )
-        after, out = rules.step(self.layout, state, actions, self.rewards)
+        after, out = rules.step(self.layout, state, actions, self.rewards, None, self.collect)
         reward = out.reward.astype(np.float64).sum(axis=1)
         reward += self.rewards.delivery * out.collected.sum(axis=1)
         here = self.cell_index[after.positions[..., 0], after.positions[..., 1]]
@@ -409,7 +412,7 @@ class _FleetSearch:
             joint = np.zeros(n, dtype=np.int64)
             joint[slots] = self.joint[len(live)][j]
             plan.append(tuple(int(a) for a in joint))
-            state, out = rules.step(layout, state, joint[None], self.rewards)
+            state, out = rules.step(layout, state, joint[None], self.rewards, None, self.collect)
             totals += out.reward[0]
             finish[out.terminated[0]] = step
         total = float(totals.sum())

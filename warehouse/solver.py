@@ -95,14 +95,9 @@ def solve(
     if collect not in COLLECT_MODES:
         raise SolverError(f"collect must be 'step' or 'action', got {collect!r}")
     if layout.n_robots > 1:
-        if collect != "step":
-            raise SolverError(
-                "the fleet solver plans under the thesis's collect rule only (collect='step'); "
-                "a fleet's optimum with the collect action is not computed"
-            )
-        from .fleet_solver import solve_fleet
+        from .fleet_solver import BEAM_WIDTH, solve_fleet
 
-        return solve_fleet(layout, rewards, max_states)
+        return solve_fleet(layout, rewards, max_states, BEAM_WIDTH, collect)
     return _solve(layout, rewards, max_states, collect)
 
 

@@ -31,10 +31,10 @@ from warehouse.types import State
 FLEETS = [name for name in warehouse.bundled_maps() if load_map(name).n_robots > 1]
 
 
-def replay(layout, plan: FleetSolution, rewards=None):
+def replay(layout, plan: FleetSolution, rewards=None, collect="step"):
     """Play ``plan`` in the PettingZoo env: (team return, per-robot returns, steps, the step
     each robot terminated on, pieces delivered)."""
-    env = warehouse.parallel_env(map=layout, rewards=rewards, max_steps=10_000)
+    env = warehouse.parallel_env(map=layout, rewards=rewards, max_steps=10_000, collect=collect)
     env.reset()
     index = {agent: i for i, agent in enumerate(env.possible_agents)}
     finished, delivered, steps = {}, 0, 0
@@ -59,8 +59,8 @@ def replay(layout, plan: FleetSolution, rewards=None):
     )
 
 
-def check_replay(layout, plan, rewards=None):
-    total, returns, steps, finished, delivered = replay(layout, plan, rewards)
+def check_replay(layout, plan, rewards=None, collect="step"):
+    total, returns, steps, finished, delivered = replay(layout, plan, rewards, collect)
     assert total == plan.total_return and returns == plan.returns
     assert steps == plan.makespan == len(plan.actions) == max(finished)
     assert finished == plan.robot_steps and sum(finished) == plan.sum_of_steps
@@ -71,13 +71,14 @@ def check_replay(layout, plan, rewards=None):
 # -- a brute force over the env's own states ----------------------------------------------
 
 
-def brute_force(layout, rewards: Rewards = Rewards()) -> tuple[float, int]:
+def brute_force(layout, rewards: Rewards = Rewards(), collect="step") -> tuple[float, int]:
     """The best team return in which every robot reaches the goal, and the fewest steps of
     such a plan: every reachable state of ``rules.step`` (robots numbered, owners and
     deliveries as the env has them), then a longest-path fixed point. -inf if none."""
     n, p = layout.n_robots, layout.n_pieces
     cells = layout.height * layout.width
-    joint = np.array(list(itertools.product(range(4), repeat=n)), dtype=np.int64)
+    actions = warehouse.n_actions(collect)
+    joint = np.array(list(itertools.product(range(actions), repeat=n)), dtype=np.int64)
 
     def keys(state: State) -> np.ndarray:
         here = state.positions[..., 0] * layout.width + state.positions[..., 1]
@@ -98,7 +99,7 @@ def brute_force(layout, rewards: Rewards = Rewards()) -> tuple[float, int]:
             np.repeat(frontier.active, len(joint), axis=0),
             np.zeros(size * len(joint), dtype=np.int64),
         )
-        after, out = rules.step(layout, batch, np.tile(joint, (size, 1)), rewards)
+        after, out = rules.step(layout, batch, np.tile(joint, (size, 1)), rewards, None, collect)
         child = keys(after)
         unique, first, inverse = np.unique(child, return_index=True, return_inverse=True)
         ids = np.empty(len(unique), dtype=np.int64)
@@ -190,6 +191,17 @@ def test_two_robots_match_the_brute_force(layout):
     plan = solve(layout)
     assert plan.exact and (plan.total_return, plan.makespan) == (best, fewest)
     check_replay(layout, plan)
+
+
+@PROPERTY
+@given(layout=fleet_maps(pieces=(1, 2)))
+def test_the_collect_action_matches_the_brute_force(layout):
+    """Under collect="action" COLLECT is also a cheap way to wait, so the team optimum is no
+    simple function of the thesis rule's: the brute force over the env's states decides."""
+    best, fewest = brute_force(layout, collect="action")
+    plan = solve(layout, collect="action")
+    assert plan.exact and (plan.total_return, plan.makespan) == (best, fewest)
+    check_replay(layout, plan, collect="action")
 
 
 @PROPERTY

@@ -159,6 +159,7 @@ def _run_group(
                 config.pieces_array,
                 config.position,
                 config.max_steps,
+                collect=config.collect,
             ),
             seed,
             tag=str(e),

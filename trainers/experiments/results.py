@@ -40,12 +40,13 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
         sims = [json.loads(sim_file(out, e, s).read_text()) for s in range(options.seeds)]
         finals = np.array([sim["returns"][-1] for sim in sims], dtype=float)
         classes = [sim["greedy"]["result"] for sim in sims]
-        optimum = warehouse.solve(name)
+        collect = getattr(options.agent, "collect", "step")
+        optimum = warehouse.solve(name, collect=collect)
         robots = warehouse.load_map(name).n_robots
         stderr = float(finals.std(ddof=1) / math.sqrt(len(finals))) if len(finals) > 1 else None
         fleet = {}
         if robots == 1:
-            ceiling = warehouse.gamma_ceiling(name, options.agent.gamma)
+            ceiling = warehouse.gamma_ceiling(name, options.agent.gamma, collect=collect)
             fleet = {"ceiling_return": ceiling.total_return, "ceiling_result": ceiling.result.value}
         else:
             fleet = {

@@ -123,6 +123,7 @@ AGENT_FIELDS = (
     "agent_id",
     "mixing_embed",
     "mixing_state",
+    "collect",
 )
 #: Config fields a reproduction decides itself: a ``--config`` file naming one is refused.
 DECIDED_FIELDS = {
