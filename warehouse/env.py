@@ -26,12 +26,11 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 
-from . import rules
 from .fleet_tables import FleetStepper, fleet_tables
 from .layouts import SPLITS, LayoutSource, LayoutSpec, layout_source
 from .maps import load_map
-from .stepper import RulesStepper
-from .tables import MAX_TABLE_STATES, compile_observations, compile_transitions, n_states
+from .stepper import RulesStepper, Stepper, TableStepper
+from .tables import MAX_TABLE_STATES, n_states
 from .types import COLLECT_MODES, Layout, ObservationConfig, Rewards, State, n_actions
 
 RENDER_MODES = ("ansi", "rgb_array", "human")
@@ -284,31 +283,28 @@ class WarehouseEnv(ParallelEnv):
         #: What :meth:`state` returns: every robot's observation, concatenated.
         self.state_space = spaces.Box(0.0, 1.0, (layout.n_robots * size,), np.float32)
         self.backend = _choose_backend(backend, layout, self._table_refusal())
-        self._fleet: FleetStepper | None = None  # the fleet's world on the table backend
-        self._stepper: RulesStepper | None = None  # the world on the rules backend
-        if self.backend == "table" and layout.n_robots == 1:
-            self._setup_tables()
-        elif self.backend == "table":
-            self._fleet_tables = fleet_tables(layout, self.rewards, self.obs_config)
-            self._cell_positions = [np.array(rc, dtype=np.int64) for rc in self._fleet_tables.rc]
-        self._agent0 = self.possible_agents[0]
-        self._state: State | None = None
+        self._world: Stepper = self._make_world()
         self._started = False
         self._pending_snapshot: dict | None = None
         self._viewer = None
         self._last_obs: list[np.ndarray | None] = [None] * layout.n_robots
+        self._episode_optimum = float("nan")
 
-    def _new_stepper(self) -> RulesStepper:
-        """The rules stepper of this episode's layout (B = 1)."""
-        return RulesStepper(
-            self.layout,
-            1,
-            self.rewards,
-            self.obs_config,
-            self.max_steps,
-            self.collect,
-            self.piece_motion,
-            self._piece_slots,
+    def _make_world(self) -> Stepper:
+        """The stepper of this episode's world (B = 1): the compiled tables for one robot,
+        the fleet lookups for a fleet, or the rules (``backend="rules"`` and the dynamic
+        options)."""
+        if self.backend == "rules":
+            return RulesStepper(
+                self.layout, 1, self.rewards, self.obs_config, self.max_steps, self.collect,
+                self.piece_motion, self._piece_slots,
+            )  # fmt: skip
+        if self.layout.n_robots == 1:
+            return TableStepper(
+                [(self.layout, self.obs_config)], self.rewards, self.max_steps, self.collect
+            )
+        return FleetStepper(
+            fleet_tables(self.layout, self.rewards, self.obs_config), self.max_steps
         )
 
     def optimum(self, layout: Layout | None = None) -> float:
@@ -323,6 +319,17 @@ class WarehouseEnv(ParallelEnv):
             )
         except SolverError:
             return float("nan")
+
+    @property
+    def max_steps(self) -> int:
+        """The step limit (truncation); setting it takes effect at once."""
+        return self._max_steps
+
+    @max_steps.setter
+    def max_steps(self, value: int) -> None:
+        self._max_steps = value
+        if "_world" in self.__dict__:
+            self._world.max_steps = value
 
     @property
     def max_cycles(self) -> int:
@@ -344,22 +351,6 @@ class WarehouseEnv(ParallelEnv):
         if self.layout.n_robots > 1 and self.obs_config.agnostic:
             return "a fleet with the agnostic observation"
         return None
-
-    def _setup_tables(self) -> None:
-        """Python lists of the compiled tables: scalar lookups in lists beat numpy indexing."""
-        table = compile_transitions(self.layout, self.rewards, collect=self.collect)
-        self._table = table
-        self._moves = list(
-            zip(
-                table.next_state.ravel().tolist(),
-                table.reward.ravel().tolist(),
-                table.terminated.ravel().tolist(),
-                table.blocked.ravel().tolist(),
-            )
-        )
-        self._obs_rows = list(compile_observations(self.layout, self.obs_config))
-        self._positions = list(table.position)
-        self._carrying = table.carrying.tolist()
 
     # -- PettingZoo API ---------------------------------------------------------------------
 
@@ -391,18 +382,12 @@ class WarehouseEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._live = self.agents if self.finished == "leave" else list(self.possible_agents)
         self._last_obs = [None] * n
-        if self.backend == "table" and n == 1:
-            self._s, self._t, self._done = self._table.start, 0, False
-            self._state = None
-            observations = {self._agent0: self._obs_rows[self._s].copy()}
-        elif self.backend == "table":
-            self._fleet = FleetStepper(self._fleet_tables)
-            observations = self._rule_observations(self.possible_agents)
+        if self.source is not None:  # a new layout: a new stepper
+            self._world = self._make_world()
         else:
-            self._stepper = self._new_stepper()
-            self._state = self._stepper.state
-            observations = self._rule_observations(self.possible_agents)
+            self._world.reset()
         self._started = True
+        observations = self._observations(self.possible_agents)
         infos = {agent: self._info(i) for i, agent in enumerate(self.possible_agents)}
         if self.render_mode == "human":
             self.render()
@@ -466,24 +451,12 @@ class WarehouseEnv(ParallelEnv):
                 for obs in snap.get("last_observations", [None] * n)
             ]
         self._started = True
-        if self.backend == "table" and n == 1:
-            row, col = state.positions[0, 0]
-            mask = int(((state.owner[0] != -1) << np.arange(self.layout.n_pieces)).sum())
-            self._s = self._table.state_index(int(row), int(col), mask)
-            self._t, self._done, self._state = int(state.steps[0]), False, None
-            observations = {self._agent0: self._obs_rows[self._s].copy()}
-        else:
-            if self.backend == "table":
-                self._fleet = FleetStepper(self._fleet_tables)
-                self._fleet.set_state(state)
-            else:
-                self._stepper = self._new_stepper()
-                self._stepper.set_state(state)
-                self._state = self._stepper.state
-            observations = self._rule_observations(self.agents)
-            for agent, last in zip(self.possible_agents, self._last_obs):
-                if last is not None and agent in observations:  # waiting ("stay")
-                    observations[agent] = last.copy()
+        self._world = self._make_world()
+        self._world.set_state(state)
+        observations = self._observations(self.agents)
+        for agent, last in zip(self.possible_agents, self._last_obs):
+            if last is not None and agent in observations:  # waiting ("stay")
+                observations[agent] = last.copy()
         infos = {agent: self._info(self._index[agent]) for agent in self.agents}
         return observations, infos
 
@@ -493,123 +466,62 @@ class WarehouseEnv(ParallelEnv):
             if not self._started:
                 raise RuntimeError("call reset() before step()")
             raise RuntimeError("the episode is over; call reset() before step()")
-        if self._fleet is not None:
-            result = self._step_fleet(actions)
-        elif self.backend == "table":
-            result = self._step_table(actions)
-        else:
-            result = self._step_rules(actions)
-        if self.render_mode == "human":
-            self.render()
-        return result
-
-    def _step_table(self, actions: dict[str, Any]):
-        """One robot through the compiled tables: a lookup per step, no array arithmetic."""
-        agent = self._agent0
-        if actions.__class__ is not dict or len(actions) != 1 or agent not in actions:
-            _check_actions(actions, self._index, self.agents, self._n_actions)  # says why
-        action = actions[agent]
-        n_act = self._n_actions
-        if action.__class__ is not int or not 0 <= action < n_act:
-            action = _action_value(agent, action, n_act)  # numpy integers, Action members, errors
-        s2, reward, terminated, blocked = self._moves[self._s * n_act + action]
-        self._t += 1
-        truncated = not terminated and self._t >= self.max_steps
-        self._s = s2
-        self._blocked[0] = self._bumped[0] = blocked
-        self._returns[0] += reward
-        if terminated or truncated:
-            self.agents = []
-            self._done = True
-        info = {
-            "position": self._positions[s2].copy(),
-            "carrying": self._carrying[s2],
-            "blocked": int(blocked),
-            "bumped": int(blocked),
-            "steps": self._t,
-        }
-        return (
-            {agent: self._obs_rows[s2].copy()},
-            {agent: reward},
-            {agent: terminated},
-            {agent: truncated},
-            {agent: info},
-        )
-
-    def _step_rules(self, actions: dict[str, Any]):
-        live = self._live
-        chosen = _check_actions(actions, self._index, live, self._n_actions)
-        before = self._state.active[0].copy()
-        outcome = self._stepper.step(chosen[None, :], self._stepper.motion_draws(self._rng))
-        self._state = self._stepper.state
-        acted = np.flatnonzero(before).tolist()
-        for i, blocked, bumped in zip(
-            acted, outcome.blocked[0, acted].tolist(), outcome.bumped[0, acted].tolist()
-        ):
-            self._blocked[i], self._bumped[i] = blocked, bumped
-        self._returns = (np.array(self._returns) + outcome.reward[0]).tolist()
-        self._live = [a for a in live if self._state.active[0, self._index[a]]]
-        if self.finished == "stay":
-            return self._report_all(outcome.reward[0].tolist(), outcome.terminated[0].tolist())
-        observations = self._rule_observations(live)
-        rewards, terminations, truncations, infos = {}, {}, {}, {}
-        for agent in live:
-            i = self._index[agent]
-            rewards[agent] = float(outcome.reward[0, i])
-            terminations[agent] = bool(outcome.terminated[0, i])
-            truncations[agent] = bool(outcome.truncated[0, i])
-            infos[agent] = self._info(i)
-        self.agents = self._live
-        return observations, rewards, terminations, truncations, infos
-
-    def _step_fleet(self, actions: dict[str, Any]):
-        """A fleet through :class:`FleetStepper`: Python scalars, no array arithmetic."""
-        live, index, fleet = self._live, self._index, self._fleet
-        chosen = [0] * len(index)
-        try:
-            if actions.__class__ is not dict or len(actions) != len(live):
-                raise KeyError
-            for agent in live:
-                action = actions[agent]
-                if action.__class__ is not int or not 0 <= action < 4:
-                    action = _action_value(agent, action, 4)
-                chosen[index[agent]] = action
-        except KeyError:  # finished robots' names, a missing robot, not a dict: the full check
-            chosen = _check_actions(actions, index, live, 4).tolist()
-        results = fleet.step(chosen, self.max_steps)
+        live, index, world = self._live, self._index, self._world
+        chosen = self._chosen(actions, live)
+        results = world.step_one(chosen, world.motion_draws(self._rng))
         blocked, bumped, returns = self._blocked, self._bumped, self._returns
         if self.finished == "stay":
             for agent in live:
                 i = index[agent]
                 reward, _, _, blocked[i], bumped[i] = results[i]
                 returns[i] += reward
-            self._live = [a for a in live if fleet.active[index[a]]]
-            return self._report_all([r[0] for r in results], [r[1] for r in results])
+            active = world.state.active[0]
+            self._live = [a for a in live if active[index[a]]]
+            result = self._report_all([r[0] for r in results], [r[1] for r in results])
+        else:
+            result = self._report_live(live, results)
+        if self.render_mode == "human":
+            self.render()
+        return result
+
+    def _chosen(self, actions: Any, live: list[str]) -> list[int]:
+        """The robots' actions as a list of ints (0 for robots off the grid): a dict of
+        plain ints passes at once, anything else through the full check."""
+        n_act, index = self._n_actions, self._index
+        chosen = [0] * len(index)
+        try:
+            if actions.__class__ is not dict or len(actions) != len(live):
+                raise KeyError
+            for agent in live:
+                action = actions[agent]
+                if action.__class__ is not int or not 0 <= action < n_act:
+                    action = _action_value(agent, action, n_act)
+                chosen[index[agent]] = action
+        except KeyError:  # finished robots' names, a missing robot, not a dict: the full check
+            chosen = _check_actions(actions, index, live, n_act).tolist()
+        return chosen
+
+    def _report_live(self, live: list[str], results: list[tuple]):
+        """``finished="leave"``: the step's dicts for the robots that acted (one loop, no
+        comprehensions: this is the hot path)."""
+        index, world = self._index, self._world
+        blocked, bumped, returns = self._blocked, self._bumped, self._returns
         rewards, terminations, truncations, infos = {}, {}, {}, {}
-        cells, carrying, steps, positions = (
-            fleet.cells,
-            fleet.carrying,
-            fleet.steps,
-            self._cell_positions,
-        )
         robots, still = [], []
-        for agent in live:  # one loop, no comprehensions: this is the hot path
+        for agent in live:
             i = index[agent]
             reward, terminated, truncated, blocked_i, bumped_i = results[i]
             blocked[i], bumped[i] = blocked_i, bumped_i
             returns[i] += reward
             rewards[agent], terminations[agent], truncations[agent] = reward, terminated, truncated
-            infos[agent] = {
-                "position": positions[cells[i]].copy(),
-                "carrying": carrying[i],
-                "blocked": int(blocked_i),
-                "bumped": int(bumped_i),
-                "steps": steps,
-            }
+            infos[agent] = world.info_one(i, blocked_i, bumped_i)
             robots.append(i)
             if not (terminated or truncated):
                 still.append(agent)
-        observations = dict(zip(live, fleet.observations(robots)))
+        if self.source is not None:
+            for info in infos.values():
+                info["layout"], info["optimum"] = self.layout.name, self._episode_optimum
+        observations = dict(zip(live, world.observe_one(robots)))
         self.agents = self._live = still
         return observations, rewards, terminations, truncations, infos
 
@@ -618,7 +530,7 @@ class WarehouseEnv(ParallelEnv):
         ``reward`` and ``terminated``. The rules have already made the finished robots
         inactive (off the grid, reward 0); here they keep their last observation, and the
         flags wait for the end of the episode."""
-        observations = self._rule_observations(self.agents)
+        observations = self._observations(self.agents)
         ended = not self._live
         rewards, terminations, truncations, infos = {}, {}, {}, {}
         for agent in self.agents:
@@ -636,51 +548,19 @@ class WarehouseEnv(ParallelEnv):
             self.agents = []
         return observations, rewards, terminations, truncations, infos
 
-    def _rule_observations(self, agents: list[str]) -> dict[str, np.ndarray]:
-        if self._fleet is not None:
-            rows = self._fleet.observations([self._index[agent] for agent in agents])
-            return dict(zip(agents, rows))
-        obs = self._stepper.observe()[0]
-        return {agent: obs[self._index[agent]] for agent in agents}
+    def _observations(self, agents: list[str]) -> dict[str, np.ndarray]:
+        rows = self._world.observe_one([self._index[agent] for agent in agents])
+        return dict(zip(agents, rows))
 
     def _info(self, i: int) -> dict[str, Any]:
-        fleet = self._fleet
-        if fleet is not None:
-            return {
-                "position": self._cell_positions[fleet.cells[i]].copy(),
-                "carrying": fleet.carrying[i],
-                "blocked": int(self._blocked[i]),
-                "bumped": int(self._bumped[i]),
-                "steps": fleet.steps,
-            }
-        state = self._current_state()
-        info = {
-            "position": state.positions[0, i].copy(),
-            "carrying": int((state.owner[0] == i).sum()),
-            "blocked": int(self._blocked[i]),
-            "bumped": int(self._bumped[i]),
-            "steps": int(state.steps[0]),
-        }
+        info = self._world.info_one(i, self._blocked[i], self._bumped[i])
         if self.source is not None:  # which layout this episode plays, and its optimum
             info["layout"] = self.layout.name
             info["optimum"] = self._episode_optimum
         return info
 
     def _current_state(self) -> State:
-        if self._fleet is not None:
-            return self._fleet.state()
-        if (
-            self.backend == "rules"
-            or self._state is not None
-            and self._state_key == (self._s, self._t, self._done)
-        ):
-            return self._state
-        table = self._table
-        state = table.states_at(np.array([self._s]))
-        state.steps[0] = self._t
-        state.active[0, 0] = not self._done
-        self._state, self._state_key = state, (self._s, self._t, self._done)
-        return state
+        return self._world.state
 
     # -- state access and rendering ---------------------------------------------------------
 
@@ -699,10 +579,7 @@ class WarehouseEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """A global view for centralised critics: every robot's observation (as the rules
         compute it now, also for robots that finished), concatenated; in :attr:`state_space`."""
-        if self._stepper is not None:
-            return self._stepper.observe()[0].reshape(-1)
-        state = self._current_state()
-        return rules.observe(self.layout, state, self.obs_config)[0].reshape(-1)
+        return self._world.observe()[0].reshape(-1)
 
     def render(self):
         if self.render_mode is None:

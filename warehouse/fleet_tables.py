@@ -23,11 +23,13 @@ limit. ``tests/world/test_fleet_tables.py`` checks every transition and observat
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
 from . import rules
-from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State
+from .stepper import IDLE, Stepper, robot_info
+from .types import N_ACTIONS, Layout, ObservationConfig, Rewards, State, StepOutcome
 
 #: Memoised observations and blocking patterns kept before a table starts afresh.
 MAX_MEMO = 1 << 18
@@ -129,21 +131,41 @@ def _reward_table(rewards: Rewards, n_pieces: int) -> list[float]:
     return rules._reward(rewards, owner, active, *column).ravel().tolist()
 
 
-_IDLE = (0.0, False, False, False, False)
-
-
-class FleetStepper:
-    """One fleet world as Python scalars, stepped by :class:`FleetTables`.
+class FleetStepper(Stepper):
+    """One fleet world (B = 1) as Python scalars, stepped by :class:`FleetTables`: a
+    :class:`~warehouse.stepper.Stepper` whose one-world face is the fast path and whose
+    B-world face is derived from it.
 
     ``cells`` are flat cell ids ``row * N + col``; ``owner`` is -1 for a piece in the world,
     else the robot holding it; ``taken`` and ``mine[i]`` are bit masks of the pieces out of
     the world and held by robot i.
     """
 
-    def __init__(self, tables: FleetTables) -> None:
-        self.tables = tables
-        self.n = tables.layout.n_robots
+    batch = 1
+
+    def __init__(self, tables: FleetTables, max_steps: int | None = None) -> None:
+        self.tables, self.max_steps = tables, max_steps
+        self.n = self.n_robots = tables.layout.n_robots
         self.set_state(rules.initial_state(tables.layout))
+
+    def reset(self, worlds=None, layout_id=None) -> None:
+        self.set_state(rules.initial_state(self.tables.layout))
+
+    def step(self, actions, draws=None) -> StepOutcome:
+        rows = self.step_one(np.asarray(actions).reshape(-1).tolist())
+        columns = [np.array([[row[k] for row in rows]]) for k in range(5)]
+        reward, terminated, truncated, blocked, bumped = columns
+        return StepOutcome(
+            reward.astype(np.float32), terminated, truncated, blocked, bumped,
+            np.zeros_like(terminated),
+        )  # fmt: skip
+
+    def observe(self) -> np.ndarray:
+        return np.stack(self.observe_one(list(range(self.n))))[None]
+
+    def info_one(self, robot: int, blocked: bool, bumped: bool) -> dict[str, Any]:
+        position = np.array(self.tables.rc[self.cells[robot]], dtype=np.int64)
+        return robot_info(position, self.carrying[robot], blocked, bumped, self.steps)
 
     def set_state(self, state: State) -> None:
         """Take over world 0 of ``state``."""
@@ -156,6 +178,7 @@ class FleetStepper:
         self.mine = [sum(1 << p for p, o in enumerate(self.owner) if o == i) for i in range(self.n)]
         self.carrying = [bin(m).count("1") for m in self.mine]
 
+    @property
     def state(self) -> State:
         """The world as a :class:`State` (batch of one)."""
         return State(
@@ -165,15 +188,16 @@ class FleetStepper:
             steps=np.array([self.steps], dtype=np.int64),
         )
 
-    def step(
-        self, actions: list[int], max_steps: int | None
+    def step_one(
+        self, actions: list[int], draws=None
     ) -> list[tuple[float, bool, bool, bool, bool]]:
         """Advance one step; ``actions`` (n,) ints, ignored for inactive robots; a robot
         still active when the step count reaches ``max_steps`` is truncated.
 
-        Returns per robot ``(reward, terminated, truncated, blocked, bumped)``, meaningful
-        for the robots that were active before the step.
+        Returns per robot ``(reward, terminated, truncated, blocked, bumped)``, ``IDLE`` for
+        the robots that were not on the grid.
         """
+        max_steps = self.max_steps
         t = self.tables
         n, cells, active, owner, mine = self.n, self.cells, self.active, self.owner, self.mine
         target_of, bump_of = t.target, t.bump
@@ -186,12 +210,12 @@ class FleetStepper:
                 bumps[i] = not moving[i]
         by_robot = t.blocked(cells, targets, moving, active)
         self.steps = steps = self.steps + 1
-        out_of_time = max_steps is not None and steps >= max_steps
+        out_of_time = rules.truncates(steps, max_steps)
         piece_at, goal, reward_table, carrying = t.piece_at, t.goal, t.reward, self.carrying
         results = []
         for i in range(n):
             if not active[i]:
-                results.append(_IDLE)
+                results.append(IDLE)
                 continue
             bumped, blocked = bumps[i], by_robot[i]
             got = reached = False
@@ -214,7 +238,7 @@ class FleetStepper:
             results.append((reward, reached, truncated, bumped or blocked, bumped))
         return results
 
-    def observations(self, robots: list[int]) -> list[np.ndarray]:
+    def observe_one(self, robots: list[int]) -> list[np.ndarray]:
         """Fresh (D,) float32 observations of ``robots``, as ``rules.observe`` gives them."""
         t, cells, active, n = self.tables, self.cells, self.active, self.n
         taken, mine, slot = self.taken, self.mine, t.slot
@@ -239,7 +263,7 @@ class FleetStepper:
                 row = row.copy()
             rows.append(row)
         if missing:
-            every = rules.observe(t.layout, self.state(), t.config)[0]
+            every = rules.observe(t.layout, self.state, t.config)[0]
             if len(memo) >= MAX_MEMO:
                 memo.clear()
             for k, i in enumerate(robots):

@@ -252,15 +252,22 @@ def _reward(
     return reward.astype(np.float32)
 
 
+def truncates(steps, max_steps: int | None):
+    """Whether a world whose step count is now ``steps`` (an int or an array) hits the step
+    limit (docs/RULES.md section 1.7): the one statement of the rule, for every stepper. A
+    robot that reaches the goal on that step is terminated, not truncated."""
+    if max_steps is None:
+        return np.zeros_like(steps, dtype=bool) if isinstance(steps, np.ndarray) else False
+    return steps >= max_steps
+
+
 def _truncate(
     steps: np.ndarray, active: np.ndarray, reached: np.ndarray, max_steps: int | None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The step counts after this step (B,) and ``truncated`` (B, n): robots still active
-    when the count reaches ``max_steps`` (docs/RULES.md section 1.7)."""
+    when the count reaches ``max_steps`` (:func:`truncates`)."""
     steps = steps + 1
-    if max_steps is None:
-        return steps, np.zeros_like(active)
-    return steps, active & ~reached & (steps >= max_steps)[:, None]
+    return steps, active & ~reached & truncates(steps, max_steps)[:, None]
 
 
 def move_pieces(

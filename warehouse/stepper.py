@@ -1,27 +1,119 @@
-"""The rules stepper: B worlds over :mod:`warehouse.rules`, each world with its own layout.
+"""The stepper protocol: B worlds under the rules, behind every adapter (docs/DESIGN.md).
 
-This is the stateful loop around the pure rules that the rules paths share: the PettingZoo
-env's rules backend (B = 1; a new layout every episode, moving pieces, the collect action)
-and the Gymnasium vector env (B = N, :mod:`warehouse.vector`). It owns the state, the step
-limit, the collect mode and the moving-pieces draws; it never decides when a world resets
-or which layout it plays (its callers do), and it has no PettingZoo or Gymnasium in it.
+A :class:`Stepper` owns the state of B worlds and steps them; it never decides when a world
+resets or which layout it plays (its callers do), and it has no PettingZoo, Gymnasium or torch
+in it. Two faces, one protocol:
 
-The worlds play the layouts of one :class:`~warehouse.types.LayoutSet` (a fixed pool, or a
-set of one that the caller replaces each episode); pieces are padded to ``n_pieces`` slots
-(:data:`~warehouse.types.ABSENT` where a layout has fewer), so the observation's length is
-the same for every world and every episode.
+- the B-world face, numpy arrays with the batch first: :meth:`Stepper.reset`,
+  :meth:`Stepper.step` -> :class:`~warehouse.types.StepOutcome` ``(B, n)``,
+  :meth:`Stepper.observe` ``(B, n, D)``, :attr:`Stepper.state` and
+  :meth:`Stepper.set_state` (snapshots); the vector env and the trainers' batched envs use it;
+- the one-world face for B = 1, Python values: :meth:`Stepper.step_one` (per robot
+  ``(reward, terminated, truncated, blocked, bumped)``), :meth:`Stepper.observe_one` and
+  :meth:`Stepper.info_one`; the PettingZoo env uses it, one code path for every
+  implementation. The base class derives it from the B-world face; the fast implementations
+  override it with lookups in Python lists and give the same values (tested).
+
+Implementations: :class:`RulesStepper` (here: any B, each world its own layout, moving pieces,
+both collect modes), :class:`warehouse.tables.TableStepper` (one robot per world over the
+compiled single-robot tables) and :class:`warehouse.fleet_tables.FleetStepper` (one fleet
+world in Python scalars). The step limit is :func:`warehouse.rules.truncates` in every one,
+and every info dict is built by :func:`robot_info`.
 """
 
 from __future__ import annotations
+
+import abc
+from typing import Any
 
 import numpy as np
 
 from . import rules
 from .types import ABSENT, Layout, LayoutSet, ObservationConfig, Rewards, State, StepOutcome
 
+#: What :meth:`Stepper.step_one` gives a robot that was not on the grid.
+IDLE = (0.0, False, False, False, False)
 
-class RulesStepper:
-    """B worlds stepped by :func:`warehouse.rules.step` (see the module doc).
+
+def robot_info(position: np.ndarray, carrying: int, blocked: bool, bumped: bool, steps: int):
+    """The per-robot info dict of every adapter: ``position`` int64 (2,) (row, col), the ints
+    ``carrying`` (pieces held), ``blocked`` and ``bumped`` (the robot's last move was refused:
+    by anything / by a wall or the border) and ``steps`` (the world's step count)."""
+    return {
+        "position": position,
+        "carrying": carrying,
+        "blocked": int(blocked),
+        "bumped": int(bumped),
+        "steps": steps,
+    }
+
+
+class Stepper(abc.ABC):
+    """B worlds of ``n_robots`` robots (see the module doc)."""
+
+    batch: int
+    n_robots: int
+
+    @abc.abstractmethod
+    def reset(self, worlds: np.ndarray | None = None, layout_id: np.ndarray | None = None) -> None:
+        """Start a new episode in ``worlds`` ((B,) bool; None: all), playing ``layout_id``."""
+
+    @abc.abstractmethod
+    def step(self, actions: np.ndarray, draws: np.ndarray | None = None) -> StepOutcome:
+        """Step every world: ``actions`` (B, n) ints; inactive robots' entries are ignored."""
+
+    @abc.abstractmethod
+    def observe(self) -> np.ndarray:
+        """(B, n, D) float32: every robot's observation."""
+
+    @property
+    @abc.abstractmethod
+    def state(self) -> State:
+        """The current state (treat as read-only; :meth:`State.copy` to keep it)."""
+
+    @abc.abstractmethod
+    def set_state(self, state: State) -> None:
+        """Take over ``state`` (e.g. a snapshot's)."""
+
+    def motion_draws(self, rng: np.random.Generator) -> np.ndarray | None:
+        """One world's draws for moving pieces from ``rng``; None when pieces do not move."""
+        return None
+
+    # -- the one-world face (B = 1) -------------------------------------------------------
+
+    def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list[tuple]:
+        """Step world 0 with ``actions`` (n,) ints; per robot ``(reward, terminated,
+        truncated, blocked, bumped)`` as Python values, :data:`IDLE` for robots off the grid."""
+        active = self.state.active[0].tolist()
+        out = self.step(np.array([actions], dtype=np.int64), draws)
+        rows = zip(
+            out.reward[0].tolist(),
+            out.terminated[0].tolist(),
+            out.truncated[0].tolist(),
+            out.blocked[0].tolist(),
+            out.bumped[0].tolist(),
+        )
+        return [row if was else IDLE for row, was in zip(rows, active)]
+
+    def observe_one(self, robots: list[int]) -> list[np.ndarray]:
+        """Fresh (D,) float32 observations of world 0's ``robots``."""
+        obs = self.observe()[0]
+        return [obs[i].copy() for i in robots]
+
+    def info_one(self, robot: int, blocked: bool, bumped: bool) -> dict[str, Any]:
+        """:func:`robot_info` of world 0's ``robot`` (``blocked``/``bumped``: its last move)."""
+        state = self.state
+        carrying = int((state.owner[0] == robot).sum())
+        return robot_info(
+            state.positions[0, robot].copy(), carrying, blocked, bumped, int(state.steps[0])
+        )
+
+
+class RulesStepper(Stepper):
+    """B worlds stepped by :func:`warehouse.rules.step`, each world a layout of a
+    :class:`LayoutSet` (a fixed pool, or a set of one its caller replaces each episode);
+    pieces padded to ``n_pieces`` slots (:data:`~warehouse.types.ABSENT` where a layout has
+    fewer), so the observation's length is the same for every world and episode.
 
     Args:
         layouts: the layouts the worlds play (a :class:`LayoutSet`, or one :class:`Layout`).
@@ -49,7 +141,12 @@ class RulesStepper:
         self.batch, self.rewards, self.config = batch, rewards, config
         self.max_steps, self.collect, self.piece_motion = max_steps, collect, piece_motion
         self.n_pieces = max(self.layouts.n_pieces, n_pieces or 0)
-        self.state = self._fresh(np.zeros(batch, dtype=np.int64))
+        self.n_robots = self.layouts.n_robots
+        self._state = self._fresh(np.zeros(batch, dtype=np.int64))
+
+    @property
+    def state(self) -> State:
+        return self._state
 
     def _fresh(self, layout_id: np.ndarray) -> State:
         state = rules.initial_state(self.layouts, layout_id=layout_id)
@@ -73,9 +170,9 @@ class RulesStepper:
         ``layout_id`` ((B,) ints into the layouts; None: layout 0)."""
         ids = np.zeros(self.batch, np.int64) if layout_id is None else np.asarray(layout_id)
         if worlds is None:
-            self.state = self._fresh(ids.astype(np.int64))
+            self._state = self._fresh(ids.astype(np.int64))
             return
-        state, w = self.state, np.flatnonzero(worlds)
+        state, w = self._state, np.flatnonzero(worlds)
         fresh = self._fresh(ids[w].astype(np.int64))
         state.positions[w] = fresh.positions
         state.owner[w] = fresh.owner
@@ -88,11 +185,11 @@ class RulesStepper:
         """One step of every world: ``actions`` (B, n) ints, inactive robots' ignored;
         ``draws`` (B, P, 2) floats in [0, 1) for the moving pieces (:func:`rules.move_pieces`;
         needed when ``piece_motion > 0``; ``draws[b, :, 0] = 1`` keeps world b's pieces)."""
-        self.state, outcome = rules.step(
-            self.layouts, self.state, actions, self.rewards, self.max_steps, self.collect
+        self._state, outcome = rules.step(
+            self.layouts, self._state, actions, self.rewards, self.max_steps, self.collect
         )
         if self.piece_motion > 0:
-            self.state = rules.move_pieces(self.layouts, self.state, self.piece_motion, draws)
+            self._state = rules.move_pieces(self.layouts, self._state, self.piece_motion, draws)
         return outcome
 
     def motion_draws(self, rng: np.random.Generator) -> np.ndarray | None:
@@ -103,11 +200,11 @@ class RulesStepper:
 
     def observe(self) -> np.ndarray:
         """(B, n, D) float32: every robot's observation."""
-        return rules.observe(self.layouts, self.state, self.config)
+        return rules.observe(self.layouts, self._state, self.config)
 
     def layout_of(self, world: int) -> Layout:
         """The layout world ``world`` plays."""
-        return self.layouts[int(self.state.layout_id[world])]
+        return self.layouts[int(self._state.layout_id[world])]
 
     def set_state(self, state: State) -> None:
         """Take over ``state`` (a snapshot's), padded to the stepper's piece slots."""
@@ -125,4 +222,165 @@ class RulesStepper:
         if pad > 0:
             state.owner = np.pad(state.owner, ((0, 0), (0, pad)), constant_values=ABSENT)
             state.pieces = np.pad(state.pieces, ((0, 0), (0, pad), (0, 0)))
-        self.state = state
+        self._state = state
+
+
+class TableStepper(Stepper):
+    """B one-robot worlds stepped by one gather in the compiled single-robot tables
+    (:mod:`warehouse.tables`, tabulated from :func:`warehouse.rules.step`).
+
+    World ``b`` plays ``worlds[b] = (layout, observation settings)``; tables of equal settings
+    are shared and concatenated with offsets, observations zero-padded to the widest world.
+    A world's state is its table index (:meth:`Transitions.state_index`), its step count and
+    whether its robot is still on the grid. For B = 1 the one-world face reads Python lists.
+    """
+
+    def __init__(
+        self,
+        worlds: list[tuple[Layout, ObservationConfig]],
+        rewards: Rewards,
+        max_steps: int | None,
+        collect: str = "step",
+    ) -> None:
+        from .tables import compile_observations, compile_transitions
+
+        self.batch, self.n_robots = len(worlds), 1
+        self.max_steps, self.collect = max_steps, collect
+        cache: dict = {}
+        per_world, total = [], 0
+        for layout, config in worlds:
+            if layout.n_robots != 1:
+                raise ValueError(f"the table stepper steps one robot; {layout.name} has more")
+            key = (layout, config)
+            if key not in cache:
+                table = compile_transitions(layout, rewards, collect=collect)
+                cache[key] = (table, compile_observations(layout, config), total)
+                total += table.n_states
+            per_world.append(cache[key])
+        unique = sorted({id(v): v for v in cache.values()}.values(), key=lambda v: v[2])
+        self.tables = [table for table, _, _ in per_world]
+        self.offsets = np.array([offset for _, _, offset in per_world], dtype=np.int64)
+        self.obs_widths = [obs.shape[1] for _, obs, _ in per_world]
+        self.n_pieces = max(table.layout.n_pieces for table in self.tables)
+        self._obs = np.zeros((total, max(self.obs_widths)), dtype=np.float32)
+        columns: dict[str, list[np.ndarray]] = {
+            k: [] for k in ("next", "rew", "term", "blk", "col")
+        }
+        position, owner = [], []
+        for table, observations, offset in unique:
+            self._obs[offset : offset + table.n_states, : observations.shape[1]] = observations
+            columns["next"].append(table.next_state + offset)
+            columns["rew"].append(table.reward)
+            columns["term"].append(table.terminated)
+            columns["blk"].append(table.blocked)
+            columns["col"].append(table.collected)
+            position.append(table.position)
+            bits = (table.mask[:, None] >> np.arange(self.n_pieces)) & 1
+            held = np.where(bits == 1, 0, -1)
+            held[:, table.layout.n_pieces :] = ABSENT
+            owner.append(held)
+        self._next, self._reward, self._terminated, self._blocked, self._collected = (
+            np.concatenate(columns[k]) for k in ("next", "rew", "term", "blk", "col")
+        )
+        self._position, self._owner = np.concatenate(position), np.concatenate(owner)
+        self._start = np.array([t.start for t in self.tables], dtype=np.int64) + self.offsets
+        self.index = self._start.copy()  # (B,) table index of each world's state
+        self.steps = np.zeros(self.batch, dtype=np.int64)
+        self.active = np.ones(self.batch, dtype=bool)
+        self._n_actions = self._next.shape[1]
+        if self.batch == 1:  # the one-world face: scalar lookups in lists beat numpy indexing
+            self._moves = list(
+                zip(
+                    self._next.ravel().tolist(),
+                    self._reward.ravel().tolist(),
+                    self._terminated.ravel().tolist(),
+                    self._blocked.ravel().tolist(),
+                )
+            )
+            self._obs_rows = list(self._obs)
+            self._positions = list(self._position)
+            self._carrying = [int(c) for c in (self._owner == 0).sum(axis=1)]
+        self._cached: tuple | None = None
+
+    # -- the B-world face -------------------------------------------------------------------
+
+    def reset(self, worlds: np.ndarray | None = None, layout_id: np.ndarray | None = None) -> None:
+        if worlds is None:
+            self.index, self.steps = self._start.copy(), np.zeros(self.batch, dtype=np.int64)
+            self.active = np.ones(self.batch, dtype=bool)
+        else:
+            w = np.asarray(worlds, dtype=bool)
+            self.index = np.where(w, self._start, self.index)
+            self.steps = np.where(w, 0, self.steps)
+            self.active = self.active | w
+
+    def step(self, actions: np.ndarray, draws: np.ndarray | None = None) -> StepOutcome:
+        actions = rules._checked_actions(actions, self.active[:, None], self._n_actions)[:, 0]
+        s, on = self.index, self.active
+        terminated = self._terminated[s, actions] & on
+        truncated = on & ~terminated & rules.truncates(self.steps + 1, self.max_steps)
+        blocked = self._blocked[s, actions] & on
+        outcome = StepOutcome(
+            reward=np.where(on, self._reward[s, actions], 0.0).astype(np.float32)[:, None],
+            terminated=terminated[:, None],
+            truncated=truncated[:, None],
+            blocked=blocked[:, None],
+            bumped=blocked[:, None],
+            collected=(self._collected[s, actions] & on)[:, None],
+        )
+        self.index = np.where(on, self._next[s, actions], s)
+        self.steps = self.steps + 1
+        self.active = on & ~terminated & ~truncated
+        return outcome
+
+    def observe(self) -> np.ndarray:
+        return self._obs[self.index][:, None, :]
+
+    @property
+    def state(self) -> State:
+        key = (self.index.tobytes(), self.steps.tobytes(), self.active.tobytes())
+        if self._cached is None or self._cached[0] != key:
+            state = State(
+                positions=self._position[self.index][:, None, :].copy(),
+                owner=self._owner[self.index].copy(),
+                active=self.active[:, None].copy(),
+                steps=self.steps.copy(),
+            )
+            self._cached = (key, state)
+        return self._cached[1]
+
+    def set_state(self, state: State) -> None:
+        index = []
+        for b, table in enumerate(self.tables):
+            row, col = state.positions[b, 0].tolist()
+            taken = state.owner[b, : table.layout.n_pieces] >= 0
+            mask = int((taken.astype(np.int64) << np.arange(len(taken))).sum())
+            index.append(table.state_index(row, col, mask) + int(self.offsets[b]))
+        self.index = np.array(index, dtype=np.int64)
+        self.steps = state.steps.astype(np.int64).copy()
+        self.active = state.active[:, 0].copy()
+
+    # -- the one-world face ----------------------------------------------------------------
+
+    def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list[tuple]:
+        if not self.active[0]:
+            return [IDLE]
+        s, a = int(self.index[0]), actions[0]
+        if a.__class__ is not int or not 0 <= a < self._n_actions:
+            rules._checked_actions(np.array([[a]]), np.ones((1, 1), bool), self._n_actions)
+        s2, reward, terminated, blocked = self._moves[s * self._n_actions + a]
+        steps = int(self.steps[0]) + 1
+        truncated = not terminated and rules.truncates(steps, self.max_steps)
+        self.index[0], self.steps[0] = s2, steps
+        if terminated or truncated:
+            self.active[0] = False
+        return [(reward, terminated, truncated, blocked, blocked)]
+
+    def observe_one(self, robots: list[int]) -> list[np.ndarray]:
+        return [self._obs_rows[int(self.index[0])].copy() for _ in robots]
+
+    def info_one(self, robot: int, blocked: bool, bumped: bool) -> dict[str, Any]:
+        s = int(self.index[0])
+        return robot_info(
+            self._positions[s].copy(), self._carrying[s], blocked, bumped, int(self.steps[0])
+        )

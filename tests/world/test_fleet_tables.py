@@ -76,7 +76,7 @@ def test_stepper_equals_rules_step_transition_by_transition(layout, seed):
     """FleetStepper alone against rules.step and rules.observe, including robots that bump,
     block each other and finish, over several episodes."""
     rewards, config, max_steps = Rewards(robot_block=-4.0), ObservationConfig(3), 30
-    stepper = FleetStepper(fleet_tables(layout, rewards, config))
+    stepper = FleetStepper(fleet_tables(layout, rewards, config), max_steps)
     state = rules.initial_state(layout)
     rng = np.random.default_rng(seed)
     n = layout.n_robots
@@ -87,20 +87,20 @@ def test_stepper_equals_rules_step_transition_by_transition(layout, seed):
         before = state.active[0].copy()
         actions = rng.integers(0, 4, size=(1, n))
         state, out = rules.step(layout, state, actions, rewards, max_steps)
-        results = stepper.step(actions[0].tolist(), max_steps)
+        results = stepper.step_one(actions[0].tolist())
         for i in np.flatnonzero(before):
             reward, terminated, truncated, blocked, bumped = results[i]
             assert reward == out.reward[0, i]
             assert (terminated, truncated) == (out.terminated[0, i], out.truncated[0, i])
             assert (blocked, bumped) == (out.blocked[0, i], out.bumped[0, i])
-        after = stepper.state()
+        after = stepper.state
         assert np.array_equal(after.positions, state.positions)
         assert np.array_equal(after.owner, state.owner)
         assert np.array_equal(after.active, state.active)
         assert np.array_equal(after.steps, state.steps)
         robots = np.flatnonzero(before).tolist()
         expected = rules.observe(layout, state, config)[0]
-        for i, row in zip(robots, stepper.observations(robots)):
+        for i, row in zip(robots, stepper.observe_one(robots)):
             assert row.dtype == np.float32 and np.array_equal(row, expected[i])
 
 
