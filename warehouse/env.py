@@ -283,6 +283,7 @@ class WarehouseEnv(ParallelEnv):
         #: What :meth:`state` returns: every robot's observation, concatenated.
         self.state_space = spaces.Box(0.0, 1.0, (layout.n_robots * size,), np.float32)
         self.backend = _choose_backend(backend, layout, self._table_refusal())
+        self._moving = self.piece_motion > 0
         self._world: Stepper = self._make_world()
         self._started = False
         self._pending_snapshot: dict | None = None
@@ -468,16 +469,16 @@ class WarehouseEnv(ParallelEnv):
             raise RuntimeError("the episode is over; call reset() before step()")
         live, index, world = self._live, self._index, self._world
         chosen = self._chosen(actions, live)
-        results = world.step_one(chosen, world.motion_draws(self._rng))
-        blocked, bumped, returns = self._blocked, self._bumped, self._returns
+        results = world.step_one(chosen, world.motion_draws(self._rng) if self._moving else None)
         if self.finished == "stay":
+            blocked, bumped, returns = self._blocked, self._bumped, self._returns
+            rewards, reached = [0.0] * len(index), [False] * len(index)
             for agent in live:
                 i = index[agent]
-                reward, _, _, blocked[i], bumped[i] = results[i]
-                returns[i] += reward
-            active = world.state.active[0]
-            self._live = [a for a in live if active[index[a]]]
-            result = self._report_all([r[0] for r in results], [r[1] for r in results])
+                rewards[i], reached[i], truncated, blocked[i], bumped[i] = results[i][:5]
+                returns[i] += rewards[i]
+            self._live = [a for a in live if not (reached[index[a]] or results[index[a]][2])]
+            result = self._report_all(rewards, reached)
         else:
             result = self._report_live(live, results)
         if self.render_mode == "human":
@@ -504,24 +505,22 @@ class WarehouseEnv(ParallelEnv):
     def _report_live(self, live: list[str], results: list[tuple]):
         """``finished="leave"``: the step's dicts for the robots that acted (one loop, no
         comprehensions: this is the hot path)."""
-        index, world = self._index, self._world
+        index = self._index
         blocked, bumped, returns = self._blocked, self._bumped, self._returns
-        rewards, terminations, truncations, infos = {}, {}, {}, {}
-        robots, still = [], []
+        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
+        still = []
         for agent in live:
             i = index[agent]
-            reward, terminated, truncated, blocked_i, bumped_i = results[i]
+            reward, terminated, truncated, blocked_i, bumped_i, obs, info = results[i]
             blocked[i], bumped[i] = blocked_i, bumped_i
             returns[i] += reward
-            rewards[agent], terminations[agent], truncations[agent] = reward, terminated, truncated
-            infos[agent] = world.info_one(i, blocked_i, bumped_i)
-            robots.append(i)
+            observations[agent], rewards[agent], infos[agent] = obs, reward, info
+            terminations[agent], truncations[agent] = terminated, truncated
             if not (terminated or truncated):
                 still.append(agent)
         if self.source is not None:
             for info in infos.values():
                 info["layout"], info["optimum"] = self.layout.name, self._episode_optimum
-        observations = dict(zip(live, world.observe_one(robots)))
         self.agents = self._live = still
         return observations, rewards, terminations, truncations, infos
 

@@ -49,6 +49,8 @@ class FleetTables:
         self.piece_at: list[int] = geo.piece_at.tolist()
         self.goal = int(geo.goal)
         self.rc = [tuple(rc) for rc in geo.rc.tolist()]
+        #: cell -> (row, col) as an int64 array (copied into the infos)
+        self.positions = [np.array(rc, dtype=np.int64) for rc in self.rc]
         self.n_pieces = layout.n_pieces
         #: Eq. 3.1 of one active robot's step, at
         #: (((carrying * 2 + reached) * 2 + bumped) * 2 + robot_blocked) * 2 + collected
@@ -152,7 +154,7 @@ class FleetStepper(Stepper):
         self.set_state(rules.initial_state(self.tables.layout))
 
     def step(self, actions, draws=None) -> StepOutcome:
-        rows = self.step_one(np.asarray(actions).reshape(-1).tolist())
+        rows = self._advance(np.asarray(actions).reshape(-1).tolist())
         columns = [np.array([[row[k] for row in rows]]) for k in range(5)]
         reward, terminated, truncated, blocked, bumped = columns
         return StepOutcome(
@@ -164,7 +166,7 @@ class FleetStepper(Stepper):
         return np.stack(self.observe_one(list(range(self.n))))[None]
 
     def info_one(self, robot: int, blocked: bool, bumped: bool) -> dict[str, Any]:
-        position = np.array(self.tables.rc[self.cells[robot]], dtype=np.int64)
+        position = self.tables.positions[self.cells[robot]].copy()
         return robot_info(position, self.carrying[robot], blocked, bumped, self.steps)
 
     def set_state(self, state: State) -> None:
@@ -188,9 +190,27 @@ class FleetStepper(Stepper):
             steps=np.array([self.steps], dtype=np.int64),
         )
 
-    def step_one(
-        self, actions: list[int], draws=None
-    ) -> list[tuple[float, bool, bool, bool, bool]]:
+    def step_one(self, actions: list[int], draws=None) -> list:
+        """:meth:`Stepper.step_one`: :meth:`_advance`, then the observations and infos of
+        the robots that acted."""
+        was = self.active[:]
+        rows = self._advance(actions)
+        robots = [i for i in range(self.n) if was[i]]
+        observations = self.observe_one(robots)
+        positions, cells, carrying, steps = (
+            self.tables.positions,
+            self.cells,
+            self.carrying,
+            self.steps,
+        )
+        results: list = [None] * self.n
+        for k, i in enumerate(robots):
+            reward, terminated, truncated, blocked, bumped = rows[i]
+            info = robot_info(positions[cells[i]].copy(), carrying[i], blocked, bumped, steps)
+            results[i] = (reward, terminated, truncated, blocked, bumped, observations[k], info)
+        return results
+
+    def _advance(self, actions: list[int]) -> list[tuple[float, bool, bool, bool, bool]]:
         """Advance one step; ``actions`` (n,) ints, ignored for inactive robots; a robot
         still active when the step count reaches ``max_steps`` is truncated.
 

@@ -8,11 +8,12 @@ in it. Two faces, one protocol:
   :meth:`Stepper.step` -> :class:`~warehouse.types.StepOutcome` ``(B, n)``,
   :meth:`Stepper.observe` ``(B, n, D)``, :attr:`Stepper.state` and
   :meth:`Stepper.set_state` (snapshots); the vector env and the trainers' batched envs use it;
-- the one-world face for B = 1, Python values: :meth:`Stepper.step_one` (per robot
-  ``(reward, terminated, truncated, blocked, bumped)``), :meth:`Stepper.observe_one` and
-  :meth:`Stepper.info_one`; the PettingZoo env uses it, one code path for every
-  implementation. The base class derives it from the B-world face; the fast implementations
-  override it with lookups in Python lists and give the same values (tested).
+- the one-world face for B = 1, Python values: :meth:`Stepper.step_one` (per robot that was
+  on the grid ``(reward, terminated, truncated, blocked, bumped, observation, info)``),
+  :meth:`Stepper.observe_one` and :meth:`Stepper.info_one`; the PettingZoo env uses it, one
+  code path for every implementation. The base class derives it from the B-world face; the
+  fast implementations override it with lookups in Python lists and give the same values
+  (tested).
 
 Implementations: :class:`RulesStepper` (here: any B, each world its own layout, moving pieces,
 both collect modes), :class:`warehouse.tables.TableStepper` (one robot per world over the
@@ -31,7 +32,7 @@ import numpy as np
 from . import rules
 from .types import ABSENT, Layout, LayoutSet, ObservationConfig, Rewards, State, StepOutcome
 
-#: What :meth:`Stepper.step_one` gives a robot that was not on the grid.
+#: What the fleet lookups give a robot that was not on the grid (reward, flags).
 IDLE = (0.0, False, False, False, False)
 
 
@@ -81,11 +82,15 @@ class Stepper(abc.ABC):
 
     # -- the one-world face (B = 1) -------------------------------------------------------
 
-    def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list[tuple]:
-        """Step world 0 with ``actions`` (n,) ints; per robot ``(reward, terminated,
-        truncated, blocked, bumped)`` as Python values, :data:`IDLE` for robots off the grid."""
+    def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list:
+        """Step world 0 with ``actions`` (n,) ints. Per robot that was on the grid before the
+        step ``(reward, terminated, truncated, blocked, bumped, observation, info)`` as Python
+        values (the observation a fresh (D,) float32 array, the info :func:`robot_info`'s);
+        None for robots that were not."""
         active = self.state.active[0].tolist()
         out = self.step(np.array([actions], dtype=np.int64), draws)
+        acted = [i for i, was in enumerate(active) if was]
+        observations = iter(self.observe_one(acted))
         rows = zip(
             out.reward[0].tolist(),
             out.terminated[0].tolist(),
@@ -93,7 +98,14 @@ class Stepper(abc.ABC):
             out.blocked[0].tolist(),
             out.bumped[0].tolist(),
         )
-        return [row if was else IDLE for row, was in zip(rows, active)]
+        results: list = []
+        for i, (row, was) in enumerate(zip(rows, active)):
+            if not was:
+                results.append(None)
+                continue
+            info = self.info_one(i, row[3], row[4])
+            results.append((*row, next(observations), info))
+        return results
 
     def observe_one(self, robots: list[int]) -> list[np.ndarray]:
         """Fresh (D,) float32 observations of world 0's ``robots``."""
@@ -287,6 +299,7 @@ class TableStepper(Stepper):
         self.index = self._start.copy()  # (B,) table index of each world's state
         self.steps = np.zeros(self.batch, dtype=np.int64)
         self.active = np.ones(self.batch, dtype=bool)
+        self._scalars()
         self._n_actions = self._next.shape[1]
         if self.batch == 1:  # the one-world face: scalar lookups in lists beat numpy indexing
             self._moves = list(
@@ -309,12 +322,15 @@ class TableStepper(Stepper):
             self.index, self.steps = self._start.copy(), np.zeros(self.batch, dtype=np.int64)
             self.active = np.ones(self.batch, dtype=bool)
         else:
+            self._arrays()
             w = np.asarray(worlds, dtype=bool)
             self.index = np.where(w, self._start, self.index)
             self.steps = np.where(w, 0, self.steps)
             self.active = self.active | w
+        self._scalars()
 
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None) -> StepOutcome:
+        self._arrays()
         actions = rules._checked_actions(actions, self.active[:, None], self._n_actions)[:, 0]
         s, on = self.index, self.active
         terminated = self._terminated[s, actions] & on
@@ -331,13 +347,16 @@ class TableStepper(Stepper):
         self.index = np.where(on, self._next[s, actions], s)
         self.steps = self.steps + 1
         self.active = on & ~terminated & ~truncated
+        self._scalars()
         return outcome
 
     def observe(self) -> np.ndarray:
+        self._arrays()
         return self._obs[self.index][:, None, :]
 
     @property
     def state(self) -> State:
+        self._arrays()
         key = (self.index.tobytes(), self.steps.tobytes(), self.active.tobytes())
         if self._cached is None or self._cached[0] != key:
             state = State(
@@ -359,28 +378,39 @@ class TableStepper(Stepper):
         self.index = np.array(index, dtype=np.int64)
         self.steps = state.steps.astype(np.int64).copy()
         self.active = state.active[:, 0].copy()
+        self._scalars()
 
     # -- the one-world face ----------------------------------------------------------------
+    # For B = 1 world 0's state lives in the Python ints ``_s``, ``_t`` and the bool ``_on``;
+    # the arrays ``index``, ``steps``, ``active`` are brought in step by ``_arrays`` and
+    # ``_scalars`` around every B-world call.
 
-    def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list[tuple]:
-        if not self.active[0]:
-            return [IDLE]
-        s, a = int(self.index[0]), actions[0]
-        if a.__class__ is not int or not 0 <= a < self._n_actions:
-            rules._checked_actions(np.array([[a]]), np.ones((1, 1), bool), self._n_actions)
-        s2, reward, terminated, blocked = self._moves[s * self._n_actions + a]
-        steps = int(self.steps[0]) + 1
+    def _scalars(self) -> None:
+        self._s, self._t, self._on = int(self.index[0]), int(self.steps[0]), bool(self.active[0])
+
+    def _arrays(self) -> None:
+        if self.batch == 1:
+            self.index[0], self.steps[0], self.active[0] = self._s, self._t, self._on
+
+    def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list:
+        if not self._on:
+            return [None]
+        a, n_act = actions[0], self._n_actions
+        if a.__class__ is not int or not 0 <= a < n_act:
+            rules._checked_actions(np.array([[a]]), np.ones((1, 1), bool), n_act)
+        s2, reward, terminated, blocked = self._moves[self._s * n_act + a]
+        self._t = steps = self._t + 1
         truncated = not terminated and rules.truncates(steps, self.max_steps)
-        self.index[0], self.steps[0] = s2, steps
+        self._s = s2
         if terminated or truncated:
-            self.active[0] = False
-        return [(reward, terminated, truncated, blocked, blocked)]
+            self._on = False
+        info = robot_info(self._positions[s2].copy(), self._carrying[s2], blocked, blocked, steps)
+        return [(reward, terminated, truncated, blocked, blocked, self._obs_rows[s2].copy(), info)]
 
     def observe_one(self, robots: list[int]) -> list[np.ndarray]:
-        return [self._obs_rows[int(self.index[0])].copy() for _ in robots]
+        row = self._obs_rows[self._s]
+        return [row.copy() for _ in robots]
 
     def info_one(self, robot: int, blocked: bool, bumped: bool) -> dict[str, Any]:
-        s = int(self.index[0])
-        return robot_info(
-            self._positions[s].copy(), self._carrying[s], blocked, bumped, int(self.steps[0])
-        )
+        s = self._s
+        return robot_info(self._positions[s].copy(), self._carrying[s], blocked, bumped, self._t)

@@ -88,8 +88,16 @@ def test_stepper_equals_rules_step_transition_by_transition(layout, seed):
         actions = rng.integers(0, 4, size=(1, n))
         state, out = rules.step(layout, state, actions, rewards, max_steps)
         results = stepper.step_one(actions[0].tolist())
-        for i in np.flatnonzero(before):
-            reward, terminated, truncated, blocked, bumped = results[i]
+        expected_obs = rules.observe(layout, state, config)[0]
+        for i in range(n):
+            if not before[i]:
+                assert results[i] is None
+                continue
+            reward, terminated, truncated, blocked, bumped, obs, info = results[i]
+            assert np.array_equal(obs, expected_obs[i]) and obs.dtype == np.float32
+            assert tuple(info["position"]) == tuple(state.positions[0, i])
+            assert info["carrying"] == (state.owner[0] == i).sum()
+            assert info["steps"] == state.steps[0] and info["blocked"] == out.blocked[0, i]
             assert reward == out.reward[0, i]
             assert (terminated, truncated) == (out.terminated[0, i], out.truncated[0, i])
             assert (blocked, bumped) == (out.blocked[0, i], out.bumped[0, i])

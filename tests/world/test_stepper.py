@@ -1,0 +1,117 @@
+"""The stepper protocol: every implementation gives the rules' transitions, on both faces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import warehouse
+from warehouse import rules
+from warehouse.fleet_tables import FleetStepper, fleet_tables
+from warehouse.stepper import RulesStepper, TableStepper
+from warehouse.types import ObservationConfig, Rewards
+
+ONE_ROBOT = ["simple_1", "simple_3", "complex_2", "complex_4", "warehouse_10x12"]
+FIELDS = ("reward", "terminated", "truncated", "blocked", "bumped", "collected")
+
+
+def _reference(layout, config, actions_per_step, max_steps, collect="step"):
+    """Each step's outcome and observation from rules.step / rules.observe on one layout,
+    restarting the world when it has ended (the independent computation)."""
+    state = rules.initial_state(layout)
+    for actions in actions_per_step:
+        if not state.active.any():
+            state = rules.initial_state(layout)
+        state, out = rules.step(layout, state, actions[None], Rewards(), max_steps, collect)
+        yield out, rules.observe(layout, state, config)[0], state
+
+
+@pytest.mark.parametrize("collect", ["step", "action"])
+def test_table_stepper_b_worlds_equal_the_rules_world_by_world(collect):
+    layouts = [warehouse.load_map(name) for name in ONE_ROBOT]
+    config = ObservationConfig(3)
+    table = TableStepper([(layout, config) for layout in layouts], Rewards(), 40, collect)
+    rng = np.random.default_rng(0)
+    steps = rng.integers(0, warehouse.n_actions(collect), (200, len(layouts), 1))
+    references = [
+        _reference(one, config, steps[:, b], 40, collect) for b, one in enumerate(layouts)
+    ]
+    for actions in steps:
+        done = ~table.active
+        if done.any():
+            table.reset(done)
+        out = table.step(actions)
+        obs = table.observe()
+        for b, reference in enumerate(references):
+            ref_out, ref_obs, ref_state = next(reference)
+            for field in FIELDS:
+                assert getattr(out, field)[b, 0] == getattr(ref_out, field)[0, 0], field
+            width = table.obs_widths[b]
+            assert np.array_equal(obs[b, 0, :width], ref_obs[0]) and not obs[b, 0, width:].any()
+            assert np.array_equal(table.state.positions[b], ref_state.positions[0])
+
+
+@pytest.mark.parametrize("name", ["simple_3", "complex_4"])
+@pytest.mark.parametrize("collect", ["step", "action"])
+def test_the_one_world_faces_agree(name, collect):
+    """TableStepper's scalar face, RulesStepper's derived face and the rules themselves."""
+    layout, config = warehouse.load_map(name), ObservationConfig(3)
+    table = TableStepper([(layout, config)], Rewards(), 30, collect)
+    rules_world = RulesStepper(layout, 1, Rewards(), config, 30, collect)
+    rng = np.random.default_rng(1)
+    actions = rng.integers(0, warehouse.n_actions(collect), (300, 1))
+    for (ref_out, ref_obs, ref_state), action in zip(
+        _reference(layout, config, actions, 30, collect), actions
+    ):
+        if not table.state.active.any():
+            table.reset()
+            rules_world.reset()
+        a, b = table.step_one(action.tolist()), rules_world.step_one(action.tolist())
+        for row in (a[0], b[0]):
+            reward, terminated, truncated, blocked, bumped, obs, info = row
+            assert (reward, terminated, truncated) == (
+                ref_out.reward[0, 0], ref_out.terminated[0, 0], ref_out.truncated[0, 0]
+            )  # fmt: skip
+            assert blocked == ref_out.blocked[0, 0] and bumped == ref_out.bumped[0, 0]
+            assert np.array_equal(obs, ref_obs[0])
+            assert tuple(info["position"]) == tuple(ref_state.positions[0, 0])
+            assert info["steps"] == ref_state.steps[0]
+            assert info["carrying"] == (ref_state.owner[0] == 0).sum()
+
+
+@pytest.mark.parametrize("name", ["fleet_corridor", "fleet_3"])
+def test_fleet_stepper_b_world_face_equals_the_rules(name):
+    layout, config = warehouse.load_map(name), ObservationConfig(3)
+    fleet = FleetStepper(fleet_tables(layout, Rewards(), config), 25)
+    n = layout.n_robots
+    actions = np.random.default_rng(2).integers(0, 4, (200, n))
+    for (ref_out, ref_obs, ref_state), action in zip(
+        _reference(layout, config, actions, 25), actions
+    ):
+        if not any(fleet.active):
+            fleet.reset()
+        before = np.array(fleet.active)
+        out = fleet.step(action[None])
+        for field in FIELDS[:5]:
+            assert np.array_equal(
+                getattr(out, field)[0, before], getattr(ref_out, field)[0, before]
+            )
+        assert np.array_equal(fleet.observe()[0], ref_obs)
+        assert np.array_equal(fleet.state.positions, ref_state.positions)
+
+
+def test_set_state_continues_an_episode():
+    layout, config = warehouse.load_map("complex_2"), ObservationConfig(3)
+    for make in (
+        lambda: TableStepper([(layout, config)], Rewards(), 50),
+        lambda: RulesStepper(layout, 1, Rewards(), config, 50),
+    ):
+        first, second = make(), make()
+        plan = warehouse.solve(layout).actions
+        for a in plan[:7]:
+            first.step_one([a])
+        second.set_state(first.state.copy())
+        for a in plan[7:]:
+            x, y = first.step_one([a]), second.step_one([a])
+            assert x[0][:5] == y[0][:5] and np.array_equal(x[0][5], y[0][5])
+        assert not first.state.active.any() and not second.state.active.any()
