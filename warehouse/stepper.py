@@ -149,9 +149,17 @@ class RulesStepper(Stepper):
         piece_motion: float = 0.0,
         n_pieces: int | None = None,
     ) -> None:
-        self.layouts = layouts if isinstance(layouts, LayoutSet) else LayoutSet([layouts])
         self.batch, self.rewards, self.config = batch, rewards, config
         self.max_steps, self.collect, self.piece_motion = max_steps, collect, piece_motion
+        # One layout with its own pieces, lying still: the rules' static path (no piece
+        # cells, no layout ids in the state); anything else plays a LayoutSet.
+        self._static = (
+            isinstance(layouts, Layout)
+            and (n_pieces or 0) <= layouts.n_pieces
+            and piece_motion <= 0
+        )
+        self.layouts = layouts if isinstance(layouts, LayoutSet) else LayoutSet([layouts])
+        self._rules_layout = layouts if self._static else self.layouts
         self.n_pieces = max(self.layouts.n_pieces, n_pieces or 0)
         self.n_robots = self.layouts.n_robots
         self._state = self._fresh(np.zeros(batch, dtype=np.int64))
@@ -161,6 +169,8 @@ class RulesStepper(Stepper):
         return self._state
 
     def _fresh(self, layout_id: np.ndarray) -> State:
+        if self._static:
+            return rules.initial_state(self._rules_layout, len(layout_id))
         state = rules.initial_state(self.layouts, layout_id=layout_id)
         pad = self.n_pieces - state.owner.shape[1]
         if pad:
@@ -171,6 +181,7 @@ class RulesStepper(Stepper):
     def set_layouts(self, layouts: LayoutSet | Layout) -> None:
         """Play ``layouts`` from the next :meth:`reset` on (its piece count must fit)."""
         self.layouts = layouts if isinstance(layouts, LayoutSet) else LayoutSet([layouts])
+        self._static, self._rules_layout = False, self.layouts
         if self.layouts.n_pieces > self.n_pieces:
             raise ValueError(
                 f"a layout with {self.layouts.n_pieces} pieces does not fit the stepper's "
@@ -190,15 +201,16 @@ class RulesStepper(Stepper):
         state.owner[w] = fresh.owner
         state.active[w] = True
         state.steps[w] = 0
-        state.pieces[w] = fresh.pieces
-        state.layout_id[w] = fresh.layout_id
+        if not self._static:
+            state.pieces[w] = fresh.pieces
+            state.layout_id[w] = fresh.layout_id
 
     def step(self, actions: np.ndarray, draws: np.ndarray | None = None) -> StepOutcome:
         """One step of every world: ``actions`` (B, n) ints, inactive robots' ignored;
         ``draws`` (B, P, 2) floats in [0, 1) for the moving pieces (:func:`rules.move_pieces`;
         needed when ``piece_motion > 0``; ``draws[b, :, 0] = 1`` keeps world b's pieces)."""
         self._state, outcome = rules.step(
-            self.layouts, self._state, actions, self.rewards, self.max_steps, self.collect
+            self._rules_layout, self._state, actions, self.rewards, self.max_steps, self.collect
         )
         if self.piece_motion > 0:
             self._state = rules.move_pieces(self.layouts, self._state, self.piece_motion, draws)
@@ -212,15 +224,20 @@ class RulesStepper(Stepper):
 
     def observe(self) -> np.ndarray:
         """(B, n, D) float32: every robot's observation."""
-        return rules.observe(self.layouts, self._state, self.config)
+        return rules.observe(self._rules_layout, self._state, self.config)
 
     def layout_of(self, world: int) -> Layout:
         """The layout world ``world`` plays."""
+        if self._static:
+            return self._rules_layout
         return self.layouts[int(self._state.layout_id[world])]
 
     def set_state(self, state: State) -> None:
         """Take over ``state`` (a snapshot's), padded to the stepper's piece slots."""
         state = state.copy()
+        if self._static:
+            self._state = state
+            return
         if state.layout_id is None:
             state.layout_id = np.zeros(len(state.steps), dtype=np.int64)
         if state.pieces is None:
@@ -295,6 +312,7 @@ class TableStepper(Stepper):
             np.concatenate(columns[k]) for k in ("next", "rew", "term", "blk", "col")
         )
         self._position, self._owner = np.concatenate(position), np.concatenate(owner)
+        self._carried = (self._owner == 0).sum(axis=1)  # (S,) int64: pieces held per state
         self._start = np.array([t.start for t in self.tables], dtype=np.int64) + self.offsets
         self.index = self._start.copy()  # (B,) table index of each world's state
         self.steps = np.zeros(self.batch, dtype=np.int64)
@@ -312,7 +330,7 @@ class TableStepper(Stepper):
             )
             self._obs_rows = list(self._obs)
             self._positions = list(self._position)
-            self._carrying = [int(c) for c in (self._owner == 0).sum(axis=1)]
+            self._carrying = self._carried.tolist()
         self._cached: tuple | None = None
 
     # -- the B-world face -------------------------------------------------------------------
@@ -353,6 +371,19 @@ class TableStepper(Stepper):
     def observe(self) -> np.ndarray:
         self._arrays()
         return self._obs[self.index][:, None, :]
+
+    def carrying(self) -> np.ndarray:
+        """(B,) int64: the pieces each world's robot holds."""
+        self._arrays()
+        return self._carried[self.index]
+
+    def restore_indices(self, index: np.ndarray, steps: np.ndarray) -> None:
+        """Take over table indices (B,) and step counts (B,), every robot on the grid (a
+        batched engine's checkpoint)."""
+        self.index = np.asarray(index, dtype=np.int64).copy()
+        self.steps = np.asarray(steps, dtype=np.int64).copy()
+        self.active = np.ones(self.batch, dtype=bool)
+        self._scalars()
 
     @property
     def state(self) -> State:

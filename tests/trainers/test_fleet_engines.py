@@ -174,7 +174,7 @@ def test_the_compact_mixing_state_is_each_robots_pieces_array_and_position(world
     td = env.reset()
     owners_seen = set()
     for _ in range(60):
-        state = env._state
+        state = env._world.state
         obs = td["robot", "observation"].numpy()
         for s in range(2):
             for i in np.flatnonzero(state.active[s]):

@@ -1,7 +1,7 @@
 """``BatchedFleetEnv``: S fleet worlds of one map as one TorchRL env, stepped by the batched rules.
 
-:func:`warehouse.rules.step` and :func:`warehouse.rules.observe` take a leading batch
-dimension, so S simulations of one fleet world step as one numpy computation. The output is
+A thin TorchRL adapter over :class:`warehouse.stepper.RulesStepper` (B = S): the batched
+rules step S simulations of one fleet world as one numpy computation. The output is
 the PettingZoo wrapper's fleet layout (:mod:`trainers.engines.wrapper`) with a batch dimension
 ``[S]`` in front, entry for entry the same numbers, so the fleet engines share every
 conversion (:mod:`trainers.engines.fleet_rows`) and a batch of one reproduces a run through
@@ -28,7 +28,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from warehouse import ObservationConfig, Rewards, n_actions, rules
+from warehouse import ObservationConfig, Rewards, n_actions
+from warehouse.stepper import RulesStepper
 from warehouse.types import State
 
 from ..keys import GROUP
@@ -50,7 +51,9 @@ class BatchedFleetEnv(EnvBase):
         self.max_steps = world.max_steps
         s, n = members, self.layout.n_robots
         self.robots, self.width = n, self.config.size(self.layout)
-        self._state = rules.initial_state(self.layout, s)
+        self._world = RulesStepper(
+            self.layout, s, rewards, self.config, self.max_steps, world.collect
+        )
         self._last = self._reset_output(np.ones(s, dtype=bool), None)
         self._pending: dict | None = None
         robot = Composite(
@@ -90,39 +93,31 @@ class BatchedFleetEnv(EnvBase):
         if tensordict is not None:
             mask = tensordict.get("_reset", None)
             if mask is None and (GROUP, "_reset") in tensordict.keys(include_nested=True):
-                mask = tensordict.get((GROUP, "_reset")).reshape(len(self._state.steps), -1).any(-1)
+                mask = tensordict.get((GROUP, "_reset")).reshape(self._world.batch, -1).any(-1)
         if mask is None and self._pending is not None:
             self._restore(self._pending)
             return self._output(self._last)
-        worlds = len(self._state.steps)
+        worlds = self._world.batch
         chosen = np.ones(worlds, dtype=bool) if mask is None else mask.reshape(-1).numpy()
-        fresh = rules.initial_state(self.layout, worlds)
-        state = self._state
-        self._state = State(
-            positions=np.where(chosen[:, None, None], fresh.positions, state.positions),
-            owner=np.where(chosen[:, None], fresh.owner, state.owner),
-            active=np.where(chosen[:, None], fresh.active, state.active),
-            steps=np.where(chosen, fresh.steps, state.steps),
-        )
+        self._world.reset(None if mask is None else chosen)
         self._last = self._reset_output(chosen, self._last)
         return self._output(self._last)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._pending = None
         actions = tensordict.get((GROUP, "action")).numpy()
-        acted = self._state.active
-        self._state, out = rules.step(
-            self.layout, self._state, actions, self.rewards, self.max_steps, self.world.collect
-        )
-        obs = rules.observe(self.layout, self._state, self.config) * acted[..., None]
+        acted = self._world.state.active
+        out = self._world.step(actions)
+        state = self._world.state
+        obs = self._world.observe() * acted[..., None]
         left = ~acted
         terminated = out.terminated | left
         truncated = out.truncated | left
-        steps = np.repeat(self._state.steps[:, None], self.robots, axis=1)
-        columns = [out.blocked, out.bumped, self._state.carrying(), steps]
+        steps = np.repeat(state.steps[:, None], self.robots, axis=1)
+        columns = [out.blocked, out.bumped, state.carrying(), steps]
         info = np.stack(columns, axis=-1).astype(np.float32) * acted[..., None]
-        position = self._state.positions.astype(np.float32) * acted[..., None]
-        self._last = _Outputs(obs, self._state.active.copy(), terminated, truncated, info, position)
+        position = state.positions.astype(np.float32) * acted[..., None]
+        self._last = _Outputs(obs, state.active.copy(), terminated, truncated, info, position)
         reward = (out.reward * acted)[..., None].astype(np.float32)
         return self._output(self._last, reward)
 
@@ -133,7 +128,7 @@ class BatchedFleetEnv(EnvBase):
 
     def snapshot(self) -> dict:
         """Every world's state and the last output, for a checkpoint."""
-        state = self._state
+        state = self._world.state
         return {
             "positions": torch.from_numpy(state.positions.copy()),
             "owner": torch.from_numpy(state.owner.copy()),
@@ -147,11 +142,13 @@ class BatchedFleetEnv(EnvBase):
         self._pending = snapshot
 
     def _restore(self, snapshot: dict) -> None:
-        self._state = State(
-            positions=snapshot["positions"].numpy().copy(),
-            owner=snapshot["owner"].numpy().copy(),
-            active=snapshot["active"].numpy().copy(),
-            steps=snapshot["steps"].numpy().copy(),
+        self._world.set_state(
+            State(
+                positions=snapshot["positions"].numpy().copy(),
+                owner=snapshot["owner"].numpy().copy(),
+                active=snapshot["active"].numpy().copy(),
+                steps=snapshot["steps"].numpy().copy(),
+            )
         )
         group = snapshot["last"].get(GROUP)
         info = group.get("info")
@@ -168,11 +165,11 @@ class BatchedFleetEnv(EnvBase):
 
     def _reset_output(self, chosen: np.ndarray, last: _Outputs | None) -> _Outputs:
         """The reset output: fresh worlds where ``chosen``, the last output elsewhere."""
-        state = self._state
+        state = self._world.state
         worlds = len(state.steps)
         no = np.zeros((worlds, self.robots), dtype=bool)
         fresh = _Outputs(
-            rules.observe(self.layout, state, self.config),
+            self._world.observe(),
             state.active.copy(),
             no,
             no,
