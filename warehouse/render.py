@@ -26,6 +26,13 @@ COLOURS = {
 ROBOT_COLOURS = [(40, 90, 200), (200, 50, 60), (140, 60, 180), (20, 150, 160), (120, 80, 40)]
 
 
+def lying_pieces(layout: Layout, state: State, world: int = 0) -> list[tuple[int, int]]:
+    """(row, col) of the pieces still in world ``world``: where the layout puts them, or where
+    they have moved to (``state.pieces``, docs/RULES.md section 10.2)."""
+    cells = layout.pieces if state.pieces is None else state.pieces[world].tolist()
+    return [tuple(cell) for cell, owner in zip(cells, state.owner[world]) if owner == -1]
+
+
 def to_ansi(layout: Layout, state: State, world: int = 0) -> str:
     """The grid as text: the map legend with collected pieces gone and robots as digits.
 
@@ -35,9 +42,8 @@ def to_ansi(layout: Layout, state: State, world: int = 0) -> str:
     grid = [[WALL if ch == WALL else FLOOR for ch in row] for row in layout.rows]
     gr, gc = layout.goal
     grid[gr][gc] = GOAL
-    for i, (r, c) in enumerate(layout.pieces):
-        if state.owner[world, i] == -1:
-            grid[r][c] = PIECE
+    for r, c in lying_pieces(layout, state, world):
+        grid[r][c] = PIECE
     carrying = state.carrying()[world]
     for i in range(state.n_robots):
         if state.active[world, i]:
@@ -78,9 +84,8 @@ def to_rgb(layout: Layout, state: State, world: int = 0, cell: int = CELL_PIXELS
     yy, xx = np.mgrid[:cell, :cell]
     centre = (cell - 1) / 2
     diamond = np.abs(yy - centre) + np.abs(xx - centre) <= cell * 0.3
-    for i, (r, c) in enumerate(layout.pieces):
-        if state.owner[world, i] == -1:
-            fill(r, c, COLOURS["piece"], diamond)
+    for r, c in lying_pieces(layout, state, world):
+        fill(r, c, COLOURS["piece"], diamond)
     disc = _disc(cell, cell * 0.38)
     for i in range(state.n_robots):
         if state.active[world, i]:

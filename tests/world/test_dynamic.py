@@ -285,3 +285,19 @@ def test_layout_source_specs_read_back():
     assert layout_source(source.spec) == source
     table = {"rows": [5, 7], "cols": 6, "pieces": "1-3", "walls": 0.3, "robots": 2, "levels": 10}
     assert layout_source(table) == source
+
+
+def test_rendering_draws_pieces_where_they_moved():
+    layout = warehouse.load_map("complex_4")
+    env = warehouse.parallel_env(map=layout, piece_motion=1.0, render_mode="ansi")
+    env.reset(seed=4)
+    for _ in range(6):
+        env.step({"robot_0": warehouse.UP})
+    state = env.state_arrays
+    grid = env.render().splitlines()[: layout.height]
+    drawn = {(r, c) for r, row in enumerate(grid) for c, ch in enumerate(row) if ch == "P"}
+    lying = {tuple(p) for p, o in zip(state.pieces[0].tolist(), state.owner[0]) if o == -1}
+    assert drawn == lying and drawn != set(layout.pieces)
+    image = warehouse.parallel_env(map=layout, piece_motion=1.0, render_mode="rgb_array")
+    image.reset(seed=4)
+    assert image.render().shape == (layout.height * 24, layout.width * 24, 3)
