@@ -270,6 +270,7 @@ class WarehouseEnv(ParallelEnv):
         self.finished = finished
         self.possible_agents = [f"robot_{i}" for i in range(layout.n_robots)]
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
+        self._no_actions = [0] * len(self.possible_agents)  # copied for each step's actions
         self.agents: list[str] = []
         self._live: list[str] = []  # the robots on the grid; ``agents`` with "leave"
         #: Piece slots of every episode's state (the source's largest piece count).
@@ -462,35 +463,18 @@ class WarehouseEnv(ParallelEnv):
         return observations, infos
 
     def step(self, actions: dict[str, Any]):
+        """One step of every robot on the grid; ``actions`` maps each to an int action.
+
+        One path for every stepper: check the actions, :meth:`Stepper.step_one`, then the
+        dicts (this is the hot path: one loop, no comprehensions)."""
         self._pending_snapshot = None
         if not self.agents:
             if not self._started:
                 raise RuntimeError("call reset() before step()")
             raise RuntimeError("the episode is over; call reset() before step()")
-        live, index, world = self._live, self._index, self._world
-        chosen = self._chosen(actions, live)
-        results = world.step_one(chosen, world.motion_draws(self._rng) if self._moving else None)
-        if self.finished == "stay":
-            blocked, bumped, returns = self._blocked, self._bumped, self._returns
-            rewards, reached = [0.0] * len(index), [False] * len(index)
-            for agent in live:
-                i = index[agent]
-                rewards[i], reached[i], truncated, blocked[i], bumped[i] = results[i][:5]
-                returns[i] += rewards[i]
-            self._live = [a for a in live if not (reached[index[a]] or results[index[a]][2])]
-            result = self._report_all(rewards, reached)
-        else:
-            result = self._report_live(live, results)
-        if self.render_mode == "human":
-            self.render()
-        return result
-
-    def _chosen(self, actions: Any, live: list[str]) -> list[int]:
-        """The robots' actions as a list of ints (0 for robots off the grid): a dict of
-        plain ints passes at once, anything else through the full check."""
-        n_act, index = self._n_actions, self._index
-        chosen = [0] * len(index)
-        try:
+        live, index, n_act = self._live, self._index, self._n_actions
+        chosen = self._no_actions[:]
+        try:  # a dict of plain ints for exactly the live robots passes at once
             if actions.__class__ is not dict or len(actions) != len(live):
                 raise KeyError
             for agent in live:
@@ -500,29 +484,37 @@ class WarehouseEnv(ParallelEnv):
                 chosen[index[agent]] = action
         except KeyError:  # finished robots' names, a missing robot, not a dict: the full check
             chosen = _check_actions(actions, index, live, n_act).tolist()
-        return chosen
-
-    def _report_live(self, live: list[str], results: list[tuple]):
-        """``finished="leave"``: the step's dicts for the robots that acted (one loop, no
-        comprehensions: this is the hot path)."""
-        index = self._index
+        world = self._world
+        results = world.step_one(chosen, world.motion_draws(self._rng) if self._moving else None)
         blocked, bumped, returns = self._blocked, self._bumped, self._returns
-        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
-        still = []
-        for agent in live:
-            i = index[agent]
-            reward, terminated, truncated, blocked_i, bumped_i, obs, info = results[i]
-            blocked[i], bumped[i] = blocked_i, bumped_i
-            returns[i] += reward
-            observations[agent], rewards[agent], infos[agent] = obs, reward, info
-            terminations[agent], truncations[agent] = terminated, truncated
-            if not (terminated or truncated):
-                still.append(agent)
-        if self.source is not None:
-            for info in infos.values():
-                info["layout"], info["optimum"] = self.layout.name, self._episode_optimum
-        self.agents = self._live = still
-        return observations, rewards, terminations, truncations, infos
+        if self.finished == "stay":
+            rewards, reached = [0.0] * len(index), [False] * len(index)
+            for agent in live:
+                i = index[agent]
+                rewards[i], reached[i], _, blocked[i], bumped[i] = results[i][:5]
+                returns[i] += rewards[i]
+            self._live = [a for a in live if not (reached[index[a]] or results[index[a]][2])]
+            result = self._report_all(rewards, reached)
+        else:
+            observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
+            still = []
+            for agent in live:
+                i = index[agent]
+                reward, terminated, truncated, blocked_i, bumped_i, obs, info = results[i]
+                blocked[i], bumped[i] = blocked_i, bumped_i
+                returns[i] += reward
+                observations[agent], rewards[agent], infos[agent] = obs, reward, info
+                terminations[agent], truncations[agent] = terminated, truncated
+                if not (terminated or truncated):
+                    still.append(agent)
+            if self.source is not None:
+                for info in infos.values():
+                    info["layout"], info["optimum"] = self.layout.name, self._episode_optimum
+            self.agents = self._live = still
+            result = observations, rewards, terminations, truncations, infos
+        if self.render_mode == "human":
+            self.render()
+        return result
 
     def _report_all(self, reward: list[float], terminated: list[bool]):
         """``finished="stay"``: the step's dicts for every robot, from this step's per-robot

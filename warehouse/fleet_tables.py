@@ -167,7 +167,7 @@ class FleetStepper(Stepper):
 
     def info_one(self, robot: int, blocked: bool, bumped: bool) -> dict[str, Any]:
         position = self.tables.positions[self.cells[robot]].copy()
-        return robot_info(position, self.carrying[robot], blocked, bumped, self.steps)
+        return robot_info(position, self.carrying[robot], int(blocked), int(bumped), self.steps)
 
     def set_state(self, state: State) -> None:
         """Take over world 0 of ``state``."""
@@ -206,7 +206,9 @@ class FleetStepper(Stepper):
         results: list = [None] * self.n
         for k, i in enumerate(robots):
             reward, terminated, truncated, blocked, bumped = rows[i]
-            info = robot_info(positions[cells[i]].copy(), carrying[i], blocked, bumped, steps)
+            info = robot_info(
+                positions[cells[i]].copy(), carrying[i], int(blocked), int(bumped), steps
+            )
             results[i] = (reward, terminated, truncated, blocked, bumped, observations[k], info)
         return results
 

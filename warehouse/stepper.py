@@ -36,15 +36,16 @@ from .types import ABSENT, Layout, LayoutSet, ObservationConfig, Rewards, State,
 IDLE = (0.0, False, False, False, False)
 
 
-def robot_info(position: np.ndarray, carrying: int, blocked: bool, bumped: bool, steps: int):
+def robot_info(position: np.ndarray, carrying: int, blocked: int, bumped: int, steps: int):
     """The per-robot info dict of every adapter: ``position`` int64 (2,) (row, col), the ints
-    ``carrying`` (pieces held), ``blocked`` and ``bumped`` (the robot's last move was refused:
-    by anything / by a wall or the border) and ``steps`` (the world's step count)."""
+    ``carrying`` (pieces held), ``blocked`` and ``bumped`` (1 when the robot's last move was
+    refused: by anything / by a wall or the border; callers pass ints) and ``steps`` (the
+    world's step count)."""
     return {
         "position": position,
         "carrying": carrying,
-        "blocked": int(blocked),
-        "bumped": int(bumped),
+        "blocked": blocked,
+        "bumped": bumped,
         "steps": steps,
     }
 
@@ -117,7 +118,11 @@ class Stepper(abc.ABC):
         state = self.state
         carrying = int((state.owner[0] == robot).sum())
         return robot_info(
-            state.positions[0, robot].copy(), carrying, blocked, bumped, int(state.steps[0])
+            state.positions[0, robot].copy(),
+            carrying,
+            int(blocked),
+            int(bumped),
+            int(state.steps[0]),
         )
 
 
@@ -325,7 +330,7 @@ class TableStepper(Stepper):
                     self._next.ravel().tolist(),
                     self._reward.ravel().tolist(),
                     self._terminated.ravel().tolist(),
-                    self._blocked.ravel().tolist(),
+                    self._blocked.astype(np.int64).ravel().tolist(),  # 0/1: the infos' ints
                 )
             )
             self._obs_rows = list(self._obs)
@@ -435,7 +440,15 @@ class TableStepper(Stepper):
         self._s = s2
         if terminated or truncated:
             self._on = False
-        info = robot_info(self._positions[s2].copy(), self._carrying[s2], blocked, blocked, steps)
+        # robot_info's dict, written out: this is the PettingZoo env's hot path (the keys are
+        # checked against robot_info's in tests/world/test_stepper.py)
+        info = {
+            "position": self._positions[s2].copy(),
+            "carrying": self._carrying[s2],
+            "blocked": blocked,
+            "bumped": blocked,
+            "steps": steps,
+        }
         return [(reward, terminated, truncated, blocked, blocked, self._obs_rows[s2].copy(), info)]
 
     def observe_one(self, robots: list[int]) -> list[np.ndarray]:
@@ -444,4 +457,6 @@ class TableStepper(Stepper):
 
     def info_one(self, robot: int, blocked: bool, bumped: bool) -> dict[str, Any]:
         s = self._s
-        return robot_info(self._positions[s].copy(), self._carrying[s], blocked, bumped, self._t)
+        return robot_info(
+            self._positions[s].copy(), self._carrying[s], int(blocked), int(bumped), self._t
+        )

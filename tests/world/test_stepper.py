@@ -115,3 +115,18 @@ def test_set_state_continues_an_episode():
             x, y = first.step_one([a]), second.step_one([a])
             assert x[0][:5] == y[0][:5] and np.array_equal(x[0][5], y[0][5])
         assert not first.state.active.any() and not second.state.active.any()
+
+
+def test_every_info_has_robot_infos_keys():
+    """TableStepper writes robot_info's dict out on its hot path: the same keys and types."""
+    from warehouse.stepper import robot_info
+
+    keys = set(robot_info(np.zeros(2, np.int64), 0, 0, 0, 0))
+    for name in ("complex_4", "fleet_3"):
+        for backend in ("table", "rules"):
+            env = warehouse.parallel_env(map=name, backend=backend)
+            _, infos = env.reset(seed=0)
+            _, _, _, _, after = env.step({a: warehouse.UP for a in env.agents})
+            for info in [*infos.values(), *after.values()]:
+                assert set(info) == keys
+                assert all(type(info[k]) is int for k in ("carrying", "blocked", "bumped", "steps"))
