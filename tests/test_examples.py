@@ -63,6 +63,13 @@ LIBRARY_EXAMPLES = [
         rf"greedy team return {R} \(robot_0 {R}, robot_1 {R}\), team optimum 776",
     ),
     (
+        "ppo_vector.py",
+        ["--total-steps", "2048", "--num-envs", "8", "--num-steps", "32", "--eval-episodes", "4"],
+        "torch",
+        r"held-out: optimally performed \d of 4, all pieces delivered \d of 4, return / "
+        rf"optimum {R}",
+    ),
+    (
         "torchrl_iql.py",
         ["--iters", "1", "--frames-per-batch", "100"],
         "torchrl",

@@ -39,6 +39,7 @@ from .types import (
     State,
     n_actions,
 )
+from . import warehouse_v0, warehouse_v1
 from .vector import WarehouseVectorEnv, vector_env
 
 __version__ = "0.1.0"
@@ -90,4 +91,6 @@ __all__ = [
     "register",
     "solve",
     "vector_env",
+    "warehouse_v0",
+    "warehouse_v1",
 ]

@@ -102,7 +102,13 @@ class Window:
 
         self._plt = plt
         self._pause = 1.0 / fps
-        self._figure, axes = plt.subplots(num=title)
+        # A figure of its own per window (a figure named after the env would be shared, and
+        # matplotlib refuses a second one of the same name); the title goes on the window.
+        self._figure = plt.figure()
+        manager = getattr(self._figure.canvas, "manager", None)
+        if manager is not None:
+            manager.set_window_title(title)
+        axes = self._figure.add_subplot()
         axes.set_axis_off()
         self._axes = axes
         self._image = None

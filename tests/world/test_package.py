@@ -186,3 +186,33 @@ def test_raw_env_is_the_unwrapped_parallel_env():
     assert isinstance(aec, AECEnv)
     assert aec.unwrapped.finished == "stay" and aec.unwrapped.max_steps == 9
     assert "raw_env" in warehouse.__all__
+
+
+def test_pettingzoo_style_version_modules():
+    from warehouse import warehouse_v0, warehouse_v1
+
+    for module in (warehouse_v0, warehouse_v1):
+        env = module.parallel_env(map="fleet_3")
+        assert env.metadata["name"] == "warehouse_v1" and len(env.possible_agents) == 3
+        assert module.env(map="simple_3").possible_agents == ["robot_0"]
+        assert module.raw_env is warehouse.raw_env
+
+
+def test_two_human_windows_in_one_process(monkeypatch):
+    """A second render_mode="human" env (and one after ``del``) opens its own figure."""
+    pytest.importorskip("matplotlib")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    first = warehouse.parallel_env(map="simple_3", render_mode="human")
+    second = warehouse.parallel_env(map="simple_3", render_mode="human")
+    first.reset(seed=0)
+    second.reset(seed=0)
+    first.close()
+    del first
+    third = warehouse.parallel_env(map="simple_3", render_mode="human")
+    third.reset(seed=0)
+    third.step({"robot_0": warehouse.RIGHT})
+    second.close()
+    third.close()
