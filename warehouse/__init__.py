@@ -13,6 +13,7 @@ adapter), :mod:`warehouse.gym_env`, :mod:`warehouse.render`.
 No module here imports torch.
 """
 
+from . import warehouse_v0, warehouse_v1
 from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env
 from .fleet_solver import FleetSolution
@@ -39,7 +40,6 @@ from .types import (
     State,
     n_actions,
 )
-from . import warehouse_v0, warehouse_v1
 from .vector import WarehouseVectorEnv, vector_env
 
 __version__ = "0.1.0"

@@ -113,8 +113,9 @@ class WarehouseEnv(ParallelEnv):
     ``piece_motion`` it also seeds the env's stream (``numpy.random.default_rng(s)``), from
     which each reset draws the episode's layout and each step the pieces' moves; a reset
     without a seed goes on with the stream. Infos then add ``layout`` (the layout's name,
-    which ``warehouse show`` loads) and ``optimum`` (its exact optimum return; the static
-    map's when pieces move).
+    which ``warehouse show`` loads), ``level`` (its index in the split: generator seed
+    ``level``, or ``2^30 + level`` on the test split; a list's position) and ``optimum`` (its
+    exact optimum return; the static map's when pieces move).
 
     Episode End
     -----------
@@ -170,6 +171,9 @@ class WarehouseEnv(ParallelEnv):
         neighbouring cell after every step (docs/RULES.md section 10.2); 0.
     collect: ``"step"`` (entering a piece's cell collects it, the thesis's) or ``"action"``
         (only COLLECT does; docs/RULES.md section 10.3).
+    layout_info: with ``layouts``, put the layout's name in the infos (``"layout"``, a str);
+        False leaves it out, for consumers that take numbers only, such as TorchRL's
+        ``PettingZooWrapper`` (``"level"`` and ``"optimum"`` stay).
 
     Registered Configurations
     -------------------------
@@ -229,10 +233,12 @@ class WarehouseEnv(ParallelEnv):
         observation_max: tuple[int, int, int] | str | None = None,
         piece_motion: float = 0.0,
         collect: str = "step",
+        layout_info: bool = True,
     ) -> None:
         if collect not in COLLECT_MODES:
             raise ValueError(f"collect must be 'step' or 'action', got {collect!r}")
         self.collect = collect
+        self.layout_info = bool(layout_info)
         self.piece_motion = _probability(piece_motion)
         if split not in SPLITS:
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
@@ -373,8 +379,9 @@ class WarehouseEnv(ParallelEnv):
         snapshot = (options or {}).get("snapshot") or self._pending_snapshot
         if snapshot is not None and any(snapshot["active"]):
             return self._restore(snapshot)
-        if self.source is not None:
-            self.layout = self.source.draw(self._rng, self.split)
+        if self.source is not None:  # as source.draw does: one level from the stream
+            self._level = int(self._rng.integers(self.source.levels_in(self.split)))
+            self.layout = self.source.layout(self._level, self.split)
             self.obs_config.check(self.layout)
             self._episode_optimum = self.optimum()
         n = self.layout.n_robots
@@ -411,6 +418,7 @@ class WarehouseEnv(ParallelEnv):
         }
         if self.source is not None or self.piece_motion > 0:  # what a fixed map keeps implicit
             snapshot["layout"] = self.layout.name
+            snapshot["level"] = getattr(self, "_level", 0)
             snapshot["pieces"] = state.pieces[0].tolist()
             snapshot["rng"] = self._rng.bit_generator.state
         if self.finished == "stay":  # what the robots waiting at the goal keep reporting
@@ -428,6 +436,7 @@ class WarehouseEnv(ParallelEnv):
     def _restore(self, snap: dict[str, Any]):
         if "layout" in snap:
             self.layout = load_map(snap["layout"])
+            self._level = int(snap.get("level", 0))
             self._rng.bit_generator.state = snap["rng"]
             if self.source is not None:
                 self._episode_optimum = self.optimum()
@@ -509,7 +518,7 @@ class WarehouseEnv(ParallelEnv):
                     still.append(agent)
             if self.source is not None:
                 for info in infos.values():
-                    info["layout"], info["optimum"] = self.layout.name, self._episode_optimum
+                    self._add_layout_info(info)
             self.agents = self._live = still
             result = observations, rewards, terminations, truncations, infos
         if self.render_mode == "human":
@@ -545,10 +554,16 @@ class WarehouseEnv(ParallelEnv):
 
     def _info(self, i: int) -> dict[str, Any]:
         info = self._world.info_one(i, self._blocked[i], self._bumped[i])
-        if self.source is not None:  # which layout this episode plays, and its optimum
-            info["layout"] = self.layout.name
-            info["optimum"] = self._episode_optimum
+        if self.source is not None:
+            self._add_layout_info(info)
         return info
+
+    def _add_layout_info(self, info: dict[str, Any]) -> None:
+        """Which layout this episode plays (its level in the split, and its name unless
+        ``layout_info=False``) and its exact optimum."""
+        info["level"], info["optimum"] = self._level, self._episode_optimum
+        if self.layout_info:
+            info["layout"] = self.layout.name
 
     def _current_state(self) -> State:
         return self._world.state
@@ -759,6 +774,7 @@ def parallel_env(
     observation_max: tuple[int, int, int] | str | None = None,
     piece_motion: float = 0.0,
     collect: str = "step",
+    layout_info: bool = True,
 ) -> WarehouseEnv:
     """The warehouse under PettingZoo's Parallel API: a :class:`WarehouseEnv`."""
     return WarehouseEnv(**locals())  # the explicit signature above, forwarded
@@ -783,6 +799,7 @@ def raw_env(
     observation_max: tuple[int, int, int] | str | None = None,
     piece_motion: float = 0.0,
     collect: str = "step",
+    layout_info: bool = True,
 ) -> WarehouseEnv:
     """The unwrapped env, PettingZoo's ``raw_env``: the :class:`WarehouseEnv` (a
     ``ParallelEnv``) that :func:`parallel_env` returns too, as this env has no wrappers."""
@@ -808,6 +825,7 @@ def env(
     observation_max: tuple[int, int, int] | str | None = None,
     piece_motion: float = 0.0,
     collect: str = "step",
+    layout_info: bool = True,
 ) -> AECEnv:
     """The warehouse under PettingZoo's AEC API: ``parallel_to_aec`` of the
     :class:`WarehouseEnv` (robots act in turn, the world steps after the last one)."""

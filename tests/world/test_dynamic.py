@@ -301,3 +301,23 @@ def test_rendering_draws_pieces_where_they_moved():
     image = warehouse.parallel_env(map=layout, piece_motion=1.0, render_mode="rgb_array")
     image.reset(seed=4)
     assert image.render().shape == (layout.height * 24, layout.width * 24, 3)
+
+
+def test_torchrls_wrapper_takes_a_new_layout_every_episode_with_numeric_infos():
+    """TorchRL's PettingZooWrapper keeps numeric infos only: layout_info=False drops the name
+    and keeps the level, from which the same layout is rebuilt."""
+    pytest.importorskip("torchrl")
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+    base = warehouse.parallel_env(layouts=SPEC, layout_info=False, max_steps=20)
+    env = PettingZooWrapper(base, categorical_actions=True)
+    env.set_seed(0)
+    rollout = env.rollout(60, break_when_any_done=False)
+    levels = rollout.get(("next", "robot", "info", "level"))[:, 0].unique()
+    assert len(levels) >= 3  # 60 steps of episodes of at most 20 steps: several layouts
+    source = layout_source(SPEC)
+    for level in levels.tolist():
+        layout = source.layout(int(level))
+        assert warehouse.load_map(layout.name) == layout
+    info = warehouse.parallel_env(layouts=SPEC).reset(seed=5)[1]["robot_0"]
+    assert info["layout"] == source.layout(info["level"]).name
