@@ -112,13 +112,7 @@ VECTOR_ROWS = (
 
 def vector_rate(kwargs: dict, envs: int, calls: int) -> float:
     """World-steps per second of ``warehouse.vector_env`` (autoreset included)."""
-    vec = warehouse.vector_env(envs, **kwargs)
-    actions = np.random.default_rng(0).integers(0, 4, size=(calls, envs))
-    vec.reset(seed=0)
-    start = time.perf_counter()
-    for a in actions:
-        vec.step(a)
-    return calls * envs / (time.perf_counter() - start)
+    return _timed_steps(warehouse.vector_env(envs, **kwargs), envs, calls)
 
 
 def sync_rate(kwargs: dict, envs: int, calls: int) -> float:
@@ -128,6 +122,10 @@ def sync_rate(kwargs: dict, envs: int, calls: int) -> float:
     vec = gymnasium.vector.SyncVectorEnv(
         [lambda: warehouse.PieceCollectEnv(**kwargs) for _ in range(envs)]
     )
+    return _timed_steps(vec, envs, calls)
+
+
+def _timed_steps(vec, envs: int, calls: int) -> float:
     actions = np.random.default_rng(0).integers(0, 4, size=(calls, envs))
     vec.reset(seed=0)
     start = time.perf_counter()
