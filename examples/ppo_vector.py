@@ -1,7 +1,7 @@
 """CleanRL-style PPO on ``warehouse.vector_env``: one policy for layouts it has never seen.
 
-    python examples/ppo_vector.py                      # about two minutes on a laptop CPU
-    python examples/ppo_vector.py --total-steps 20000  # a quick look
+    python examples/ppo_vector.py                        # about 2.5 minutes on a laptop CPU
+    python examples/ppo_vector.py --total-steps 100000   # a quick look
 
 The vector env steps N generated layouts at once (a new layout every episode, drawn from a
 pool of training levels) with the map-agnostic observation, and Gymnasium's next-step
@@ -9,8 +9,11 @@ autoreset: the step after an episode ends only resets that world, so its transit
 out of the loss. After training, the greedy policy plays held-out layouts from the test split
 (generator seeds training never draws) and each episode is graded against its exact optimum.
 The last line: ``held-out: optimally performed K of E, all pieces delivered D of E, return /
-optimum R``. The defaults (5x5 maps, one piece, 1.5 M steps) reach most held-out layouts
-optimally; tiny budgets only check the wiring.
+optimum R``. Measured here (2-core AMD EPYC, one thread, seed 0, 200 held-out layouts): the
+defaults (5x5 maps with one piece, 128 worlds, 3 M steps, 140 s) performed 83 of 200 optimally
+and delivered the piece in 91; ``--total-steps 8000000`` (390 s) 116 and 135 of 200. A plain
+PPO with a 64-64 MLP over the egocentric view is a baseline, not the generalisation suite;
+tiny budgets only check the wiring.
 """
 
 from __future__ import annotations
@@ -31,11 +34,11 @@ import warehouse
 class Args:
     layouts: str = "generated:5x5:p1:w0.15"
     """The layout source (warehouse.layout_source); training draws its train split."""
-    num_envs: int = 64
+    num_envs: int = 128
     """Worlds stepped together."""
-    num_steps: int = 64
+    num_steps: int = 128
     """Steps per world per rollout."""
-    total_steps: int = 1_500_000
+    total_steps: int = 3_000_000
     """Env steps in all (worlds x steps)."""
     lr: float = 2.5e-4
     """Adam learning rate (annealed to 0)."""
