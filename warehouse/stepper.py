@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from . import rules
+from .tables import compile_observations, compile_transitions
 from .types import ABSENT, Layout, LayoutSet, ObservationConfig, Rewards, State, StepOutcome
 
 #: What the fleet lookups give a robot that was not on the grid (reward, flags).
@@ -276,8 +277,6 @@ class TableStepper(Stepper):
         max_steps: int | None,
         collect: str = "step",
     ) -> None:
-        from .tables import compile_observations, compile_transitions
-
         self.batch, self.n_robots = len(worlds), 1
         self.max_steps, self.collect = max_steps, collect
         cache: dict = {}
