@@ -29,6 +29,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from .fleet_tables import FleetStepper, fleet_tables
 from .layouts import SPLITS, LayoutSource, LayoutSpec, layout_source
 from .maps import load_map
+from .solver import SolverError, solve
 from .stepper import RulesStepper, Stepper, TableStepper
 from .tables import MAX_TABLE_STATES, n_states
 from .types import COLLECT_MODES, Layout, ObservationConfig, Rewards, State, n_actions
@@ -319,8 +320,6 @@ class WarehouseEnv(ParallelEnv):
         """The exact optimum return of ``layout`` (this episode's when None) under the env's
         rewards and collect mode: one robot's best return, a fleet's team optimum; NaN
         where the solver cannot answer. With moving pieces it is the static map's."""
-        from .solver import SolverError, solve
-
         try:
             return float(
                 solve(layout or self.layout, self.rewards, collect=self.collect).total_return

@@ -48,9 +48,9 @@ from itertools import product
 import numpy as np
 
 from . import rules
-from .solver import SolverError, _values
 from .tables import StateSpaceTooLarge, compile_transitions
 from .types import Layout, Rewards, State
+from .values import SolverError, best_values
 
 #: Joint states the exact fleet search may hold before it settles for a plan and a bound.
 MAX_FLEET_STATES = 1 << 20
@@ -200,7 +200,7 @@ class _FleetSearch:
             k: np.array(list(product(range(actions), repeat=k)), dtype=np.int64).reshape(-1, k)
             for k in range(1, self.n + 1)
         }
-        self.alone = _alone_values(table)  # (F, 2^P): best lone return with these pieces left
+        self.alone = _alonebest_values(table)  # (F, 2^P): best lone return with these pieces left
         self.pairs = _pair_values(self.alone) if self.n >= 2 else None
         starts = self.cell_index[tuple(np.array(layout.starts).T)]
         stuck = np.flatnonzero(~np.isfinite(self.alone[starts, self.full]))
@@ -564,11 +564,11 @@ class _Index:
 # -- the bound U: lone robots sharing the pieces ---------------------------------------------
 
 
-def _alone_values(table) -> np.ndarray:
+def _alonebest_values(table) -> np.ndarray:
     """(F, 2^P) float64: the best return of a robot alone from each free cell when exactly
     the pieces of the set ``A`` are still to be had, delivery booked at collection (as the
     fleet search books it); -inf where the goal cannot be reached."""
-    value, _ = _values(table)
+    value, _ = best_values(table)
     p = table.layout.n_pieces
     full = (1 << p) - 1
     masks = np.arange(1 << p)

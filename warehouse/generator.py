@@ -12,12 +12,15 @@ also have a team plan (:func:`warehouse.solve`). Draws come from one
 
 from __future__ import annotations
 
+import re
 from collections import deque
 
 import numpy as np
 
-from .maps import format_layout, parse_map
-from .types import Layout
+from .fleet_solver import BEAM_WIDTH, solve_fleet
+from .maps import MapError, format_layout, parse_map, register_name_loader
+from .types import Layout, Rewards
+from .values import MAX_SOLVER_STATES, SolverError
 
 #: Draws tried before a request is declared impossible.
 MAX_TRIES = 1000
@@ -116,13 +119,33 @@ def _solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int])
 
 
 def _has_team_plan(layout: Layout) -> bool:
-    from .solver import SolverError, solve
-
+    """The fleet solver finds a plan that brings every robot home (as ``warehouse.solve``
+    would call it, so its answer is cached for later)."""
     try:
-        solve(layout)
+        solve_fleet(layout, Rewards(), MAX_SOLVER_STATES, BEAM_WIDTH, "step")
     except SolverError:
         return False
     return True
+
+
+#: The name :func:`generate_map` gives a map, e.g. ``generated-7x9-p3-r1-w0.2-s1000``;
+#: ``load_map`` regenerates the map from it, so a generated map needs no file.
+GENERATED_NAME = re.compile(r"generated-(\d+)x(\d+)-p(\d+)-r(\d+)-w([0-9.]+)-s(\d+)")
+
+
+def _regenerate(name: str) -> Layout:
+    rows, cols, pieces, robots, walls, seed = GENERATED_NAME.fullmatch(name).groups()
+    try:
+        layout = generate_map(int(rows), int(cols), int(pieces), int(robots), float(walls),
+                              int(seed))  # fmt: skip
+    except (GeneratorError, ValueError) as error:
+        raise MapError(name, f"not a map the generator can make ({error})") from None
+    if layout.name != name:  # e.g. "w0.20": the generator writes the fraction as "w0.2"
+        raise MapError(name, f"not a generated map's name; the generator calls it {layout.name}")
+    return layout
+
+
+register_name_loader(GENERATED_NAME, _regenerate)
 
 
 __all__ = ["GeneratorError", "generate_map", "generated_text", "parse_size", "MAX_TRIES"]

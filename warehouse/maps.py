@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 from collections import deque
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 
@@ -175,23 +176,14 @@ def read_map_file(path: str | os.PathLike[str]) -> Layout:
     return parse_map(data, source=source, name=Path(source).stem)
 
 
-#: The name :func:`warehouse.generate_map` gives a map, e.g. ``generated-7x9-p3-r1-w0.2-s1000``;
-#: ``load_map`` regenerates the map from it, so a generated map needs no file.
-GENERATED_NAME = re.compile(r"generated-(\d+)x(\d+)-p(\d+)-r(\d+)-w([0-9.]+)-s(\d+)")
+#: Names that load without a file: ``(pattern, loader)``, tried in order by :func:`load_map`
+#: (the generator registers its ``generated-...`` names: :mod:`warehouse.generator`).
+NAME_LOADERS: list[tuple[re.Pattern, Callable[[str], Layout]]] = []
 
 
-def _regenerate(name: str) -> Layout:
-    from .generator import GeneratorError, generate_map
-
-    rows, cols, pieces, robots, walls, seed = GENERATED_NAME.fullmatch(name).groups()
-    try:
-        layout = generate_map(int(rows), int(cols), int(pieces), int(robots), float(walls),
-                              int(seed))  # fmt: skip
-    except (GeneratorError, ValueError) as error:
-        raise MapError(name, f"not a map the generator can make ({error})") from None
-    if layout.name != name:  # e.g. "w0.20": the generator writes the fraction as "w0.2"
-        raise MapError(name, f"not a generated map's name; the generator calls it {layout.name}")
-    return layout
+def register_name_loader(pattern: re.Pattern, loader: Callable[[str], Layout]) -> None:
+    """Make :func:`load_map` build maps whose name matches ``pattern`` with ``loader``."""
+    NAME_LOADERS.append((pattern, loader))
 
 
 def load_map(name_or_path: str | os.PathLike[str] | Layout) -> Layout:
@@ -205,7 +197,8 @@ def load_map(name_or_path: str | os.PathLike[str] | Layout) -> Layout:
         return read_map_file(bundled)
     if os.path.exists(text):
         return read_map_file(text)
-    if GENERATED_NAME.fullmatch(text):
-        return _regenerate(text)
+    for pattern, loader in NAME_LOADERS:
+        if pattern.fullmatch(text):
+            return loader(text)
     names = ", ".join(bundled_maps())
     raise MapError(text, f"no such map file or bundled map (bundled: {names})")

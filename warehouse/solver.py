@@ -12,20 +12,14 @@ import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .fleet_solver import BEAM_WIDTH, FleetSolution, solve_fleet
 from .maps import load_map
 from .tables import StateSpaceTooLarge, Transitions, compile_transitions
 from .types import COLLECT_MODES, Layout, Rewards
-
-if TYPE_CHECKING:  # fleet_solver imports this module (SolverError, the single-robot values)
-    from .fleet_solver import FleetSolution
-
-#: The exact search refuses layouts with more single-robot states than this; a fleet's search
-#: holds at most this many joint states before it settles for a plan and a bound.
-MAX_SOLVER_STATES = 1 << 20
+from .values import MAX_SOLVER_STATES, SolverError, best_values, continuation
 
 
 @dataclass(frozen=True)
@@ -54,10 +48,6 @@ class Solution:
             "pieces": self.pieces,
             "min_steps": self.min_steps,
         }
-
-
-class SolverError(ValueError):
-    """The solver cannot answer for this layout or these rewards."""
 
 
 def solve(
@@ -95,8 +85,6 @@ def solve(
     if collect not in COLLECT_MODES:
         raise SolverError(f"collect must be 'step' or 'action', got {collect!r}")
     if layout.n_robots > 1:
-        from .fleet_solver import BEAM_WIDTH, solve_fleet
-
         return solve_fleet(layout, rewards, max_states, BEAM_WIDTH, collect)
     return _solve(layout, rewards, max_states, collect)
 
@@ -107,7 +95,7 @@ def _solve(layout: Layout, rewards: Rewards, max_states: int, collect: str = "st
         table = compile_transitions(layout, rewards, max_states=max_states, collect=collect)
     except StateSpaceTooLarge as error:
         raise SolverError(f"{error}; the exact solver does not search it") from None
-    value, length = _values(table)
+    value, length = best_values(table)
     start = table.start
     if not np.isfinite(value[start]):
         raise SolverError(f"map {layout.name!r}: the goal cannot be reached")
@@ -128,29 +116,8 @@ def _solve(layout: Layout, rewards: Rewards, max_states: int, collect: str = "st
     )
 
 
-def _continuation(table: Transitions, value: np.ndarray, length: np.ndarray):
-    q = table.reward.astype(np.float64) + np.where(table.terminated, 0.0, value[table.next_state])
-    q_len = 1 + np.where(table.terminated, 0, length[table.next_state])
-    return q, q_len
-
-
-def _values(table: Transitions) -> tuple[np.ndarray, np.ndarray]:
-    """Best return and its fewest steps from every state (Bellman-Ford, longest path)."""
-    value = np.full(table.n_states, -np.inf)
-    length = np.full(table.n_states, np.iinfo(np.int64).max // 4, dtype=np.int64)
-    for _ in range(table.n_states + 1):
-        q, q_len = _continuation(table, value, length)
-        new_value = q.max(axis=1)
-        new_length = np.where(q == new_value[:, None], q_len, np.iinfo(np.int64).max).min(axis=1)
-        new_length = np.where(np.isfinite(new_value), new_length, length)
-        if np.array_equal(new_value, value) and np.array_equal(new_length, length):
-            return value, length
-        value, length = new_value, new_length
-    raise SolverError("the search did not converge (rewards with a paying cycle?)")
-
-
 def _best_action(table: Transitions, value, length, state: int) -> int:
-    q, q_len = _continuation(table, value, length)
+    q, q_len = continuation(table, value, length)
     best = q[state] == value[state]
     return int(np.flatnonzero(best & (q_len[state] == length[state]))[0])
 

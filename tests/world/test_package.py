@@ -216,3 +216,42 @@ def test_two_human_windows_in_one_process(monkeypatch):
     third.step({"robot_0": warehouse.RIGHT})
     second.close()
     third.close()
+
+
+def _package_imports(package: str) -> dict[str, set[str]]:
+    """Module -> the modules of ``package`` it imports, function-local imports included
+    (a local import hides a circle, it does not remove one); package __init__ not a target."""
+    from pathlib import Path
+
+    root = Path(warehouse.__file__).resolve().parent.parent / package
+    modules = {p.stem: p for p in root.glob("*.py") if p.stem != "__init__"}
+    edges: dict[str, set[str]] = {name: set() for name in modules}
+    for name, path in modules.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                targets = [node.module] if node.module else [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith(package + "."):
+                targets = [node.module.split(".")[1]]
+            else:
+                continue
+            edges[name] |= {t.split(".")[0] for t in targets if t.split(".")[0] in modules}
+    return edges
+
+
+def test_the_world_package_has_no_import_circle():
+    edges = _package_imports("warehouse")
+    seen: dict[str, int] = {}
+
+    def visit(module: str, path: list[str]) -> None:
+        if seen.get(module) == 1:
+            raise AssertionError("import circle: " + " -> ".join([*path, module]))
+        if seen.get(module) == 2:
+            return
+        seen[module] = 1
+        for target in sorted(edges[module]):
+            visit(target, [*path, module])
+        seen[module] = 2
+
+    assert "env" in edges and edges["env"]  # the walk reads real modules
+    for module in sorted(edges):
+        visit(module, [])

@@ -1,0 +1,42 @@
+"""Best returns over the compiled single-robot tables, shared by the solvers (no solver
+imports another's internals): the longest-path values of every state, and the error every
+solver raises.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .tables import Transitions
+
+#: The exact search refuses layouts with more single-robot states than this; a fleet's search
+#: holds at most this many joint states before it settles for a plan and a bound.
+MAX_SOLVER_STATES = 1 << 20
+
+
+class SolverError(ValueError):
+    """The solver cannot answer for this layout or these rewards."""
+
+
+def continuation(table: Transitions, value: np.ndarray, length: np.ndarray):
+    q = table.reward.astype(np.float64) + np.where(table.terminated, 0.0, value[table.next_state])
+    q_len = 1 + np.where(table.terminated, 0, length[table.next_state])
+    return q, q_len
+
+
+def best_values(table: Transitions) -> tuple[np.ndarray, np.ndarray]:
+    """Best return and its fewest steps from every state (Bellman-Ford, longest path)."""
+    value = np.full(table.n_states, -np.inf)
+    length = np.full(table.n_states, np.iinfo(np.int64).max // 4, dtype=np.int64)
+    for _ in range(table.n_states + 1):
+        q, q_len = continuation(table, value, length)
+        new_value = q.max(axis=1)
+        new_length = np.where(q == new_value[:, None], q_len, np.iinfo(np.int64).max).min(axis=1)
+        new_length = np.where(np.isfinite(new_value), new_length, length)
+        if np.array_equal(new_value, value) and np.array_equal(new_length, length):
+            return value, length
+        value, length = new_value, new_length
+    raise SolverError("the search did not converge (rewards with a paying cycle?)")
+
+
+__all__ = ["MAX_SOLVER_STATES", "SolverError", "best_values", "continuation"]
