@@ -13,6 +13,9 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from .errors import ConfigError
+from .presets import expand_preset, preset_fields
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -56,10 +59,6 @@ MIXING_STATES = ("compact", "observations")
 FORMER_DEFAULTS: dict[str, tuple[Any, tuple[str, ...]]] = {
     "mixing_state": ("observations", ("qmix",))
 }
-
-
-class ConfigError(ValueError):
-    """A configuration value that cannot be used; the message names the field."""
 
 
 @dataclass
@@ -254,8 +253,6 @@ class TrainConfig:
     def preset(cls, name: str, **changes: Any) -> TrainConfig:
         """The config of preset ``name`` ("thesis" or "strong"; :mod:`trainers.presets`)
         with ``changes`` on top, e.g. ``TrainConfig.preset("strong", map="complex_4")``."""
-        from .presets import preset_fields
-
         return cls().replace(**{**preset_fields(name), **changes})
 
     @classmethod
@@ -351,8 +348,6 @@ def config_values(
     default_preset: str | None = None,
 ) -> dict:
     """:func:`load_toml` on a document already read from ``path``."""
-    from .presets import expand_preset
-
     unknown = set(data) - field_names() - {"preset"}
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")

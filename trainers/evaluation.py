@@ -11,6 +11,8 @@ import torch
 import warehouse
 from warehouse import TaskResult
 
+from .settings import changed_settings, preset_entries
+
 
 @dataclass(frozen=True)
 class GreedyEpisode:
@@ -200,30 +202,3 @@ def epsilon_actor(act, epsilon: float, seed: int = 0):
         return np.where(explore, random, chosen)
 
     return noisy
-
-
-#: Fields that do not decide what is learnt (where files go, logging, the engine, which gives
-#: the same numbers) and the world's own settings, printed separately.
-NOT_SETTINGS = ("map", "vision", "seed", "episodes", "out", "quiet", "tensorboard", "engine",
-                "checkpoint_every", "agent")  # fmt: skip
-
-
-def changed_settings(config) -> dict:
-    """The training fields of ``config`` that differ from the thesis's defaults."""
-    from .config import TrainConfig
-
-    defaults = TrainConfig()
-    return {
-        k: v
-        for k, v in config.to_dict().items()
-        if k not in NOT_SETTINGS and getattr(defaults, k) != v
-    }
-
-
-def preset_entries(config) -> dict:
-    """``preset``: the named preset the run's fields follow (trainers.presets), and
-    ``preset_changes``: the fields it changes from that preset."""
-    from .presets import matching_preset
-
-    name, changes = matching_preset(config)
-    return {"preset": name, "preset_changes": changes}

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from .errors import ConfigError
+
 #: Each preset's fields (the thesis's are the config defaults, so it changes none).
 PRESETS: dict[str, dict[str, Any]] = {
     "thesis": {},
@@ -64,8 +66,6 @@ SUITE_PRESETS: dict[str, str] = {"fleets": "fleets"}
 
 def preset_fields(name: str) -> dict[str, Any]:
     """The fields preset ``name`` sets; an unknown name raises ``ConfigError``."""
-    from .config import ConfigError
-
     if name not in PRESETS:
         raise ConfigError(f"preset must be one of {', '.join(PRESET_NAMES)}; got {name!r}")
     return dict(PRESETS[name])
@@ -78,8 +78,6 @@ def expand_preset(
     fields filled in underneath: the file's own fields win. ``preset`` (a command-line
     ``--preset``) replaces the file's choice; ``default`` applies when neither names one.
     ``source`` names the file in errors."""
-    from .config import ConfigError
-
     values = dict(values)
     named = values.pop("preset", None)
     if named is not None and not isinstance(named, str):
@@ -93,26 +91,8 @@ def expand_preset(
         raise ConfigError(f"{source}: {error}") from None
 
 
-def matching_preset(config) -> tuple[str, dict[str, Any]]:
-    """The preset ``config`` is closest to and the fields it changes from it: the named
-    preset whose fields it keeps with the fewest other changes ("thesis" on a tie)."""
-    from .evaluation import changed_settings
-
-    changed = changed_settings(config)
-    best = ("thesis", changed)
-    for name, fields in PRESETS.items():
-        if name == "thesis" or any(getattr(config, k) != v for k, v in fields.items()):
-            continue
-        extra = {k: v for k, v in changed.items() if k not in fields}
-        if len(extra) < len(best[1]):
-            best = (name, extra)
-    return best
-
-
 def check_preset_agent(preset: str | None, agent: str) -> None:
     """Refuse a preset for an agent it does not serve (``PRESET_AGENTS``), in one line."""
-    from .config import ConfigError
-
     allowed = PRESET_AGENTS.get(preset or "thesis")
     if allowed is not None and agent not in allowed:
         raise ConfigError(
@@ -128,6 +108,5 @@ __all__ = [
     "SUITE_PRESETS",
     "preset_fields",
     "expand_preset",
-    "matching_preset",
     "check_preset_agent",
 ]

@@ -219,39 +219,64 @@ def test_two_human_windows_in_one_process(monkeypatch):
 
 
 def _package_imports(package: str) -> dict[str, set[str]]:
-    """Module -> the modules of ``package`` it imports, function-local imports included
-    (a local import hides a circle, it does not remove one); package __init__ not a target."""
+    """Module -> the modules of ``package`` it imports (dotted names inside the package,
+    sub-packages included), function-local imports counted: a local import hides a circle, it
+    does not remove one. Package ``__init__`` files are not counted as targets."""
     from pathlib import Path
 
     root = Path(warehouse.__file__).resolve().parent.parent / package
-    modules = {p.stem: p for p in root.glob("*.py") if p.stem != "__init__"}
+    modules = {}
+    for path in root.rglob("*.py"):
+        parts = path.relative_to(root).with_suffix("").parts
+        if parts[-1] != "__init__":
+            modules[".".join(parts)] = path
     edges: dict[str, set[str]] = {name: set() for name in modules}
     for name, path in modules.items():
+        here = name.split(".")[:-1]  # the module's own sub-package
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
-                targets = [node.module] if node.module else [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith(package + "."):
-                targets = [node.module.split(".")[1]]
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            if node.level:
+                base = here[: len(here) - (node.level - 1)] if node.level > 1 else here
+                stem = [*base, *(node.module.split(".") if node.module else [])]
+            elif (node.module or "").split(".")[0] == package:
+                stem = node.module.split(".")[1:]
             else:
                 continue
-            edges[name] |= {t.split(".")[0] for t in targets if t.split(".")[0] in modules}
+            for alias in node.names:  # "from . import rules" names a module; else the stem
+                for candidate in (".".join([*stem, alias.name]), ".".join(stem)):
+                    if candidate in modules:
+                        edges[name].add(candidate)
+                        break
     return edges
 
 
-def test_the_world_package_has_no_import_circle():
-    edges = _package_imports("warehouse")
+def _circle(edges: dict[str, set[str]]) -> list[str] | None:
     seen: dict[str, int] = {}
 
-    def visit(module: str, path: list[str]) -> None:
+    def visit(module: str, path: list[str]) -> list[str] | None:
         if seen.get(module) == 1:
-            raise AssertionError("import circle: " + " -> ".join([*path, module]))
+            return [*path, module]
         if seen.get(module) == 2:
-            return
+            return None
         seen[module] = 1
         for target in sorted(edges[module]):
-            visit(target, [*path, module])
+            found = visit(target, [*path, module])
+            if found:
+                return found
         seen[module] = 2
+        return None
 
-    assert "env" in edges and edges["env"]  # the walk reads real modules
     for module in sorted(edges):
-        visit(module, [])
+        found = visit(module, [])
+        if found:
+            return found
+    return None
+
+
+@pytest.mark.parametrize("package", ["warehouse", "trainers"])
+def test_no_import_circle(package):
+    edges = _package_imports(package)
+    assert len(edges) > 10 and any(edges.values())  # the walk reads real modules
+    circle = _circle(edges)
+    assert circle is None, "import circle: " + " -> ".join(circle or [])

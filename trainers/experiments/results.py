@@ -179,7 +179,8 @@ def settings_line(agent: dict) -> str:
     """The agent settings of a reproduction in words: the preset they follow (listing its
     fields) and what they change from it."""
     from ..config import TrainConfig
-    from ..presets import matching_preset, preset_fields
+    from ..presets import preset_fields
+    from ..settings import matching_preset
 
     known = {k: v for k, v in agent.items() if k in TrainConfig.__dataclass_fields__}
     name, changes = matching_preset(TrainConfig(**known))

@@ -1,0 +1,49 @@
+"""How a config differs: from the thesis's defaults (``changed_settings``) and from the
+named preset it is closest to (``matching_preset``, ``preset_entries``), for summaries and
+reports. Above both :mod:`trainers.config` and :mod:`trainers.presets`, which it reads."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .config import TrainConfig
+from .presets import PRESETS
+
+#: Fields that do not decide what is learnt (where files go, logging, the engine, which gives
+#: the same numbers) and the world's own settings, printed separately.
+NOT_SETTINGS = ("map", "vision", "seed", "episodes", "out", "quiet", "tensorboard", "engine",
+                "checkpoint_every", "agent")  # fmt: skip
+
+
+def changed_settings(config) -> dict:
+    """The training fields of ``config`` that differ from the thesis's defaults."""
+    defaults = TrainConfig()
+    return {
+        k: v
+        for k, v in config.to_dict().items()
+        if k not in NOT_SETTINGS and getattr(defaults, k) != v
+    }
+
+
+def matching_preset(config) -> tuple[str, dict[str, Any]]:
+    """The preset ``config`` is closest to and the fields it changes from it: the named
+    preset whose fields it keeps with the fewest other changes ("thesis" on a tie)."""
+    changed = changed_settings(config)
+    best = ("thesis", changed)
+    for name, fields in PRESETS.items():
+        if name == "thesis" or any(getattr(config, k) != v for k, v in fields.items()):
+            continue
+        extra = {k: v for k, v in changed.items() if k not in fields}
+        if len(extra) < len(best[1]):
+            best = (name, extra)
+    return best
+
+
+def preset_entries(config) -> dict:
+    """``preset``: the named preset the run's fields follow (trainers.presets), and
+    ``preset_changes``: the fields it changes from that preset."""
+    name, changes = matching_preset(config)
+    return {"preset": name, "preset_changes": changes}
+
+
+__all__ = ["NOT_SETTINGS", "changed_settings", "matching_preset", "preset_entries"]
