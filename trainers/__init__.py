@@ -6,8 +6,8 @@
     'optimally performed'
 
 ``trainers.config`` imports no torch, so the command line can build its options cheaply;
-``train``, ``TrainResult`` and ``load_agent`` (the greedy agent of any run directory or
-checkpoint) load torch when first used.
+``train``, ``resume``, ``TrainResult``, ``load_agent`` (the greedy agent of any run directory
+or checkpoint) and ``LoadedAgent`` load torch when first used (``dir(trainers)`` lists them).
 """
 
 from __future__ import annotations
@@ -16,16 +16,33 @@ from typing import Any
 
 from .config import ConfigError, TrainConfig, load_toml
 
-__all__ = ["ConfigError", "TrainConfig", "TrainResult", "load_agent", "load_toml", "train"]
+__all__ = [
+    "ConfigError",
+    "LoadedAgent",
+    "TrainConfig",
+    "TrainResult",
+    "load_agent",
+    "load_toml",
+    "resume",
+    "train",
+]
+#: The names that import torch, loaded on first use: name -> its module.
+_LAZY = {
+    "train": "training",
+    "resume": "training",
+    "TrainResult": "training",
+    "load_agent": "agents",
+    "LoadedAgent": "agents",
+}
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("train", "TrainResult"):
-        from . import training as module
+    if name in _LAZY:
+        import importlib
 
-        return getattr(module, name)
-    if name == "load_agent":
-        from .agents import load_agent
-
-        return load_agent
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module 'trainers' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
