@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import time
 
 import numpy as np
+from bench_env import machine
 
 import warehouse
 
@@ -40,10 +40,7 @@ def main() -> None:
     args = parser.parse_args()
     step_cost(args.map, 1000)  # warm the compiled tables
     best = min(step_cost(args.map, args.steps) for _ in range(args.repeat))
-    print(
-        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
-        f"{platform.python_version()}; warehouse from {os.path.dirname(warehouse.__file__)}"
-    )
+    print(f"machine: {machine()}; warehouse from {os.path.dirname(warehouse.__file__)}")
     print(f"{args.map}, one robot: {best:.2f} us per step (best of {args.repeat})")
 
 

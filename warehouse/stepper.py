@@ -184,16 +184,6 @@ class RulesStepper(Stepper):
             state.pieces = np.pad(state.pieces, ((0, 0), (0, pad), (0, 0)))
         return state
 
-    def set_layouts(self, layouts: LayoutSet | Layout) -> None:
-        """Play ``layouts`` from the next :meth:`reset` on (its piece count must fit)."""
-        self.layouts = layouts if isinstance(layouts, LayoutSet) else LayoutSet([layouts])
-        self._static, self._rules_layout = False, self.layouts
-        if self.layouts.n_pieces > self.n_pieces:
-            raise ValueError(
-                f"a layout with {self.layouts.n_pieces} pieces does not fit the stepper's "
-                f"{self.n_pieces} piece slots"
-            )
-
     def reset(self, worlds: np.ndarray | None = None, layout_id: np.ndarray | None = None) -> None:
         """Start a new episode in the worlds ``worlds`` ((B,) bool; None: all), playing
         ``layout_id`` ((B,) ints into the layouts; None: layout 0)."""
