@@ -12,16 +12,17 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
+import shutil
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 import torch
 
-from trainers import TrainConfig, train
+from trainers import TrainConfig, resume, train
 
-GOLDEN = json.loads(
-    (Path(__file__).resolve().parents[1] / "data" / "golden" / "runs_ecc7e3a.json").read_text()
-)
+GOLDEN_DIR = Path(__file__).resolve().parents[1] / "data" / "golden"
+GOLDEN = json.loads((GOLDEN_DIR / "runs_ecc7e3a.json").read_text())
 
 
 @pytest.mark.slow
@@ -35,5 +36,42 @@ def test_a_run_matches_the_run_before_the_stepper_protocol(name, tmp_path):
         row.pop("wall_s")
     assert rows == golden["metrics"]
     net = torch.load(out / "checkpoint.pt", weights_only=False)["network"]
+    weights = b"".join(net[k].detach().contiguous().numpy().tobytes() for k in sorted(net))
+    assert hashlib.sha256(weights).hexdigest() == golden["weights_sha256"]
+
+
+BATCHES = json.loads((GOLDEN_DIR / "batches_06da1d0.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(BATCHES["batches"]))
+def test_a_batch_of_simulations_matches_the_batch_before_the_grouped_layout(name):
+    """Several simulations in one batch (one robot on three maps; a fleet with two seeds) give
+    the episodes and weights they gave with the flat one-robot layout (commit 06da1d0)."""
+    from tests.data.golden.make_batches import specs_of, weights_sha256
+    from trainers.engines.batched import train_simulations
+
+    golden = BATCHES["batches"][name]
+    results = train_simulations(specs_of(golden), TrainConfig(**golden["settings"]))
+    for result, expected in zip(results, golden["results"], strict=True):
+        # as JSON text: a NaN mean loss (episodes before the first update) equals itself there
+        assert json.dumps([asdict(r) for r in result.rows]) == json.dumps(expected["rows"])
+        assert weights_sha256(result.network) == expected["weights_sha256"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
+def test_a_checkpoint_of_the_flat_layout_resumes_exactly(engine, tmp_path):
+    """A 10-episode run written at 06da1d0 (its checkpoint holds the flat one-robot memory),
+    extended to 20 episodes by this code, ends as the uninterrupted 20-episode golden run."""
+    run = tmp_path / engine
+    shutil.copytree(GOLDEN_DIR / "old_runs" / engine, run)
+    resume(run, episodes=20)
+    golden = GOLDEN["runs"][f"simple_1_engine_{engine}"]
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    for row in rows:
+        row.pop("wall_s")
+    assert rows == golden["metrics"]
+    net = torch.load(run / "checkpoint.pt", weights_only=False)["network"]
     weights = b"".join(net[k].detach().contiguous().numpy().tobytes() for k in sorted(net))
     assert hashlib.sha256(weights).hexdigest() == golden["weights_sha256"]
