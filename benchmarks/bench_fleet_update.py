@@ -20,7 +20,7 @@ import warnings
 def parts_for(map_name: str, members: int, agent: str, **fields):
     from trainers import TrainConfig
     from trainers.engines.batched import SimulationSpec, build
-    from trainers.engines.fleet_rows import team_rows
+    from trainers.engines.rows import team_rows
     from trainers.worlds import WorldSpec
 
     config = TrainConfig.preset("fleets", agent=agent, **fields)

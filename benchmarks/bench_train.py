@@ -68,7 +68,7 @@ def breakdown(map_name: str, repeat: int) -> list[tuple[str, float]]:
     """Microseconds per env step of each component of the PettingZoo path."""
     from trainers import TrainConfig
     from trainers.engines import single
-    from trainers.engines.wrapper import flatten_transitions
+    from trainers.engines.rows import team_rows
     from trainers.worlds import make_world
 
     config = TrainConfig(map=map_name, buffer_size=2000)
@@ -111,10 +111,15 @@ def breakdown(map_name: str, repeat: int) -> list[tuple[str, float]]:
     t_collect = _time(lambda: next(batches), max(1, repeat // 10)) / 10
     t_collector = t_collect - t_env - t_wrapper - t_policy
     batch = next(batches)
-    stored = flatten_transitions(batch, False)
+    keys = parts.learner.row_keys
+
+    def rows(batch):  # [T] -> one team row of n = 1 per env step, as the engine stores it
+        return team_rows(batch.unsqueeze(1), False, keys)
+
+    stored = rows(batch)
     added = torch.ones(len(batch), dtype=torch.int64)  # one row per env step (one robot)
     for _ in range(config.buffer_size // 10 + 1):
-        parts.memory.extend(flatten_transitions(next(batches), False))
+        parts.memory.extend(rows(next(batches)))
     collector.shutdown()
     t_store = _time(lambda: parts.memory.extend(stored.clone()), max(1, repeat // 10)) / 10
     t_due = _time(lambda: parts.learner.updates_due(len(parts.memory), added), repeat) / 10

@@ -9,7 +9,7 @@ exactly its own gradient, and Adam's per-parameter update keeps members independ
 is a batch of one, so the single-run engine and the batched engine compute identical numbers.
 
 A fleet's memory holds team rows (one per env step, every robot's entries; see
-:func:`trainers.engines.fleet_rows.team_rows`); a minibatch of ``batch_size`` transitions is
+:func:`trainers.engines.rows.team_rows`); a minibatch of ``batch_size`` transitions is
 ``ceil(batch_size / n)`` team rows, so an update sees as many robot transitions as the
 thesis's, and the memory of ``buffer_size`` transitions is ``ceil(buffer_size / n)`` rows.
 Agent "dqn" learns from each robot's own transition in them (independent learners sharing
@@ -30,6 +30,16 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate, ValueEstimators
 
 from .config import TrainConfig
 from .network import QNetwork, with_robot_ids
+
+#: The entries of a one-robot team row the "robot" mode reads (:func:`robot_transitions`).
+ROBOT_ROW_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "robot_reward"),
+    ("next", "robot_done"),
+    ("next", "robot_terminated"),
+)
 
 
 class NonFiniteLoss(ArithmeticError):
@@ -73,14 +83,15 @@ def make_target_updater(config: TrainConfig, loss) -> HardUpdate | SoftUpdate | 
 
 def robot_transitions(rows: TensorDictBase, agent_id: bool) -> tuple[TensorDict, torch.Tensor]:
     """Each robot's own transition in team rows ``[S, B]``, as flat DQN transitions
-    ``[S, B * n]``, and ``[S, B * n]`` bool: the robots that acted (the others are padding)."""
+    ``[S, B * n]``, and ``[S, B * n]`` bool: the robots that acted (the others are padding),
+    or None for rows without a mask (one robot, acting at every step)."""
     members = rows.shape[0]
     nxt = rows.get("next")
 
     def flat(value: torch.Tensor, trailing: int) -> torch.Tensor:
         return value.reshape(members, -1, *value.shape[value.dim() - trailing :])
 
-    view = TensorDict(
+    entries = TensorDict(
         {
             "observation": flat(with_robot_ids(rows.get("observation"), agent_id), 1),
             "action": flat(rows.get("action"), 0),
@@ -93,7 +104,8 @@ def robot_transitions(rows: TensorDictBase, agent_id: bool) -> tuple[TensorDict,
         },
         batch_size=[members, rows.get("action").numel() // members],
     )
-    return view, flat(rows.get("mask"), 0)
+    mask = rows.get("mask", None)
+    return entries, None if mask is None else flat(mask, 0)
 
 
 def updates_due(stored_before: int, added: torch.Tensor, capacity: int, per_step: int) -> int:
@@ -129,9 +141,13 @@ class Learner:
         self.rows_per_minibatch = -(-config.batch_size // robots)
         #: The memory's capacity in rows, likewise ceil(buffer_size / n).
         self.capacity_rows = -(-config.buffer_size // robots)
-        #: "robot" (one robot: flat transitions), "independent" (a fleet's robots, each on
-        #: its own transition) or "team" (VDN / QMIX on the team transition)
+        #: "robot" (one robot: its transition in each row), "independent" (a fleet's robots,
+        #: each on its own transition) or "team" (VDN / QMIX on the team transition)
         self.mode = "robot" if robots == 1 and config.agent == "dqn" else "independent"
+        #: The team-row entries the loss reads, which the memory keeps (None: all of them).
+        #: One robot's rows need no masks or team flags: the memory of a one-robot run holds
+        #: the six entries of a plain DQN transition.
+        self.row_keys: tuple | None = ROBOT_ROW_KEYS if self.mode == "robot" else None
         if config.agent in ("vdn", "qmix"):
             from .mixers import make_mixer_loss
 
@@ -210,10 +226,8 @@ class Learner:
                     chosen = taken.reshape(members, -1).mean(dim=1)
                     error = squared.sqrt().mean(dim=1)
             return per_member, objective, chosen, error
-        if self.mode == "independent":
-            transitions, acted = robot_transitions(minibatch, self.config.agent_id)
-        else:
-            transitions, acted = minibatch, None
+        agent_id = self.config.agent_id and self.mode == "independent"
+        transitions, acted = robot_transitions(minibatch, agent_id)
         per_sample = self.loss(transitions)["loss"].reshape(members, -1)
         if acted is None:
             per_member = per_sample.mean(dim=1)

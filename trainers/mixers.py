@@ -15,7 +15,7 @@ exactly the gradient of its own mean.
 Robots that have left the grid contribute 0 to the team value: their Q-values are masked by
 ``"mask"`` (the robots that acted) at the step and by ``("next", "mask")`` (the robots that
 have not reached the goal) for the target. The team transitions are made by
-:func:`trainers.engines.fleet_rows.team_rows`.
+:func:`trainers.engines.rows.team_rows`.
 """
 
 from __future__ import annotations

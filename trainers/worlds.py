@@ -7,7 +7,7 @@ experiments' simulations.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 
 import warehouse
 
@@ -16,7 +16,10 @@ from .config import ConfigError, TrainConfig
 
 @dataclass(frozen=True)
 class WorldSpec:
-    """One world's settings: map (bundled name or file path) and observation switches."""
+    """One world's settings: map (bundled name or file path) and observation switches.
+
+    ``kept``: the layout to play instead of loading ``map`` (a run's kept copy, which stays
+    right when the file is edited or moved); it is not part of the settings (``as_dict``)."""
 
     map: str
     vision: int = 3
@@ -25,9 +28,10 @@ class WorldSpec:
     max_steps: int = 500
     n_robots: int | None = None
     collect: str = "step"
+    kept: warehouse.Layout | None = field(default=None, compare=False, repr=False)
 
     @classmethod
-    def of(cls, config: TrainConfig) -> WorldSpec:
+    def of(cls, config: TrainConfig, kept: warehouse.Layout | None = None) -> WorldSpec:
         return cls(
             config.map,
             config.vision,
@@ -36,13 +40,22 @@ class WorldSpec:
             config.max_steps,
             config.n_robots,
             config.collect,
+            kept,
         )
+
+    def as_dict(self) -> dict:
+        """The settings as plain data (``kept`` left out)."""
+        settings = asdict(self)
+        settings.pop("kept")
+        return settings
 
     def build(
         self, render_mode: str | None = None, layout: warehouse.Layout | None = None
     ) -> warehouse.WarehouseEnv:
-        """The PettingZoo env of these settings (on ``layout`` instead of loading ``map``, when
-        given: a run's kept copy); a bad map raises :class:`ConfigError`."""
+        """The PettingZoo env of these settings (on ``layout``, else ``kept``, instead of
+        loading ``map``, when given: a run's kept copy); a bad map raises
+        :class:`ConfigError`."""
+        layout = self.kept if layout is None else layout
         try:
             return warehouse.parallel_env(
                 map=self.map if layout is None else layout,
@@ -58,7 +71,7 @@ class WorldSpec:
             raise ConfigError(f"map: {error}") from None
 
     def layout(self) -> warehouse.Layout:
-        layout = warehouse.load_map(self.map)
+        layout = warehouse.load_map(self.map) if self.kept is None else self.kept
         return layout if self.n_robots is None else layout.with_robots(self.n_robots)
 
 

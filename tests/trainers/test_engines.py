@@ -12,9 +12,11 @@ from torchrl.envs.utils import check_env_specs
 
 import warehouse
 from trainers import TrainConfig, train
-from trainers.engines.batched import SimulationSpec, stored_transitions, train_simulations
-from trainers.engines.batched_env import BatchedWarehouseEnv
-from trainers.engines.wrapper import flatten_transitions, make_env
+from trainers.engines.batched import SimulationSpec, train_simulations
+from trainers.engines.batched_env import BatchedEnv
+from trainers.engines.rows import step_arrays, team_rows
+from trainers.engines.wrapper import make_env
+from trainers.learner import ROBOT_ROW_KEYS
 from trainers.worlds import WorldSpec, make_world
 
 from .helpers import TINY, metrics_without_wall, read_metrics
@@ -73,28 +75,36 @@ def test_lean_step_gives_what_torchrls_own_wrapper_gives():
                 a, b = a["next"].clone(), b["next"].clone()
 
 
-def test_flatten_drops_finished_robots_and_applies_the_truncation_switch():
-    env = make_env(make_world(TrainConfig(map="fleet_3", max_steps=3)), seed=0)
-    td = env.rollout(3)
-    flat = flatten_transitions(td, truncation_as_terminal=False)
-    assert flat.batch_size == (int(td["robot", "mask"].sum()), 1)
-    assert not flat["next", "terminated"].any() and flat["next", "done"][-3:].all()
-    thesis = flatten_transitions(td, truncation_as_terminal=True)
-    assert thesis["next", "terminated"][-3:].all()
+def test_one_robot_rows_are_its_transitions_and_apply_the_truncation_switch():
+    """The wrapper's one-robot steps (no mask: the robot acts at every step) as team rows of
+    n = 1: each row holds the step's own transition, and only the thesis switch stops the
+    step limit from bootstrapping."""
+    env = make_env(make_world(TrainConfig(map="simple_1", max_steps=3)), seed=0)
+    td = env.rollout(3).unsqueeze(1)  # [T=3, S=1], truncated at step 3
+    rows = team_rows(td, truncation_as_terminal=False, keys=ROBOT_ROW_KEYS)
+    assert rows.batch_size == (3, 1)
+    assert torch.equal(rows["observation"], td["robot", "observation"])
+    assert torch.equal(rows["next", "robot_reward"], td["next", "robot", "reward"])
+    assert set(rows.keys(True, True)) == set(ROBOT_ROW_KEYS)
+    assert rows["next", "robot_done"][-1].all() and not rows["next", "robot_done"][:-1].any()
+    assert not rows["next", "robot_terminated"].any(), "the step limit bootstraps"
+    thesis = team_rows(td, truncation_as_terminal=True)
+    assert thesis["next", "robot_terminated"][-1].all() and thesis["next", "terminated"][-1]
+    assert thesis["mask"].all(), "one robot without a mask acts at every step"
 
 
 # -- the batched env ------------------------------------------------------------------------
 
 
 def test_batched_env_specs_and_padding():
-    env = BatchedWarehouseEnv(WORLDS, max_steps=30)
+    env = BatchedEnv([WorldSpec(**{**w.__dict__, "max_steps": 30}) for w in WORLDS])
     check_env_specs(env)
     assert env.obs_widths == [32, 6, 3 * 25 + 1 + 2, 3 * 9 + 2]
-    assert env.observation_spec["observation"].shape == (4, 78)
+    assert env.observation_spec["robot", "observation"].shape == (4, 1, 78), "n = 1"
 
 
 def test_batched_env_matches_the_pettingzoo_env_world_by_world():
-    env = BatchedWarehouseEnv(WORLDS, max_steps=25)
+    env = BatchedEnv([WorldSpec(**{**w.__dict__, "max_steps": 25}) for w in WORLDS])
     worlds = [
         warehouse.parallel_env(
             map=w.map,
@@ -111,17 +121,22 @@ def test_batched_env_matches_the_pettingzoo_env_world_by_world():
     rng = np.random.default_rng(0)
     for _ in range(200):
         actions = torch.as_tensor(rng.integers(0, 4, size=len(WORLDS)))
-        td.set("action", actions)
+        td.set(("robot", "action"), actions[:, None])
         out = env.step(td)["next"]
+        robot = out["robot"][:, 0]
         for i, w in enumerate(worlds):
             obs, r, term, trunc, info = w.step({"robot_0": int(actions[i])})
             width = env.obs_widths[i]
-            assert torch.equal(out["observation"][i, :width], torch.from_numpy(obs["robot_0"]))
-            assert not out["observation"][i, width:].any(), "padding stays zero"
-            assert out["reward"][i, 0].item() == r["robot_0"]
-            assert out["terminated"][i, 0].item() == term["robot_0"]
-            assert out["truncated"][i, 0].item() == trunc["robot_0"]
-            assert out["carrying"][i].item() == info["robot_0"]["carrying"]
+            assert torch.equal(robot["observation"][i, :width], torch.from_numpy(obs["robot_0"]))
+            assert not robot["observation"][i, width:].any(), "padding stays zero"
+            assert robot["reward"][i, 0].item() == r["robot_0"]
+            assert robot["terminated"][i, 0].item() == term["robot_0"]
+            assert robot["truncated"][i, 0].item() == trunc["robot_0"]
+            assert out["done"][i, 0].item() == (term["robot_0"] or trunc["robot_0"])
+            for key in ("carrying", "steps", "blocked", "bumped"):
+                assert robot["info", key][i].item() == info["robot_0"][key], key
+            assert robot["info", "position"][i].tolist() == list(info["robot_0"]["position"])
+            assert robot["mask"][i].item() == bool(w.agents)
             if not w.agents:
                 w.reset()
         reset = out["done"].clone()
@@ -129,14 +144,47 @@ def test_batched_env_matches_the_pettingzoo_env_world_by_world():
 
 
 def test_batched_engine_stores_truncation_as_terminal_only_when_asked():
-    env = BatchedWarehouseEnv([WorldSpec("simple_1", 3)], max_steps=4)
+    env = BatchedEnv([WorldSpec("simple_1", 3, max_steps=4)])
     steps = env.rollout(4, break_when_any_done=False)  # [S=1, T]: truncated at step 4
     steps = steps.transpose(0, 1)
     assert steps["next", "truncated"][-1].all()
-    plain = stored_transitions(steps, truncation_as_terminal=False)
-    thesis = stored_transitions(steps, truncation_as_terminal=True)
-    assert not plain["next", "terminated"][-1].any(), "the step limit bootstraps"
-    assert thesis["next", "terminated"][-1].all(), "the thesis's terminal step limit"
+    plain = team_rows(steps, truncation_as_terminal=False, keys=ROBOT_ROW_KEYS)
+    thesis = team_rows(steps, truncation_as_terminal=True, keys=ROBOT_ROW_KEYS)
+    assert not plain["next", "robot_terminated"][-1].any(), "the step limit bootstraps"
+    assert thesis["next", "robot_terminated"][-1].all(), "the thesis's terminal step limit"
+
+
+def test_both_engines_give_the_same_rows_and_episode_arrays_for_one_robot():
+    """One robot through the PettingZoo wrapper and through the batched env (S = 1): the
+    same actions give the same stored rows and the same episode arrays, entry for entry."""
+    config = TrainConfig(map="simple_3", max_steps=12)
+    wrapped = make_env(make_world(config), seed=0)
+    batched = BatchedEnv([WorldSpec.of(config)])
+    rng = np.random.default_rng(3)
+    a, b = wrapped.reset(), batched.reset()
+    steps_a, steps_b = [], []
+    for _ in range(40):
+        action = torch.as_tensor(rng.integers(0, 4, size=1))
+        a.set(("robot", "action"), action)
+        b.set(("robot", "action"), action[None])
+        a, b = wrapped.step(a), batched.step(b)
+        a.set("epsilon", torch.ones(1))
+        b.set("epsilon", torch.ones(1, 1))
+        kept = (("robot", "observation"), ("robot", "action"), ("robot", "mask"), "next")
+        steps_a.append(a.select(*kept, "epsilon", strict=False).clone())
+        steps_b.append(b.select(*kept, "epsilon", strict=False).clone())
+        done = bool(a["next", "done"])
+        assert done == bool(b["next", "done"])
+        a = wrapped.reset() if done else a["next"].clone()
+        b = batched.reset() if done else b["next"].clone()
+    wrapped_steps = torch.stack(steps_a).unsqueeze(1)  # [T, 1]
+    batched_steps = torch.stack(steps_b)  # [T, S=1]
+    for thesis in (False, True):
+        ra, rb = (team_rows(s, thesis) for s in (wrapped_steps, batched_steps))
+        for key in ra.keys(True, True):
+            assert torch.equal(ra[key], rb[key]), key
+    for x, y in zip(step_arrays(wrapped_steps), step_arrays(batched_steps), strict=True):
+        assert np.array_equal(np.asarray(x), np.asarray(y))
 
 
 # -- the engines agree ------------------------------------------------------------------------

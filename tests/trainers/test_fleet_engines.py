@@ -12,8 +12,8 @@ from torchrl.envs.utils import check_env_specs
 import warehouse
 from trainers import TrainConfig, train
 from trainers.engines.batched import SimulationSpec, train_simulations
-from trainers.engines.fleet_env import BatchedFleetEnv
-from trainers.engines.fleet_rows import team_rows
+from trainers.engines.batched_env import BatchedEnv
+from trainers.engines.rows import team_rows
 from trainers.engines.wrapper import make_env
 from trainers.worlds import WorldSpec
 
@@ -36,7 +36,7 @@ def _same_entries(ours, theirs, where) -> None:
 )
 def test_batched_fleet_env_gives_what_the_pettingzoo_wrapper_gives(world):
     wrapped = make_env(world.build(), seed=0)
-    batched = BatchedFleetEnv(world, 1)
+    batched = BatchedEnv([world])
     check_env_specs(batched)
     a, b = wrapped.reset(), batched.reset()
     _same_entries(b, a, "reset")
@@ -55,7 +55,7 @@ def test_batched_fleet_env_gives_what_the_pettingzoo_wrapper_gives(world):
 
 
 def test_batched_fleet_env_resets_only_the_finished_worlds():
-    env = BatchedFleetEnv(WorldSpec("fleet_corridor", max_steps=4), 3)
+    env = BatchedEnv([WorldSpec("fleet_corridor", max_steps=4)] * 3)
     td = env.reset()
     td.set(("robot", "action"), torch.tensor([[0, 0], [3, 2], [0, 0]]))
     out = env.step(td)["next"]
@@ -70,7 +70,7 @@ def test_team_rows_of_a_scripted_episode():
     """fleet_corridor: robot 0 walks right along the top row onto the junction and down to
     the goal; robot 1 bumps against the border until the step limit."""
     world = WorldSpec("fleet_corridor", max_steps=12)
-    env = BatchedFleetEnv(world, 1)
+    env = BatchedEnv([world])
     td = env.reset()
     steps = []
     plan = [3, 3, 3, 3, 3, 3, 1, 1, 1] + [0] * 3  # robot 0; robot 1 always up (a bump)
@@ -166,7 +166,7 @@ def test_the_compact_mixing_state_is_each_robots_pieces_array_and_position(world
     world's state."""
     from trainers.engines.dqn import vision_columns
 
-    env = BatchedFleetEnv(world, 2)
+    env = BatchedEnv([world] * 2)
     layout = env.layout
     skip = vision_columns(layout, env.config)
     assert skip == 4 * world.vision**2

@@ -21,7 +21,7 @@ ROWS = 8  # batch_size 16 transitions = 8 team rows of 2 robots
 
 
 def team_batch(rows: int, seed: int = 0) -> TensorDict:
-    """Random team rows ``[rows, S]`` in the layout of trainers/engines/fleet_rows.py."""
+    """Random team rows ``[rows, S]`` in the layout of trainers/engines/rows.py."""
     g = torch.Generator().manual_seed(seed)
     shape = (rows, MEMBERS, ROBOTS)
     acted = torch.rand(shape, generator=g) < 0.8

@@ -194,6 +194,26 @@ def _transitions(rows, members, width=2, seed=0):
     )
 
 
+def _rows(flat):
+    """Flat one-robot transitions ``[rows, S]`` as the memory holds them: team rows of n = 1
+    with the entries ``Learner.row_keys`` names."""
+    n1 = flat.apply(lambda t: t.unsqueeze(2))
+    nxt = n1["next"]
+    return TensorDict(
+        {
+            "observation": n1["observation"],
+            "action": n1["action"],
+            "next": {
+                "observation": nxt["observation"],
+                "robot_reward": nxt["reward"],
+                "robot_done": nxt["done"],
+                "robot_terminated": nxt["terminated"],
+            },
+        },
+        flat.batch_size,
+    )
+
+
 def _plain_update(net, target, batch, gamma, lr, double=False):
     """One DQN update of a plain nn.Sequential, written from the thesis's equations."""
     with torch.no_grad():
@@ -234,7 +254,7 @@ def test_one_update_equals_a_plain_torch_update_of_each_member_on_its_own_miniba
                     p.mul_(-1.5)
     memory = make_memory(config.buffer_size, seeds)
     data = _transitions(40, members)
-    memory.extend(data)
+    memory.extend(_rows(data))
     losses = learner.update(memory, 1)
     for i, seed in enumerate(seeds):
         rows = torch.randint(40, (16,), generator=torch.Generator().manual_seed(seed))
@@ -253,8 +273,8 @@ def test_several_updates_draw_minibatches_as_if_one_by_one():
     apart = Learner(config, QNetwork([2], [0], 8))
     data = _transitions(30, 1)
     m1, m2 = make_memory(64, [3]), make_memory(64, [3])
-    m1.extend(data)
-    m2.extend(data)
+    m1.extend(_rows(data))
+    m2.extend(_rows(data))
     three = together.update(m1, 3)
     one_by_one = torch.cat([apart.update(m2, 1) for _ in range(3)])
     assert torch.equal(three, one_by_one) and together.updates == apart.updates == 3
@@ -266,7 +286,7 @@ def test_learning_mask_freezes_finished_members_loss():
     config = TrainConfig(batch_size=8, buffer_size=64, hidden=8)
     learner = Learner(config, QNetwork([2, 2], [0, 1], 8))
     memory = make_memory(64, [3, 4])
-    memory.extend(_transitions(30, 2))
+    memory.extend(_rows(_transitions(30, 2)))
     losses = learner.update(memory, 2, torch.tensor([True, False]))
     assert (losses[:, 1] == 0).all() and (losses[:, 0] > 0).all()
 
@@ -276,7 +296,7 @@ def test_no_target_network_by_default_and_hard_copies_every_c_updates():
     config = TrainConfig(target="hard", target_interval=3, batch_size=8, buffer_size=64)
     learner = Learner(config, QNetwork([2], [0]))
     memory = make_memory(64, [1])
-    memory.extend(_transitions(30, 1))
+    memory.extend(_rows(_transitions(30, 1)))
     target, online = learner.loss.target_value_network_params, learner.loss.value_network_params
     first = target.clone()
     for i in range(1, 7):
@@ -290,7 +310,7 @@ def test_soft_target_moves_by_tau():
     config = TrainConfig(target="soft", tau=0.25, batch_size=8, buffer_size=64)
     learner = Learner(config, QNetwork([2, 2], [0, 1]))
     memory = make_memory(64, [1, 2])
-    memory.extend(_transitions(30, 2))
+    memory.extend(_rows(_transitions(30, 2)))
     before = learner.loss.target_value_network_params.clone()
     learner.update(memory, 1)
     online = learner.loss.value_network_params
@@ -307,7 +327,7 @@ def test_non_finite_loss_names_the_simulation():
     memory = make_memory(64, [1, 2])
     data = _transitions(30, 2)
     data["next", "reward"][:, 1] = float("inf")
-    memory.extend(data)
+    memory.extend(_rows(data))
     with pytest.raises(NonFiniteLoss, match=r"simulation\(s\) \[1\]"):
         learner.update(memory, 1)
 
@@ -316,7 +336,7 @@ def test_learner_state_round_trips():
     config = TrainConfig(target="hard", target_interval=5, batch_size=8, buffer_size=64)
     a = Learner(config, QNetwork([2], [0]))
     memory = make_memory(64, [1])
-    memory.extend(_transitions(30, 1))
+    memory.extend(_rows(_transitions(30, 1)))
     a.update(memory, 7)
     b = Learner(config, QNetwork([2], [9]))
     b.load_state_dict(a.state_dict())

@@ -66,6 +66,38 @@ def test_a_run_keeps_its_map_and_says_when_the_file_changed(tmp_path, cli, monke
     assert "has changed since this run started" in err and str(out / "map.txt") in err
 
 
+@pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
+@pytest.mark.parametrize("change", ["piece moved", "piece added", "file moved"])
+def test_resume_trains_and_grades_on_the_kept_map_whatever_became_of_the_file(
+    tmp_path, cli, monkeypatch, engine, change
+):
+    """Both engines resume on the run's kept ``map.txt``: after the map file is edited (a piece
+    moved, a piece added) or moved away, the resumed run ends exactly as an uninterrupted run
+    on the original map, and its summary grades against that map's optimum."""
+    monkeypatch.chdir(tmp_path)
+    original = "S.P.\n....\n...G\n"
+    (tmp_path / "mine.txt").write_text(original)
+    (tmp_path / "same.txt").write_text(original)
+    base = {**TINY, "engine": engine, "checkpoint_every": 2, "episodes": 4}
+    base.pop("map")
+    whole = train(TrainConfig(**{**base, "episodes": 8}, map="same.txt", out=str(tmp_path / "w")))
+    run = train(TrainConfig(**base, map="mine.txt", out=str(tmp_path / "r"))).run_dir
+    if change == "piece moved":
+        (tmp_path / "mine.txt").write_text("S...\n..P.\n...G\n")
+    elif change == "piece added":
+        (tmp_path / "mine.txt").write_text("S.P.\n.P..\n...G\n")
+    else:
+        (tmp_path / "mine.txt").rename(tmp_path / "elsewhere.txt")
+    code, stdout, err = cli("train", "--resume", run, "--episodes", "8")
+    assert code == 0, err
+    assert ("has changed since this run started" in err) == (change != "file moved"), err
+    assert metrics_without_wall(run) == metrics_without_wall(whole.run_dir)
+    ours = json.loads((run / "summary.json").read_text())
+    theirs = json.loads((whole.run_dir / "summary.json").read_text())
+    for key in ("optimal", "ceiling", "greedy"):
+        assert ours[key] == theirs[key], key
+
+
 @pytest.mark.parametrize("agent", ["dqn", "tabular"])
 def test_resume_with_more_episodes_extends_a_finished_run_exactly(tmp_path, cli, agent):
     base = dict(TINY, episodes=8) if agent == "dqn" else dict(agent="tabular", map="simple_1")

@@ -1,10 +1,10 @@
 """S simulations trained together as one batched computation.
 
 TorchRL's ``Collector`` steps one env of batch ``[S]`` with the acting policy of all members:
-:class:`~trainers.engines.batched_env.BatchedWarehouseEnv` (the compiled tables) for one robot,
-:class:`~trainers.engines.fleet_env.BatchedFleetEnv` (the batched rules; every simulation on
-the same fleet world) for fleets. Each env step stores one row ``[S]`` of transitions (team
-rows in a fleet, :mod:`trainers.engines.fleet_rows`); each update samples a minibatch per
+:class:`~trainers.engines.batched_env.BatchedEnv` (the compiled tables for one robot per world,
+the batched rules for S copies of one fleet world), in the grouped robot layout for every robot
+count. Each env step stores one team row ``[S]`` (:mod:`trainers.engines.rows`; n = 1 for one
+robot), one loop for one robot and fleets; each update samples a minibatch per
 simulation and runs one loss call over all of them (the one
 :class:`~trainers.learner.Learner`). Every simulation draws only from its own generators
 (weights, exploration, minibatches), so a batch of one computes exactly what the PettingZoo
@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,17 +34,14 @@ from warehouse import n_actions
 
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
-from ..keys import ACTION_KEY, MASK_KEY, OBS_KEY, STEPS_KEY, TRANSITION_KEYS
 from ..learner import NonFiniteLoss
 from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
-from .batched_env import BatchedWarehouseEnv
+from .batched_env import BatchedEnv
 from .dqn import DQNParts, checkpoint_due, vision_columns
-from .episodes import EpisodeRow, StepArrays
-from .fleet_env import BatchedFleetEnv
-from .fleet_rows import fleet_step_arrays, team_rows
+from .episodes import EpisodeRow
 
 KIND = "dqn-batched"
 
@@ -59,7 +56,7 @@ class SimulationSpec:
     tag: str = ""
 
     def as_dict(self) -> dict:
-        return {"world": asdict(self.world), "seed": self.seed, "tag": self.tag}
+        return {"world": self.world.as_dict(), "seed": self.seed, "tag": self.tag}
 
 
 @dataclass
@@ -90,29 +87,6 @@ class SimulationResult:
         }
 
 
-def stored_transitions(steps, truncation_as_terminal: bool):
-    """The transitions ``[T, S]`` to store from time-major steps ``[T, S]``. With
-    ``truncation_as_terminal`` the step limit stops bootstrapping, as in the thesis."""
-    stored = steps.select(*TRANSITION_KEYS)
-    if truncation_as_terminal:
-        stored.set(("next", "terminated"), stored.get(("next", "done")).clone())
-    return stored
-
-
-def batch_step_arrays(steps) -> StepArrays:
-    """Time-major steps ``[T, S]`` of the batched env as ``StepArrays`` (n = 1)."""
-    nxt = steps.get("next")
-    done = nxt.get("done")[..., 0].numpy()
-    return StepArrays(
-        reward=nxt.get("reward")[..., 0].numpy(),
-        done=done,
-        finishing=done[..., None],
-        terminated=nxt.get("terminated").numpy(),
-        carrying=nxt.get("carrying")[..., None].numpy(),
-        epsilon=steps.get("epsilon")[..., 0].numpy(),
-    )
-
-
 def train_simulations(
     specs: list[SimulationSpec],
     config: TrainConfig,
@@ -121,13 +95,15 @@ def train_simulations(
     on_episode: Callable[[int, EpisodeRow, int], None] | None = None,
     keep_checkpoint: bool = False,
     tensorboard: Callable[[int], object] | None = None,
+    resume: dict | None = None,
 ) -> list[SimulationResult]:
     """Train every simulation of ``specs`` with the agent settings of ``config`` (its world
     fields and seed are not used: each spec has its own).
 
     With ``checkpoint``, the whole batch is saved there every ``config.checkpoint_every``
     episodes of its slowest learning simulation, and a call that finds the file continues from
-    it exactly (simulations already finished are not reported again). The file is removed when
+    it exactly (simulations already finished are not reported again); ``resume``, a checkpoint
+    already loaded, is continued instead of reading the file. The file is removed when
     every simulation is done, unless ``keep_checkpoint`` (then the last state is saved there).
     ``on_episode(i, row, updates)`` receives each episode simulation ``i`` finishes.
     ``tensorboard(i)``, when given, returns simulation ``i``'s TorchRL logger: its learning
@@ -136,14 +112,15 @@ def train_simulations(
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.set_num_threads(1)
     env, parts = build(specs, config)
-    fleet = isinstance(env, BatchedFleetEnv)
     parts.learner.track_values = tensorboard is not None
     episodes = parts.episodes
     results: list[SimulationResult | None] = [None] * len(specs)
     wall_before = 0.0
     wanted = [s.as_dict() for s in specs]
-    if checkpoint is not None and Path(checkpoint).exists():
+    state = resume
+    if state is None and checkpoint is not None and Path(checkpoint).exists():
         state = load_latest(Path(checkpoint))
+    if state is not None:
         if state.get("specs") != wanted:
             raise CheckpointError(f"{checkpoint}: holds other simulations than this batch")
         parts.load_state_dict(state["parts"])
@@ -172,16 +149,11 @@ def train_simulations(
         if episodes.learning.any():
             for batch in collector:
                 steps = batch.transpose(0, 1)  # [T, S]: time-major, as the storage is written
-                if fleet:
-                    stored = team_rows(steps, config.truncation_as_terminal)
-                else:
-                    stored = stored_transitions(steps, config.truncation_as_terminal)
                 before = episodes.count.copy()
-                parts.learn(stored, torch.ones(steps.shape[0], dtype=torch.int64))
+                arrays = parts.learn(steps, config.truncation_as_terminal)
                 if tensorboard is not None:
                     for i in np.flatnonzero(episodes.learning):
                         log_learning(tensorboard(int(i)), parts.learner, int(i))
-                arrays = fleet_step_arrays(steps) if fleet else batch_step_arrays(steps)
                 for i, row in episodes.consume(arrays):
                     if on_episode is not None:
                         on_episode(i, row, parts.learner.updates)
@@ -215,28 +187,13 @@ def train_simulations(
 def build(specs: list[SimulationSpec], config: TrainConfig):
     """``(env, parts)`` of a batch: one robot per world over the compiled tables (each world
     its own map and observation settings), or S copies of one fleet world over the rules."""
-    worlds = [s.world for s in specs]
-    seeds = [s.seed for s in specs]
-    robots = worlds[0].layout().n_robots
-    if robots == 1 and all(w.layout().n_robots == 1 for w in worlds):
-        env = BatchedWarehouseEnv(worlds, config.max_steps)
-        return env, DQNParts.build(config, env.obs_widths, seeds)
-    if any(w != worlds[0] for w in worlds):
-        raise ValueError(
-            "a batch of fleet simulations shares one world (map, robots and observation "
-            f"settings); got {sorted({w.map for w in worlds})}"
-        )
-    env = BatchedFleetEnv(worlds[0], len(specs))
+    env = BatchedEnv([s.world for s in specs])
     parts = DQNParts.build(
         config,
-        [env.width] * len(specs),
-        seeds,
-        robots,
+        env.obs_widths,
+        [s.seed for s in specs],
+        env.robots,
         vision_columns(env.layout, env.config),
-        obs_key=OBS_KEY,
-        action_key=ACTION_KEY,
-        steps_key=STEPS_KEY,
-        mask_key=MASK_KEY,
     )
     return env, parts
 
@@ -267,10 +224,11 @@ def train(
     resume: dict | None = None,
 ) -> dict:
     """``warehouse train --engine batched``: one simulation as a batch of one, into ``run``
-    (the same files, metrics and weights as the PettingZoo engine)."""
+    (the same files, metrics and weights as the PettingZoo engine), on ``world``'s layout (the
+    run's kept copy on a resume), continuing the checkpoint ``resume`` if given."""
     from ..runs.progress import Progress
 
-    spec = SimulationSpec(WorldSpec.of(config), config.seed)
+    spec = SimulationSpec(WorldSpec.of(config, kept=world.layout), config.seed)
     progress = Progress(config.episodes, enabled=not config.quiet)
     start = time.perf_counter()
     wall_before = float(resume["wall_s"]) if resume is not None else 0.0
@@ -290,6 +248,7 @@ def train(
             on_episode=on_episode,
             keep_checkpoint=True,
             tensorboard=(lambda i: logger) if logger is not None else None,
+            resume=resume,
         )
     finally:
         progress.close()

@@ -1,17 +1,30 @@
-"""``BatchedWarehouseEnv``: S single-robot worlds as one TorchRL env, stepped by table lookups.
+"""``BatchedEnv``: S simulations as one TorchRL env, in the grouped layout for any robot count.
 
-A thin TorchRL adapter over :class:`warehouse.stepper.TableStepper` (the stepper the PettingZoo
-env uses for one robot, here with B = S): each world can have its own map and observation
-settings; their compiled tables are concatenated with offsets, and observations are
-zero-padded to the widest world, so one gather steps all S.
+The one TorchRL env of the batched engine: a thin adapter over a
+:class:`warehouse.stepper.Stepper` with B = S worlds,
+:class:`~warehouse.stepper.TableStepper` (one gather in the compiled tables) when every world has
+one robot, each world its own map and observation settings (observations zero-padded to the
+widest), and :class:`~warehouse.stepper.RulesStepper` (the batched rules) for S copies of one
+fleet world. Whatever the robot count n (n = 1 for one robot), the output is the PettingZoo
+wrapper's layout (:mod:`trainers.engines.wrapper`) with a batch dimension ``[S]`` in front,
+entry for entry the same numbers, so every engine shares one conversion into stored rows and
+episode arrays (:mod:`trainers.engines.rows`) and a batch of one reproduces a run through
+PettingZoo exactly:
 
-Keys (batch_size ``[S]``): ``observation`` float32 ``[S, D]``, ``action`` int64 ``[S]``,
-``steps`` int64 ``[S]`` (steps taken in the current episode, 0 after a reset), ``carrying``
-int64 ``[S]``, ``reward`` float32 ``[S, 1]``, ``done`` / ``terminated`` / ``truncated`` bool
-``[S, 1]``. Worlds reset individually (TorchRL's ``"_reset"`` mask).
+- ``("robot", "observation")`` float32 ``[S, n, D]`` (zeros for robots that left at an earlier
+  step), ``("robot", "action")`` int64 ``[S, n]``, ``("robot", "mask")`` bool ``[S, n]`` (on
+  the grid), ``("robot", "reward")`` float32 ``[S, n, 1]``, ``("robot", "done" | "terminated" |
+  "truncated")`` bool ``[S, n, 1]`` (True for robots that left earlier),
+  ``("robot", "info", "blocked" | "bumped" | "carrying" | "steps")`` float32 ``[S, n]`` and
+  ``("robot", "info", "position")`` ``[S, n, 2]`` (zeros for robots that left earlier);
+- root ``done`` / ``terminated`` / ``truncated`` bool ``[S, 1]``: every robot's flag.
+
+Worlds reset individually (TorchRL's ``"_reset"`` masks).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -20,104 +33,228 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from warehouse import ObservationConfig, Rewards, n_actions
-from warehouse.stepper import TableStepper
+from warehouse.stepper import RulesStepper, Stepper, TableStepper
+from warehouse.types import State
 
+from ..keys import GROUP
 from ..worlds import WorldSpec
 
+FLAG_KEYS = ("done", "terminated", "truncated")
+#: The info entries held as columns of one float array, in this order (and ``position``).
+INFO_COLUMNS = ("blocked", "bumped", "carrying", "steps")
+#: The fields of a :class:`warehouse.types.State` a snapshot holds (None ones are left out).
+STATE_FIELDS = ("positions", "owner", "active", "steps", "pieces", "layout_id")
 
-class BatchedWarehouseEnv(EnvBase):
-    """S single-robot warehouse worlds with a shared step limit (see the module doc): a thin
-    TorchRL adapter over :class:`warehouse.stepper.TableStepper`."""
 
-    def __init__(
-        self, worlds: list[WorldSpec], max_steps: int = 500, rewards: Rewards = Rewards()
-    ) -> None:
+def make_stepper(worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> Stepper:
+    """The stepper of S simulations: the compiled tables when every world has one robot (each
+    its own map and observation settings), else the batched rules over S copies of the one
+    fleet world. The worlds share their step limit and collect rule."""
+    for key in ("max_steps", "collect"):
+        values = {getattr(w, key) for w in worlds}
+        if len(values) != 1:
+            raise ValueError(f"a batch of simulations shares one {key}; got {sorted(values)}")
+    max_steps, collect = worlds[0].max_steps, worlds[0].collect
+    layouts = [w.layout() for w in worlds]
+    configs = [ObservationConfig(w.vision, w.pieces_array, w.position) for w in worlds]
+    if all(layout.n_robots == 1 for layout in layouts):
+        return TableStepper(list(zip(layouts, configs)), rewards, max_steps, collect)
+    if any(w != worlds[0] for w in worlds):
+        raise ValueError(
+            "a batch of fleet simulations shares one world (map, robots and observation "
+            f"settings); got {sorted({w.map for w in worlds})}"
+        )
+    return RulesStepper(layouts[0], len(worlds), rewards, configs[0], max_steps, collect)
+
+
+class BatchedEnv(EnvBase):
+    """S simulations of ``worlds`` (one :class:`~trainers.worlds.WorldSpec` each; see the
+    module doc for the stepper chosen and the keys)."""
+
+    def __init__(self, worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> None:
         super().__init__(batch_size=torch.Size([len(worlds)]), device="cpu")
         self.worlds = list(worlds)
-        self.max_steps = max_steps
-        layouts = []
-        for spec in self.worlds:
-            layout = spec.layout()
-            if layout.n_robots != 1:
-                raise ValueError(
-                    f"the batched engine steps one robot per world; "
-                    f"{spec.map} has {layout.n_robots}"
-                )
-            layouts.append(
-                (layout, ObservationConfig(spec.vision, spec.pieces_array, spec.position))
-            )
-        modes = {spec.collect for spec in self.worlds}
-        if len(modes) != 1:
-            raise ValueError("a batch of simulations shares one collect mode")
-        collect = modes.pop()
-        self._world = TableStepper(layouts, rewards, max_steps, collect)
-        self.obs_widths = self._world.obs_widths
-        width = max(self.obs_widths)
-        self._pending: tuple[np.ndarray, np.ndarray] | None = None
-        s = len(worlds)
-        self.observation_spec = Composite(
-            observation=Bounded(0.0, 1.0, (s, width), dtype=torch.float32),
-            steps=Unbounded((s,), dtype=torch.int64),
-            carrying=Unbounded((s,), dtype=torch.int64),
+        self._world = make_stepper(self.worlds, rewards)
+        self.layout = self.worlds[0].layout()
+        self.config = ObservationConfig(
+            worlds[0].vision, worlds[0].pieces_array, worlds[0].position
+        )
+        self.max_steps = worlds[0].max_steps
+        s, n = len(worlds), self._world.n_robots
+        if isinstance(self._world, TableStepper):
+            self.obs_widths = list(self._world.obs_widths)
+        else:
+            self.obs_widths = [self.config.size(self.layout)] * s
+        self.robots, self.width = n, max(self.obs_widths)
+        self._last = self._reset_output(np.ones(s, dtype=bool), None)
+        self._pending: dict | None = None
+        robot = Composite(
+            observation=Bounded(0.0, 1.0, (s, n, self.width), dtype=torch.float32),
+            mask=Categorical(2, (s, n), dtype=torch.bool),
+            info=Composite(
+                blocked=Unbounded((s, n)),
+                bumped=Unbounded((s, n)),
+                carrying=Unbounded((s, n)),
+                position=Unbounded((s, n, 2)),
+                steps=Unbounded((s, n)),
+                shape=(s, n),
+            ),
+            shape=(s, n),
+        )
+        self.observation_spec = Composite({GROUP: robot}, shape=(s,))
+        actions = n_actions(worlds[0].collect)
+        self.action_spec = Composite(
+            {GROUP: Composite(action=Categorical(actions, (s, n)), shape=(s, n))},
             shape=(s,),
         )
-        self.action_spec = Categorical(n_actions(collect), shape=(s,), dtype=torch.int64)
-        self.reward_spec = Unbounded((s, 1), dtype=torch.float32)
+        self.reward_spec = Composite(
+            {GROUP: Composite(reward=Unbounded((s, n, 1)), shape=(s, n))}, shape=(s,)
+        )
+        flags = {k: Categorical(2, (s, n, 1), dtype=torch.bool) for k in FLAG_KEYS}
         self.done_spec = Composite(
+            {GROUP: Composite(flags, shape=(s, n))},
             done=Categorical(2, (s, 1), dtype=torch.bool),
             terminated=Categorical(2, (s, 1), dtype=torch.bool),
             truncated=Categorical(2, (s, 1), dtype=torch.bool),
             shape=(s,),
         )
 
-    def _observe(self, done: torch.Tensor | None = None) -> TensorDict:
-        world = self._world
-        zeros = torch.zeros(world.batch, 1, dtype=torch.bool)
-        return TensorDict(
-            {
-                "observation": torch.from_numpy(world.observe()[:, 0]),
-                "steps": torch.from_numpy(world.steps.copy()),
-                "carrying": torch.from_numpy(world.carrying()),
-                "done": zeros if done is None else done,
-                "terminated": zeros.clone(),
-                "truncated": zeros.clone(),
-            },
-            batch_size=self.batch_size,
-        )
-
-    def snapshot(self) -> dict[str, torch.Tensor]:
-        """Every world's state index and step count, for a checkpoint."""
-        return {
-            "state": torch.from_numpy(self._world.index.copy()),
-            "steps": torch.from_numpy(self._world.steps.copy()),
-        }
-
-    def restore_on_next_reset(self, snapshot: dict[str, torch.Tensor]) -> None:
-        """Make full resets continue ``snapshot`` until the next step (collectors reset
-        without arguments, possibly more than once, before stepping)."""
-        self._pending = (snapshot["state"].numpy().copy(), snapshot["steps"].numpy().copy())
+    # -- TorchRL ---------------------------------------------------------------------------
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        mask = None if tensordict is None else tensordict.get("_reset", None)
+        mask = None
+        if tensordict is not None:
+            mask = tensordict.get("_reset", None)
+            if mask is None and (GROUP, "_reset") in tensordict.keys(include_nested=True):
+                mask = tensordict.get((GROUP, "_reset")).reshape(self._world.batch, -1).any(-1)
         if mask is None and self._pending is not None:
-            self._world.restore_indices(*self._pending)
-        elif mask is None:
-            self._world.reset()
-        else:
-            self._world.reset(mask.reshape(-1).numpy())
-        return self._observe()
+            self._restore(self._pending)
+            return self._output(self._last)
+        worlds = self._world.batch
+        chosen = np.ones(worlds, dtype=bool) if mask is None else mask.reshape(-1).numpy()
+        self._world.reset(None if mask is None else chosen)
+        self._last = self._reset_output(chosen, self._last)
+        return self._output(self._last)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._pending = None
-        action = tensordict.get("action").numpy()
-        out = self._world.step(action[:, None])
-        terminated = torch.from_numpy(out.terminated)
-        truncated = torch.from_numpy(out.truncated)
-        result = self._observe(terminated | truncated)
-        result.set("terminated", terminated)
-        result.set("truncated", truncated)
-        result.set("reward", torch.from_numpy(out.reward))
-        return result
+        actions = tensordict.get((GROUP, "action")).numpy()
+        acted = self._world.state.active
+        out = self._world.step(actions)
+        state = self._world.state
+        obs = self._world.observe() * acted[..., None]
+        left = ~acted
+        terminated = out.terminated | left
+        truncated = out.truncated | left
+        steps = np.repeat(state.steps[:, None], self.robots, axis=1)
+        columns = [out.blocked, out.bumped, state.carrying(), steps]
+        info = np.stack(columns, axis=-1).astype(np.float32) * acted[..., None]
+        position = state.positions.astype(np.float32) * acted[..., None]
+        self._last = _Outputs(obs, state.active.copy(), terminated, truncated, info, position)
+        reward = (out.reward * acted)[..., None].astype(np.float32)
+        return self._output(self._last, reward)
 
     def _set_seed(self, seed: int | None) -> None:
         """The worlds are deterministic; nothing to seed."""
+
+    # -- checkpoints -----------------------------------------------------------------------
+
+    def snapshot(self) -> dict:
+        """Every world's state (:data:`STATE_FIELDS`) and the last output, for a checkpoint."""
+        state = self._world.state
+        snapshot = {
+            key: torch.from_numpy(getattr(state, key).copy())
+            for key in STATE_FIELDS
+            if getattr(state, key) is not None
+        }
+        snapshot["last"] = self._output(self._last)
+        return snapshot
+
+    def restore_on_next_reset(self, snapshot: dict) -> None:
+        """Make full resets continue ``snapshot`` until the next step (collectors reset
+        without arguments, possibly more than once, before stepping)."""
+        self._pending = snapshot
+
+    def _restore(self, snapshot: dict) -> None:
+        if "state" in snapshot:  # a one-robot batch of 0.1.0: table indices and steps
+            self._world.restore_indices(snapshot["state"].numpy(), snapshot["steps"].numpy())
+            self._last = self._reset_output(np.ones(self._world.batch, dtype=bool), None)
+            return
+        fields = {k: snapshot[k].numpy().copy() for k in STATE_FIELDS if k in snapshot}
+        self._world.set_state(State(**fields))
+        group = snapshot["last"].get(GROUP)
+        info = group.get("info")
+        self._last = _Outputs(
+            group.get("observation").numpy().copy(),
+            group.get("mask").numpy().copy(),
+            group.get("terminated").numpy()[..., 0].copy(),
+            group.get("truncated").numpy()[..., 0].copy(),
+            np.stack([info.get(key).numpy() for key in INFO_COLUMNS], axis=-1),
+            info.get("position").numpy().copy(),
+        )
+
+    # -- outputs ---------------------------------------------------------------------------
+
+    def _reset_output(self, chosen: np.ndarray, last: _Outputs | None) -> _Outputs:
+        """The reset output: the worlds' current state where ``chosen`` (fresh worlds, or
+        worlds just restored), the last output elsewhere."""
+        state = self._world.state
+        worlds = len(state.steps)
+        no = np.zeros((worlds, self.robots), dtype=bool)
+        steps = np.repeat(state.steps[:, None], self.robots, axis=1)
+        info = np.stack([no, no, state.carrying(), steps], axis=-1).astype(np.float32)
+        fresh = _Outputs(
+            self._world.observe(), state.active.copy(), no, no, info,
+            state.positions.astype(np.float32),
+        )  # fmt: skip
+        if last is None:
+            return fresh
+        return _Outputs(*(_pick(chosen, new, old) for new, old in zip(fresh, last)))
+
+    def _output(self, last: _Outputs, reward: np.ndarray | None = None) -> TensorDict:
+        """The TensorDict of ``last``: a step's (with ``reward`` ``[S, n, 1]`` and the root
+        flags: every robot's) or a reset's (no reward; root flags False)."""
+        s, n = self.batch_size[0], self.robots
+        terminated, truncated = last.terminated, last.truncated
+        columns = {
+            key: torch.from_numpy(last.info[..., k].copy()) for k, key in enumerate(INFO_COLUMNS)
+        }
+        columns["position"] = torch.from_numpy(last.position.copy())
+        group = {
+            "observation": torch.from_numpy(np.ascontiguousarray(last.obs, dtype=np.float32)),
+            "mask": torch.from_numpy(last.active.copy()),
+            "done": torch.from_numpy((terminated | truncated)[..., None]),
+            "terminated": torch.from_numpy(terminated[..., None].copy()),
+            "truncated": torch.from_numpy(truncated[..., None].copy()),
+            "info": TensorDict._new_unsafe(columns, batch_size=torch.Size([s, n])),
+        }
+        if reward is None:
+            zeros = torch.zeros(s, 1, dtype=torch.bool)
+            flags = {"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()}
+        else:
+            group["reward"] = torch.from_numpy(reward)
+            flags = {
+                "done": torch.from_numpy((terminated | truncated).all(-1, keepdims=True)),
+                "terminated": torch.from_numpy(terminated.all(-1, keepdims=True)),
+                "truncated": torch.from_numpy(truncated.all(-1, keepdims=True)),
+            }
+        robots = TensorDict._new_unsafe(group, batch_size=torch.Size([s, n]))
+        return TensorDict._new_unsafe({GROUP: robots, **flags}, batch_size=torch.Size([s]))
+
+
+class _Outputs(NamedTuple):
+    """The last output of S worlds as arrays: ``obs`` float32 ``[S, n, D]``, ``active``,
+    ``terminated``, ``truncated`` bool ``[S, n]``, ``info`` float32 ``[S, n, 4]`` (the
+    ``INFO_COLUMNS``), ``position`` float32 ``[S, n, 2]``."""
+
+    obs: np.ndarray
+    active: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    info: np.ndarray
+    position: np.ndarray
+
+
+def _pick(where: np.ndarray, new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """``new`` in the worlds ``where`` ``[S]`` is True, ``old`` in the others."""
+    return np.where(where.reshape(-1, *([1] * (new.ndim - 1))), new, old)

@@ -1,7 +1,8 @@
 """What every DQN engine is made of, built and checkpointed in one place.
 
-An engine (one run through PettingZoo, or S simulations over the compiled tables) differs only
-in its env and in how it turns a collected batch into stored transitions and ``StepArrays``.
+An engine (one run through PettingZoo, or S simulations of the batched env) differs only in its
+env; both emit the grouped robot layout (n = 1 for one robot), so a collected batch becomes
+stored team rows and ``StepArrays`` by one conversion (:mod:`trainers.engines.rows`).
 Everything else is here: the members' network, the one :class:`~trainers.learner.Learner`, the
 schedule and acting policy, the per-simulation memory, the episode log, the collector, the
 learning step after each batch and the checkpoint rule.
@@ -22,12 +23,21 @@ from warehouse import Layout, ObservationConfig, n_actions
 
 from ..config import TrainConfig
 from ..exploration import ThesisPolicy
-from ..keys import EXPLORATION_SEED, NETWORK_SEED, REPLAY_SEED
+from ..keys import (
+    ACTION_KEY,
+    EXPLORATION_SEED,
+    MASK_KEY,
+    NETWORK_SEED,
+    OBS_KEY,
+    REPLAY_SEED,
+    STEPS_KEY,
+)
 from ..learner import Learner
 from ..memory import make_memory
 from ..network import QNetwork, RobotQ
 from ..schedule import ThesisSchedule
-from .episodes import EpisodeLog
+from .episodes import EpisodeLog, StepArrays
+from .rows import step_arrays, team_rows
 
 
 @dataclass
@@ -51,8 +61,10 @@ class DQNParts:
         seeds: list[int],
         robots: int = 1,
         vision_columns: int = 0,
-        **policy_keys,
+        mask: bool = True,
     ) -> DQNParts:
+        """The parts of S simulations reading the grouped layout; ``mask``: whether the env
+        writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not)."""
         if config.agent_id and robots > 1:
             widths = [w + robots for w in widths]  # the one-hot robot index
         actions = n_actions(config.collect)
@@ -67,7 +79,14 @@ class DQNParts:
         )
         robot_q = RobotQ(net, robots, config.agent_id and robots > 1)
         policy = ThesisPolicy(
-            robot_q, schedule, [s + EXPLORATION_SEED for s in seeds], robots, **policy_keys
+            robot_q,
+            schedule,
+            [s + EXPLORATION_SEED for s in seeds],
+            robots,
+            obs_key=OBS_KEY,
+            action_key=ACTION_KEY,
+            steps_key=STEPS_KEY,
+            mask_key=MASK_KEY if mask else None,
         )
         return cls(
             net=net,
@@ -77,11 +96,13 @@ class DQNParts:
             episodes=EpisodeLog(len(seeds), robots, config.episodes),
         )
 
-    def learn(self, stored: TensorDictBase, added: torch.Tensor) -> None:
-        """The learning step after a collector batch, for every engine: store ``stored``
-        (``[rows, S]`` transitions; ``added`` ``[T]`` rows per env step), then run the updates
-        now due on the members still learning, and count their losses in the running
-        episodes."""
+    def learn(self, steps: TensorDictBase, truncation_as_terminal: bool) -> StepArrays:
+        """The learning step after a collector batch, for every engine: store the team rows of
+        the time-major grouped ``steps`` ``[T, S]`` (one per env step and simulation), run
+        the updates now due on the members still learning and count their losses in the
+        running episodes. Returns the steps as ``StepArrays`` for the episode log."""
+        stored = team_rows(steps, truncation_as_terminal, self.learner.row_keys)
+        added = torch.ones(steps.shape[0], dtype=torch.int64)
         due = self.learner.updates_due(len(self.memory), added)
         self.memory.extend(stored)
         learning = torch.from_numpy(self.episodes.learning)
@@ -95,6 +116,7 @@ class DQNParts:
             learning = learning & started
         losses = self.learner.update(self.memory, due, None if learning.all() else learning)
         self.episodes.add_losses(losses.numpy())
+        return step_arrays(steps)
 
     def collector(self, env, frames_per_batch: int) -> Collector:
         """TorchRL's collector over ``env`` with the acting policy. The collector calls the
@@ -126,8 +148,32 @@ class DQNParts:
     def load_state_dict(self, state: dict) -> None:
         self.learner.load_state_dict(state["learner"])
         self.policy.load_exploration_state(state["exploration"])
-        self.memory.load_state_dict(state["memory"])
+        self.memory.load_state_dict(upgrade_flat_memory(state["memory"]))
         self.episodes.load_state_dict(state["episodes"])
+
+
+#: A one-robot memory of 0.1.0 held flat transitions; their entries in a team row of n = 1.
+FLAT_TO_ROW = {
+    "observation": "observation",
+    "action": "action",
+    "next.observation": "next.observation",
+    "next.reward": "next.robot_reward",
+    "next.done": "next.robot_done",
+    "next.terminated": "next.robot_terminated",
+}
+
+
+def upgrade_flat_memory(memory: dict) -> dict:
+    """A replay memory's state dict with 0.1.0's flat one-robot transitions ``[capacity, S]``
+    rewritten as team rows of one robot (every entry gains the agent dimension n = 1 after
+    ``[capacity, S]``); any other memory is returned as it is."""
+    storage = memory.get("_storage", {})
+    entries = storage.get("_storage") if isinstance(storage, dict) else None
+    if not isinstance(entries, dict) or "next.reward" not in entries:
+        return memory
+    rows = type(entries)((FLAT_TO_ROW[key], value.unsqueeze(2)) for key, value in entries.items())
+    rows._metadata = getattr(entries, "_metadata", None)  # the batch size [capacity, S]
+    return {**memory, "_storage": {**storage, "_storage": rows}}
 
 
 def vision_columns(layout: Layout, observation: ObservationConfig) -> int:

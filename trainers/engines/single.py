@@ -1,11 +1,11 @@
 """One simulation through the PettingZoo env: TorchRL's collector feeds the learner.
 
 The loop, after TorchRL's ``sota-implementations/dqn``: collect ``frames_per_batch`` env
-steps through :class:`~trainers.engines.wrapper.WarehouseWrapper`, store the per-robot
-transitions, run the updates due (none until the memory is full), log each episode that ended,
-checkpoint at the end of the batch in which every ``checkpoint_every``-th episode ended.
-Any number of robots: a fleet's robots share one network, and its memory holds one team row
-per env step (:mod:`trainers.engines.fleet_rows`), which every fleet learner reads.
+steps through :class:`~trainers.engines.wrapper.WarehouseWrapper`, store one team row per env
+step (:mod:`trainers.engines.rows`; n = 1 for one robot), run the updates due (none until the
+memory is full), log each episode that ended, checkpoint at the end of the batch in which every
+``checkpoint_every``-th episode ended. Any number of robots, one loop: a fleet's robots share
+one network.
 
 The run is a batch of one of the parts every engine shares (:mod:`trainers.engines.dqn`), so
 it computes exactly what the batched engine computes for the same seed. A checkpoint holds
@@ -18,21 +18,18 @@ from __future__ import annotations
 import logging
 import time
 
-import torch
-
 import warehouse
 
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
-from ..keys import ACTION_KEY, MASK_KEY, OBS_KEY, STEPS_KEY
+from ..keys import OBS_KEY
 from ..learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from .dqn import DQNParts, checkpoint_due, vision_columns
-from .fleet_rows import fleet_step_arrays, team_rows
-from .wrapper import flatten_transitions, make_env, step_arrays
+from .wrapper import make_env
 
 KIND = "dqn"
 
@@ -48,10 +45,7 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
         [config.seed],
         robots,
         vision_columns(world.layout, world.obs_config),
-        obs_key=OBS_KEY,
-        action_key=ACTION_KEY,
-        steps_key=STEPS_KEY,
-        mask_key=MASK_KEY if env.use_mask else None,
+        mask=env.use_mask,
     )
     return env, parts
 
@@ -67,7 +61,6 @@ def train(
     given); returns the summary dictionary."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
     env, parts = build(config, world)
-    fleet = len(world.possible_agents) > 1
     episodes, learner = parts.episodes, parts.learner
     learner.track_values = logger is not None
     wall_before = 0.0
@@ -103,12 +96,8 @@ def train(
         if episodes.learning[0]:
             for batch in collector:
                 before = episodes.count.copy()
-                if fleet:
-                    stored = team_rows(batch.unsqueeze(1), config.truncation_as_terminal)
-                else:
-                    stored = flatten_transitions(batch, config.truncation_as_terminal)
-                try:
-                    parts.learn(stored, torch.ones(len(batch), dtype=torch.int64))
+                try:  # [T] -> [T, 1]: a batch of one simulation
+                    arrays = parts.learn(batch.unsqueeze(1), config.truncation_as_terminal)
                 except NonFiniteLoss:
                     raise NonFiniteLoss(
                         f"non-finite loss in episode {int(episodes.count[0]) + 1}, between env "
@@ -117,7 +106,6 @@ def train(
                         "is kept"
                     ) from None
                 log_learning(logger, learner, 0)
-                arrays = fleet_step_arrays(batch.unsqueeze(1)) if fleet else step_arrays(batch)
                 for _, row in episodes.consume(arrays):
                     metrics = row.as_metrics()
                     metrics["wall_s"] = wall_before + time.perf_counter() - start

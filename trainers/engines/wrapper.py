@@ -1,5 +1,7 @@
-"""The PettingZoo env as a TorchRL env: ``PettingZooWrapper`` with a lean step, and the
-conversions of its grouped batches into stored transitions and episode arrays.
+"""The PettingZoo env as a TorchRL env: ``PettingZooWrapper`` with a lean step.
+
+Its grouped batches are the batched env's layout with S = 1 (:mod:`trainers.engines.rows`
+turns both into stored rows and episode arrays).
 
 Key layout (one robot or several; the group ``"robot"`` is the agent dimension n):
 ``("robot", "observation")`` float32 ``[n, D]``, ``("robot", "action")`` int64 ``[n]``,
@@ -20,8 +22,7 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 import warehouse
 
-from ..keys import ACTION_KEY, CARRYING_KEY, EPSILON_KEY, GROUP, MASK_KEY, OBS_KEY
-from .episodes import StepArrays
+from ..keys import ACTION_KEY, GROUP, OBS_KEY
 
 
 class WarehouseWrapper(PettingZooWrapper):
@@ -143,49 +144,3 @@ def make_env(world: warehouse.WarehouseEnv, seed: int) -> WarehouseWrapper:
             done_on_any=False if fleet else None,
             seed=seed,
         )
-
-
-def flatten_transitions(batch: TensorDictBase, truncation_as_terminal: bool) -> TensorDict:
-    """Per-robot transitions ``[k, 1]`` (one simulation) from a collected batch ``[T]``.
-
-    Robots that had finished before a step (``("robot", "mask")`` False) are dropped. With
-    ``truncation_as_terminal`` the step limit stops bootstrapping, as in the thesis.
-    """
-    n_obs = batch.get(OBS_KEY).shape[-1]
-    group, nxt = batch.get(GROUP), batch.get(("next", GROUP))
-    terminated = nxt.get("done") if truncation_as_terminal else nxt.get("terminated")
-    flat = TensorDict(
-        {
-            "observation": group.get("observation").reshape(-1, n_obs),
-            "action": group.get("action").reshape(-1),
-            "next": {
-                "observation": nxt.get("observation").reshape(-1, n_obs),
-                "reward": nxt.get("reward").reshape(-1, 1),
-                "done": nxt.get("done").reshape(-1, 1),
-                "terminated": terminated.reshape(-1, 1),
-            },
-        },
-        batch_size=[group.get("action").numel()],
-    )
-    if "mask" in group:
-        flat = flat[group.get("mask").reshape(-1)]
-    return flat.unsqueeze(-1)
-
-
-def step_arrays(batch: TensorDictBase) -> StepArrays:
-    """A batch ``[T]`` of one simulation as ``StepArrays`` (S = 1)."""
-    t = len(batch)
-    nxt = batch.get("next")
-    robot_done = nxt.get((GROUP, "done")).reshape(t, -1)
-    if MASK_KEY in batch.keys(include_nested=True):
-        alive = batch.get(MASK_KEY).reshape(t, -1)
-    else:
-        alive = torch.ones_like(robot_done)
-    return StepArrays(
-        reward=nxt.get((GROUP, "reward")).reshape(t, -1).sum(-1, keepdim=True).numpy(),
-        done=nxt.get("done").reshape(t, 1).numpy(),
-        finishing=(robot_done & alive).reshape(t, 1, -1).numpy(),
-        terminated=nxt.get((GROUP, "terminated")).reshape(t, 1, -1).numpy(),
-        carrying=nxt.get(CARRYING_KEY).reshape(t, 1, -1).numpy(),
-        epsilon=batch.get(EPSILON_KEY).reshape(t, 1).numpy(),
-    )

@@ -1,13 +1,15 @@
-"""A fleet's collected steps as team rows for the memory, and as episode arrays.
+"""Collected steps as team rows for the memory, and as episode arrays: one conversion for every
+engine and robot count.
 
-Both fleet engines (one simulation through the PettingZoo wrapper, S simulations through
-:class:`~trainers.engines.fleet_env.BatchedFleetEnv`) collect the same grouped layout: robot
-entries under ``"robot"`` with the agent dimension n last, ``("robot", "mask")`` the robots on
-the grid (before the step at the root, after it under ``"next"``), observations zero for a
-robot that left at an earlier step, episode flags at the root. Here they become, per env step
-and simulation, one **team row** of n robot transitions (so a memory of ``buffer_size``
-transitions is ``ceil(buffer_size / n)`` rows, that many env steps of every simulation, and
-"memory full" comes at the same step for all of them):
+Both engines (one simulation through the PettingZoo wrapper, S simulations through
+:class:`~trainers.engines.batched_env.BatchedEnv`) collect the same grouped layout, for one
+robot (n = 1) as for a fleet: robot entries under ``"robot"`` with the agent dimension n last,
+``("robot", "mask")`` the robots on the grid (before the step at the root, after it under
+``"next"``; the PettingZoo wrapper of one robot has none: its robot acts at every step),
+observations zero for a robot that left at an earlier step, episode flags at the root. Here
+they become, per env step and simulation, one **team row** of n robot transitions (so a memory
+of ``buffer_size`` transitions is ``ceil(buffer_size / n)`` rows, that many env steps of every
+simulation, and "memory full" comes at the same step for all of them):
 
 ===============================  ===========  ==============================================
 key                              shape        meaning
@@ -26,6 +28,7 @@ key                              shape        meaning
 ===============================  ===========  ==============================================
 
 With ``truncation_as_terminal`` the step limit ends bootstrapping for robots and team alike.
+The memory keeps the entries its learner reads (:attr:`trainers.learner.Learner.row_keys`).
 """
 
 from __future__ import annotations
@@ -37,10 +40,19 @@ from ..keys import EPSILON_KEY, GROUP
 from .episodes import StepArrays
 
 
-def team_rows(steps: TensorDictBase, truncation_as_terminal: bool) -> TensorDict:
-    """Team rows ``[T, S]`` (table above) from time-major grouped steps ``[T, S]``."""
+def acting(group: TensorDictBase) -> torch.Tensor:
+    """``[..., n]`` bool: the robots that act at each step (all of them without a mask)."""
+    mask = group.get("mask", None)
+    return torch.ones(group.get("action").shape, dtype=torch.bool) if mask is None else mask
+
+
+def team_rows(
+    steps: TensorDictBase, truncation_as_terminal: bool, keys: tuple | None = None
+) -> TensorDict:
+    """Team rows ``[T, S]`` (table above, only ``keys`` when given) from time-major grouped
+    steps ``[T, S]``."""
     group, nxt = steps.get(GROUP), steps.get(("next", GROUP))
-    acted = group.get("mask")  # [T, S, n]
+    acted = acting(group)  # [T, S, n]
     robot_done = nxt.get("done") & acted.unsqueeze(-1)
     robot_terminated = robot_done if truncation_as_terminal else nxt.get("terminated")
     robot_terminated = robot_terminated & acted.unsqueeze(-1)
@@ -48,7 +60,7 @@ def team_rows(steps: TensorDictBase, truncation_as_terminal: bool) -> TensorDict
     alive = acted & ~robot_terminated.squeeze(-1)
     done = steps.get(("next", "done"))
     terminated = done if truncation_as_terminal else done & ~alive.any(-1, keepdim=True)
-    return TensorDict(
+    rows = TensorDict(
         {
             "observation": group.get("observation"),
             "action": group.get("action"),
@@ -66,12 +78,13 @@ def team_rows(steps: TensorDictBase, truncation_as_terminal: bool) -> TensorDict
         },
         batch_size=steps.shape,
     )
+    return rows if keys is None else rows.select(*keys)
 
 
-def fleet_step_arrays(steps: TensorDictBase) -> StepArrays:
+def step_arrays(steps: TensorDictBase) -> StepArrays:
     """Time-major grouped steps ``[T, S]`` as ``StepArrays`` (n robots)."""
     group, nxt = steps.get(GROUP), steps.get(("next", GROUP))
-    acted = group.get("mask")
+    acted = acting(group)
     info = nxt.get("info")
     robot_blocked = (info.get("blocked") > 0) & (info.get("bumped") == 0) & acted
     return StepArrays(
