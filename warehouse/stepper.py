@@ -78,6 +78,10 @@ class Stepper(abc.ABC):
     def set_state(self, state: State) -> None:
         """Take over ``state`` (e.g. a snapshot's)."""
 
+    def carrying(self) -> np.ndarray:
+        """(B, n) int64: the pieces each robot holds (``state.carrying()``)."""
+        return self.state.carrying()
+
     def motion_draws(self, rng: np.random.Generator) -> np.ndarray | None:
         """One world's draws for moving pieces from ``rng``; None when pieces do not move."""
         return None
@@ -367,9 +371,9 @@ class TableStepper(Stepper):
         return self._obs[self.index][:, None, :]
 
     def carrying(self) -> np.ndarray:
-        """(B,) int64: the pieces each world's robot holds."""
+        """(B, 1) int64: the pieces each world's robot holds (one gather)."""
         self._arrays()
-        return self._carried[self.index]
+        return self._carried[self.index][:, None]
 
     def restore_indices(self, index: np.ndarray, steps: np.ndarray) -> None:
         """Take over table indices (B,) and step counts (B,), every robot on the grid (a

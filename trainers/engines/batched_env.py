@@ -86,8 +86,9 @@ class BatchedEnv(EnvBase):
         else:
             self.obs_widths = [self.config.size(self.layout)] * s
         self.robots, self.width = n, max(self.obs_widths)
-        self._last = self._reset_output(np.ones(s, dtype=bool), None)
-        self._pending: dict | None = None
+        # Plain attributes, out of nn.Module's __setattr__ path (set at every step).
+        self.__dict__["_last"] = self._reset_output(np.ones(s, dtype=bool), None)
+        self.__dict__["_pending"] = None
         robot = Composite(
             observation=Bounded(0.0, 1.0, (s, n, self.width), dtype=torch.float32),
             mask=Categorical(2, (s, n), dtype=torch.bool),
@@ -133,29 +134,50 @@ class BatchedEnv(EnvBase):
         worlds = self._world.batch
         chosen = np.ones(worlds, dtype=bool) if mask is None else mask.reshape(-1).numpy()
         self._world.reset(None if mask is None else chosen)
-        self._last = self._reset_output(chosen, self._last)
+        self.__dict__["_last"] = self._reset_output(chosen, self._last)
         return self._output(self._last)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        self._pending = None
+        self.__dict__["_pending"] = None
         actions = tensordict.get((GROUP, "action")).numpy()
-        acted = self._world.state.active
+        acted = self._last.active  # the robots on the grid before the step
         out = self._world.step(actions)
         state = self._world.state
-        obs = self._world.observe() * acted[..., None]
-        left = ~acted
-        terminated = out.terminated | left
-        truncated = out.truncated | left
-        steps = np.repeat(state.steps[:, None], self.robots, axis=1)
-        columns = [out.blocked, out.bumped, state.carrying(), steps]
-        info = np.stack(columns, axis=-1).astype(np.float32) * acted[..., None]
-        position = state.positions.astype(np.float32) * acted[..., None]
-        self._last = _Outputs(obs, state.active.copy(), terminated, truncated, info, position)
-        reward = (out.reward * acted)[..., None].astype(np.float32)
-        return self._output(self._last, reward)
+        shape = acted.shape
+        f32 = np.float32
+        last = _Outputs(
+            self._world.observe(),
+            state.active.copy(),
+            out.terminated,
+            out.truncated,
+            out.blocked.astype(f32),
+            out.bumped.astype(f32),
+            self._world.carrying().astype(f32),
+            np.broadcast_to(state.steps[:, None], shape).astype(f32),
+            state.positions.astype(f32),
+        )
+        reward = out.reward.astype(f32)
+        if not acted.all():  # robots that left earlier: zeros, and done, as TorchRL's wrapper
+            left, on = ~acted, acted[..., None]
+            last = last._replace(
+                obs=last.obs * on,
+                terminated=last.terminated | left,
+                truncated=last.truncated | left,
+                **{key: getattr(last, key) * acted for key in INFO_COLUMNS},
+                position=last.position * on,
+            )
+            reward = reward * acted
+        self.__dict__["_last"] = last
+        return self._output(last, reward[..., None])
 
     def _set_seed(self, seed: int | None) -> None:
         """The worlds are deterministic; nothing to seed."""
+
+    def _step_proc_data(self, next_tensordict_out: TensorDictBase) -> TensorDictBase:
+        """TorchRL's post-step pass reshapes rewards and completes missing done entries; a
+        step here already has every reward and done entry in its spec's shape
+        (``check_env_specs`` passes), and the pass cost a fifth of a one-robot step."""
+        return next_tensordict_out
 
     # -- checkpoints -----------------------------------------------------------------------
 
@@ -173,23 +195,24 @@ class BatchedEnv(EnvBase):
     def restore_on_next_reset(self, snapshot: dict) -> None:
         """Make full resets continue ``snapshot`` until the next step (collectors reset
         without arguments, possibly more than once, before stepping)."""
-        self._pending = snapshot
+        self.__dict__["_pending"] = snapshot
 
     def _restore(self, snapshot: dict) -> None:
         if "state" in snapshot:  # a one-robot batch of 0.1.0: table indices and steps
             self._world.restore_indices(snapshot["state"].numpy(), snapshot["steps"].numpy())
-            self._last = self._reset_output(np.ones(self._world.batch, dtype=bool), None)
+            everything = np.ones(self._world.batch, dtype=bool)
+            self.__dict__["_last"] = self._reset_output(everything, None)
             return
         fields = {k: snapshot[k].numpy().copy() for k in STATE_FIELDS if k in snapshot}
         self._world.set_state(State(**fields))
         group = snapshot["last"].get(GROUP)
         info = group.get("info")
-        self._last = _Outputs(
+        self.__dict__["_last"] = _Outputs(
             group.get("observation").numpy().copy(),
             group.get("mask").numpy().copy(),
             group.get("terminated").numpy()[..., 0].copy(),
             group.get("truncated").numpy()[..., 0].copy(),
-            np.stack([info.get(key).numpy() for key in INFO_COLUMNS], axis=-1),
+            *(info.get(key).numpy().copy() for key in INFO_COLUMNS),
             info.get("position").numpy().copy(),
         )
 
@@ -199,12 +222,12 @@ class BatchedEnv(EnvBase):
         """The reset output: the worlds' current state where ``chosen`` (fresh worlds, or
         worlds just restored), the last output elsewhere."""
         state = self._world.state
-        worlds = len(state.steps)
-        no = np.zeros((worlds, self.robots), dtype=bool)
-        steps = np.repeat(state.steps[:, None], self.robots, axis=1)
-        info = np.stack([no, no, state.carrying(), steps], axis=-1).astype(np.float32)
+        no = np.zeros((len(state.steps), self.robots), dtype=bool)
+        zero = no.astype(np.float32)
         fresh = _Outputs(
-            self._world.observe(), state.active.copy(), no, no, info,
+            self._world.observe(), state.active.copy(), no, no, zero, zero,
+            self._world.carrying().astype(np.float32),
+            np.broadcast_to(state.steps[:, None], no.shape).astype(np.float32),
             state.positions.astype(np.float32),
         )  # fmt: skip
         if last is None:
@@ -213,19 +236,19 @@ class BatchedEnv(EnvBase):
 
     def _output(self, last: _Outputs, reward: np.ndarray | None = None) -> TensorDict:
         """The TensorDict of ``last``: a step's (with ``reward`` ``[S, n, 1]`` and the root
-        flags: every robot's) or a reset's (no reward; root flags False)."""
+        flags: every robot's) or a reset's (no reward; root flags False). No copies: the
+        arrays of an output are never written after it is made."""
         s, n = self.batch_size[0], self.robots
         terminated, truncated = last.terminated, last.truncated
-        columns = {
-            key: torch.from_numpy(last.info[..., k].copy()) for k, key in enumerate(INFO_COLUMNS)
-        }
-        columns["position"] = torch.from_numpy(last.position.copy())
+        done = terminated | truncated
+        columns = {key: torch.from_numpy(getattr(last, key)) for key in INFO_COLUMNS}
+        columns["position"] = torch.from_numpy(last.position)
         group = {
-            "observation": torch.from_numpy(np.ascontiguousarray(last.obs, dtype=np.float32)),
-            "mask": torch.from_numpy(last.active.copy()),
-            "done": torch.from_numpy((terminated | truncated)[..., None]),
-            "terminated": torch.from_numpy(terminated[..., None].copy()),
-            "truncated": torch.from_numpy(truncated[..., None].copy()),
+            "observation": torch.from_numpy(last.obs),
+            "mask": torch.from_numpy(last.active),
+            "done": torch.from_numpy(done[..., None]),
+            "terminated": torch.from_numpy(terminated[..., None]),
+            "truncated": torch.from_numpy(truncated[..., None]),
             "info": TensorDict._new_unsafe(columns, batch_size=torch.Size([s, n])),
         }
         if reward is None:
@@ -233,25 +256,32 @@ class BatchedEnv(EnvBase):
             flags = {"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()}
         else:
             group["reward"] = torch.from_numpy(reward)
-            flags = {
-                "done": torch.from_numpy((terminated | truncated).all(-1, keepdims=True)),
-                "terminated": torch.from_numpy(terminated.all(-1, keepdims=True)),
-                "truncated": torch.from_numpy(truncated.all(-1, keepdims=True)),
-            }
+            if n == 1:  # every robot's flag is the one robot's
+                flags = {"done": group["done"][:, 0], "terminated": group["terminated"][:, 0]}
+                flags["truncated"] = group["truncated"][:, 0]
+            else:
+                flags = {
+                    "done": torch.from_numpy(done.all(-1, keepdims=True)),
+                    "terminated": torch.from_numpy(terminated.all(-1, keepdims=True)),
+                    "truncated": torch.from_numpy(truncated.all(-1, keepdims=True)),
+                }
         robots = TensorDict._new_unsafe(group, batch_size=torch.Size([s, n]))
         return TensorDict._new_unsafe({GROUP: robots, **flags}, batch_size=torch.Size([s]))
 
 
 class _Outputs(NamedTuple):
     """The last output of S worlds as arrays: ``obs`` float32 ``[S, n, D]``, ``active``,
-    ``terminated``, ``truncated`` bool ``[S, n]``, ``info`` float32 ``[S, n, 4]`` (the
-    ``INFO_COLUMNS``), ``position`` float32 ``[S, n, 2]``."""
+    ``terminated``, ``truncated`` bool ``[S, n]``, the ``INFO_COLUMNS`` float32 ``[S, n]``,
+    ``position`` float32 ``[S, n, 2]``."""
 
     obs: np.ndarray
     active: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
-    info: np.ndarray
+    blocked: np.ndarray
+    bumped: np.ndarray
+    carrying: np.ndarray
+    steps: np.ndarray
     position: np.ndarray
 
 
