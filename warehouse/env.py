@@ -278,6 +278,7 @@ class WarehouseEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(layout.n_robots)]
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
         self._no_actions = [0] * len(self.possible_agents)  # copied for each step's actions
+        self._solo = len(self.possible_agents) == 1 and self.finished == "leave"
         self.agents: list[str] = []
         self._live: list[str] = []  # the robots on the grid; ``agents`` with "leave"
         #: Piece slots of every episode's state (the source's largest piece count).
@@ -481,6 +482,31 @@ class WarehouseEnv(ParallelEnv):
                 raise RuntimeError("call reset() before step()")
             raise RuntimeError("the episode is over; call reset() before step()")
         live, index, n_act = self._live, self._index, self._n_actions
+        if self._solo and actions.__class__ is dict and len(actions) == 1:
+            # one robot, "leave": the same step, its dicts written out (the hot path)
+            agent = live[0]
+            action = actions.get(agent)
+            if action.__class__ is not int or not 0 <= action < n_act:
+                action = _action_value(agent, actions[agent], n_act)
+            world = self._world
+            result = world.step_one(
+                [action], world.motion_draws(self._rng) if self._moving else None
+            )
+            reward, terminated, truncated, self._blocked[0], self._bumped[0], obs, info = result[0]
+            self._returns[0] += reward
+            if self.source is not None:
+                self._add_layout_info(info)
+            if terminated or truncated:
+                self.agents = self._live = []
+            if self.render_mode == "human":
+                self.render()
+            return (
+                {agent: obs},
+                {agent: reward},
+                {agent: terminated},
+                {agent: truncated},
+                {agent: info},
+            )
         chosen = self._no_actions[:]
         try:  # a dict of plain ints for exactly the live robots passes at once
             if actions.__class__ is not dict or len(actions) != len(live):
@@ -505,20 +531,22 @@ class WarehouseEnv(ParallelEnv):
             result = self._report_all(rewards, reached)
         else:
             observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
-            still = []
+            ended = False
             for agent in live:
                 i = index[agent]
-                reward, terminated, truncated, blocked_i, bumped_i, obs, info = results[i]
-                blocked[i], bumped[i] = blocked_i, bumped_i
+                reward, terminated, truncated, blocked[i], bumped[i], obs, info = results[i]
                 returns[i] += reward
                 observations[agent], rewards[agent], infos[agent] = obs, reward, info
                 terminations[agent], truncations[agent] = terminated, truncated
-                if not (terminated or truncated):
-                    still.append(agent)
+                if terminated or truncated:
+                    ended = True
             if self.source is not None:
                 for info in infos.values():
                     self._add_layout_info(info)
-            self.agents = self._live = still
+            if ended:  # the robots that finished leave (most steps: nobody)
+                self.agents = self._live = [
+                    a for a in live if not (terminations[a] or truncations[a])
+                ]
             result = observations, rewards, terminations, truncations, infos
         if self.render_mode == "human":
             self.render()
