@@ -2,7 +2,7 @@
 
 python examples/sb3_dqn.py [--steps 50000] [--seed 0]
 
-Needs ``pip install 'warehouse-rl[examples]'`` (stable-baselines3). SB3's DQN defaults do not
+Needs ``pip install -e '.[examples]'`` (stable-baselines3). SB3's DQN defaults do not
 reach the optimum here (seed 0, 50 000 steps: greedy return -500); these settings do (SB3's
 defaults in brackets): learning rate 1e-3 (1e-4), the target network refreshed every 500 steps
 (10 000), exploration annealed over 30 % of the run (10 %) and learning from step 1000 (100).

@@ -2,7 +2,7 @@
 
 python examples/sb3_ppo.py [--steps 50000] [--seed 0]
 
-Needs ``pip install 'warehouse-rl[examples]'`` (stable-baselines3). ``make_vec_env`` builds the
+Needs ``pip install -e '.[examples]'`` (stable-baselines3). ``make_vec_env`` builds the
 four envs from the registered id (``import warehouse`` registers it) and wraps each in a
 ``Monitor``; PPO's defaults (2048 steps per env and rollout, 10 epochs of minibatches of 64)
 work unchanged (``--n-steps`` only shrinks the rollout for the tests). PPO trains in whole

@@ -2,7 +2,7 @@
 
 python examples/supersuit_ppo_fleet.py [--steps 100000] [--seed 0]
 
-Needs ``pip install 'warehouse-rl[examples]'`` (stable-baselines3, supersuit).
+Needs ``pip install -e '.[examples]'`` (stable-baselines3, supersuit).
 ``pettingzoo_env_to_vec_env_v1`` turns the fleet into a vector env with one entry per robot
 (parameter sharing: both robots feed and use the same PPO policy; each sees its own position,
 so they can still act differently), and ``concat_vec_envs_v1`` stacks 4 copies of it into an

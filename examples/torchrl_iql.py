@@ -2,7 +2,7 @@
 
 python examples/torchrl_iql.py [--iters 40] [--frames-per-batch 1000] [--seed 0]
 
-Needs ``pip install 'warehouse-rl[train]'`` (torchrl). Independent Q-learning: one Q-network
+Needs ``pip install -e '.[train]'`` (torchrl). Independent Q-learning: one Q-network
 shared by the robots (``MultiAgentMLP``, ``share_params=True``, not centralised), each robot
 acting on its own observation, trained with ``DQNLoss`` on grouped keys. It follows
 ``sota-implementations/multiagent/iql.py`` in pytorch/rl line by line; each ``# recipe:``

@@ -91,7 +91,7 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
 
 def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     from .evaluation import greedy_actor
-    from .network import QNetwork
+    from .network import QNetwork, robot_ids
     from .runs.checkpoint import CheckpointError
 
     if "network" not in data:
@@ -109,7 +109,7 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     from .worlds import WorldSpec
 
     robots = config.n_robots or (layout or WorldSpec.of(config).layout()).n_robots
-    return greedy_actor(net.member(0), robots if config.agent_id and robots > 1 else 0)
+    return greedy_actor(net.member(0), robot_ids(config.agent_id, robots))
 
 
 def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:

@@ -16,9 +16,12 @@ import typing
 from collections.abc import Iterator
 from pathlib import Path
 
-from .config import ConfigError, TrainConfig, field_docs
+from warehouse.text import count
 
-TRAIN_HINT = "pip install 'warehouse-rl[train]'"
+from .config import ConfigError, TrainConfig, field_docs
+from .errors import require_tensorboard
+
+TRAIN_HINT = "pip install -e '.[train]'"
 
 
 def register(sub) -> None:
@@ -120,10 +123,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         given = getattr(args, f.name, None)
         if given is not None:
             values[f.name] = given
-    try:
-        config = TrainConfig(**values)
-    except TypeError as error:  # pragma: no cover - load_toml checks names
-        raise ConfigError(str(error)) from None
+    config = TrainConfig(**values)  # config_values has refused unknown names
     check_preset_agent(preset, config.agent)
     return config.validate()
 
@@ -173,7 +173,8 @@ def settings_note(summary: dict) -> str:
         name, source = "the thesis's", "docs/RULES.md section 7"
     else:
         changed = summary.get("preset_changes") or {}
-        name, source = f"the {preset} preset", "docs/SCIENCE.md"
+        source = "docs/FLEETS.md" if preset == "fleets" else "docs/SCIENCE.md"
+        name = f"the {preset} preset"
     if not changed:
         return f"{name} ({source})"
     return name + " except " + ", ".join(f"{k} = {v}" for k, v in changed.items())
@@ -202,13 +203,13 @@ def format_summary(summary: dict) -> str:
         [
             f"{summary['agent']} ({net}) on {summary['map']}, vision {summary['vision']}, "
             f"seed {summary['seed']}: {greedy['result']}",
-            f"  greedy return {greedy['return']:g} in {_count(greedy['steps'], 'step')}, "
-            f"{_count(greedy['pieces'], 'piece')}; optimum {optimal['return']:g} in "
-            f"{_count(optimal['steps'], 'step')}",
-            f"  {_count(summary['episodes'], 'episode')}, "
-            f"{_count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
+            f"  greedy return {greedy['return']:g} in {count(greedy['steps'], 'step')}, "
+            f"{count(greedy['pieces'], 'piece')}; optimum {optimal['return']:g} in "
+            f"{count(optimal['steps'], 'step')}",
+            f"  {count(summary['episodes'], 'episode')}, "
+            f"{count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
             f"({summary.get('env_steps_per_s')} env steps/s, "
-            f"{_count(summary.get('updates', 0), 'learning update')})",
+            f"{count(summary.get('updates', 0), 'learning update')})",
             f"  settings: {settings_note(summary)}",
             f"  run directory: {summary['run_dir']}",
         ]
@@ -296,17 +297,13 @@ def evaluate_run(
         gap = optimum.total_return - episode.total_return
         yield (
             f"episode {i + 1}: {episode.result}, return {episode.total_return:g} in "
-            f"{_count(episode.steps, 'step')}, {episode.pieces} of "
-            f"{_count(world.layout.n_pieces, 'piece')}; optimum {optimum.total_return:g} in "
-            f"{_count(steps_of, 'step')} (gap {gap:g})"
+            f"{count(episode.steps, 'step')}, {episode.pieces} of "
+            f"{count(world.layout.n_pieces, 'piece')}; optimum {optimum.total_return:g} in "
+            f"{count(steps_of, 'step')} (gap {gap:g})"
         )
     if gif:
         write_gif(frames, gif, scale=scale)
         yield f"animation written to {gif} ({len(frames)} frames)"
-
-
-def _count(n: int, word: str) -> str:
-    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def write_gif(frames: list, path: str, duration_ms: int = 250, scale: int = 2) -> None:
@@ -496,7 +493,7 @@ def add_sweep_parser(sub) -> None:
         help="run every combination of a grid of config fields on Ray",
         description="Run a grid (TOML: fixed fields, seeds = N, [grid] field = [values]) as "
         "Ray tasks, one training run per trial; rerunning skips finished trials and resumes "
-        "interrupted ones. Needs Ray: pip install 'warehouse-rl[distributed]'.",
+        "interrupted ones. Needs Ray: pip install -e '.[distributed]'.",
     )
     p.add_argument("grid", metavar="GRID.toml", help="the grid file")
     p.add_argument("--out", required=True, metavar="SWEEP_DIR", help="output folder")
@@ -517,10 +514,7 @@ def cmd_sweep(args: argparse.Namespace) -> None:
         raise ConfigError(f"--cpus must be at least 1, got {args.cpus}")
     grid = load_grid(args.grid)
     if args.tensorboard:
-        if importlib.util.find_spec("tensorboard") is None:
-            raise ConfigError(
-                "--tensorboard needs the tensorboard package: pip install tensorboard"
-            )
+        require_tensorboard("--tensorboard")
         grid.fixed["tensorboard"] = True
     results = sweep(grid, Path(args.out), address=args.address, cpus=args.cpus)
     best = results["combinations"][0] if results["combinations"] else None

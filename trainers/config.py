@@ -148,7 +148,7 @@ class TrainConfig:
     Q-table, which can settle on part of the pieces)."""
 
     out: str | None = None
-    """Run directory; None makes runs/<map>-<agent>-seed<seed>-<time>."""
+    """Run directory; None (or "") makes runs/<map>-<agent>-seed<seed>-<time>."""
     checkpoint_every: int = 50
     """Episodes between checkpoints (one is always written at the end). In a batch of
     simulations: episodes of the slowest simulation still learning."""
@@ -164,6 +164,8 @@ class TrainConfig:
                 raise ConfigError(
                     f"{name} must be a boolean (true or false), got {getattr(self, name)!r}"
                 )
+        if self.out is not None and not isinstance(self.out, str):
+            raise ConfigError(f"out must be a folder path (a string), got {self.out!r}")
         _choice("agent", self.agent, AGENTS)
         _choice("engine", self.engine, ENGINES)
         _choice("target", self.target, TARGETS)
@@ -254,6 +256,13 @@ class TrainConfig:
         """The config of preset ``name`` ("thesis" or "strong"; :mod:`trainers.presets`)
         with ``changes`` on top, e.g. ``TrainConfig.preset("strong", map="complex_4")``."""
         return cls().replace(**{**preset_fields(name), **changes})
+
+    @classmethod
+    def from_toml(cls, path: str | Path, **changes: Any) -> TrainConfig:
+        """The validated config of a TOML file (the fields of ``warehouse train --config``; a
+        ``preset`` key fills in that preset's fields under the file's own), with ``changes``
+        on top. A bad file or value raises :class:`ConfigError` naming the file and field."""
+        return cls(**{**load_toml(path), **changes}).validate()
 
     @classmethod
     def from_saved(cls, data: dict[str, Any]) -> TrainConfig:

@@ -11,6 +11,7 @@ import torch
 import warehouse
 from warehouse import TaskResult
 
+from .network import with_robot_ids
 from .settings import changed_settings, preset_entries
 
 
@@ -101,7 +102,7 @@ def greedy_actor(net: torch.nn.Module, robot_ids: int = 0):
         if robot_ids:
             names = world.possible_agents
             index = torch.tensor([names.index(a) for a in world.agents])
-            x = torch.cat([x, torch.eye(robot_ids, dtype=x.dtype)[index]], dim=-1)
+            x = with_robot_ids(x, robot_ids, index)
         with torch.no_grad():
             return net(x).argmax(dim=-1).numpy()
 

@@ -87,16 +87,17 @@ def robot_transitions(rows: TensorDictBase, agent_id: bool) -> tuple[TensorDict,
     or None for rows without a mask (one robot, acting at every step)."""
     members = rows.shape[0]
     nxt = rows.get("next")
+    ids = rows.get("action").shape[-1] if agent_id else 0
 
     def flat(value: torch.Tensor, trailing: int) -> torch.Tensor:
         return value.reshape(members, -1, *value.shape[value.dim() - trailing :])
 
     entries = TensorDict(
         {
-            "observation": flat(with_robot_ids(rows.get("observation"), agent_id), 1),
+            "observation": flat(with_robot_ids(rows.get("observation"), ids), 1),
             "action": flat(rows.get("action"), 0),
             "next": {
-                "observation": flat(with_robot_ids(nxt.get("observation"), agent_id), 1),
+                "observation": flat(with_robot_ids(nxt.get("observation"), ids), 1),
                 "reward": flat(nxt.get("robot_reward"), 1),
                 "done": flat(nxt.get("robot_done"), 1),
                 "terminated": flat(nxt.get("robot_terminated"), 1),
@@ -106,6 +107,17 @@ def robot_transitions(rows: TensorDictBase, agent_id: bool) -> tuple[TensorDict,
     )
     mask = rows.get("mask", None)
     return entries, None if mask is None else flat(mask, 0)
+
+
+def team_rows_for(transitions: int, robots: int) -> int:
+    """Team rows that hold ``transitions`` robot transitions: ceil(transitions / n)."""
+    return -(-transitions // robots)
+
+
+def memory_rows(config: TrainConfig, robots: int) -> int:
+    """The memory's capacity in rows: ``buffer_size`` counts robot transitions, as in the
+    thesis; a fleet's team row holds ``robots`` of them (ceil(buffer_size / robots) rows)."""
+    return team_rows_for(config.buffer_size, robots)
 
 
 def updates_due(stored_before: int, added: torch.Tensor, capacity: int, per_step: int) -> int:
@@ -138,9 +150,9 @@ class Learner:
         self.robots = robots
         #: Rows per minibatch: ``batch_size`` counts robot transitions, as in the thesis; a
         #: fleet's team row holds n of them, so a minibatch has ceil(batch_size / n) rows.
-        self.rows_per_minibatch = -(-config.batch_size // robots)
+        self.rows_per_minibatch = team_rows_for(config.batch_size, robots)
         #: The memory's capacity in rows, likewise ceil(buffer_size / n).
-        self.capacity_rows = -(-config.buffer_size // robots)
+        self.capacity_rows = memory_rows(config, robots)
         #: "robot" (one robot: its transition in each row), "independent" (a fleet's robots,
         #: each on its own transition) or "team" (VDN / QMIX on the team transition)
         self.mode = "robot" if robots == 1 and config.agent == "dqn" else "independent"

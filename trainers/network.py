@@ -115,17 +115,25 @@ class RobotQ(nn.Module):
         return self.net.n_actions
 
     def forward(self, obs: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        obs = with_robot_ids(obs, self.agent_id)
+        obs = with_robot_ids(obs, obs.shape[-2] if self.agent_id else 0)
         members = obs.shape[0]
         q = self.net(obs.reshape(members, -1, obs.shape[-1])).reshape(*obs.shape[:-1], -1)
         return q if mask is None else q * mask.unsqueeze(-1).to(q.dtype)
 
 
-def with_robot_ids(obs: torch.Tensor, agent_id: bool) -> torch.Tensor:
-    """``obs`` ``[..., n, D]`` with a one-hot robot index appended (``[..., n, D + n]``) when
-    ``agent_id``, else unchanged."""
-    if not agent_id:
+def robot_ids(agent_id: bool, robots: int) -> int:
+    """How many one-hot robot ids end each robot's network input: n with ``agent_id`` in a
+    fleet of n, else 0. The one rule for training, acting, checkpoints and greedy play."""
+    return robots if agent_id and robots > 1 else 0
+
+
+def with_robot_ids(obs: torch.Tensor, ids: int, index: torch.Tensor | None = None) -> torch.Tensor:
+    """``obs`` ``[..., k, D]`` with each row's one-hot robot index among ``ids`` robots
+    appended (``[..., k, D + ids]``); ``index`` int64 ``[k]``: which robots the k rows are
+    (default: all of them, k = ids, in order). ``ids`` = 0: ``obs`` unchanged."""
+    if not ids:
         return obs
-    n = obs.shape[-2]
-    ids = torch.eye(n, dtype=obs.dtype).expand(*obs.shape[:-2], n, n)
-    return torch.cat([obs, ids], dim=-1)
+    onehot = torch.eye(ids, dtype=obs.dtype)
+    if index is not None:
+        onehot = onehot[index]
+    return torch.cat([obs, onehot.expand(*obs.shape[:-2], *onehot.shape)], dim=-1)

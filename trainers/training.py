@@ -15,6 +15,7 @@ import torch
 
 from .agents import kind_of
 from .config import ConfigError, TrainConfig
+from .errors import require_tensorboard
 from .runs.rundir import RunDir
 from .worlds import make_world
 
@@ -36,7 +37,7 @@ def train(config: TrainConfig) -> TrainResult:
     world = make_world(config)
     check_robots(config, len(world.possible_agents))
     if config.tensorboard:
-        _require_tensorboard()
+        require_tensorboard()
     _deterministic()
     run = RunDir.create(config, world.layout)
     return _run(config, run, world)
@@ -110,20 +111,11 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None) -> Train
             f"trains {kind_of(config).name!r}"
         )
     if config.tensorboard:
-        _require_tensorboard()
+        require_tensorboard()
     _deterministic()
     world = make_world(config, layout=run.kept_layout(config.map, warn))
     run.truncate_metrics(int(state["episodes"]) if state else 0)
     return _run(config, run, world, state)
-
-
-def _require_tensorboard() -> None:
-    import importlib.util
-
-    if importlib.util.find_spec("tensorboard") is None:
-        raise ConfigError(
-            "tensorboard = true needs the tensorboard package: pip install tensorboard"
-        )
 
 
 def _tensorboard(run: RunDir):

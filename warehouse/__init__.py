@@ -13,6 +13,8 @@ adapter), :mod:`warehouse.gym_env`, :mod:`warehouse.render`.
 No module here imports torch.
 """
 
+from importlib import metadata as _metadata
+
 from . import warehouse_v0, warehouse_v1
 from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env
@@ -42,7 +44,10 @@ from .types import (
 )
 from .vector import WarehouseVectorEnv, vector_env
 
-__version__ = "0.1.0"
+try:  # one version, written in pyproject.toml
+    __version__ = _metadata.version("warehouse-rl")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 register()
 

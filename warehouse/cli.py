@@ -36,6 +36,7 @@ from .generator import generate_map, generated_text, parse_size
 from .layouts import SPLITS, layout_source
 from .maps import bundled_maps, load_map
 from .solver import SolverError, classify, solve
+from .text import count
 from .types import ACTION_NAMES, COLLECT_MODES, N_ACTIONS, Layout, n_actions
 
 EXIT_USAGE = 2
@@ -52,11 +53,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # one line, not usage + message
         raise UsageError(f"{message} (see '{self.prog} --help')")
-
-
-def count(n: int, word: str) -> str:
-    """``n`` and ``word``, plural unless ``n`` is 1: ``count(1, "piece") == "1 piece"``."""
-    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def version() -> str:

@@ -19,6 +19,7 @@ import numpy as np
 
 from .fleet_solver import BEAM_WIDTH, solve_fleet
 from .maps import MapError, format_layout, parse_map, register_name_loader
+from .text import count
 from .types import Layout, Rewards
 from .values import MAX_SOLVER_STATES, SolverError
 
@@ -66,8 +67,8 @@ def generate_map(
             continue
         return layout
     raise GeneratorError(
-        f"no solvable {rows}x{cols} map with {_count(pieces, 'piece')} and "
-        f"{_count(robots, 'robot')} in {MAX_TRIES} draws with wall fraction {walls:g}; "
+        f"no solvable {rows}x{cols} map with {count(pieces, 'piece')} and "
+        f"{count(robots, 'robot')} in {MAX_TRIES} draws with wall fraction {walls:g}; "
         "lower --walls"
     )
 
@@ -87,13 +88,9 @@ def _check(rows: int, cols: int, pieces: int, robots: int, walls: float, seed: i
         raise GeneratorError(f"walls must be a fraction in [0, 1), got {walls!r}")
     if 1 + robots + pieces > rows * cols:
         raise GeneratorError(
-            f"{_count(pieces, 'piece')}, {_count(robots, 'robot')} and the goal need "
+            f"{count(pieces, 'piece')}, {count(robots, 'robot')} and the goal need "
             f"{1 + robots + pieces} cells; a {rows}x{cols} map has {rows * cols}"
         )
-
-
-def _count(n: int, word: str) -> str:
-    return f"{n} {word}" + ("" if n == 1 else "s")
 
 
 def _solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int]) -> bool:

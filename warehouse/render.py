@@ -1,7 +1,7 @@
 """Rendering, kept apart from the rules: text, numpy images and an optional window.
 
 ``to_ansi`` and ``to_rgb`` need only numpy. ``render_mode="human"`` opens a matplotlib
-``Window`` when matplotlib is installed (``pip install 'warehouse-rl[render]'``) and otherwise
+``Window`` when matplotlib is installed (``pip install -e '.[render]'``) and otherwise
 prints the text of ``to_ansi`` to stdout (``TextWindow``), so every install can render.
 """
 

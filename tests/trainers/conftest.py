@@ -1,18 +1,9 @@
-"""Fixtures of the trainer tests: tiny configs and an in-process command line."""
+"""Fixtures of the trainer tests: an in-process command line (tiny configs are
+``tests/trainers/helpers.py``'s ``TINY``)."""
 
 from __future__ import annotations
 
 import pytest
-
-from trainers import TrainConfig
-
-from .helpers import TINY
-
-
-@pytest.fixture
-def tiny() -> TrainConfig:
-    """A tiny config (6 episodes of at most 100 steps on simple_1, memory of 300)."""
-    return TrainConfig(**TINY)
 
 
 @pytest.fixture

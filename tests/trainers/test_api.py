@@ -16,3 +16,45 @@ def test_trainers_lists_and_loads_its_lazy_names():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
+
+
+def test_train_config_from_toml_reads_a_file_and_names_a_bad_field(tmp_path):
+    import pytest
+
+    from trainers import TrainConfig
+    from trainers.config import ConfigError
+
+    path = tmp_path / "run.toml"
+    path.write_text('preset = "strong"\nmap = "complex_4"\nepisodes = 7\n')
+    config = TrainConfig.from_toml(path, seed=5)
+    assert (config.map, config.episodes, config.seed) == ("complex_4", 7, 5)
+    assert config.target == TrainConfig.preset("strong").target != TrainConfig().target
+    path.write_text("episodes = 0\n")
+    with pytest.raises(ConfigError, match="episodes must be an integer >= 1"):
+        TrainConfig.from_toml(path)
+    path.write_text("epsiodes = 3\n")
+    with pytest.raises(ConfigError, match=r"run.toml: unknown config field 'epsiodes'"):
+        TrainConfig.from_toml(path)
+
+
+def test_out_is_a_string_and_empty_means_the_default_folder(tmp_path, monkeypatch):
+    import pytest
+
+    from trainers import TrainConfig, train
+    from trainers.config import ConfigError
+
+    path = tmp_path / "bad.toml"
+    path.write_text("out = 5\n")
+    with pytest.raises(ConfigError, match="out must be a folder path"):
+        TrainConfig.from_toml(path)
+    monkeypatch.chdir(tmp_path)
+    run = train(TrainConfig(map="simple_1", episodes=1, max_steps=5, out="", quiet=True))
+    assert run.run_dir.parent.name == "runs" and not (tmp_path / "metrics.csv").exists()
+
+
+def test_a_runs_settings_note_points_to_the_doc_of_its_preset():
+    from trainers.cli import settings_note
+
+    assert settings_note({"preset": "thesis"}) == "the thesis's (docs/RULES.md section 7)"
+    assert settings_note({"preset": "strong"}) == "the strong preset (docs/SCIENCE.md)"
+    assert settings_note({"preset": "fleets"}) == "the fleets preset (docs/FLEETS.md)"

@@ -234,3 +234,18 @@ def test_a_checkpoint_of_the_older_qmix_mixer_layout_is_refused_in_one_line():
     with pytest.raises(CheckpointError, match="layout before mixing_state"):
         learner.load_state_dict(state)
     learner.load_state_dict(learner.state_dict())  # its own layout loads
+
+
+def test_greedy_play_appends_the_robot_ids_that_training_appends():
+    """One rule for the robot-id input: training (every robot's row) and greedy play (the
+    live robots' rows only) append the same one-hot index to a robot's observation."""
+    from trainers.network import robot_ids, with_robot_ids
+
+    assert robot_ids(True, 3) == 3 and robot_ids(True, 1) == 0 and robot_ids(False, 3) == 0
+    obs = torch.rand(2, 3, 4)  # [S, n, D]
+    trained = with_robot_ids(obs, robot_ids(True, 3))
+    by_hand = torch.cat([obs, torch.eye(3).expand(2, 3, 3)], dim=-1)
+    assert torch.equal(trained, by_hand)
+    live = torch.tensor([0, 2])  # robot 1 has left
+    assert torch.equal(with_robot_ids(obs[0, live], 3, live), by_hand[0, live])
+    assert with_robot_ids(obs, 0) is obs

@@ -42,7 +42,7 @@ def test_without_the_train_extra_each_command_says_what_to_install(monkeypatch, 
     code, _, err = cli(*command)
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
-    assert "needs torch" in lines[0] and "pip install 'warehouse-rl[train]'" in lines[0]
+    assert "needs torch" in lines[0] and "pip install -e '.[train]'" in lines[0]
 
 
 def test_a_run_keeps_its_map_and_says_when_the_file_changed(tmp_path, cli, monkeypatch):

@@ -159,7 +159,7 @@ def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, c
     code = warehouse.cli.main(["sweep", str(_grid(tmp_path)), "--out", str(tmp_path / "s")])
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "pip install 'warehouse-rl[distributed]'" in err[0]
+    assert len(err) == 1 and "pip install -e '.[distributed]'" in err[0]
 
 
 def test_no_cluster_at_the_address_is_one_line_and_exit_2(tmp_path, cli):

@@ -265,5 +265,5 @@ def test_counts_are_singular_for_one(tmp_path, capsys):
     assert "return -1 in 1 step, 0 of 0 pieces (optimum -1 in 1 step)" in out
     assert main(["show", "fleet_3"]) == 0
     assert "7x9, 4 pieces, 3 robots\n" in capsys.readouterr().out
-    assert warehouse.cli.count(1, "episode") == "1 episode"
-    assert warehouse.cli.count(2, "episode") == "2 episodes"
+    assert warehouse.text.count(1, "episode") == "1 episode"
+    assert warehouse.text.count(2, "episode") == "2 episodes"

@@ -271,11 +271,13 @@ def test_supersuit_vector_env_needs_robots_that_stay():
     with pytest.raises(AssertionError, match="varying numbers of active agents"):
         for _ in range(4):
             leaving.step(down)
-    # black_death_v3 (3.11) ends an episode only when every robot is terminated and
-    # truncated at once: never here, so its episode runs past the world's end.
+    # black_death_v3 (3.11) keeps its agents after the world's episode ended, so the next
+    # step stops with the env's own error (docs/ECOSYSTEM.md states this symptom).
     dead = supersuit.black_death_v3(warehouse.parallel_env(map="fleet_3", finished="stay"))
     dead.reset(seed=0)
     dead.unwrapped.max_steps = 2
     dead.step({a: warehouse.UP for a in dead.agents})
     dead.step({a: warehouse.UP for a in dead.agents})
     assert dead.agents and not dead.unwrapped.agents
+    with pytest.raises(RuntimeError, match="the episode is over; call reset"):
+        dead.step({a: warehouse.UP for a in dead.agents})

@@ -35,6 +35,7 @@ from warehouse import n_actions
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..learner import NonFiniteLoss
+from ..network import robot_ids
 from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
@@ -203,7 +204,7 @@ def _finish(
 ) -> SimulationResult:
     world = spec.world.build()
     robots = len(world.possible_agents)
-    ids = robots if config.agent_id and robots > 1 else 0
+    ids = robot_ids(config.agent_id, robots)
     greedy = run_greedy_episode(world, greedy_actor(parts.net.member(i), ids))
     return SimulationResult(
         spec=spec,

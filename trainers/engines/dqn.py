@@ -32,9 +32,9 @@ from ..keys import (
     REPLAY_SEED,
     STEPS_KEY,
 )
-from ..learner import Learner
+from ..learner import Learner, memory_rows
 from ..memory import make_memory
-from ..network import QNetwork, RobotQ
+from ..network import QNetwork, RobotQ, robot_ids
 from ..schedule import ThesisSchedule
 from .episodes import EpisodeLog, StepArrays
 from .rows import step_arrays, team_rows
@@ -65,8 +65,8 @@ class DQNParts:
     ) -> DQNParts:
         """The parts of S simulations reading the grouped layout; ``mask``: whether the env
         writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not)."""
-        if config.agent_id and robots > 1:
-            widths = [w + robots for w in widths]  # the one-hot robot index
+        ids = robot_ids(config.agent_id, robots)
+        widths = [w + ids for w in widths]  # the one-hot robot index, if any
         actions = n_actions(config.collect)
         net = QNetwork(widths, [s + NETWORK_SEED for s in seeds], config.hidden, actions)
         schedule = ThesisSchedule(
@@ -77,7 +77,7 @@ class DQNParts:
             config.eps_min,
             config.warmup_episodes,
         )
-        robot_q = RobotQ(net, robots, config.agent_id and robots > 1)
+        robot_q = RobotQ(net, robots, ids > 0)
         policy = ThesisPolicy(
             robot_q,
             schedule,
@@ -180,12 +180,6 @@ def vision_columns(layout: Layout, observation: ObservationConfig) -> int:
     """The leading columns of each robot's observation that hold its vision windows (layers x
     k x k; docs/RULES.md section 3): the rest is its pieces array and position."""
     return observation.layers(layout.n_robots) * observation.vision**2
-
-
-def memory_rows(config: TrainConfig, robots: int) -> int:
-    """The memory's capacity in rows: ``buffer_size`` counts robot transitions, as in the
-    thesis; a fleet's team row holds ``robots`` of them (ceil(buffer_size / robots) rows)."""
-    return -(-config.buffer_size // robots)
 
 
 def checkpoint_due(counts_before: np.ndarray, episodes: EpisodeLog, every: int) -> bool:

@@ -24,6 +24,7 @@ from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..keys import OBS_KEY
 from ..learner import NonFiniteLoss
+from ..network import robot_ids
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
@@ -122,7 +123,10 @@ def train(
     wall = wall_before + time.perf_counter() - start
     checkpoint()
     world.restore_on_next_reset(None)  # the greedy episode starts afresh
-    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(0), _ids(config, world)))
+    greedy = run_greedy_episode(
+        world,
+        greedy_actor(parts.net.member(0), robot_ids(config.agent_id, len(world.possible_agents))),
+    )
     rows = episodes.rows[0]
     return make_summary(
         config,
@@ -133,12 +137,6 @@ def train(
         parts.net.layers,
         greedy,
     )
-
-
-def _ids(config: TrainConfig, world: warehouse.WarehouseEnv) -> int:
-    """How many robot ids the network's inputs end with (0 without ``agent_id``)."""
-    robots = len(world.possible_agents)
-    return robots if config.agent_id and robots > 1 else 0
 
 
 __all__ = ["KIND", "build", "train"]

@@ -35,7 +35,7 @@ from ..runs.provenance import machine, versions
 
 NO_CLUSTER = 3  # the Ray driver's exit status when no cluster can be reached
 
-INSTALL_HINT = "warehouse sweep needs Ray: pip install 'warehouse-rl[distributed]'"
+INSTALL_HINT = "warehouse sweep needs Ray: pip install -e '.[distributed]'"
 #: Unix socket paths must stay under 108 bytes; Ray puts its sockets deep in its temp folder.
 MAX_RAY_TEMP = 48
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from ..config import QMIX_FIELDS, ConfigError, TrainConfig
+from ..errors import require_tensorboard
 
 
 class Experiment(NamedTuple):
@@ -231,12 +232,7 @@ class ReproduceOptions:
             except ConfigError as error:
                 raise ConfigError(f"the {learner} experiments: {error}") from None
         if self.tensorboard:
-            import importlib.util
-
-            if importlib.util.find_spec("tensorboard") is None:
-                raise ConfigError(
-                    "--tensorboard needs the tensorboard package: pip install tensorboard"
-                )
+            require_tensorboard("--tensorboard")
         return self
 
     def settings(self) -> dict:

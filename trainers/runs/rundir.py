@@ -63,7 +63,7 @@ class RunDir:
 
         ``layout`` (the world's map) is kept as ``map.txt``: evaluation and resume use that
         copy, so the run stays usable from any folder and after the map file is edited."""
-        if config.out is None:
+        if not config.out:  # None or "" (the flag --out ""): the default folder
             stamp = time.strftime("%Y%m%d-%H%M%S")
             name = Path(config.map).stem
             path = Path("runs") / f"{name}-{config.agent}-seed{config.seed}-{stamp}"
