@@ -156,6 +156,7 @@ def cmd_train(args: argparse.Namespace) -> None:
             args.resume,
             warn=lambda line: print(f"warehouse: warning: {line}", file=sys.stderr),
             episodes=args.episodes,
+            note=print,
         )
     else:
         result = train(config_from_args(args))

@@ -76,11 +76,12 @@ def read_run_config(run: RunDir) -> TrainConfig:
         raise ConfigError(f"resume: {run.config_file} is not a run config ({error})") from None
 
 
-def resume(run_dir: str | Path, warn=None, episodes: int | None = None) -> TrainResult:
+def resume(run_dir: str | Path, warn=None, episodes: int | None = None, note=None) -> TrainResult:
     """Continue the run in ``run_dir`` from its last good checkpoint (killed at any point,
     even during a checkpoint write). A finished run is left as it is, unless ``episodes``
     extends it: then it continues from its final checkpoint up to ``episodes`` episodes,
-    exactly as a run of that length would have gone."""
+    exactly as a run of that length would have gone. ``warn`` and ``note`` receive one line
+    each: a warning (a changed map file, a fallback checkpoint), and where the run goes on."""
     from .runs.checkpoint import CheckpointError, load_latest
 
     run = RunDir(Path(run_dir))
@@ -114,7 +115,11 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None) -> Train
         require_tensorboard()
     _deterministic()
     world = make_world(config, layout=run.kept_layout(config.map, warn))
-    run.truncate_metrics(int(state["episodes"]) if state else 0)
+    done = int(state["episodes"]) if state else 0
+    run.truncate_metrics(done)
+    if note is not None:
+        start = f"after episode {done}" if done else "from the start (no checkpoint yet)"
+        note(f"resuming {run.path} {start}, up to episode {config.episodes}")
     return _run(config, run, world, state)
 
 

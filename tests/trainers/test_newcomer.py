@@ -90,6 +90,7 @@ def test_resume_trains_and_grades_on_the_kept_map_whatever_became_of_the_file(
         (tmp_path / "mine.txt").rename(tmp_path / "elsewhere.txt")
     code, stdout, err = cli("train", "--resume", run, "--episodes", "8")
     assert code == 0, err
+    assert f"resuming {run} after episode 4, up to episode 8" in stdout
     assert ("has changed since this run started" in err) == (change != "file moved"), err
     assert metrics_without_wall(run) == metrics_without_wall(whole.run_dir)
     ours = json.loads((run / "summary.json").read_text())

@@ -230,7 +230,8 @@ def train(
     from ..runs.progress import Progress
 
     spec = SimulationSpec(WorldSpec.of(config, kept=world.layout), config.seed)
-    progress = Progress(config.episodes, enabled=not config.quiet)
+    done = int(resume["episodes"]) if resume is not None else 0
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=done)
     start = time.perf_counter()
     wall_before = float(resume["wall_s"]) if resume is not None else 0.0
 
