@@ -91,7 +91,7 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
 
 def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     from .evaluation import greedy_actor
-    from .network import QNetwork, robot_ids
+    from .network import policy_network, robot_ids
     from .runs.checkpoint import CheckpointError
 
     if "network" not in data:
@@ -101,8 +101,7 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
             "evaluate a finished simulation's file (DIR/simulations/exp<E>-seed<S>.pt)"
         )
     try:
-        net = QNetwork([int(data["n_inputs"])], [0], config.hidden)
-        net.load_state_dict(data["network"])
+        net = policy_network(data, config.hidden)
     except (RuntimeError, KeyError, ValueError, TypeError) as error:
         reason = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise CheckpointError(f"{path}: network weights do not fit ({reason})") from None

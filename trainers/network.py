@@ -92,6 +92,22 @@ class QNetwork(nn.Module):
         }
 
 
+def policy_entries(state: dict[str, torch.Tensor]) -> dict:
+    """A trained policy as checkpoint entries, the one format every engine and the suites write
+    and :func:`policy_network` reads: ``n_inputs`` (the input width) and ``network`` (the
+    one-member state dict ``state``, from :meth:`QNetwork.member_state`)."""
+    return {"n_inputs": int(state["w1"].shape[1]), "network": state}
+
+
+def policy_network(entries: dict, hidden: int) -> QNetwork:
+    """The one-member :class:`QNetwork` of :func:`policy_entries`' entries (``hidden`` units).
+    Raises ``KeyError`` for a missing entry, ``RuntimeError`` / ``ValueError`` for weights
+    that do not fit."""
+    net = QNetwork([int(entries["n_inputs"])], [0], hidden)
+    net.load_state_dict(entries["network"])
+    return net
+
+
 def _xavier(fan_out: int, fan_in: int, generator: torch.Generator) -> torch.Tensor:
     bound = math.sqrt(6.0 / (fan_in + fan_out))
     return (torch.rand(fan_out, fan_in, generator=generator) * 2 - 1) * bound

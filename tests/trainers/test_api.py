@@ -58,3 +58,26 @@ def test_a_runs_settings_note_points_to_the_doc_of_its_preset():
     assert settings_note({"preset": "thesis"}) == "the thesis's (docs/RULES.md section 7)"
     assert settings_note({"preset": "strong"}) == "the strong preset (docs/SCIENCE.md)"
     assert settings_note({"preset": "fleets"}) == "the fleets preset (docs/FLEETS.md)"
+
+
+def test_every_writer_of_a_trained_policy_writes_the_one_format(tmp_path):
+    """Both engines' run checkpoints hold the entries ``policy_entries`` writes, and
+    ``policy_network`` reads them back into the same Q-values."""
+    import torch
+
+    from trainers import TrainConfig, train
+    from trainers.network import QNetwork, policy_entries, policy_network
+
+    net = QNetwork([7], [3], 5)
+    back = policy_network(policy_entries(net.member_state(0)), hidden=5)
+    x = torch.rand(1, 4, 7)
+    assert torch.equal(back(x), net(x))
+    for engine in ("pettingzoo", "batched"):
+        run = train(
+            TrainConfig(map="simple_1", episodes=2, max_steps=10, engine=engine, quiet=True,
+                        out=str(tmp_path / engine))
+        ).run_dir  # fmt: skip
+        data = torch.load(run / "checkpoint.pt", weights_only=False)
+        entries = policy_entries(data["network"])
+        assert data["n_inputs"] == entries["n_inputs"] == 30, engine
+        assert set(data["network"]) == {"w1", "b1", "w2", "b2"}

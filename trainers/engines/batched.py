@@ -35,7 +35,7 @@ from warehouse import n_actions
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..learner import NonFiniteLoss
-from ..network import robot_ids
+from ..network import policy_entries, robot_ids
 from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
@@ -141,7 +141,7 @@ def train_simulations(
             "episodes": int(episodes.count.min()),
         }
         if len(specs) == 1:
-            payload.update(n_inputs=parts.net.widths[0], network=parts.net.member_state(0))
+            payload.update(policy_entries(parts.net.member_state(0)))
         if not parts.learner.weights_finite():
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)

@@ -142,6 +142,7 @@ def _run_group(
     """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
     second and ``("finished", 1 if optimally performed else 0)`` per simulation."""
     from ..engines.batched import SimulationSpec, train_simulations
+    from ..network import policy_entries
     from ..runs.checkpoint import save_checkpoint
     from ..runs.scalars import log_scalars
     from ..worlds import WorldSpec
@@ -198,8 +199,7 @@ def _run_group(
             {
                 "agent": "dqn-batched",
                 "config": simulation.to_dict(),
-                "n_inputs": int(result.network["w1"].shape[1]),
-                "network": result.network,
+                **policy_entries(result.network),
                 "episodes": len(result.rows),
             },
         )
