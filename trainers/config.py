@@ -29,28 +29,6 @@ COLLECT_MODES = ("step", "action")
 NETWORK_AGENTS = ("dqn", "vdn", "qmix")
 ENGINES = ("pettingzoo", "batched")
 TARGETS = ("none", "hard", "soft")
-#: Fields only the DQN agent reads; ``agent = "tabular"`` refuses them unless left at default.
-DQN_FIELDS = (
-    "engine",
-    "hidden",
-    "lr",
-    "batch_size",
-    "updates_per_step",
-    "frames_per_batch",
-    "target",
-    "target_interval",
-    "tau",
-    "double",
-    "pieces_array",
-    "position",
-    "agent_id",
-    "mixing_embed",
-    "mixing_state",
-)
-#: Fields only QMIX reads (its mixer); every other agent refuses them unless at default.
-QMIX_FIELDS = ("mixing_embed", "mixing_state")
-#: Fields only the tabular agent reads.
-TABULAR_FIELDS = ("tabular_lr", "tabular_init")
 TABULAR_INITS = ("optimistic", "zero")
 MIXING_STATES = ("compact", "observations")
 #: Fields whose default changed after runs were saved without them: the value that
@@ -61,100 +39,106 @@ FORMER_DEFAULTS: dict[str, tuple[Any, tuple[str, ...]]] = {
 }
 
 
+def _role(default: Any, role: str, readers: str = "all") -> Any:
+    """A TrainConfig field with ``default`` and its role and readers as metadata (``ROLES``,
+    ``READERS``): the one place each field's part is written."""
+    return dataclasses.field(default=default, metadata={"role": role, "readers": readers})
+
+
 @dataclass
 class TrainConfig:
     """Everything that decides a training run."""
 
-    agent: str = "dqn"
+    agent: str = _role("dqn", "experiment")
     """Learner: "dqn" (the thesis's MLP on TorchRL; in a fleet, independent robots sharing
     it), "vdn" / "qmix" (fleets: the team return through TorchRL's QMixerLoss with a VDNMixer
     or a QMixer over the same MLP) or "tabular" (Q-table baseline, one robot)."""
-    engine: str = "pettingzoo"
+    engine: str = _role("pettingzoo", "run", "network")
     """How the DQN steps: "pettingzoo" (the env through TorchRL's PettingZooWrapper) or
     "batched" (a batch of one of the batched engine: the compiled tables for one robot, the
     batched rules for a fleet). Both give exactly the same run."""
-    map: str = "simple_3"
+    map: str = _role("simple_3", "experiment")
     """Bundled map name or map file path."""
-    vision: int = 3
+    vision: int = _role(3, "experiment")
     """Side k of the vision window (odd), or 0 for no vision."""
-    n_robots: int | None = None
+    n_robots: int | None = _role(None, "world")
     """Number of robots; None takes the map's S count. Robots share one network."""
-    pieces_array: bool = True
+    pieces_array: bool = _role(True, "learning", "network")
     """Include the collected-pieces array in the observation."""
-    position: bool = True
+    position: bool = _role(True, "learning", "network")
     """Include the normalised position in the observation."""
-    collect: str = "step"
+    collect: str = _role("step", "learning")
     """How pieces are collected: "step" (entering a piece's cell, the thesis) or "action" (only
     the fifth action, COLLECT, does: thesis 6.2.3; the network's output layer has 5 units)."""
-    max_steps: int = 500
+    max_steps: int = _role(500, "learning")
     """Step limit of an episode (truncation)."""
-    episodes: int = 500
+    episodes: int = _role(500, "run")
     """Episodes per run (a thesis "simulation")."""
-    seed: int = 0
+    seed: int = _role(0, "experiment")
     """Seed of the network initialisation, exploration and replay sampling."""
 
-    hidden: int = 50
+    hidden: int = _role(50, "learning", "network")
     """Width of the hidden layer (sigmoid); the output layer is linear."""
-    lr: float = 0.005
+    lr: float = _role(0.005, "learning", "network")
     """Adam learning rate."""
-    gamma: float = 0.95
+    gamma: float = _role(0.95, "learning")
     """Discount factor."""
-    buffer_size: int = 10_000
+    buffer_size: int = _role(10_000, "learning")
     """Replay memory capacity in transitions; no learning until it is full (a fleet's memory
     is ceil(buffer_size / n_robots) team rows of n_robots transitions each)."""
-    batch_size: int = 100
+    batch_size: int = _role(100, "learning", "network")
     """Minibatch size of one update, in transitions (a fleet's minibatch is
     ceil(batch_size / n_robots) team rows of n_robots transitions each)."""
-    updates_per_step: int = 1
+    updates_per_step: int = _role(1, "learning", "network")
     """Gradient updates per env step (the thesis did 100 single-transition steps)."""
-    frames_per_batch: int = 10
+    frames_per_batch: int = _role(10, "learning", "network")
     """Env steps the collector gathers between update rounds (1 = update after every step)."""
-    eps_init: float = 1.0
+    eps_init: float = _role(1.0, "learning")
     """Epsilon when the memory is full and decay begins."""
-    eps_decay: float = 0.995
+    eps_decay: float = _role(0.995, "learning")
     """Factor applied to epsilon after each episode that ends with the memory full."""
-    eps_min: float = 0.2
+    eps_min: float = _role(0.2, "learning")
     """Floor of epsilon."""
-    warmup_episodes: int | None = None
+    warmup_episodes: int | None = _role(None, "learning")
     """Episodes after which the epsilon decay (and, for the DQN, learning) begins even if the
     replay memory is not full yet; None: only once it is full (the thesis). On a map whose random
     episodes are short, 500 episodes may never fill the memory, and the thesis's agent
     never learns."""
-    target: str = "none"
+    target: str = _role("none", "learning", "network")
     """Target network: "none" (the thesis), "hard" (copy every target_interval updates), "soft"."""
-    target_interval: int = 100
+    target_interval: int = _role(100, "learning", "network")
     """Updates between hard target copies."""
-    tau: float = 0.01
+    tau: float = _role(0.01, "learning", "network")
     """Soft target update rate."""
-    double: bool = False
+    double: bool = _role(False, "learning", "network")
     """Double DQN (needs a target network; "dqn" only)."""
-    agent_id: bool = False
+    agent_id: bool = _role(False, "learning", "network")
     """Append a one-hot robot index to each robot's observation (fleets; off keeps the
     thesis's input widths)."""
-    mixing_embed: int = 32
+    mixing_embed: int = _role(32, "learning", "qmix")
     """Width of the QMixer's mixing layer ("qmix" only)."""
-    mixing_state: str = "compact"
+    mixing_state: str = _role("compact", "learning", "qmix")
     """The global state QMIX's hypernetworks read ("qmix" only): "compact", every robot's
     pieces array and position (the map is fixed, so they fix what every window shows; n x
     (P + 2) numbers), or "observations", every robot's whole observation (n x D)."""
-    truncation_as_terminal: bool = False
+    truncation_as_terminal: bool = _role(False, "learning")
     """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
-    tabular_lr: float = 1.0
+    tabular_lr: float = _role(1.0, "learning", "tabular")
     """Learning rate alpha of the tabular baseline (1 suits the deterministic world)."""
-    tabular_init: str = "optimistic"
+    tabular_init: str = _role("optimistic", "learning", "tabular")
     """Initial Q-values of the tabular baseline: "optimistic" (every entry starts above any
     return, so untried actions look best until tried, and the transitions seen are replayed
     after each episode: the table explores every reachable state) or "zero" (the plain
     Q-table, which can settle on part of the pieces)."""
 
-    out: str | None = None
+    out: str | None = _role(None, "run")
     """Run directory; None (or "") makes runs/<map>-<agent>-seed<seed>-<time>."""
-    checkpoint_every: int = 50
+    checkpoint_every: int = _role(50, "run")
     """Episodes between checkpoints (one is always written at the end). In a batch of
     simulations: episodes of the slowest simulation still learning."""
-    tensorboard: bool = False
+    tensorboard: bool = _role(False, "run")
     """Also log scalars through TorchRL's TensorboardLogger (needs tensorboard)."""
-    quiet: bool = False
+    quiet: bool = _role(False, "run")
     """No progress bar."""
 
     def validate(self) -> TrainConfig:
@@ -298,15 +282,36 @@ class TrainConfig:
         return dataclasses.replace(self, **changes)
 
 
-BOOL_FIELDS = (
-    "pieces_array",
-    "position",
-    "double",
-    "agent_id",
-    "truncation_as_terminal",
-    "tensorboard",
-    "quiet",
-)
+#: The roles of a field (its ``metadata["role"]``; exactly one each, tested):
+#: "experiment": what a suite's experiment sets (map, vision, seed, learner);
+#: "world": the world a suite's map decides but a run may change (robots);
+#: "learning": what decides the numbers learnt (the settings a preset chooses);
+#: "run": where and how a run goes, not what it learns (files, logging, length, engine).
+ROLES = ("experiment", "world", "learning", "run")
+#: Who reads a field (its ``metadata["readers"]``): every agent ("all"), the agents on the
+#: Q-network ("network"), QMIX alone ("qmix", a network agent) or the tabular baseline.
+READERS = ("all", "network", "qmix", "tabular")
+
+
+def fields_where(role: str | None = None, readers: tuple[str, ...] | None = None) -> tuple:
+    """The names of TrainConfig's fields of ``role`` (any when None) read by ``readers`` (any
+    when None), in declaration order."""
+    return tuple(
+        f.name
+        for f in dataclasses.fields(TrainConfig)
+        if (role is None or f.metadata["role"] == role)
+        and (readers is None or f.metadata["readers"] in readers)
+    )
+
+
+#: Fields only the network agents read; ``agent = "tabular"`` refuses them unless at default.
+DQN_FIELDS = fields_where(readers=("network", "qmix"))
+#: Fields only QMIX reads (its mixer); every other agent refuses them unless at default.
+QMIX_FIELDS = fields_where(readers=("qmix",))
+#: Fields only the tabular agent reads.
+TABULAR_FIELDS = fields_where(readers=("tabular",))
+#: The boolean fields (validated as such; TOML true / false).
+BOOL_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.type == "bool")
 
 
 def field_names() -> set[str]:

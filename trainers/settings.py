@@ -6,13 +6,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from .config import TrainConfig
+from .config import TrainConfig, fields_where
 from .presets import PRESETS
 
 #: Fields that do not decide what is learnt (where files go, logging, the engine, which gives
 #: the same numbers) and the world's own settings, printed separately.
-NOT_SETTINGS = ("map", "vision", "seed", "episodes", "out", "quiet", "tensorboard", "engine",
-                "checkpoint_every", "agent")  # fmt: skip
+NOT_SETTINGS = fields_where("experiment") + fields_where("run")
 
 
 def changed_settings(config) -> dict:

@@ -174,3 +174,35 @@ def test_warmup_episodes_must_be_a_positive_integer():
         TrainConfig(warmup_episodes=0).validate()
     with pytest.raises(ConfigError, match="warmup_episodes is for agent = dqn or tabular"):
         TrainConfig(map="fleet_split", agent="vdn", warmup_episodes=5).validate()
+
+
+def test_every_config_field_has_one_role_and_the_lists_follow_from_them():
+    """Each TrainConfig field declares one role and its readers (field metadata); the lists
+    the code uses are derived from them, and a reproduction either takes a field from its
+    agent settings or decides it itself, never both, never neither."""
+    import dataclasses
+
+    from trainers.config import (
+        BOOL_FIELDS,
+        DQN_FIELDS,
+        READERS,
+        ROLES,
+        TABULAR_FIELDS,
+        TrainConfig,
+    )
+    from trainers.experiments.thesis import AGENT_FIELDS, DECIDED_FIELDS
+    from trainers.settings import NOT_SETTINGS
+
+    fields = dataclasses.fields(TrainConfig)
+    for f in fields:
+        assert f.metadata.get("role") in ROLES, f.name
+        assert f.metadata.get("readers") in READERS, f.name
+    names = {f.name for f in fields}
+    assert set(AGENT_FIELDS) | set(DECIDED_FIELDS) == names
+    assert not set(AGENT_FIELDS) & set(DECIDED_FIELDS)
+    assert not set(DQN_FIELDS) & set(TABULAR_FIELDS)
+    assert set(BOOL_FIELDS) == {f.name for f in fields if isinstance(f.default, bool)}
+    learning = {f.name for f in fields if f.metadata["role"] == "learning"}
+    assert not learning & set(NOT_SETTINGS), "what decides the numbers is a setting"
+    assert {"map", "seed", "out", "quiet", "engine"} <= set(NOT_SETTINGS)
+    assert {"tabular_lr", "tabular_init"} <= set(DECIDED_FIELDS), "no drift between them"

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from ..config import QMIX_FIELDS, ConfigError, TrainConfig
+from ..config import QMIX_FIELDS, ConfigError, TrainConfig, fields_where
 from ..errors import require_tensorboard
 
 
@@ -100,33 +100,11 @@ def suite(name: str, maps: int = GENERATED_MAPS) -> dict[int, Experiment]:
     }
 
 
-#: Agent fields that decide a reproduction's numbers; a resumed run must not change them.
-AGENT_FIELDS = (
-    "hidden",
-    "lr",
-    "gamma",
-    "buffer_size",
-    "batch_size",
-    "updates_per_step",
-    "frames_per_batch",
-    "eps_init",
-    "eps_decay",
-    "eps_min",
-    "warmup_episodes",
-    "target",
-    "target_interval",
-    "tau",
-    "double",
-    "truncation_as_terminal",
-    "max_steps",
-    "pieces_array",
-    "position",
-    "agent_id",
-    "mixing_embed",
-    "mixing_state",
-    "collect",
-)
-#: Config fields a reproduction decides itself: a ``--config`` file naming one is refused.
+#: Agent fields that decide a reproduction's numbers; a resumed run must not change them: the
+#: learning fields of the network agents (the reproduction trains them).
+AGENT_FIELDS = fields_where("learning", ("all", "network", "qmix"))
+#: Why a reproduction decides a field itself (a ``--config`` file naming one is refused): every
+#: field that is not one of ``AGENT_FIELDS`` (tested: the two cover every field, once).
 DECIDED_FIELDS = {
     "map": "each experiment has its map",
     "vision": "each experiment has its vision",
@@ -140,6 +118,7 @@ DECIDED_FIELDS = {
     "tensorboard": "use --tensorboard",
     "quiet": "not used by the reproduction",
     "tabular_lr": "the reproduction trains the DQN agent",
+    "tabular_init": "the reproduction trains the DQN agent",
 }
 
 
