@@ -48,14 +48,32 @@ def kind_of(config: TrainConfig) -> AgentKind:
 @dataclass(frozen=True)
 class LoadedAgent:
     """A trained agent: its kind, the config it was trained with, and its greedy actor
-    ``act(world, observations [n, D] float32) -> actions [n]``."""
+    (:meth:`act`)."""
 
     kind: str
     config: TrainConfig
-    act: Callable[[Any, Any], Any]
+    actor: Callable[[Any, Any], Any]
+    """``actor(world, observations [k, D] float32) -> actions [k]`` for the k robots on the
+    grid (``world.agents``), in that order."""
     path: Path
     layout: Any = None
     """The run's kept copy of its map, when it has one (``map.txt``)."""
+
+    def act(self, world, observations):
+        """The greedy actions of the robots on ``world``'s grid. ``observations``: what the
+        env's ``reset()`` / ``step()`` returned, a dict ``{robot: (D,) float32}``, giving a
+        dict ``{robot: int}`` to pass to ``step()``; or an array ``[k, D]`` for the k robots
+        of ``world.agents`` in order, giving an int64 array ``[k]``."""
+        if isinstance(observations, dict):
+            import numpy as np
+
+            robots = [a for a in world.agents if a in observations]
+            if not robots:
+                return {}
+            stacked = np.stack([np.asarray(observations[a], dtype=np.float32) for a in robots])
+            actions = self.actor(world, stacked)
+            return {a: int(x) for a, x in zip(robots, actions)}
+        return self.actor(world, observations)
 
     def world(self, render_mode: str | None = None):
         """A fresh PettingZoo env of the agent's world."""

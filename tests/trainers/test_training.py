@@ -333,6 +333,10 @@ def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path
         world = agent.world()
         obs, _ = world.reset()
         assert agent.act(world, obs["robot_0"][None]).shape == (1,)
+        actions = agent.act(world, obs)  # the env's own dict, as a PettingZoo user has it
+        assert set(actions) == {"robot_0"} and isinstance(actions["robot_0"], int)
+        assert actions["robot_0"] == int(agent.act(world, obs["robot_0"][None])[0])
+        world.step(actions)
     tab = train(TrainConfig(agent="tabular", map="simple_1", episodes=3, out=str(tmp_path / "t")))
     assert load_agent(tab.run_dir).kind == "tabular"
     from trainers.runs.checkpoint import save_checkpoint
