@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import inspect
 import operator
+import warnings
 from typing import Any
 
 import numpy as np
@@ -295,6 +296,8 @@ class WarehouseEnv(ParallelEnv):
         self._moving = self.piece_motion > 0
         self._world: Stepper = self._make_world()
         self._started = False
+        self._warned_cut = False  # see _warn_cut_episode
+        self._left_last_step = False
         self._pending_snapshot: dict | None = None
         self._viewer = None
         self._last_obs: list[np.ndarray | None] = [None] * layout.n_robots
@@ -379,6 +382,8 @@ class WarehouseEnv(ParallelEnv):
         snapshot = (options or {}).get("snapshot") or self._pending_snapshot
         if snapshot is not None and any(snapshot["active"]):
             return self._restore(snapshot)
+        self._warn_cut_episode()
+        self._left_last_step = False
         if self.source is not None:  # as source.draw does: one level from the stream
             self._level = int(self._rng.integers(self.source.levels_in(self.split)))
             self.layout = self.source.layout(self._level, self.split)
@@ -401,6 +406,23 @@ class WarehouseEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, infos
+
+    def _warn_cut_episode(self) -> None:
+        """Warn once per env when a fleet episode is reset right after the step in which
+        some robots left while others are still on the grid (``finished="leave"``): the sign
+        of a wrapper that ends the episode when the first robot is done, as TorchRL's
+        ``PettingZooWrapper`` does with its default ``done_on_any`` (docs/ECOSYSTEM.md)."""
+        n = len(self.possible_agents)
+        if self._left_last_step and 0 < len(self.agents) < n and not self._warned_cut:
+            self._warned_cut = True
+            warnings.warn(
+                f"reset() while {len(self.agents)} of {n} robots are still on the grid and "
+                "the others have left: a wrapper that ends an episode when the first robot "
+                "is done cuts fleet episodes short (TorchRL's PettingZooWrapper: pass "
+                "use_mask=True, done_on_any=False, or make the env with finished='stay'; "
+                "docs/ECOSYSTEM.md)",
+                stacklevel=2,
+            )
 
     def snapshot(self) -> dict[str, Any]:
         """The episode in progress as plain data (lists and numbers), e.g. for a checkpoint."""
@@ -547,6 +569,7 @@ class WarehouseEnv(ParallelEnv):
                 self.agents = self._live = [
                     a for a in live if not (terminations[a] or truncations[a])
                 ]
+            self._left_last_step = ended and bool(self.agents)
             result = observations, rewards, terminations, truncations, infos
         if self.render_mode == "human":
             self.render()

@@ -139,10 +139,15 @@ def test_torchrl_default_wrapper_ends_a_leaving_fleet_at_the_first_robot(torchrl
     default ends (and resets) the episode when robot_2 reaches the goal."""
     policy = random_but_robot_2_goes_down(torchrl.torch, 0)
     env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3"))
-    td = env.rollout(12, policy=policy, break_when_any_done=False)
+    with pytest.warns(UserWarning, match="2 of 3 robots are still on the grid") as caught:
+        td = env.rollout(12, policy=policy, break_when_any_done=False)
     assert td["next", "done"].squeeze(-1).nonzero().squeeze(-1).tolist() == [2, 5, 8, 11]
+    assert sum("still on the grid" in str(w.message) for w in caught) == 1, "warned once"
     env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3"), use_mask=True, done_on_any=False)
-    td = env.rollout(12, policy=policy, break_when_any_done=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # the right settings: no warning
+        warnings.filterwarnings("ignore", message=".*tested using version")
+        td = env.rollout(12, policy=policy, break_when_any_done=False)
     assert not td["next", "done"].any()
     assert td["next", "robot", "mask"][2:].tolist() == [[True, True, False]] * 10
 

@@ -132,7 +132,8 @@ def test_three_robots_circling_all_move_and_a_chain_behind_a_blocked_robot_stops
         assert [infos[a]["blocked"] for a in env.possible_agents] == [1, 1, 1, 0]
         assert [infos[a]["bumped"] for a in env.possible_agents] == [0, 1, 0, 0]
         assert terms["robot_3"] and env.agents == ["robot_0", "robot_1", "robot_2"]
-        env.reset()  # a cycle of four round the 2x2 block: everyone moves
+        with pytest.warns(UserWarning, match="still on the grid"):  # reset as robot_3 left
+            env.reset()  # a cycle of four round the 2x2 block: everyone moves
         _, _, _, _, infos = env.step({"robot_0": 3, "robot_1": 1, "robot_3": 2, "robot_2": 0})
         assert [infos[a]["blocked"] for a in env.possible_agents] == [0, 0, 0, 0]
         positions = [infos[a]["position"].tolist() for a in env.possible_agents]
