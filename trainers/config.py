@@ -139,7 +139,7 @@ class TrainConfig:
     tensorboard: bool = _role(False, "run")
     """Also log scalars through TorchRL's TensorboardLogger (needs tensorboard)."""
     quiet: bool = _role(False, "run")
-    """No progress bar."""
+    """No progress (a bar on a terminal, else a line on stderr every 5 seconds)."""
 
     def validate(self) -> TrainConfig:
         """Check every field; raises :class:`ConfigError` naming the first bad one."""

@@ -81,3 +81,22 @@ def test_every_writer_of_a_trained_policy_writes_the_one_format(tmp_path):
         entries = policy_entries(data["network"])
         assert data["n_inputs"] == entries["n_inputs"] == 30, engine
         assert set(data["network"]) == {"w1", "b1", "w2", "b2"}
+
+
+def test_a_run_off_a_terminal_prints_a_progress_line_every_interval():
+    import io
+
+    from trainers.runs.progress import Progress
+
+    stream = io.StringIO()  # not a terminal: plain lines, no bar
+    progress = Progress(4, initial=1, interval=0.0, stream=stream)
+    for i in range(3):
+        progress.update({"return": 10.0 * i, "epsilon": 0.5, "pieces": i})
+    progress.close()
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 3 and lines[-1].startswith("episode 4/4: return 20, epsilon 0.500")
+    quiet = io.StringIO()
+    Progress(4, enabled=False, interval=0.0, stream=quiet).update(
+        {"return": 1.0, "epsilon": 1.0, "pieces": 0}
+    )
+    assert quiet.getvalue() == ""

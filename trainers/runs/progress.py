@@ -6,16 +6,36 @@ import sys
 
 
 class Progress:
-    """tqdm over ``total`` episodes when stderr is a terminal and ``enabled``; else silent."""
+    """Progress of one run's ``total`` episodes when ``enabled``: tqdm when the stream
+    (stderr) is a terminal, else one plain line every ``interval`` seconds (logs, CI, a
+    notebook's captured output), so a long run is never silent."""
 
-    def __init__(self, total: int, enabled: bool = True, initial: int = 0) -> None:
+    def __init__(
+        self,
+        total: int,
+        enabled: bool = True,
+        initial: int = 0,
+        interval: float = 5.0,
+        stream=None,
+    ) -> None:
+        import time
+
         self._bar = None
-        if enabled and sys.stderr.isatty():
+        self._stream = stream if stream is not None else sys.stderr
+        self.total, self.done, self._initial = total, initial, initial
+        self.interval, self.enabled = interval, enabled
+        self._start = self._last = time.perf_counter()
+        if enabled and self._stream.isatty():
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, initial=initial, unit="ep", dynamic_ncols=True)
+            self._bar = tqdm(
+                total=total, initial=initial, unit="ep", dynamic_ncols=True, file=self._stream
+            )
 
     def update(self, row: dict) -> None:
+        import time
+
+        self.done += 1
         if self._bar is not None:
             self._bar.set_postfix(
                 ret=f"{row['return']:.0f}",
@@ -24,6 +44,19 @@ class Progress:
                 refresh=False,
             )
             self._bar.update(1)
+            return
+        now = time.perf_counter()
+        if self.enabled and now - self._last >= self.interval:
+            self._last = now
+            elapsed = now - self._start
+            rate = (self.done - self._initial) / elapsed if elapsed > 0 else 0.0
+            eta = f"ETA {(self.total - self.done) / rate:.0f} s" if rate > 0 else "ETA unknown"
+            print(
+                f"episode {self.done}/{self.total}: return {row['return']:.0f}, epsilon "
+                f"{row['epsilon']:.3f}, pieces {row['pieces']}, {elapsed:.0f} s elapsed, {eta}",
+                file=self._stream,
+                flush=True,
+            )
 
     def close(self) -> None:
         if self._bar is not None:
