@@ -296,11 +296,18 @@ def evaluate_run(
         if render:
             yield from episode.frames
         gap = optimum.total_return - episode.total_return
+        robots = world.layout.n_robots
+        fleet = (
+            f", {episode.robots_at_goal} of {robots} robots at the goal, "
+            f"{count(episode.robot_blocks, 'move')} refused by another robot"
+            if robots > 1
+            else ""
+        )
         yield (
             f"episode {i + 1}: {episode.result}, return {episode.total_return:g} in "
             f"{count(episode.steps, 'step')}, {episode.pieces} of "
-            f"{count(world.layout.n_pieces, 'piece')}; optimum {optimum.total_return:g} in "
-            f"{count(steps_of, 'step')} (gap {gap:g})"
+            f"{count(world.layout.n_pieces, 'piece')}{fleet}; optimum "
+            f"{optimum.total_return:g} in {count(steps_of, 'step')} (gap {gap:g})"
         )
     if gif:
         write_gif(frames, gif, scale=scale)

@@ -26,9 +26,10 @@ class GreedyEpisode:
     result: TaskResult
     frames: tuple[str, ...] = ()  # ansi frames when rendered
     robot_blocks: int = 0  # moves refused because of another robot, over all robots
+    robots_at_goal: int | None = None  # robots that reached the goal (None: not recorded)
 
     def as_dict(self) -> dict:
-        return {
+        data = {
             "return": self.total_return,
             "steps": self.steps,
             "pieces": self.pieces,
@@ -36,6 +37,9 @@ class GreedyEpisode:
             "result": self.result.value,
             "robot_blocks": self.robot_blocks,
         }
+        if self.robots_at_goal is not None:
+            data["robots_at_goal"] = self.robots_at_goal
+        return data
 
 
 def run_greedy_episode(
@@ -89,7 +93,10 @@ def run_greedy_episode(
     n_pieces = sum(pieces.values())
     reached_goal = all(reached.values())
     result = grade(world, [reached[a] for a in names], n_pieces, steps, total)
-    return GreedyEpisode(total, steps, n_pieces, reached_goal, result, tuple(frames), blocks)
+    return GreedyEpisode(
+        total, steps, n_pieces, reached_goal, result, tuple(frames), blocks,
+        sum(reached.values()),
+    )  # fmt: skip
 
 
 def greedy_actor(net: torch.nn.Module, robot_ids: int = 0):

@@ -187,3 +187,23 @@ def test_the_compact_mixing_state_is_each_robots_pieces_array_and_position(world
         td.set(("robot", "action"), torch.from_numpy(rng.integers(0, 4, (2, layout.n_robots))))
         td = env.step_and_maybe_reset(td)[1]
     assert len(owners_seen) > 1, "some piece was collected on the way"
+
+
+def test_evaluate_shows_a_fleets_robots_at_the_goal_and_refused_moves(tmp_path):
+    """``warehouse evaluate`` on a fleet run: each episode line says how many robots reached
+    the goal and how many moves another robot refused, matching the greedy episode."""
+    from trainers import TrainConfig, train
+    from trainers.cli import evaluate_run
+
+    run = train(
+        TrainConfig(map="fleet_corridor", episodes=2, max_steps=15, quiet=True,
+                    out=str(tmp_path / "f"))
+    )  # fmt: skip
+    greedy = run.summary["greedy"]
+    line = [x for x in evaluate_run(run.run_dir) if x.startswith("episode 1")][0]
+    assert f"{greedy['robots_at_goal']} of 2 robots at the goal" in line
+    blocks = greedy["robot_blocks"]
+    assert f"{blocks} move{'' if blocks == 1 else 's'} refused by another robot" in line
+    solo = train(TrainConfig(map="simple_1", episodes=1, max_steps=5, quiet=True,
+                             out=str(tmp_path / "s")))  # fmt: skip
+    assert "robots at the goal" not in next(iter(evaluate_run(solo.run_dir)))
