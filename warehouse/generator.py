@@ -47,6 +47,8 @@ def generate_map(
     _check(rows, cols, pieces, robots, walls, seed)
     rng = np.random.default_rng(seed)
     wanted = 1 + robots + pieces
+    unplanned: SolverError | None = None  # the team solver's last refusal, if any
+    refused = 0
     for _ in range(MAX_TRIES):
         wall = rng.random((rows, cols)) < walls
         free = np.flatnonzero(~wall)
@@ -63,14 +65,22 @@ def generate_map(
         text = "\n".join("".join(row) for row in grid)
         name = f"generated-{rows}x{cols}-p{pieces}-r{robots}-w{walls:g}-s{seed}"
         layout = parse_map(text, source=name, name=name)
-        if robots > 1 and not _has_team_plan(layout):
-            continue
+        if robots > 1:
+            unplanned = _team_plan_error(layout)
+            if unplanned is not None:
+                refused += 1
+                continue
         return layout
-    raise GeneratorError(
+    what = (
         f"no solvable {rows}x{cols} map with {count(pieces, 'piece')} and "
-        f"{count(robots, 'robot')} in {MAX_TRIES} draws with wall fraction {walls:g}; "
-        "lower --walls"
+        f"{count(robots, 'robot')} in {MAX_TRIES} draws with wall fraction {walls:g}"
     )
+    if refused:  # the limit was the team solver, not the walls
+        raise GeneratorError(
+            f"{what}: the team solver found no plan for {count(refused, 'draw')} that the walls "
+            f"allowed ({unplanned}); ask for fewer robots or pieces, or a smaller map"
+        )
+    raise GeneratorError(f"{what}; lower --walls")
 
 
 def generated_text(layout: Layout, command: str | None = None) -> str:
@@ -115,14 +125,14 @@ def _solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int])
     return touches_goal and all(c in seen for c in starts) and all(p in seen for p in pieces)
 
 
-def _has_team_plan(layout: Layout) -> bool:
-    """The fleet solver finds a plan that brings every robot home (as ``warehouse.solve``
-    would call it, so its answer is cached for later)."""
+def _team_plan_error(layout: Layout) -> SolverError | None:
+    """None when the fleet solver finds a plan that brings every robot home (called as
+    ``warehouse.solve`` would call it, so its answer is cached for later), else its error."""
     try:
         solve_fleet(layout, Rewards(), MAX_SOLVER_STATES, BEAM_WIDTH, "step")
-    except SolverError:
-        return False
-    return True
+    except SolverError as error:
+        return error
+    return None
 
 
 #: The name :func:`generate_map` gives a map, e.g. ``generated-7x9-p3-r1-w0.2-s1000``;

@@ -11,7 +11,7 @@ import pytest
 import warehouse
 from warehouse import GeneratorError, Rewards, SolverError, TaskResult, gamma_ceiling
 from warehouse.cli import main
-from warehouse.generator import generated_text, parse_size
+from warehouse.generator import generate_map, generated_text, parse_size
 
 
 def _reachable_without_goal(layout) -> set:
@@ -174,3 +174,11 @@ def test_solve_and_maps_show_the_ceiling(capsys):
     assert main(["solve", "fleet_3", "--gamma", "0.9"]) == 2
     assert main(["maps", "--gamma", "2"]) == 2
     assert parse_size("7X9") == (7, 9)
+
+
+def test_a_request_the_team_solver_refuses_names_the_solver_not_the_walls():
+    with pytest.raises(GeneratorError, match="the team solver found no plan") as caught:
+        generate_map(6, 6, 2, robots=7, walls=0.0, seed=1)
+    assert "lower --walls" not in str(caught.value) and "at most 6" in str(caught.value)
+    with pytest.raises(GeneratorError, match="lower --walls"):  # walls that wall everyone in
+        generate_map(2, 2, 1, robots=1, walls=0.99, seed=0)
