@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib.util
+import sys
 import typing
 from collections.abc import Iterator
 from pathlib import Path
@@ -34,8 +35,6 @@ def register(sub) -> None:
 
 
 def _warn(line: str) -> None:
-    import sys
-
     print(f"warehouse: warning: {line}", file=sys.stderr)
 
 
@@ -129,8 +128,6 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    import sys
-
     require_training("train")
     from .training import resume, train
 
@@ -515,7 +512,7 @@ def add_sweep_parser(sub) -> None:
     p.set_defaults(func=cmd_sweep)
 
 
-def cmd_sweep(args: argparse.Namespace) -> None:
+def cmd_sweep(args: argparse.Namespace) -> int:
     from .experiments.sweep import load_grid, sweep
 
     if args.cpus is not None and args.cpus < 1:
@@ -533,3 +530,16 @@ def cmd_sweep(args: argparse.Namespace) -> None:
             f"{best['greedy_return_mean']:g}"
         )
     print(f"written: {Path(args.out) / 'results.md'}, results.csv, results.png")
+    if results["failed"]:
+        total = sum(c["trials"] + c["failed"] for c in results["combinations"])
+        print(
+            f"warehouse: {len(results['failed'])} of {total} trials failed (listed in "
+            f"{Path(args.out) / 'results.md'})",
+            file=sys.stderr,
+        )
+    return sweep_exit_status(results)
+
+
+def sweep_exit_status(results: dict) -> int:
+    """``warehouse sweep``'s exit status: 1 when any trial failed, else 0."""
+    return 1 if results["failed"] else 0

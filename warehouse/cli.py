@@ -502,7 +502,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser.parse_args(argv)
-        args.func(args)
+        status = args.func(args)  # a command may return its exit status (None: 0)
         sys.stdout.flush()  # a closed pipe shows here, where it is handled, not at exit
     except BrokenPipeError:  # the reader left early (warehouse maps | head -1): not an error
         _silence_stdout()
@@ -526,7 +526,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("warehouse: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return status if isinstance(status, int) else 0
 
 
 def _silence_stdout() -> None:

@@ -136,6 +136,10 @@ def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
     assert "Failed trials:" in (out / "results.md").read_text()
     status = json.loads((out / "status.json").read_text())
     assert sorted(v["status"] for v in status.values()) == ["failed", "finished"]
+    from trainers.cli import sweep_exit_status
+
+    assert sweep_exit_status(results) == 1, "a sweep with failed trials exits non-zero"
+    assert sweep_exit_status({**results, "failed": []}) == 0
 
 
 @pytest.mark.parametrize(
@@ -147,6 +151,8 @@ def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
         ("[grid]\nlr = [0.1, -1.0]\n", "combination {'lr': -1.0}: lr must be a number"),
         ("lr = 0.1\n[grid]\nlr = [0.2]\n", "'lr' is both fixed and in the grid"),
         ("seeds = 0\n[grid]\nlr = [0.1]\n", "seeds must be an integer >= 1"),
+        ('[grid]\nmap = ["simple_1", "nosuchmap"]\n', "{'map': 'nosuchmap'}: map: nosuchmap"),
+        ('[grid]\nagent = ["dqn", "qmix"]\n', "{'agent': 'qmix'}: agent = qmix learns a team"),
     ],
 )
 def test_bad_grid_files(tmp_path, text, message):

@@ -32,6 +32,8 @@ from ..config import ConfigError, TrainConfig, field_names, read_toml
 from ..presets import expand_preset
 from ..runs.files import atomic_write, write_json
 from ..runs.provenance import machine, versions
+from ..training import check_robots
+from ..worlds import WorldSpec, make_world
 
 NO_CLUSTER = 3  # the Ray driver's exit status when no cluster can be reached
 
@@ -96,10 +98,15 @@ def load_grid(path: str | Path) -> Grid:
         trials = result.trials(Path("check"))
     except ConfigError as error:  # a preset name that is not one
         raise ConfigError(f"{path}: {str(error).removeprefix('grid: ')}") from None
+    worlds: dict = {}  # each distinct world is built once, before Ray starts
     for trial in trials:
         try:
-            TrainConfig(**trial.config).validate()
-        except ConfigError as error:
+            config = TrainConfig(**trial.config).validate()
+            spec = WorldSpec.of(config)
+            if spec not in worlds:
+                worlds[spec] = len(make_world(config).possible_agents)
+            check_robots(config, worlds[spec])
+        except ValueError as error:  # ConfigError, or a map the robots do not fit
             raise ConfigError(f"{path}: combination {trial.params}: {error}") from None
     return result
 
