@@ -402,7 +402,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     require_training("reproduce")
     from .config import config_values, read_toml
     from .experiments.reproduce import reproduce
-    from .experiments.results import results_markdown
+    from .experiments.results import results_markdown, untrained_warning
     from .experiments.thesis import ReproduceOptions, agent_config, suite
     from .presets import PRESET_AGENTS, SUITE_PRESETS
 
@@ -456,6 +456,9 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         f"\nwritten: {Path(args.out) / 'results.md'}, results.json, figure_returns.png, "
         "figure_epsilon.png"
     )
+    warning = untrained_warning(results)
+    if warning:
+        print(f"warehouse: warning: {warning}", file=sys.stderr)
 
 
 def add_report_parser(sub) -> None:

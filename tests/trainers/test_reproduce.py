@@ -27,6 +27,8 @@ def test_reproduce_writes_results_and_resumes(tmp_path):
     assert lines[-1] == "4 simulations: 0 already finished, 4 to run"
     data = json.loads((tmp_path / "r" / "results.json").read_text())
     assert set(data) >= {"machine", "experiments"}
+    assert [x["never_learned"] for x in data["experiments"]] == [0, 0], "these all learned"
+    assert "Warning:" not in (tmp_path / "r" / "results.md").read_text()
     first = data["experiments"][0]
     for key in (
         "id",
@@ -83,6 +85,11 @@ def test_reproduce_and_report_command_lines(tmp_path, cli):
     )
     assert code == 0, err
     assert "| 3 | simple_3 | 3x3 |" in stdout and "| 8 | complex_4 | none |" in stdout
+    # 3 episodes never fill the thesis's memory of 10,000: said on stderr and in results.md
+    assert "4 of 4 simulations never made a learning update" in err
+    results_md = (out / "results.md").read_text()
+    assert "Episodes per simulation: 3 (the thesis's: 500)." in results_md
+    assert "Warning: 4 of 4 simulations never made a learning update" in results_md
     notes = tmp_path / "notes.md"
     notes.write_text("Some notes.")
     report = tmp_path / "docs" / "REPRODUCTION.md"

@@ -82,6 +82,8 @@ class SimulationResult:
             "reached_goal": [r.reached_goal for r in self.rows],
             "epsilon": [r.epsilon for r in self.rows],
             "robot_blocks": [r.robot_blocks for r in self.rows],
+            # episodes in which it made a learning update (0: the memory never filled)
+            "learning_episodes": sum(r.mean_loss == r.mean_loss for r in self.rows),
             "env_steps": self.env_steps,
             "wall_s": self.wall_s,
             "greedy": self.greedy,

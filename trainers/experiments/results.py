@@ -76,6 +76,12 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
                     np.mean([s["wall_s"] / s["batch_size"] for s in sims])
                 ),
                 "mean_env_steps": float(np.mean([s["env_steps"] for s in sims])),
+                # simulations that never made a learning update (None: files before 0.2)
+                "never_learned": (
+                    sum(s["learning_episodes"] == 0 for s in sims)
+                    if all("learning_episodes" in s for s in sims)
+                    else None
+                ),
                 "optimally_performed": classes.count("optimally performed"),
                 "results": classes,
                 "greedy_mean_return": float(np.mean([s["greedy"]["return"] for s in sims])),
@@ -169,10 +175,30 @@ def _heading(results: dict, title: str) -> list[str]:
     ]
     if results.get("wall_time_s") is not None:
         lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
+    runs = results.get("experiments", [])
+    if runs and runs[0].get("episodes") is not None:
+        lines += [f"Episodes per simulation: {runs[0]['episodes']} (the thesis's: 500).", ""]
+    warning = untrained_warning(results)
+    if warning:
+        lines += [f"Warning: {warning}", ""]
     agent = results.get("settings", {}).get("agent")
     if agent is not None:
         lines += [f"Settings: {settings_line(agent)}.", ""]
     return lines
+
+
+def untrained_warning(results: dict) -> str | None:
+    """One line when some simulations never made a learning update (their replay memory
+    never filled), so their greedy results are an untrained network's; else None."""
+    counts = [x.get("never_learned") or 0 for x in results.get("experiments", [])]
+    total = sum(x.get("simulations", 0) for x in results.get("experiments", []))
+    if not sum(counts):
+        return None
+    return (
+        f"{sum(counts)} of {total} simulations never made a learning update (the replay memory "
+        "never filled in their episodes), so their greedy results are an untrained network's; "
+        "use more --episodes, a smaller buffer_size or warmup_episodes"
+    )
 
 
 def settings_line(agent: dict) -> str:
