@@ -73,6 +73,10 @@ def test_reproduce_writes_results_and_resumes(tmp_path):
         again["experiments"][1]["final_mean_return"]
         == results["experiments"][1]["final_mean_return"]
     )
+    first_segment = results["wall_time_s"]
+    assert again["wall_time_s"] > first_segment, "the resumed segment adds to the first"
+    ledger = json.loads((tmp_path / "r" / "wall_time.json").read_text())["wall_time_s"]
+    assert ledger == again["wall_time_s"]
     other = ReproduceOptions([1], seeds=2, episodes=9, out=tmp_path / "r")
     with pytest.raises(ConfigError, match="holds a reproduction with other settings"):
         reproduce(other, progress=lines.append)

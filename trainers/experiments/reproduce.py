@@ -30,6 +30,22 @@ from .thesis import GENERATED_MAPS, ReproduceOptions, suite
 Pair = tuple[int, int]  # (experiment id, seed)
 
 
+#: The wall time of a reproduction's segments so far (it may be killed and resumed).
+WALL_FILE = "wall_time.json"
+
+
+def _add_wall_time(out: Path, seconds: float) -> float:
+    """Add one segment's ``seconds`` to ``out``'s running wall time; returns the total."""
+    path = out / WALL_FILE
+    try:
+        total = float(json.loads(path.read_text())["wall_time_s"]) if path.exists() else 0.0
+    except (ValueError, KeyError, TypeError):  # a damaged ledger: this segment alone
+        total = 0.0
+    total += seconds
+    write_json(path, {"wall_time_s": total})
+    return total
+
+
 def _groups(
     pending: list[Pair],
     jobs: int,
@@ -304,7 +320,8 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     finally:
         if display is not None:
             display.close()
-    wall = time.perf_counter() - start
+        if pending:  # this segment's time counts, even when it was interrupted
+            wall = _add_wall_time(out, time.perf_counter() - start)
     if not pending:  # a rebuild keeps the time of the run that trained them, if it knew it
         previous = out / "results.json"
         wall = json.loads(previous.read_text()).get("wall_time_s") if previous.exists() else None
