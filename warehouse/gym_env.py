@@ -17,6 +17,7 @@ from typing import Any
 import gymnasium
 
 from .env import DEFAULT_MAX_STEPS, RENDER_MODES, WarehouseEnv
+from .maps import bundled_maps
 
 ENV_ID = "warehouse/PieceCollect-v1"
 #: The ids registered: the current one, and v0, whose arguments give v0's env unchanged.
@@ -70,21 +71,35 @@ class PieceCollectEnv(gymnasium.Env):
         self._env.close()
 
 
+def map_env_id(name: str, version: int = 1) -> str:
+    """The Gymnasium id of a bundled map, e.g. ``warehouse/simple_3-v1``."""
+    return f"warehouse/{name}-v{version}"
+
+
 def register() -> None:
-    """Register ``warehouse/PieceCollect-v0`` with Gymnasium (idempotent).
+    """Register ``warehouse/PieceCollect-v1`` (and ``-v0``) with Gymnasium, and one id per
+    bundled map, ``warehouse/<map>-v1`` (and ``-v0``), whose ``map`` is that map (one robot:
+    a fleet map's first start), for scripts that take only an id (idempotent). Scripts that
+    do not import ``warehouse`` (CleanRL's ``--env-id``) reach them as
+    ``warehouse:warehouse/simple_3-v1``: Gymnasium imports the module before the id.
 
     The spec's ``max_episode_steps`` is the world's default step limit, 500, so the
     ``TimeLimit`` that ``gymnasium.make`` adds ends an episode on the same step as the world
     does (``truncated=True`` once). A limit above 500 needs both ``max_steps=N`` and
     ``max_episode_steps=N``; a lower ``max_steps`` alone is enough.
     """
-    for env_id in ENV_IDS:
+    ids = {env_id: {} for env_id in ENV_IDS}
+    for name in bundled_maps():
+        for version in (0, 1):
+            ids[map_env_id(name, version)] = {"map": name}
+    for env_id, kwargs in ids.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(
                 id=env_id,
                 entry_point="warehouse.gym_env:PieceCollectEnv",
                 max_episode_steps=DEFAULT_MAX_STEPS,
+                kwargs=kwargs,
             )
 
 
-__all__ = ["ENV_ID", "PieceCollectEnv", "register"]
+__all__ = ["ENV_ID", "PieceCollectEnv", "map_env_id", "register"]

@@ -286,3 +286,22 @@ def test_supersuit_vector_env_needs_robots_that_stay():
     assert dead.agents and not dead.unwrapped.agents
     with pytest.raises(RuntimeError, match="the episode is over; call reset"):
         dead.step({a: warehouse.UP for a in dead.agents})
+
+
+def test_every_bundled_map_has_its_own_gymnasium_id_and_the_module_form_works():
+    """``warehouse/<map>-v1`` per bundled map (one robot), and CleanRL's ``--env-id`` form
+    ``warehouse:ID`` in a fresh process that never imported warehouse."""
+    import subprocess
+    import sys
+
+    for name in warehouse.bundled_maps():
+        env = gymnasium.make(f"warehouse/{name}-v1")
+        assert env.unwrapped.layout.name == name and env.unwrapped.layout.n_robots == 1, name
+        assert gymnasium.spec(f"warehouse/{name}-v0").kwargs == {"map": name}
+    code = (
+        "import gymnasium; env = gymnasium.make('warehouse:warehouse/complex_4-v1'); "
+        "obs, _ = env.reset(seed=0); print(env.unwrapped.layout.name, obs.shape)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[0] == "complex_4"
