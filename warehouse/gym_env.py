@@ -7,7 +7,9 @@ one robot; every keyword argument passes through (``map``, ``vision``, ``max_ste
     import gymnasium, warehouse
     env = gymnasium.make("warehouse/PieceCollect-v0", map="complex_4", vision=3)
 
-``env.spec.max_episode_steps`` is 500, the world's own step limit (see :func:`register`).
+``env.spec.max_episode_steps`` is 500, the world's own step limit (see :func:`register`);
+``gymnasium.make(ID, max_episode_steps=N)`` moves the world's limit to N too, unless
+``max_steps`` is given (:class:`FollowTimeLimit`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+from gymnasium.envs.registration import WrapperSpec
 
 from .env import DEFAULT_MAX_STEPS, RENDER_MODES, WarehouseEnv
 from .maps import bundled_maps
@@ -35,6 +38,8 @@ class PieceCollectEnv(gymnasium.Env):
         if kwargs["n_robots"] != 1:
             raise ValueError("PieceCollect has one robot; use warehouse.parallel_env for fleets")
         self._env = WarehouseEnv(render_mode=render_mode, **kwargs)
+        #: whether the caller chose the world's step limit (then a TimeLimit leaves it)
+        self.max_steps_given = "max_steps" in kwargs
         self.render_mode = render_mode
         self._agent = self._env.possible_agents[0]
         self.observation_space = self._env.observation_space(self._agent)
@@ -71,6 +76,30 @@ class PieceCollectEnv(gymnasium.Env):
         self._env.close()
 
 
+class FollowTimeLimit(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
+    """Registered as every id's additional wrapper, so ``gymnasium.make`` applies it outside
+    its ``TimeLimit``: it sets the world's own step limit to the ``TimeLimit``'s (e.g.
+    ``gymnasium.make(ID, max_episode_steps=1000)``), unless ``max_steps`` was given, so the
+    world never truncates an episode before the limit the caller asked for."""
+
+    def __init__(self, env: gymnasium.Env) -> None:
+        gymnasium.utils.RecordConstructorArgs.__init__(self)
+        gymnasium.Wrapper.__init__(self, env)
+        layer, limit = env, None
+        while isinstance(layer, gymnasium.Wrapper):
+            if isinstance(layer, gymnasium.wrappers.TimeLimit):
+                limit = layer._max_episode_steps
+                break
+            layer = layer.env
+        world = env.unwrapped
+        if limit is not None and isinstance(world, PieceCollectEnv) and not world.max_steps_given:
+            world._env.max_steps = int(limit)
+
+
+#: The additional wrapper of every registered id (see :class:`FollowTimeLimit`).
+FOLLOW_TIME_LIMIT = WrapperSpec("FollowTimeLimit", "warehouse.gym_env:FollowTimeLimit", {})
+
+
 def map_env_id(name: str, version: int = 1) -> str:
     """The Gymnasium id of a bundled map, e.g. ``warehouse/simple_3-v1``."""
     return f"warehouse/{name}-v{version}"
@@ -99,6 +128,7 @@ def register() -> None:
                 entry_point="warehouse.gym_env:PieceCollectEnv",
                 max_episode_steps=DEFAULT_MAX_STEPS,
                 kwargs=kwargs,
+                additional_wrappers=(FOLLOW_TIME_LIMIT,),
             )
 
 

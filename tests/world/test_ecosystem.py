@@ -206,6 +206,25 @@ def test_the_gymnasium_spec_has_the_step_limit():
     assert gymnasium.make(warehouse.ENV_ID).spec.max_episode_steps == 500
 
 
+@pytest.mark.parametrize("limit", [700, 30])
+def test_make_with_max_episode_steps_moves_the_worlds_limit_too(limit):
+    """``gymnasium.make(ID, max_episode_steps=N)``: the world truncates at step N with the
+    TimeLimit, above and below its default of 500; an explicit ``max_steps`` is kept."""
+    env = gymnasium.make(warehouse.ENV_ID, map="simple_3", max_episode_steps=limit)
+    env.reset(seed=0)
+    steps = 0
+    while True:
+        steps += 1
+        _, _, terminated, truncated, info = env.step(UP)  # row 0: never the goal
+        if terminated or truncated:
+            break
+    assert (steps, truncated, info["steps"]) == (limit, True, limit)
+    assert env.unwrapped._env.max_steps == limit, "the world truncates there itself"
+    kept = gymnasium.make(warehouse.ENV_ID, max_steps=20, max_episode_steps=limit)
+    assert kept.unwrapped._env.max_steps == 20
+    assert gymnasium.make(warehouse.ENV_ID).unwrapped._env.max_steps == 500
+
+
 def test_a_random_episode_truncates_once_at_exactly_500_steps():
     """The world and Gymnasium's TimeLimit truncate on the same step. The random policy
     keeps to row 0 of simple_3 (up, left, right), so it never reaches the goal."""
