@@ -13,14 +13,13 @@ also have a team plan (:func:`warehouse.solve`). Draws come from one
 from __future__ import annotations
 
 import re
-from collections import deque
 
 import numpy as np
 
 from .fleet_solver import BEAM_WIDTH, solve_fleet
 from .maps import MapError, format_layout, parse_map, register_name_loader
 from .text import count
-from .types import Layout, Rewards
+from .types import Layout, Rewards, grid_layers
 from .values import MAX_SOLVER_STATES, SolverError
 
 #: Draws tried before a request is declared impossible.
@@ -107,21 +106,17 @@ def _solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int])
     """Every start and piece in the region of start 0 not entering the goal, which the goal
     borders."""
     rows, cols = wall.shape
-    seen = {starts[0]}
-    queue = deque(seen)
-    touches_goal = False
-    while queue:
-        cell = queue.popleft()
-        r, c = divmod(cell, cols)
-        for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
-            if not (0 <= rr < rows and 0 <= cc < cols) or wall[rr, cc]:
-                continue
-            other = rr * cols + cc
-            if other == goal:
-                touches_goal = True
-            elif other not in seen:
-                seen.add(other)
-                queue.append(other)
+    goal_cell = divmod(goal, cols)
+    layers = grid_layers(
+        rows,
+        cols,
+        [divmod(starts[0], cols)],
+        passable=lambda r, c: not wall[r, c],
+        expands=lambda r, c: (r, c) != goal_cell,
+    )
+    seen = {r * cols + c for layer in layers for r, c in layer}
+    touches_goal = goal in seen
+    seen.discard(goal)
     return touches_goal and all(c in seen for c in starts) and all(p in seen for p in pieces)
 
 

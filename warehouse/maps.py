@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import os
 import re
-from collections import deque
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 
-from .types import CELL_CHARS, GOAL, START, WALL, Layout
+from .types import CELL_CHARS, GOAL, START, WALL, Layout, grid_layers
 
 #: Files larger than this are refused before they are read.
 MAX_MAP_BYTES = 1 << 20
@@ -126,22 +125,15 @@ def _check_cells(layout: Layout, source: str, row_lines: list[int]) -> None:
 
 def _reachable(layout: Layout) -> set[tuple[int, int]]:
     """Cells a robot can enter from some start; the goal ends the episode, so paths stop there."""
-    seen = set(layout.starts)
-    queue = deque(layout.starts)
-    while queue:
-        r, c = queue.popleft()
-        if layout.rows[r][c] == GOAL:
-            continue
-        for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
-            if (
-                0 <= rr < layout.height
-                and 0 <= cc < layout.width
-                and layout.rows[rr][cc] != WALL
-                and (rr, cc) not in seen
-            ):
-                seen.add((rr, cc))
-                queue.append((rr, cc))
-    return seen
+    rows = layout.rows
+    layers = grid_layers(
+        layout.height,
+        layout.width,
+        layout.starts,
+        passable=lambda r, c: rows[r][c] != WALL,
+        expands=lambda r, c: rows[r][c] != GOAL,
+    )
+    return {cell for layer in layers for cell in layer}
 
 
 def format_layout(layout: Layout, comment: str | None = None) -> str:

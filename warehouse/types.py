@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -57,6 +57,41 @@ MOVES = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)], dtype=np.int64)
 MOVES.setflags(write=False)
 
 WALL, FLOOR, GOAL, PIECE, START = "#", ".", "G", "P", "S"
+
+
+def grid_layers(
+    height: int,
+    width: int,
+    sources: Sequence[tuple[int, int]],
+    passable: Callable[[int, int], bool],
+    expands: Callable[[int, int], bool] = lambda r, c: True,
+) -> list[list[tuple[int, int]]]:
+    """Breadth-first layers over a grid, the one search of the map checks, the generator and
+    the robot placement: layer 0 is ``sources`` (sorted), layer k + 1 the cells not seen
+    before that are ``passable`` and next (up, down, left, right) to a cell of layer k that
+    ``expands``, sorted row-major (row, col)."""
+    layer = sorted(set(sources))
+    seen, layers = set(layer), []
+    while layer:
+        layers.append(layer)
+        nxt = set()
+        for r, c in layer:
+            if not expands(r, c):
+                continue
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                cell = (r + dr, c + dc)
+                if (
+                    0 <= cell[0] < height
+                    and 0 <= cell[1] < width
+                    and cell not in seen
+                    and passable(*cell)
+                ):
+                    nxt.add(cell)
+        seen |= nxt
+        layer = sorted(nxt)
+    return layers
+
+
 CELL_CHARS = (WALL, FLOOR, GOAL, PIECE, START)
 
 
@@ -146,22 +181,12 @@ class Layout:
             keep = set(starts[:n_robots])
         else:
             keep = set(starts)
-            seen = set(starts)
-            frontier = sorted(starts)
-            while frontier and len(keep) < n_robots:
-                nxt = []
-                for r, c in frontier:
-                    for dr, dc in MOVES.tolist():
-                        rr, cc = r + dr, c + dc
-                        if 0 <= rr < self.height and 0 <= cc < self.width and (rr, cc) not in seen:
-                            seen.add((rr, cc))
-                            if self.rows[rr][cc] != WALL:
-                                nxt.append((rr, cc))
-                nxt.sort()
-                for cell in nxt:
-                    if self.rows[cell[0]][cell[1]] == FLOOR and len(keep) < n_robots:
-                        keep.add(cell)
-                frontier = nxt
+            rows = self.rows
+            layers = grid_layers(self.height, self.width, starts, lambda r, c: rows[r][c] != WALL)
+            for layer in layers[1:]:
+                for r, c in layer:
+                    if rows[r][c] == FLOOR and len(keep) < n_robots:
+                        keep.add((r, c))
             if len(keep) < n_robots:
                 raise ValueError(
                     f"map {self.name!r} has room for {len(keep)} robots, not {n_robots}"

@@ -177,3 +177,35 @@ def test_names_load_after_a_non_editable_install(tmp_path):
         env={**os.environ, "PYTHONPATH": str(target)},
     ).stdout
     assert "'complex_4'" in out and "(7, 7)" in out
+
+
+def test_grid_layers_are_breadth_first_distances_sorted_row_major():
+    """The one grid search (map checks, generator, robot placement) against distances
+    computed by relaxing every cell until nothing changes."""
+    import numpy as np
+
+    from warehouse.types import grid_layers
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        h, w = rng.integers(2, 8, size=2)
+        wall = rng.random((h, w)) < 0.3
+        wall[0, 0] = False
+        layers = grid_layers(h, w, [(0, 0)], lambda r, c: not wall[r, c])
+        dist = {(0, 0): 0}
+        changed = True
+        while changed:  # Bellman-Ford on the grid graph
+            changed = False
+            for r in range(h):
+                for c in range(w):
+                    if wall[r, c]:
+                        continue
+                    near = [dist[n] + 1 for n in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1))
+                            if n in dist]  # fmt: skip
+                    if near and min(near) < dist.get((r, c), 10**9):
+                        dist[(r, c)] = min(near)
+                        changed = True
+        assert {cell: k for k, layer in enumerate(layers) for cell in layer} == dist
+        assert all(layer == sorted(layer) for layer in layers)
+    stopped = grid_layers(1, 3, [(0, 0)], lambda r, c: True, expands=lambda r, c: c != 1)
+    assert stopped == [[(0, 0)], [(0, 1)]], "a cell that does not expand ends its path"
