@@ -191,7 +191,7 @@ def test_grid_layers_are_breadth_first_distances_sorted_row_major():
         h, w = rng.integers(2, 8, size=2)
         wall = rng.random((h, w)) < 0.3
         wall[0, 0] = False
-        layers = grid_layers(h, w, [(0, 0)], lambda r, c: not wall[r, c])
+        layers = grid_layers(h, w, [(0, 0)], lambda r, c, wall=wall: not wall[r, c])
         dist = {(0, 0): 0}
         changed = True
         while changed:  # Bellman-Ford on the grid graph
