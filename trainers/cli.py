@@ -3,8 +3,9 @@
 They join the ``warehouse`` command through the ``warehouse.commands`` entry point
 (:func:`register`); the world package never imports this module. Options of ``train`` are
 generated from :class:`TrainConfig`'s fields (``--buffer-size``, ``--no-position``, ...), each
-with its docstring as help; precedence: defaults < ``--config FILE`` < flags. Nothing here
-imports torch until a command runs.
+with its docstring as help. Precedence, for every command (``config.command_line_values``):
+defaults < ``--preset`` < ``--config FILE`` < flags. Nothing here imports torch until a
+command runs.
 """
 
 from __future__ import annotations
@@ -109,15 +110,10 @@ def _optional(base):
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    from .config import config_values, read_toml
-    from .presets import check_preset_agent, preset_fields
+    from .config import command_line_values
+    from .presets import check_preset_agent
 
-    given_preset = getattr(args, "preset", None)
-    preset, values = given_preset, preset_fields(given_preset) if given_preset else {}
-    if args.config:
-        data = read_toml(args.config)
-        preset = given_preset if given_preset is not None else data.get("preset")
-        values = config_values(data, args.config, given_preset)
+    preset, values = command_line_values(getattr(args, "preset", None), args.config)
     for f in dataclasses.fields(TrainConfig):
         given = getattr(args, f.name, None)
         if given is not None:
@@ -400,7 +396,7 @@ def add_reproduce_parser(sub) -> None:
 
 def cmd_reproduce(args: argparse.Namespace) -> None:
     require_training("reproduce")
-    from .config import config_values, read_toml
+    from .config import command_line_values
     from .experiments.reproduce import reproduce
     from .experiments.results import results_markdown, untrained_warning
     from .experiments.thesis import ReproduceOptions, agent_config, suite
@@ -417,14 +413,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
             f"--experiments must be ids like 1,3,7, got {args.experiments!r}"
         ) from None
     default = SUITE_PRESETS.get(args.suite)  # the fleets suite: the fleets preset
-    chosen = args.preset or default
-    if args.config:
-        data = read_toml(args.config)
-        named = data.get("preset")
-        chosen = args.preset or (named if isinstance(named, str) else None) or default
-        agent = agent_config(config_values(data, args.config, args.preset, default), args.config)
-    else:
-        agent = TrainConfig.preset(chosen or "thesis")
+    chosen, values = command_line_values(args.preset, args.config, default)
+    agent = agent_config(values, args.config) if args.config else TrainConfig(**values)
     if chosen in PRESET_AGENTS and args.suite == "fleets":
         table = suite("fleets")
         learners = {table[e].agent for e in (experiments or table) if e in table}

@@ -355,6 +355,22 @@ def load_toml(
     return config_values(read_toml(path), path, preset, default_preset)
 
 
+def command_line_values(
+    preset: str | None, config_path: str | Path | None, default_preset: str | None = None
+) -> tuple[str | None, dict[str, Any]]:
+    """The config fields a command line's ``--preset`` and ``--config`` give, in the one
+    precedence of every command (defaults < preset < config file < flags; the caller puts its
+    flags on top), and the name of the preset they follow (None: the thesis's defaults).
+    ``default_preset`` applies when neither the flag nor the file names one."""
+    if config_path:
+        data = read_toml(config_path)
+        named = data.get("preset")
+        chosen = preset or (named if isinstance(named, str) else None) or default_preset
+        return chosen, config_values(data, config_path, preset, default_preset)
+    chosen = preset or default_preset
+    return chosen, preset_fields(chosen) if chosen else {}
+
+
 def config_values(
     data: dict[str, Any],
     path: str | Path,
@@ -388,4 +404,11 @@ def _float(name: str, value: Any, low: float, high: float, low_open: bool = Fals
         raise ConfigError(f"{name} must be a number in {bracket}{low}, {upper}, got {value!r}")
 
 
-__all__ = ["TrainConfig", "ConfigError", "load_toml", "field_names", "field_docs"]
+__all__ = [
+    "TrainConfig",
+    "ConfigError",
+    "command_line_values",
+    "load_toml",
+    "field_names",
+    "field_docs",
+]
