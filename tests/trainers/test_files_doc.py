@@ -1,0 +1,56 @@
+"""docs/FILES.md names every field of the files a run and a reproduction write."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import torch
+
+from trainers import TrainConfig, train
+from trainers.experiments.reproduce import reproduce
+from trainers.experiments.thesis import ReproduceOptions
+
+DOC = (Path(__file__).resolve().parents[2] / "docs" / "FILES.md").read_text()
+NAMED = set(re.findall(r"`([a-z_0-9]+)`", DOC))
+
+
+def _undocumented(keys) -> set[str]:
+    return {k for k in keys if k not in NAMED}
+
+
+def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
+    short = dict(episodes=2, max_steps=10, quiet=True)
+    runs = [
+        train(TrainConfig(map="simple_1", **short, out=str(tmp_path / "one"))),
+        train(TrainConfig(map="fleet_corridor", **short, out=str(tmp_path / "fleet"))),
+        train(TrainConfig(map="simple_1", agent="tabular", **short, out=str(tmp_path / "tab"))),
+        train(TrainConfig(map="simple_1", engine="batched", **short, out=str(tmp_path / "b"))),
+    ]
+    for run in runs:
+        summary = json.loads((run.run_dir / "summary.json").read_text())
+        assert not _undocumented(summary), run.run_dir
+        for part in ("greedy", "ceiling", "optimal"):
+            assert not _undocumented(summary[part] or {}), (run.run_dir, part)
+        header = next(csv.reader((run.run_dir / "metrics.csv").open()))
+        assert not _undocumented(header)
+        assert not _undocumented(json.loads((run.run_dir / "config.json").read_text()))
+        checkpoint = torch.load(run.run_dir / "checkpoint.pt", weights_only=False)
+        assert not _undocumented(checkpoint), (run.run_dir, sorted(checkpoint))
+
+
+def test_every_field_of_a_reproductions_results_is_named_in_files_md(tmp_path):
+    options = ReproduceOptions(
+        [1], seeds=2, episodes=2, out=tmp_path / "r", agent=TrainConfig(max_steps=10)
+    )
+    results = reproduce(options, progress=lambda line: None)
+    assert not _undocumented(results)
+    assert not _undocumented(results["settings"])
+    for experiment in results["experiments"]:
+        assert not _undocumented(experiment)
+        assert not _undocumented(experiment["thesis"])
+    names = {p.name for p in (tmp_path / "r").iterdir()}
+    for name in names:  # every file and folder of the reproduction, by its name
+        assert f"`{name}`" in DOC or f"`{name}/`" in DOC, name
