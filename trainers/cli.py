@@ -226,7 +226,17 @@ def add_evaluate_parser(sub) -> None:
         "world are deterministic, so greedy episodes are all the same)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the --epsilon draws (0)")
-    p.add_argument("--render", choices=("ansi",), help="print every step of each episode")
+    p.add_argument(
+        "--render",
+        choices=("ansi", "human"),
+        help="ansi: print every step of each episode; human: watch the agent live (a "
+        "matplotlib window, or the text grid when matplotlib is not installed)",
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        help="steps per second when rendering (human: 4; ansi: as fast as it prints)",
+    )
     p.add_argument("--gif", metavar="FILE", help="write an animation of every episode")
     p.add_argument(
         "--scale", type=int, default=2, help="GIF size: pixels per cell = 24 x SCALE (2)"
@@ -242,6 +252,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         raise ConfigError(f"--epsilon must be in [0, 1], got {args.epsilon}")
     if not 1 <= args.scale <= 16:
         raise ConfigError(f"--scale must be an integer from 1 to 16, got {args.scale}")
+    if args.fps is not None and not 0 < args.fps <= 1000:
+        raise ConfigError(f"--fps must be a number in (0, 1000], got {args.fps}")
     for line in evaluate_run(
         args.run_dir,
         args.episodes,
@@ -250,6 +262,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         epsilon=args.epsilon,
         seed=args.seed,
         scale=args.scale,
+        human=args.render == "human",
+        fps=args.fps,
     ):
         print(line)
 
@@ -262,8 +276,14 @@ def evaluate_run(
     epsilon: float = 0.0,
     seed: int = 0,
     scale: int = 2,
+    human: bool = False,
+    fps: float | None = None,
 ) -> Iterator[str]:
-    """Lines of ``warehouse evaluate``: each episode's Table 3.1 result against the optimum."""
+    """Lines of ``warehouse evaluate``: each episode's Table 3.1 result against the optimum.
+    ``render``: each step's text grid among the lines (``fps``: that many a second);
+    ``human``: the env's own live view (``fps`` steps a second, 4 by default)."""
+    import time
+
     import warehouse
 
     from .agents import load_agent
@@ -271,8 +291,10 @@ def evaluate_run(
 
     agent = load_agent(path, warn=_warn)
     act = epsilon_actor(agent.act, epsilon, seed)
-    mode = "ansi" if render else None
+    mode = "ansi" if render else "human" if human else None
     world = agent.world(render_mode=mode)
+    if human:
+        world.metadata = {**world.metadata, "render_fps": fps or world.metadata["render_fps"]}
     optimum = warehouse.solve(world.layout, world.rewards, collect=world.collect)
     steps_of = getattr(optimum, "makespan", None) or optimum.steps
     if episodes > 1 and epsilon == 0:
@@ -287,7 +309,10 @@ def evaluate_run(
         if frames is not None:
             frames[start:] = [(f, f"episode {i + 1}  {c}") for f, c in frames[start:]]
         if render:
-            yield from episode.frames
+            for frame in episode.frames:
+                yield frame
+                if fps:
+                    time.sleep(1.0 / fps)
         gap = optimum.total_return - episode.total_return
         robots = world.layout.n_robots
         fleet = (

@@ -8,6 +8,7 @@ prints the text of ``to_ansi`` to stdout (``TextWindow``), so every install can 
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 
@@ -97,7 +98,7 @@ def to_rgb(layout: Layout, state: State, world: int = 0, cell: int = CELL_PIXELS
 class Window:
     """A matplotlib window for ``render_mode="human"`` (matplotlib is imported here)."""
 
-    def __init__(self, title: str, fps: int) -> None:
+    def __init__(self, title: str, fps: float) -> None:
         import matplotlib.pyplot as plt
 
         self._plt = plt
@@ -128,21 +129,27 @@ class Window:
 
 class TextWindow:
     """``render_mode="human"`` without matplotlib: each frame's :func:`to_ansi` text, printed
-    to stdout (a blank line between frames)."""
+    to stdout (a blank line between frames), ``fps`` frames a second on a terminal (at once
+    into a pipe or a file, as a headless matplotlib window does)."""
+
+    def __init__(self, fps: float = 4) -> None:
+        self._pause = 1.0 / fps
 
     def show(self, layout: Layout, state: State) -> None:
         sys.stdout.write(to_ansi(layout, state) + "\n")
         sys.stdout.flush()
+        if sys.stdout.isatty():
+            time.sleep(self._pause)
 
     def close(self) -> None:
         pass
 
 
-def open_window(title: str, fps: int) -> Window | TextWindow:
+def open_window(title: str, fps: float) -> Window | TextWindow:
     """The viewer of ``render_mode="human"``: a matplotlib :class:`Window` when matplotlib can
     be imported, else a :class:`TextWindow` on stdout."""
     try:
         import matplotlib.pyplot  # noqa: F401
     except ImportError:
-        return TextWindow()
+        return TextWindow(fps)
     return Window(title, fps)

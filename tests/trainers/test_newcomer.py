@@ -149,3 +149,23 @@ def test_evaluate_says_greedy_repeats_offers_epsilon_and_draws_every_step(tmp_pa
     ]:
         code, _, err = cli("evaluate", run, *args)
         assert code == 2 and message in err
+
+
+def test_evaluate_can_be_watched_live_and_paced(tmp_path, cli, monkeypatch):
+    """``--render human`` plays the episode in the env's own live view (here the text grid:
+    no matplotlib), one frame per step; ``--render ansi --fps F`` waits 1/F s per frame."""
+    import sys
+    import time
+
+    run = train(TrainConfig(**TINY, out=str(tmp_path / "r"))).run_dir
+    monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)  # the text view
+    code, stdout, err = cli("evaluate", run, "--render", "human")
+    assert code == 0, err
+    steps = int(stdout.split(" in ")[1].split()[0])
+    assert stdout.count("\n\n") >= steps, "a grid per step, blank lines between"
+    naps = []
+    monkeypatch.setattr(time, "sleep", naps.append)
+    code, stdout, _ = cli("evaluate", run, "--render", "ansi", "--fps", "8")
+    assert code == 0 and naps and all(n == 1 / 8 for n in naps) and len(naps) == steps + 1
+    code, _, err = cli("evaluate", run, "--fps", "0")
+    assert code == 2 and "--fps must be a number in (0, 1000]" in err
