@@ -152,7 +152,7 @@ def cmd_train(args: argparse.Namespace) -> None:
             note=print,
         )
     else:
-        result = train(config_from_args(args))
+        result = train(config_from_args(args), warn=_warn)
     print(format_summary(result.summary))
     warning = learning_warning(result.summary)
     if warning:
@@ -193,13 +193,16 @@ def format_summary(summary: dict) -> str:
     greedy, optimal = summary["greedy"], summary["optimal"]
     layers = summary.get("network_layers")
     net = "-".join(map(str, layers)) if layers else f"Q-table {summary.get('q_table_shape')}"
+    if "unknown" in optimal:
+        best = "optimum unknown (the map is beyond the exact solver)"
+    else:
+        best = f"optimum {optimal['return']:g} in {count(optimal['steps'], 'step')}"
     return "\n".join(
         [
             f"{summary['agent']} ({net}) on {summary['map']}, vision {summary['vision']}, "
             f"seed {summary['seed']}: {greedy['result']}",
             f"  greedy return {greedy['return']:g} in {count(greedy['steps'], 'step')}, "
-            f"{count(greedy['pieces'], 'piece')}; optimum {optimal['return']:g} in "
-            f"{count(optimal['steps'], 'step')}",
+            f"{count(greedy['pieces'], 'piece')}; {best}",
             f"  {count(summary['episodes'], 'episode')}, "
             f"{count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
             f"({summary.get('env_steps_per_s')} env steps/s, "
@@ -295,8 +298,12 @@ def evaluate_run(
     world = agent.world(render_mode=mode)
     if human:
         world.metadata = {**world.metadata, "render_fps": fps or world.metadata["render_fps"]}
-    optimum = warehouse.solve(world.layout, world.rewards, collect=world.collect)
-    steps_of = getattr(optimum, "makespan", None) or optimum.steps
+    try:
+        optimum = warehouse.solve(world.layout, world.rewards, collect=world.collect)
+    except warehouse.SolverError:
+        optimum = None  # beyond the exact solver: graded without it
+        yield "note: the map is beyond the exact solver; episodes are graded without its optimum"
+    steps_of = None if optimum is None else getattr(optimum, "makespan", None) or optimum.steps
     if episodes > 1 and epsilon == 0:
         yield (
             f"note: the greedy policy and the world are deterministic, so the {episodes} "
@@ -313,7 +320,11 @@ def evaluate_run(
                 yield frame
                 if fps:
                     time.sleep(1.0 / fps)
-        gap = optimum.total_return - episode.total_return
+        if optimum is None:
+            best = "optimum unknown"
+        else:
+            gap = optimum.total_return - episode.total_return
+            best = f"optimum {optimum.total_return:g} in {count(steps_of, 'step')} (gap {gap:g})"
         robots = world.layout.n_robots
         fleet = (
             f", {episode.robots_at_goal} of {robots} robots at the goal, "
@@ -324,8 +335,7 @@ def evaluate_run(
         yield (
             f"episode {i + 1}: {episode.result}, return {episode.total_return:g} in "
             f"{count(episode.steps, 'step')}, {episode.pieces} of "
-            f"{count(world.layout.n_pieces, 'piece')}{fleet}; optimum "
-            f"{optimum.total_return:g} in {count(steps_of, 'step')} (gap {gap:g})"
+            f"{count(world.layout.n_pieces, 'piece')}{fleet}; {best}"
         )
     if gif:
         write_gif(frames, gif, scale=scale)

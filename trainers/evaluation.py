@@ -128,8 +128,6 @@ def make_summary(
 ) -> dict:
     """The content of ``summary.json`` (every agent kind writes the same fields)."""
     greedy = greedy if isinstance(greedy, dict) else greedy.as_dict()
-    optimum = warehouse.solve(layout, collect=config.collect)
-    fleet = layout.n_robots > 1
     return {
         "map": config.map,
         "agent": config.agent,
@@ -147,22 +145,30 @@ def make_summary(
         **extra,
         "greedy": greedy,
         "ceiling": _ceiling(layout, config.gamma, config.collect),
-        "optimal": (
-            {
-                "return": optimum.total_return,
-                "steps": optimum.makespan,
-                "makespan": optimum.makespan,
-                "sum_of_steps": optimum.sum_of_steps,
-                "robots": layout.n_robots,
-                "exact": optimum.exact,
-            }
-            if fleet
-            else {
-                "return": optimum.total_return,
-                "steps": optimum.steps,
-                "min_steps_all_pieces": optimum.min_steps,
-            }
-        ),
+        "optimal": optimal_entry(layout, config.collect),
+    }
+
+
+def optimal_entry(layout: warehouse.Layout, collect: str = "step") -> dict:
+    """``summary.json``'s ``optimal``: the exact optimum, or ``{"unknown": why}`` on a map
+    beyond the exact solver (docs/RULES.md section 5: its limit)."""
+    try:
+        optimum = warehouse.solve(layout, collect=collect)
+    except warehouse.SolverError as error:
+        return {"unknown": str(error)}
+    if layout.n_robots > 1:
+        return {
+            "return": optimum.total_return,
+            "steps": optimum.makespan,
+            "makespan": optimum.makespan,
+            "sum_of_steps": optimum.sum_of_steps,
+            "robots": layout.n_robots,
+            "exact": optimum.exact,
+        }
+    return {
+        "return": optimum.total_return,
+        "steps": optimum.steps,
+        "min_steps_all_pieces": optimum.min_steps,
     }
 
 
@@ -188,8 +194,13 @@ def grade(world, reached: list[bool], pieces: int, steps: int, team_return: floa
     fleet against the team optimum (docs/RULES.md sections 5 and 6.4)."""
     layout = world.layout
     if layout.n_robots == 1:
-        solution = optimum_of(world)
-        return warehouse.classify(reached[0], pieces, steps, layout.n_pieces, solution.min_steps)
+        try:
+            min_steps = optimum_of(world).min_steps
+        except warehouse.SolverError:  # beyond the exact solver: graded without it
+            min_steps = None
+        return warehouse.classify(
+            reached[0], pieces, steps, layout.n_pieces, min_steps, optimum_unknown=True
+        )
     return warehouse.classify(
         reached, pieces, steps, layout.n_pieces, team_return=team_return,
         optimum=optimum_of(world),

@@ -16,6 +16,7 @@ import torch
 from .agents import kind_of
 from .config import ConfigError, TrainConfig
 from .errors import require_tensorboard
+from .evaluation import optimal_entry
 from .runs.rundir import RunDir
 from .worlds import make_world
 
@@ -28,14 +29,21 @@ class TrainResult:
     summary: dict
 
 
-def train(config: TrainConfig) -> TrainResult:
+def train(config: TrainConfig, warn=None) -> TrainResult:
     """Train the agent of ``config`` and write its run directory.
 
     Raises :class:`ConfigError` (a ``ValueError``) for a bad config before any work starts.
-    """
+    ``warn`` receives one line, before training, when the map is beyond the exact solver (the
+    run then trains and is graded without an optimum: docs/RULES.md section 5)."""
     config.validate()
     world = make_world(config)
     check_robots(config, len(world.possible_agents))
+    unknown = optimal_entry(world.layout, config.collect).get("unknown")
+    if unknown is not None and warn is not None:
+        warn(
+            f"{unknown}: the run trains, and its greedy episode is graded without an optimum "
+            "('performed, optimum unknown' when every piece is delivered)"
+        )
     if config.tensorboard:
         require_tensorboard()
     _deterministic()

@@ -148,6 +148,9 @@ class TaskResult(str, enum.Enum):
     PARTIALLY = "partially performed"
     SUBOPTIMALLY = "suboptimally performed"
     OPTIMALLY = "optimally performed"
+    #: Every piece delivered on a map too large for the exact solver: optimally or
+    #: suboptimally, nobody can say (not a class of the thesis, whose maps are all solved).
+    PERFORMED = "performed, optimum unknown"
 
     def __str__(self) -> str:
         return self.value
@@ -162,13 +165,15 @@ def classify(
     *,
     team_return: float | None = None,
     optimum: float | FleetSolution | None = None,
+    optimum_unknown: bool = False,
 ) -> TaskResult:
     """Table 3.1 for one episode.
 
     One robot (``reached_goal`` a bool, or a number taken as one): failed if the goal is not
     reached or reached with no piece, partially performed with some but not all pieces,
     suboptimally with all pieces in more than ``min_steps`` steps, optimally with all pieces
-    in ``min_steps``.
+    in ``min_steps``. On a map beyond the exact solver (``optimum_unknown``, no
+    ``min_steps``), all pieces is :attr:`TaskResult.PERFORMED`.
 
     A fleet (``reached_goal`` a sequence, one bool per robot; ``pieces`` delivered by the team,
     ``team_return`` the sum of the robots' returns, ``optimum`` the team optimum or its
@@ -180,12 +185,14 @@ def classify(
     """
     if np.ndim(reached_goal) == 1:  # one flag per robot
         return _classify_team(list(reached_goal), pieces, n_pieces, team_return, optimum)
-    if min_steps is None:
-        raise TypeError("classify() of one robot needs min_steps")
+    if min_steps is None and not optimum_unknown:
+        raise TypeError("classify() of one robot needs min_steps (or optimum_unknown=True)")
     if not reached_goal or (pieces == 0 and n_pieces > 0):
         return TaskResult.FAILED
     if pieces < n_pieces:
         return TaskResult.PARTIALLY
+    if min_steps is None:
+        return TaskResult.PERFORMED
     return TaskResult.OPTIMALLY if steps <= min_steps else TaskResult.SUBOPTIMALLY
 
 

@@ -169,3 +169,40 @@ def test_evaluate_can_be_watched_live_and_paced(tmp_path, cli, monkeypatch):
     assert code == 0 and naps and all(n == 1 / 8 for n in naps) and len(naps) == steps + 1
     code, _, err = cli("evaluate", run, "--fps", "0")
     assert code == 2 and "--fps must be a number in (0, 1000]" in err
+
+
+def test_a_map_beyond_the_exact_solver_says_so_before_training_and_finishes(tmp_path, cli):
+    """A map of 1,835,008 single-robot states (over the solver's 1,048,576): one warning
+    line before any episode, then the run finishes, summary.json says the optimum is
+    unknown, and evaluate and resume work on it."""
+    from warehouse import generate_map
+    from warehouse.maps import format_layout
+
+    big = tmp_path / "big.txt"
+    big.write_text(format_layout(generate_map(12, 12, 14, seed=2)))
+    out = tmp_path / "run"
+    code, stdout, err = cli("train", "--map", big, "--episodes", "2", "--max-steps", "10",
+                            "--quiet", "--out", out)  # fmt: skip
+    assert code == 0, err
+    warnings = [line for line in err.splitlines() if "beyond" in line or "states" in line]
+    assert len(warnings) == 1 and "1,835,008 single-robot states" in warnings[0]
+    assert "graded without an optimum" in warnings[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert "1,048,576 allowed" in summary["optimal"]["unknown"] and summary["ceiling"] is None
+    assert summary["greedy"]["result"] in ("failed", "partially performed")
+    assert "optimum unknown" in stdout
+    code, stdout, err = cli("evaluate", out)
+    assert code == 0 and "optimum unknown" in stdout, err
+    code, _, err = cli("train", "--resume", out, "--episodes", "3")
+    assert code == 0, err
+
+
+def test_every_piece_on_a_map_beyond_the_solver_is_performed_with_the_optimum_unknown():
+    from warehouse import TaskResult, classify
+
+    assert classify(True, 14, 300, 14, optimum_unknown=True) is TaskResult.PERFORMED
+    assert classify(True, 3, 300, 14, optimum_unknown=True) is TaskResult.PARTIALLY
+    assert classify(False, 14, 300, 14, optimum_unknown=True) is TaskResult.FAILED
+    assert classify(True, 14, 300, 14, 300, optimum_unknown=True) is TaskResult.OPTIMALLY
+    with pytest.raises(TypeError, match="needs min_steps"):
+        classify(True, 14, 300, 14)

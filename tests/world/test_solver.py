@@ -71,6 +71,7 @@ def test_classification_table_3_1():
         "partially performed",
         "suboptimally performed",
         "optimally performed",
+        "performed, optimum unknown",  # not the thesis's: maps beyond the exact solver
     ]
     assert classify_episode("simple_3", True, 3, 16) is TaskResult.OPTIMALLY
     assert classify_episode("simple_3", True, 3, 18) is TaskResult.SUBOPTIMALLY
