@@ -218,7 +218,7 @@ class WarehouseEnv(ParallelEnv):
 
     def __init__(
         self,
-        map: str | Layout | None = None,  # noqa: A002 - the name users pass
+        map: str | Layout | None = None,
         vision: int = 3,
         max_steps: int | None = None,
         render_mode: str | None = None,
@@ -807,7 +807,7 @@ def _shares_the_env_doc(factory):
 
 @_shares_the_env_doc
 def parallel_env(
-    map: str | Layout | None = None,  # noqa: A002 - the name users pass
+    map: str | Layout | None = None,
     vision: int = 3,
     max_steps: int | None = None,
     render_mode: str | None = None,
@@ -832,7 +832,7 @@ def parallel_env(
 
 @_shares_the_env_doc
 def raw_env(
-    map: str | Layout | None = None,  # noqa: A002 - the name users pass
+    map: str | Layout | None = None,
     vision: int = 3,
     max_steps: int | None = None,
     render_mode: str | None = None,
@@ -858,7 +858,7 @@ def raw_env(
 
 @_shares_the_env_doc
 def env(
-    map: str | Layout | None = None,  # noqa: A002 - the name users pass
+    map: str | Layout | None = None,
     vision: int = 3,
     max_steps: int | None = None,
     render_mode: str | None = None,

@@ -52,7 +52,7 @@ class WarehouseVectorEnv(VectorEnv):
     def __init__(
         self,
         num_envs: int,
-        map: str | Layout | None = None,  # noqa: A002 - the name users pass
+        map: str | Layout | None = None,
         vision: int = 3,
         max_steps: int | None = None,
         n_robots: int | None = None,

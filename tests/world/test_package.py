@@ -280,3 +280,26 @@ def test_no_import_circle(package):
     assert len(edges) > 10 and any(edges.values())  # the walk reads real modules
     circle = _circle(edges)
     assert circle is None, "import circle: " + " -> ".join(circle or [])
+
+
+def test_every_noqa_names_a_rule_the_linter_checks():
+    """A ``# noqa: CODE`` for a rule ruff is not asked to check hides nothing and misleads."""
+    import re
+
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10: the tomli backport the package depends on there
+        import tomli as tomllib
+
+    root = Path(__file__).resolve().parents[2]
+    selected = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["ruff"]["lint"][
+        "select"
+    ]
+    bad = []
+    for folder in ("warehouse", "trainers", "tests", "benchmarks", "examples"):
+        for path in (root / folder).rglob("*.py"):
+            for n, line in enumerate(path.read_text().splitlines(), 1):
+                for code in re.findall(r"noqa: ?([A-Z]+[0-9]+)", line):
+                    if not any(code.startswith(prefix) for prefix in selected):
+                        bad.append(f"{path.relative_to(root)}:{n}: {code}")
+    assert not bad, bad

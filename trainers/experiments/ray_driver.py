@@ -38,7 +38,7 @@ def run_trial(config: dict) -> dict:
             "summary": result.summary,
             "wall_s": time.perf_counter() - start,
         }
-    except Exception as error:  # noqa: BLE001 - a failed trial must not stop the sweep
+    except Exception as error:  # a failed trial must not stop the sweep
         return {
             "status": "failed",
             "error": f"{type(error).__name__}: {error}",
@@ -73,7 +73,7 @@ def drive(out: Path, address: str | None, cpus: int | None) -> int:
                 log_to_driver=False,
                 configure_logging=False,
             )
-    except Exception as error:  # noqa: BLE001 - any failure to reach a cluster is one line
+    except Exception as error:  # any failure to reach a cluster is one line
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         where = f"at {address}" if address else "locally"
         print(f"cannot start or reach a Ray cluster {where}: {reason[:200]}", file=sys.stderr)
