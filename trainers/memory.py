@@ -1,12 +1,14 @@
 """Replay memory per simulation: one TorchRL storage ``[capacity, S]``, one minibatch each.
 
 The storage is TorchRL's ``LazyTensorStorage``, written round-robin (oldest replaced first);
-a row holds one transition of each of the S simulations. ``PerSimulationSampler`` is a
+a row holds one team row (:func:`trainers.engines.rows.team_rows`: the env step's n robot
+transitions, n = 1 for one robot) of each of the S simulations. ``PerSimulationSampler`` is a
 TorchRL ``Sampler`` that draws, for every simulation, uniform row indices from its own
 generator, so simulation ``i`` sees only its own transitions and its draws do not depend on
 the other members. ``ReplayBuffer.sample(n)`` returns ``[S, n]``.
 
-One run (S = 1) stores one row per robot transition, so a fleet's robots fill one memory.
+One run is S = 1; a memory of ``buffer_size`` robot transitions holds
+ceil(buffer_size / n) rows (:func:`trainers.learner.memory_rows`).
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 VDN (Sunehag et al. 2017) learns ``Q_team = sum_i Q_i(o_i, a_i)``; QMIX (Rashid et al. 2018)
 mixes the robots' values through a monotonic network whose weights are computed from the
-global state (here every robot's observation, concatenated). Both are trained on the team
+global state (``mixing_state``: "compact", every robot's pieces array and position, or
+"observations", every robot's whole observation, concatenated). Both are trained on the team
 reward (the sum of the robots' rewards) with one TD target per team step; each robot still
 acts on its own Q-values, so the team's greedy action is every robot's argmax.
 

@@ -6,10 +6,14 @@
     >>> warehouse.solve("simple_3").total_return                 # exact optimum
     584.0
 
-Layers: :mod:`warehouse.types` and :mod:`warehouse.maps` (data), :mod:`warehouse.rules` (pure
-batched rules), :mod:`warehouse.tables` (rules compiled for one robot), :mod:`warehouse.solver`
-and :mod:`warehouse.fleet_solver` (a fleet's team optimum), :mod:`warehouse.env` (PettingZoo
-adapter), :mod:`warehouse.gym_env`, :mod:`warehouse.render`.
+Layers, bottom up (docs/DESIGN.md): :mod:`warehouse.types`, :mod:`warehouse.text` and
+:mod:`warehouse.maps` (data), :mod:`warehouse.rules` (pure batched rules, a layout per world),
+:mod:`warehouse.tables` and :mod:`warehouse.fleet_tables` (the rules compiled),
+:mod:`warehouse.stepper` (one stepper protocol over B worlds), :mod:`warehouse.values`,
+:mod:`warehouse.solver`, :mod:`warehouse.fleet_solver`, :mod:`warehouse.ceiling` (optima),
+:mod:`warehouse.generator` and :mod:`warehouse.layouts` (layout sources), then the adapters:
+:mod:`warehouse.env` (PettingZoo), :mod:`warehouse.vector` (Gymnasium vector env),
+:mod:`warehouse.gym_env` (Gymnasium, one robot), and :mod:`warehouse.render` (optional).
 No module here imports torch.
 """
 

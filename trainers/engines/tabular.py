@@ -1,9 +1,10 @@
 """The thesis's preliminary agent: a Q-table over (position, collected set).
 
-Same rewards, episodes and exploration schedule as the DQN agent (:mod:`trainers.schedule`,
-a batch of one): fully random for the first ``buffer_size`` env steps (the DQN fills its
-memory then), then epsilon from ``eps_init`` times ``eps_decay`` per episode down to
-``eps_min``. The update is
+Same rewards and episodes as the DQN agent. With ``tabular_init = "zero"`` it also has the
+DQN's exploration schedule (:mod:`trainers.schedule`, a batch of one): fully random for the
+first ``buffer_size`` env steps (the DQN fills its memory then), then epsilon from
+``eps_init`` times ``eps_decay`` per episode down to ``eps_min``; the default optimistic table
+uses epsilon 0 from the first step (below). The update is
 ``Q(s, a) += tabular_lr * (r + gamma * max Q(s') - Q(s, a))``, without the bootstrap at the
 goal (and at the step limit with ``truncation_as_terminal``). The table starts optimistic by
 default (``tabular_init``): every entry above any return, so an action looks best until it
