@@ -183,27 +183,12 @@ def _ceiling(layout: warehouse.Layout, gamma: float, collect: str = "step") -> d
         return None
 
 
-def optimum_of(world: warehouse.WarehouseEnv):
-    """The exact optimum of ``world``: one robot's :class:`warehouse.Solution`, or a fleet's
-    team optimum (:class:`warehouse.FleetSolution`), under the world's rewards."""
-    return warehouse.solve(world.layout, world.rewards, collect=world.collect)
-
-
 def grade(world, reached: list[bool], pieces: int, steps: int, team_return: float):
     """Table 3.1 for an episode of ``world``: against the single-robot minimum, or for a
     fleet against the team optimum (docs/RULES.md sections 5 and 6.4)."""
-    layout = world.layout
-    if layout.n_robots == 1:
-        try:
-            min_steps = optimum_of(world).min_steps
-        except warehouse.SolverError:  # beyond the exact solver: graded without it
-            min_steps = None
-        return warehouse.classify(
-            reached[0], pieces, steps, layout.n_pieces, min_steps, optimum_unknown=True
-        )
-    return warehouse.classify(
-        reached, pieces, steps, layout.n_pieces, team_return=team_return,
-        optimum=optimum_of(world),
+    return warehouse.classify_episode(
+        world.layout, reached, pieces, steps, team_return=team_return,
+        rewards=world.rewards, collect=world.collect,
     )  # fmt: skip
 
 

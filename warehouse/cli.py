@@ -35,7 +35,7 @@ from .fleet_solver import FleetSolution
 from .generator import generate_map, generated_text, parse_size
 from .layouts import SPLITS, layout_source
 from .maps import bundled_maps, load_map
-from .solver import SolverError, classify, solve
+from .solver import SolverError, classify_episode, solve
 from .text import count
 from .types import ACTION_NAMES, COLLECT_MODES, N_ACTIONS, Layout, n_actions
 
@@ -292,7 +292,9 @@ def _rollout(layout: Layout, args: argparse.Namespace) -> None:
         if args.render:
             print(env.render())
     total = env.episode_returns["robot_0"]
-    result = classify(terminated, info["carrying"], steps, env.layout.n_pieces, plan.min_steps)
+    result = classify_episode(
+        env.layout, terminated, info["carrying"], steps, rewards=env.rewards, collect=args.collect
+    )
     print(
         f"{args.policy} policy on {env.layout.name}: {result}, return {total:g} in "
         f"{count(steps, 'step')}, {info['carrying']} of {count(env.layout.n_pieces, 'piece')} "
@@ -326,10 +328,11 @@ def _rollout_fleet(args: argparse.Namespace, env: WarehouseEnv) -> None:
     n_pieces = env.layout.n_pieces
     try:
         result = str(
-            classify(
-                list(reached.values()), delivered, steps, n_pieces, team_return=total, optimum=plan
+            classify_episode(
+                env.layout, list(reached.values()), delivered, steps, team_return=total,
+                rewards=env.rewards,
             )
-        )
+        )  # fmt: skip
     except SolverError as error:
         result = f"not graded ({error})"
     optimum = (

@@ -226,23 +226,32 @@ def classify_episode(
     team_return: float | None = None,
     n_robots: int | None = None,
     rewards: Rewards = Rewards(),
+    collect: str = "step",
 ) -> TaskResult:
-    """Table 3.1 for an episode on ``layout``, against the exact solver.
+    """Table 3.1 for an episode on ``layout``, against the exact solver: the one grading
+    entry of the package (the env's rollouts, the trainers' greedy episodes and evaluation).
 
-    One robot: the minimum is :attr:`Solution.min_steps`. A fleet (the map's robots, or
-    ``n_robots``): ``reached_goal`` per robot and ``team_return``, graded against the team
-    optimum under ``rewards``.
+    One robot (``reached_goal`` a bool, or a one-element sequence): the minimum is
+    :attr:`Solution.min_steps` under ``rewards`` and ``collect``; on a map beyond the exact
+    solver an episode with every piece is :attr:`TaskResult.PERFORMED`. A fleet (the map's
+    robots, or ``n_robots``): ``reached_goal`` per robot and ``team_return``, graded against
+    the team optimum under ``rewards``.
     """
     layout = load_map(layout)
     if n_robots is not None:
         layout = layout.with_robots(n_robots)
-    if layout.n_robots == 1 and np.ndim(reached_goal) == 0:
-        return classify(reached_goal, pieces, steps, layout.n_pieces, solve(layout).min_steps)
+    if layout.n_robots == 1:
+        reached = bool(reached_goal[0]) if np.ndim(reached_goal) == 1 else bool(reached_goal)
+        try:
+            min_steps = solve(layout, rewards, collect=collect).min_steps
+        except SolverError:  # beyond the exact solver: graded without it
+            min_steps = None
+        return classify(reached, pieces, steps, layout.n_pieces, min_steps, optimum_unknown=True)
     return classify(
         reached_goal,
         pieces,
         steps,
         layout.n_pieces,
         team_return=team_return,
-        optimum=solve(layout, rewards),
+        optimum=solve(layout, rewards, collect=collect),
     )

@@ -75,3 +75,25 @@ def test_classification_table_3_1():
     ]
     assert classify_episode("simple_3", True, 3, 16) is TaskResult.OPTIMALLY
     assert classify_episode("simple_3", True, 3, 18) is TaskResult.SUBOPTIMALLY
+
+
+def test_classify_episode_is_the_one_grading_entry_for_one_robot_and_fleets():
+    """The world's one grading entry: one robot against its minimum (a flag or a one-element
+    list), a fleet against its team optimum, a map beyond the solver without it, and the
+    collect rule's own minimum."""
+    from warehouse import classify_episode, generate_map, solve
+
+    best = solve("simple_3")
+    assert classify_episode("simple_3", True, 3, best.min_steps) is TaskResult.OPTIMALLY
+    assert classify_episode("simple_3", [True], 3, best.min_steps + 1) is TaskResult.SUBOPTIMALLY
+    team = solve("fleet_corridor")
+    assert classify_episode(
+        "fleet_corridor", [True, True], 2, 0, team_return=team.total_return
+    ) is TaskResult.OPTIMALLY  # fmt: skip
+    big = generate_map(12, 12, 14, seed=2)
+    assert classify_episode(big, True, 14, 400) is TaskResult.PERFORMED
+    collect = solve("simple_3", collect="action")
+    assert collect.min_steps > best.min_steps
+    steps = collect.min_steps
+    assert classify_episode("simple_3", True, 3, steps, collect="action") is TaskResult.OPTIMALLY
+    assert classify_episode("simple_3", True, 3, steps) is TaskResult.SUBOPTIMALLY
