@@ -49,53 +49,39 @@ def run_greedy_episode(
     rgb: list | None = None,
 ) -> GreedyEpisode:
     """Run one episode choosing ``act(world, observations [n, D]) -> actions [n]`` for the
-    live robots (in ``world.agents`` order).
+    live robots (in ``world.agents`` order), through the world's one episode runner
+    (:func:`warehouse.episodes.run_episode`).
 
     ``world`` must have been built with ``render_mode="ansi"`` for ``render``; ``rgb``, when
     given, receives ``(frame, caption)`` for the start and every step: an RGB frame
     (``H x W x 3`` uint8) and a line with the step, the return so far and the pieces.
     """
+    from warehouse.episodes import run_episode
     from warehouse.render import to_rgb
 
-    observations, infos = world.reset(seed=0)
-    names = world.possible_agents
-    frames = [world.render()] if render else []
+    frames: list[str] = []
     n_pieces_map = world.layout.n_pieces
 
-    def caption(step: int) -> str:
-        total = sum(world.episode_returns.values())
-        carried = int((world.state_arrays.owner[0] != -1).sum())
-        return f"step {step}  return {total:g}  pieces {carried}/{n_pieces_map}"
-
-    if rgb is not None:
-        rgb.append((to_rgb(world.layout, world.state_arrays), caption(0)))
-    pieces = {a: 0 for a in names}
-    reached = {a: False for a in names}
-    steps = blocks = 0
-    while world.agents:
-        live = list(world.agents)
-        obs = np.stack([observations[a] for a in live])
-        actions = act(world, obs)
-        observations, _, terms, truncs, infos = world.step(
-            {a: int(actions[i]) for i, a in enumerate(live)}
-        )
-        steps += 1
-        for a in live:
-            pieces[a] = infos[a]["carrying"]
-            reached[a] = terms[a]
-            blocks += bool(infos[a]["blocked"] and not infos[a]["bumped"])
+    def on_step(env, step: int) -> None:
         if render:
-            frames.append(world.render())
+            frames.append(env.render())
         if rgb is not None:
-            rgb.append((to_rgb(world.layout, world.state_arrays), caption(steps)))
-    returns = world.episode_returns
-    total = float(sum(returns.values()))
-    n_pieces = sum(pieces.values())
-    reached_goal = all(reached.values())
-    result = grade(world, [reached[a] for a in names], n_pieces, steps, total)
+            total = sum(env.episode_returns.values())
+            carried = int((env.state_arrays.owner[0] != -1).sum())
+            caption = f"step {step}  return {total:g}  pieces {carried}/{n_pieces_map}"
+            rgb.append((to_rgb(env.layout, env.state_arrays), caption))
+
+    def by_robot(env, observations: dict) -> dict:
+        live = list(observations)
+        actions = act(env, np.stack([observations[a] for a in live]))
+        return {a: int(actions[i]) for i, a in enumerate(live)}
+
+    episode = run_episode(world, by_robot, seed=0, on_step=on_step)
+    if episode.result is None:
+        raise warehouse.SolverError(episode.why)
     return GreedyEpisode(
-        total, steps, n_pieces, reached_goal, result, tuple(frames), blocks,
-        sum(reached.values()),
+        episode.total_return, episode.steps, episode.pieces, episode.reached_goal,
+        episode.result, tuple(frames), episode.robot_blocks, episode.robots_at_goal,
     )  # fmt: skip
 
 
@@ -181,15 +167,6 @@ def _ceiling(layout: warehouse.Layout, gamma: float, collect: str = "step") -> d
         return warehouse.gamma_ceiling(layout, gamma, collect=collect).as_dict()
     except warehouse.SolverError:
         return None
-
-
-def grade(world, reached: list[bool], pieces: int, steps: int, team_return: float):
-    """Table 3.1 for an episode of ``world``: against the single-robot minimum, or for a
-    fleet against the team optimum (docs/RULES.md sections 5 and 6.4)."""
-    return warehouse.classify_episode(
-        world.layout, reached, pieces, steps, team_return=team_return,
-        rewards=world.rewards, collect=world.collect,
-    )  # fmt: skip
 
 
 def epsilon_actor(act, epsilon: float, seed: int = 0):

@@ -22,6 +22,7 @@ from importlib import metadata as _metadata
 from . import warehouse_v0, warehouse_v1
 from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env
+from .episodes import Episode, run_episode
 from .fleet_solver import FleetSolution
 from .generator import GeneratorError, generate_map
 from .gym_env import ENV_ID, PieceCollectEnv, register
@@ -85,6 +86,8 @@ __all__ = [
     "bundled_maps",
     "classify",
     "classify_episode",
+    "Episode",
+    "run_episode",
     "compile_observations",
     "compile_transitions",
     "env",

@@ -31,13 +31,14 @@ import numpy as np
 from . import __version__
 from .ceiling import gamma_ceiling
 from .env import WarehouseEnv
+from .episodes import run_episode
 from .fleet_solver import FleetSolution
 from .generator import generate_map, generated_text, parse_size
 from .layouts import SPLITS, layout_source
 from .maps import bundled_maps, load_map
-from .solver import SolverError, classify_episode, solve
+from .solver import SolverError, solve
 from .text import count
-from .types import ACTION_NAMES, COLLECT_MODES, N_ACTIONS, Layout, n_actions
+from .types import ACTION_NAMES, COLLECT_MODES, Layout, n_actions
 
 EXIT_USAGE = 2
 #: The entry-point group through which other packages add subcommands.
@@ -273,68 +274,36 @@ def _rollout(layout: Layout, args: argparse.Namespace) -> None:
         render_mode="ansi" if args.render else None,
         collect=args.collect,
     )
-    if layout.n_robots > 1:
-        _rollout_fleet(args, env)
-        return
     rng = np.random.default_rng(args.seed)
     plan = solve(env.layout, collect=args.collect)
-    obs, infos = env.reset(seed=args.seed)
-    steps, info = 0, infos["robot_0"]
-    terminated = False
-    while env.agents:
-        if args.policy == "optimal":
-            action = plan.actions[steps]
-        else:
-            action = int(rng.integers(n_actions(args.collect)))
-        _, _, terms, _, infos = env.step({"robot_0": action})
-        steps += 1
-        terminated, info = terms["robot_0"], infos["robot_0"]
-        if args.render:
-            print(env.render())
-    total = env.episode_returns["robot_0"]
-    result = classify_episode(
-        env.layout, terminated, info["carrying"], steps, rewards=env.rewards, collect=args.collect
-    )
-    print(
-        f"{args.policy} policy on {env.layout.name}: {result}, return {total:g} in "
-        f"{count(steps, 'step')}, {info['carrying']} of {count(env.layout.n_pieces, 'piece')} "
-        f"(optimum {plan.total_return:g} in {count(plan.steps, 'step')})"
-    )
-
-
-def _rollout_fleet(args: argparse.Namespace, env: WarehouseEnv) -> None:
-    """A fleet's episode, graded against the team optimum (docs/RULES.md section 6.4)."""
-    rng = np.random.default_rng(args.seed)
-    plan = solve(env.layout)
     index = {agent: i for i, agent in enumerate(env.possible_agents)}
-    env.reset(seed=args.seed)
-    reached = dict.fromkeys(env.possible_agents, False)
-    delivered, steps = 0, 0
-    while env.agents:
-        if args.policy == "optimal":
-            joint = plan.actions[steps] if steps < len(plan.actions) else (0,) * len(index)
-            actions = {agent: joint[index[agent]] for agent in env.agents}
-        else:
-            actions = {agent: int(rng.integers(N_ACTIONS)) for agent in env.agents}
-        _, _, terms, _, infos = env.step(actions)
-        steps += 1
-        for agent, done in terms.items():
-            if done:
-                reached[agent] = True
-                delivered += infos[agent]["carrying"]
-        if args.render:
+    n_act = n_actions(args.collect)
+    fleet = len(index) > 1
+
+    def act(env: WarehouseEnv, observations: dict) -> dict:
+        step = env.state_arrays.steps[0]
+        if args.policy == "random":
+            return {agent: int(rng.integers(n_act)) for agent in observations}
+        if not fleet:
+            return {agent: int(plan.actions[step]) for agent in observations}
+        joint = plan.actions[step] if step < len(plan.actions) else (0,) * len(index)
+        return {agent: int(joint[index[agent]]) for agent in observations}
+
+    def show(env: WarehouseEnv, step: int) -> None:
+        if args.render and step > 0:
             print(env.render())
-    total = sum(env.episode_returns.values())
+
+    episode = run_episode(env, act, seed=args.seed, on_step=show)
+    result = episode.result if episode.result is not None else f"not graded ({episode.why})"
     n_pieces = env.layout.n_pieces
-    try:
-        result = str(
-            classify_episode(
-                env.layout, list(reached.values()), delivered, steps, team_return=total,
-                rewards=env.rewards,
-            )
-        )  # fmt: skip
-    except SolverError as error:
-        result = f"not graded ({error})"
+    if not fleet:
+        print(
+            f"{args.policy} policy on {env.layout.name}: {result}, return "
+            f"{episode.total_return:g} in {count(episode.steps, 'step')}, {episode.pieces} of "
+            f"{count(n_pieces, 'piece')} (optimum {plan.total_return:g} in "
+            f"{count(plan.steps, 'step')})"
+        )
+        return
     optimum = (
         f"optimum {plan.total_return:g}"
         if plan.exact
@@ -342,9 +311,9 @@ def _rollout_fleet(args: argparse.Namespace, env: WarehouseEnv) -> None:
     )
     print(
         f"{args.policy} policy on {env.layout.name} with {count(len(index), 'robot')}: "
-        f"{result}, team return {total:g} in {count(steps, 'step')}, {delivered} of "
-        f"{count(n_pieces, 'piece')} delivered, {sum(reached.values())} of "
-        f"{count(len(index), 'robot')} at the goal ({optimum} in "
+        f"{result}, team return {episode.total_return:g} in {count(episode.steps, 'step')}, "
+        f"{episode.delivered} of {count(n_pieces, 'piece')} delivered, "
+        f"{episode.robots_at_goal} of {count(len(index), 'robot')} at the goal ({optimum} in "
         f"{count(plan.makespan, 'step')})"
     )
 

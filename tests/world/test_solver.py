@@ -97,3 +97,34 @@ def test_classify_episode_is_the_one_grading_entry_for_one_robot_and_fleets():
     steps = collect.min_steps
     assert classify_episode("simple_3", True, 3, steps, collect="action") is TaskResult.OPTIMALLY
     assert classify_episode("simple_3", True, 3, steps) is TaskResult.SUBOPTIMALLY
+
+
+def test_run_episode_plays_a_policy_and_grades_it_like_the_optimum_says():
+    """The one episode runner: the optimal plan of simple_3 is optimally performed with the
+    optimum's return and steps; a fleet's joint plan likewise; a policy that never moves
+    fails at the step limit."""
+    import warehouse
+    from warehouse.episodes import run_episode
+
+    plan = warehouse.solve("simple_3")
+    env = warehouse.parallel_env(map="simple_3")
+    episode = run_episode(env, lambda e, obs: {"robot_0": plan.actions[e.state_arrays.steps[0]]})
+    assert (episode.result, episode.total_return, episode.steps) == (
+        TaskResult.OPTIMALLY, plan.total_return, plan.steps,
+    )  # fmt: skip
+    assert episode.delivered == episode.pieces == 3 and episode.reached == (True,)
+    team = warehouse.solve("fleet_corridor")
+    fleet = warehouse.parallel_env(map="fleet_corridor")
+    names = fleet.possible_agents
+
+    def joint(e, obs):
+        step = e.state_arrays.steps[0]
+        moves = team.actions[step] if step < len(team.actions) else (0,) * len(names)
+        return {a: int(moves[names.index(a)]) for a in obs}
+
+    played = run_episode(fleet, joint)
+    assert played.result is TaskResult.OPTIMALLY and played.total_return == team.total_return
+    assert played.robots_at_goal == 2
+    still = run_episode(warehouse.parallel_env(map="simple_3", max_steps=5),
+                        lambda e, obs: {a: warehouse.UP for a in obs})  # fmt: skip
+    assert still.result is TaskResult.FAILED and still.steps == 5 and not still.reached_goal
