@@ -31,11 +31,16 @@ def test_a_run_matches_the_run_before_the_stepper_protocol(name, tmp_path):
     golden = GOLDEN["runs"][name]
     out = tmp_path / name
     train(TrainConfig(**golden["settings"], quiet=True, out=str(out)))
-    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    _assert_run_matches(out, golden)
+
+
+def _assert_run_matches(run: Path, golden: dict) -> None:
+    """``run``'s metrics.csv (less the wall times) and final weights are ``golden``'s."""
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
     for row in rows:
         row.pop("wall_s")
     assert rows == golden["metrics"]
-    net = torch.load(out / "checkpoint.pt", weights_only=False)["network"]
+    net = torch.load(run / "checkpoint.pt", weights_only=False)["network"]
     weights = b"".join(net[k].detach().contiguous().numpy().tobytes() for k in sorted(net))
     assert hashlib.sha256(weights).hexdigest() == golden["weights_sha256"]
 
@@ -67,11 +72,4 @@ def test_a_checkpoint_of_the_flat_layout_resumes_exactly(engine, tmp_path):
     run = tmp_path / engine
     shutil.copytree(GOLDEN_DIR / "old_runs" / engine, run)
     resume(run, episodes=20)
-    golden = GOLDEN["runs"][f"simple_1_engine_{engine}"]
-    rows = list(csv.DictReader((run / "metrics.csv").open()))
-    for row in rows:
-        row.pop("wall_s")
-    assert rows == golden["metrics"]
-    net = torch.load(run / "checkpoint.pt", weights_only=False)["network"]
-    weights = b"".join(net[k].detach().contiguous().numpy().tobytes() for k in sorted(net))
-    assert hashlib.sha256(weights).hexdigest() == golden["weights_sha256"]
+    _assert_run_matches(run, GOLDEN["runs"][f"simple_1_engine_{engine}"])
