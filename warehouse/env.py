@@ -504,12 +504,13 @@ class WarehouseEnv(ParallelEnv):
                 raise RuntimeError("call reset() before step()")
             raise RuntimeError("the episode is over; call reset() before step()")
         live, index, n_act = self._live, self._index, self._n_actions
-        if self._solo and actions.__class__ is dict and len(actions) == 1:
-            # one robot, "leave": the same step, its dicts written out (the hot path)
+        if self._solo and actions.__class__ is dict and len(actions) == 1 and live[0] in actions:
+            # one robot, "leave": the same step, its dicts written out (the hot path; any
+            # other shape of ``actions`` takes the full check below)
             agent = live[0]
-            action = actions.get(agent)
+            action = actions[agent]
             if action.__class__ is not int or not 0 <= action < n_act:
-                action = _action_value(agent, actions[agent], n_act)
+                action = _action_value(agent, action, n_act)
             world = self._world
             result = world.step_one(
                 [action], world.motion_draws(self._rng) if self._moving else None

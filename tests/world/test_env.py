@@ -98,6 +98,7 @@ def test_infos_have_the_same_numeric_keys_from_reset():
         ({"robot_0": True}, r"invalid action True for robot_0"),
         ({"robot_0": np.array([1, 2])}, r"invalid action .* for robot_0"),
         ({"robot_0": 1, "robot_9": 1}, r"unknown robot 'robot_9'"),
+        ({"robot_9": 1}, r"unknown robot 'robot_9'"),  # one key, not the robot's
         ({}, r"no action for robot_0"),
         ([1], r"actions must be a dict"),
     ],
