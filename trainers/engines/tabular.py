@@ -34,6 +34,7 @@ from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_scalars
 from ..schedule import ThesisSchedule
+from .episodes import EpisodeRow
 
 KIND = "tabular"
 
@@ -162,18 +163,17 @@ def train(
         schedule.end_episodes(np.ones(1, dtype=bool))
         if optimistic:
             replay(q, tried, table, config)
-        row = {
-            "episode": episode,
-            "return": total,
-            "steps": step,
-            "pieces": int(table.carrying[s]),
-            "reached_goal": reached,
-            "epsilon": epsilon,
-            "mean_loss": sq_err / step,
-            "env_steps": int(schedule.transitions[0]),
-            "robot_blocks": 0,
-            "wall_s": wall_before + time.perf_counter() - start,
-        }
+        row = EpisodeRow(  # the one row of metrics.csv, as the DQN engines write it
+            episode=episode,
+            total_return=total,
+            steps=step,
+            pieces=int(table.carrying[s]),
+            reached_goal=reached,
+            epsilon=epsilon,
+            mean_loss=sq_err / step,
+            env_steps=int(schedule.transitions[0]),
+        ).as_metrics()
+        row["wall_s"] = wall_before + time.perf_counter() - start
         run.log_episode(row)
         log_scalars(logger, row, int(schedule.transitions[0]))
         progress.update(row)
