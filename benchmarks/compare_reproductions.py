@@ -2,10 +2,11 @@
 
     python benchmarks/compare_reproductions.py REPRO_A REPRO_B
 
-Made for a default run (batches of 40) against ``--batch-size 1`` (each simulation alone, which
-equals ``warehouse train``): the batches differ by float rounding only, so this counts how many
-simulations' greedy Table 3.1 results and returns changed, how many episode sequences are
-identical, and from which episode the others first diverge. Prints a markdown table.
+Made for a default run (batches of 40) against ``--simulations-per-batch 1`` (each
+simulation alone, which equals ``warehouse train``): the batches differ by float rounding
+only, so this counts how many simulations' greedy Table 3.1 results and returns changed, how
+many episode sequences are identical, and from which episode the others first diverge. Prints
+a markdown table.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def main() -> None:
 
 
 def _sizes(sims: dict[str, dict]) -> str:
-    sizes = sorted({s.get("batch_size") for s in sims.values()})
+    sizes = sorted({s.get("simulations_in_batch", s.get("batch_size")) for s in sims.values()})
     return ", ".join(str(s) for s in sizes)
 
 

@@ -408,10 +408,13 @@ def add_reproduce_parser(sub) -> None:
     )
     p.add_argument("--jobs", type=int, default=2, help="processes running batches (2)")
     p.add_argument(
-        "--batch-size",
+        "--simulations-per-batch",
+        "--batch-size",  # the name before 0.2; train's --batch-size is a minibatch
+        dest="simulations_per_batch",
         type=int,
         help="simulations per batch (default: the pending ones split into --jobs batches); "
-        "1 trains each simulation alone, exactly as warehouse train would",
+        "1 trains each simulation alone, exactly as warehouse train would (also accepted as "
+        "--batch-size, its former name)",
     )
     p.add_argument(
         "--checkpoint-every",
@@ -472,7 +475,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         agent=agent,
         jobs=args.jobs,
         checkpoint_every=args.checkpoint_every,
-        batch_size=args.batch_size,
+        simulations_per_batch=args.simulations_per_batch,
         tensorboard=args.tensorboard,
     )
     results = reproduce(options)

@@ -122,7 +122,8 @@ def test_reproduce_and_report_command_lines(tmp_path, cli):
         (["reproduce", "--experiments", "9"], "experiments must be ids"),
         (["reproduce", "--experiments", "x"], "--experiments must be ids"),
         (["reproduce", "--seeds", "0"], "seeds must be an integer >= 1"),
-        (["reproduce", "--batch-size", "0"], "batch_size must be an integer >= 1"),
+        (["reproduce", "--batch-size", "0"], "simulations_per_batch must be an integer >= 1"),
+        (["reproduce", "--simulations-per-batch", "0"], "simulations_per_batch must be"),
         (["reproduce", "--checkpoint-every", "0"], "checkpoint_every must be an integer >= 1"),
         (
             ["reproduce", "--suite", "fleets", "--preset", "strong"],
@@ -162,7 +163,13 @@ def test_reproduce_config_refuses_fields_it_decides_itself(tmp_path, cli, line, 
 def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path):
     agent = TrainConfig(buffer_size=200, batch_size=32, max_steps=60)
     options = ReproduceOptions(
-        [1, 6], seeds=2, episodes=8, out=tmp_path / "r", agent=agent, batch_size=1, jobs=1
+        [1, 6],
+        seeds=2,
+        episodes=8,
+        out=tmp_path / "r",
+        agent=agent,
+        simulations_per_batch=1,
+        jobs=1,
     )
     reproduce(options, progress=lambda line: None)
     for experiment, map_name, vision in [(1, "simple_1", 3), (6, "complex_2", 0)]:
@@ -312,7 +319,7 @@ def test_fleet_batches_run_the_dearest_first():
     from trainers.experiments.reproduce import _groups
 
     pending = [(e, s) for e in range(1, 13) for s in range(3)]
-    groups = _groups(pending, jobs=2, batch_size=None, suite_name="fleets")
+    groups = _groups(pending, jobs=2, per_batch=None, suite_name="fleets")
     assert [g[0][0] for g in groups] == [6, 4, 5, 3, 1, 2, 9, 12, 7, 8, 10, 11]
     assert all(len(g) == 3 and len({e for e, _ in g}) == 1 for g in groups)
 

@@ -4,10 +4,11 @@ generated maps), batched, with table and figures.
 Every simulation (experiment x seed) is a :class:`~trainers.engines.batched.SimulationSpec`;
 pending ones are split into batches (thesis and generated: vision and no-vision runs apart,
 since their lengths and widths differ; fleets: one experiment per batch, since a fleet batch
-shares one world and one learner; at most ``batch_size`` each when given), each batch trained
-as one batched computation, in a pool of ``jobs`` processes. A finished simulation is written
-at once to ``DIR/simulations/exp<id>-seed<k>.json`` (its episodes and greedy result) and
-``.pt`` (its weights, which ``warehouse evaluate`` loads); running the command again skips
+shares one world and one learner; at most ``simulations_per_batch`` each when given), each
+batch trained as one batched computation, in a pool of ``jobs`` processes. A finished
+simulation is written at once to ``DIR/simulations/exp<id>-seed<k>.json`` (its episodes and
+greedy result) and ``.pt`` (its weights, which ``warehouse evaluate`` loads); running the
+command again skips
 those, and a batch that was interrupted resumes from its checkpoint in ``DIR/checkpoints/``.
 ``results.json``, ``results.md`` and the figures are then rebuilt from the files
 (:mod:`.results`).
@@ -49,14 +50,14 @@ def _add_wall_time(out: Path, seconds: float) -> float:
 def _groups(
     pending: list[Pair],
     jobs: int,
-    batch_size: int | None,
+    per_batch: int | None,
     suite_name: str = "thesis",
     maps: int = GENERATED_MAPS,
 ) -> list[list[Pair]]:
     """Split (experiment, seed) pairs into batches: thesis, vision and no vision apart when
     there are two or more jobs (their episode lengths and widths differ most), into ``jobs``
     batches (the generated suite likewise); fleets, one batch per experiment; either into
-    batches of at most ``batch_size`` when given."""
+    batches of at most ``per_batch`` when given."""
     if not pending:
         return []
     table = suite(suite_name, maps)
@@ -68,14 +69,14 @@ def _groups(
             key=lambda e: (-_robots(table[e].map), table[e].agent != "qmix", e),
         )
         parts = [[p for p in pending if p[0] == e] for e in ids]
-        if batch_size is None:
+        if per_batch is None:
             return parts
-        return [g[i : i + batch_size] for g in parts for i in range(0, len(g), batch_size)]
+        return [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
     vision = [p for p in pending if table[p[0]].vision > 0]
     blind = [p for p in pending if table[p[0]].vision == 0]
-    parts = [g for g in (vision, blind) if g] if jobs >= 2 or batch_size else [pending]
-    if batch_size is not None:
-        return [g[i : i + batch_size] for g in parts for i in range(0, len(g), batch_size)]
+    parts = [g for g in (vision, blind) if g] if jobs >= 2 or per_batch else [pending]
+    if per_batch is not None:
+        return [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
     while len(parts) < min(jobs, len(pending)):
         parts.sort(key=len)
         largest = parts.pop()
@@ -221,7 +222,7 @@ def _run_group(
         )
         data = result.as_dict()
         data["experiment"] = experiment
-        data["batch_size"] = len(group)
+        data["simulations_in_batch"] = len(group)
         write_json(sim_file(Path(out), experiment, seed), data)
         if events is not None:
             events.put(("episodes", pending["episodes"]))
@@ -287,7 +288,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     groups = resumed + _groups(
         [p for p in pending if p not in in_resumed],
         options.jobs,
-        options.batch_size,
+        options.simulations_per_batch,
         options.suite,
         maps,
     )

@@ -28,6 +28,12 @@ def sim_file(out: Path, experiment: int, seed: int, suffix: str = ".json") -> Pa
     return out / "simulations" / f"exp{experiment}-seed{seed}{suffix}"
 
 
+def _batch_of(simulation: dict) -> int:
+    """The simulations trained together with ``simulation`` (files before 0.2 call it
+    ``batch_size``)."""
+    return simulation.get("simulations_in_batch", simulation.get("batch_size"))
+
+
 def collect_results(options: ReproduceOptions, out: Path, wall: float | None) -> dict:
     """``results.json``'s dict: one structured row per experiment, from the simulation files."""
     import warehouse
@@ -73,7 +79,7 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
                 "final_mean_return": float(finals.mean()),
                 "final_stderr": stderr,
                 "mean_time_per_simulation_s": float(
-                    np.mean([s["wall_s"] / s["batch_size"] for s in sims])
+                    np.mean([s["wall_s"] / _batch_of(s) for s in sims])
                 ),
                 "mean_env_steps": float(np.mean([s["env_steps"] for s in sims])),
                 # simulations that never made a learning update (None: files before 0.2)

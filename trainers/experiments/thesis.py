@@ -156,8 +156,9 @@ class ReproduceOptions:
     """Processes, one batch of simulations each."""
     checkpoint_every: int = 100
     """Episodes (of a batch's slowest simulation) between checkpoints of a running batch."""
-    batch_size: int | None = None
-    """Simulations per batch; None splits the pending simulations into ``jobs`` batches."""
+    simulations_per_batch: int | None = None
+    """Simulations per batch; None splits the pending simulations into ``jobs`` batches (not
+    ``TrainConfig.batch_size``, a minibatch of transitions)."""
     tensorboard: bool = False
     """Log each simulation's scalars to ``out/tensorboard/exp<E>-seed<S>``."""
 
@@ -187,12 +188,11 @@ class ReproduceOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.batch_size is not None and (
-            isinstance(self.batch_size, bool)
-            or not isinstance(self.batch_size, int)
-            or self.batch_size < 1
+        per_batch = self.simulations_per_batch
+        if per_batch is not None and (
+            isinstance(per_batch, bool) or not isinstance(per_batch, int) or per_batch < 1
         ):
-            raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size!r}")
+            raise ConfigError(f"simulations_per_batch must be an integer >= 1, got {per_batch!r}")
         self.agent = self.agent.replace(
             episodes=self.episodes, checkpoint_every=self.checkpoint_every, engine="batched"
         )
