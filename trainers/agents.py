@@ -119,7 +119,7 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
             "evaluate a finished simulation's file (DIR/simulations/exp<E>-seed<S>.pt)"
         )
     try:
-        net = policy_network(data, config.hidden)
+        net = policy_network(data, config.hidden, config.hidden_layers, config.activation)
     except (RuntimeError, KeyError, ValueError, TypeError) as error:
         reason = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise CheckpointError(f"{path}: network weights do not fit ({reason})") from None

@@ -28,6 +28,8 @@ COLLECT_MODES = ("step", "action")
 #: from the robots' values by TorchRL's VDNMixer ("vdn") or QMixer ("qmix").
 NETWORK_AGENTS = ("dqn", "vdn", "qmix")
 ENGINES = ("pettingzoo", "batched")
+OBSERVATIONS = ("thesis", "agnostic")
+ACTIVATIONS = ("sigmoid", "relu")
 TARGETS = ("none", "hard", "soft")
 TABULAR_INITS = ("optimistic", "zero")
 MIXING_STATES = ("compact", "observations")
@@ -58,7 +60,26 @@ class TrainConfig:
     "batched" (a batch of one of the batched engine: the compiled tables for one robot, the
     batched rules for a fleet). Both give exactly the same run."""
     map: str = _role("simple_3", "experiment")
-    """Bundled map name or map file path."""
+    """Bundled map name or map file path (not used with ``layouts``)."""
+    layouts: str | None = _role(None, "experiment", "network")
+    """Train on many maps instead of ``map``: a layout source, each episode playing a layout
+    drawn from its training split. A generator spec (``"generated:5-7x5-7:p1-4:w0.2"``; with
+    ``:nK`` the K training levels 0 to K-1, drawn at random; without, a new level every
+    episode) or map names, files or folders separated by commas. One learner learns from
+    ``envs`` worlds stepping together through the batched env (``engine`` is not read);
+    ``warehouse evaluate RUN --layouts SOURCE --split test`` grades it on held-out layouts."""
+    envs: int = _role(1, "learning", "network")
+    """Worlds stepping together for the one learner of a ``layouts`` run, each with its own
+    episode and layout (1 without ``layouts``)."""
+    observation: str = _role("thesis", "learning", "network")
+    """"thesis" (vision window, pieces array, position: tied to one map) or "agnostic" (a
+    whole-map egocentric view and the pieces carried, the same length on every map up to
+    ``observation_max``; docs/RULES.md section 3.1)."""
+    observation_max: str = _role("10x10:p5", "learning", "network")
+    """The agnostic observation's largest map and piece count, ``ROWSxCOLS:pPIECES``."""
+    piece_motion: float = _role(0.0, "learning", "network")
+    """Probability that each uncollected piece steps to a free neighbouring cell after every
+    step (thesis 6.2.2; ``layouts`` runs, which may name a single map)."""
     vision: int = _role(3, "experiment")
     """Side k of the vision window (odd), or 0 for no vision."""
     n_robots: int | None = _role(None, "world")
@@ -78,7 +99,11 @@ class TrainConfig:
     """Seed of the network initialisation, exploration and replay sampling."""
 
     hidden: int = _role(50, "learning", "network")
-    """Width of the hidden layer (sigmoid); the output layer is linear."""
+    """Width of each hidden layer; the output layer is linear."""
+    hidden_layers: int = _role(1, "learning", "network")
+    """Hidden layers of ``hidden`` units (1: the thesis's D-50-4)."""
+    activation: str = _role("sigmoid", "learning", "network")
+    """Hidden-layer activation: "sigmoid" (the thesis's) or "relu"."""
     lr: float = _role(0.005, "learning", "network")
     """Adam learning rate."""
     gamma: float = _role(0.95, "learning")
@@ -155,6 +180,9 @@ class TrainConfig:
         _choice("target", self.target, TARGETS)
         _choice("tabular_init", self.tabular_init, TABULAR_INITS)
         _choice("collect", self.collect, COLLECT_MODES)
+        _choice("observation", self.observation, OBSERVATIONS)
+        _choice("activation", self.activation, ACTIVATIONS)
+        self._validate_layouts()
         network = self.agent in NETWORK_AGENTS
         foreign = TABULAR_FIELDS if network else DQN_FIELDS
         defaults = TrainConfig.__dataclass_fields__
@@ -206,6 +234,8 @@ class TrainConfig:
             "target_interval",
             "checkpoint_every",
             "mixing_embed",
+            "hidden_layers",
+            "envs",
         ):
             _int(name, getattr(self, name), 1)
         _int("updates_per_step", self.updates_per_step, 0)
@@ -234,6 +264,56 @@ class TrainConfig:
                 "keep at least one"
             )
         return self
+
+    def _validate_layouts(self) -> None:
+        """The many-maps fields: a readable source, an observation that fits every layout
+        it can draw, and ``envs`` / ``piece_motion`` only where they are read."""
+        _float("piece_motion", self.piece_motion, 0.0, 1.0)
+        if not isinstance(self.observation_max, str):
+            raise ConfigError(
+                f"observation_max must be ROWSxCOLS:pPIECES like 10x10:p5, got "
+                f"{self.observation_max!r}"
+            )
+        import warehouse
+
+        try:
+            limits = warehouse.types.observation_max_of(self.observation_max)
+            warehouse.ObservationConfig(3, kind="agnostic", max_rows=limits[0],
+                                        max_cols=limits[1], max_pieces=limits[2])
+        except ValueError as error:
+            raise ConfigError(f"observation_max: {error}") from None
+        if self.layouts is None:
+            for name in ("envs", "piece_motion"):
+                if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:
+                    raise ConfigError(
+                        f"{name} is read by runs on many maps only; set layouts (a generator "
+                        "spec, or map names: layouts = simple_3 for one map)"
+                    )
+            return
+        if self.agent != "dqn":
+            raise ConfigError(f"layouts trains agent = dqn; got agent = {self.agent}")
+        try:
+            source = warehouse.layout_source(layouts_value(self.layouts))
+        except (ValueError, warehouse.MapError) as error:
+            raise ConfigError(f"layouts: {error}") from None
+        if source.n_robots != 1:
+            raise ConfigError(
+                f"layouts {source.spec} have {source.n_robots} robots; runs on many maps train "
+                "one robot"
+            )
+        if self.observation == "thesis" and not _one_map(source):
+            raise ConfigError(
+                "observation = thesis is tied to one map (its pieces array and position); "
+                "layouts that vary need observation = agnostic"
+            )
+        rows, cols = source.max_shape
+        if self.observation == "agnostic" and (
+            rows > limits[0] or cols > limits[1] or source.max_pieces > limits[2]
+        ):
+            raise ConfigError(
+                f"layouts {source.spec} reach {rows}x{cols} with {source.max_pieces} pieces, "
+                f"beyond observation_max {self.observation_max} (raise it)"
+            )
 
     @classmethod
     def preset(cls, name: str, **changes: Any) -> TrainConfig:
@@ -382,6 +462,21 @@ def config_values(
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
     return expand_preset(data, str(path), preset, default_preset)
+
+
+def layouts_value(layouts: Any) -> Any:
+    """A ``layouts`` field as :func:`warehouse.layout_source` reads it: a generator spec
+    string, a TOML table, or a comma-separated list of maps as a list."""
+    if isinstance(layouts, str) and not layouts.startswith("generated:") and "," in layouts:
+        return [part.strip() for part in layouts.split(",") if part.strip()]
+    return layouts
+
+
+def _one_map(source: Any) -> bool:
+    """Whether ``source`` plays one map (a list of one), so the thesis observation fits it."""
+    from warehouse.layouts import MapListSource
+
+    return isinstance(source, MapListSource) and source.levels_in("train") == 1
 
 
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:

@@ -1,4 +1,5 @@
-"""The thesis's Q-network ``D - hidden - 4`` for S simulations at once (S = 1 for one run).
+"""The Q-network for S simulations at once (S = 1 for one run): the thesis's ``D - hidden - 4``
+by default, deeper MLPs on request.
 
 ``QNetwork`` holds S independent MLPs (sigmoid hidden layer, linear output, Xavier uniform
 weights, zero biases; thesis section 4.3) evaluated as one batched matmul. Every engine uses
@@ -21,31 +22,50 @@ from torch import nn
 
 from warehouse import N_ACTIONS
 
+#: Hidden-layer activations the network can use ("sigmoid": the thesis's).
+ACTIVATIONS = {"sigmoid": torch.sigmoid, "relu": torch.relu}
+
 
 class QNetwork(nn.Module):
-    """S thesis MLPs. ``forward``: ``[S, D]`` -> ``[S, 4]`` (one input per member) or
-    ``[S, B, D]`` -> ``[S, B, 4]``; member ``i`` only ever sees row ``i``. Parameters:
-    ``w1`` ``[S, D, H]``, ``b1`` ``[S, 1, H]``, ``w2`` ``[S, H, 4]``, ``b2`` ``[S, 1, 4]``,
-    float32."""
+    """S MLPs ``D - H x L - A`` (``L = hidden_layers`` hidden layers of ``hidden`` units,
+    linear output; the thesis's is ``D - 50 - 4`` with sigmoid). ``forward``: ``[S, D]`` ->
+    ``[S, A]`` (one input per member) or ``[S, B, D]`` -> ``[S, B, A]``; member ``i`` only ever
+    sees row ``i``. Parameters, float32: ``w1`` ``[S, D, H]``, ``b1`` ``[S, 1, H]``, then
+    ``w2``/``b2`` ... ``w{L+1}`` ``[S, H, A]``, ``b{L+1}`` ``[S, 1, A]`` (one hidden layer:
+    ``w1, b1, w2, b2``, as every run before hidden_layers had)."""
 
     def __init__(
-        self, widths: list[int], seeds: list[int], hidden: int = 50, n_actions: int = N_ACTIONS
+        self,
+        widths: list[int],
+        seeds: list[int],
+        hidden: int = 50,
+        n_actions: int = N_ACTIONS,
+        hidden_layers: int = 1,
+        activation: str = "sigmoid",
     ) -> None:
         super().__init__()
         if len(widths) != len(seeds):
             raise ValueError("one width and one seed per member")
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}")
         members, width = len(widths), max(widths)
-        w1 = torch.zeros(members, width, hidden)
-        w2 = torch.zeros(members, hidden, n_actions)
+        sizes = [width] + [hidden] * hidden_layers + [n_actions]
+        weights = [torch.zeros(members, a, b) for a, b in zip(sizes, sizes[1:])]
         for i, (fan_in, seed) in enumerate(zip(widths, seeds)):
             generator = torch.Generator().manual_seed(seed)
-            w1[i, :fan_in] = _xavier(hidden, fan_in, generator).T
-            w2[i] = _xavier(n_actions, hidden, generator).T
-        self.w1 = nn.Parameter(w1)
-        self.b1 = nn.Parameter(torch.zeros(members, 1, hidden))
-        self.w2 = nn.Parameter(w2)
-        self.b2 = nn.Parameter(torch.zeros(members, 1, n_actions))
+            weights[0][i, :fan_in] = _xavier(sizes[1], fan_in, generator).T
+            for w, (a, b) in zip(weights[1:], zip(sizes[1:], sizes[2:])):
+                w[i] = _xavier(b, a, generator).T
+        for k, w in enumerate(weights, start=1):
+            setattr(self, f"w{k}", nn.Parameter(w))
+            setattr(self, f"b{k}", nn.Parameter(torch.zeros(members, 1, w.shape[2])))
+        self.depth = len(weights)  # hidden_layers + 1 weight layers
+        self.activation = activation
+        self._act = ACTIVATIONS[activation]
         self.widths = list(widths)
+
+    def _pairs(self) -> list[tuple[nn.Parameter, nn.Parameter]]:
+        return [(getattr(self, f"w{k}"), getattr(self, f"b{k}")) for k in range(1, self.depth + 1)]
 
     @property
     def members(self) -> int:
@@ -54,42 +74,49 @@ class QNetwork(nn.Module):
     @property
     def n_actions(self) -> int:
         """The output width: 4 moves, 5 with the collect action."""
-        return self.w2.shape[2]
+        return self._pairs()[-1][0].shape[2]
 
     @property
     def layers(self) -> list[int]:
-        """``[D, hidden, 4]`` of member 0 (the thesis's 32-50-4 on simple_3)."""
-        return [self.widths[0], self.w1.shape[2], self.w2.shape[2]]
+        """``[D, H, ..., A]`` of member 0 (the thesis's 32-50-4 on simple_3)."""
+        return [self.widths[0]] + [w.shape[2] for w, _ in self._pairs()]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         single = x.dim() == 2
         if single:
             x = x.unsqueeze(1)
-        hidden = torch.sigmoid(torch.baddbmm(self.b1, x, self.w1))
-        q = torch.baddbmm(self.b2, hidden, self.w2)
+        pairs = self._pairs()
+        for w, b in pairs[:-1]:
+            x = self._act(torch.baddbmm(b, x, w))
+        w, b = pairs[-1]
+        q = torch.baddbmm(b, x, w)
         return q.squeeze(1) if single else q
 
     def member(self, i: int) -> nn.Sequential:
-        """Member ``i`` as a plain ``nn.Sequential`` (Linear, Sigmoid, Linear) copy."""
+        """Member ``i`` as a plain ``nn.Sequential`` (Linear, activation, ..., Linear) copy."""
         fan_in = self.widths[i]
-        hidden, n_actions = self.w2.shape[1], self.w2.shape[2]
-        net = nn.Sequential(nn.Linear(fan_in, hidden), nn.Sigmoid(), nn.Linear(hidden, n_actions))
-        with torch.no_grad():
-            net[0].weight.copy_(self.w1[i, :fan_in].T)
-            net[0].bias.copy_(self.b1[i, 0])
-            net[2].weight.copy_(self.w2[i].T)
-            net[2].bias.copy_(self.b2[i, 0])
-        return net
+        modules: list[nn.Module] = []
+        pairs = self._pairs()
+        for k, (w, b) in enumerate(pairs):
+            rows = fan_in if k == 0 else w.shape[1]
+            linear = nn.Linear(rows, w.shape[2])
+            with torch.no_grad():
+                linear.weight.copy_(w[i, :rows].T)
+                linear.bias.copy_(b[i, 0])
+            modules.append(linear)
+            if k < len(pairs) - 1:
+                modules.append(nn.Sigmoid() if self.activation == "sigmoid" else nn.ReLU())
+        return nn.Sequential(*modules)
 
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
         """The state dict of a one-member ``QNetwork`` holding member ``i`` (unpadded)."""
         fan_in = self.widths[i]
-        return {
-            "w1": self.w1[i : i + 1, :fan_in].detach().clone(),
-            "b1": self.b1[i : i + 1].detach().clone(),
-            "w2": self.w2[i : i + 1].detach().clone(),
-            "b2": self.b2[i : i + 1].detach().clone(),
-        }
+        state = {}
+        for k, (w, b) in enumerate(self._pairs(), start=1):
+            w = w[i : i + 1, :fan_in] if k == 1 else w[i : i + 1]
+            state[f"w{k}"] = w.detach().clone()
+            state[f"b{k}"] = b[i : i + 1].detach().clone()
+        return state
 
 
 def policy_entries(state: dict[str, torch.Tensor]) -> dict:
@@ -99,11 +126,17 @@ def policy_entries(state: dict[str, torch.Tensor]) -> dict:
     return {"n_inputs": int(state["w1"].shape[1]), "network": state}
 
 
-def policy_network(entries: dict, hidden: int) -> QNetwork:
-    """The one-member :class:`QNetwork` of :func:`policy_entries`' entries (``hidden`` units).
-    Raises ``KeyError`` for a missing entry, ``RuntimeError`` / ``ValueError`` for weights
-    that do not fit."""
-    net = QNetwork([int(entries["n_inputs"])], [0], hidden)
+def policy_network(
+    entries: dict, hidden: int, hidden_layers: int = 1, activation: str = "sigmoid"
+) -> QNetwork:
+    """The one-member :class:`QNetwork` of :func:`policy_entries`' entries (``hidden_layers``
+    layers of ``hidden`` units; the output width is read from the weights). Raises
+    ``KeyError`` for a missing entry, ``RuntimeError`` / ``ValueError`` for weights that do
+    not fit."""
+    last = entries["network"][f"w{hidden_layers + 1}"]
+    net = QNetwork(
+        [int(entries["n_inputs"])], [0], hidden, int(last.shape[2]), hidden_layers, activation
+    )
     net.load_state_dict(entries["network"])
     return net
 

@@ -28,6 +28,8 @@ class WorldSpec:
     max_steps: int = 500
     n_robots: int | None = None
     collect: str = "step"
+    observation: str = "thesis"
+    observation_max: str = "10x10:p5"
     kept: warehouse.Layout | None = field(default=None, compare=False, repr=False)
 
     @classmethod
@@ -40,14 +42,27 @@ class WorldSpec:
             config.max_steps,
             config.n_robots,
             config.collect,
+            config.observation,
+            config.observation_max,
             kept,
         )
 
     def as_dict(self) -> dict:
-        """The settings as plain data (``kept`` left out)."""
+        """The settings as plain data (``kept`` left out, and the observation fields when
+        they are the thesis's: the records of runs that predate them stay the same)."""
         settings = asdict(self)
         settings.pop("kept")
+        if self.observation == "thesis":
+            settings.pop("observation")
+            settings.pop("observation_max")
         return settings
+
+    def observation_config(self) -> warehouse.ObservationConfig:
+        """The world's observation settings."""
+        rows, cols, pieces = warehouse.types.observation_max_of(self.observation_max)
+        return warehouse.ObservationConfig(
+            self.vision, self.pieces_array, self.position, self.observation, rows, cols, pieces
+        )
 
     def build(
         self, render_mode: str | None = None, layout: warehouse.Layout | None = None
@@ -66,9 +81,13 @@ class WorldSpec:
                 position=self.position,
                 render_mode=render_mode,
                 collect=self.collect,
+                observation=self.observation,
+                observation_max=self.observation_max,
             )
         except warehouse.MapError as error:
             raise ConfigError(f"map: {error}") from None
+        except ValueError as error:  # an agnostic observation smaller than the map
+            raise ConfigError(f"observation: {error}") from None
 
     def layout(self) -> warehouse.Layout:
         layout = warehouse.load_map(self.map) if self.kept is None else self.kept

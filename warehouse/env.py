@@ -33,7 +33,15 @@ from .maps import load_map
 from .solver import SolverError, solve
 from .stepper import RulesStepper, Stepper, TableStepper
 from .tables import MAX_TABLE_STATES, n_states
-from .types import COLLECT_MODES, Layout, ObservationConfig, Rewards, State, n_actions
+from .types import (
+    COLLECT_MODES,
+    Layout,
+    ObservationConfig,
+    Rewards,
+    State,
+    n_actions,
+    observation_max_of,
+)
 
 RENDER_MODES = ("ansi", "rgb_array", "human")
 #: The step limit when neither ``max_steps`` nor ``max_cycles`` is given (thesis Table 4.3).
@@ -245,7 +253,7 @@ class WarehouseEnv(ParallelEnv):
         if split not in SPLITS:
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         self.split = split
-        max_rows, max_cols, max_pieces = _observation_max(observation_max)
+        max_rows, max_cols, max_pieces = observation_max_of(observation_max)
         self.obs_config = ObservationConfig(
             vision, bool(pieces_array), bool(position), observation, max_rows, max_cols, max_pieces
         )
@@ -703,28 +711,6 @@ def _probability(value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
         raise ValueError(f"piece_motion must be a probability in [0, 1], got {value!r}")
     return float(value)
-
-
-#: The agnostic observation's default maximum: maps up to 10x10 with up to 5 pieces.
-DEFAULT_OBSERVATION_MAX = (10, 10, 5)
-
-
-def _observation_max(value: Any) -> tuple[int, int, int]:
-    """``(rows, cols, pieces)`` from a tuple or ``"RxC:pP"``; None gives the default."""
-    if value is None:
-        return DEFAULT_OBSERVATION_MAX
-    if isinstance(value, str):
-        try:
-            size, pieces = value.lower().split(":p")
-            rows, cols = size.split("x")
-            return (int(rows), int(cols), int(pieces))
-        except ValueError:
-            raise ValueError(
-                f"observation_max must be ROWSxCOLS:pPIECES like 10x10:p5, got {value!r}"
-            ) from None
-    if isinstance(value, (tuple, list)) and len(value) == 3:
-        return tuple(value)  # ObservationConfig checks each number
-    raise ValueError(f"observation_max must be (rows, cols, pieces) or 'RxC:pP', got {value!r}")
 
 
 def _check_fits(config: ObservationConfig, source: LayoutSource) -> None:

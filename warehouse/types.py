@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -239,6 +240,29 @@ class Rewards:
 #: The observation kinds (docs/RULES.md section 3): the thesis's, tied to one map, and the
 #: map-agnostic one, the same length for every map up to a stated maximum.
 OBSERVATION_KINDS = ("thesis", "agnostic")
+
+
+#: The agnostic observation's default maximum: maps up to 10x10 with up to 5 pieces.
+DEFAULT_OBSERVATION_MAX = (10, 10, 5)
+
+
+def observation_max_of(value: Any) -> tuple[int, int, int]:
+    """``(rows, cols, pieces)`` of the agnostic observation's maximum from a tuple or
+    ``"RxC:pP"`` (``"10x10:p5"``); None gives the default. Raises ``ValueError``."""
+    if value is None:
+        return DEFAULT_OBSERVATION_MAX
+    if isinstance(value, str):
+        try:
+            size, pieces = value.lower().split(":p")
+            rows, cols = size.split("x")
+            return (int(rows), int(cols), int(pieces))
+        except ValueError:
+            raise ValueError(
+                f"observation_max must be ROWSxCOLS:pPIECES like 10x10:p5, got {value!r}"
+            ) from None
+    if isinstance(value, (tuple, list)) and len(value) == 3:
+        return tuple(value)  # ObservationConfig checks each number
+    raise ValueError(f"observation_max must be (rows, cols, pieces) or 'RxC:pP', got {value!r}")
 
 
 @dataclass(frozen=True)

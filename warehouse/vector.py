@@ -33,12 +33,20 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .env import _observation_max, _probability, _rewards, _step_limit
+from .env import _probability, _rewards, _step_limit
 from .layouts import SPLITS, GeneratorSource, LayoutSpec, layout_source
 from .maps import load_map
 from .solver import SolverError, solve
 from .stepper import RulesStepper
-from .types import COLLECT_MODES, Layout, LayoutSet, ObservationConfig, Rewards, n_actions
+from .types import (
+    COLLECT_MODES,
+    Layout,
+    LayoutSet,
+    ObservationConfig,
+    Rewards,
+    n_actions,
+    observation_max_of,
+)
 
 #: Levels generated per split when a generator spec sets no ``:n``.
 DEFAULT_POOL = 1024
@@ -77,7 +85,7 @@ class WarehouseVectorEnv(VectorEnv):
         self.piece_motion = _probability(piece_motion)
         self.rewards = _rewards(rewards)
         self.max_steps = _step_limit(max_steps, None)
-        rows, cols, pieces = _observation_max(observation_max)
+        rows, cols, pieces = observation_max_of(observation_max)
         config = ObservationConfig(
             vision, bool(pieces_array), bool(position), observation, rows, cols, pieces
         )

@@ -263,6 +263,8 @@ def train(
         result.env_steps,
         result.wall_s,
         result.updates,
-        [len(result.network["w1"][0]), config.hidden, n_actions(config.collect)],
+        [len(result.network["w1"][0])]
+        + [config.hidden] * config.hidden_layers
+        + [n_actions(config.collect)],
         result.greedy,
     )

@@ -56,7 +56,7 @@ def make_stepper(worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> Stepp
             raise ValueError(f"a batch of simulations shares one {key}; got {sorted(values)}")
     max_steps, collect = worlds[0].max_steps, worlds[0].collect
     layouts = [w.layout() for w in worlds]
-    configs = [ObservationConfig(w.vision, w.pieces_array, w.position) for w in worlds]
+    configs = [w.observation_config() for w in worlds]
     if all(layout.n_robots == 1 for layout in layouts):
         return TableStepper(list(zip(layouts, configs)), rewards, max_steps, collect)
     if any(w != worlds[0] for w in worlds):
@@ -76,9 +76,7 @@ class BatchedEnv(EnvBase):
         self.worlds = list(worlds)
         self._world = make_stepper(self.worlds, rewards)
         self.layout = self.worlds[0].layout()
-        self.config = ObservationConfig(
-            worlds[0].vision, worlds[0].pieces_array, worlds[0].position
-        )
+        self.config = worlds[0].observation_config()
         self.max_steps = worlds[0].max_steps
         s, n = len(worlds), self._world.n_robots
         if isinstance(self._world, TableStepper):

@@ -68,7 +68,14 @@ class DQNParts:
         ids = robot_ids(config.agent_id, robots)
         widths = [w + ids for w in widths]  # the one-hot robot index, if any
         actions = n_actions(config.collect)
-        net = QNetwork(widths, [s + NETWORK_SEED for s in seeds], config.hidden, actions)
+        net = QNetwork(
+            widths,
+            [s + NETWORK_SEED for s in seeds],
+            config.hidden,
+            actions,
+            config.hidden_layers,
+            config.activation,
+        )
         schedule = ThesisSchedule(
             len(seeds),
             memory_rows(config, robots),
@@ -178,7 +185,11 @@ def upgrade_flat_memory(memory: dict) -> dict:
 
 def vision_columns(layout: Layout, observation: ObservationConfig) -> int:
     """The leading columns of each robot's observation that hold its vision windows (layers x
-    k x k; docs/RULES.md section 3): the rest is its pieces array and position."""
+    k x k; docs/RULES.md section 3): the rest is its pieces array and position. The agnostic
+    observation: its whole-map view layers; the rest is the pieces carried."""
+    if observation.agnostic:
+        rows, cols = observation.view
+        return observation.layers(layout.n_robots) * rows * cols
     return observation.layers(layout.n_robots) * observation.vision**2
 
 

@@ -178,6 +178,8 @@ def _run_group(
                 config.position,
                 config.max_steps,
                 collect=config.collect,
+                observation=config.observation,
+                observation_max=config.observation_max,
             ),
             seed,
             tag=str(e),

@@ -107,6 +107,7 @@ AGENT_FIELDS = fields_where("learning", ("all", "network", "qmix"))
 #: field that is not one of ``AGENT_FIELDS`` (tested: the two cover every field, once).
 DECIDED_FIELDS = {
     "map": "each experiment has its map",
+    "layouts": "each experiment has its map",
     "vision": "each experiment has its vision",
     "seed": "the seeds are 0..--seeds - 1",
     "n_robots": "each map has its robots",
