@@ -278,8 +278,9 @@ class TrainConfig:
 
         try:
             limits = warehouse.types.observation_max_of(self.observation_max)
-            warehouse.ObservationConfig(3, kind="agnostic", max_rows=limits[0],
-                                        max_cols=limits[1], max_pieces=limits[2])
+            warehouse.ObservationConfig(
+                3, kind="agnostic", max_rows=limits[0], max_cols=limits[1], max_pieces=limits[2]
+            )
         except ValueError as error:
             raise ConfigError(f"observation_max: {error}") from None
         if self.layouts is None:

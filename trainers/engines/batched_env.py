@@ -32,7 +32,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from warehouse import ObservationConfig, Rewards, n_actions
+from warehouse import Rewards, n_actions
 from warehouse.stepper import RulesStepper, Stepper, TableStepper
 from warehouse.types import State
 
