@@ -34,6 +34,9 @@ AGENT_KINDS: dict[str, AgentKind] = {
         AgentKind("dqn", "trainers.engines.single", "DQN through the PettingZoo env"),
         AgentKind("dqn-batched", "trainers.engines.batched", "DQN over the compiled tables"),
         AgentKind("tabular", "trainers.engines.tabular", "Q-table baseline"),
+        AgentKind(
+            "dqn-many-maps", "trainers.engines.many_maps", "DQN on many maps (layouts), one learner"
+        ),
     )
 }
 
@@ -42,6 +45,8 @@ def kind_of(config: TrainConfig) -> AgentKind:
     """The agent kind a config trains."""
     if config.agent == "tabular":
         return AGENT_KINDS["tabular"]
+    if config.layouts is not None:
+        return AGENT_KINDS["dqn-many-maps"]
     return AGENT_KINDS["dqn-batched" if config.engine == "batched" else "dqn"]
 
 
@@ -58,6 +63,9 @@ class LoadedAgent:
     path: Path
     layout: Any = None
     """The run's kept copy of its map, when it has one (``map.txt``)."""
+    network: Any = None
+    """The greedy Q-network (``torch.nn.Module``, observations ``[k, D]`` -> values
+    ``[k, A]``) of a network agent; None for the Q-table."""
 
     def act(self, world, observations):
         """The greedy actions of the robots on ``world``'s grid. ``observations``: what the
@@ -100,11 +108,13 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
         raise CheckpointError(f"{path}: checkpoint has no usable config ({error})") from None
     folder = Path(path) if Path(path).is_dir() else Path(path).parent
     layout = RunDir(folder).kept_layout(config.map, warn)
+    network = None
     if kind == "tabular":
         act = _tabular_actor(data, config, path, layout)
     else:
         act = _network_actor(data, config, path, layout)
-    return LoadedAgent(kind, config, act, Path(path), layout)
+        network = act.network
+    return LoadedAgent(kind, config, act, Path(path), layout, network)
 
 
 def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
@@ -125,8 +135,14 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
         raise CheckpointError(f"{path}: network weights do not fit ({reason})") from None
     from .worlds import WorldSpec
 
-    robots = config.n_robots or (layout or WorldSpec.of(config).layout()).n_robots
-    return greedy_actor(net.member(0), robot_ids(config.agent_id, robots))
+    if config.layouts is not None:  # many maps: one robot
+        robots = 1
+    else:
+        robots = config.n_robots or (layout or WorldSpec.of(config).layout()).n_robots
+    module = net.member(0)
+    act = greedy_actor(module, robot_ids(config.agent_id, robots))
+    act.network = module  # type: ignore[attr-defined]
+    return act
 
 
 def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:

@@ -190,6 +190,8 @@ def learning_warning(summary: dict) -> str | None:
 
 
 def format_summary(summary: dict) -> str:
+    if "heldout" in summary:
+        return _format_many_maps(summary)
     greedy, optimal = summary["greedy"], summary["optimal"]
     layers = summary.get("network_layers")
     net = "-".join(map(str, layers)) if layers else f"Q-table {summary.get('q_table_shape')}"
@@ -213,6 +215,28 @@ def format_summary(summary: dict) -> str:
     )
 
 
+def _format_many_maps(summary: dict) -> str:
+    """The summary lines of a many-maps run: its held-out grade first."""
+    heldout = summary["heldout"]
+    net = "-".join(map(str, summary["network_layers"]))
+    return "\n".join(
+        [
+            f"{summary['agent']} ({net}) on {summary['layouts']} "
+            f"({summary['training_levels']}), {summary['envs']} worlds, seed "
+            f"{summary['seed']}: held out, {heldout['optimal_fraction']:.0%} optimally "
+            f"performed of {count(heldout['episodes'], 'layout')}",
+            f"  every piece delivered on {heldout['delivered_fraction']:.0%}; mean greedy "
+            f"return {heldout['return_ratio']:.0%} of the optimum",
+            f"  {count(summary['episodes'], 'episode')}, "
+            f"{count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
+            f"({summary.get('env_steps_per_s')} env steps/s, "
+            f"{count(summary.get('updates', 0), 'learning update')})",
+            f"  settings: {settings_note(summary)}",
+            f"  run directory: {summary['run_dir']}",
+        ]
+    )
+
+
 def add_evaluate_parser(sub) -> None:
     p = sub.add_parser(
         "evaluate",
@@ -220,7 +244,12 @@ def add_evaluate_parser(sub) -> None:
         description="Load RUN_DIR/checkpoint.pt (weights only) and run greedy episodes.",
     )
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory or a checkpoint file")
-    p.add_argument("--episodes", type=int, default=1, help="episodes to run (1)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="episodes to run (1; with --layouts: layouts to grade, 200)",
+    )
     p.add_argument(
         "--epsilon",
         type=float,
@@ -240,6 +269,20 @@ def add_evaluate_parser(sub) -> None:
         type=float,
         help="steps per second when rendering (human: 4; ansi: as fast as it prints)",
     )
+    p.add_argument(
+        "--layouts",
+        metavar="SOURCE",
+        help="grade the greedy policy on these layouts instead of the run's map (a generator "
+        "spec, or map names, files or folders separated by commas), each against its exact "
+        "optimum; a run on many maps without --layouts: its own source's --split",
+    )
+    p.add_argument(
+        "--split",
+        choices=("train", "test"),
+        help="which split of a generator spec to draw --layouts from (test: held out; "
+        "default test)",
+    )
+    p.add_argument("--json", action="store_true", help="with --layouts: print one JSON object")
     p.add_argument("--gif", metavar="FILE", help="write an animation of every episode")
     p.add_argument(
         "--scale", type=int, default=2, help="GIF size: pixels per cell = 24 x SCALE (2)"
@@ -249,7 +292,9 @@ def add_evaluate_parser(sub) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     require_training("evaluate")
-    if args.episodes < 1:
+    from .agents import load_agent
+
+    if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
     if not 0.0 <= args.epsilon <= 1.0:
         raise ConfigError(f"--epsilon must be in [0, 1], got {args.epsilon}")
@@ -257,6 +302,17 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         raise ConfigError(f"--scale must be an integer from 1 to 16, got {args.scale}")
     if args.fps is not None and not 0 < args.fps <= 1000:
         raise ConfigError(f"--fps must be a number in (0, 1000], got {args.fps}")
+    many = args.layouts is not None or args.split is not None or args.json
+    many = many or load_agent(args.run_dir, warn=_warn).config.layouts is not None
+    if args.episodes is None:
+        args.episodes = 200 if many else 1
+    if many:
+        explicit = args.layouts is not None or args.split is not None or args.json
+        for line in evaluate_layouts_run(
+            args.run_dir, args.layouts, args.split, args.episodes, args.json, explicit
+        ):
+            print(line)
+        return
     for line in evaluate_run(
         args.run_dir,
         args.episodes,
@@ -340,6 +396,73 @@ def evaluate_run(
     if gif:
         write_gif(frames, gif, scale=scale)
         yield f"animation written to {gif} ({len(frames)} frames)"
+
+
+def evaluate_layouts_run(
+    path: str | Path,
+    layouts: str | None,
+    split: str | None,
+    episodes: int,
+    as_json: bool = False,
+    explicit: bool = True,
+) -> Iterator[str]:
+    """Lines of ``warehouse evaluate RUN --layouts SOURCE --split S``: the greedy policy on
+    ``episodes`` layouts (distinct levels of a generator spec's split; every map of a list),
+    per layout and overall (:func:`trainers.heldout.evaluate_layouts`); ``as_json``: one
+    JSON object. Without ``layouts``, a many-maps run is graded on its own source."""
+    import json
+
+    import warehouse
+
+    from .agents import load_agent
+    from .heldout import evaluate_layouts, heldout_layouts
+
+    agent = load_agent(path, warn=_warn)
+    config = agent.config
+    if agent.kind == "tabular":
+        raise ConfigError(f"{path}: a Q-table learns one map; --layouts needs a network agent")
+    if layouts is None:
+        if config.layouts is None:
+            raise ConfigError(
+                f"{path} was trained on one map ({config.map}); --split needs --layouts, "
+                "and other layouts need a run on many maps (train --layouts)"
+            )
+        layouts = config.layouts
+    elif config.observation == "thesis" and config.layouts is None:
+        raise ConfigError(
+            f"{path} uses the thesis observation, tied to its map {config.map}; other "
+            "layouts need a run with observation = agnostic"
+        )
+    if split is not None and config.layouts is None:
+        raise ConfigError(
+            f"{path} was trained on one map ({config.map}), not on a layout source: it has "
+            "no held-out split; drop --split (or train with --layouts)"
+        )
+    try:
+        source = warehouse.layout_source(layouts)
+    except (ValueError, warehouse.MapError) as error:
+        raise ConfigError(f"--layouts: {error}") from None
+    chosen = heldout_layouts(source, split or "test", episodes)
+    report = evaluate_layouts(agent.network, config, chosen)
+    report = {"source": source.spec, "split": split or "test", **report}
+    if as_json:
+        yield json.dumps(report)
+        return
+    if not explicit:
+        yield f"note: {path} trained on many maps; grading it on {source.spec} (test split)"
+    for row in report["layouts"]:
+        yield (
+            f"{row['layout']} ({row['size']}, {count(row['pieces'], 'piece')}): "
+            f"{row['result']}, return {row['return']:g} in {count(row['steps'], 'step')}, "
+            f"{row['delivered']} delivered; optimum {row['optimum']:g} in "
+            f"{count(row['optimal_steps'], 'step')}"
+        )
+    yield (
+        f"{count(report['episodes'], 'layout')} of {source.spec} ({report['split']}): "
+        f"{report['optimal_fraction']:.1%} optimally performed, every piece delivered on "
+        f"{report['delivered_fraction']:.1%}, mean return {report['return_ratio']:.1%} of "
+        "the optimum"
+    )
 
 
 def write_gif(frames: list, path: str, duration_ms: int = 250, scale: int = 2) -> None:

@@ -71,6 +71,9 @@ class TrainConfig:
     envs: int = _role(1, "learning", "network")
     """Worlds stepping together for the one learner of a ``layouts`` run, each with its own
     episode and layout (1 without ``layouts``)."""
+    update_every: int = _role(1, "learning", "network")
+    """A ``layouts`` run's update rounds: ``updates_per_step`` updates after every
+    ``update_every``-th stored transition (its ``envs`` worlds store ``envs`` per step)."""
     observation: str = _role("thesis", "learning", "network")
     """"thesis" (vision window, pieces array, position: tied to one map) or "agnostic" (a
     whole-map egocentric view and the pieces carried, the same length on every map up to
@@ -236,6 +239,7 @@ class TrainConfig:
             "mixing_embed",
             "hidden_layers",
             "envs",
+            "update_every",
         ):
             _int(name, getattr(self, name), 1)
         _int("updates_per_step", self.updates_per_step, 0)
@@ -284,7 +288,7 @@ class TrainConfig:
         except ValueError as error:
             raise ConfigError(f"observation_max: {error}") from None
         if self.layouts is None:
-            for name in ("envs", "piece_motion"):
+            for name in ("envs", "piece_motion", "update_every"):
                 if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:
                     raise ConfigError(
                         f"{name} is read by runs on many maps only; set layouts (a generator "
@@ -294,7 +298,7 @@ class TrainConfig:
         if self.agent != "dqn":
             raise ConfigError(f"layouts trains agent = dqn; got agent = {self.agent}")
         try:
-            source = warehouse.layout_source(layouts_value(self.layouts))
+            source = warehouse.layout_source(self.layouts)
         except (ValueError, warehouse.MapError) as error:
             raise ConfigError(f"layouts: {error}") from None
         if source.n_robots != 1:
@@ -463,14 +467,6 @@ def config_values(
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
     return expand_preset(data, str(path), preset, default_preset)
-
-
-def layouts_value(layouts: Any) -> Any:
-    """A ``layouts`` field as :func:`warehouse.layout_source` reads it: a generator spec
-    string, a TOML table, or a comma-separated list of maps as a list."""
-    if isinstance(layouts, str) and not layouts.startswith("generated:") and "," in layouts:
-        return [part.strip() for part in layouts.split(",") if part.strip()]
-    return layouts
 
 
 def _one_map(source: Any) -> bool:

@@ -4,8 +4,9 @@ TorchRL module.
 TorchRL's ``EGreedyModule`` anneals linearly per frame; the thesis's schedule is per episode
 (:mod:`trainers.schedule`). ``ThesisPolicy`` reads observations ``[S * n, D]`` laid out as S
 simulations of n robots (one run: ``[n, D]`` with S = 1; the batched engine: ``[S, D]`` with
-n = 1), computes the Q-values of every member with the shared :class:`~trainers.network.QNetwork`,
-takes the argmax and, under ``ExplorationType.RANDOM``, replaces it by a random action with each
+n = 1; ``[S * W * n, D]`` when each simulation steps W worlds, a run on many maps), computes
+the Q-values of every member with the shared :class:`~trainers.network.QNetwork`, takes the
+argmax and, under ``ExplorationType.RANDOM``, replaces it by a random action with each
 simulation's epsilon. It learns of a new episode from the env's step counter (0 on an
 episode's first step), so the schedule is exact whatever the collector's batch size, and it
 writes the epsilon it used under ``"epsilon"``.
@@ -37,6 +38,8 @@ class ThesisPolicy(TensorDictModuleBase):
         schedule: the members' epsilon schedule.
         seeds: one exploration seed per member.
         robots: n, robots per simulation.
+        worlds: W, worlds each simulation steps together (one learner over many worlds;
+            1: its one world). Observations are then ``[S * W * n, D]``, world-major.
         obs_key, action_key, steps_key: where observations ``[S * n, D]`` float32 are read,
             actions ``[S * n]`` int64 written and step counters ``[S * n]`` int64 read.
         mask_key: where ``[S * n]`` bool live-robot flags are read (fleets), or None.
@@ -55,6 +58,7 @@ class ThesisPolicy(TensorDictModuleBase):
         mask_key=None,
         value_key=None,
         block: int = 512,
+        worlds: int = 1,
     ) -> None:
         super().__init__()
         self.net = net
@@ -63,7 +67,7 @@ class ThesisPolicy(TensorDictModuleBase):
         # Plain attributes, out of nn.Module's __setattr__ path (this runs every env step).
         self.__dict__["_s"] = _PolicyState(
             schedule, len(seeds), robots, block, obs_key, action_key, steps_key, mask_key,
-            value_key, [torch.Generator().manual_seed(s) for s in seeds], net.n_actions,
+            value_key, [torch.Generator().manual_seed(s) for s in seeds], net.n_actions, worlds,
         )  # fmt: skip
 
     @property
@@ -83,8 +87,11 @@ class ThesisPolicy(TensorDictModuleBase):
         obs = tensordict.get(s.obs_key)
         shape = obs.shape[:-1]
         with torch.no_grad():
-            q = self.net(obs.reshape(s.members, s.robots, obs.shape[-1]))
-        action = q.argmax(dim=-1)  # [S, n]
+            if s.worlds == 1:
+                q = self.net(obs.reshape(s.members, s.robots, obs.shape[-1]))
+            else:
+                q = self.net(obs.reshape(s.members, s.worlds, s.robots, obs.shape[-1]))
+        action = q.argmax(dim=-1).reshape(s.members, s.worlds * s.robots)  # [S, W * n]
         if s.value_key is not None:
             tensordict.set(s.value_key, q.reshape(*shape, q.shape[-1]))
         if exploration_type() in (ExplorationType.RANDOM, None):
@@ -94,26 +101,28 @@ class ThesisPolicy(TensorDictModuleBase):
 
     def _explore(self, tensordict: TensorDictBase, greedy: np.ndarray) -> torch.Tensor:
         s = self._s
-        members, robots = s.members, s.robots
+        members, worlds, robots = s.members, s.worlds, s.robots
         if s.mask_key is not None:
-            alive = tensordict.get(s.mask_key).numpy().reshape(members, robots)
+            alive = tensordict.get(s.mask_key).numpy().reshape(members, worlds, robots)
         else:
             alive = None
         if s.calls > 0:
-            first = tensordict.get(s.steps_key).numpy().reshape(members, robots) == 0
+            first = tensordict.get(s.steps_key).numpy().reshape(members, worlds, robots) == 0
             if alive is not None:
                 first &= alive
-            s.schedule.end_episodes(first.any(axis=1))
+            ended = first.any(axis=2)  # [S, W]: the world's episode ended at the last step
+            s.schedule.end_episodes(ended[:, 0] if worlds == 1 else ended.sum(axis=1))
         epsilon = s.schedule.epsilon()
         if s.cursor == s.block:
             s.refill()
         explore = s.uniform[:, s.cursor] < epsilon[:, None]
         action = np.where(explore, s.random[:, s.cursor], greedy)
         s.cursor += 1
-        s.schedule.record(1)  # one stored row per simulation and env step (a team row in a fleet)
+        # one stored row per world and env step (a team row in a fleet)
+        s.schedule.record(worlds)
         s.calls += 1
-        eps = torch.from_numpy(epsilon.astype(np.float32))
-        tensordict.set(EPSILON_KEY, eps.reshape(*tensordict.shape, 1))
+        eps = np.repeat(epsilon.astype(np.float32), worlds)  # [S * W]
+        tensordict.set(EPSILON_KEY, torch.from_numpy(eps).reshape(*tensordict.shape, 1))
         return torch.from_numpy(action)
 
     def exploration_state(self) -> dict:
@@ -143,18 +152,19 @@ class _PolicyState:
 
     def __init__(
         self, schedule, members, robots, block, obs_key, action_key, steps_key, mask_key,
-        value_key, generators, n_actions=4,
+        value_key, generators, n_actions=4, worlds=1,
     ) -> None:  # fmt: skip
         self.schedule, self.members, self.robots, self.block = schedule, members, robots, block
+        self.worlds = worlds
         self.n_actions = n_actions  # random actions are drawn from 0..n_actions-1
         self.obs_key, self.action_key, self.steps_key = obs_key, action_key, steps_key
         self.mask_key, self.value_key, self.generators = mask_key, value_key, generators
         self.calls, self.cursor = 0, block
-        self.uniform = np.empty((members, block, robots), dtype=np.float32)
-        self.random = np.empty((members, block, robots), dtype=np.int64)
+        self.uniform = np.empty((members, block, worlds * robots), dtype=np.float32)
+        self.random = np.empty((members, block, worlds * robots), dtype=np.int64)
 
     def refill(self) -> None:
-        shape = (self.block, self.robots)
+        shape = (self.block, self.worlds * self.robots)
         for i, generator in enumerate(self.generators):
             self.uniform[i] = torch.rand(shape, generator=generator).numpy()
             self.random[i] = torch.randint(self.n_actions, shape, generator=generator).numpy()

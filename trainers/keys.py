@@ -35,3 +35,5 @@ EXPLORATION_SEED = 1
 REPLAY_SEED = 2
 #: QMIX's mixer of a member, from ``s + MIXER_SEED``.
 MIXER_SEED = 3
+#: The layouts a many-maps run's worlds play (and its pieces' moves), from ``s + LAYOUT_SEED``.
+LAYOUT_SEED = 4

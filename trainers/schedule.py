@@ -65,13 +65,16 @@ class ThesisSchedule:
         self.transitions += transitions
 
     def end_episodes(self, ended: np.ndarray) -> None:
-        """Episodes ended where ``ended`` (S,) bool; epsilon decays where they ended in
-        phase 2 (the episode that ends the warm-up does not decay it)."""
-        ended = np.asarray(ended, dtype=bool)
+        """Episodes ended: ``ended`` (S,) bool (one simulation's episode ended) or ints (how
+        many of a simulation's worlds ended one, when a simulation steps several). Epsilon
+        decays once per episode that ended in phase 2 (the step that ends the warm-up does
+        not decay it)."""
+        ended = np.asarray(ended)
+        count = ended.astype(np.int64)
         started = self.started
-        self.episodes += ended
-        decayed = np.maximum(self.eps_min, self.eps * self.eps_decay)
-        self.eps = np.where(ended & started, decayed, self.eps)
+        self.episodes += count
+        decayed = np.maximum(self.eps_min, self.eps * self.eps_decay**count)
+        self.eps = np.where((count > 0) & started, decayed, self.eps)
 
     def state_dict(self) -> dict:
         return {

@@ -36,6 +36,11 @@ def train(config: TrainConfig, warn=None) -> TrainResult:
     ``warn`` receives one line, before training, when the map is beyond the exact solver (the
     run then trains and is graded without an optimum: docs/RULES.md section 5)."""
     config.validate()
+    if config.layouts is not None:  # many maps: the engine builds its worlds
+        if config.tensorboard:
+            require_tensorboard()
+        _deterministic()
+        return _run(config, RunDir.create(config), None)
     world = make_world(config)
     check_robots(config, len(world.possible_agents))
     unknown = optimal_entry(world.layout, config.collect).get("unknown")
@@ -70,7 +75,8 @@ def _run(config: TrainConfig, run: RunDir, world, resume: dict | None = None) ->
     summary = kind_of(config).engine().train(config, run, world, logger, resume)
     summary["run_dir"] = str(run.path)
     run.write_summary(summary)
-    run.plot_learning_curve(f"{config.agent} on {Path(config.map).stem}, seed {config.seed}")
+    where = config.layouts if config.layouts is not None else Path(config.map).stem
+    run.plot_learning_curve(f"{config.agent} on {where}, seed {config.seed}")
     return TrainResult(run.path, summary)
 
 
@@ -122,7 +128,10 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None, note=Non
     if config.tensorboard:
         require_tensorboard()
     _deterministic()
-    world = make_world(config, layout=run.kept_layout(config.map, warn))
+    if config.layouts is None:
+        world = make_world(config, layout=run.kept_layout(config.map, warn))
+    else:
+        world = None  # many maps: the engine builds its worlds from config.layouts
     done = int(state["episodes"]) if state else 0
     run.truncate_metrics(done)
     if note is not None:

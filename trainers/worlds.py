@@ -8,6 +8,7 @@ experiments' simulations.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import warehouse
 
@@ -92,6 +93,57 @@ class WorldSpec:
     def layout(self) -> warehouse.Layout:
         layout = warehouse.load_map(self.map) if self.kept is None else self.kept
         return layout if self.n_robots is None else layout.with_robots(self.n_robots)
+
+
+@dataclass(frozen=True)
+class ManyMapsSpec:
+    """The worlds of a many-maps run (``TrainConfig.layouts``): ``envs`` one-robot worlds,
+    each episode a level of ``layouts``' training split (:mod:`trainers.engines.levels`),
+    observed with the run's observation settings; ``seed`` is the run's (the levels and the
+    pieces' moves come from ``seed + LAYOUT_SEED``); ``episodes`` sizes an unlimited pool."""
+
+    layouts: Any
+    envs: int
+    vision: int = 3
+    pieces_array: bool = True
+    position: bool = True
+    max_steps: int = 500
+    collect: str = "step"
+    observation: str = "agnostic"
+    observation_max: str = "10x10:p5"
+    piece_motion: float = 0.0
+    episodes: int = 500
+    seed: int = 0
+
+    @classmethod
+    def of(cls, config: TrainConfig) -> ManyMapsSpec:
+        return cls(
+            config.layouts,
+            config.envs,
+            config.vision,
+            config.pieces_array,
+            config.position,
+            config.max_steps,
+            config.collect,
+            config.observation,
+            config.observation_max,
+            config.piece_motion,
+            config.episodes,
+            config.seed,
+        )
+
+    def source(self) -> warehouse.layouts.LayoutSource:
+        """The layout source; a bad one raises :class:`ConfigError`."""
+        try:
+            return warehouse.layout_source(self.layouts)
+        except (ValueError, warehouse.MapError) as error:
+            raise ConfigError(f"layouts: {error}") from None
+
+    def observation_config(self) -> warehouse.ObservationConfig:
+        return WorldSpec(
+            "", self.vision, self.pieces_array, self.position,
+            observation=self.observation, observation_max=self.observation_max,
+        ).observation_config()  # fmt: skip
 
 
 def make_world(

@@ -34,10 +34,11 @@ from torchrl.envs import EnvBase
 
 from warehouse import Rewards, n_actions
 from warehouse.stepper import RulesStepper, Stepper, TableStepper
-from warehouse.types import State
+from warehouse.types import LayoutSet, State
 
-from ..keys import GROUP
-from ..worlds import WorldSpec
+from ..keys import GROUP, LAYOUT_SEED
+from ..worlds import ManyMapsSpec, WorldSpec
+from .levels import LevelDraws
 
 FLAG_KEYS = ("done", "terminated", "truncated")
 #: The info entries held as columns of one float array, in this order (and ``position``).
@@ -67,20 +68,51 @@ def make_stepper(worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> Stepp
     return RulesStepper(layouts[0], len(worlds), rewards, configs[0], max_steps, collect)
 
 
+def many_maps_stepper(spec: ManyMapsSpec, levels: LevelDraws, rewards: Rewards) -> RulesStepper:
+    """The batched rules over the level pool of a many-maps run: ``spec.envs`` worlds, piece
+    slots for the source's largest piece count (the observation's length is the same for
+    every level)."""
+    pool = LayoutSet(levels.layouts)
+    return RulesStepper(
+        pool, spec.envs, rewards, spec.observation_config(), spec.max_steps, spec.collect,
+        spec.piece_motion, levels.source.max_pieces,
+    )  # fmt: skip
+
+
 class BatchedEnv(EnvBase):
     """S simulations of ``worlds`` (one :class:`~trainers.worlds.WorldSpec` each; see the
-    module doc for the stepper chosen and the keys)."""
+    module doc for the stepper chosen and the keys), or the ``envs`` worlds of a many-maps
+    run (a :class:`~trainers.worlds.ManyMapsSpec`: the batched rules over its level pool, a
+    level drawn for each episode by :class:`~trainers.engines.levels.LevelDraws`)."""
 
-    def __init__(self, worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> None:
-        super().__init__(batch_size=torch.Size([len(worlds)]), device="cpu")
-        self.worlds = list(worlds)
-        self._world = make_stepper(self.worlds, rewards)
-        self.layout = self.worlds[0].layout()
-        self.config = worlds[0].observation_config()
-        self.max_steps = worlds[0].max_steps
-        s, n = len(worlds), self._world.n_robots
+    def __init__(
+        self, worlds: list[WorldSpec] | ManyMapsSpec, rewards: Rewards = Rewards()
+    ) -> None:
+        many = isinstance(worlds, ManyMapsSpec)
+        s = worlds.envs if many else len(worlds)
+        super().__init__(batch_size=torch.Size([s]), device="cpu")
+        if many:
+            self.worlds: list[WorldSpec] = []
+            self.levels: LevelDraws | None = LevelDraws(
+                worlds.source(), s, worlds.episodes + s, worlds.seed + LAYOUT_SEED
+            )
+            self._world: Stepper = many_maps_stepper(worlds, self.levels, rewards)
+            self.layout = self.levels.layouts[0]
+            self.config = worlds.observation_config()
+            self.max_steps = worlds.max_steps
+            collect = worlds.collect
+        else:
+            self.worlds, self.levels = list(worlds), None
+            self._world = make_stepper(self.worlds, rewards)
+            self.layout = self.worlds[0].layout()
+            self.config = worlds[0].observation_config()
+            self.max_steps = worlds[0].max_steps
+            collect = worlds[0].collect
+        n = self._world.n_robots
         if isinstance(self._world, TableStepper):
             self.obs_widths = list(self._world.obs_widths)
+        elif many:
+            self.obs_widths = [self._world.observe().shape[-1]] * s
         else:
             self.obs_widths = [self.config.size(self.layout)] * s
         self.robots, self.width = n, max(self.obs_widths)
@@ -101,7 +133,7 @@ class BatchedEnv(EnvBase):
             shape=(s, n),
         )
         self.observation_spec = Composite({GROUP: robot}, shape=(s,))
-        actions = n_actions(worlds[0].collect)
+        actions = n_actions(collect)
         self.action_spec = Composite(
             {GROUP: Composite(action=Categorical(actions, (s, n)), shape=(s, n))},
             shape=(s,),
@@ -131,7 +163,11 @@ class BatchedEnv(EnvBase):
             return self._output(self._last)
         worlds = self._world.batch
         chosen = np.ones(worlds, dtype=bool) if mask is None else mask.reshape(-1).numpy()
-        self._world.reset(None if mask is None else chosen)
+        layout_id = None
+        if self.levels is not None:  # each new episode plays the next drawn level
+            layout_id = np.zeros(worlds, dtype=np.int64)
+            layout_id[chosen] = self.levels.next(int(chosen.sum()))
+        self._world.reset(None if mask is None else chosen, layout_id)
         self.__dict__["_last"] = self._reset_output(chosen, self._last)
         return self._output(self._last)
 
@@ -139,7 +175,10 @@ class BatchedEnv(EnvBase):
         self.__dict__["_pending"] = None
         actions = tensordict.get((GROUP, "action")).numpy()
         acted = self._last.active  # the robots on the grid before the step
-        out = self._world.step(actions)
+        draws = None
+        if self.levels is not None and self._world.piece_motion > 0:
+            draws = self.levels.rng.random((self._world.batch, self._world.n_pieces, 2))
+        out = self._world.step(actions, draws)
         state = self._world.state
         shape = acted.shape
         f32 = np.float32
@@ -187,7 +226,11 @@ class BatchedEnv(EnvBase):
             for key in STATE_FIELDS
             if getattr(state, key) is not None
         }
-        snapshot["last"] = self._output(self._last)
+        # plain nested dicts of tensors: a checkpoint loads with weights_only before
+        # tensordict is imported
+        snapshot["last"] = self._output(self._last).to_dict()
+        if self.levels is not None:
+            snapshot["levels"] = self.levels.state_dict()
         return snapshot
 
     def restore_on_next_reset(self, snapshot: dict) -> None:
@@ -201,17 +244,20 @@ class BatchedEnv(EnvBase):
             everything = np.ones(self._world.batch, dtype=bool)
             self.__dict__["_last"] = self._reset_output(everything, None)
             return
+        if self.levels is not None:
+            self.levels.load_state_dict(snapshot["levels"])
         fields = {k: snapshot[k].numpy().copy() for k in STATE_FIELDS if k in snapshot}
         self._world.set_state(State(**fields))
-        group = snapshot["last"].get(GROUP)
-        info = group.get("info")
+        last = snapshot["last"]  # a dict (a TensorDict in older checkpoints)
+        group = last[GROUP] if isinstance(last, dict) else last.get(GROUP)
+        info = group["info"] if isinstance(group, dict) else group.get("info")
         self.__dict__["_last"] = _Outputs(
-            group.get("observation").numpy().copy(),
-            group.get("mask").numpy().copy(),
-            group.get("terminated").numpy()[..., 0].copy(),
-            group.get("truncated").numpy()[..., 0].copy(),
-            *(info.get(key).numpy().copy() for key in INFO_COLUMNS),
-            info.get("position").numpy().copy(),
+            group["observation"].numpy().copy(),
+            group["mask"].numpy().copy(),
+            group["terminated"].numpy()[..., 0].copy(),
+            group["truncated"].numpy()[..., 0].copy(),
+            *(info[key].numpy().copy() for key in INFO_COLUMNS),
+            info["position"].numpy().copy(),
         )
 
     # -- outputs ---------------------------------------------------------------------------

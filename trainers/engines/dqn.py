@@ -39,6 +39,9 @@ from ..schedule import ThesisSchedule
 from .episodes import EpisodeLog, StepArrays
 from .rows import step_arrays, team_rows
 
+#: The episode limit of a log with one slot per world (the many-maps engine counts episodes).
+NO_LIMIT = 1 << 62
+
 
 @dataclass
 class DQNParts:
@@ -52,6 +55,9 @@ class DQNParts:
     policy: ThesisPolicy
     memory: ReplayBuffer
     episodes: EpisodeLog
+    worlds: int = 1
+    """W, the worlds each member steps (a many-maps run: one member over W worlds, its
+    episode log one slot per world)."""
 
     @classmethod
     def build(
@@ -62,9 +68,14 @@ class DQNParts:
         robots: int = 1,
         vision_columns: int = 0,
         mask: bool = True,
+        worlds: int = 1,
     ) -> DQNParts:
         """The parts of S simulations reading the grouped layout; ``mask``: whether the env
-        writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not)."""
+        writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not);
+        ``worlds``: W worlds per member (one member only: a many-maps run), whose episodes
+        are logged per world with no episode limit (the engine stops the run)."""
+        if worlds > 1 and len(seeds) != 1:
+            raise ValueError("several worlds per member is a run of one member")
         ids = robot_ids(config.agent_id, robots)
         widths = [w + ids for w in widths]  # the one-hot robot index, if any
         actions = n_actions(config.collect)
@@ -94,13 +105,16 @@ class DQNParts:
             action_key=ACTION_KEY,
             steps_key=STEPS_KEY,
             mask_key=MASK_KEY if mask else None,
+            worlds=worlds,
         )
+        slots, limit = (len(seeds), config.episodes) if worlds == 1 else (worlds, NO_LIMIT)
         return cls(
             net=net,
             learner=Learner(config, net, robots, seeds, vision_columns),
             policy=policy,
             memory=make_memory(memory_rows(config, robots), [s + REPLAY_SEED for s in seeds]),
-            episodes=EpisodeLog(len(seeds), robots, config.episodes),
+            episodes=EpisodeLog(slots, robots, limit),
+            worlds=worlds,
         )
 
     def learn(self, steps: TensorDictBase, truncation_as_terminal: bool) -> StepArrays:
@@ -109,21 +123,40 @@ class DQNParts:
         the updates now due on the members still learning and count their losses in the
         running episodes. Returns the steps as ``StepArrays`` for the episode log."""
         stored = team_rows(steps, truncation_as_terminal, self.learner.row_keys)
-        added = torch.ones(steps.shape[0], dtype=torch.int64)
-        due = self.learner.updates_due(len(self.memory), added)
-        self.memory.extend(stored)
-        learning = torch.from_numpy(self.episodes.learning)
+        if self.worlds > 1:  # [T, W] -> [T * W, 1]: the member's rows, time-major
+            stored = stored.reshape(-1, 1)
+        added = torch.ones(stored.shape[0], dtype=torch.int64)
         schedule = self.policy.schedule
+        if self.worlds > 1:  # one member; the engine ends the run
+            learning = torch.ones(1, dtype=torch.bool)
+            warm = schedule.warmup_episodes is not None and bool(schedule.started[0])
+            due = self._rounds_due(len(added), warm)
+        else:
+            learning = torch.from_numpy(self.episodes.learning)
+            due = self.learner.updates_due(len(self.memory), added)
+        self.memory.extend(stored)
         if schedule.warmup_episodes is not None and not schedule.memory_full.all():
             # members past their warm-up learn before the memory is full: the updates of
             # every step of the batch, masked to them (docs/SCIENCE.md, "warm-up")
             started = torch.from_numpy(schedule.started)
-            if bool(started.any()):
+            if bool(started.any()) and self.worlds == 1:
                 due = max(due, self.learner.config.updates_per_step * len(added))
             learning = learning & started
         losses = self.learner.update(self.memory, due, None if learning.all() else learning)
         self.episodes.add_losses(losses.numpy())
         return step_arrays(steps)
+
+    def _rounds_due(self, added: int, started: bool) -> int:
+        """A many-maps run's updates after storing ``added`` rows: ``updates_per_step`` for
+        each stored row, counted over the whole run, that is a multiple of ``update_every``
+        and leaves the memory full (any row once the warm-up has ``started`` learning, as
+        the whole batch does for one world)."""
+        config = self.learner.config
+        after = int(self.policy.schedule.transitions[0])  # rows stored so far, this batch's too
+        before = after - added
+        start = before if started else max(before, self.learner.capacity_rows - 1)
+        rounds = after // config.update_every - start // config.update_every
+        return max(rounds, 0) * config.updates_per_step
 
     def collector(self, env, frames_per_batch: int) -> Collector:
         """TorchRL's collector over ``env`` with the acting policy. The collector calls the

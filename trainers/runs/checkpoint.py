@@ -8,6 +8,7 @@ refuses anything but tensors and plain containers, and the refusal is reported a
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pickle
@@ -82,6 +83,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         path = path / "checkpoint.pt"
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint file")
+    with contextlib.suppress(ImportError):  # older checkpoints hold TensorDicts, which
+        import tensordict  # noqa: F401  (load once tensordict is imported)
     try:
         with warnings.catch_warnings():  # torch warns about legacy pickles; we say it below
             warnings.simplefilter("ignore")

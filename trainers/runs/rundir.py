@@ -65,7 +65,7 @@ class RunDir:
         copy, so the run stays usable from any folder and after the map file is edited."""
         if not config.out:  # None or "" (the flag --out ""): the default folder
             stamp = time.strftime("%Y%m%d-%H%M%S")
-            name = Path(config.map).stem
+            name = "many-maps" if config.layouts is not None else Path(config.map).stem
             path = Path("runs") / f"{name}-{config.agent}-seed{config.seed}-{stamp}"
         else:
             path = Path(config.out)

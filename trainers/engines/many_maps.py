@@ -1,0 +1,149 @@
+"""One learner on many maps: ``envs`` worlds stepping together, a new layout each episode.
+
+A run with ``TrainConfig.layouts`` (the generalisation agent, docs/GENERALISATION.md) trains
+one network from W = ``envs`` one-robot worlds of :class:`~trainers.engines.batched_env.
+BatchedEnv`, each episode a level of the source's training split
+(:mod:`trainers.engines.levels`). It is built from the parts every DQN engine shares
+(:class:`~trainers.engines.dqn.DQNParts` with one member over W worlds): TorchRL's collector
+steps the W worlds with the one acting policy, every env step stores W team rows (n = 1) in
+the one replay memory, ``updates_per_step`` updates run after every ``update_every``-th
+stored row once the memory is full (or the warm-up is over), and the exploration schedule
+decays once per episode of any world.
+
+``metrics.csv`` gets one row per episode in the order they end (world by world within a
+step); its ``env_steps`` counts the steps of all W worlds up to the end of the collector batch
+in which the episode ended. The run stops at the batch in which its ``episodes``-th episode
+ends (episodes ending after it in that batch are not logged). A checkpoint holds the parts,
+the worlds (their levels and the level stream) and the wall time, so ``--resume`` continues
+a killed run exactly. The summary grades the greedy policy on held-out layouts
+(:func:`trainers.heldout.evaluate_layouts`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+from ..config import TrainConfig
+from ..heldout import evaluate_layouts, heldout_layouts
+from ..learner import NonFiniteLoss
+from ..network import policy_entries
+from ..runs.checkpoint import save_checkpoint
+from ..runs.progress import Progress
+from ..runs.rundir import RunDir
+from ..runs.scalars import log_learning, log_scalars
+from ..settings import changed_settings, preset_entries
+from ..worlds import ManyMapsSpec
+from .batched_env import BatchedEnv
+from .dqn import DQNParts, vision_columns
+
+KIND = "dqn-many-maps"
+#: Held-out test layouts the summary grades the final policy on.
+SUMMARY_TEST_LAYOUTS = 100
+
+
+def build(config: TrainConfig) -> tuple[BatchedEnv, DQNParts]:
+    """``(env, parts)``: the W worlds and the learning parts of their one member."""
+    env = BatchedEnv(ManyMapsSpec.of(config))
+    parts = DQNParts.build(
+        config,
+        [env.obs_widths[0]],
+        [config.seed],
+        1,
+        vision_columns(env.layout, env.config),
+        worlds=config.envs,
+    )
+    return env, parts
+
+
+def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None) -> dict:
+    """Train per ``config`` into ``run`` (continuing checkpoint ``resume`` if given); returns
+    the summary. ``world`` is not used: the worlds come from ``config.layouts``."""
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    env, parts = build(config)
+    episodes, learner = parts.episodes, parts.learner
+    learner.track_values = logger is not None
+    done, wall_before = 0, 0.0
+    if resume is not None:
+        parts.load_state_dict(resume["parts"])
+        env.restore_on_next_reset(resume["env"])
+        done, wall_before = int(resume["episodes"]), float(resume["wall_s"])
+    collector = parts.collector(env, config.envs * config.frames_per_batch)
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=done)
+    start = time.perf_counter()
+
+    def checkpoint() -> None:
+        if not learner.weights_finite():
+            raise NonFiniteLoss(f"non-finite weights after episode {done}; the last good "
+                                "checkpoint is kept")  # fmt: skip
+        save_checkpoint(
+            run.checkpoint_file,
+            {
+                "agent": KIND,
+                "config": config.to_dict(),
+                **policy_entries(parts.net.member_state(0)),
+                "parts": parts.state_dict(),
+                "env": env.snapshot(),
+                "episodes": done,
+                "wall_s": wall_before + time.perf_counter() - start,
+            },
+        )
+
+    try:
+        if done < config.episodes:
+            for batch in collector:
+                before = done
+                arrays = parts.learn(batch.transpose(0, 1), config.truncation_as_terminal)
+                log_learning(logger, learner, 0)
+                world_steps = int(episodes.env_steps.sum())
+                for _, row in episodes.consume(arrays):
+                    if done == config.episodes:
+                        break
+                    done += 1
+                    row = dataclasses.replace(row, episode=done, env_steps=world_steps)
+                    metrics = row.as_metrics()
+                    metrics["wall_s"] = wall_before + time.perf_counter() - start
+                    run.log_episode(metrics)
+                    log_scalars(logger, metrics, learner.updates)
+                    progress.update(metrics)
+                episodes.rows = [[] for _ in episodes.rows]  # logged; the checkpoint stays small
+                if done >= config.episodes:
+                    break
+                if done // config.checkpoint_every > before // config.checkpoint_every:
+                    checkpoint()
+    finally:
+        collector.shutdown()
+        progress.close()
+    wall = wall_before + time.perf_counter() - start
+    checkpoint()
+    return summary(config, parts, int(episodes.env_steps.sum()), wall, env)
+
+
+def summary(config: TrainConfig, parts: DQNParts, env_steps: int, wall: float, env) -> dict:
+    """``summary.json`` of a many-maps run: the training source and the greedy policy graded
+    on :data:`SUMMARY_TEST_LAYOUTS` held-out layouts (or the maps themselves, for a list)."""
+    source = env.levels.source
+    test = heldout_layouts(source, "test", SUMMARY_TEST_LAYOUTS)
+    graded = evaluate_layouts(parts.net.member(0), config, test)
+    return {
+        "layouts": source.spec,
+        "training_levels": env.levels.describe(),
+        "agent": config.agent,
+        "engine": "many-maps",
+        "envs": config.envs,
+        "observation": config.observation,
+        "episodes": config.episodes,
+        "seed": config.seed,
+        "env_steps": env_steps,
+        "updates": parts.learner.updates,
+        "wall_time_s": round(wall, 3),
+        "env_steps_per_s": round(env_steps / wall, 1) if wall > 0 else None,
+        "network_layers": parts.net.layers,
+        "changed_settings": changed_settings(config),
+        **preset_entries(config),
+        "heldout": {k: v for k, v in graded.items() if k != "layouts"},
+    }
+
+
+__all__ = ["KIND", "build", "train", "summary"]

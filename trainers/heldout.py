@@ -1,0 +1,116 @@
+"""Greedy episodes on many layouts, each graded against its own exact optimum.
+
+The held-out evaluation of a many-maps run (``warehouse evaluate RUN --layouts SOURCE --split
+test``, and the summary of every such run): the greedy policy plays each layout once (policy
+and world are deterministic; with moving pieces, the episode is seeded 0) through the one
+episode runner (:func:`warehouse.episodes.run_episode`), and each episode gets Table 3.1's
+class against that layout's exact optimum, whether it delivered every piece, and its return as
+a fraction of the optimum's. With moving pieces the optimum is the static layout's (the pieces
+may move closer or away), so such episodes are best read by pieces delivered and return.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+import warehouse
+from warehouse import TaskResult
+from warehouse.episodes import run_episode
+from warehouse.layouts import GeneratorSource, LayoutSource
+
+from .config import ConfigError, TrainConfig
+
+
+def heldout_layouts(source: LayoutSource, split: str, count: int) -> list[warehouse.Layout]:
+    """The first ``count`` distinct levels of ``split`` of a generator spec (the test split's
+    seeds are never drawn in training), or every map of a list (its own split)."""
+    if isinstance(source, GeneratorSource):
+        return source.first(count, split)
+    return list(source.maps)
+
+
+def check_fits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> None:
+    """Refuse, in one line, layouts the run's observation cannot be fed: a thesis observation
+    (tied to its map's pieces and size) on any other map, an agnostic one smaller than a map."""
+    limits = warehouse.types.observation_max_of(config.observation_max)
+    for layout in layouts:
+        if layout.n_robots != 1:
+            raise ConfigError(f"layouts: {layout.name} has {layout.n_robots} robots; the run "
+                              "trained one")  # fmt: skip
+        if config.observation == "agnostic" and (
+            layout.height > limits[0] or layout.width > limits[1] or (layout.n_pieces > limits[2])
+        ):
+            raise ConfigError(
+                f"layouts: {layout.name} is {layout.height}x{layout.width} with "
+                f"{layout.n_pieces} pieces, beyond the run's agnostic observation "
+                f"(observation_max {config.observation_max})"
+            )
+
+
+def evaluate_layouts(
+    net: torch.nn.Module, config: TrainConfig, layouts: Sequence[warehouse.Layout]
+) -> dict:
+    """Grade the greedy ``net`` (observations ``[k, D]`` -> values ``[k, A]``) on each of
+    ``layouts`` with ``config``'s observation, step limit, collect rule and piece motion.
+
+    Returns ``{"episodes", "optimal_fraction", "delivered_fraction", "return_ratio",
+    "results": {class: count}, "layouts": [per layout: name, size, pieces, result, return,
+    optimum, steps, delivered, return_ratio]}``; ``return_ratio`` is the mean of each
+    episode's return over its layout's optimum."""
+    check_fits(config, layouts)
+    rows = []
+    for layout in layouts:
+        world = warehouse.parallel_env(
+            map=layout,
+            vision=config.vision,
+            max_steps=config.max_steps,
+            pieces_array=config.pieces_array,
+            position=config.position,
+            observation=config.observation,
+            observation_max=config.observation_max,
+            piece_motion=config.piece_motion,
+            collect=config.collect,
+        )
+        episode = run_episode(world, _greedy(net), seed=0)
+        optimum = warehouse.solve(layout, world.rewards, collect=config.collect)
+        rows.append(
+            {
+                "layout": layout.name,
+                "size": f"{layout.height}x{layout.width}",
+                "pieces": layout.n_pieces,
+                "result": episode.result.value if episode.result else episode.why,
+                "return": episode.total_return,
+                "optimum": optimum.total_return,
+                "steps": episode.steps,
+                "optimal_steps": optimum.steps,
+                "delivered": episode.delivered,
+                "return_ratio": episode.total_return / optimum.total_return,
+            }
+        )
+    n = len(rows)
+    results = {r.value: sum(row["result"] == r.value for row in rows) for r in TaskResult}
+    return {
+        "episodes": n,
+        "optimal_fraction": results[TaskResult.OPTIMALLY.value] / n,
+        "delivered_fraction": sum(r["delivered"] == r["pieces"] for r in rows) / n,
+        "return_ratio": float(np.mean([r["return_ratio"] for r in rows])),
+        "results": {k: v for k, v in results.items() if v},
+        "layouts": rows,
+    }
+
+
+def _greedy(net: torch.nn.Module):
+    def act(env, observations: dict) -> dict:
+        robots = list(observations)
+        x = torch.as_tensor(np.stack([observations[a] for a in robots]))
+        with torch.no_grad():
+            chosen = net(x).argmax(dim=-1).tolist()
+        return dict(zip(robots, chosen))
+
+    return act
+
+
+__all__ = ["check_fits", "evaluate_layouts", "heldout_layouts"]
