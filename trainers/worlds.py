@@ -100,7 +100,9 @@ class ManyMapsSpec:
     """The worlds of a many-maps run (``TrainConfig.layouts``): ``envs`` one-robot worlds,
     each episode a level of ``layouts``' training split (:mod:`trainers.engines.levels`),
     observed with the run's observation settings; ``seed`` is the run's (the levels and the
-    pieces' moves come from ``seed + LAYOUT_SEED``); ``episodes`` sizes an unlimited pool."""
+    pieces' moves come from ``seed + LAYOUT_SEED``); ``episodes_started``, the most episodes
+    the run can start (its episodes, and one per world and step of its last collector
+    batch), sizes an unlimited pool."""
 
     layouts: Any
     envs: int
@@ -112,7 +114,7 @@ class ManyMapsSpec:
     observation: str = "agnostic"
     observation_max: str = "10x10:p5"
     piece_motion: float = 0.0
-    episodes: int = 500
+    episodes_started: int = 500
     seed: int = 0
 
     @classmethod
@@ -128,7 +130,7 @@ class ManyMapsSpec:
             config.observation,
             config.observation_max,
             config.piece_motion,
-            config.episodes,
+            config.episodes + config.envs * (config.frames_per_batch + 1),
             config.seed,
         )
 

@@ -94,7 +94,7 @@ class BatchedEnv(EnvBase):
         if many:
             self.worlds: list[WorldSpec] = []
             self.levels: LevelDraws | None = LevelDraws(
-                worlds.source(), s, worlds.episodes + s, worlds.seed + LAYOUT_SEED
+                worlds.source(), s, worlds.episodes_started, worlds.seed + LAYOUT_SEED
             )
             self._world: Stepper = many_maps_stepper(worlds, self.levels, rewards)
             self.layout = self.levels.layouts[0]

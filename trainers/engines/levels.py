@@ -8,10 +8,10 @@ training, into a pool that the batched rules step as one :class:`~warehouse.type
 - a source with a fixed number of training levels (a generator spec with ``:nK``, a list of
   maps): the pool is those K levels, and each episode draws one uniformly;
 - a generator spec without ``:n`` ("unlimited"): a new level every episode. The pool holds one
-  distinct level per episode the run can start (``episodes + W``, at most
-  :data:`UNLIMITED_POOL`), drawn from the 2^30 training levels, and episodes take them in the
-  order they start; the first levels are the same for a longer run of the same seed (an
-  extended ``--resume --episodes`` continues the same sequence).
+  distinct level per episode the run can start (at most :data:`UNLIMITED_POOL`), drawn from
+  the 2^30 training levels, and episodes take them in the order they start; the first levels
+  are the same for a longer run of the same seed (an extended ``--resume --episodes``
+  continues the same sequence).
 
 Every draw comes from one generator seeded ``seed + LAYOUT_SEED`` (and so do the moving
 pieces' draws); its state is part of the checkpoint, so a resumed run draws exactly what the
@@ -35,7 +35,7 @@ class LevelDraws:
     Args:
         source: the layout source (its training split is used).
         worlds: W, worlds stepping together.
-        episodes: the episodes the run can start (sizes an unlimited pool).
+        episodes: the most episodes the run can start (sizes an unlimited pool).
         seed: the stream's seed (``run seed + LAYOUT_SEED``).
     """
 
@@ -46,7 +46,7 @@ class LevelDraws:
         if self.unlimited:
             # the pool's levels come from their own stream, so they do not depend on how
             # many episodes the run has (a prefix of a longer run's)
-            wanted = min(episodes + worlds, UNLIMITED_POOL)
+            wanted = min(episodes, UNLIMITED_POOL)
             self.levels = _distinct(np.random.default_rng([seed, 1]), wanted)
         else:
             self.levels = np.arange(source.levels_in("train"), dtype=np.int64)

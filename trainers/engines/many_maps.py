@@ -13,10 +13,11 @@ decays once per episode of any world.
 ``metrics.csv`` gets one row per episode in the order they end (world by world within a
 step); its ``env_steps`` counts the steps of all W worlds up to the end of the collector batch
 in which the episode ended. The run stops at the batch in which its ``episodes``-th episode
-ends (episodes ending after it in that batch are not logged). A checkpoint holds the parts,
-the worlds (their levels and the level stream) and the wall time, so ``--resume`` continues
-a killed run exactly. The summary grades the greedy policy on held-out layouts
-(:func:`trainers.heldout.evaluate_layouts`).
+ends; the episodes that end after it in that batch are kept in the checkpoint, so a run
+extended with ``--resume --episodes`` logs exactly what the longer run would have. A
+checkpoint holds the parts, the worlds (their levels and the level stream) and the wall
+time, so ``--resume`` continues a killed run exactly. The summary grades the greedy policy
+on held-out layouts (:func:`trainers.heldout.evaluate_layouts`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from ..settings import changed_settings, preset_entries
 from ..worlds import ManyMapsSpec
 from .batched_env import BatchedEnv
 from .dqn import DQNParts, vision_columns
+from .episodes import EpisodeRow
 
 KIND = "dqn-many-maps"
 #: Held-out test layouts the summary grades the final policy on.
@@ -65,10 +67,12 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
     episodes, learner = parts.episodes, parts.learner
     learner.track_values = logger is not None
     done, wall_before = 0, 0.0
+    unlogged: list[EpisodeRow] = []  # episodes that ended after the last one logged
     if resume is not None:
         parts.load_state_dict(resume["parts"])
         env.restore_on_next_reset(resume["env"])
         done, wall_before = int(resume["episodes"]), float(resume["wall_s"])
+        unlogged = [EpisodeRow(*row) for row in resume.get("unlogged", [])]
     collector = parts.collector(env, config.envs * config.frames_per_batch)
     progress = Progress(config.episodes, enabled=not config.quiet, initial=done)
     start = time.perf_counter()
@@ -86,27 +90,38 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
                 "parts": parts.state_dict(),
                 "env": env.snapshot(),
                 "episodes": done,
+                "unlogged": [list(dataclasses.astuple(row)) for row in unlogged],
                 "wall_s": wall_before + time.perf_counter() - start,
             },
         )
 
+    def log(rows: list[EpisodeRow], world_steps: int | None) -> None:
+        """Log ``rows`` in order up to the run's last episode; keep the rest."""
+        nonlocal done
+        for row in rows:
+            if world_steps is not None:
+                row = dataclasses.replace(row, env_steps=world_steps)
+            if done == config.episodes:
+                unlogged.append(row)
+                continue
+            done += 1
+            row = dataclasses.replace(row, episode=done)
+            metrics = row.as_metrics()
+            metrics["wall_s"] = wall_before + time.perf_counter() - start
+            run.log_episode(metrics)
+            log_scalars(logger, metrics, learner.updates)
+            progress.update(metrics)
+
     try:
+        waiting, unlogged = unlogged, []
+        log(waiting, None)  # an extended run: what ended after its old last episode
         if done < config.episodes:
             for batch in collector:
                 before = done
                 arrays = parts.learn(batch.transpose(0, 1), config.truncation_as_terminal)
                 log_learning(logger, learner, 0)
-                world_steps = int(episodes.env_steps.sum())
-                for _, row in episodes.consume(arrays):
-                    if done == config.episodes:
-                        break
-                    done += 1
-                    row = dataclasses.replace(row, episode=done, env_steps=world_steps)
-                    metrics = row.as_metrics()
-                    metrics["wall_s"] = wall_before + time.perf_counter() - start
-                    run.log_episode(metrics)
-                    log_scalars(logger, metrics, learner.updates)
-                    progress.update(metrics)
+                ended = [row for _, row in episodes.consume(arrays)]
+                log(ended, int(episodes.env_steps.sum()))
                 episodes.rows = [[] for _ in episodes.rows]  # logged; the checkpoint stays small
                 if done >= config.episodes:
                     break

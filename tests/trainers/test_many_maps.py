@@ -1,0 +1,178 @@
+"""One learner on many maps (``train --layouts``): levels, determinism, resume, held-out grading."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import warehouse
+from trainers import TrainConfig
+from trainers.config import ConfigError
+from trainers.engines.levels import LevelDraws
+from trainers.heldout import evaluate_layouts, heldout_layouts
+from trainers.runs.checkpoint import load_checkpoint
+from trainers.schedule import ThesisSchedule
+from trainers.training import resume, train
+from warehouse.layouts import TEST_SEED_BASE, layout_source
+
+TINY = "generated:4x4:p1:w0"
+
+
+def tiny_config(out, **changes) -> TrainConfig:
+    """A many-maps run small enough for the suite: 4x4 maps, one piece, 8 worlds."""
+    fields = dict(
+        layouts=TINY,
+        observation="agnostic",
+        observation_max="4x4:p1",
+        envs=8,
+        episodes=60,
+        max_steps=30,
+        buffer_size=300,
+        batch_size=32,
+        update_every=4,
+        hidden=32,
+        activation="relu",
+        lr=0.001,
+        checkpoint_every=20,
+        out=str(out),
+        quiet=True,
+    )
+    return TrainConfig(**{**fields, **changes})
+
+
+def metrics(run_dir) -> list[dict]:
+    with open(run_dir / "metrics.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        row.pop("wall_s")
+    return rows
+
+
+def weights(run_dir) -> dict:
+    return load_checkpoint(run_dir)["network"]
+
+
+def test_unlimited_levels_are_training_seeds_never_test_ones_and_a_prefix_of_longer_runs():
+    source = layout_source("generated:5-7x5-7:p1-4:w0.2")
+    draws = LevelDraws(source, worlds=4, episodes=300, seed=7)
+    assert len(set(draws.levels.tolist())) == len(draws.levels) == 300, "one new level each"
+    assert (draws.levels < TEST_SEED_BASE).all(), "training levels lie below the test seeds"
+    played = [int(layout.name.rsplit("-s", 1)[1]) for layout in draws.layouts]
+    assert played == draws.levels.tolist(), "each training level is its own generator seed"
+    test = {layout.name for layout in heldout_layouts(source, "test", 200)}
+    assert not test & {layout.name for layout in draws.layouts}
+    seeds = sorted(int(name.rsplit("-s", 1)[1]) for name in test)
+    assert seeds == [TEST_SEED_BASE + i for i in range(200)], "the first 200 test levels"
+    longer = LevelDraws(source, worlds=4, episodes=900, seed=7)
+    assert np.array_equal(longer.levels[:300], draws.levels), "an extended run keeps its levels"
+    assert np.array_equal(draws.next(3), [0, 1, 2]) and np.array_equal(draws.next(2), [3, 4])
+
+
+def test_a_fixed_level_set_draws_uniformly_from_its_k_levels():
+    draws = LevelDraws(layout_source(TINY + ":n5"), worlds=2, episodes=10, seed=0)
+    picks = np.concatenate([draws.next(8) for _ in range(50)])
+    assert set(picks.tolist()) == set(range(5))
+    assert [layout.name for layout in draws.layouts] == [
+        layout_source(TINY + ":n5").layout(i).name for i in range(5)
+    ]
+
+
+def test_epsilon_decays_once_per_episode_of_any_world():
+    schedule = ThesisSchedule(1, capacity=0, eps_decay=0.9, eps_min=0.0)
+    schedule.end_episodes(np.array([3]))
+    assert schedule.eps[0] == pytest.approx(0.9**3) and schedule.episodes[0] == 3
+    schedule.end_episodes(np.array([0]))
+    assert schedule.eps[0] == pytest.approx(0.9**3)
+
+
+def test_a_run_is_deterministic_and_resumes_exactly(tmp_path):
+    first = train(tiny_config(tmp_path / "a")).run_dir
+    again = train(tiny_config(tmp_path / "b")).run_dir
+    assert metrics(first) == metrics(again)
+    assert len(metrics(first)) == 60
+    for key, value in weights(first).items():
+        assert torch.equal(value, weights(again)[key]), key
+    # a run of 40 episodes extended to 60 goes exactly as the run of 60
+    short = train(tiny_config(tmp_path / "c", episodes=40)).run_dir
+    resume(short, episodes=60)
+    assert metrics(short) == metrics(first)
+    for key, value in weights(first).items():
+        assert torch.equal(value, weights(short)[key]), key
+    # another seed draws other levels and learns other weights
+    other = train(tiny_config(tmp_path / "d", seed=1)).run_dir
+    assert metrics(other) != metrics(first)
+
+
+def test_rows_are_stored_per_world_and_updates_follow_update_every(tmp_path):
+    run = train(tiny_config(tmp_path / "r", episodes=30, update_every=3)).run_dir
+    summary = json.loads((run / "summary.json").read_text())
+    stored = summary["env_steps"]  # rows stored: one per world and env step
+    rounds = stored // 3 - (300 - 1) // 3  # after every third row once 300 are stored
+    assert summary["updates"] == rounds
+    state = load_checkpoint(run)["parts"]
+    assert state["exploration"]["schedule"]["transitions"] == [stored]
+
+
+def test_held_out_grading_against_each_layouts_optimum():
+    """A policy that always moves right, graded by hand against the solver."""
+
+    class Right(torch.nn.Module):
+        def forward(self, x):
+            q = torch.zeros(x.shape[0], 4)
+            q[:, warehouse.RIGHT] = 1.0
+            return q
+
+    config = tiny_config("unused")
+    layouts = heldout_layouts(layout_source(TINY), "test", 12)
+    report = evaluate_layouts(Right(), config, layouts)
+    assert report["episodes"] == 12
+    optimal = delivered = 0
+    ratios = []
+    for layout, row in zip(layouts, report["layouts"]):
+        env = warehouse.parallel_env(map=layout, max_steps=30)
+        env.reset(seed=0)
+        total, pieces = 0.0, 0
+        while env.agents:
+            _, rewards, terms, _, infos = env.step({"robot_0": warehouse.RIGHT})
+            total += rewards["robot_0"]
+            pieces = infos["robot_0"]["carrying"] if terms["robot_0"] else 0
+        best = warehouse.solve(layout)
+        assert row["return"] == total and row["optimum"] == best.total_return
+        optimal += total == best.total_return
+        delivered += pieces == layout.n_pieces
+        ratios.append(total / best.total_return)
+    assert report["optimal_fraction"] == optimal / 12
+    assert report["delivered_fraction"] == delivered / 12
+    assert report["return_ratio"] == pytest.approx(np.mean(ratios))
+
+
+def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
+    with pytest.raises(ConfigError, match="layouts that vary need observation = agnostic"):
+        tiny_config(tmp_path, observation="thesis").validate()
+    with pytest.raises(ConfigError, match="beyond observation_max"):
+        tiny_config(tmp_path, observation_max="3x3:p1").validate()
+    with pytest.raises(ConfigError, match="envs is read by runs on many maps only"):
+        TrainConfig(envs=4).validate()
+    with pytest.raises(ConfigError, match="layouts:"):
+        tiny_config(tmp_path, layouts="generated:zz").validate()
+    run = train(tiny_config(tmp_path / "run", episodes=10)).run_dir
+    one_map = tmp_path / "one"
+    code, _, err = cli("train", "--map", "simple_1", "--episodes", "2", "--buffer-size", "50",
+                       "--batch-size", "10", "--out", one_map, "--quiet")  # fmt: skip
+    assert code == 0, err
+    for target, args, message in [
+        (run, ["--layouts", "simple_3"], "beyond the run's agnostic observation"),
+        (run, ["--layouts", "generated:zz"], "--layouts:"),
+        (one_map, ["--split", "test"], "trained on one map (simple_1)"),
+        (one_map, ["--layouts", TINY], "uses the thesis observation, tied to its map"),
+        (tmp_path, ["--envs", "0"], ""),
+    ][:4]:
+        code, _, err = cli("evaluate", target, *args)
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and message in lines[0], err
+    code, _, err = cli("train", "--layouts", TINY, "--observation", "agnostic", "--envs", "0")
+    assert code == 2 and err.strip() == "warehouse: error: envs must be an integer >= 1, got 0"
