@@ -96,7 +96,9 @@ def add_preset_argument(p) -> None:
         "--preset",
         choices=PRESET_NAMES,
         help="start from a named set of training fields: thesis (the defaults), strong (one "
-        "robot, docs/SCIENCE.md) or fleets (docs/FLEETS.md; the fleets suite's default); "
+        "robot, docs/SCIENCE.md), fleets (docs/FLEETS.md; the fleets suite's default) or "
+        "general (one policy for unseen maps, docs/GENERALISATION.md; the generalisation "
+        "suite's default); "
         "--config fields and flags still change single fields",
     )
 
@@ -498,12 +500,14 @@ def add_reproduce_parser(sub) -> None:
     )
     p.add_argument(
         "--suite",
-        choices=("thesis", "fleets", "generated"),
+        choices=("thesis", "fleets", "generated", "generalisation"),
         default="thesis",
         help="thesis: Table 4.2 (experiments 1-8); fleets: every bundled fleet map x dqn, "
         "vdn, qmix (experiments numbered from 1 in that order); generated: --maps generated "
         "single-robot maps of 5x5 to 10x10 with 1-5 pieces, each with 3x3 vision (odd "
-        "experiments) and without (even)",
+        "experiments) and without (even); generalisation: one many-maps agent per K "
+        "training layouts (1: K=10, 2: 100, 3: 1000, 4: unlimited, 5: moving pieces, 6: "
+        "the collect action), graded on 200 held-out layouts and the thesis maps",
     )
     p.add_argument(
         "--maps",
@@ -514,8 +518,13 @@ def add_reproduce_parser(sub) -> None:
         "--experiments",
         help="comma-separated experiment ids of the suite (default: all)",
     )
-    p.add_argument("--seeds", type=int, default=10, help="simulations per experiment (10)")
-    p.add_argument("--episodes", type=int, default=500, help="episodes per simulation (500)")
+    p.add_argument("--seeds", type=int, help="simulations per experiment (10; generalisation: 3)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        help="episodes per simulation (500; generalisation: the unlimited rows' episodes, "
+        "the preset's by default, of which K=10 trains a quarter and K=100 half)",
+    )
     p.add_argument("--out", default="reproduction", help="output folder (reproduction)")
     p.add_argument(
         "--config",
@@ -575,6 +584,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         ) from None
     default = SUITE_PRESETS.get(args.suite)  # the fleets suite: the fleets preset
     chosen, values = command_line_values(args.preset, args.config, default)
+    if args.suite == "generalisation":
+        return _reproduce_generalisation(args, experiments, values)
     agent = agent_config(values, args.config) if args.config else TrainConfig(**values)
     if chosen in PRESET_AGENTS and args.suite == "fleets":
         table = suite("fleets")
@@ -592,8 +603,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         experiments=experiments,
         suite=args.suite,
         maps=args.maps,
-        seeds=args.seeds,
-        episodes=args.episodes,
+        seeds=10 if args.seeds is None else args.seeds,
+        episodes=500 if args.episodes is None else args.episodes,
         out=Path(args.out),
         agent=agent,
         jobs=args.jobs,
@@ -610,6 +621,34 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     warning = untrained_warning(results)
     if warning:
         print(f"warehouse: warning: {warning}", file=sys.stderr)
+
+
+def _reproduce_generalisation(args: argparse.Namespace, experiments, values: dict) -> None:
+    from .experiments.generalisation import ROWS, GeneralisationOptions, reproduce_generalisation
+
+    if args.collect is not None:
+        values["collect"] = args.collect
+    agent = TrainConfig(**{k: v for k, v in values.items() if k != "layouts"})
+    if experiments is not None:
+        bad = [e for e in experiments if not 1 <= e <= len(ROWS)]
+        if bad:
+            raise ConfigError(
+                f"--experiments: the generalisation suite's rows are 1-{len(ROWS)}, got {bad[0]}"
+            )
+    options = GeneralisationOptions(
+        agent=agent.replace(layouts=None) if agent.layouts else agent,
+        seeds=3 if args.seeds is None else args.seeds,
+        episodes=args.episodes,
+        out=Path(args.out),
+        jobs=args.jobs,
+        rows=None if experiments is None else tuple(ROWS[e - 1].key for e in experiments),
+    )
+    if args.episodes is not None and args.episodes < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
+    reproduce_generalisation(options)
+    text = (Path(args.out) / "results.md").read_text()
+    print(text.split("\n\n![")[0])
+    print(f"\nwritten: {Path(args.out) / 'results.md'}, results.json, figure_generalisation.png")
 
 
 def add_report_parser(sub) -> None:

@@ -1,8 +1,10 @@
 """Named sets of training fields: "thesis" (the defaults), "strong" (one robot,
-docs/SCIENCE.md) and "fleets" (the fleet learners, docs/FLEETS.md).
+docs/SCIENCE.md), "fleets" (the fleet learners, docs/FLEETS.md) and "general" (one policy for
+unseen maps, docs/GENERALISATION.md).
 
 A preset only sets fields of :class:`~trainers.config.TrainConfig`; the network (D-50-4) and
-the budget (500 episodes of at most 500 steps) are the same in every preset. Precedence
+the budget (500 episodes of at most 500 steps) are the same in every preset but "general",
+which trains a larger network on many maps for its own budget. Precedence
 everywhere: defaults < preset < the fields of a config file < command-line flags, so a
 preset is a starting point that single fields can still change.
 
@@ -56,12 +58,38 @@ PRESETS: dict[str, dict[str, Any]] = {
         "agent_id": True,
     },
 }
+PRESETS["general"] = {
+    # One policy for maps it has never seen (docs/GENERALISATION.md): a new 5x5 to 7x7 layout
+    # with 1 to 4 pieces every episode, seen through the agnostic observation (sized for
+    # those maps, so the thesis's four maps fit it too), 32 worlds feeding one learner.
+    "layouts": "generated:5-7x5-7:p1-4:w0.2",
+    "observation": "agnostic",
+    "observation_max": "7x7:p4",
+    "envs": 32,
+    "episodes": 12_000,
+    "max_steps": 80,
+    # A wider, deeper network with ReLU: the thesis's 32-50-4 cannot hold a map-agnostic
+    # value function over 508 inputs.
+    "hidden": 256,
+    "hidden_layers": 2,
+    "activation": "relu",
+    "lr": 0.0005,
+    "buffer_size": 50_000,
+    "batch_size": 128,
+    "update_every": 4,
+    "gamma": 0.97,
+    "eps_decay": 0.9995,
+    "eps_min": 0.05,
+    "target": "hard",
+    "target_interval": 500,
+    "double": True,
+}
 PRESET_NAMES = tuple(PRESETS)
 #: Agents a preset is for (presets not listed serve every network agent).
-PRESET_AGENTS: dict[str, tuple[str, ...]] = {"strong": ("dqn",)}
+PRESET_AGENTS: dict[str, tuple[str, ...]] = {"strong": ("dqn",), "general": ("dqn",)}
 #: The preset a reproduction suite starts from when neither ``--preset`` nor its config file
 #: names one (suites not listed: the thesis's settings).
-SUITE_PRESETS: dict[str, str] = {"fleets": "fleets"}
+SUITE_PRESETS: dict[str, str] = {"fleets": "fleets", "generalisation": "general"}
 
 
 def preset_fields(name: str) -> dict[str, Any]:

@@ -71,6 +71,16 @@ def build_report(
             shutil.copyfile(folder / "grid.json", target / "grid.json")
             parts += [f"## {label}", "", ablation_markdown(results, grid).strip(), ""]
             continue
+        if results.get("suite") == "generalisation":
+            from .generalisation import generalisation_markdown
+
+            figure = folder / "figure_generalisation.png"
+            if figure.exists():
+                shutil.copyfile(figure, target / figure.name)
+            body = generalisation_markdown(results).split("\n", 2)[2]
+            body = body.replace("](figure_", f"](reproduction/{label}/figure_")
+            parts += [f"## {label}", "", body.strip(), ""]
+            continue
         for figure in ("figure_returns.png", "figure_epsilon.png"):
             if (folder / figure).exists():
                 shutil.copyfile(folder / figure, target / figure)
@@ -98,6 +108,8 @@ def overview_markdown(sections: list[tuple[str, Path]]) -> list[str]:
         if (Path(folder) / "grid.json").exists():
             continue
         results = json.loads((Path(folder) / "results.json").read_text())
+        if results.get("suite") == "generalisation":  # its own table
+            continue
         by_suite.setdefault(results.get("suite", "thesis"), []).append((label, results))
     lines: list[str] = []
     for suite_name, runs in by_suite.items():
