@@ -28,12 +28,25 @@ def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
         train(TrainConfig(map="fleet_corridor", **short, out=str(tmp_path / "fleet"))),
         train(TrainConfig(map="simple_1", agent="tabular", **short, out=str(tmp_path / "tab"))),
         train(TrainConfig(map="simple_1", engine="batched", **short, out=str(tmp_path / "b"))),
+        train(
+            TrainConfig.preset(
+                "general",
+                envs=4,
+                episodes=3,
+                buffer_size=50,
+                batch_size=8,
+                hidden=8,
+                max_steps=10,
+                quiet=True,
+                out=str(tmp_path / "many"),
+            )
+        ),  # fmt: skip
     ]
     for run in runs:
         summary = json.loads((run.run_dir / "summary.json").read_text())
         assert not _undocumented(summary), run.run_dir
-        for part in ("greedy", "ceiling", "optimal"):
-            assert not _undocumented(summary[part] or {}), (run.run_dir, part)
+        for part in ("greedy", "ceiling", "optimal", "heldout"):
+            assert not _undocumented(summary.get(part) or {}), (run.run_dir, part)
         header = next(csv.reader((run.run_dir / "metrics.csv").open()))
         assert not _undocumented(header)
         assert not _undocumented(json.loads((run.run_dir / "config.json").read_text()))
@@ -53,4 +66,24 @@ def test_every_field_of_a_reproductions_results_is_named_in_files_md(tmp_path):
         assert not _undocumented(experiment["thesis"])
     names = {p.name for p in (tmp_path / "r").iterdir()}
     for name in names:  # every file and folder of the reproduction, by its name
+        assert f"`{name}`" in DOC or f"`{name}/`" in DOC, name
+
+
+def test_every_field_of_the_generalisation_suites_results_is_named_in_files_md(tmp_path):
+    from trainers.experiments.generalisation import (
+        GeneralisationOptions,
+        reproduce_generalisation,
+    )
+
+    agent = TrainConfig.preset("general", envs=4, buffer_size=50, batch_size=8, hidden=8)
+    options = GeneralisationOptions(
+        agent, seeds=1, episodes=4, out=tmp_path / "g", jobs=1, rows=("k10",)
+    )
+    results = reproduce_generalisation(options, progress=lambda line: None)
+    assert not _undocumented(results)
+    for row in results["rows"]:
+        assert not _undocumented(row)
+        for run in row["runs"]:
+            assert not _undocumented(run)
+    for name in {p.name for p in (tmp_path / "g").iterdir()}:
         assert f"`{name}`" in DOC or f"`{name}/`" in DOC, name
