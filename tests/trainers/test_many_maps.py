@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from trainers import TrainConfig
 from trainers.config import ConfigError
 from trainers.engines.levels import LevelDraws
 from trainers.heldout import evaluate_layouts, heldout_layouts
-from trainers.runs.checkpoint import load_checkpoint
+from trainers.runs.checkpoint import load_checkpoint, previous_path
 from trainers.schedule import ThesisSchedule
 from trainers.training import resume, train
 from warehouse.layouts import TEST_SEED_BASE, layout_source
@@ -102,6 +103,15 @@ def test_a_run_is_deterministic_and_resumes_exactly(tmp_path):
     assert metrics(short) == metrics(first)
     for key, value in weights(first).items():
         assert torch.equal(value, weights(short)[key]), key
+    # killed after an earlier checkpoint: the resumed run ends as the uninterrupted one
+    killed = train(tiny_config(tmp_path / "k")).run_dir
+    (killed / "summary.json").unlink()
+    os.replace(previous_path(killed / "checkpoint.pt"), killed / "checkpoint.pt")
+    assert load_checkpoint(killed)["episodes"] < 60
+    resume(killed)
+    assert metrics(killed) == metrics(first)
+    for key, value in weights(first).items():
+        assert torch.equal(value, weights(killed)[key]), key
     # another seed draws other levels and learns other weights
     other = train(tiny_config(tmp_path / "d", seed=1)).run_dir
     assert metrics(other) != metrics(first)
