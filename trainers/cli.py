@@ -192,7 +192,7 @@ def learning_warning(summary: dict) -> str | None:
 
 
 def format_summary(summary: dict) -> str:
-    if "heldout" in summary:
+    if "validation" in summary:
         return _format_many_maps(summary)
     greedy, optimal = summary["greedy"], summary["optimal"]
     layers = summary.get("network_layers")
@@ -219,14 +219,14 @@ def format_summary(summary: dict) -> str:
 
 def _format_many_maps(summary: dict) -> str:
     """The summary lines of a many-maps run: its held-out grade first."""
-    heldout = summary["heldout"]
+    heldout = summary["validation"]
     net = "-".join(map(str, summary["network_layers"]))
     return "\n".join(
         [
             f"{summary['agent']} ({net}) on {summary['layouts']} "
             f"({summary['training_levels']}), {summary['envs']} worlds, seed "
-            f"{summary['seed']}: held out, {heldout['optimal_fraction']:.0%} optimally "
-            f"performed of {count(heldout['episodes'], 'layout')}",
+            f"{summary['seed']}: {heldout['optimal_fraction']:.0%} optimally performed of "
+            f"{count(heldout['episodes'], 'validation layout')} (never trained on)",
             f"  every piece delivered on {heldout['delivered_fraction']:.0%}; mean greedy "
             f"return {heldout['return_ratio']:.0%} of the optimum",
             f"  {count(summary['episodes'], 'episode')}, "
@@ -280,9 +280,9 @@ def add_evaluate_parser(sub) -> None:
     )
     p.add_argument(
         "--split",
-        choices=("train", "test"),
-        help="which split of a generator spec to draw --layouts from (test: held out; "
-        "default test)",
+        choices=("train", "validation", "test"),
+        help="which split of a generator spec to draw --layouts from (validation: for "
+        "tuning; test: held out for reporting; default test)",
     )
     p.add_argument("--json", action="store_true", help="with --layouts: print one JSON object")
     p.add_argument("--gif", metavar="FILE", help="write an animation of every episode")
@@ -523,7 +523,7 @@ def add_reproduce_parser(sub) -> None:
         "--episodes",
         type=int,
         help="episodes per simulation (500; generalisation: the unlimited rows' episodes, "
-        "the preset's by default, of which K=10 trains a quarter and K=100 half)",
+        "6000, of which K=10 trains a quarter and K=100 half)",
     )
     p.add_argument("--out", default="reproduction", help="output folder (reproduction)")
     p.add_argument(
@@ -624,7 +624,12 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
 
 
 def _reproduce_generalisation(args: argparse.Namespace, experiments, values: dict) -> None:
-    from .experiments.generalisation import ROWS, GeneralisationOptions, reproduce_generalisation
+    from .experiments.generalisation import (
+        ROWS,
+        SUITE_EPISODES,
+        GeneralisationOptions,
+        reproduce_generalisation,
+    )
 
     if args.collect is not None:
         values["collect"] = args.collect
@@ -638,7 +643,7 @@ def _reproduce_generalisation(args: argparse.Namespace, experiments, values: dic
     options = GeneralisationOptions(
         agent=agent.replace(layouts=None) if agent.layouts else agent,
         seeds=3 if args.seeds is None else args.seeds,
-        episodes=args.episodes,
+        episodes=SUITE_EPISODES if args.episodes is None else args.episodes,
         out=Path(args.out),
         jobs=args.jobs,
         rows=None if experiments is None else tuple(ROWS[e - 1].key for e in experiments),

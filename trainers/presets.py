@@ -73,10 +73,12 @@ PRESETS["general"] = {
     "hidden": 256,
     "hidden_layers": 2,
     "activation": "relu",
-    "lr": 0.0005,
+    "lr": 0.001,
     "buffer_size": 50_000,
     "batch_size": 128,
-    "update_every": 4,
+    # 4 updates per 32 env steps: 12,000 episodes in about 10 minutes here, as good on the
+    # validation layouts as twice the updates in 16 minutes (docs/GENERALISATION.md).
+    "update_every": 8,
     "gamma": 0.97,
     "eps_decay": 0.9995,
     "eps_min": 0.05,

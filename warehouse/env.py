@@ -173,7 +173,8 @@ class WarehouseEnv(ParallelEnv):
         (``"generated:5-7x5-7:p1-3:w0.2"``, optional ``:r2`` robots, ``:n100`` training
         levels; or the same as a dict), or maps (names, files, a folder, a list of them);
         docs/RULES.md section 10.1. None: the one ``map``.
-    split: ``"train"`` or ``"test"``: the generator seeds a spec draws from (disjoint).
+    split: ``"train"``, ``"validation"`` or ``"test"``: the generator seeds a spec draws
+        from (disjoint).
     observation: ``"thesis"`` (the default, above) or ``"agnostic"``.
     observation_max: the agnostic view's largest map and piece count, ``(rows, cols,
         pieces)`` or ``"10x10:p5"``; a larger map raises ``ValueError``.
@@ -251,7 +252,7 @@ class WarehouseEnv(ParallelEnv):
         self.layout_info = bool(layout_info)
         self.piece_motion = _probability(piece_motion)
         if split not in SPLITS:
-            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+            raise ValueError(f"split must be 'train', 'validation' or 'test', got {split!r}")
         self.split = split
         max_rows, max_cols, max_pieces = observation_max_of(observation_max)
         self.obs_config = ObservationConfig(

@@ -13,7 +13,8 @@ A source is a generator spec or a list of maps. ``layout_source(...)`` reads any
 Each episode's layout is drawn by :meth:`LayoutSource.draw` from a caller's
 ``numpy.random.Generator``. A generator spec's layout is a function of one integer, its
 *level*: level ``i`` of the ``"train"`` split is generator seed ``i``, of the ``"test"``
-split seed ``TEST_SEED_BASE + i``, so the splits never share a layout seed; the level's
+split seed ``TEST_SEED_BASE + i`` and of the ``"validation"`` split (for tuning) seed
+``VALIDATION_SEED_BASE + i``, so the splits never share a layout seed; the level's
 size and piece count come from the seed too. Every layout is named as
 :func:`warehouse.generate_map` names it (``generated-6x7-p2-r1-w0.2-s1234``), a name that
 ``warehouse show`` and :func:`warehouse.load_map` load. A list of maps is its own split.
@@ -36,9 +37,12 @@ from .maps import MAP_SUFFIX, MapError, load_map
 from .types import Layout
 
 #: The splits a generator spec draws from.
-SPLITS = ("train", "test")
+SPLITS = ("train", "validation", "test")
 #: Test layouts are generator seeds ``TEST_SEED_BASE + level``; training ones ``level``.
 TEST_SEED_BASE = 1 << 30
+#: Validation layouts (for tuning: never trained on, never tested on) are generator seeds
+#: ``VALIDATION_SEED_BASE + level``.
+VALIDATION_SEED_BASE = 1 << 31
 #: Levels per split when a spec sets no ``n``.
 LEVELS_PER_SPLIT = 1 << 30
 
@@ -185,7 +189,9 @@ class GeneratorSource:
 
     def seed(self, level: int, split: str = "train") -> int:
         """The generator seed of ``level`` in ``split``."""
-        return level + (TEST_SEED_BASE if split == "test" else 0)
+        return (
+            level + {"train": 0, "validation": VALIDATION_SEED_BASE, "test": TEST_SEED_BASE}[split]
+        )
 
     def layout(self, level: int, split: str = "train") -> Layout:
         """Level ``level`` of ``split``: its size and piece count drawn from its seed."""
@@ -294,7 +300,7 @@ def layout_source(spec: LayoutSpec) -> LayoutSource:
 
 def _check_split(split: str) -> None:
     if split not in SPLITS:
-        raise LayoutSourceError(f"split must be 'train' or 'test', got {split!r}")
+        raise LayoutSourceError(f"split must be 'train', 'validation' or 'test', got {split!r}")
 
 
 __all__ = [
@@ -304,5 +310,6 @@ __all__ = [
     "MapListSource",
     "SPLITS",
     "TEST_SEED_BASE",
+    "VALIDATION_SEED_BASE",
     "layout_source",
 ]

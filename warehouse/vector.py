@@ -80,7 +80,7 @@ class WarehouseVectorEnv(VectorEnv):
         if collect not in COLLECT_MODES:
             raise ValueError(f"collect must be 'step' or 'action', got {collect!r}")
         if split not in SPLITS:
-            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+            raise ValueError(f"split must be 'train', 'validation' or 'test', got {split!r}")
         self.num_envs, self.split, self.collect = num_envs, split, collect
         self.piece_motion = _probability(piece_motion)
         self.rewards = _rewards(rewards)

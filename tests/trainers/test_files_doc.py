@@ -45,7 +45,7 @@ def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
     for run in runs:
         summary = json.loads((run.run_dir / "summary.json").read_text())
         assert not _undocumented(summary), run.run_dir
-        for part in ("greedy", "ceiling", "optimal", "heldout"):
+        for part in ("greedy", "ceiling", "optimal", "validation"):
             assert not _undocumented(summary.get(part) or {}), (run.run_dir, part)
         header = next(csv.reader((run.run_dir / "metrics.csv").open()))
         assert not _undocumented(header)

@@ -66,6 +66,9 @@ def test_unlimited_levels_are_training_seeds_never_test_ones_and_a_prefix_of_lon
     assert played == draws.levels.tolist(), "each training level is its own generator seed"
     test = {layout.name for layout in heldout_layouts(source, "test", 200)}
     assert not test & {layout.name for layout in draws.layouts}
+    validation = {layout.name for layout in heldout_layouts(source, "validation", 200)}
+    assert len(validation) == 200 and not validation & test
+    assert not validation & {layout.name for layout in draws.layouts}
     seeds = sorted(int(name.rsplit("-s", 1)[1]) for name in test)
     assert seeds == [TEST_SEED_BASE + i for i in range(200)], "the first 200 test levels"
     longer = LevelDraws(source, worlds=4, episodes=900, seed=7)

@@ -17,7 +17,7 @@ ends; the episodes that end after it in that batch are kept in the checkpoint, s
 extended with ``--resume --episodes`` logs exactly what the longer run would have. A
 checkpoint holds the parts, the worlds (their levels and the level stream) and the wall
 time, so ``--resume`` continues a killed run exactly. The summary grades the greedy policy
-on held-out layouts (:func:`trainers.heldout.evaluate_layouts`).
+on layouts of the source's validation split (:func:`trainers.heldout.evaluate_layouts`).
 """
 
 from __future__ import annotations
@@ -41,8 +41,9 @@ from .dqn import DQNParts, vision_columns
 from .episodes import EpisodeRow
 
 KIND = "dqn-many-maps"
-#: Held-out test layouts the summary grades the final policy on.
-SUMMARY_TEST_LAYOUTS = 100
+#: Validation layouts the summary grades the final policy on (the split for tuning: never
+#: trained on, and not the test split the suite reports).
+SUMMARY_LAYOUTS = 100
 
 
 def build(config: TrainConfig) -> tuple[BatchedEnv, DQNParts]:
@@ -137,10 +138,11 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
 
 def summary(config: TrainConfig, parts: DQNParts, env_steps: int, wall: float, env) -> dict:
     """``summary.json`` of a many-maps run: the training source and the greedy policy graded
-    on :data:`SUMMARY_TEST_LAYOUTS` held-out layouts (or the maps themselves, for a list)."""
+    on :data:`SUMMARY_LAYOUTS` layouts of its validation split (or the maps themselves, for a
+    list)."""
     source = env.levels.source
-    test = heldout_layouts(source, "test", SUMMARY_TEST_LAYOUTS)
-    graded = evaluate_layouts(parts.net.member(0), config, test)
+    validation = heldout_layouts(source, "validation", SUMMARY_LAYOUTS)
+    graded = evaluate_layouts(parts.net.member(0), config, validation)
     return {
         "layouts": source.spec,
         "training_levels": env.levels.describe(),
@@ -157,7 +159,7 @@ def summary(config: TrainConfig, parts: DQNParts, env_steps: int, wall: float, e
         "network_layers": parts.net.layers,
         "changed_settings": changed_settings(config),
         **preset_entries(config),
-        "heldout": {k: v for k, v in graded.items() if k != "layouts"},
+        "validation": {k: v for k, v in graded.items() if k != "layouts"},
     }
 
 

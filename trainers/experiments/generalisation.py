@@ -37,6 +37,9 @@ from ..runs.provenance import machine, versions
 DISTRIBUTION = "generated:5-7x5-7:p1-4:w0.2"
 #: Held-out test layouts per run.
 TEST_LAYOUTS = 200
+#: The unlimited rows' episodes when ``--episodes`` is not given (the general preset trains
+#: 12,000): the six rows of three seeds then take under an hour here on two processes.
+SUITE_EPISODES = 6000
 #: Maps every run also plays zero-shot (the thesis's four, then the large bundled map).
 ZERO_SHOT_MAPS = ("simple_1", "simple_3", "complex_2", "complex_4", "warehouse_10x12")
 
@@ -77,7 +80,7 @@ class GeneralisationOptions:
     agent: TrainConfig = field(default_factory=TrainConfig)
     """The agent's settings (the general preset's by default); ``layouts`` is each row's."""
     seeds: int = 3
-    episodes: int | None = None
+    episodes: int | None = SUITE_EPISODES
     """The unlimited rows' episodes (None: the agent's); smaller rows train a share of it."""
     out: Path = Path("generalisation")
     jobs: int = 2
@@ -160,10 +163,10 @@ def _train_one(config: dict) -> str:
     start = time.perf_counter()
     path = Path(config.out)
     result = resume(path) if (path / "config.json").exists() else train(config)
-    heldout = result.summary["heldout"]
+    heldout = result.summary["validation"]
     seconds = time.perf_counter() - start
     share = heldout["optimal_fraction"]
-    return f"{path.name}: {seconds:.0f} s, {share:.0%} optimal on the summary's held-out layouts"
+    return f"{path.name}: {seconds:.0f} s, {share:.0%} optimal on its validation layouts"
 
 
 def _graded(out: Path, row: GeneralRow, config: TrainConfig) -> dict:
