@@ -270,7 +270,7 @@ def test_the_vector_env_holds_fleets():
             "beyond",
         ),
         (dict(layouts=["simple_3", "fleet_3"]), "mixes robot counts"),
-        (dict(map="simple_3", split="validation"), "split"),
+        (dict(map="simple_3", split="holdout"), "split"),
         (dict(layouts=SPEC, backend="table"), "does not serve"),
     ],
 )
