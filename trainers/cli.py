@@ -169,7 +169,9 @@ def settings_note(summary: dict) -> str:
         name, source = "the thesis's", "docs/RULES.md section 7"
     else:
         changed = summary.get("preset_changes") or {}
-        source = "docs/FLEETS.md" if preset == "fleets" else "docs/SCIENCE.md"
+        source = {"fleets": "docs/FLEETS.md", "general": "docs/GENERALISATION.md"}.get(
+            preset, "docs/SCIENCE.md"
+        )
         name = f"the {preset} preset"
     if not changed:
         return f"{name} ({source})"
@@ -522,8 +524,7 @@ def add_reproduce_parser(sub) -> None:
     p.add_argument(
         "--episodes",
         type=int,
-        help="episodes per simulation (500; generalisation: the unlimited rows' episodes, "
-        "6000, of which K=10 trains a quarter and K=100 half)",
+        help="episodes per simulation (500; generalisation: every run's, 5000)",
     )
     p.add_argument("--out", default="reproduction", help="output folder (reproduction)")
     p.add_argument(

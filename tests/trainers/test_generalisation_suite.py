@@ -39,7 +39,8 @@ def test_the_suite_runs_resumes_and_reports(tmp_path):
     assert lines[0] == "2 runs: 0 already finished, 2 to run"
     rows = {row["key"]: row for row in results["rows"]}
     assert set(rows) == {"k10", "unlimited"}
-    assert rows["k10"]["episodes"] == 6 and rows["unlimited"]["episodes"] == 24  # K=10: 1/4
+    assert rows["k10"]["episodes"] == rows["unlimited"]["episodes"] == 24
+    assert rows["k10"]["runs"][0]["training"]["episodes"] == 10  # its ten training levels
     run = rows["k10"]["runs"][0]
     assert run["heldout"]["episodes"] == TEST_LAYOUTS
     config = json.loads((out / "runs" / "k10-seed0" / "config.json").read_text())["config"]
@@ -59,7 +60,7 @@ def test_the_suite_runs_resumes_and_reports(tmp_path):
     assert not rows["k10"]["zero_shot_fits"]["warehouse_10x12"]  # 10x12 > 7x7
     assert (out / "figure_generalisation.png").stat().st_size > 0
     markdown = (out / "results.md").read_text()
-    assert "| K = 10 | 6 |" in markdown and "| unlimited | 24 |" in markdown
+    assert "| K = 10 | 24 |" in markdown and "| unlimited | 24 |" in markdown
     # a rerun finds both runs finished; other settings in the same folder are refused
     lines.clear()
     reproduce_generalisation(small_options(out), progress=lines.append)

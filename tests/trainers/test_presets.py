@@ -28,8 +28,36 @@ def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
     assert (strong.hidden, strong.episodes, strong.max_steps) == (50, 500, 500)
     assert TrainConfig.preset("strong", gamma=0.95, map="complex_4").gamma == 0.95
     strong.validate()
-    with pytest.raises(ConfigError, match="preset must be one of thesis, strong, fleets; got"):
+    names = "thesis, strong, fleets, general"
+    with pytest.raises(ConfigError, match=f"preset must be one of {names}; got"):
         TrainConfig.preset("best")
+
+
+#: The general preset as docs/GENERALISATION.md states it (written out, not read from the code).
+GENERAL = {"layouts": "generated:5-7x5-7:p1-4:w0.2", "observation": "agnostic",
+           "observation_max": "7x7:p4", "envs": 32, "episodes": 12_000, "max_steps": 80,
+           "hidden": 256, "hidden_layers": 2, "activation": "relu", "lr": 0.001,
+           "buffer_size": 50_000, "batch_size": 128, "update_every": 8, "gamma": 0.97,
+           "eps_decay": 0.9995, "eps_min": 0.05, "target": "hard", "target_interval": 500,
+           "double": True}  # fmt: skip
+
+
+def test_the_general_preset_in_python_toml_and_flags(tmp_path, cli):
+    from trainers.cli import config_from_args
+    from warehouse.cli import build_parser
+
+    general = TrainConfig.preset("general").validate()
+    assert {k: getattr(general, k) for k in GENERAL} == GENERAL
+    changed = {k for k, v in general.to_dict().items() if v != getattr(TrainConfig(), k)}
+    assert changed == set(GENERAL), "it sets exactly its fields"
+    path = tmp_path / "general.toml"
+    path.write_text('preset = "general"\nenvs = 16\n')
+    from_file = TrainConfig.from_toml(path)
+    assert from_file == general.replace(envs=16)
+    parsed = build_parser().parse_args(["train", "--preset", "general", "--hidden", "64"])
+    assert config_from_args(parsed) == general.replace(hidden=64)
+    code, _, err = cli("train", "--preset", "general", "--agent", "vdn")
+    assert code == 2 and "the general preset is for agent = dqn" in err
 
 
 def test_precedence_defaults_preset_file_flags(tmp_path, cli):
@@ -55,7 +83,7 @@ def test_precedence_defaults_preset_file_flags(tmp_path, cli):
     assert (mine.gamma, mine.updates_per_step, mine.double) == (0.9, 2, True), "file wins"
     path.write_text('preset = "best"\n')
     code, _, err = cli("train", "--config", path)
-    assert code == 2 and f"{path}: preset must be one of thesis, strong, fleets" in err
+    assert code == 2 and f"{path}: preset must be one of thesis, strong, fleets, general" in err
     assert len(err.strip().splitlines()) == 1
     code, _, err = cli("train", "--preset", "best")
     assert code == 2 and "--preset" in err and len(err.strip().splitlines()) == 1

@@ -37,9 +37,11 @@ from ..runs.provenance import machine, versions
 DISTRIBUTION = "generated:5-7x5-7:p1-4:w0.2"
 #: Held-out test layouts per run.
 TEST_LAYOUTS = 200
-#: The unlimited rows' episodes when ``--episodes`` is not given (the general preset trains
-#: 12,000): the six rows of three seeds then take under an hour here on two processes.
-SUITE_EPISODES = 6000
+#: Every row's episodes when ``--episodes`` is not given (the general preset trains 12,000):
+#: the six rows of three seeds then take under an hour here on two processes. Every row
+#: trains as long, so a small K is not also a small budget (its memory of 50,000 transitions
+#: fills after about 1,500 episodes, the same for every K).
+SUITE_EPISODES = 5000
 #: Maps every run also plays zero-shot (the thesis's four, then the large bundled map).
 ZERO_SHOT_MAPS = ("simple_1", "simple_3", "complex_2", "complex_4", "warehouse_10x12")
 
@@ -64,8 +66,8 @@ class GeneralRow:
 
 
 ROWS: tuple[GeneralRow, ...] = (
-    GeneralRow("k10", 10, budget=0.25),
-    GeneralRow("k100", 100, budget=0.5),
+    GeneralRow("k10", 10),
+    GeneralRow("k100", 100),
     GeneralRow("k1000", 1000),
     GeneralRow("unlimited", None),
     GeneralRow("motion", None, changes=(("piece_motion", 0.1),), graded_by="delivered"),
@@ -81,7 +83,7 @@ class GeneralisationOptions:
     """The agent's settings (the general preset's by default); ``layouts`` is each row's."""
     seeds: int = 3
     episodes: int | None = SUITE_EPISODES
-    """The unlimited rows' episodes (None: the agent's); smaller rows train a share of it."""
+    """Episodes of every run (None: the agent's)."""
     out: Path = Path("generalisation")
     jobs: int = 2
     rows: tuple[str, ...] | None = None
@@ -183,6 +185,11 @@ def _graded(out: Path, row: GeneralRow, config: TrainConfig) -> dict:
     network = load_agent(config.out).network
     test = warehouse.layout_source(DISTRIBUTION).first(TEST_LAYOUTS, "test")
     report = evaluate_layouts(network, config, test)
+    # the generalisation gap: the same policy on (up to 200 of) the levels it trained on
+    from ..engines.levels import LevelDraws
+
+    pool = LevelDraws(warehouse.layout_source(config.layouts), 1, TEST_LAYOUTS, 0).layouts
+    trained = evaluate_layouts(network, config, pool[:TEST_LAYOUTS])
     zero_shot = {}
     for name in ZERO_SHOT_MAPS:
         layout = warehouse.load_map(name)
@@ -202,6 +209,7 @@ def _graded(out: Path, row: GeneralRow, config: TrainConfig) -> dict:
         "env_steps": summary["env_steps"],
         "updates": summary["updates"],
         "heldout": {k: v for k, v in report.items() if k != "layouts"},
+        "training": {k: v for k, v in trained.items() if k != "layouts"},
         "zero_shot": zero_shot,
     }
     write_json(cache, graded)
@@ -224,6 +232,11 @@ def collect(options: GeneralisationOptions, runs, graded: list[dict], wall: floa
         for name in ("optimal_fraction", "delivered_fraction", "return_ratio"):
             mean, stderr = _mean_stderr([g["heldout"][name] for g in mine])
             entry[name], entry[f"{name}_stderr"] = mean, stderr
+        mean, stderr = _mean_stderr([g["training"]["optimal_fraction"] for g in mine])
+        entry["training_optimal_fraction"], entry["training_optimal_fraction_stderr"] = (
+            mean,
+            stderr,
+        )
         entry["episodes"] = mine[0]["episodes"]
         entry["train_wall_s_mean"] = float(np.mean([g["wall_time_s"] for g in mine]))
         optimal = "optimally performed"
@@ -260,12 +273,14 @@ def generalisation_markdown(results: dict) -> str:
         "",
         f"Training distribution `{results['distribution']}`; every run is graded greedily on "
         f"the same {results['test_layouts']} held-out layouts of its test split (never drawn "
-        f"in training) and zero-shot on the thesis maps; {seeds} seeds per row, mean ± "
-        "standard error over seeds.",
+        f"in training), on up to {results['test_layouts']} of the layouts it trained on (the "
+        f"first its level draws gave it; all K when K is smaller) and zero-shot on the thesis "
+        f"maps; {seeds} seeds per row, mean ± standard error over seeds.",
         "",
         "| row | episodes | held-out optimally performed | every piece delivered | "
-        "return / optimum | thesis maps optimal (of seeds) | train s / run |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "return / optimum | training layouts optimally performed | thesis maps optimal (of "
+        "seeds) | train s / run |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in results["rows"]:
         zero = ", ".join(
@@ -278,7 +293,9 @@ def generalisation_markdown(results: dict) -> str:
             f"| {row['label']}{graded} | {row['episodes']} | "
             f"{_cell(row['optimal_fraction'], row['optimal_fraction_stderr'])} | "
             f"{_cell(row['delivered_fraction'], row['delivered_fraction_stderr'])} | "
-            f"{_cell(row['return_ratio'], row['return_ratio_stderr'])} | {zero} | "
+            f"{_cell(row['return_ratio'], row['return_ratio_stderr'])} | "
+            f"{_cell(row['training_optimal_fraction'], row['training_optimal_fraction_stderr'])}"
+            f" | {zero} | "
             f"{row['train_wall_s_mean']:.0f} |"
         )
     unfit = [n for n in ZERO_SHOT_MAPS if not results["rows"][0]["zero_shot_fits"][n]]
