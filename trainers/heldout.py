@@ -36,7 +36,17 @@ def check_fits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> None
     """Refuse, in one line, layouts the run's observation cannot be fed: a thesis observation
     (tied to its map's pieces and size) on any other map, an agnostic one smaller than a map."""
     limits = warehouse.types.observation_max_of(config.observation_max)
+    own = set()
+    if config.observation == "thesis":  # the maps it trained on, and only those
+        trained = [config.map] if config.layouts is None else config.layouts
+        own = {layout.rows for layout in warehouse.layout_source(trained).first(10**6)}
     for layout in layouts:
+        if config.observation == "thesis" and layout.rows not in own:
+            raise ConfigError(
+                f"layouts: {layout.name} is not the map this run trained on; the thesis "
+                "observation (its pieces array and position) is tied to that map, other "
+                "layouts need a run with observation = agnostic"
+            )
         if layout.n_robots != 1:
             raise ConfigError(f"layouts: {layout.name} has {layout.n_robots} robots; the run "
                               "trained one")  # fmt: skip

@@ -187,5 +187,14 @@ def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
         code, _, err = cli("evaluate", target, *args)
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and message in lines[0], err
+    thesis = tmp_path / "thesis"
+    short = ["--episodes", "2", "--buffer-size", "50", "--batch-size", "10", "--quiet"]
+    code, _, err = cli("train", "--layouts", "simple_1", "--envs", "2", *short, "--out", thesis)
+    assert code == 0, err
+    code, _, err = cli("evaluate", thesis, "--layouts", "complex_2")
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "not the map this run trained on" in lines[0]
+    code, out, err = cli("evaluate", thesis, "--json")
+    assert code == 0 and json.loads(out)["episodes"] == 1, err
     code, _, err = cli("train", "--layouts", TINY, "--observation", "agnostic", "--envs", "0")
     assert code == 2 and err.strip() == "warehouse: error: envs must be an integer >= 1, got 0"
