@@ -306,7 +306,9 @@ def generalisation_markdown(results: dict) -> str:
         "",
         "![held-out optimal fraction against K](figure_generalisation.png)",
         "",
-        f"Wall time of the suite: {wall:.0f} s on {results['machine'].get('cpu', 'this machine')}."
+        f"Wall time of the suite's training runs: {wall:.0f} s on "
+        f"{results['machine'].get('cpu', 'this machine')} (the grading after them is not "
+        "counted)."
         if wall
         else "",
     ]
@@ -314,8 +316,8 @@ def generalisation_markdown(results: dict) -> str:
 
 
 def plot_curve(results: dict, path: Path) -> None:
-    """Held-out optimal fraction (and delivered fraction) against K, log scale; unlimited
-    drawn at the right end."""
+    """Held-out optimal and delivered fractions against K, log scale, beside the optimal
+    fraction on the training layouts (the gap); unlimited drawn at the right end."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -332,11 +334,15 @@ def plot_curve(results: dict, path: Path) -> None:
                         ("delivered_fraction", "every piece delivered")):  # fmt: skip
         ys = [r[name] for r in curve]
         errors = [r[f"{name}_stderr"] or 0.0 for r in curve]
-        ax.errorbar(xs, ys, yerr=errors, marker="o", capsize=3, label=label)
+        ax.errorbar(xs, ys, yerr=errors, marker="o", capsize=3, label=f"held out: {label}")
+    trained = [r["training_optimal_fraction"] for r in curve]
+    errors = [r["training_optimal_fraction_stderr"] or 0.0 for r in curve]
+    ax.errorbar(xs, trained, yerr=errors, marker="s", capsize=3, linestyle="--",
+                color="grey", label="its training layouts: optimally performed")  # fmt: skip
     ax.set_xscale("log")
     ax.set_xticks(xs, ["unlimited" if r["levels"] is None else str(r["levels"]) for r in curve])
     ax.set_xlabel("training layouts K")
-    ax.set_ylabel(f"fraction of {results['test_layouts']} held-out layouts")
+    ax.set_ylabel("fraction of layouts")
     ax.set_ylim(0, 1)
     ax.legend()
     ax.grid(alpha=0.3)
