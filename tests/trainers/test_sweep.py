@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -173,6 +174,20 @@ def test_no_cluster_at_the_address_is_one_line_and_exit_2(tmp_path, cli):
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
     assert "cannot start or reach a Ray cluster at auto" in lines[0]
+
+
+def test_a_cluster_that_does_not_answer_is_given_up_in_bounded_time(tmp_path, cli, monkeypatch):
+    """The wait for Ray is bounded (an unreachable address once hung for 10 minutes): with a
+    limit shorter than Ray takes to start, the driver is killed and the sweep says so."""
+    monkeypatch.setenv("WAREHOUSE_RAY_CONNECT_S", "0.5")
+    start = time.monotonic()
+    code, _, err = cli(
+        "sweep", _grid(tmp_path), "--out", tmp_path / "s", "--address", "127.0.0.1:1"
+    )
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert "cannot start or reach a Ray cluster at 127.0.0.1:1: no answer within 0.5 s" in lines[0]
+    assert time.monotonic() - start < 30
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..config import TrainConfig
 from ..runs.files import write_json
-from .sweep import NO_CLUSTER, Grid, ray_temp_dir
+from .sweep import CONNECTED, NO_CLUSTER, Grid, ray_temp_dir
 
 
 def run_trial(config: dict) -> dict:
@@ -78,6 +78,7 @@ def drive(out: Path, address: str | None, cpus: int | None) -> int:
         where = f"at {address}" if address else "locally"
         print(f"cannot start or reach a Ray cluster {where}: {reason[:200]}", file=sys.stderr)
         return NO_CLUSTER
+    print(CONNECTED, flush=True)  # the caller stops waiting for the cluster here
     start, done, total = time.perf_counter(), 0, len(todo)
     try:
         task = ray.remote(num_cpus=1)(run_trial)

@@ -36,6 +36,12 @@ from ..training import check_robots
 from ..worlds import WorldSpec, make_world
 
 NO_CLUSTER = 3  # the Ray driver's exit status when no cluster can be reached
+#: The Ray driver's first line once ``ray.init`` has returned (not shown to the user).
+CONNECTED = "ray driver: connected"
+#: Seconds the sweep waits for the driver to start or reach a cluster before giving up (an
+#: unreachable address can make ``ray.init`` wait forever); ``WAREHOUSE_RAY_CONNECT_S``
+#: overrides it.
+CONNECT_TIMEOUT_S = 120.0
 
 INSTALL_HINT = "warehouse sweep needs Ray: pip install -e '.[distributed]'"
 #: Unix socket paths must stay under 108 bytes; Ray puts its sockets deep in its temp folder.
@@ -163,6 +169,18 @@ def sweep(
             command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
         ) as driver:
             try:
+                limit = float(os.environ.get("WAREHOUSE_RAY_CONNECT_S", CONNECT_TIMEOUT_S))
+                answered, first = _connected(driver, limit)
+                if first:
+                    progress(first)
+                if not answered:
+                    driver.kill()
+                    driver.wait()
+                    where = f"at {address}" if address else "locally"
+                    raise ConfigError(
+                        f"cannot start or reach a Ray cluster {where}: no answer within "
+                        f"{limit:g} s" + (" (start one with 'ray start --head')" if address else "")
+                    )
                 for line in driver.stdout:
                     progress(line.rstrip("\n"))
                 errors = driver.stderr.read()
@@ -186,6 +204,25 @@ def sweep(
     status_file = out / "status.json"
     status = json.loads(status_file.read_text()) if status_file.exists() else {}
     return collect(trials, status, out, wall if todo else None)
+
+
+def _connected(driver: subprocess.Popen, limit: float) -> tuple[bool, str | None]:
+    """Wait at most ``limit`` seconds for the driver's first line: ``(answered, line)``, the
+    line None when it is :data:`CONNECTED` (or the driver exited, having said why on stderr);
+    ``(False, None)`` when nothing came (the driver is then still waiting on Ray)."""
+    import select
+
+    deadline = time.monotonic() + limit
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False, None
+        ready, _, _ = select.select([driver.stdout], [], [], min(left, 1.0))
+        if ready:
+            line = driver.stdout.readline().rstrip("\n")
+            return True, (None if line in ("", CONNECTED) else line)
+        if driver.poll() is not None:
+            return True, None
 
 
 def _final_return(run_dir: Path) -> float | None:
