@@ -209,14 +209,21 @@ def format_summary(summary: dict) -> str:
             f"seed {summary['seed']}: {greedy['result']}",
             f"  greedy return {greedy['return']:g} in {count(greedy['steps'], 'step')}, "
             f"{count(greedy['pieces'], 'piece')}; {best}",
-            f"  {count(summary['episodes'], 'episode')}, "
-            f"{count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
-            f"({summary.get('env_steps_per_s')} env steps/s, "
-            f"{count(summary.get('updates', 0), 'learning update')})",
-            f"  settings: {settings_note(summary)}",
-            f"  run directory: {summary['run_dir']}",
+            *_cost_lines(summary),
         ]
     )
+
+
+def _cost_lines(summary: dict) -> list[str]:
+    """The lines every summary ends with: what the run cost, its settings, where it is."""
+    return [
+        f"  {count(summary['episodes'], 'episode')}, "
+        f"{count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
+        f"({summary.get('env_steps_per_s')} env steps/s, "
+        f"{count(summary.get('updates', 0), 'learning update')})",
+        f"  settings: {settings_note(summary)}",
+        f"  run directory: {summary['run_dir']}",
+    ]
 
 
 def _format_many_maps(summary: dict) -> str:
@@ -231,12 +238,7 @@ def _format_many_maps(summary: dict) -> str:
             f"{count(heldout['episodes'], 'validation layout')} (never trained on)",
             f"  every piece delivered on {heldout['delivered_fraction']:.0%}; mean greedy "
             f"return {heldout['return_ratio']:.0%} of the optimum",
-            f"  {count(summary['episodes'], 'episode')}, "
-            f"{count(summary['env_steps'], 'env step')}, {summary['wall_time_s']:.1f} s "
-            f"({summary.get('env_steps_per_s')} env steps/s, "
-            f"{count(summary.get('updates', 0), 'learning update')})",
-            f"  settings: {settings_note(summary)}",
-            f"  run directory: {summary['run_dir']}",
+            *_cost_lines(summary),
         ]
     )
 

@@ -26,11 +26,13 @@ def changed_settings(config) -> dict:
 
 def matching_preset(config) -> tuple[str, dict[str, Any]]:
     """The preset ``config`` is closest to and the fields it changes from it: the named
-    preset whose fields it keeps with the fewest other changes ("thesis" on a tie)."""
+    preset whose settings it keeps with the fewest other changes ("thesis" on a tie); a
+    preset's world and run fields (the general preset's layouts and episodes) may differ."""
     changed = changed_settings(config)
     best = ("thesis", changed)
     for name, fields in PRESETS.items():
-        if name == "thesis" or any(getattr(config, k) != v for k, v in fields.items()):
+        kept = all(getattr(config, k) == v for k, v in fields.items() if k not in NOT_SETTINGS)
+        if name == "thesis" or not kept:
             continue
         extra = {k: v for k, v in changed.items() if k not in fields}
         if len(extra) < len(best[1]):

@@ -56,6 +56,11 @@ def test_the_general_preset_in_python_toml_and_flags(tmp_path, cli):
     assert from_file == general.replace(envs=16)
     parsed = build_parser().parse_args(["train", "--preset", "general", "--hidden", "64"])
     assert config_from_args(parsed) == general.replace(hidden=64)
+    from trainers.settings import matching_preset
+
+    longer = general.replace(episodes=24_000, layouts="generated:8x8:p2")
+    assert matching_preset(longer) == ("general", {}), "its layouts and budget may change"
+    assert matching_preset(general.replace(tau=0.05)) == ("general", {"tau": 0.05})
     code, _, err = cli("train", "--preset", "general", "--agent", "vdn")
     assert code == 2 and "the general preset is for agent = dqn" in err
 
