@@ -85,11 +85,15 @@ class QNetwork(nn.Module):
         single = x.dim() == 2
         if single:
             x = x.unsqueeze(1)
-        pairs = self._pairs()
-        for w, b in pairs[:-1]:
-            x = self._act(torch.baddbmm(b, x, w))
-        w, b = pairs[-1]
-        q = torch.baddbmm(b, x, w)
+        if self.depth == 2:  # the thesis's one hidden layer: the hot path, written out
+            hidden = self._act(torch.baddbmm(self.b1, x, self.w1))
+            q = torch.baddbmm(self.b2, hidden, self.w2)
+        else:
+            pairs = self._pairs()
+            for w, b in pairs[:-1]:
+                x = self._act(torch.baddbmm(b, x, w))
+            w, b = pairs[-1]
+            q = torch.baddbmm(b, x, w)
         return q.squeeze(1) if single else q
 
     def member(self, i: int) -> nn.Sequential:
