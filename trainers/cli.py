@@ -308,14 +308,14 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         raise ConfigError(f"--scale must be an integer from 1 to 16, got {args.scale}")
     if args.fps is not None and not 0 < args.fps <= 1000:
         raise ConfigError(f"--fps must be a number in (0, 1000], got {args.fps}")
-    many = args.layouts is not None or args.split is not None or args.json
-    many = many or load_agent(args.run_dir, warn=_warn).config.layouts is not None
+    agent = load_agent(args.run_dir, warn=_warn)  # once: a checkpoint holds the memory too
+    explicit = args.layouts is not None or args.split is not None or args.json
+    many = explicit or agent.config.layouts is not None
     if args.episodes is None:
         args.episodes = 200 if many else 1
     if many:
-        explicit = args.layouts is not None or args.split is not None or args.json
         for line in evaluate_layouts_run(
-            args.run_dir, args.layouts, args.split, args.episodes, args.json, explicit
+            args.run_dir, args.layouts, args.split, args.episodes, args.json, explicit, agent
         ):
             print(line)
         return
@@ -329,6 +329,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         scale=args.scale,
         human=args.render == "human",
         fps=args.fps,
+        agent=agent,
     ):
         print(line)
 
@@ -343,10 +344,12 @@ def evaluate_run(
     scale: int = 2,
     human: bool = False,
     fps: float | None = None,
+    agent=None,
 ) -> Iterator[str]:
     """Lines of ``warehouse evaluate``: each episode's Table 3.1 result against the optimum.
     ``render``: each step's text grid among the lines (``fps``: that many a second);
-    ``human``: the env's own live view (``fps`` steps a second, 4 by default)."""
+    ``human``: the env's own live view (``fps`` steps a second, 4 by default); ``agent``: the
+    run's :class:`~trainers.agents.LoadedAgent` when already loaded."""
     import time
 
     import warehouse
@@ -354,7 +357,7 @@ def evaluate_run(
     from .agents import load_agent
     from .evaluation import epsilon_actor, run_greedy_episode
 
-    agent = load_agent(path, warn=_warn)
+    agent = agent if agent is not None else load_agent(path, warn=_warn)
     act = epsilon_actor(agent.act, epsilon, seed)
     mode = "ansi" if render else "human" if human else None
     world = agent.world(render_mode=mode)
@@ -411,11 +414,13 @@ def evaluate_layouts_run(
     episodes: int,
     as_json: bool = False,
     explicit: bool = True,
+    agent=None,
 ) -> Iterator[str]:
     """Lines of ``warehouse evaluate RUN --layouts SOURCE --split S``: the greedy policy on
     ``episodes`` layouts (distinct levels of a generator spec's split; every map of a list),
     per layout and overall (:func:`trainers.heldout.evaluate_layouts`); ``as_json``: one
-    JSON object. Without ``layouts``, a many-maps run is graded on its own source."""
+    JSON object. Without ``layouts``, a many-maps run is graded on its own source; ``agent``:
+    the run's :class:`~trainers.agents.LoadedAgent` when already loaded."""
     import json
 
     import warehouse
@@ -423,7 +428,7 @@ def evaluate_layouts_run(
     from .agents import load_agent
     from .heldout import evaluate_layouts, heldout_layouts
 
-    agent = load_agent(path, warn=_warn)
+    agent = agent if agent is not None else load_agent(path, warn=_warn)
     config = agent.config
     if agent.kind == "tabular":
         raise ConfigError(f"{path}: a Q-table learns one map; --layouts needs a network agent")
