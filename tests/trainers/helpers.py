@@ -9,6 +9,19 @@ from pathlib import Path
 TINY = dict(map="simple_1", episodes=6, buffer_size=300, batch_size=32, max_steps=100, quiet=True)
 
 
+#: A many-maps run on 4x4 maps with one piece and no walls, a new layout every episode.
+FOUR_BY_FOUR = dict(
+    layouts="generated:4x4:p1:w0",
+    observation="agnostic",
+    observation_max="4x4:p1",
+    max_steps=30,
+    update_every=4,
+    activation="relu",
+    lr=0.001,
+    quiet=True,
+)
+
+
 def read_metrics(run_dir: str | Path) -> list[dict[str, str]]:
     with open(Path(run_dir) / "metrics.csv", newline="") as handle:
         return list(csv.DictReader(handle))

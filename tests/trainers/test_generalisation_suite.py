@@ -23,6 +23,8 @@ from trainers.heldout import evaluate_layouts, heldout_layouts
 from trainers.training import train
 from warehouse.layouts import layout_source
 
+from .helpers import FOUR_BY_FOUR
+
 SMALL = dict(envs=8, buffer_size=400, batch_size=32, hidden=32, hidden_layers=1)
 
 
@@ -77,23 +79,16 @@ def test_a_small_agent_beats_a_random_policy_on_held_out_layouts(tmp_path):
     """4x4 maps with one piece and no walls, a new layout every episode: after 1,500 episodes
     the greedy policy earns more of the optimum on 100 held-out layouts than random moves."""
     config = TrainConfig(
-        layouts="generated:4x4:p1:w0",
-        observation="agnostic",
-        observation_max="4x4:p1",
+        **FOUR_BY_FOUR,
         envs=16,
         episodes=1500,
-        max_steps=30,
         buffer_size=2000,
         batch_size=64,
-        update_every=4,
         hidden=64,
-        activation="relu",
-        lr=0.001,
         eps_decay=0.997,
         eps_min=0.05,
         target="hard",
         out=str(tmp_path / "run"),
-        quiet=True,
     )
     run = train(config).run_dir
     test = heldout_layouts(layout_source(config.layouts), "test", 100)

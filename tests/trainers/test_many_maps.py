@@ -20,27 +20,22 @@ from trainers.schedule import ThesisSchedule
 from trainers.training import resume, train
 from warehouse.layouts import TEST_SEED_BASE, layout_source
 
-TINY = "generated:4x4:p1:w0"
+from .helpers import FOUR_BY_FOUR
+
+TINY = FOUR_BY_FOUR["layouts"]
 
 
 def tiny_config(out, **changes) -> TrainConfig:
     """A many-maps run small enough for the suite: 4x4 maps, one piece, 8 worlds."""
     fields = dict(
-        layouts=TINY,
-        observation="agnostic",
-        observation_max="4x4:p1",
+        FOUR_BY_FOUR,
         envs=8,
         episodes=60,
-        max_steps=30,
         buffer_size=300,
         batch_size=32,
-        update_every=4,
         hidden=32,
-        activation="relu",
-        lr=0.001,
         checkpoint_every=20,
         out=str(out),
-        quiet=True,
     )
     return TrainConfig(**{**fields, **changes})
 
@@ -196,5 +191,7 @@ def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
     assert code == 2 and len(lines) == 1 and "not the map this run trained on" in lines[0]
     code, out, err = cli("evaluate", thesis, "--json")
     assert code == 0 and json.loads(out)["episodes"] == 1, err
+    code, _, err = cli("train", "--layouts", "fleet_3", "--observation", "agnostic")
+    assert code == 2 and "fleet_3 have 3 robots; runs on many maps train one robot" in err
     code, _, err = cli("train", "--layouts", TINY, "--observation", "agnostic", "--envs", "0")
     assert code == 2 and err.strip() == "warehouse: error: envs must be an integer >= 1, got 0"
