@@ -32,7 +32,7 @@ OBSERVATIONS = ("thesis", "agnostic")
 ACTIVATIONS = ("sigmoid", "relu")
 TARGETS = ("none", "hard", "soft")
 TABULAR_INITS = ("optimistic", "zero")
-MIXING_STATES = ("compact", "observations")
+MIXING_STATES = ("compact", "observations", "world")
 #: Fields whose default changed after runs were saved without them: the value that
 #: reproduces how those runs trained, and the agents it applies to (a saved config of such an
 #: agent without the field gets that value, not the current default).
@@ -148,7 +148,9 @@ class TrainConfig:
     mixing_state: str = _role("compact", "learning", "qmix")
     """The global state QMIX's hypernetworks read ("qmix" only): "compact", every robot's
     pieces array and position (the map is fixed, so they fix what every window shows; n x
-    (P + 2) numbers), or "observations", every robot's whole observation (n x D)."""
+    (P + 2) numbers), "observations", every robot's whole observation (n x D), or "world",
+    the env's world state (docs/RULES.md section 6.5: the walls, goal and pieces layers, a
+    layer per robot and who holds which piece; (3 + n) H W + P n numbers)."""
     truncation_as_terminal: bool = _role(False, "learning")
     """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
     tabular_lr: float = _role(1.0, "learning", "tabular")

@@ -17,6 +17,10 @@ ACTION_VALUE_KEY = (GROUP, "action_value")
 STEPS_KEY = (GROUP, "info", "steps")
 CARRYING_KEY = (GROUP, "info", "carrying")
 MASK_KEY = (GROUP, "mask")
+#: The world's state (docs/RULES.md section 6.5) at the root, float32 ``[..., D_state]``: what
+#: TorchRL's ``PettingZooWrapper(return_state=True)`` and ``BatchedEnv(world_state=True)``
+#: write, and QMIX's mixer reads with ``mixing_state = "world"``.
+WORLD_STATE_KEY = "state"
 #: Written by the acting policy: the epsilon it used at each step, float32 ``[..., 1]``.
 EPSILON_KEY = "epsilon"
 

@@ -135,7 +135,8 @@ def updates_due(stored_before: int, added: torch.Tensor, capacity: int, per_step
 class Learner:
     """The DQN update of S members of ``robots`` robots each (see the module doc);
     ``seeds`` (one per member) seed the QMIX mixers; ``vision_columns``: the leading columns of
-    each robot's observation that hold its vision windows (QMIX's compact state skips them)."""
+    each robot's observation that hold its vision windows (QMIX's compact state skips them);
+    ``state_width``: the world state's length (QMIX's ``mixing_state = "world"``)."""
 
     def __init__(
         self,
@@ -144,6 +145,7 @@ class Learner:
         robots: int = 1,
         seeds: list[int] | None = None,
         vision_columns: int = 0,
+        state_width: int = 0,
     ) -> None:
         self.config = config
         self.net = net
@@ -165,7 +167,9 @@ class Learner:
 
             self.mode = "team"
             seeds = list(range(net.members)) if seeds is None else seeds
-            self.loss, self.robot_q = make_mixer_loss(config, net, seeds, robots, vision_columns)
+            self.loss, self.robot_q = make_mixer_loss(
+                config, net, seeds, robots, vision_columns, state_width
+            )
             self.target_updater = make_target_updater(config, self.loss)
         else:
             self.value_network = make_value_network(net)

@@ -2,8 +2,9 @@
 
 VDN (Sunehag et al. 2017) learns ``Q_team = sum_i Q_i(o_i, a_i)``; QMIX (Rashid et al. 2018)
 mixes the robots' values through a monotonic network whose weights are computed from the
-global state (``mixing_state``: "compact", every robot's pieces array and position, or
-"observations", every robot's whole observation, concatenated). Both are trained on the team
+global state (``mixing_state``: "compact", every robot's pieces array and position,
+"observations", every robot's whole observation, concatenated, or "world", the env's world
+state under the key ``"state"``, docs/RULES.md section 6.5). Both are trained on the team
 reward (the sum of the robots' rewards) with one TD target per team step; each robot still
 acts on its own Q-values, so the team's greedy action is every robot's argmax.
 
@@ -29,7 +30,7 @@ from torchrl.modules import QValueModule
 from torchrl.modules.models.multiagent import Mixer, QMixer, VDNMixer
 from torchrl.objectives import QMixerLoss, ValueEstimators
 
-from .keys import MIXER_SEED
+from .keys import MIXER_SEED, WORLD_STATE_KEY
 from .network import QNetwork, RobotQ
 
 #: The hypernetworks of QMixer that read the state, in the order of ``state_weight``'s columns.
@@ -45,6 +46,9 @@ class MemberQMixer(Mixer):
     whole observations; the vision windows' width: each robot's pieces array and position,
     the config's ``mixing_state = "compact"``), so ``width`` is the columns kept per robot.
 
+    With ``per_robot`` False the state is read as it comes, ``[S, B, width]`` (the world
+    state, ``mixing_state = "world"``).
+
     Member ``i``'s weights are those of a TorchRL ``QMixer`` built under seed
     ``seeds[i] + MIXER_SEED``, stacked; ``mix`` is ``QMixer.mix`` for every member at once
     (tests/trainers/test_fleet_learners.py checks it against ``QMixer`` itself). A ModuleList
@@ -53,11 +57,17 @@ class MemberQMixer(Mixer):
     """
 
     def __init__(
-        self, seeds: list[int], robots: int, width: int, embed: int = 32, skip: int = 0
+        self,
+        seeds: list[int],
+        robots: int,
+        width: int,
+        embed: int = 32,
+        skip: int = 0,
+        per_robot: bool = True,
     ) -> None:
-        state = robots * width
+        state = robots * width if per_robot else width
         super().__init__(needs_state=True, state_shape=(state,), n_agents=robots, device="cpu")
-        self.embed, self.skip = embed, skip
+        self.embed, self.skip, self.per_robot = embed, skip, per_robot
         mixers = []
         for seed in seeds:
             with torch.random.fork_rng():
@@ -98,6 +108,8 @@ class MemberQMixer(Mixer):
         return [self.n_agents * self.embed, self.embed, self.embed, self.embed]
 
     def forward(self, local_value: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        if not self.per_robot:  # the world state [S, B, width]
+            return super().forward(local_value, observation)
         return super().forward(local_value, observation[..., self.skip :].flatten(-2))
 
     def mix(self, chosen_action_value: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
@@ -115,12 +127,18 @@ class MemberQMixer(Mixer):
 
 
 def make_mixer_loss(
-    config, net: QNetwork, seeds: list[int], robots: int, vision_columns: int = 0
+    config,
+    net: QNetwork,
+    seeds: list[int],
+    robots: int,
+    vision_columns: int = 0,
+    state_width: int = 0,
 ) -> tuple[QMixerLoss, RobotQ]:
     """``QMixerLoss`` over the members' masked robot values and their mixers (``config.agent``
     "vdn" or "qmix"), TD(0) with ``config.gamma``; a target network per ``config.target``.
     ``vision_columns``: the leading columns of each observation that hold the vision
-    windows, which ``mixing_state = "compact"`` leaves out of QMIX's state."""
+    windows, which ``mixing_state = "compact"`` leaves out of QMIX's state; ``state_width``:
+    the length of the world state (``mixing_state = "world"``, rows with ``"state"``)."""
     robot_q = RobotQ(net, robots, config.agent_id)
     local = TensorDictSequential(
         TensorDictModule(robot_q, in_keys=["observation", "mask"], out_keys=["action_value"]),
@@ -136,6 +154,14 @@ def make_mixer_loss(
         mixer = TensorDictModule(
             VDNMixer(n_agents=robots, device="cpu"),
             in_keys=["chosen_action_value"],
+            out_keys=["global_value"],
+        )
+    elif config.mixing_state == "world":
+        if state_width <= 0:
+            raise ValueError("mixing_state = 'world' needs the world state's width")
+        mixer = TensorDictModule(
+            MemberQMixer(seeds, robots, state_width, config.mixing_embed, per_robot=False),
+            in_keys=["chosen_action_value", WORLD_STATE_KEY],
             out_keys=["global_value"],
         )
     else:

@@ -19,7 +19,7 @@ No module here imports torch.
 
 from importlib import metadata as _metadata
 
-from . import warehouse_v0, warehouse_v1
+from . import warehouse_v0, warehouse_v1, warehouse_v2
 from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env
 from .episodes import Episode, run_episode
@@ -105,4 +105,5 @@ __all__ = [
     "vector_env",
     "warehouse_v0",
     "warehouse_v1",
+    "warehouse_v2",
 ]

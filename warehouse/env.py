@@ -42,12 +42,15 @@ from .types import (
     n_actions,
     observation_max_of,
 )
+from .world_state import world_state, world_state_size
 
 RENDER_MODES = ("ansi", "rgb_array", "human")
 #: The step limit when neither ``max_steps`` nor ``max_cycles`` is given (thesis Table 4.3).
 DEFAULT_MAX_STEPS = 500
 #: What a robot that finished does until the episode ends (see ``WarehouseEnv``).
 FINISHED_MODES = ("leave", "stay")
+#: What ``state()`` gives: the world (v2) or every robot's observation, concatenated (v1).
+STATE_MODES = ("world", "observations")
 
 
 class WarehouseEnv(ParallelEnv):
@@ -102,10 +105,12 @@ class WarehouseEnv(ParallelEnv):
     ``(2 R - 1) x (2 C - 1)`` cells centred on the robot (``observation_max = (R, C, P)``,
     default ``(10, 10, 5)``), then the pieces the robot carries divided by P; its length
     ``L (2R - 1)(2C - 1) + 1`` (1,084 for one robot) is the same for every map that fits.
-    ``state()`` is every
-    robot's observation concatenated, with ``state_space = Box(0, 1, (n_robots * D,),
-    float32)``. Infos: ``position`` (int64 (2,)) and the ints ``carrying``, ``blocked``,
-    ``bumped``, ``steps``.
+    ``state()`` is the world's state (docs/RULES.md section 6.5), float32 of length
+    ``(3 + n) H W + P n`` in ``state_space``: the walls, goal and pieces layers over the
+    ``H x W`` grid, one layer per robot on the grid, and which robot holds which of the P
+    pieces (``state="observations"``: every robot's observation concatenated, v1's).
+    Infos: ``position`` (int64 (2,)) and the ints ``carrying``, ``blocked``, ``bumped``,
+    ``steps``.
 
     Rewards
     -------
@@ -185,6 +190,9 @@ class WarehouseEnv(ParallelEnv):
     layout_info: with ``layouts``, put the layout's name in the infos (``"layout"``, a str);
         False leaves it out, for consumers that take numbers only, such as TorchRL's
         ``PettingZooWrapper`` (``"level"`` and ``"optimum"`` stay).
+    state: what ``state()`` gives: ``"world"`` (the default, v2), the world's state
+        (docs/RULES.md section 6.5), or ``"observations"`` (v1's), every robot's observation
+        concatenated.
 
     Registered Configurations
     -------------------------
@@ -207,6 +215,10 @@ class WarehouseEnv(ParallelEnv):
 
     Version History
     ---------------
+    - v2 (``warehouse_v2``; Gymnasium ``warehouse/PieceCollect-v2``): ``state()`` and
+      ``state_space`` are the world's state (docs/RULES.md section 6.5); v1's, every
+      robot's observation concatenated, is ``state="observations"``, the default of
+      ``warehouse_v1`` and ``warehouse_v0``. Observations, rewards and dynamics are v1's.
     - v1 (``warehouse_v1``; Gymnasium ``warehouse/PieceCollect-v1``): the dynamic warehouse,
       thesis 6.2.2-6.2.3: ``layouts`` and ``split``, the agnostic observation, moving pieces,
       the collect action (``Action.COLLECT``). The defaults are v0's, transition for
@@ -214,12 +226,12 @@ class WarehouseEnv(ParallelEnv):
     - v0 (``warehouse_v0``; Gymnasium ``warehouse/PieceCollect-v0``): the initial version.
 
     Any change to the observations, the rewards or the dynamics for the same arguments bumps
-    the version (``warehouse_v1``, ``PieceCollect-v1``); a new option whose default keeps
+    the version (``warehouse_v2``, ``PieceCollect-v2``); a new option whose default keeps
     the old behaviour does not.
     """
 
     metadata = {
-        "name": "warehouse_v1",
+        "name": "warehouse_v2",
         "render_modes": list(RENDER_MODES),
         "render_fps": 4,
         "is_parallelizable": True,
@@ -245,7 +257,11 @@ class WarehouseEnv(ParallelEnv):
         piece_motion: float = 0.0,
         collect: str = "step",
         layout_info: bool = True,
+        state: str = "world",
     ) -> None:
+        if state not in STATE_MODES:
+            raise ValueError(f"state must be 'world' or 'observations', got {state!r}")
+        self.state_mode = state
         if collect not in COLLECT_MODES:
             raise ValueError(f"collect must be 'step' or 'action', got {collect!r}")
         self.collect = collect
@@ -288,7 +304,6 @@ class WarehouseEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(layout.n_robots)]
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
         self._no_actions = [0] * len(self.possible_agents)  # copied for each step's actions
-        self._solo = len(self.possible_agents) == 1 and self.finished == "leave"
         self.agents: list[str] = []
         self._live: list[str] = []  # the robots on the grid; ``agents`` with "leave"
         #: Piece slots of every episode's state (the source's largest piece count).
@@ -299,10 +314,25 @@ class WarehouseEnv(ParallelEnv):
             a: spaces.Box(0.0, 1.0, (size,), np.float32) for a in self.possible_agents
         }
         self.action_spaces = {a: spaces.Discrete(self._n_actions) for a in self.possible_agents}
-        #: What :meth:`state` returns: every robot's observation, concatenated.
-        self.state_space = spaces.Box(0.0, 1.0, (layout.n_robots * size,), np.float32)
+        #: The grid :meth:`state` covers: the map's, or the source's largest.
+        self._state_shape = self.source.max_shape if self.source else layout.shape
+        if state == "world":
+            state_size = world_state_size(*self._state_shape, layout.n_robots, self._piece_slots)
+        else:
+            state_size = layout.n_robots * size
+        #: What :meth:`state` returns, for every episode (docs/RULES.md section 6.5).
+        self.state_space = spaces.Box(0.0, 1.0, (state_size,), np.float32)
         self.backend = _choose_backend(backend, layout, self._table_refusal())
         self._moving = self.piece_motion > 0
+        #: One robot, "leave", one fixed layout, no moving pieces, no window: :meth:`step`'s
+        #: shortcut applies (everything else takes its general path, which gives the same).
+        self._solo = (
+            layout.n_robots == 1
+            and finished == "leave"
+            and self.source is None
+            and not self._moving
+            and render_mode != "human"
+        )
         self._world: Stepper = self._make_world()
         self._started = False
         self._warned_cut = False  # see _warn_cut_episode
@@ -512,33 +542,27 @@ class WarehouseEnv(ParallelEnv):
             if not self._started:
                 raise RuntimeError("call reset() before step()")
             raise RuntimeError("the episode is over; call reset() before step()")
+        if self._solo and actions.__class__ is dict and len(actions) == 1:
+            # the shortcut (see ``_solo``): the general path's step, its dicts written out
+            agent = self._live[0]
+            action = actions.get(agent, actions)  # ``actions`` itself: the robot's key is missing
+            if action is not actions:
+                if action.__class__ is not int or not 0 <= action < self._n_actions:
+                    action = _action_value(agent, action, self._n_actions)
+                reward, terminated, truncated, self._blocked[0], self._bumped[0], obs, info = (
+                    self._world.step_solo(action)
+                )
+                self._returns[0] += reward
+                if terminated or truncated:
+                    self.agents = self._live = []
+                return (
+                    {agent: obs},
+                    {agent: reward},
+                    {agent: terminated},
+                    {agent: truncated},
+                    {agent: info},
+                )
         live, index, n_act = self._live, self._index, self._n_actions
-        if self._solo and actions.__class__ is dict and len(actions) == 1 and live[0] in actions:
-            # one robot, "leave": the same step, its dicts written out (the hot path; any
-            # other shape of ``actions`` takes the full check below)
-            agent = live[0]
-            action = actions[agent]
-            if action.__class__ is not int or not 0 <= action < n_act:
-                action = _action_value(agent, action, n_act)
-            world = self._world
-            result = world.step_one(
-                [action], world.motion_draws(self._rng) if self._moving else None
-            )
-            reward, terminated, truncated, self._blocked[0], self._bumped[0], obs, info = result[0]
-            self._returns[0] += reward
-            if self.source is not None:
-                self._add_layout_info(info)
-            if terminated or truncated:
-                self.agents = self._live = []
-            if self.render_mode == "human":
-                self.render()
-            return (
-                {agent: obs},
-                {agent: reward},
-                {agent: terminated},
-                {agent: truncated},
-                {agent: info},
-            )
         chosen = self._no_actions[:]
         try:  # a dict of plain ints for exactly the live robots passes at once
             if actions.__class__ is not dict or len(actions) != len(live):
@@ -643,9 +667,18 @@ class WarehouseEnv(ParallelEnv):
         return {a: float(self._returns[i]) for i, a in enumerate(self.possible_agents)}
 
     def state(self) -> np.ndarray:
-        """A global view for centralised critics: every robot's observation (as the rules
-        compute it now, also for robots that finished), concatenated; in :attr:`state_space`."""
-        return self._world.observe()[0].reshape(-1)
+        """A global view for centralised critics, in :attr:`state_space`: with
+        ``state="world"`` (the default) the world itself, float32 ``(3 + n) H W + P n``: the
+        walls, goal and pieces layers, one layer per robot on the grid and who holds which
+        piece (:func:`warehouse.world_state.world_state`, docs/RULES.md section 6.5; H x W
+        the map's size, with ``layouts`` the source's largest). With
+        ``state="observations"`` (v1's) every robot's observation as the rules compute it
+        now, also for robots that finished, concatenated."""
+        if self.state_mode == "observations":
+            return self._world.observe()[0].reshape(-1)
+        return world_state(
+            self.layout, self._current_state(), self._state_shape, self._piece_slots
+        )[0]
 
     def render(self):
         if self.render_mode is None:
@@ -813,6 +846,7 @@ def parallel_env(
     piece_motion: float = 0.0,
     collect: str = "step",
     layout_info: bool = True,
+    state: str = "world",
 ) -> WarehouseEnv:
     """The warehouse under PettingZoo's Parallel API: a :class:`WarehouseEnv`."""
     return WarehouseEnv(**locals())  # the explicit signature above, forwarded
@@ -838,6 +872,7 @@ def raw_env(
     piece_motion: float = 0.0,
     collect: str = "step",
     layout_info: bool = True,
+    state: str = "world",
 ) -> WarehouseEnv:
     """The unwrapped env, PettingZoo's ``raw_env``: the :class:`WarehouseEnv` (a
     ``ParallelEnv``) that :func:`parallel_env` returns too, as this env has no wrappers."""
@@ -864,6 +899,7 @@ def env(
     piece_motion: float = 0.0,
     collect: str = "step",
     layout_info: bool = True,
+    state: str = "world",
 ) -> AECEnv:
     """The warehouse under PettingZoo's AEC API: ``parallel_to_aec`` of the
     :class:`WarehouseEnv` (robots act in turn, the world steps after the last one)."""

@@ -154,7 +154,7 @@ class FleetStepper(Stepper):
         self.set_state(rules.initial_state(self.tables.layout))
 
     def step(self, actions, draws=None) -> StepOutcome:
-        rows = self._advance(np.asarray(actions).reshape(-1).tolist())
+        rows = [row or IDLE for row in self.step_one(np.asarray(actions).reshape(-1).tolist())]
         columns = [np.array([[row[k] for row in rows]]) for k in range(5)]
         reward, terminated, truncated, blocked, bumped = columns
         return StepOutcome(
@@ -190,55 +190,39 @@ class FleetStepper(Stepper):
             steps=np.array([self.steps], dtype=np.int64),
         )
 
+    @property
+    def max_steps(self) -> int | None:
+        """The step limit, or None; setting it moves :func:`rules.step_limit`'s threshold."""
+        return self._max_steps
+
+    @max_steps.setter
+    def max_steps(self, value: int | None) -> None:
+        self._max_steps, self._limit = value, rules.step_limit(value)
+
     def step_one(self, actions: list[int], draws=None) -> list:
-        """:meth:`Stepper.step_one`: :meth:`_advance`, then the observations and infos of
-        the robots that acted."""
-        was = self.active[:]
-        rows = self._advance(actions)
-        robots = [i for i in range(self.n) if was[i]]
-        observations = self.observe_one(robots)
-        positions, cells, carrying, steps = (
-            self.tables.positions,
-            self.cells,
-            self.carrying,
-            self.steps,
-        )
-        results: list = [None] * self.n
-        for k, i in enumerate(robots):
-            reward, terminated, truncated, blocked, bumped = rows[i]
-            info = robot_info(
-                positions[cells[i]].copy(), carrying[i], int(blocked), int(bumped), steps
-            )
-            results[i] = (reward, terminated, truncated, blocked, bumped, observations[k], info)
-        return results
-
-    def _advance(self, actions: list[int]) -> list[tuple[float, bool, bool, bool, bool]]:
-        """Advance one step; ``actions`` (n,) ints, ignored for inactive robots; a robot
-        still active when the step count reaches ``max_steps`` is truncated.
-
-        Returns per robot ``(reward, terminated, truncated, blocked, bumped)``, ``IDLE`` for
-        the robots that were not on the grid.
-        """
-        max_steps = self.max_steps
+        """Advance one step (:meth:`Stepper.step_one`); ``actions`` (n,) ints, ignored for
+        inactive robots; a robot still active when the step count reaches ``max_steps`` is
+        truncated. The PettingZoo env's fleet hot path, in Python scalars: the B-world
+        :meth:`step` is derived from it, and :func:`robot_info`'s dict is written out (its
+        keys checked in tests/world/test_stepper.py)."""
         t = self.tables
         n, cells, active, owner, mine = self.n, self.cells, self.active, self.owner, self.mine
         target_of, bump_of = t.target, t.bump
         targets, bumps, moving = [0] * n, [False] * n, [False] * n
+        robots = []  # the robots on the grid before the step
         for i in range(n):
             if active[i]:
+                robots.append(i)
                 k = cells[i] * N_ACTIONS + actions[i]
                 targets[i] = target_of[k]
                 moving[i] = not bump_of[k]
                 bumps[i] = not moving[i]
         by_robot = t.blocked(cells, targets, moving, active)
         self.steps = steps = self.steps + 1
-        out_of_time = rules.truncates(steps, max_steps)
+        out_of_time = steps >= self._limit  # rules.step_limit's threshold
         piece_at, goal, reward_table, carrying = t.piece_at, t.goal, t.reward, self.carrying
-        results = []
-        for i in range(n):
-            if not active[i]:
-                results.append(IDLE)
-                continue
+        rows = []
+        for i in robots:
             bumped, blocked = bumps[i], by_robot[i]
             got = reached = False
             if moving[i] and not blocked:
@@ -257,7 +241,19 @@ class FleetStepper(Stepper):
             ]
             if reached or truncated:
                 active[i] = False
-            results.append((reward, reached, truncated, bumped or blocked, bumped))
+            rows.append((reward, reached, truncated, bumped or blocked, bumped))
+        positions = t.positions
+        results: list = [None] * n
+        for i, row, observation in zip(robots, rows, self.observe_one(robots)):
+            reward, terminated, truncated, blocked, bumped = row
+            info = {
+                "position": positions[cells[i]].copy(),
+                "carrying": carrying[i],
+                "blocked": 1 if blocked else 0,
+                "bumped": 1 if bumped else 0,
+                "steps": steps,
+            }
+            results[i] = (reward, terminated, truncated, blocked, bumped, observation, info)
         return results
 
     def observe_one(self, robots: list[int]) -> list[np.ndarray]:
@@ -265,7 +261,7 @@ class FleetStepper(Stepper):
         t, cells, active, n = self.tables, self.cells, self.active, self.n
         taken, mine, slot = self.taken, self.mine, t.slot
         vision = t.config.vision and n > 1
-        memo = t._obs_memo
+        memo, slots, n_cells = t._obs_memo, t._slot_memo, len(t.rc)
         rows, keys, missing = [], [], False
         for i in robots:
             cell = cells[i]
@@ -273,7 +269,9 @@ class FleetStepper(Stepper):
             if vision:
                 for j in range(n):
                     if j != i and active[j]:
-                        where = slot(cell, cells[j])
+                        where = slots.get(cell * n_cells + cells[j])  # t.slot's memo, inline
+                        if where is None:
+                            where = slot(cell, cells[j])
                         if where >= 0:
                             window |= 1 << where
             key = (cell, taken, mine[i], window)

@@ -1,4 +1,5 @@
-"""A Gymnasium single-robot view, registered as ``warehouse/PieceCollect-v1`` (and ``-v0``).
+"""A Gymnasium single-robot view, registered as ``warehouse/PieceCollect-v2`` (and ``-v1``,
+``-v0``).
 
 For Stable-Baselines3, CleanRL and other single-agent code. It wraps :class:`WarehouseEnv` with
 one robot; every keyword argument passes through (``map``, ``vision``, ``max_steps``,
@@ -22,9 +23,10 @@ from gymnasium.envs.registration import WrapperSpec
 from .env import DEFAULT_MAX_STEPS, RENDER_MODES, WarehouseEnv
 from .maps import bundled_maps
 
-ENV_ID = "warehouse/PieceCollect-v1"
-#: The ids registered: the current one, and v0, whose arguments give v0's env unchanged.
-ENV_IDS = ("warehouse/PieceCollect-v0", ENV_ID)
+ENV_ID = "warehouse/PieceCollect-v2"
+#: The ids registered: the current one, and v0 and v1, whose arguments give their envs
+#: unchanged (this one-robot view has no ``state()``, the only change of v2).
+ENV_IDS = ("warehouse/PieceCollect-v0", "warehouse/PieceCollect-v1", ENV_ID)
 
 
 class PieceCollectEnv(gymnasium.Env):
@@ -100,17 +102,19 @@ class FollowTimeLimit(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
 FOLLOW_TIME_LIMIT = WrapperSpec("FollowTimeLimit", "warehouse.gym_env:FollowTimeLimit", {})
 
 
-def map_env_id(name: str, version: int = 1) -> str:
-    """The Gymnasium id of a bundled map, e.g. ``warehouse/simple_3-v1``."""
+def map_env_id(name: str, version: int = 2) -> str:
+    """The Gymnasium id of a bundled map, e.g. ``warehouse/simple_3-v2``."""
     return f"warehouse/{name}-v{version}"
 
 
 def register() -> None:
-    """Register ``warehouse/PieceCollect-v1`` (and ``-v0``) with Gymnasium, and one id per
-    bundled map, ``warehouse/<map>-v1`` (and ``-v0``), whose ``map`` is that map (one robot:
-    a fleet map's first start), for scripts that take only an id (idempotent). Scripts that
-    do not import ``warehouse`` (CleanRL's ``--env-id``) reach them as
-    ``warehouse:warehouse/simple_3-v1``: Gymnasium imports the module before the id.
+    """Register ``warehouse/PieceCollect-v2`` (and ``-v1``, ``-v0``: the one-robot Gymnasium
+    view has no ``state()``, the only change of v2, so all three are the same class) with
+    Gymnasium, and one id per bundled map, ``warehouse/<map>-v2`` (and ``-v1``, ``-v0``),
+    whose ``map`` is that map (one robot: a fleet map's first start), for scripts that take
+    only an id (idempotent). Scripts that do not import ``warehouse`` (CleanRL's
+    ``--env-id``) reach them as
+    ``warehouse:warehouse/simple_3-v2``: Gymnasium imports the module before the id.
 
     The spec's ``max_episode_steps`` is the world's default step limit, 500, so the
     ``TimeLimit`` that ``gymnasium.make`` adds ends an episode on the same step as the world
@@ -119,7 +123,7 @@ def register() -> None:
     """
     ids = {env_id: {} for env_id in ENV_IDS}
     for name in bundled_maps():
-        for version in (0, 1):
+        for version in (0, 1, 2):
             ids[map_env_id(name, version)] = {"map": name}
     for env_id, kwargs in ids.items():
         if env_id not in gymnasium.registry:

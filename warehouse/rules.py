@@ -252,13 +252,22 @@ def _reward(
     return reward.astype(np.float32)
 
 
+#: The step count a world without a step limit never reaches (``max_steps=None``).
+NO_STEP_LIMIT = 2**62
+
+
+def step_limit(max_steps: int | None) -> int:
+    """The step count at which a world is truncated (docs/RULES.md section 1.7): ``max_steps``,
+    or :data:`NO_STEP_LIMIT` for a world without a limit. The one statement of the rule:
+    :func:`truncates` and the one-world lookups compare against it."""
+    return NO_STEP_LIMIT if max_steps is None else max_steps
+
+
 def truncates(steps, max_steps: int | None):
     """Whether a world whose step count is now ``steps`` (an int or an array) hits the step
-    limit (docs/RULES.md section 1.7): the one statement of the rule, for every stepper. A
-    robot that reaches the goal on that step is terminated, not truncated."""
-    if max_steps is None:
-        return np.zeros_like(steps, dtype=bool) if isinstance(steps, np.ndarray) else False
-    return steps >= max_steps
+    limit (:func:`step_limit`), for every stepper. A robot that reaches the goal on that step
+    is terminated, not truncated."""
+    return steps >= step_limit(max_steps)
 
 
 def _truncate(

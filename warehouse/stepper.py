@@ -10,8 +10,9 @@ in it. Two faces, one protocol:
   :meth:`Stepper.set_state` (snapshots); the vector env and the trainers' batched envs use it;
 - the one-world face for B = 1, Python values: :meth:`Stepper.step_one` (per robot that was
   on the grid ``(reward, terminated, truncated, blocked, bumped, observation, info)``),
-  :meth:`Stepper.observe_one` and :meth:`Stepper.info_one`; the PettingZoo env uses it, one
-  code path for every implementation. The base class derives it from the B-world face; the
+  :meth:`Stepper.observe_one` and :meth:`Stepper.info_one`, and :meth:`Stepper.step_solo` for
+  one robot on the grid (its tuple alone); the PettingZoo env uses it, one code path for
+  every implementation. The base class derives it from the B-world face; the
   fast implementations override it with lookups in Python lists and give the same values
   (tested).
 
@@ -112,6 +113,11 @@ class Stepper(abc.ABC):
             info = self.info_one(i, row[3], row[4])
             results.append((*row, next(observations), info))
         return results
+
+    def step_solo(self, action: int, draws: np.ndarray | None = None) -> tuple:
+        """:meth:`step_one` of a one-robot world whose robot is on the grid: the robot's tuple
+        alone (the table stepper writes it out; the PettingZoo env's one-robot hot path)."""
+        return self.step_one([action], draws)[0]
 
     def observe_one(self, robots: list[int]) -> list[np.ndarray]:
         """Fresh (D,) float32 observations of world 0's ``robots``."""
@@ -421,20 +427,37 @@ class TableStepper(Stepper):
         if self.batch == 1:
             self.index[0], self.steps[0], self.active[0] = self._s, self._t, self._on
 
+    @property
+    def max_steps(self) -> int | None:
+        """The step limit, or None; setting it keeps the one-world face's threshold in step."""
+        return self._max_steps
+
+    @max_steps.setter
+    def max_steps(self, value: int | None) -> None:
+        self._max_steps, self._limit = value, rules.step_limit(value)
+
     def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list:
         if not self._on:
             return [None]
-        a, n_act = actions[0], self._n_actions
+        return [self.step_solo(actions[0])]
+
+    def step_solo(self, a: int, draws: np.ndarray | None = None) -> tuple:
+        # Stepper.step_solo written out: a lookup in Python lists, no arrays
+        n_act = self._n_actions
         if a.__class__ is not int or not 0 <= a < n_act:
             rules._checked_actions(np.array([[a]]), np.ones((1, 1), bool), n_act)
         s2, reward, terminated, blocked = self._moves[self._s * n_act + a]
         self._t = steps = self._t + 1
-        truncated = not terminated and rules.truncates(steps, self.max_steps)
         self._s = s2
-        if terminated or truncated:
-            self._on = False
-        # robot_info's dict, written out: this is the PettingZoo env's hot path (the keys are
-        # checked against robot_info's in tests/world/test_stepper.py)
+        # the step limit is rules.step_limit's threshold (the one home of the rule)
+        if terminated:
+            truncated = self._on = False
+        elif steps >= self._limit:
+            truncated, self._on = True, False
+        else:
+            truncated = False
+        # robot_info's dict, written out (the keys are checked against robot_info's in
+        # tests/world/test_stepper.py)
         info = {
             "position": self._positions[s2].copy(),
             "carrying": self._carrying[s2],
@@ -442,7 +465,7 @@ class TableStepper(Stepper):
             "bumped": blocked,
             "steps": steps,
         }
-        return [(reward, terminated, truncated, blocked, blocked, self._obs_rows[s2].copy(), info)]
+        return reward, terminated, truncated, blocked, blocked, self._obs_rows[s2].copy(), info
 
     def observe_one(self, robots: list[int]) -> list[np.ndarray]:
         row = self._obs_rows[self._s]

@@ -31,13 +31,17 @@ def _same_entries(ours, theirs, where) -> None:
         assert torch.equal(got.to(expected.dtype), expected), (where, key)
 
 
+@pytest.mark.parametrize("state", [False, True])
 @pytest.mark.parametrize(
     "world", [WorldSpec("fleet_3", max_steps=40), WorldSpec("fleet_corridor", 5, max_steps=25)]
 )
-def test_batched_fleet_env_gives_what_the_pettingzoo_wrapper_gives(world):
-    wrapped = make_env(world.build(), seed=0)
-    batched = BatchedEnv([world])
+def test_batched_fleet_env_gives_what_the_pettingzoo_wrapper_gives(world, state):
+    """Entry for entry, resets included; with ``state`` also the world's state, which the
+    wrapper takes from the PettingZoo env's ``state()``."""
+    wrapped = make_env(world.build(), seed=0, return_state=state)
+    batched = BatchedEnv([world], world_state=state)
     check_env_specs(batched)
+    assert ("state" in list(wrapped.observation_spec.keys())) == state
     a, b = wrapped.reset(), batched.reset()
     _same_entries(b, a, "reset")
     rng = np.random.default_rng(3)
@@ -103,6 +107,7 @@ def test_team_rows_of_a_scripted_episode():
         ("dqn", {"agent_id": True, "target": "hard", "double": True, "updates_per_step": 2}),
         ("vdn", {"target": "soft"}),
         ("qmix", {"target": "hard", "target_interval": 7, "agent_id": True}),
+        ("qmix", {"target": "soft", "mixing_state": "world"}),
     ],
 )
 def test_fleet_engines_compute_the_same_run(agent, extra, tmp_path):

@@ -18,6 +18,7 @@ from trainers.network import QNetwork, RobotQ
 
 ROBOTS, WIDTH, MEMBERS = 2, 3, 2
 ROWS = 8  # batch_size 16 transitions = 8 team rows of 2 robots
+STATE = 11  # the world state's width in the rows of a "world" mixer
 
 
 def team_batch(rows: int, seed: int = 0) -> TensorDict:
@@ -44,7 +45,9 @@ def team_batch(rows: int, seed: int = 0) -> TensorDict:
                 "robot_reward": robot_reward,
                 "robot_done": robot_done,
                 "robot_terminated": robot_terminated,
+                "state": torch.rand(rows, MEMBERS, STATE, generator=g),
             },
+            "state": torch.rand(rows, MEMBERS, STATE, generator=g),
         },
         [rows, MEMBERS],
     )
@@ -121,7 +124,7 @@ def test_vdn_loss_is_the_summed_team_value_against_the_team_target():
 
 def qmix_by_hand(w, i: int, q: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
     """QMIX (Rashid et al. 2018): member ``i``'s mixer from the stacked weights ``w``, for
-    ``q`` [B, n] and ``state`` [B, n * D] -> [B]."""
+    ``q`` [B, n] and ``state`` [B, n * D] (or the world's [B, STATE]) -> [B]."""
 
     def linear(name, x):
         weight, bias = w.layer(name)
@@ -133,14 +136,31 @@ def qmix_by_hand(w, i: int, q: torch.Tensor, state: torch.Tensor) -> torch.Tenso
     return (hidden * linear("final", state).abs()).sum(-1) + v
 
 
-@pytest.mark.parametrize("state, skip", [("observations", 0), ("compact", 1)])
-def test_qmix_loss_is_the_monotonic_mix_against_the_team_target(state, skip):
+def _mixer_input(b: TensorDict, state: str, skip: int, nxt: bool) -> torch.Tensor:
+    """What the hypernetworks read, taken from the rows by hand: the world's state, or each
+    robot's observation from column ``skip`` on, concatenated."""
+    rows = b["next"] if nxt else b
+    if state == "world":
+        return rows["state"]
+    return rows["observation"][..., skip:].flatten(-2)
+
+
+@pytest.mark.parametrize(
+    "state, skip, width",
+    [
+        ("observations", 0, ROBOTS * WIDTH),
+        ("compact", 1, ROBOTS * (WIDTH - 1)),
+        ("world", 0, STATE),
+    ],
+)
+def test_qmix_loss_is_the_monotonic_mix_against_the_team_target(state, skip, width):
     """With ``mixing_state = "compact"`` the hypernetworks read each robot's observation
-    without its first ``vision_columns`` (here 1) columns."""
+    without its first ``vision_columns`` (here 1) columns; with "world" the rows' world
+    state (``"state"``, ``("next", "state")``)."""
     config = config_for("qmix", target="hard", target_interval=1000, mixing_state=state)
     net = QNetwork([WIDTH] * MEMBERS, [0, 1], config.hidden)
-    learner = Learner(config, net, ROBOTS, seeds=[0, 1], vision_columns=1)
-    assert learner.loss.mixer_network.module.state_weight.shape[1] == ROBOTS * (WIDTH - skip)
+    learner = Learner(config, net, ROBOTS, seeds=[0, 1], vision_columns=1, state_width=STATE)
+    assert learner.loss.mixer_network.module.state_weight.shape[1] == width
     mixer = learner.loss.mixer_network.module
     data = team_batch(40, seed=2)
     memory = make_memory(64, [7, 8])
@@ -153,13 +173,13 @@ def test_qmix_loss_is_the_monotonic_mix_against_the_team_target(state, skip):
         q_net = plain[i]
         with torch.no_grad():
             best = q_net(b["next", "observation"]).max(-1).values * b["next", "mask"]
-            nxt = qmix_by_hand(before, i, best, b["next", "observation"][..., skip:].flatten(-2))
+            nxt = qmix_by_hand(before, i, best, _mixer_input(b, state, skip, nxt=True))
             y = (
                 b["next", "reward"].squeeze(-1)
                 + 0.9 * (1 - b["next", "terminated"].squeeze(-1).float()) * nxt
             )
             q = q_net(b["observation"]).gather(-1, b["action"].unsqueeze(-1)).squeeze(-1)
-            team = qmix_by_hand(before, i, q * b["mask"], b["observation"][..., skip:].flatten(-2))
+            team = qmix_by_hand(before, i, q * b["mask"], _mixer_input(b, state, skip, nxt=False))
         loss = ((y - team) ** 2).mean()
         assert float(losses[0, i]) == pytest.approx(loss.item(), rel=1e-5)
 

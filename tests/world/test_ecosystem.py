@@ -52,13 +52,19 @@ def test_max_cycles_is_an_alias_of_max_steps():
         warehouse.parallel_env(max_cycles=0)
 
 
+@pytest.mark.parametrize("state_mode", ["world", "observations"])
 @pytest.mark.parametrize("name, n_robots", [("simple_3", 1), ("fleet_3", 3)])
-def test_state_space_holds_every_state_of_a_random_rollout(name, n_robots):
-    env = warehouse.parallel_env(map=name, max_steps=150)
+def test_state_space_holds_every_state_of_a_random_rollout(name, n_robots, state_mode):
+    env = warehouse.parallel_env(map=name, max_steps=150, state=state_mode)
     space = env.state_space
     size = env.observation_space("robot_0").shape[0]
+    layout = warehouse.load_map(name)
     assert isinstance(space, gymnasium.spaces.Box) and space.dtype == np.float32
-    assert space.shape == (n_robots * size,)
+    if state_mode == "world":  # docs/RULES.md section 6.5: (3 + n) H W + P n
+        cells = layout.height * layout.width
+        assert space.shape == ((3 + n_robots) * cells + layout.n_pieces * n_robots,)
+    else:
+        assert space.shape == (n_robots * size,)
     assert (space.low.min(), space.low.max(), space.high.min(), space.high.max()) == (0, 0, 1, 1)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
@@ -70,7 +76,10 @@ def test_state_space_holds_every_state_of_a_random_rollout(name, n_robots):
         states.append(env.state())
     for state in states:
         assert state.dtype == np.float32 and space.contains(state)
-    state_test(warehouse.env(map=name), warehouse.parallel_env(map=name))
+    aec, parallel = (
+        make(map=name, state=state_mode) for make in (warehouse.env, warehouse.parallel_env)
+    )
+    state_test(aec, parallel)
 
 
 # -- TorchRL's PettingZooWrapper --------------------------------------------------------------
@@ -152,13 +161,18 @@ def test_torchrl_default_wrapper_ends_a_leaving_fleet_at_the_first_robot(torchrl
     assert td["next", "robot", "mask"][2:].tolist() == [[True, True, False]] * 10
 
 
-def test_torchrl_reads_the_state_space(torchrl):
-    env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3", finished="stay"), return_state=True)
+@pytest.mark.parametrize("state_mode, size", [("world", 6 * 63 + 4 * 3), ("observations", 3 * 42)])
+def test_torchrl_reads_the_state_space(torchrl, state_mode, size):
+    """fleet_3 (7x9, 3 robots, 4 pieces): the world's state is (3 + 3) x 63 + 4 x 3 long,
+    v1's three observations of 42."""
+    env = torchrl.Wrapper(
+        warehouse.parallel_env(map="fleet_3", finished="stay", state=state_mode), return_state=True
+    )
     spec = env.observation_spec["state"]
-    assert spec.shape == (3 * 42,) and spec.dtype == torchrl.torch.float32
+    assert spec.shape == (size,) and spec.dtype == torchrl.torch.float32
     assert float(spec.space.low.min()) == 0.0 and float(spec.space.high.max()) == 1.0
     td = env.rollout(5)
-    assert td["state"].shape == (5, 3 * 42) and spec.is_in(td["state"][0])
+    assert td["state"].shape == (5, size) and spec.is_in(td["state"][0])
 
 
 def test_torchrl_aec_wrapper_runs_a_fleet_that_stays(torchrl):
@@ -253,7 +267,7 @@ def test_the_version_is_stated_in_one_place_per_api_and_documented():
     """The PettingZoo name and the Gymnasium id carry the same version, and both the env's
     docstring and docs/ECOSYSTEM.md have the version history."""
     name = warehouse.WarehouseEnv.metadata["name"]
-    assert name == "warehouse_v1" and warehouse.ENV_ID.endswith("-v" + name.rsplit("_v")[1])
+    assert name == "warehouse_v2" and warehouse.ENV_ID.endswith("-v" + name.rsplit("_v")[1])
     text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
     for doc in (text, warehouse.WarehouseEnv.__doc__):
         assert "Version history" in doc or "Version History" in doc
@@ -308,17 +322,18 @@ def test_supersuit_vector_env_needs_robots_that_stay():
 
 
 def test_every_bundled_map_has_its_own_gymnasium_id_and_the_module_form_works():
-    """``warehouse/<map>-v1`` per bundled map (one robot), and CleanRL's ``--env-id`` form
+    """``warehouse/<map>-v2`` per bundled map (one robot), and CleanRL's ``--env-id`` form
     ``warehouse:ID`` in a fresh process that never imported warehouse."""
     import subprocess
     import sys
 
     for name in warehouse.bundled_maps():
-        env = gymnasium.make(f"warehouse/{name}-v1")
+        env = gymnasium.make(f"warehouse/{name}-v2")
         assert env.unwrapped.layout.name == name and env.unwrapped.layout.n_robots == 1, name
-        assert gymnasium.spec(f"warehouse/{name}-v0").kwargs == {"map": name}
+        for old in (0, 1):
+            assert gymnasium.spec(f"warehouse/{name}-v{old}").kwargs == {"map": name}
     code = (
-        "import gymnasium; env = gymnasium.make('warehouse:warehouse/complex_4-v1'); "
+        "import gymnasium; env = gymnasium.make('warehouse:warehouse/complex_4-v2'); "
         "obs, _ = env.reset(seed=0); print(env.unwrapped.layout.name, obs.shape)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

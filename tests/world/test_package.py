@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import warehouse
@@ -160,7 +161,7 @@ def test_factories_are_documented_in_minigrids_sections(name):
         "Version History",
     ):
         assert f"\n    {section}\n    {'-' * len(section)}\n" in text, section
-    for fact in ("Eq. 3.1", "terminated", "truncated", "warehouse_v1", warehouse.ENV_ID, "bump"):
+    for fact in ("Eq. 3.1", "terminated", "truncated", "warehouse_v2", warehouse.ENV_ID, "bump"):
         assert fact in text
     for argument in inspect.signature(warehouse.WarehouseEnv.__init__).parameters:
         if argument != "self":
@@ -189,13 +190,22 @@ def test_raw_env_is_the_unwrapped_parallel_env():
 
 
 def test_pettingzoo_style_version_modules():
-    from warehouse import warehouse_v0, warehouse_v1
+    """v2 is the package's functions; v1 and v0 keep v1's ``state()`` (every robot's
+    observation concatenated) and otherwise build the same env."""
+    from warehouse import warehouse_v0, warehouse_v1, warehouse_v2
 
-    for module in (warehouse_v0, warehouse_v1):
+    assert warehouse_v2.raw_env is warehouse.raw_env
+    for module, state in ((warehouse_v0, "observations"), (warehouse_v1, "observations"),
+                          (warehouse_v2, "world")):  # fmt: skip
         env = module.parallel_env(map="fleet_3")
-        assert env.metadata["name"] == "warehouse_v1" and len(env.possible_agents) == 3
+        assert env.metadata["name"] == "warehouse_v2" and len(env.possible_agents) == 3
+        assert env.state_mode == state and module.raw_env(map="fleet_3").state_mode == state
         assert module.env(map="simple_3").possible_agents == ["robot_0"]
-        assert module.raw_env is warehouse.raw_env
+        obs, _ = env.reset(seed=0)
+        expected = np.concatenate(list(obs.values())) if state == "observations" else None
+        if expected is not None:
+            assert np.array_equal(env.state(), expected)
+    assert warehouse_v1.parallel_env(map="fleet_3", state="world").state_mode == "world"
 
 
 def test_two_human_windows_in_one_process(monkeypatch):

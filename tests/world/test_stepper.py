@@ -57,17 +57,20 @@ def test_the_one_world_faces_agree(name, collect):
     """TableStepper's scalar face, RulesStepper's derived face and the rules themselves."""
     layout, config = warehouse.load_map(name), ObservationConfig(3)
     table = TableStepper([(layout, config)], Rewards(), 30, collect)
+    solo = TableStepper([(layout, config)], Rewards(), 30, collect)  # through step_solo
     rules_world = RulesStepper(layout, 1, Rewards(), config, 30, collect)
+    rules_solo = RulesStepper(layout, 1, Rewards(), config, 30, collect)
     rng = np.random.default_rng(1)
     actions = rng.integers(0, warehouse.n_actions(collect), (300, 1))
     for (ref_out, ref_obs, ref_state), action in zip(
         _reference(layout, config, actions, 30, collect), actions
     ):
         if not table.state.active.any():
-            table.reset()
-            rules_world.reset()
+            for world in (table, solo, rules_world, rules_solo):
+                world.reset()
         a, b = table.step_one(action.tolist()), rules_world.step_one(action.tolist())
-        for row in (a[0], b[0]):
+        c, d = solo.step_solo(int(action[0])), rules_solo.step_solo(int(action[0]))
+        for row in (a[0], b[0], c, d):
             reward, terminated, truncated, blocked, bumped, obs, info = row
             assert (reward, terminated, truncated) == (
                 ref_out.reward[0, 0], ref_out.terminated[0, 0], ref_out.truncated[0, 0]
@@ -115,6 +118,55 @@ def test_set_state_continues_an_episode():
             x, y = first.step_one([a]), second.step_one([a])
             assert x[0][:5] == y[0][:5] and np.array_equal(x[0][5], y[0][5])
         assert not first.state.active.any() and not second.state.active.any()
+
+
+@pytest.mark.parametrize("limit", [None, 1, 7])
+@pytest.mark.parametrize("name", ["complex_4", "fleet_3"])
+def test_the_fast_faces_follow_a_changed_step_limit(name, limit):
+    """The table and fleet steppers keep their own threshold: setting ``max_steps`` after
+    construction (the env's ``max_cycles``) moves it, None never truncates; compared with
+    the rules under that limit."""
+    layout, config = warehouse.load_map(name), ObservationConfig(3)
+    if layout.n_robots == 1:
+        world = TableStepper([(layout, config)], Rewards(), 3)
+    else:
+        world = FleetStepper(fleet_tables(layout, Rewards(), config), 3)
+    world.max_steps = limit
+    actions = np.random.default_rng(4).integers(0, 4, (150, layout.n_robots))
+    truncations = 0
+    for (ref_out, _, _), action in zip(_reference(layout, config, actions, limit), actions):
+        if not world.state.active.any():
+            world.reset()
+        rows = world.step_one(action.tolist())
+        for i, row in enumerate(rows):
+            if row is not None:
+                assert row[2] == ref_out.truncated[0, i]
+                truncations += row[2]
+    assert (truncations > 0) == (limit is not None)
+
+
+def test_the_env_shortcut_equals_its_general_path():
+    """One robot on a fixed map takes the env's shortcut in step(); with the shortcut off
+    the general path gives the same dicts, step by step, resets included."""
+    envs = [warehouse.parallel_env(map="complex_2", max_steps=30) for _ in range(2)]
+    envs[1]._solo = False  # the general path
+    rng = np.random.default_rng(3)
+    for env in envs:
+        env.reset(seed=0)
+    for a in rng.integers(0, 4, 400).tolist():
+        out = [env.step({"robot_0": a}) for env in envs]
+        for x, y in zip(*out):
+            assert x.keys() == y.keys()
+            for key in x:
+                if isinstance(x[key], dict):
+                    assert x[key].keys() == y[key].keys()
+                    assert all(np.array_equal(x[key][k], y[key][k]) for k in x[key])
+                else:
+                    assert np.array_equal(x[key], y[key])
+        assert envs[0].agents == envs[1].agents
+        if not envs[0].agents:
+            for env in envs:
+                env.reset()
 
 
 def test_every_info_has_robot_infos_keys():

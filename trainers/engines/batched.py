@@ -41,7 +41,7 @@ from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
 from .batched_env import BatchedEnv
-from .dqn import DQNParts, checkpoint_due, vision_columns
+from .dqn import DQNParts, checkpoint_due, mixer_state_width, vision_columns
 from .episodes import EpisodeRow
 
 KIND = "dqn-batched"
@@ -190,13 +190,15 @@ def train_simulations(
 def build(specs: list[SimulationSpec], config: TrainConfig):
     """``(env, parts)`` of a batch: one robot per world over the compiled tables (each world
     its own map and observation settings), or S copies of one fleet world over the rules."""
-    env = BatchedEnv([s.world for s in specs])
+    state_width = mixer_state_width(config, specs[0].world.layout())
+    env = BatchedEnv([s.world for s in specs], world_state=state_width > 0)
     parts = DQNParts.build(
         config,
         env.obs_widths,
         [s.seed for s in specs],
         env.robots,
         vision_columns(env.layout, env.config),
+        state_width=state_width,
     )
     return env, parts
 

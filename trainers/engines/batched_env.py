@@ -17,7 +17,9 @@ PettingZoo exactly:
   "truncated")`` bool ``[S, n, 1]`` (True for robots that left earlier),
   ``("robot", "info", "blocked" | "bumped" | "carrying" | "steps")`` float32 ``[S, n]`` and
   ``("robot", "info", "position")`` ``[S, n, 2]`` (zeros for robots that left earlier);
-- root ``done`` / ``terminated`` / ``truncated`` bool ``[S, 1]``: every robot's flag.
+- root ``done`` / ``terminated`` / ``truncated`` bool ``[S, 1]``: every robot's flag;
+- with ``world_state=True``, root ``"state"`` float32 ``[S, D_state]``: the world's state
+  (docs/RULES.md section 6.5).
 
 Worlds reset individually (TorchRL's ``"_reset"`` masks).
 """
@@ -35,8 +37,9 @@ from torchrl.envs import EnvBase
 from warehouse import Rewards, n_actions
 from warehouse.stepper import RulesStepper, Stepper, TableStepper
 from warehouse.types import LayoutSet, State
+from warehouse.world_state import world_state, world_state_size
 
-from ..keys import GROUP, LAYOUT_SEED
+from ..keys import GROUP, LAYOUT_SEED, WORLD_STATE_KEY
 from ..worlds import ManyMapsSpec, WorldSpec
 from .levels import LevelDraws
 
@@ -83,10 +86,16 @@ class BatchedEnv(EnvBase):
     """S simulations of ``worlds`` (one :class:`~trainers.worlds.WorldSpec` each; see the
     module doc for the stepper chosen and the keys), or the ``envs`` worlds of a many-maps
     run (a :class:`~trainers.worlds.ManyMapsSpec`: the batched rules over its level pool, a
-    level drawn for each episode by :class:`~trainers.engines.levels.LevelDraws`)."""
+    level drawn for each episode by :class:`~trainers.engines.levels.LevelDraws`).
+    ``world_state``: also write each world's state at the root (``"state"`` float32
+    ``[S, D_state]``, :func:`warehouse.world_state.world_state` over the map's grid), as
+    ``PettingZooWrapper(return_state=True)`` does with ``env.state()``."""
 
     def __init__(
-        self, worlds: list[WorldSpec] | ManyMapsSpec, rewards: Rewards = Rewards()
+        self,
+        worlds: list[WorldSpec] | ManyMapsSpec,
+        rewards: Rewards = Rewards(),
+        world_state: bool = False,
     ) -> None:
         many = isinstance(worlds, ManyMapsSpec)
         s = worlds.envs if many else len(worlds)
@@ -116,6 +125,12 @@ class BatchedEnv(EnvBase):
         else:
             self.obs_widths = [self.config.size(self.layout)] * s
         self.robots, self.width = n, max(self.obs_widths)
+        self.world_state = bool(world_state)
+        state_spec = {}
+        if self.world_state:
+            layout = self.layout
+            size = world_state_size(layout.height, layout.width, n, layout.n_pieces)
+            state_spec[WORLD_STATE_KEY] = Bounded(0.0, 1.0, (s, size), dtype=torch.float32)
         # Plain attributes, out of nn.Module's __setattr__ path (set at every step).
         self.__dict__["_last"] = self._reset_output(np.ones(s, dtype=bool), None)
         self.__dict__["_pending"] = None
@@ -132,7 +147,7 @@ class BatchedEnv(EnvBase):
             ),
             shape=(s, n),
         )
-        self.observation_spec = Composite({GROUP: robot}, shape=(s,))
+        self.observation_spec = Composite({GROUP: robot, **state_spec}, shape=(s,))
         actions = n_actions(collect)
         self.action_spec = Composite(
             {GROUP: Composite(action=Categorical(actions, (s, n)), shape=(s, n))},
@@ -310,6 +325,9 @@ class BatchedEnv(EnvBase):
                     "truncated": torch.from_numpy(truncated.all(-1, keepdims=True)),
                 }
         robots = TensorDict._new_unsafe(group, batch_size=torch.Size([s, n]))
+        if self.world_state:  # the worlds as they are now: the state after ``last``
+            state = world_state(self.layout, self._world.state)
+            flags[WORLD_STATE_KEY] = torch.from_numpy(state)
         return TensorDict._new_unsafe({GROUP: robots, **flags}, batch_size=torch.Size([s]))
 
 

@@ -20,6 +20,7 @@ from torchrl.collectors import Collector
 from torchrl.data import ReplayBuffer
 
 from warehouse import Layout, ObservationConfig, n_actions
+from warehouse.world_state import world_state_size
 
 from ..config import TrainConfig
 from ..exploration import ThesisPolicy
@@ -69,11 +70,14 @@ class DQNParts:
         vision_columns: int = 0,
         mask: bool = True,
         worlds: int = 1,
+        state_width: int = 0,
     ) -> DQNParts:
         """The parts of S simulations reading the grouped layout; ``mask``: whether the env
         writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not);
         ``worlds``: W worlds per member (one member only: a many-maps run), whose episodes
-        are logged per world with no episode limit (the engine stops the run)."""
+        are logged per world with no episode limit (the engine stops the run);
+        ``state_width``: the world state's length when the env writes it (QMIX's
+        ``mixing_state = "world"``, :func:`mixer_state_width`)."""
         if worlds > 1 and len(seeds) != 1:
             raise ValueError("several worlds per member is a run of one member")
         ids = robot_ids(config.agent_id, robots)
@@ -110,7 +114,7 @@ class DQNParts:
         slots, limit = (len(seeds), config.episodes) if worlds == 1 else (worlds, NO_LIMIT)
         return cls(
             net=net,
-            learner=Learner(config, net, robots, seeds, vision_columns),
+            learner=Learner(config, net, robots, seeds, vision_columns, state_width),
             policy=policy,
             memory=make_memory(memory_rows(config, robots), [s + REPLAY_SEED for s in seeds]),
             episodes=EpisodeLog(slots, robots, limit),
@@ -224,6 +228,14 @@ def vision_columns(layout: Layout, observation: ObservationConfig) -> int:
         rows, cols = observation.view
         return observation.layers(layout.n_robots) * rows * cols
     return observation.layers(layout.n_robots) * observation.vision**2
+
+
+def mixer_state_width(config: TrainConfig, layout: Layout) -> int:
+    """The length of the world state QMIX's mixer reads (``mixing_state = "world"``,
+    docs/RULES.md section 6.5), or 0 when the learner reads none (the envs then write none)."""
+    if config.agent != "qmix" or config.mixing_state != "world":
+        return 0
+    return world_state_size(layout.height, layout.width, layout.n_robots, layout.n_pieces)
 
 
 def checkpoint_due(counts_before: np.ndarray, episodes: EpisodeLog, every: int) -> bool:

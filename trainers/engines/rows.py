@@ -25,6 +25,8 @@ key                              shape        meaning
 ``("next", "robot_reward")``     [n, 1]       each robot's reward (0 where it did not act)
 ``("next", "robot_done")``       [n, 1]       it finished at this step
 ``("next", "robot_terminated")`` [n, 1]       it reached the goal at this step
+``state``, ``("next", "state")`` [D_state]    the world's state before / after the step
+                                              (only when the env writes ``"state"``)
 ===============================  ===========  ==============================================
 
 With ``truncation_as_terminal`` the step limit ends bootstrapping for robots and team alike.
@@ -36,7 +38,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from ..keys import EPSILON_KEY, GROUP
+from ..keys import EPSILON_KEY, GROUP, WORLD_STATE_KEY
 from .episodes import StepArrays
 
 
@@ -78,6 +80,10 @@ def team_rows(
         },
         batch_size=steps.shape,
     )
+    state = steps.get(WORLD_STATE_KEY, None)
+    if state is not None:  # the world's state, for QMIX's "world" mixer
+        rows.set(WORLD_STATE_KEY, state)
+        rows.set(("next", WORLD_STATE_KEY), steps.get(("next", WORLD_STATE_KEY)))
     return rows if keys is None else rows.select(*keys)
 
 

@@ -29,7 +29,7 @@ from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
-from .dqn import DQNParts, checkpoint_due, vision_columns
+from .dqn import DQNParts, checkpoint_due, mixer_state_width, vision_columns
 from .wrapper import make_env
 
 KIND = "dqn"
@@ -37,7 +37,8 @@ KIND = "dqn"
 
 def build(config: TrainConfig, world: warehouse.WarehouseEnv):
     """``(env, parts)``: the wrapped env and the learning parts of one simulation."""
-    env = make_env(world, config.seed)
+    state_width = mixer_state_width(config, world.layout)
+    env = make_env(world, config.seed, return_state=state_width > 0)
     robots = len(world.possible_agents)
     width = int(env.observation_spec[OBS_KEY].shape[-1])
     parts = DQNParts.build(
@@ -47,6 +48,7 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
         robots,
         vision_columns(world.layout, world.obs_config),
         mask=env.use_mask,
+        state_width=state_width,
     )
     return env, parts
 

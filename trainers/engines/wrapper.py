@@ -8,7 +8,7 @@ Key layout (one robot or several; the group ``"robot"`` is the agent dimension n
 ``("robot", "reward" | "done" | "terminated" | "truncated")`` ``[n, 1]``,
 ``("robot", "info", "carrying" | "steps" | ...)``, ``("robot", "mask")`` bool ``[n]`` for
 fleets (robots finish at different times), root ``done`` / ``terminated`` / ``truncated``
-``[1]``.
+``[1]``; with ``return_state`` the world's state ``"state"`` float32 ``[D_state]``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 import warehouse
 
-from ..keys import ACTION_KEY, GROUP, OBS_KEY
+from ..keys import ACTION_KEY, GROUP, OBS_KEY, WORLD_STATE_KEY
 
 
 class WarehouseWrapper(PettingZooWrapper):
@@ -98,16 +98,15 @@ class WarehouseWrapper(PettingZooWrapper):
         else:
             ends = (done.all(), terminated.all(), truncated.all())
         size = torch.Size([n])
-        return TensorDict._new_unsafe(
-            source={
-                GROUP: TensorDict._new_unsafe(source=group, batch_size=size, nested=False),
-                "done": ends[0].reshape(1),
-                "terminated": ends[1].reshape(1),
-                "truncated": ends[2].reshape(1),
-            },
-            batch_size=torch.Size([]),
-            nested=False,
-        )
+        source = {
+            GROUP: TensorDict._new_unsafe(source=group, batch_size=size, nested=False),
+            "done": ends[0].reshape(1),
+            "terminated": ends[1].reshape(1),
+            "truncated": ends[2].reshape(1),
+        }
+        if self.return_state:  # the world's state, as the base class's reset writes it
+            source[WORLD_STATE_KEY] = torch.from_numpy(self._env.state())
+        return TensorDict._new_unsafe(source=source, batch_size=torch.Size([]), nested=False)
 
     def _infos(self, info: list) -> TensorDict:
         """The robots' info dicts as one ``[n, columns]`` tensor, one view per key."""
@@ -131,9 +130,12 @@ class WarehouseWrapper(PettingZooWrapper):
         )
 
 
-def make_env(world: warehouse.WarehouseEnv, seed: int) -> WarehouseWrapper:
+def make_env(
+    world: warehouse.WarehouseEnv, seed: int, return_state: bool = False
+) -> WarehouseWrapper:
     """``world`` wrapped for TorchRL. Fleets use masks and end the episode when every robot is
-    done (``use_mask=True, done_on_any=False``), so robots can finish at different times."""
+    done (``use_mask=True, done_on_any=False``), so robots can finish at different times.
+    ``return_state``: also write the world's state (``world.state()``, in ``"state"``)."""
     fleet = len(world.possible_agents) > 1
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
@@ -142,5 +144,6 @@ def make_env(world: warehouse.WarehouseEnv, seed: int) -> WarehouseWrapper:
             categorical_actions=True,
             use_mask=fleet,
             done_on_any=False if fleet else None,
+            return_state=return_state,
             seed=seed,
         )
