@@ -70,6 +70,18 @@ LIBRARY_EXAMPLES = [
         rf"optimum {R}",
     ),
     (
+        "torchrl_mappo.py",
+        ["--iters", "1", "--frames-per-batch", "100", "--critic", "world"],
+        "torchrl",
+        rf"greedy team return {R}, team optimum 773",
+    ),
+    (
+        "torchrl_qmix_vdn.py",
+        ["--iters", "1", "--frames-per-batch", "100", "--state", "world"],
+        "torchrl",
+        rf"greedy team return {R}, team optimum 773",
+    ),
+    (
         "torchrl_iql.py",
         ["--iters", "1", "--frames-per-batch", "100"],
         "torchrl",
@@ -86,3 +98,25 @@ def test_library_example_runs(script, args, needs, last_line, tmp_path):
         pytest.skip(f"{needs} is not installed (pip install -e '.[dev]')")
     lines = run_example(script, *args, cwd=tmp_path).stdout.strip().splitlines()
     assert lines and re.fullmatch(last_line, lines[-1]), lines[-1:]
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted((Path(__file__).resolve().parents[1] / "examples" / "configs").glob("*.toml")),
+    ids=lambda p: p.name,
+)
+def test_example_config_files_load_into_a_fleet_qmix_config(path):
+    """Every config file in examples/configs/ loads (under the fleets preset, as the fleets
+    suite's --config reads it) into a valid QMIX config holding the file's own values."""
+    import tomllib
+
+    from trainers import TrainConfig
+    from trainers.config import command_line_values
+
+    _, values = command_line_values(None, path, "fleets")
+    config = TrainConfig(**{**values, "agent": "qmix", "map": "fleet_3"})
+    written = tomllib.loads(path.read_text())
+    assert written, path
+    for field, value in written.items():
+        if field != "preset":
+            assert getattr(config, field) == value, field

@@ -470,7 +470,10 @@ def _unknown_command(parser: argparse.ArgumentParser, argv: Sequence[str]) -> bo
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()  # loads the plugins' commands: imports that a Ctrl-C may meet
+    except KeyboardInterrupt:
+        return _interrupted()
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser.parse_args(argv)
@@ -496,9 +499,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"warehouse: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("warehouse: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     return status if isinstance(status, int) else 0
+
+
+def _interrupted() -> int:
+    """Ctrl-C: one line and exit status 130 (the command's entry point, warehouse_command.py,
+    then ignores a second Ctrl-C while the interpreter exits)."""
+    print("warehouse: interrupted", file=sys.stderr)
+    return 130
 
 
 def _silence_stdout() -> None:

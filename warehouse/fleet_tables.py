@@ -190,15 +190,6 @@ class FleetStepper(Stepper):
             steps=np.array([self.steps], dtype=np.int64),
         )
 
-    @property
-    def max_steps(self) -> int | None:
-        """The step limit, or None; setting it moves :func:`rules.step_limit`'s threshold."""
-        return self._max_steps
-
-    @max_steps.setter
-    def max_steps(self, value: int | None) -> None:
-        self._max_steps, self._limit = value, rules.step_limit(value)
-
     def step_one(self, actions: list[int], draws=None) -> list:
         """Advance one step (:meth:`Stepper.step_one`); ``actions`` (n,) ints, ignored for
         inactive robots; a robot still active when the step count reaches ``max_steps`` is

@@ -58,6 +58,16 @@ class Stepper(abc.ABC):
     batch: int
     n_robots: int
 
+    @property
+    def max_steps(self) -> int | None:
+        """The step limit (truncation), or None. Setting it also sets ``_limit``,
+        :func:`rules.step_limit`'s threshold, which the one-world lookups compare against."""
+        return self._max_steps
+
+    @max_steps.setter
+    def max_steps(self, value: int | None) -> None:
+        self._max_steps, self._limit = value, rules.step_limit(value)
+
     @abc.abstractmethod
     def reset(self, worlds: np.ndarray | None = None, layout_id: np.ndarray | None = None) -> None:
         """Start a new episode in ``worlds`` ((B,) bool; None: all), playing ``layout_id``."""
@@ -426,15 +436,6 @@ class TableStepper(Stepper):
     def _arrays(self) -> None:
         if self.batch == 1:
             self.index[0], self.steps[0], self.active[0] = self._s, self._t, self._on
-
-    @property
-    def max_steps(self) -> int | None:
-        """The step limit, or None; setting it keeps the one-world face's threshold in step."""
-        return self._max_steps
-
-    @max_steps.setter
-    def max_steps(self, value: int | None) -> None:
-        self._max_steps, self._limit = value, rules.step_limit(value)
 
     def step_one(self, actions: list[int], draws: np.ndarray | None = None) -> list:
         if not self._on:

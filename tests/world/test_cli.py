@@ -267,3 +267,31 @@ def test_counts_are_singular_for_one(tmp_path, capsys):
     assert "7x9, 4 pieces, 3 robots\n" in capsys.readouterr().out
     assert warehouse.text.count(1, "episode") == "1 episode"
     assert warehouse.text.count(2, "episode") == "2 episodes"
+
+
+#: Run in a fresh interpreter: a Ctrl-C (KeyboardInterrupt) lands while ``warehouse.env`` is
+#: being imported by the command's entry point, as one did in 2 of 15 tries by hand.
+_CTRL_C_WHILE_IMPORTING = """
+import sys
+class CtrlC:
+    def find_spec(self, name, path=None, target=None):
+        if name == "warehouse.env":
+            raise KeyboardInterrupt
+sys.meta_path.insert(0, CtrlC())
+from importlib.metadata import entry_points
+(script,) = [e for e in entry_points(group="console_scripts") if e.name == "warehouse"]
+sys.exit(script.load()())
+"""
+
+
+def test_ctrl_c_while_the_package_imports_ends_in_one_line_and_130():
+    """The installed ``warehouse`` script's target imports the package inside its main:
+    a Ctrl-C during that import prints one line and exits 130, no traceback."""
+    out = subprocess.run(
+        [sys.executable, "-c", _CTRL_C_WHILE_IMPORTING, "maps"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.stderr.strip().splitlines() == ["warehouse: interrupted"], out.stderr
+    assert out.returncode == 130 and out.stdout == ""
