@@ -28,26 +28,43 @@ class AgentKind:
         return importlib.import_module(self.module)
 
 
+#: The engine kinds, by the name a checkpoint's ``"kind"`` holds: which engine wrote it (the
+#: learner, dqn / vdn / qmix / tabular, is its ``"agent"``, as in the config).
 AGENT_KINDS: dict[str, AgentKind] = {
     kind.name: kind
     for kind in (
-        AgentKind("dqn", "trainers.engines.single", "DQN through the PettingZoo env"),
-        AgentKind("dqn-batched", "trainers.engines.batched", "DQN over the compiled tables"),
+        AgentKind("pettingzoo", "trainers.engines.single", "Q-network, PettingZoo env"),
+        AgentKind("batched", "trainers.engines.batched", "Q-networks of S batched simulations"),
         AgentKind("tabular", "trainers.engines.tabular", "Q-table baseline"),
-        AgentKind(
-            "dqn-many-maps", "trainers.engines.many_maps", "DQN on many maps (layouts), one learner"
-        ),
+        AgentKind("many-maps", "trainers.engines.many_maps", "one Q-network, many maps"),
     )
+}
+#: Checkpoints written before the ``"kind"`` key kept the kind under ``"agent"``, by these
+#: names (a QMIX run's said "dqn"); they still load.
+OLD_KIND_NAMES = {
+    "dqn": "pettingzoo",
+    "dqn-batched": "batched",
+    "dqn-many-maps": "many-maps",
+    "tabular": "tabular",
 }
 
 
+def checkpoint_kind(data: dict) -> Any:
+    """The engine kind of a checkpoint's contents: its ``"kind"``, or for a checkpoint from
+    before that key the kind it kept under ``"agent"`` (:data:`OLD_KIND_NAMES`)."""
+    if "kind" in data:
+        return data["kind"]
+    old = data.get("agent")
+    return OLD_KIND_NAMES.get(old, old) if isinstance(old, str) else old
+
+
 def kind_of(config: TrainConfig) -> AgentKind:
-    """The agent kind a config trains."""
+    """The engine kind a config trains."""
     if config.agent == "tabular":
         return AGENT_KINDS["tabular"]
     if config.layouts is not None:
-        return AGENT_KINDS["dqn-many-maps"]
-    return AGENT_KINDS["dqn-batched" if config.engine == "batched" else "dqn"]
+        return AGENT_KINDS["many-maps"]
+    return AGENT_KINDS["batched" if config.engine == "batched" else "pettingzoo"]
 
 
 @dataclass(frozen=True)
@@ -99,7 +116,7 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
     from .runs.rundir import RunDir
 
     data = load_checkpoint(path)
-    kind = data.get("agent")
+    kind = checkpoint_kind(data)
     if kind not in AGENT_KINDS:
         raise CheckpointError(f"{path}: unknown agent kind {kind!r} in the checkpoint")
     try:

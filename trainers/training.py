@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from .agents import kind_of
+from .agents import checkpoint_kind, kind_of
 from .config import ConfigError, TrainConfig
 from .errors import require_tensorboard
 from .evaluation import optimal_entry
@@ -120,9 +120,9 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None, note=Non
         if "no such checkpoint" not in str(error):
             raise
         state = None  # killed before the first checkpoint: start over in the same folder
-    if state is not None and state.get("agent") != kind_of(config).name:
+    if state is not None and checkpoint_kind(state) != kind_of(config).name:
         raise CheckpointError(
-            f"{run.checkpoint_file}: holds a {state.get('agent')!r} agent, the run's config "
+            f"{run.checkpoint_file}: holds a {checkpoint_kind(state)!r} run, the run's config "
             f"trains {kind_of(config).name!r}"
         )
     if config.tensorboard:

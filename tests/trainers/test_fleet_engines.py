@@ -122,6 +122,9 @@ def test_fleet_engines_compute_the_same_run(agent, extra, tmp_path):
     assert pettingzoo == batched
     assert runs[0].summary["greedy"] == runs[1].summary["greedy"]
     first, second = (torch.load(r.run_dir / "checkpoint.pt", weights_only=False) for r in runs)
+    # the engine that wrote each checkpoint, and the learner (a QMIX run's says "qmix")
+    assert (first["kind"], first["agent"]) == ("pettingzoo", agent)
+    assert (second["kind"], second["agent"]) == ("batched", agent)
     for key, value in first["network"].items():
         assert torch.equal(value, second["network"][key]), key
 

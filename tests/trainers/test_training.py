@@ -141,7 +141,7 @@ def test_fleet_shares_one_network(tmp_path):
     assert result.summary["network_layers"] == [4 * 9 + 4 + 2, 50, 4]
     data = torch.load(result.run_dir / "checkpoint.pt", weights_only=True)
     assert data["network"]["w1"].shape == (1, 42, 50), "one network for the three robots"
-    assert load_agent(result.run_dir).kind == "dqn"
+    assert load_agent(result.run_dir).kind == "pettingzoo"
     import warehouse
 
     team = warehouse.solve("fleet_3")  # graded against the team optimum, not one robot's
@@ -326,7 +326,7 @@ def test_dqn_learns_simple_1_optimally_within_the_thesis_schedule(tmp_path):
 
 
 def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path):
-    for changes, kind in [({}, "dqn"), ({"engine": "batched"}, "dqn-batched")]:
+    for changes, kind in [({}, "pettingzoo"), ({"engine": "batched"}, "batched")]:
         result = train(TrainConfig(**TINY, **changes, out=str(tmp_path / kind)))
         agent = load_agent(result.run_dir)
         assert agent.kind == kind and agent.config.map == "simple_1"
@@ -349,6 +349,6 @@ def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path
                             "specs": [{}, {}]})  # fmt: skip
     with pytest.raises(CheckpointError, match="a batch of 2 simulations in progress"):
         load_agent(batch)
-    save_checkpoint(batch, {"agent": "ppo", "config": TrainConfig().to_dict()})
+    save_checkpoint(batch, {"kind": "ppo", "config": TrainConfig().to_dict()})
     with pytest.raises(CheckpointError, match="unknown agent kind 'ppo'"):
         load_agent(batch)

@@ -44,7 +44,7 @@ from .batched_env import BatchedEnv
 from .dqn import DQNParts, checkpoint_due, mixer_state_width, vision_columns
 from .episodes import EpisodeRow
 
-KIND = "dqn-batched"
+KIND = "batched"
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,8 @@ def train_simulations(
 
     def save() -> None:
         payload = {
-            "agent": KIND,
+            "kind": KIND,
+            "agent": config.agent,
             "specs": wanted,
             "config": config.to_dict(),
             "parts": parts.state_dict(),

@@ -40,7 +40,7 @@ from .batched_env import BatchedEnv
 from .dqn import DQNParts, vision_columns
 from .episodes import EpisodeRow
 
-KIND = "dqn-many-maps"
+KIND = "many-maps"
 #: Validation layouts the summary grades the final policy on (the split for tuning: never
 #: trained on, and not the test split the suite reports).
 SUMMARY_LAYOUTS = 100
@@ -85,7 +85,8 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
         save_checkpoint(
             run.checkpoint_file,
             {
-                "agent": KIND,
+                "kind": KIND,
+                "agent": config.agent,
                 "config": config.to_dict(),
                 **policy_entries(parts.net.member_state(0)),
                 "parts": parts.state_dict(),

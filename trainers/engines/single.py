@@ -32,7 +32,7 @@ from ..runs.scalars import log_learning, log_scalars
 from .dqn import DQNParts, checkpoint_due, mixer_state_width, vision_columns
 from .wrapper import make_env
 
-KIND = "dqn"
+KIND = "pettingzoo"
 
 
 def build(config: TrainConfig, world: warehouse.WarehouseEnv):
@@ -84,7 +84,8 @@ def train(
         save_checkpoint(
             run.checkpoint_file,
             {
-                "agent": KIND,
+                "kind": KIND,
+                "agent": config.agent,
                 "config": config.to_dict(),
                 **policy_entries(parts.net.member_state(0)),
                 "parts": parts.state_dict(),

@@ -181,7 +181,8 @@ def train(
             save_checkpoint(
                 run.checkpoint_file,
                 {
-                    "agent": KIND,
+                    "kind": KIND,
+                    "agent": config.agent,
                     "config": config.to_dict(),
                     "q_table": torch.from_numpy(q.copy()),
                     "tried": torch.from_numpy(tried.copy()),

@@ -216,7 +216,8 @@ def _run_group(
         save_checkpoint(
             sim_file(Path(out), experiment, seed, ".pt"),
             {
-                "agent": "dqn-batched",
+                "kind": "batched",
+                "agent": simulation.agent,
                 "config": simulation.to_dict(),
                 **policy_entries(result.network),
                 "episodes": len(result.rows),
