@@ -67,13 +67,13 @@ def _time(fn, repeat: int) -> float:
 def breakdown(map_name: str, repeat: int) -> list[tuple[str, float]]:
     """Microseconds per env step of each component of the PettingZoo path."""
     from trainers import TrainConfig
-    from trainers.engines import single
+    from trainers.engines import pettingzoo as pettingzoo_engine
     from trainers.engines.rows import team_rows
     from trainers.worlds import make_world
 
     config = TrainConfig(map=map_name, buffer_size=2000)
     world = make_world(config)
-    env, parts = single.build(config, world)
+    env, parts = pettingzoo_engine.build(config, world)
     td = env.reset()
     # the env alone (one robot, table path)
     world.reset()

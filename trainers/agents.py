@@ -33,7 +33,7 @@ class AgentKind:
 AGENT_KINDS: dict[str, AgentKind] = {
     kind.name: kind
     for kind in (
-        AgentKind("pettingzoo", "trainers.engines.single", "Q-network, PettingZoo env"),
+        AgentKind("pettingzoo", "trainers.engines.pettingzoo", "Q-network, PettingZoo env"),
         AgentKind("batched", "trainers.engines.batched", "Q-networks of S batched simulations"),
         AgentKind("tabular", "trainers.engines.tabular", "Q-table baseline"),
         AgentKind("many-maps", "trainers.engines.many_maps", "one Q-network, many maps"),

@@ -1,7 +1,7 @@
 """The training subcommands of ``warehouse``: train, evaluate, reproduce, report, sweep.
 
 They join the ``warehouse`` command through the ``warehouse.commands`` entry point
-(:func:`register`); the world package never imports this module. Options of ``train`` are
+(:func:`add_commands`); the world package never imports this module. Options of ``train`` are
 generated from :class:`TrainConfig`'s fields (``--buffer-size``, ``--no-position``, ...), each
 with its docstring as help. Precedence, for every command (``config.command_line_values``):
 defaults < ``--preset`` < ``--config FILE`` < flags. Nothing here imports torch until a
@@ -26,7 +26,7 @@ from .errors import require_tensorboard
 TRAIN_HINT = "pip install -e '.[train]'"
 
 
-def register(sub) -> None:
+def add_commands(sub) -> None:
     """Add the training subcommands to the ``warehouse`` command's subparsers."""
     add_train_parser(sub)
     add_evaluate_parser(sub)

@@ -189,7 +189,7 @@ class TrainConfig:
         _choice("activation", self.activation, ACTIVATIONS)
         self._validate_layouts()
         network = self.agent in NETWORK_AGENTS
-        foreign = TABULAR_FIELDS if network else DQN_FIELDS
+        foreign = TABULAR_FIELDS if network else NETWORK_FIELDS
         defaults = TrainConfig.__dataclass_fields__
         for name in foreign:
             if getattr(self, name) != defaults[name].default:
@@ -392,7 +392,7 @@ def fields_where(role: str | None = None, readers: tuple[str, ...] | None = None
 
 
 #: Fields only the network agents read; ``agent = "tabular"`` refuses them unless at default.
-DQN_FIELDS = fields_where(readers=("network", "qmix"))
+NETWORK_FIELDS = fields_where(readers=("network", "qmix"))
 #: Fields only QMIX reads (its mixer); every other agent refuses them unless at default.
 QMIX_FIELDS = fields_where(readers=("qmix",))
 #: Fields only the tabular agent reads.

@@ -5,8 +5,8 @@ line on stderr, never a traceback.
 
 The world commands (``maps``, ``show``, ``solve``, ``rollout``) live here. Further commands
 come from installed packages through the entry-point group ``warehouse.commands``: each entry
-point names a callable ``register(subparsers)`` that adds its subcommands with
-``subparsers.add_parser(...)`` and sets ``func`` on each (``trainers.cli:register`` adds
+point names a callable ``add_commands(subparsers)`` that adds its subcommands with
+``subparsers.add_parser(...)`` and sets ``func`` on each (``trainers.cli:add_commands`` adds
 ``train``, ``evaluate``, ``reproduce``, ``report`` and ``sweep``). This module never imports
 a plugin itself.
 
@@ -443,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _register_plugins(sub: argparse._SubParsersAction) -> dict[str, str]:
-    """Call ``register(sub)`` of every entry point in :data:`COMMANDS_GROUP`.
+    """Call ``add_commands(sub)`` of every entry point in :data:`COMMANDS_GROUP`.
 
     Returns ``{entry point name: "ErrorType: message"}`` for those that failed; the commands a
     failing plugin had added before its error are taken out again.

@@ -56,7 +56,7 @@ def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
 
 def test_every_field_of_a_reproductions_results_is_named_in_files_md(tmp_path):
     options = ReproduceOptions(
-        [1], seeds=2, episodes=2, out=tmp_path / "r", agent=TrainConfig(max_steps=10)
+        [1], seeds=2, episodes=2, out=tmp_path / "r", agent=TrainConfig(max_steps=10), jobs=1
     )
     results = reproduce(options, progress=lambda line: None)
     assert not _undocumented(results)

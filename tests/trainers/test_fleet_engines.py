@@ -172,7 +172,7 @@ def test_the_compact_mixing_state_is_each_robots_pieces_array_and_position(world
     each observation; what is left must be the robot's pieces array (1 its own, 0.5
     another's, 0 on the floor) and its position over (M - 1, N - 1), computed here from the
     world's state."""
-    from trainers.engines.dqn import vision_columns
+    from trainers.engines.network_parts import vision_columns
 
     env = BatchedEnv([world] * 2)
     layout = env.layout

@@ -217,7 +217,7 @@ def test_every_config_field_has_one_role_and_the_lists_follow_from_them():
 
     from trainers.config import (
         BOOL_FIELDS,
-        DQN_FIELDS,
+        NETWORK_FIELDS,
         READERS,
         ROLES,
         TABULAR_FIELDS,
@@ -233,7 +233,7 @@ def test_every_config_field_has_one_role_and_the_lists_follow_from_them():
     names = {f.name for f in fields}
     assert set(AGENT_FIELDS) | set(DECIDED_FIELDS) == names
     assert not set(AGENT_FIELDS) & set(DECIDED_FIELDS)
-    assert not set(DQN_FIELDS) & set(TABULAR_FIELDS)
+    assert not set(NETWORK_FIELDS) & set(TABULAR_FIELDS)
     assert set(BOOL_FIELDS) == {f.name for f in fields if isinstance(f.default, bool)}
     learning = {f.name for f in fields if f.metadata["role"] == "learning"}
     assert not learning & set(NOT_SETTINGS), "what decides the numbers is a setting"

@@ -21,6 +21,7 @@ def test_reproduce_writes_results_and_resumes(tmp_path):
         episodes=8,
         out=tmp_path / "r",
         agent=TrainConfig(buffer_size=200, batch_size=32, max_steps=60),
+        jobs=1,
     )
     lines = []
     results = reproduce(options, progress=lines.append)
@@ -85,8 +86,9 @@ def test_reproduce_writes_results_and_resumes(tmp_path):
 def test_reproduce_and_report_command_lines(tmp_path, cli):
     out = tmp_path / "rep"
     code, stdout, err = cli(
-        "reproduce", "--experiments", "3,8", "--seeds", "2", "--episodes", "3", "--out", out
-    )
+        "reproduce", "--experiments", "3,8", "--seeds", "2", "--episodes", "3", "--out", out,
+        "--jobs", "1",  # the pool is tested by the progress test below
+    )  # fmt: skip
     assert code == 0, err
     assert "| 3 | simple_3 | 3x3 |" in stdout and "| 8 | complex_4 | none |" in stdout
     # 3 episodes never fill the thesis's memory of 10,000: said on stderr and in results.md

@@ -63,14 +63,11 @@ def _weights(path: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
+    """The uninterrupted run, trained in-process by the same command line."""
+    from warehouse.cli import main
+
     out = tmp_path_factory.mktemp("ref") / "run"
-    done = subprocess.run(
-        [sys.executable, "-m", "warehouse", "train", *ARGS, "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr
+    assert main(["train", *ARGS, "--out", str(out)]) == 0
     return out
 
 
@@ -84,25 +81,21 @@ def _kill_when(process, condition, timeout=300):
     process.wait()
 
 
-def _resume_and_compare(out: Path, reference: Path) -> str:
-    done = subprocess.run(
-        [sys.executable, "-m", "warehouse", "train", "--resume", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr
+def _resume_and_compare(out: Path, reference: Path, cli) -> str:
+    """Resume the killed run in-process (the kill itself needs the subprocess) and compare."""
+    code, _, stderr = cli("train", "--resume", str(out))
+    assert code == 0, stderr
     assert _metrics_without_wall(out / "metrics.csv") == _metrics_without_wall(
         reference / "metrics.csv"
     ), "every episode exactly once, as in the uninterrupted run"
     ref, got = _weights(reference), _weights(out)
     assert all(torch.equal(ref[k], got[k]) for k in ref), "identical final weights"
-    return done.stderr
+    return stderr
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kill_after_rows", [4, 13])
-def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_rows):
+def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_rows, cli):
     out = tmp_path / "run"
     process = _cli("train", *ARGS, "--out", str(out))
     _kill_when(
@@ -110,11 +103,11 @@ def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_row
         lambda: _rows(out / "metrics.csv") >= kill_after_rows and (out / "checkpoint.pt").exists(),
     )
     assert not (out / "summary.json").exists()
-    _resume_and_compare(out, reference)
+    _resume_and_compare(out, reference, cli)
 
 
 @pytest.mark.slow
-def test_kill_inside_a_checkpoint_write(tmp_path, reference):
+def test_kill_inside_a_checkpoint_write(tmp_path, reference, cli):
     out = tmp_path / "run"
     env = {**os.environ, PAUSE_ENV: "2"}
     process = _cli("train", *ARGS, "--out", str(out), env=env)
@@ -124,23 +117,23 @@ def test_kill_inside_a_checkpoint_write(tmp_path, reference):
 
     _kill_when(process, writing_second_checkpoint)
     assert load_checkpoint(out / "checkpoint.pt")["episodes"] >= 3, "the old one is intact"
-    _resume_and_compare(out, reference)
+    _resume_and_compare(out, reference, cli)
     assert not list(out.glob(".*.tmp-*")), "half-written files are cleaned up"
 
 
 @pytest.mark.slow
-def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference):
+def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference, cli):
     out = tmp_path / "run"
     assert ARGS[-3:] == ["--checkpoint-every", "3", "--quiet"]
     rare = [*ARGS[:-2], "1000", "--quiet"]  # checkpoints only at the end; they change nothing
     process = _cli("train", *rare, "--out", str(out))
     _kill_when(process, lambda: _rows(out / "metrics.csv") >= 1)
     assert not (out / "checkpoint.pt").exists()
-    _resume_and_compare(out, reference)
+    _resume_and_compare(out, reference, cli)
 
 
 @pytest.mark.slow
-def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference):
+def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference, cli):
     out = tmp_path / "run"
     process = _cli("train", *ARGS, "--out", str(out))
     _kill_when(
@@ -149,35 +142,22 @@ def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference):
     )
     data = (out / "checkpoint.pt").read_bytes()
     (out / "checkpoint.pt").write_bytes(data[: len(data) // 3])
-    stderr = _resume_and_compare(out, reference)
+    stderr = _resume_and_compare(out, reference, cli)
     assert "not a warehouse checkpoint (truncated" in stderr and "falling back to" in stderr
     assert str(out / "checkpoint.pt") in stderr
 
 
-def test_resume_of_a_finished_run_changes_nothing(tmp_path, reference):
+def test_resume_of_a_finished_run_changes_nothing(tmp_path, reference, cli):
     before = (reference / "metrics.csv").read_bytes()
-    done = subprocess.run(
-        [sys.executable, "-m", "warehouse", "train", "--resume", str(reference)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0 and (reference / "metrics.csv").read_bytes() == before
+    code, _, _ = cli("train", "--resume", str(reference))
+    assert code == 0 and (reference / "metrics.csv").read_bytes() == before
 
 
-def test_resume_refuses_config_flags_and_missing_runs(tmp_path):
-    done = subprocess.run(
-        [sys.executable, "-m", "warehouse", "train", "--resume", str(tmp_path), "--lr", "0.1"],
-        capture_output=True,
-        text=True,
-    )
-    assert done.returncode == 2 and "drop --lr" in done.stderr
-    done = subprocess.run(
-        [sys.executable, "-m", "warehouse", "train", "--resume", str(tmp_path)],
-        capture_output=True,
-        text=True,
-    )
-    assert done.returncode == 2 and "holds no run" in done.stderr
+def test_resume_refuses_config_flags_and_missing_runs(tmp_path, cli):
+    code, _, err = cli("train", "--resume", str(tmp_path), "--lr", "0.1")
+    assert code == 2 and "drop --lr" in err
+    code, _, err = cli("train", "--resume", str(tmp_path))
+    assert code == 2 and "holds no run" in err
 
 
 def test_determinism_same_seed_same_run_other_seed_other_run(tmp_path):
@@ -195,13 +175,10 @@ def test_determinism_same_seed_same_run_other_seed_other_run(tmp_path):
     assert not all(torch.equal(w[0][k], w[2][k]) for k in w[0])
 
 
-def test_non_finite_loss_stops_with_a_clear_message_and_keeps_the_checkpoint(tmp_path):
+def test_non_finite_loss_stops_with_a_clear_message_and_keeps_the_checkpoint(tmp_path, cli):
     out = tmp_path / "nan"
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "warehouse",
+    code, _, err = cli(
+        *[
             "train",
             "--map",
             "simple_1",
@@ -222,14 +199,11 @@ def test_non_finite_loss_stops_with_a_clear_message_and_keeps_the_checkpoint(tmp
             "--out",
             str(out),
             "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+        ]
     )
-    assert done.returncode == 1, done.stderr
-    line = done.stderr.strip().splitlines()[-1]
-    assert "non-finite" in line and "episode" in line and "Traceback" not in done.stderr
+    assert code == 1, err
+    line = err.strip().splitlines()[-1]
+    assert "non-finite" in line and "episode" in line and "Traceback" not in err
     if (out / "checkpoint.pt").exists():
         data = load_checkpoint(out / "checkpoint.pt")
         assert all(torch.isfinite(v).all() for v in data["network"].values())
@@ -256,7 +230,7 @@ def test_tabular_resume_is_exact(tmp_path):
 
 
 @pytest.mark.slow
-def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path):
+def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path, cli):
     import json
 
     common = [
@@ -275,13 +249,8 @@ def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path):
     config = tmp_path / "agent.toml"
     config.write_text("buffer_size = 200\nbatch_size = 32\nmax_steps = 60\n")
     whole = tmp_path / "whole"
-    done = subprocess.run(
-        [sys.executable, "-m", "warehouse", *common, "--config", str(config), "--out", str(whole)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr
+    code, _, err = cli(*common, "--config", str(config), "--out", str(whole))
+    assert code == 0, err
     part = tmp_path / "part"
     process = _cli(*common, "--config", str(config), "--out", str(part))
     _kill_when(
@@ -292,14 +261,9 @@ def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path):
             else False
         ),
     )
-    done = subprocess.run(
-        [sys.executable, "-m", "warehouse", *common, "--config", str(config), "--out", str(part)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr
-    assert "resuming 1 interrupted batch(es) from their checkpoints" in done.stdout
+    code, stdout, err = cli(*common, "--config", str(config), "--out", str(part))
+    assert code == 0, err
+    assert "resuming 1 interrupted batch(es) from their checkpoints" in stdout
     for path in sorted((whole / "simulations").glob("*.json")):
         a = json.loads(path.read_text())
         b = json.loads((part / "simulations" / path.name).read_text())

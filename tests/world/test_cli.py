@@ -118,13 +118,13 @@ class FakeEntryPoint:
         return self.target
 
 
-def register_hello(sub) -> None:
+def add_hello(sub) -> None:
     p = sub.add_parser("hello", help="say hello")
     p.add_argument("--name", default="world")
     p.set_defaults(func=lambda args: print(f"hello {args.name}"))
 
 
-def register_then_fail(sub) -> None:
+def add_then_fail(sub) -> None:
     sub.add_parser("half", help="added before the plugin fails").set_defaults(func=print)
     raise RuntimeError("broken plugin\nsecond line")
 
@@ -144,7 +144,7 @@ def plugins(monkeypatch):
 
 
 def test_a_plugin_adds_a_command(plugins, capsys):
-    plugins(FakeEntryPoint("demo", register_hello))
+    plugins(FakeEntryPoint("demo", add_hello))
     assert main(["hello", "--name", "robots"]) == 0
     assert capsys.readouterr().out == "hello robots\n"
     assert warehouse.cli.build_parser().plugin_failures == {}
@@ -153,8 +153,8 @@ def test_a_plugin_adds_a_command(plugins, capsys):
 def test_a_failing_plugin_leaves_the_world_commands_working(plugins, capsys):
     plugins(
         FakeEntryPoint("missing", ModuleNotFoundError("No module named 'torch'")),
-        FakeEntryPoint("half", register_then_fail),
-        FakeEntryPoint("demo", register_hello),
+        FakeEntryPoint("half", add_then_fail),
+        FakeEntryPoint("demo", add_hello),
     )
     parser = warehouse.cli.build_parser()
     assert parser.plugin_failures == {
@@ -183,10 +183,10 @@ def test_a_failing_plugin_is_reported_only_for_an_unknown_command(plugins, capsy
 
 
 def test_the_trainers_commands_are_declared_as_an_entry_point():
-    """pyproject.toml declares ``trainers.cli:register``; read from the installed metadata
+    """pyproject.toml declares ``trainers.cli:add_commands``; read from the installed metadata
     without importing it."""
     entries = {e.name: e.value for e in metadata.entry_points(group=COMMANDS_GROUP)}
-    assert entries.get("trainers") == "trainers.cli:register"
+    assert entries.get("trainers") == "trainers.cli:add_commands"
 
 
 # -- version, descriptions, closed pipes, counts ---------------------------------------------

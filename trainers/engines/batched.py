@@ -41,8 +41,8 @@ from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
 from .batched_env import BatchedEnv
-from .dqn import DQNParts, checkpoint_due, mixer_state_width, vision_columns
 from .episodes import EpisodeRow
+from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 
 KIND = "batched"
 
@@ -193,7 +193,7 @@ def build(specs: list[SimulationSpec], config: TrainConfig):
     its own map and observation settings), or S copies of one fleet world over the rules."""
     state_width = mixer_state_width(config, specs[0].world.layout())
     env = BatchedEnv([s.world for s in specs], world_state=state_width > 0)
-    parts = DQNParts.build(
+    parts = NetworkParts.build(
         config,
         env.obs_widths,
         [s.seed for s in specs],
@@ -205,7 +205,7 @@ def build(specs: list[SimulationSpec], config: TrainConfig):
 
 
 def _finish(
-    spec: SimulationSpec, i: int, parts: DQNParts, wall: float, config: TrainConfig
+    spec: SimulationSpec, i: int, parts: NetworkParts, wall: float, config: TrainConfig
 ) -> SimulationResult:
     world = spec.world.build()
     robots = len(world.possible_agents)

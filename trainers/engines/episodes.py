@@ -1,6 +1,6 @@
 """Episode bookkeeping of S simulations of n robots, from the steps of collected batches.
 
-Every DQN engine converts its collected batch into the same arrays (``StepArrays``) and feeds
+Every network engine converts its collected batch into the same arrays (``StepArrays``) and feeds
 them here, so a simulation's metrics rows are computed by one piece of code whatever engine ran
 it. A simulation stops recording rows once it has ``limit`` episodes, but keeps counting the
 episode in progress, so a finished run can be extended exactly (``--resume --episodes``).

@@ -3,12 +3,12 @@
 A run with ``TrainConfig.layouts`` (the generalisation agent, docs/GENERALISATION.md) trains
 one network from W = ``envs`` one-robot worlds of :class:`~trainers.engines.batched_env.
 BatchedEnv`, each episode a level of the source's training split
-(:mod:`trainers.engines.levels`). It is built from the parts every DQN engine shares
-(:class:`~trainers.engines.dqn.DQNParts` with one member over W worlds): TorchRL's collector
-steps the W worlds with the one acting policy, every env step stores W team rows (n = 1) in
-the one replay memory, ``updates_per_step`` updates run after every ``update_every``-th
-stored row once the memory is full (or the warm-up is over), and the exploration schedule
-decays once per episode of any world.
+(:mod:`trainers.engines.levels`). It is built from the parts every network engine shares
+(:class:`~trainers.engines.network_parts.NetworkParts` with one member over W worlds):
+TorchRL's collector steps the W worlds with the one acting policy, every env step stores W
+team rows (n = 1) in the one replay memory, ``updates_per_step`` updates run after every
+``update_every``-th stored row once the memory is full (or the warm-up is over), and the
+exploration schedule decays once per episode of any world.
 
 ``metrics.csv`` gets one row per episode in the order they end (world by world within a
 step); its ``env_steps`` counts the steps of all W worlds up to the end of the collector batch
@@ -37,8 +37,8 @@ from ..runs.scalars import log_learning, log_scalars
 from ..settings import changed_settings, preset_entries
 from ..worlds import ManyMapsSpec
 from .batched_env import BatchedEnv
-from .dqn import DQNParts, vision_columns
 from .episodes import EpisodeRow
+from .network_parts import NetworkParts, vision_columns
 
 KIND = "many-maps"
 #: Validation layouts the summary grades the final policy on (the split for tuning: never
@@ -46,10 +46,10 @@ KIND = "many-maps"
 SUMMARY_LAYOUTS = 100
 
 
-def build(config: TrainConfig) -> tuple[BatchedEnv, DQNParts]:
+def build(config: TrainConfig) -> tuple[BatchedEnv, NetworkParts]:
     """``(env, parts)``: the W worlds and the learning parts of their one member."""
     env = BatchedEnv(ManyMapsSpec.of(config))
-    parts = DQNParts.build(
+    parts = NetworkParts.build(
         config,
         [env.obs_widths[0]],
         [config.seed],
@@ -137,7 +137,7 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
     return summary(config, parts, int(episodes.env_steps.sum()), wall, env)
 
 
-def summary(config: TrainConfig, parts: DQNParts, env_steps: int, wall: float, env) -> dict:
+def summary(config: TrainConfig, parts: NetworkParts, env_steps: int, wall: float, env) -> dict:
     """``summary.json`` of a many-maps run: the training source and the greedy policy graded
     on :data:`SUMMARY_LAYOUTS` layouts of its validation split (or the maps themselves, for a
     list)."""

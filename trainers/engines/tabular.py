@@ -163,7 +163,7 @@ def train(
         schedule.end_episodes(np.ones(1, dtype=bool))
         if optimistic:
             replay(q, tried, table, config)
-        row = EpisodeRow(  # the one row of metrics.csv, as the DQN engines write it
+        row = EpisodeRow(  # the one row of metrics.csv, as the network engines write it
             episode=episode,
             total_return=total,
             steps=step,

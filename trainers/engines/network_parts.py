@@ -1,4 +1,5 @@
-"""What every DQN engine is made of, built and checkpointed in one place.
+"""What every network engine is made of (any learner on the Q-network: dqn, vdn, qmix),
+built and checkpointed in one place.
 
 An engine (one run through PettingZoo, or S simulations of the batched env) differs only in its
 env; both emit the grouped robot layout (n = 1 for one robot), so a collected batch becomes
@@ -45,7 +46,7 @@ NO_LIMIT = 1 << 62
 
 
 @dataclass
-class DQNParts:
+class NetworkParts:
     """The learning side of S simulations (seeds ``seeds``) of ``robots`` robots each; with
     ``config.agent_id`` in a fleet, the network's inputs are the widths plus n.
     ``vision_columns``: the observation's leading columns that hold the vision windows
@@ -71,7 +72,7 @@ class DQNParts:
         mask: bool = True,
         worlds: int = 1,
         state_width: int = 0,
-    ) -> DQNParts:
+    ) -> NetworkParts:
         """The parts of S simulations reading the grouped layout; ``mask``: whether the env
         writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not);
         ``worlds``: W worlds per member (one member only: a many-maps run), whose episodes

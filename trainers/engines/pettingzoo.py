@@ -7,10 +7,10 @@ memory is full), log each episode that ended, checkpoint at the end of the batch
 ``checkpoint_every``-th episode ended. Any number of robots, one loop: a fleet's robots share
 one network.
 
-The run is a batch of one of the parts every engine shares (:mod:`trainers.engines.dqn`), so
-it computes exactly what the batched engine computes for the same seed. A checkpoint holds
-those parts, the episode in progress in the world and the wall time, so ``resume`` continues a
-killed run exactly.
+The run is a batch of one of the parts every engine shares
+(:mod:`trainers.engines.network_parts`), so it computes exactly what the batched engine
+computes for the same seed. A checkpoint holds those parts, the episode in progress in the
+world and the wall time, so ``resume`` continues a killed run exactly.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
-from .dqn import DQNParts, checkpoint_due, mixer_state_width, vision_columns
+from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 from .wrapper import make_env
 
 KIND = "pettingzoo"
@@ -41,7 +41,7 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
     env = make_env(world, config.seed, return_state=state_width > 0)
     robots = len(world.possible_agents)
     width = int(env.observation_spec[OBS_KEY].shape[-1])
-    parts = DQNParts.build(
+    parts = NetworkParts.build(
         config,
         [width],
         [config.seed],
