@@ -159,10 +159,8 @@ def optimal_entry(layout: warehouse.Layout, collect: str = "step") -> dict:
 
 
 def _ceiling(layout: warehouse.Layout, gamma: float, collect: str = "step") -> dict | None:
-    """What the gamma-discounted optimal policy earns (one robot); None for a fleet or a map
-    beyond the solver."""
-    if layout.n_robots > 1:
-        return None
+    """What the gamma-discounted optimal policy earns (a fleet's: the joint plan best for the
+    discounted team return); None for a map beyond the solvers."""
     try:
         return warehouse.gamma_ceiling(layout, gamma, collect=collect).as_dict()
     except warehouse.SolverError:

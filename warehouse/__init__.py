@@ -23,6 +23,7 @@ from . import warehouse_v0, warehouse_v1, warehouse_v2
 from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env
 from .episodes import Episode, run_episode
+from .fleet_ceiling import FleetCeiling
 from .fleet_solver import FleetSolution
 from .generator import GeneratorError, generate_map
 from .gym_env import ENV_ID, PieceCollectEnv, register
@@ -68,6 +69,7 @@ __all__ = [
     "UP",
     "Action",
     "Ceiling",
+    "FleetCeiling",
     "FleetSolution",
     "GeneratorError",
     "Layout",

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .fleet_ceiling import FleetCeiling, fleet_gamma_ceiling
 from .maps import load_map
 from .solver import MAX_SOLVER_STATES, SolverError, TaskResult, classify, solve
 from .tables import StateSpaceTooLarge, compile_transitions
@@ -52,22 +53,22 @@ def gamma_ceiling(
     max_steps: int = 500,
     max_states: int = MAX_SOLVER_STATES,
     collect: str = "step",
-) -> Ceiling:
-    """The ceiling of discount ``gamma`` (in (0, 1]) for the one robot of ``layout`` (under
-    the collect mode ``collect``).
+) -> Ceiling | FleetCeiling:
+    """The ceiling of discount ``gamma`` (in (0, 1]) for the robots of ``layout`` (under
+    the collect mode ``collect``): for one robot a :class:`Ceiling`, for a fleet the joint
+    plan best for the discounted team return (:mod:`warehouse.fleet_ceiling`, a
+    :class:`~warehouse.fleet_ceiling.FleetCeiling`; ``steps`` is its makespan).
 
-    Ties between actions of equal discounted value go to the lowest action, as an argmax does.
-    Raises :class:`~warehouse.solver.SolverError` for a fleet, a state space beyond
-    ``max_states``, or a gamma outside (0, 1].
+    Ties between actions of equal discounted value go to the lowest action, as an argmax does
+    (a fleet's ties keep the team optimum's plan). Raises
+    :class:`~warehouse.solver.SolverError` for a state space beyond ``max_states`` (for a
+    fleet: joint states in one step of its search), or a gamma outside (0, 1].
     """
     layout = load_map(layout)
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
         raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
-    if layout.n_robots != 1:
-        raise SolverError(
-            f"map {layout.name!r} has {layout.n_robots} robots; the gamma ceiling is computed "
-            "for one robot"
-        )
+    if layout.n_robots != 1:  # the team's: the joint plan best for the discounted team return
+        return fleet_gamma_ceiling(layout, gamma, rewards, max_steps, max_states, collect)
     optimum = solve(layout, rewards, max_states, collect=collect)
     try:
         table = compile_transitions(layout, rewards, max_states=max_states, collect=collect)

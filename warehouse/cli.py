@@ -112,13 +112,13 @@ def _gamma(value: float) -> float:
 
 def _ceiling_text(layout: Layout, gamma: float) -> str:
     """``16 steps, 584`` (with its pieces when it leaves some), or why there is none."""
-    if layout.n_robots > 1:
-        return "n/a (fleet)"
     try:
         c = gamma_ceiling(layout, gamma)
     except SolverError:
         return "too large to solve"
     text = f"{count(c.steps, 'step')}, {c.total_return:g}"
+    if layout.n_robots > 1:
+        text += " (team)"
     if c.pieces < layout.n_pieces:
         text += f" ({c.pieces} of {layout.n_pieces} pieces)"
     return text
@@ -202,8 +202,6 @@ def cmd_solve(args: argparse.Namespace) -> None:
 
 def _solve(layout: Layout, args: argparse.Namespace) -> None:
     plan = solve(layout, collect=args.collect)
-    if args.gamma is not None and isinstance(plan, FleetSolution):
-        raise UsageError("--gamma: the ceiling is computed for one robot, not a fleet")
     ceiling = None
     if args.gamma is not None:
         ceiling = gamma_ceiling(layout, _gamma(args.gamma), collect=args.collect)
@@ -211,10 +209,23 @@ def _solve(layout: Layout, args: argparse.Namespace) -> None:
         if args.json:
             data = plan.as_dict()
             keys = ("steps", "return", "actions", "makespan", "sum_of_steps", "exact", "bound")
-            print(json.dumps({key: data[key] for key in keys}))
+            data = {key: data[key] for key in keys}
+            if ceiling is not None:
+                data["ceiling"] = {
+                    key: ceiling.as_dict()[key]
+                    for key in ("return", "makespan", "pieces", "result", "discounted_return")
+                }
+            print(json.dumps(data))
         else:
             print(_team_summary(plan))
             print("\n".join(_robot_lines(plan)))
+            if ceiling is not None:
+                print(
+                    f"gamma {ceiling.gamma:g} ceiling (team): makespan "
+                    f"{count(ceiling.makespan, 'step')}, team return {ceiling.total_return:g}, "
+                    f"{ceiling.pieces} of {count(layout.n_pieces, 'piece')}, "
+                    f"{ceiling.result.value}"
+                )
         return
     if args.json:
         data = {"steps": plan.steps, "return": plan.total_return, "actions": list(plan.actions)}

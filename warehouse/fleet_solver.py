@@ -50,7 +50,7 @@ import numpy as np
 from . import rules
 from .tables import StateSpaceTooLarge, compile_transitions
 from .types import Layout, Rewards, State
-from .values import SolverError, best_values
+from .values import SolverError, best_split, best_values
 
 #: Joint states the exact fleet search may hold before it settles for a plan and a bound.
 MAX_FLEET_STATES = 1 << 20
@@ -241,7 +241,7 @@ class _FleetSearch:
             groups.append(self.alone[cells[:, -1]])
         acc = groups[0]
         for group in groups[1:-1]:
-            acc = _merge(acc, group)
+            acc = best_split(acc, group)
         subsets = np.arange(1 << self.p)
         mine = remaining[:, None] & subsets[None, :]
         rest = remaining[:, None] & ~subsets[None, :]
@@ -579,37 +579,11 @@ def _alonebest_values(table) -> np.ndarray:
     return lone - table.rewards.delivery * counts[None, :]  # the table pays them at the goal
 
 
-@lru_cache(maxsize=8)
-def _subset_pairs(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All (A, S) with S a subset of A, sorted by A; and where each A's run starts."""
-    a_list, s_list = [], []
-    for a in range(1 << p):
-        s = a
-        while True:
-            a_list.append(a)
-            s_list.append(s)
-            if s == 0:
-                break
-            s = (s - 1) & a
-    a_arr, s_arr = np.array(a_list), np.array(s_list)
-    order = np.argsort(a_arr, kind="stable")
-    a_arr, s_arr = a_arr[order], s_arr[order]
-    starts = np.flatnonzero(np.r_[True, np.diff(a_arr) != 0])
-    return a_arr, s_arr, starts
-
-
-def _merge(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """(..., 2^P): the best split of each piece set A between two groups of robots."""
-    p = left.shape[-1].bit_length() - 1
-    a, s, starts = _subset_pairs(p)
-    return np.maximum.reduceat(left[..., a ^ s] + right[..., s], starts, axis=-1)
-
-
 def _pair_values(alone: np.ndarray) -> np.ndarray:
     """(F, F, 2^P): the best split of each piece set between two lone robots."""
     f, size = alone.shape
     out = np.empty((f, f, size))
-    step = max(1, (1 << 22) // max(1, f * len(_subset_pairs(size.bit_length() - 1)[0])))
+    step = max(1, (1 << 22) // max(1, f * 3 ** (size.bit_length() - 1)))  # 3^P (A, S) pairs
     for lo in range(0, f, step):
-        out[lo : lo + step] = _merge(alone[lo : lo + step, None, :], alone[None, :, :])
+        out[lo : lo + step] = best_split(alone[lo : lo + step, None, :], alone[None, :, :])
     return out

@@ -5,6 +5,8 @@ solver raises.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .tables import Transitions
@@ -39,4 +41,31 @@ def best_values(table: Transitions) -> tuple[np.ndarray, np.ndarray]:
     raise SolverError("the search did not converge (rewards with a paying cycle?)")
 
 
-__all__ = ["MAX_SOLVER_STATES", "SolverError", "best_values", "continuation"]
+@lru_cache(maxsize=8)
+def _subset_pairs(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All (A, S) with S a subset of A, sorted by A; and where each A's run starts."""
+    a_list, s_list = [], []
+    for a in range(1 << p):
+        s = a
+        while True:
+            a_list.append(a)
+            s_list.append(s)
+            if s == 0:
+                break
+            s = (s - 1) & a
+    a_arr, s_arr = np.array(a_list), np.array(s_list)
+    order = np.argsort(a_arr, kind="stable")
+    a_arr, s_arr = a_arr[order], s_arr[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(a_arr) != 0])
+    return a_arr, s_arr, starts
+
+
+def best_split(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """(..., 2^P) float64: the best split of each piece set A between two groups of robots,
+    ``max over S subset of A of left[A - S] + right[S]`` (left and right (..., 2^P) float64)."""
+    p = left.shape[-1].bit_length() - 1
+    a, s, starts = _subset_pairs(p)
+    return np.maximum.reduceat(left[..., a ^ s] + right[..., s], starts, axis=-1)
+
+
+__all__ = ["MAX_SOLVER_STATES", "SolverError", "best_split", "best_values", "continuation"]

@@ -247,6 +247,11 @@ def test_fleet_suite_writes_team_results_and_resumes(tmp_path, cli):
         assert row["optimal_makespan"] == optimum.makespan and row["optimum_exact"]
         assert row["robots"] == 2 and len(row["results"]) == 2
         assert row["greedy_mean_makespan"] <= 30 and row["final_robot_blocks_per_episode"] >= 0
+        # the team's gamma ceiling at the suite's gamma 0.95 is the team optimum here
+        assert (row["ceiling_return"], row["ceiling_makespan"]) == (380.0, 11)
+        at = sum(r >= 380 for r in row["greedy_returns"])
+        assert f"| {row['optimally_performed']} of 2 | {at} of 2 | " in out
+    assert "| at the gamma ceiling |" in out
     sims = sorted(p.name for p in (tmp_path / "f" / "simulations").glob("*.json"))
     assert len(sims) == 6
     saved = json.loads((tmp_path / "f" / "simulations" / f"exp{ids[2]}-seed1.json").read_text())

@@ -396,12 +396,13 @@ def test_show_and_maps_give_the_team_optimum(capsys):
 
 
 def test_the_rules_list_the_bundled_fleets_with_their_team_optima():
-    """docs/RULES.md section 6.4's table is the solver's."""
+    """docs/RULES.md section 6.4's table is the solver's and the gamma ceiling's."""
     from tests.helpers import ROOT
 
     text = (ROOT / "docs" / "RULES.md").read_text()
     for name in FLEETS:
         layout, plan = load_map(name), solve(name)
+        ceiling = warehouse.gamma_ceiling(name, 0.95)
         row = next(line for line in text.splitlines() if line.startswith(f"| `{name}`"))
         numbers = [cell.strip() for cell in row.strip("|").split("|")][1:]
         assert numbers == [
@@ -410,4 +411,5 @@ def test_the_rules_list_the_bundled_fleets_with_their_team_optima():
             str(plan.makespan),
             str(plan.sum_of_steps),
             f"{plan.total_return:g}",
+            f"{ceiling.makespan}, {ceiling.total_return:g}",
         ], name

@@ -147,9 +147,7 @@ def test_ceiling_of_the_thesis_discount_on_the_larger_map_and_with_gamma_099():
         assert gamma_ceiling(name, 0.95).total_return == warehouse.solve(name).total_return
 
 
-def test_ceiling_refuses_fleets_and_bad_gammas():
-    with pytest.raises(SolverError, match="one robot"):
-        gamma_ceiling("fleet_3", 0.95)
+def test_ceiling_refuses_bad_gammas():
     for gamma in (0, 1.5, -0.1):
         with pytest.raises(SolverError, match="gamma must be a number in"):
             gamma_ceiling("simple_3", gamma)
@@ -171,7 +169,20 @@ def test_solve_and_maps_show_the_ceiling(capsys):
     assert main(["maps", "--gamma", "0.99"]) == 0
     row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("warehouse_10x12"))
     assert row.rstrip().endswith("40 steps, 960")
-    assert main(["solve", "fleet_3", "--gamma", "0.9"]) == 2
+    assert main(["solve", "fleet_3", "--gamma", "0.95", "--json"]) == 0  # the team's ceiling
+    data = json.loads(capsys.readouterr().out)
+    assert data["return"] == 773 and data["makespan"] == 14
+    assert {k: data["ceiling"][k] for k in ("return", "makespan", "pieces", "result")} == {
+        "return": 771.0, "makespan": 12, "pieces": 4, "result": "suboptimally performed"
+    }  # fmt: skip
+    assert main(["solve", "fleet_3", "--gamma", "0.95"]) == 0
+    assert "gamma 0.95 ceiling (team): makespan 12 steps, team return 771, 4 of 4 pieces" in (
+        capsys.readouterr().out
+    )
+    assert main(["maps"]) == 0
+    row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("fleet_3"))
+    assert row.rstrip().endswith("12 steps, 771 (team)")
+    assert main(["solve", "fleet_3", "--gamma", "1.5"]) == 2
     assert main(["maps", "--gamma", "2"]) == 2
     assert parse_size("7X9") == (7, 9)
 

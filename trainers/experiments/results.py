@@ -50,12 +50,14 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
         optimum = warehouse.solve(name, collect=collect)
         robots = warehouse.load_map(name).n_robots
         stderr = float(finals.std(ddof=1) / math.sqrt(len(finals))) if len(finals) > 1 else None
-        fleet = {}
-        if robots == 1:
-            ceiling = warehouse.gamma_ceiling(name, options.agent.gamma, collect=collect)
-            fleet = {"ceiling_return": ceiling.total_return, "ceiling_result": ceiling.result.value}
-        else:
-            fleet = {
+        ceiling = _gamma_ceiling(name, options.agent.gamma, collect)
+        fleet = {
+            "ceiling_return": None if ceiling is None else ceiling.total_return,
+            "ceiling_result": None if ceiling is None else ceiling.result.value,
+        }
+        if robots > 1:
+            fleet |= {
+                "ceiling_makespan": None if ceiling is None else ceiling.makespan,
                 "optimal_makespan": optimum.makespan,
                 "optimal_sum_of_steps": optimum.sum_of_steps,
                 "optimum_exact": optimum.exact,
@@ -238,13 +240,27 @@ def _grades(results: dict, describe) -> list[str]:
     return lines
 
 
-def _ceiling_cell(x: dict, gamma: float) -> str:
+def _gamma_ceiling(name: str, gamma: float, collect: str = "step"):
+    """The map's gamma ceiling (a fleet's: the team's), or None beyond the solvers."""
+    import warehouse
+
+    try:
+        return warehouse.gamma_ceiling(name, gamma, collect=collect)
+    except warehouse.SolverError:
+        return None
+
+
+def _ceiling_return(x: dict, gamma: float) -> float | None:
     """The gamma ceiling's return (computed here for results written before it was kept)."""
     if x.get("ceiling_return") is None:
-        import warehouse
+        ceiling = _gamma_ceiling(x["map"], gamma)
+        return None if ceiling is None else ceiling.total_return
+    return x["ceiling_return"]
 
-        return f"{warehouse.gamma_ceiling(x['map'], gamma).total_return:g}"
-    return f"{x['ceiling_return']:g}"
+
+def _ceiling_cell(x: dict, gamma: float) -> str:
+    value = _ceiling_return(x, gamma)
+    return "unknown" if value is None else f"{value:g}"
 
 
 def generated_summary(results: dict) -> list[dict]:
@@ -330,18 +346,25 @@ def fleet_markdown(results: dict) -> str:
     """``results.md`` of the fleets suite: every learner on every fleet map against the team
     optimum (docs/FLEETS.md explains the columns)."""
     lines = _heading(results, "Fleets: every bundled fleet map x dqn, vdn, qmix")
+    gamma = results.get("settings", {}).get("agent", {}).get("gamma", 0.95)
     lines += [
-        "| # | map | robots | learner | optimally performed | greedy mean team return "
-        "(team optimum) | greedy mean makespan (optimum) | final mean return | robot blocks "
-        "per episode, last 50 / greedy | s / simulation |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| # | map | robots | learner | optimally performed | at the gamma ceiling | greedy "
+        "mean team return (team optimum, gamma ceiling) | greedy mean makespan (optimum) | "
+        "final mean return | robot blocks per episode, last 50 / greedy | s / simulation |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for x in results["experiments"]:
         exact = "" if x["optimum_exact"] else ", bound"
+        ceiling = _ceiling_return(x, gamma)
+        returns = x.get("greedy_returns")  # absent from results written before 0.2
+        at = "-"
+        if ceiling is not None and returns is not None:
+            at = f"{sum(r >= ceiling - 1e-9 for r in returns)} of {x['simulations']}"
         lines.append(
             f"| {x['id']} | {x['map']} | {x['robots']} | {x['agent']} | "
-            f"{x['optimally_performed']} of {x['simulations']} | "
-            f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}{exact}) | "
+            f"{x['optimally_performed']} of {x['simulations']} | {at} | "
+            f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}{exact}, "
+            f"{_ceiling_cell(x, gamma)}) | "
             f"{x['greedy_mean_makespan']:.1f} ({x['optimal_makespan']}) | "
             f"{x['final_mean_return']:.1f} | {x['final_robot_blocks_per_episode']:.1f} / "
             f"{x['greedy_mean_robot_blocks']:.1f} | {x['mean_time_per_simulation_s']:.1f} |"
@@ -352,7 +375,10 @@ def fleet_markdown(results: dict) -> str:
         "",
         "The greedy episode is one episode of every robot's argmax after the last training "
         "episode; makespan is its steps until the last robot left. Robot blocks count the "
-        "moves refused because of another robot, summed over the robots.",
+        "moves refused because of another robot, summed over the robots. The gamma ceiling is "
+        "the team return of the joint plan exactly optimal for the discounted team return at "
+        "the agent's gamma (`warehouse solve MAP --gamma G`); at the ceiling counts the "
+        "simulations whose greedy team return reaches it.",
         "",
         "![mean team return per episode](figure_returns.png)",
         "",
