@@ -8,9 +8,10 @@ Prints the machine and a table; each figure is the best of ``R`` timed runs (def
   with 2 and 4 robots: the PettingZoo env on its default backend, the fleet lookups of
   ``warehouse/fleet_tables.py``.
 * ``... backend rules``: the PettingZoo env forced onto :func:`warehouse.rules.step`.
-* ``rware-tiny-2ag-v2`` / ``rware-tiny-4ag-v2``: RWARE (``pip install rware``), random actions
-  through its Gymnasium env without the checker, the same number of agents as the fleet rows;
-  fleet rows show ``x RWARE`` against the RWARE row with as many agents.
+* ``rware-tiny-2ag-v2`` / ``rware-tiny-4ag-v2``, and ``rware-small-`` / ``rware-medium-`` with 6
+  and 8 agents: RWARE (``pip install rware``), random actions through its Gymnasium env
+  without the checker, as many agents as the fleet rows; fleet rows show ``x RWARE`` against
+  the RWARE row with as many agents (tiny for 2 and 4, small for 6 and 8).
 * ``rules.step MAP, B worlds``: :func:`warehouse.rules.step` called directly on a batch of B
   worlds; steps/s counts world-steps (B per call).
 
@@ -160,14 +161,14 @@ def minigrid_rate(steps: int) -> float | None:
     return steps / (time.perf_counter() - start)
 
 
-def rware_rate(n_agents: int, steps: int) -> float | None:
-    """Random-action steps per second of ``rware-tiny-{n}ag-v2``; None without rware."""
+def rware_rate(n_agents: int, steps: int, size: str = "tiny") -> float | None:
+    """Random-action steps per second of ``rware-{size}-{n}ag-v2``; None without rware."""
     try:
         import gymnasium
         import rware  # noqa: F401  (registers the envs)
     except ImportError:
         return None
-    env = gymnasium.make(f"rware-tiny-{n_agents}ag-v2", disable_env_checker=True).unwrapped
+    env = gymnasium.make(f"rware-{size}-{n_agents}ag-v2", disable_env_checker=True).unwrapped
     actions = np.random.default_rng(0).integers(0, 5, size=(steps, n_agents)).tolist()
     env.reset(seed=0)
     start = time.perf_counter()
@@ -192,12 +193,14 @@ def main() -> None:
     mini = minigrid_rate(few)  # None without minigrid
     if mini is not None and args.repeat > 1:
         mini = max(mini, best_rate(args.repeat - 1, minigrid_rate, few))
-    rware = {n: rware_rate(n, few) for n in (2, 4)}
-    if args.repeat > 1 and None not in rware.values():
-        rware = {
-            n: max(rate, best_rate(args.repeat - 1, rware_rate, n, few))
-            for n, rate in rware.items()
+    sizes = {2: ("tiny",), 4: ("tiny",), 6: ("small", "medium"), 8: ("small", "medium")}
+    rware_rows = {(n, s): rware_rate(n, few, s) for n, group in sizes.items() for s in group}
+    if args.repeat > 1 and None not in rware_rows.values():
+        rware_rows = {
+            (n, s): max(rate, best_rate(args.repeat - 1, rware_rate, n, few, s))
+            for (n, s), rate in rware_rows.items()
         }
+    rware = {n: rware_rows[(n, group[0])] for n, group in sizes.items()}  # the x RWARE column
     rows = []
     fleet_steps = args.steps // 2
     for map_name, size in (("simple_3", "5x5"), ("complex_4", "7x7")):
@@ -208,7 +211,7 @@ def main() -> None:
         for n in (1, 2):
             rate = best_rate(args.repeat, warehouse_rate, map_name, n, few, "rules")
             rows.append((f"{label} backend rules", n, rate))
-    for map_name in ("fleet_corridor", "fleet_split", "fleet_3", "fleet_4"):
+    for map_name in ("fleet_corridor", "fleet_split", "fleet_3", "fleet_4", "fleet_6", "fleet_8"):
         layout = warehouse.load_map(map_name)
         label = f"warehouse {map_name} ({layout.height}x{layout.width})"
         n = layout.n_robots
@@ -221,9 +224,9 @@ def main() -> None:
             rows.append((f"rules.step complex_4, {worlds}", n, rate))
     if mini is not None:
         rows.append(("MiniGrid-Empty-5x5-v0", 1, mini))
-    for n, rate in rware.items():
+    for (n, size), rate in rware_rows.items():
         if rate is not None:
-            rows.append((f"rware-tiny-{n}ag-v2", n, rate))
+            rows.append((f"rware-{size}-{n}ag-v2", n, rate))
     print(f"{'env':40} {'robots':>6} {'steps/s':>12} {'x MiniGrid':>11} {'x RWARE':>9}")
     for name, n, rate in rows:
         ratio = f"{rate / mini:10.1f}x" if mini else "       n/a"

@@ -206,6 +206,8 @@ class WarehouseEnv(ParallelEnv):
     | complex_4       | 7x7   | 4      | 1      | thesis experiments 7-8                |
     | fleet_3         | 7x9   | 4      | 3      | a fleet                               |
     | fleet_4         | 10x10 | 6      | 4      | four robots, one goal in the middle   |
+    | fleet_6         | 12x12 | 6      | 6      | six robots in a shelved store         |
+    | fleet_8         | 16x16 | 8      | 8      | eight robots; a plan and a bound      |
     | fleet_corridor  | 4x13  | 2      | 2      | two robots, one must yield            |
     | fleet_split     | 5x13  | 4      | 2      | two robots, splitting the pieces pays |
     | warehouse_10x12 | 10x12 | 5      | 1      | a larger map                          |

@@ -44,7 +44,7 @@ from itertools import product
 import numpy as np
 
 from . import rules
-from .fleet_solver import MAX_FLEET_ROBOTS, check_fleet_rewards, solve_fleet
+from .fleet_solver import MAX_EXACT_ROBOTS, check_fleet_rewards, solve_fleet
 from .solver import classify
 from .tables import StateSpaceTooLarge, compile_transitions
 from .types import Layout, Rewards, State
@@ -52,7 +52,10 @@ from .values import SolverError, best_split
 
 #: Joint states one time layer of the search may hold; beyond it the ceiling is refused with
 #: the size it reached.
-MAX_CEILING_STATES = 1 << 20
+MAX_CEILING_STATES = 1 << 16
+#: Joint moves one step of the search may try (states x joint actions); beyond it the ceiling
+#: is refused with the count (a few seconds of ``rules.step`` here at the limit).
+MAX_CEILING_MOVES = 1 << 18
 #: Value iteration of the lone values stops when no value moves by more than this.
 TOLERANCE = 1e-10
 #: Slack of the bound test (float rounding of the discounted sums).
@@ -112,35 +115,50 @@ def fleet_gamma_ceiling(
     max_steps: int = 500,
     max_states: int = MAX_CEILING_STATES,
     collect: str = "step",
+    max_moves: int = MAX_CEILING_MOVES,
 ) -> FleetCeiling:
     """The gamma ceiling of the fleet of ``layout`` (see the module docstring).
 
     Raises :class:`~warehouse.values.SolverError` when the rewards break the bound's
-    conditions, the map is beyond the fleet solver, or a layer of the search would hold more
-    than ``max_states`` joint states (the message names the size).
+    conditions, the fleet has more robots than the exact team search takes, or a step of the
+    search would hold more than ``max_states`` joint states or try more than ``max_moves``
+    joint moves (the message names the size).
     """
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
         raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
     check_fleet_rewards(rewards)
     if rewards.delivery < 0 or rewards.energy > 0:
         raise SolverError("the fleet's gamma ceiling needs delivery >= 0 and energy <= 0")
-    if layout.n_robots > MAX_FLEET_ROBOTS:
+    if layout.n_robots > MAX_EXACT_ROBOTS:
         raise SolverError(
-            f"map {layout.name!r} has {layout.n_robots} robots; the fleet's gamma ceiling takes "
-            f"at most {MAX_FLEET_ROBOTS}"
+            f"map {layout.name!r} has {layout.n_robots} robots; the fleet's gamma ceiling is "
+            f"computed for at most {MAX_EXACT_ROBOTS} (4^n joint moves per state)"
         )
-    return _fleet_ceiling(layout, float(gamma), rewards, int(max_steps), int(max_states), collect)
+    key = (layout, float(gamma), rewards, int(max_steps), int(max_states), collect, int(max_moves))
+    if key in _REFUSED:  # a refusal costs a few seconds of search: remembered, like answers
+        raise SolverError(_REFUSED[key])
+    try:
+        return _fleet_ceiling(*key)
+    except SolverError as error:
+        if len(_REFUSED) < 64:
+            _REFUSED[key] = str(error)
+        raise
+
+
+_REFUSED: dict[tuple, str] = {}
 
 
 @lru_cache(maxsize=32)
-def _fleet_ceiling(layout, gamma, rewards, max_steps, max_states, collect) -> FleetCeiling:
+def _fleet_ceiling(
+    layout, gamma, rewards, max_steps, max_states, collect, max_moves
+) -> FleetCeiling:
     optimum = solve_fleet(layout, rewards, collect=collect)
     plan = [np.asarray(a, dtype=np.int64) for a in optimum.actions]
     start = _replay(layout, plan, rewards, gamma, collect)
     actions, states = None, 0  # gamma 1: the team optimum itself
     if gamma < 1:
         search = _CeilingSearch(layout, rewards, gamma, collect)
-        actions, states = search.run(start.discounted, max_steps, max_states)
+        actions, states = search.run(start.discounted, max_steps, max_states, max_moves)
     found = start if actions is None else _replay(layout, actions, rewards, gamma, collect)
     result = classify(
         [True] * layout.n_robots,
@@ -203,13 +221,10 @@ class _CeilingSearch:
         self.cell_index = table.cell_index
         self.slots = self.p + 1  # carried counts 0..P
         self.gone = self.f * self.slots  # the code of a robot that has left (sorts last)
-        radix = self.gone + 1
-        if radix**self.n * (1 << self.p) >= 1 << 62:
-            raise SolverError(f"map {layout.name!r} is too large for the ceiling's keys")
-        self.radix = radix ** np.arange(self.n, dtype=np.int64) << self.p
         blocked = table.blocked[np.arange(self.f) << self.p]  # (F, A), nothing collected
         first = np.argmax(blocked, axis=1)  # one refused move per cell is enough
         self.useful = ~blocked | (np.arange(table.n_actions)[None, :] == first[:, None])
+        self.n_actions = table.n_actions
         self.joint = {
             k: np.array(list(product(range(table.n_actions), repeat=k)), dtype=np.int64)
             for k in range(1, self.n + 1)
@@ -243,8 +258,13 @@ class _CeilingSearch:
             out[rows] = acc[np.arange(len(rows)), remaining[rows]]
         return out
 
-    def key(self, codes: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        return (codes * self.radix).sum(axis=1) + masks
+    @staticmethod
+    def best_per_state(codes: np.ndarray, masks: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Rows of the distinct states, each the one of highest ``g`` (ties: the first)."""
+        order = np.lexsort((-g, masks, *codes.T[::-1]))  # by state, then best g (stable)
+        ordered = np.column_stack([codes[order], masks[order]])
+        first = np.r_[True, (ordered[1:] != ordered[:-1]).any(axis=1)]
+        return order[first]
 
     def expand(self, codes: np.ndarray, masks: np.ndarray):
         """Every useful joint action of every state: yields (parent row, joint action index,
@@ -289,7 +309,7 @@ class _CeilingSearch:
 
     # -- the search ------------------------------------------------------------------------
 
-    def run(self, lower: float, max_steps: int, max_states: int):
+    def run(self, lower: float, max_steps: int, max_states: int, max_moves: int):
         """The joint actions (robot order) of the best plan whose discounted return beats
         ``lower``, or None when none does; and the joint states held over all layers."""
         starts = self.cell_index[tuple(np.array(self.layout.starts).T)]
@@ -301,6 +321,12 @@ class _CeilingSearch:
         layers: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         best, found, held = lower, None, 1
         for t in range(max_steps):
+            moves = len(codes) * self.n_actions ** int((codes < self.gone).sum(axis=1).max())
+            if moves > max_moves:
+                raise SolverError(
+                    f"map {self.layout.name!r}: the fleet's gamma ceiling would try {moves:,} "
+                    f"joint moves at step {t + 1} (at most {max_moves:,})"
+                )
             parts = list(self.expand(codes, masks))
             if not parts:
                 break
@@ -309,10 +335,7 @@ class _CeilingSearch:
             c2 = np.concatenate([p[2] for p in parts])
             m2 = np.concatenate([p[3] for p in parts])
             g2 = g[parent] + self.gamma**t * np.concatenate([p[4] for p in parts])
-            keys = self.key(c2, m2)
-            order = np.lexsort((-g2, keys))  # per state its best return first (stable)
-            _, first = np.unique(keys[order], return_index=True)
-            pick = order[first]
+            pick = self.best_per_state(c2, m2, g2)
             parent, action, c2, m2, g2 = parent[pick], action[pick], c2[pick], m2[pick], g2[pick]
             done = (c2 == self.gone).all(axis=1)
             if done.any():
@@ -403,4 +426,4 @@ def _lone_values(table, gamma: float) -> np.ndarray:
     return value[:, (cells[:, None] << p) + gone[None, :]].transpose(1, 0, 2)
 
 
-__all__ = ["MAX_CEILING_STATES", "FleetCeiling", "fleet_gamma_ceiling"]
+__all__ = ["MAX_CEILING_MOVES", "MAX_CEILING_STATES", "FleetCeiling", "fleet_gamma_ceiling"]

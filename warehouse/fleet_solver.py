@@ -44,6 +44,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import product
+from math import comb
 
 import numpy as np
 
@@ -58,8 +59,16 @@ MAX_FLEET_STATES = 1 << 20
 #: (fewer for large fleets: at most ``BEAM_WORLDS`` joint moves per step).
 BEAM_WIDTH = 512
 BEAM_WORLDS = 1 << 18
-#: The most robots the fleet search takes (4**n joint actions per state).
-MAX_FLEET_ROBOTS = 6
+#: The most robots the fleet solver takes (4**n joint actions per state).
+MAX_FLEET_ROBOTS = 8
+#: The most robots the exact search is tried for; a larger fleet gets a plan and a bound at
+#: once: the bound ``U`` of the start (lone robots sharing the pieces, collisions ignored) and
+#: a beam search in which each robot tries only its ``GREEDY_ACTIONS`` best lone moves.
+MAX_EXACT_ROBOTS = 6
+GREEDY_ACTIONS = 2
+#: States per step of that greedy beam (``fleet_8``: a plan of 1,482 against the bound 1,502
+#: in about 3 s here; the full beam of width 4 finds 1,500 in 200 s).
+GREEDY_BEAM_WIDTH = 8
 #: The bound's table of robot pairs: at most this many entries (free cells^2 x 2^pieces) and
 #: this much work to build (free cells^2 x 3^pieces).
 MAX_PAIR_ENTRIES = 1 << 24
@@ -155,6 +164,10 @@ def solve_fleet(
 @lru_cache(maxsize=32)
 def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: int, collect: str):
     search = _FleetSearch(layout, rewards, collect)
+    if layout.n_robots > MAX_EXACT_ROBOTS:  # 4^n joint moves per state: bound and greedy beam
+        bound = float(search.upper(search.start()[0], search.start()[1])[0])
+        path, value = search.beam(min(beam_width, GREEDY_BEAM_WIDTH), greedy=True)
+        return search.solution(path, value, exact=value >= bound, bound=max(bound, value))
     found = search.astar(max_states)
     if found is not None:
         path, value = found
@@ -187,9 +200,15 @@ class _FleetSearch:
             raise SolverError(f"{error}; the fleet solver does not search it") from None
         self.rc = free.astype(np.int64)
         self.cell_index = table.cell_index
-        if (self.f + 1) ** self.n * (1 << self.p) >= 1 << 62:
+        # A state's key: the rank of its sorted cells among all multisets of n cells from
+        # F + 1 values (combinatorial number system: b_i = cell_i + i is strictly increasing,
+        # rank = sum_i C(b_i, i + 1)), times 2^P, plus the collected set.
+        if comb(self.f + self.n, self.n) << self.p >= 1 << 62:
             raise SolverError(f"map {layout.name!r} is too large for the fleet solver's keys")
-        self.radix = (self.f + 1) ** np.arange(self.n, dtype=np.int64) << self.p
+        self.binomial = np.array(
+            [[comb(b, i + 1) for i in range(self.n)] for b in range(self.f + self.n)],
+            dtype=np.int64,
+        )  # (F + n, n): C(b, i + 1)
         self.weights = 1 << np.arange(self.p, dtype=np.int64)
         # A move that bumps leaves a robot in place: one bumping action per cell is enough.
         blocked = table.blocked[np.arange(self.f) << self.p]  # (F, A), mask 0
@@ -200,6 +219,7 @@ class _FleetSearch:
             k: np.array(list(product(range(actions), repeat=k)), dtype=np.int64).reshape(-1, k)
             for k in range(1, self.n + 1)
         }
+        self.table = table
         self.alone = _alonebest_values(table)  # (F, 2^P): best lone return with these pieces left
         self.pairs = _pair_values(self.alone) if self.n >= 2 else None
         starts = self.cell_index[tuple(np.array(layout.starts).T)]
@@ -214,7 +234,9 @@ class _FleetSearch:
 
     def key(self, cells: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """(B,) int64 keys of states: sorted cells (B, n), F for robots gone; masks (B,)."""
-        return (cells * self.radix).sum(axis=1) + masks
+        slots = np.arange(self.n)
+        rank = self.binomial[cells + slots, slots].sum(axis=1)
+        return (rank << self.p) + masks
 
     def upper(self, cells: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """(B,) float64: ``U``, the most the robots on the grid can still earn together."""
@@ -247,6 +269,45 @@ class _FleetSearch:
         rest = remaining[:, None] & ~subsets[None, :]
         rows = np.arange(len(remaining))[:, None]
         return (acc[rows, rest] + groups[-1][rows, mine]).max(axis=1)
+
+    def start(self) -> tuple[np.ndarray, np.ndarray]:
+        """The start state: (1, n) sorted cells, (1,) collected set."""
+        cells = np.full((1, self.n), self.f, dtype=np.int64)
+        cells[0, : len(self.start_cells)] = self.start_cells
+        return cells, np.zeros(1, dtype=np.int64)
+
+    def expand_greedy(self, cells: np.ndarray, masks: np.ndarray, top: int = GREEDY_ACTIONS):
+        """As :meth:`expand`, but each robot tries only its ``top`` best moves by what a lone
+        robot would earn with that move (the move's reward, delivery booked at collection, plus
+        the lone value of where it leads): ``top^k`` joint actions per state, a plan and not a
+        proof."""
+        table, p, actions = self.table, self.p, self.table.n_actions
+        k_of = (cells < self.f).sum(axis=1)
+        for k in np.unique(k_of).tolist():
+            if k == 0:
+                continue
+            rows = np.flatnonzero(k_of == k)
+            here = cells[rows, :k]  # (B, k)
+            s = (here << p) + masks[rows, None]  # each robot's lone table state
+            nxt = table.next_state[s]  # (B, k, A)
+            gain = table.reward[s].astype(np.float64)
+            gain -= table.terminated[s] * self.rewards.delivery * table.carrying[s][..., None]
+            gain += table.collected[s] * self.rewards.delivery
+            lone = self.alone[nxt >> p, self.full ^ (nxt & self.full)]
+            score = gain + np.where(table.terminated[s], 0.0, lone)
+            best = np.argsort(-score, axis=-1, kind="stable")[..., :top]  # (B, k, top)
+            combos = np.array(list(product(range(top), repeat=k)), dtype=np.int64)  # (C, k)
+            picked = np.take_along_axis(best[:, None, :, :], combos[None, :, :, None], axis=-1)[
+                ..., 0
+            ]  # (B, C, k)
+            joint = (picked * actions ** np.arange(k - 1, -1, -1)).sum(axis=-1)  # (B, C)
+            parent = np.repeat(np.arange(len(rows)), len(combos))
+            flat = picked.reshape(-1, k)
+            j = joint.reshape(-1)
+            for lo in range(0, len(parent), _CHUNK):
+                b = parent[lo : lo + _CHUNK]
+                step = self._step(here[b], masks[rows[b]], flat[lo : lo + _CHUNK])
+                yield (rows[b], j[lo : lo + _CHUNK], *step)
 
     def expand(self, cells: np.ndarray, masks: np.ndarray):
         """Every useful joint action from every state (B): yields (parent row, joint action
@@ -349,17 +410,17 @@ class _FleetSearch:
 
     # -- the plan when the exact search stops ----------------------------------------------
 
-    def beam(self, width: int):
-        """A plan by beam search: the ``width`` best states by ``g + U`` at each step; the
-        joint action indices from the start and the plan's return."""
-        cells = np.full((1, self.n), self.f, dtype=np.int64)
-        cells[0, : len(self.start_cells)] = self.start_cells
-        masks = np.zeros(1, dtype=np.int64)
+    def beam(self, width: int, greedy: bool = False):
+        """A plan by beam search: the ``width`` best states by ``g + U`` at each step (each
+        robot's best lone moves only with ``greedy``); the joint action indices from the start
+        and the plan's return."""
+        cells, masks = self.start()
+        grow = self.expand_greedy if greedy else self.expand
         g = np.zeros(1)
         layers: list[tuple[np.ndarray, np.ndarray]] = []  # kept rows: parent row, action
         best = None  # (return, depth, parent row, action) of the best finished plan
         for depth in range(4 * (self.f + 1) * self.n):
-            parts = list(self.expand(cells, masks))
+            parts = list(grow(cells, masks))
             parent = np.concatenate([p[0] for p in parts])
             action = np.concatenate([p[1] for p in parts])
             c2 = np.concatenate([p[2] for p in parts])

@@ -181,7 +181,9 @@ def classify(
     never reaches the goal or no piece is delivered, partially performed with some pieces,
     suboptimally with all pieces and a lower return than the optimum, optimally with all
     pieces and the optimum (docs/RULES.md section 6.4). Against a solution that is not
-    exact, a return between its plan and its bound cannot be graded: :class:`SolverError`.
+    exact (a plan and a proven bound), all pieces with a return at the bound is optimally
+    performed, below the plan suboptimally, and in between :attr:`TaskResult.PERFORMED`
+    (the optimum unknown, as for one robot beyond the solver).
     """
     if np.ndim(reached_goal) == 1:  # one flag per robot
         return _classify_team(list(reached_goal), pieces, n_pieces, team_return, optimum)
@@ -211,10 +213,7 @@ def _classify_team(reached, pieces, n_pieces, team_return, optimum) -> TaskResul
         return TaskResult.OPTIMALLY
     if team_return < best - 1e-9 or best >= bound - 1e-9:
         return TaskResult.SUBOPTIMALLY
-    raise SolverError(
-        f"a team return of {team_return:g} cannot be graded: the team optimum is only known "
-        f"to lie between {best:g} and {bound:g}"
-    )
+    return TaskResult.PERFORMED  # between a plan and the bound: the optimum is unknown
 
 
 def classify_episode(

@@ -211,14 +211,19 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
 
 
 def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
+    """The four fleets of up to four robots with every learner keep experiments 1-12 (older
+    folders resume by id); the larger bundled fleets follow with QMIX."""
     import warehouse
     from trainers.experiments.thesis import suite
 
     fleets = sorted(m for m in warehouse.bundled_maps() if warehouse.load_map(m).n_robots > 1)
+    small = [m for m in fleets if warehouse.load_map(m).n_robots <= 4]
+    large = [m for m in fleets if warehouse.load_map(m).n_robots > 4]
+    assert small == ["fleet_3", "fleet_4", "fleet_corridor", "fleet_split"] and large
     table = suite("fleets")
     assert [(x.map, x.agent) for x in table.values()] == [
-        (m, a) for m in fleets for a in ("dqn", "vdn", "qmix")
-    ]
+        (m, a) for m in small for a in ("dqn", "vdn", "qmix")
+    ] + [(m, "qmix") for m in sorted(large, key=lambda m: warehouse.load_map(m).n_robots)]
     assert list(table) == list(range(1, len(table) + 1))
     with pytest.raises(ConfigError, match="experiments must be ids from 1 to"):
         ReproduceOptions([len(table) + 1], suite="fleets").validate()

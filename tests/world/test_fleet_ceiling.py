@@ -126,5 +126,9 @@ def test_bad_ceiling_requests_get_one_line():
         warehouse.gamma_ceiling("fleet_3", 1.5)
     with pytest.raises(warehouse.SolverError, match="would hold .* joint states at step"):
         fleet_gamma_ceiling(load_map("fleet_3"), 0.95, max_states=10)
+    with pytest.raises(warehouse.SolverError, match="8 robots; the fleet's gamma ceiling is"):
+        warehouse.gamma_ceiling("fleet_8", 0.95)
+    with pytest.raises(warehouse.SolverError, match="would try .* joint moves at step"):
+        fleet_gamma_ceiling(load_map("fleet_3"), 0.95, max_moves=1000)
     with pytest.raises(warehouse.SolverError, match="delivery >= 0"):
         fleet_gamma_ceiling(load_map("fleet_corridor"), 0.9, Rewards(delivery=-1.0))

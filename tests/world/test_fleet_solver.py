@@ -233,7 +233,8 @@ def test_bundled_fleet_plans_replay_in_the_env(name):
     layout = load_map(name)
     plan = solve(name)
     assert isinstance(plan, FleetSolution) and plan.n_robots == layout.n_robots
-    assert plan.exact and plan.bound == plan.total_return
+    if layout.n_robots <= 6:  # beyond: a plan and a bound (test below)
+        assert plan.exact and plan.bound == plan.total_return
     assert plan.pieces == layout.n_pieces
     check_replay(layout, plan)
 
@@ -292,8 +293,8 @@ def test_a_bounded_search_gives_a_plan_and_a_proven_bound():
 def test_the_fleet_limits_are_named():
     with pytest.raises(SolverError, match="robot_1 cannot reach the goal"):
         solve(parse_map("S.G\n###\nS#.\n"))
-    with pytest.raises(SolverError, match="at most 6"):
-        solve(parse_map("SSSSSSS\n......G\n"))
+    with pytest.raises(SolverError, match="at most 8"):
+        solve(parse_map("SSSSSSSSS\n........G\n"))
     with pytest.raises(SolverError, match="energy \\+ robot_block"):
         solve("fleet_3", Rewards(robot_block=5.0))
     with pytest.raises(SolverError, match="energy <= 0"):
@@ -353,8 +354,23 @@ def test_classification_against_a_bound():
     grade = lambda ret: classify([True], 4, 0, 4, team_return=ret, optimum=inexact)  # noqa: E731
     assert grade(720.0) is TaskResult.OPTIMALLY
     assert grade(690.0) is TaskResult.SUBOPTIMALLY
-    with pytest.raises(SolverError, match="between 700 and 720"):
-        grade(710.0)
+    assert grade(700.0) is TaskResult.PERFORMED  # the plan's return: the optimum may be more
+    assert grade(710.0) is TaskResult.PERFORMED, "between the plan and the bound: unknown"
+
+
+def test_a_fleet_beyond_the_exact_search_gets_a_greedy_plan_and_its_bound():
+    """fleet_8 (8 robots, 4^8 joint moves per state): no A*; the bound of the start, lone
+    robots sharing the pieces, and a plan from a beam over each robot's two best lone moves."""
+    from warehouse.fleet_solver import _FleetSearch
+
+    layout = load_map("fleet_8")
+    plan = solve(layout)
+    assert not plan.exact and plan.pieces == layout.n_pieces == 8
+    check_replay(layout, plan)
+    search = _FleetSearch(layout, Rewards())
+    cells, masks = search.start()
+    assert plan.bound == float(search.upper(cells, masks)[0]) >= plan.total_return
+    assert plan.bound - plan.total_return <= 0.02 * plan.bound, "the plan is close to the bound"
 
 
 def test_an_optimal_fleet_episode_in_the_env_is_optimally_performed(capsys):
@@ -392,7 +408,12 @@ def test_show_and_maps_give_the_team_optimum(capsys):
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
     for name in FLEETS:
         plan = solve(name)
-        assert f"{plan.makespan} steps, {plan.total_return:g} (team)" in lines[name]
+        text = f"{plan.makespan} steps, {plan.total_return:g}"
+        if plan.exact:
+            text += " (team)"
+        else:  # a plan and its proven bound
+            text = f"at most {plan.bound:g} (team; a plan of {text})"
+        assert text in lines[name]
 
 
 def test_the_rules_list_the_bundled_fleets_with_their_team_optima():
@@ -402,7 +423,14 @@ def test_the_rules_list_the_bundled_fleets_with_their_team_optima():
     text = (ROOT / "docs" / "RULES.md").read_text()
     for name in FLEETS:
         layout, plan = load_map(name), solve(name)
-        ceiling = warehouse.gamma_ceiling(name, 0.95)
+        try:
+            c = warehouse.gamma_ceiling(name, 0.95)
+            ceiling = f"{c.makespan}, {c.total_return:g}"
+        except SolverError:
+            ceiling = "too large"
+        optimum = f"{plan.total_return:g}"
+        if not plan.exact:
+            optimum = f"at most {plan.bound:g} (a plan of {plan.total_return:g})"
         row = next(line for line in text.splitlines() if line.startswith(f"| `{name}`"))
         numbers = [cell.strip() for cell in row.strip("|").split("|")][1:]
         assert numbers == [
@@ -410,6 +438,6 @@ def test_the_rules_list_the_bundled_fleets_with_their_team_optima():
             str(layout.n_pieces),
             str(plan.makespan),
             str(plan.sum_of_steps),
-            f"{plan.total_return:g}",
-            f"{ceiling.makespan}, {ceiling.total_return:g}",
+            optimum,
+            ceiling,
         ], name

@@ -61,6 +61,7 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
                 "optimal_makespan": optimum.makespan,
                 "optimal_sum_of_steps": optimum.sum_of_steps,
                 "optimum_exact": optimum.exact,
+                "optimal_bound": optimum.bound,
                 "greedy_mean_makespan": float(np.mean([s["greedy"]["steps"] for s in sims])),
                 "greedy_mean_robot_blocks": float(
                     np.mean([s["greedy"].get("robot_blocks", 0) for s in sims])
@@ -354,7 +355,10 @@ def fleet_markdown(results: dict) -> str:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for x in results["experiments"]:
-        exact = "" if x["optimum_exact"] else ", bound"
+        best = f"{x['optimal_return']:g}"
+        if not x["optimum_exact"]:  # a plan and a proven bound (docs/RULES.md section 6.4)
+            bound = x.get("optimal_bound")
+            best = f"at most {bound:g}, a plan of {best}" if bound is not None else f"{best}, bound"
         ceiling = _ceiling_return(x, gamma)
         returns = x.get("greedy_returns")  # absent from results written before 0.2
         at = "-"
@@ -363,7 +367,7 @@ def fleet_markdown(results: dict) -> str:
         lines.append(
             f"| {x['id']} | {x['map']} | {x['robots']} | {x['agent']} | "
             f"{x['optimally_performed']} of {x['simulations']} | {at} | "
-            f"{x['greedy_mean_return']:.1f} ({x['optimal_return']:g}{exact}, "
+            f"{x['greedy_mean_return']:.1f} ({best}, "
             f"{_ceiling_cell(x, gamma)}) | "
             f"{x['greedy_mean_makespan']:.1f} ({x['optimal_makespan']}) | "
             f"{x['final_mean_return']:.1f} | {x['final_robot_blocks_per_episode']:.1f} / "

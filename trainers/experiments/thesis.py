@@ -2,9 +2,10 @@
 
 ``EXPERIMENTS`` (the "thesis" suite) maps an experiment id to its map, vision and the thesis's
 published figures (Tables 5.1 and 5.2; docs/RULES.md, "Published results"). The "fleets" suite
-is every bundled fleet map (sorted by name) x the learners dqn, vdn and qmix, with 5x5
-vision (``FLEET_VISION``; docs/FLEETS.md says why), numbered from 1 in that order
-(``suite("fleets")``).
+is the four fleet maps of up to four robots (``FLEET_MAPS``, by name) x the learners dqn, vdn
+and qmix, numbered from 1 in that order, then the larger fleets with QMIX
+(``LARGE_FLEET_ROWS``, 13 and 14), all with 5x5 vision (``FLEET_VISION``; docs/FLEETS.md says
+why) (``suite("fleets")``).
 """
 
 from __future__ import annotations
@@ -56,6 +57,11 @@ GENERATED_SIZES = (5, 10)
 GENERATED_PIECES = (1, 5)
 GENERATED_MAPS = 20
 FLEET_AGENTS = ("dqn", "vdn", "qmix")
+#: The fleets suite's maps, each with every learner (experiments 1-12, in this order) ...
+FLEET_MAPS = ("fleet_3", "fleet_4", "fleet_corridor", "fleet_split")
+#: ... then the larger fleets with the best learner of the others (13 and 14; docs/FLEETS.md):
+#: six robots on 12x12 (exact team optimum) and eight on 16x16 (a plan and a bound).
+LARGE_FLEET_ROWS = (("fleet_6", "qmix"), ("fleet_8", "qmix"))
 #: The fleets suite's vision: with 3x3 two robots two cells apart cannot see each other, and
 #: greedy robots that aim at the same cell (a junction, the goal) refuse each other forever.
 FLEET_VISION = 5
@@ -90,10 +96,7 @@ def suite(name: str, maps: int = GENERATED_MAPS) -> dict[int, Experiment]:
         }
     if name != "fleets":
         raise ConfigError(f"suite must be one of {', '.join(SUITES)}; got {name!r}")
-    import warehouse
-
-    maps = sorted(m for m in warehouse.bundled_maps() if warehouse.load_map(m).n_robots > 1)
-    pairs = [(m, a) for m in maps for a in FLEET_AGENTS]
+    pairs = [(m, a) for m in FLEET_MAPS for a in FLEET_AGENTS] + list(LARGE_FLEET_ROWS)
     return {
         i: Experiment(i, m, FLEET_VISION, None, None, None, "", agent)
         for i, (m, agent) in enumerate(pairs, start=1)
