@@ -270,3 +270,42 @@ def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path, c
         for key in ("returns", "steps", "epsilon", "greedy", "env_steps"):
             assert a[key] == b[key], (path.name, key)
     assert not list((part / "checkpoints").glob("*.pt")), "checkpoints go once finished"
+
+
+@pytest.mark.slow
+def test_a_terminated_reproduction_takes_its_workers_with_it(tmp_path):
+    """SIGTERM to ``warehouse reproduce`` (a scheduler's stop, ``kill``) stops its pool's
+    worker processes too, with one line and exit status 143; they used to run on as orphans."""
+    out = tmp_path / "r"
+    args = ["reproduce", "--experiments", "1,2", "--seeds", "2", "--episodes", "400"]
+    process = _cli(*args, "--jobs", "2", "--out", str(out), start_new_session=True)
+
+    def children() -> list[int]:
+        found = subprocess.run(
+            ["pgrep", "-g", str(process.pid)], capture_output=True, text=True
+        ).stdout.split()
+        return [int(pid) for pid in found if int(pid) != process.pid]
+
+    start = time.time()
+    while len(children()) < 2:  # the pool's workers (and its manager) are up
+        assert process.poll() is None and time.time() - start < 120, "no workers started"
+        time.sleep(0.2)
+    time.sleep(2.0)
+    workers = children()
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 143, stderr
+    assert "warehouse: terminated; finished simulations are kept" in stderr, stderr
+    assert "Traceback" not in stderr
+    deadline = time.time() + 30
+    while time.time() < deadline and any(_alive(pid) for pid in workers):
+        time.sleep(0.2)
+    assert not [pid for pid in workers if _alive(pid)], "no worker outlives the command"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True

@@ -16,9 +16,13 @@ those, and a batch that was interrupted resumes from its checkpoint in ``DIR/che
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import os
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -82,6 +86,29 @@ def _groups(
         largest = parts.pop()
         parts += [largest[::2], largest[1::2]]
     return parts
+
+
+@contextlib.contextmanager
+def _terminate_raises():
+    """While the pool runs, SIGTERM (``kill``, a scheduler's stop) ends the command as a
+    Ctrl-C does: the exception unwinds the pool, which terminates its workers, instead of
+    leaving them running as orphans. Exit status 143."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        print(
+            "warehouse: terminated; finished simulations are kept, the same command resumes",
+            file=sys.stderr,
+        )
+        raise SystemExit(128 + signal.SIGTERM)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _robots(map_name: str) -> int:
@@ -310,7 +337,11 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
             os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
             context = multiprocessing.get_context("spawn")
-            with context.Manager() as manager, context.Pool(min(len(groups), options.jobs)) as pool:
+            with (
+                _terminate_raises(),
+                context.Manager() as manager,
+                context.Pool(min(len(groups), options.jobs)) as pool,
+            ):
                 events = manager.Queue()
                 waits = [
                     pool.apply_async(_run_group, (g, agent, str(out), events, *run_args))
