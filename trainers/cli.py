@@ -201,8 +201,13 @@ def format_summary(summary: dict) -> str:
     net = "-".join(map(str, layers)) if layers else f"Q-table {summary.get('q_table_shape')}"
     if "unknown" in optimal:
         best = "optimum unknown (the map is beyond the exact solver)"
-    else:
+    elif optimal.get("exact", True):
         best = f"optimum {optimal['return']:g} in {count(optimal['steps'], 'step')}"
+    else:  # a fleet beyond the exact search: a plan and a proven bound
+        best = (
+            f"best team plan found {optimal['return']:g} in {count(optimal['steps'], 'step')}, "
+            f"the optimum at most {optimal['bound']:g}"
+        )
     return "\n".join(
         [
             f"{summary['agent']} ({net}) on {summary['map']}, vision {summary['vision']}, "

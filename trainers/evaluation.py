@@ -150,6 +150,7 @@ def optimal_entry(layout: warehouse.Layout, collect: str = "step") -> dict:
             "sum_of_steps": optimum.sum_of_steps,
             "robots": layout.n_robots,
             "exact": optimum.exact,
+            "bound": optimum.bound,
         }
     return {
         "return": optimum.total_return,

@@ -215,3 +215,28 @@ def test_evaluate_shows_a_fleets_robots_at_the_goal_and_refused_moves(tmp_path):
     solo = train(TrainConfig(map="simple_1", episodes=1, max_steps=5, quiet=True,
                              out=str(tmp_path / "s")))  # fmt: skip
     assert "robots at the goal" not in next(iter(evaluate_run(solo.run_dir)))
+
+
+def test_a_fleet_beyond_the_exact_search_trains_and_reports_its_plan_and_bound(tmp_path, cli):
+    """Seven robots: the solver gives a plan and a bound; a run finishes, grades against both
+    and says so (the generated map is none of the bundled ones)."""
+    import json
+
+    import warehouse
+
+    layout = warehouse.generate_map(8, 8, 3, robots=7, walls=0.1, seed=3)
+    path = tmp_path / "seven.txt"
+    path.write_text(warehouse.format_layout(layout))
+    plan = warehouse.solve(layout)
+    assert not plan.exact and plan.bound > plan.total_return
+    out = tmp_path / "run"
+    code, stdout, err = cli("train", "--map", path, "--agent", "qmix", "--preset", "fleets",
+                            "--vision", "5", "--episodes", "1", "--max-steps", "20",
+                            "--out", out, "--quiet")  # fmt: skip
+    assert code == 0, err
+    optimal = json.loads((out / "summary.json").read_text())["optimal"]
+    assert (optimal["return"], optimal["bound"], optimal["exact"]) == (
+        plan.total_return, plan.bound, False
+    )  # fmt: skip
+    assert f"best team plan found {plan.total_return:g} in" in stdout
+    assert f"the optimum at most {plan.bound:g}" in stdout
