@@ -150,15 +150,15 @@ def cmd_maps(args: argparse.Namespace) -> None:
     rows = [
         ("map", "size", "pieces", "robots", "optimum (steps, return)", f"gamma {gamma:g} ceiling")
     ]
-    for name in bundled_maps():
-        layout = load_map(name)
+    layouts = [load_map(name) for name in args.names or bundled_maps()]  # bad names first
+    for layout in layouts:
         try:
             optimum = _optimum(solve(layout))
         except ValueError:
             optimum = "too large to solve"
         rows.append(
             (
-                name,
+                layout.name,
                 f"{layout.height}x{layout.width}",
                 str(layout.n_pieces),
                 str(layout.n_robots),
@@ -374,6 +374,13 @@ def build_parser() -> argparse.ArgumentParser:
         "and the exact optimum (steps and return, Eq. 3.1) of all its robots: a fleet's team "
         "optimum, or a bound and a plan where the team search is too large; and, for one "
         "robot, the ceiling of the discount: what the gamma-discounted optimal policy earns.",
+    )
+    p.add_argument(
+        "names",
+        nargs="*",
+        metavar="MAP",
+        help="only these maps (bundled names, generated names or files); default: every "
+        "bundled map",
     )
     p.add_argument(
         "--gamma", type=float, default=0.95, help="discount of the ceiling column (0.95)"

@@ -644,7 +644,7 @@ def _pair_values(alone: np.ndarray) -> np.ndarray:
     """(F, F, 2^P): the best split of each piece set between two lone robots."""
     f, size = alone.shape
     out = np.empty((f, f, size))
-    step = max(1, (1 << 22) // max(1, f * 3 ** (size.bit_length() - 1)))  # 3^P (A, S) pairs
+    step = max(1, (1 << 22) // max(1, f * size))  # rows of at most 2^22 values each
     for lo in range(0, f, step):
         out[lo : lo + step] = best_split(alone[lo : lo + step, None, :], alone[None, :, :])
     return out

@@ -29,6 +29,10 @@ def test_maps_lists_every_bundled_map(capsys):
     assert "simple_3" in out and "16 steps, 584" in out
     assert "complex_4" in out and "26 steps, 774" in out
     assert "fleet_3" in out
+    names = [line.split()[0] for line in out.splitlines()[1:]]
+    assert names == warehouse.bundled_maps()
+    assert main(["maps", "fleet_3", "nosuchmap"]) == 2  # checked before anything is solved
+    assert "nosuchmap" in capsys.readouterr().err
 
 
 def test_show_prints_the_map_and_plan(capsys):

@@ -441,3 +441,20 @@ def test_the_rules_list_the_bundled_fleets_with_their_team_optima():
             optimum,
             ceiling,
         ], name
+
+
+@pytest.mark.parametrize("rows", [3, 300])  # both of best_split's ways: gather and pair loop
+def test_best_split_is_the_best_of_every_split_of_every_piece_set(rows):
+    from warehouse.values import best_split
+
+    rng = np.random.default_rng(rows)
+    pieces = 4
+    left = rng.normal(size=(rows, 1 << pieces))
+    right = rng.normal(size=(1, 1 << pieces))  # broadcast against left
+    want = np.full((rows, 1 << pieces), -np.inf)
+    for r in range(rows):
+        for a in range(1 << pieces):
+            for s in range(1 << pieces):
+                if s & ~a == 0:  # S within A: the right group takes S, the left the rest
+                    want[r, a] = max(want[r, a], left[r, a & ~s] + right[0, s])
+    np.testing.assert_array_equal(best_split(left, right), want)

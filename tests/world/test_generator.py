@@ -161,12 +161,12 @@ def test_solve_and_maps_show_the_ceiling(capsys):
     assert data["return"] == 960 and data["ceiling"] == {"return": 770.0, "steps": 30, "pieces": 4}
     assert main(["solve", "simple_3", "--json"]) == 0
     assert "ceiling" not in json.loads(capsys.readouterr().out)
-    assert main(["maps"]) == 0
+    assert main(["maps", "warehouse_10x12", "simple_3"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert "gamma 0.95 ceiling" in lines[0]
+    assert "gamma 0.95 ceiling" in lines[0] and len(lines) == 3
     row = next(line for line in lines if line.startswith("warehouse_10x12"))
     assert "30 steps, 770 (4 of 5 pieces)" in row
-    assert main(["maps", "--gamma", "0.99"]) == 0
+    assert main(["maps", "warehouse_10x12", "--gamma", "0.99"]) == 0
     row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("warehouse_10x12"))
     assert row.rstrip().endswith("40 steps, 960")
     assert main(["solve", "fleet_3", "--gamma", "0.95", "--json"]) == 0  # the team's ceiling
@@ -179,7 +179,7 @@ def test_solve_and_maps_show_the_ceiling(capsys):
     assert "gamma 0.95 ceiling (team): makespan 12 steps, team return 771, 4 of 4 pieces" in (
         capsys.readouterr().out
     )
-    assert main(["maps"]) == 0
+    assert main(["maps", "fleet_3"]) == 0
     row = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("fleet_3"))
     assert row.rstrip().endswith("12 steps, 771 (team)")
     assert main(["solve", "fleet_3", "--gamma", "1.5"]) == 2
