@@ -1,5 +1,17 @@
+"""``python -m warehouse``: the ``warehouse`` command (a Ctrl-C while it loads: one line, 130)."""
+
+import signal
 import sys
 
-from .cli import main
+import warehouse
+
+try:
+    from .cli import main
+except KeyboardInterrupt:  # pragma: no cover - a Ctrl-C in the handler's last instants
+    print("warehouse: interrupted", file=sys.stderr)
+    sys.exit(130)
+finally:
+    if warehouse._PREVIOUS_INTERRUPT_HANDLER is not None:  # the command handles its own
+        signal.signal(signal.SIGINT, warehouse._PREVIOUS_INTERRUPT_HANDLER)
 
 sys.exit(main())

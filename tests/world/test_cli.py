@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -299,3 +300,33 @@ def test_ctrl_c_while_the_package_imports_ends_in_one_line_and_130():
     )
     assert out.stderr.strip().splitlines() == ["warehouse: interrupted"], out.stderr
     assert out.returncode == 130 and out.stdout == ""
+
+
+#: Installed as ``sitecustomize`` of a fresh ``python -m warehouse``: a real SIGINT arrives
+#: while ``warehouse.env`` is imported by the package (before ``__main__`` runs).
+_SIGINT_WHILE_IMPORTING = """
+import os, signal, sys
+class CtrlC:
+    def find_spec(self, name, path=None, target=None):
+        if name == "warehouse.env":
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), signal.SIGINT)
+sys.meta_path.insert(0, CtrlC())
+"""
+
+
+def test_ctrl_c_while_python_m_warehouse_imports_ends_in_one_line_and_130(tmp_path):
+    (tmp_path / "sitecustomize.py").write_text(_SIGINT_WHILE_IMPORTING)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    out = subprocess.run(
+        [sys.executable, "-m", "warehouse", "maps", "simple_1"],
+        capture_output=True, text=True, timeout=120, env=env,
+    )  # fmt: skip
+    assert out.stderr.strip().splitlines() == ["warehouse: interrupted"], out.stderr
+    assert out.returncode == 130 and out.stdout == ""
+    # and the command itself still runs with its own Ctrl-C handling once loaded
+    out = subprocess.run(
+        [sys.executable, "-m", "warehouse", "maps", "simple_1"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 0 and "12 steps, 188" in out.stdout
