@@ -17,29 +17,9 @@ Layers, bottom up (docs/DESIGN.md): :mod:`warehouse.types`, :mod:`warehouse.text
 No module here imports torch.
 """
 
-import signal as _signal
-import sys as _sys
 from importlib import metadata as _metadata
 
-
-def _interrupted_while_loading(signum, frame):  # pragma: no cover - exercised in a subprocess
-    print("warehouse: interrupted", file=_sys.stderr)
-    raise SystemExit(130)  # as the command's own Ctrl-C: one line, 128 + SIGINT
-
-
-def _loading_for_python_m() -> bool:
-    """True while ``python -m warehouse`` imports this package before its ``__main__``
-    (``sys.argv[0]`` is ``"-m"`` while the module is located)."""
-    argv = getattr(_sys, "orig_argv", [])
-    return _sys.argv[:1] == ["-m"] and "-m" in argv[:-1] and argv[argv.index("-m") + 1] == __name__
-
-
-# A Ctrl-C during that import ends in one line, not a traceback; warehouse.__main__ puts the
-# usual handler back before the command runs (the installed script guards its own import).
-_PREVIOUS_INTERRUPT_HANDLER = None
-if _loading_for_python_m():
-    _PREVIOUS_INTERRUPT_HANDLER = _signal.signal(_signal.SIGINT, _interrupted_while_loading)
-
+from . import _loading as _loading  # first: a Ctrl-C while `python -m warehouse` loads
 from . import warehouse_v0, warehouse_v1, warehouse_v2
 from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env

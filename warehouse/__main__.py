@@ -3,7 +3,7 @@
 import signal
 import sys
 
-import warehouse
+from warehouse import _loading
 
 try:
     from .cli import main
@@ -11,7 +11,7 @@ except KeyboardInterrupt:  # pragma: no cover - a Ctrl-C in the handler's last i
     print("warehouse: interrupted", file=sys.stderr)
     sys.exit(130)
 finally:
-    if warehouse._PREVIOUS_INTERRUPT_HANDLER is not None:  # the command handles its own
-        signal.signal(signal.SIGINT, warehouse._PREVIOUS_INTERRUPT_HANDLER)
+    if _loading.PREVIOUS_INTERRUPT_HANDLER is not None:  # the command handles its own
+        signal.signal(signal.SIGINT, _loading.PREVIOUS_INTERRUPT_HANDLER)
 
 sys.exit(main())
