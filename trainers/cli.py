@@ -553,6 +553,12 @@ def add_reproduce_parser(sub) -> None:
     )
     p.add_argument("--jobs", type=int, default=2, help="processes running batches (2)")
     p.add_argument(
+        "--address",
+        help="run the batches as Ray tasks on this existing cluster (auto or HOST:PORT) "
+        "instead of --jobs local processes; OUT must be a folder every node reads and writes "
+        "(docs/DISTRIBUTED.md)",
+    )
+    p.add_argument(
         "--simulations-per-batch",
         "--batch-size",  # the name before 0.2; train's --batch-size is a minibatch
         dest="simulations_per_batch",
@@ -624,6 +630,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         checkpoint_every=args.checkpoint_every,
         simulations_per_batch=args.simulations_per_batch,
         tensorboard=args.tensorboard,
+        address=args.address,
     )
     results = reproduce(options)
     print(results_markdown(results).split("\n\nGreedy")[0])
@@ -660,6 +667,7 @@ def _reproduce_generalisation(args: argparse.Namespace, experiments, values: dic
         out=Path(args.out),
         jobs=args.jobs,
         rows=None if experiments is None else tuple(ROWS[e - 1].key for e in experiments),
+        address=args.address,
     )
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")

@@ -32,6 +32,7 @@ import numpy as np
 from ..config import ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.provenance import machine, versions
+from .ray_cluster import run_tasks
 
 #: The distribution every row trains on and is tested on (the ``general`` preset's).
 DISTRIBUTION = "generated:5-7x5-7:p1-4:w0.2"
@@ -88,6 +89,9 @@ class GeneralisationOptions:
     jobs: int = 2
     rows: tuple[str, ...] | None = None
     """Row keys to run (None: all of them)."""
+    address: str | None = None
+    """Train the runs as Ray tasks on the cluster at this address (as
+    ``ReproduceOptions.address``) instead of a local process pool."""
 
     def chosen_rows(self) -> list[GeneralRow]:
         if self.rows is None:
@@ -135,7 +139,22 @@ def reproduce_generalisation(options: GeneralisationOptions, progress=print) -> 
     progress(f"{len(configs)} runs: {len(configs) - len(pending)} already finished, "
              f"{len(pending)} to run")  # fmt: skip
     start = time.perf_counter()
-    if len(pending) == 1 or options.jobs == 1:
+    if options.address is not None and pending:
+        tasks = [
+            {
+                "function": "trainers.experiments.generalisation:train_one_task",
+                "args": [{**c.to_dict(), "out": str(Path(c.out).resolve())}],
+            }
+            for c in pending
+        ]
+        run_tasks(
+            "warehouse reproduce --address",
+            tasks,
+            out,
+            options.address,
+            lambda result: progress(result["line"]),
+        )
+    elif len(pending) == 1 or options.jobs == 1:
         for config in pending:
             progress(_train_one(config.to_dict()))
     elif pending:
@@ -155,6 +174,12 @@ def reproduce_generalisation(options: GeneralisationOptions, progress=print) -> 
     (out / "results.md").write_text(generalisation_markdown(results))
     plot_curve(results, out / "figure_generalisation.png")
     return results
+
+
+def train_one_task(config: dict) -> dict:
+    """One run, in a Ray worker (``reproduce --address``): ``{"line": ...}``, its progress
+    line."""
+    return {"line": _train_one(config)}
 
 
 def _train_one(config: dict) -> str:

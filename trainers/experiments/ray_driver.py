@@ -9,14 +9,13 @@ one line per finished trial.
 from __future__ import annotations
 
 import json
-import os
-import sys
 import time
 from pathlib import Path
 
 from ..config import TrainConfig
 from ..runs.files import write_json
-from .sweep import CONNECTED, NO_CLUSTER, Grid, ray_temp_dir
+from .ray_cluster import NO_CLUSTER, connect, driver_main
+from .sweep import Grid
 
 
 def run_trial(config: dict) -> dict:
@@ -49,8 +48,6 @@ def run_trial(config: dict) -> dict:
 def drive(out: Path, address: str | None, cpus: int | None) -> int:
     """The Ray driver: run the unfinished trials of ``out/grid.json`` as Ray tasks; prints one
     line per finished trial with the count done and an ETA. Returns the exit status."""
-    import logging
-
     import ray
 
     data = json.loads((out / "grid.json").read_text())
@@ -58,27 +55,8 @@ def drive(out: Path, address: str | None, cpus: int | None) -> int:
     todo = [t for t in grid.trials(out) if not (Path(t.config["out"]) / "summary.json").exists()]
     status_file = out / "status.json"
     status = json.loads(status_file.read_text()) if status_file.exists() else {}
-    # Ray warns that token authentication is off; on the private loopback cluster this
-    # command starts, nothing else can reach it (docs/DISTRIBUTED.md), so the warning is noise.
-    logging.getLogger("ray").setLevel(logging.ERROR)
-    try:
-        if address:
-            ray.init(address=address, log_to_driver=False, configure_logging=False)
-        else:
-            ray.init(
-                num_cpus=cpus or os.cpu_count(),
-                include_dashboard=False,
-                _node_ip_address="127.0.0.1",
-                _temp_dir=ray_temp_dir(out),
-                log_to_driver=False,
-                configure_logging=False,
-            )
-    except Exception as error:  # any failure to reach a cluster is one line
-        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        where = f"at {address}" if address else "locally"
-        print(f"cannot start or reach a Ray cluster {where}: {reason[:200]}", file=sys.stderr)
+    if not connect(out, address, cpus):
         return NO_CLUSTER
-    print(CONNECTED, flush=True)  # the caller stops waiting for the cluster here
     start, done, total = time.perf_counter(), 0, len(todo)
     try:
         task = ray.remote(num_cpus=1)(run_trial)
@@ -110,17 +88,4 @@ def drive(out: Path, address: str | None, cpus: int | None) -> int:
 
 
 if __name__ == "__main__":
-    import argparse
-    import signal
-
-    parser = argparse.ArgumentParser(description="The Ray driver of warehouse sweep (internal).")
-    parser.add_argument("out")
-    parser.add_argument("--address")
-    parser.add_argument("--cpus", type=int)
-    options = parser.parse_args()
-    try:
-        code = drive(Path(options.out), options.address, options.cpus)
-    except KeyboardInterrupt:
-        code = 130
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not print a traceback
-    sys.exit(code)
+    driver_main(drive)

@@ -29,6 +29,7 @@ from pathlib import Path
 from ..config import FORMER_DEFAULTS, ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.progress import BatchProgress
+from .ray_cluster import run_tasks
 from .results import collect_results, plot_figures, results_markdown, sim_file
 from .thesis import GENERATED_MAPS, ReproduceOptions, suite
 
@@ -272,6 +273,43 @@ def _run_group(
     return time.perf_counter() - start
 
 
+class _Kept:
+    """Events of a batch run in a Ray task, kept to be sent back with its result."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple[str, int]] = []
+
+    def put(self, event: tuple[str, int]) -> None:
+        self.events.append(event)
+
+
+def run_batch_task(group: list, agent: dict, out: str, run_args: list) -> dict:
+    """One batch, in a Ray worker (``reproduce --address``): what ``_run_group`` computes in
+    a process of the pool, its progress events returned instead of queued."""
+    kept = _Kept()
+    wall = _run_group([tuple(p) for p in group], agent, out, kept, *run_args)
+    return {"events": kept.events, "wall_s": wall}
+
+
+def _run_on_ray(groups, agent: dict, out: Path, run_args, address: str, display) -> None:
+    """Run ``groups`` as Ray tasks on the cluster at ``address``; each finished batch's
+    events reach ``display``. A batch that is stopped keeps its checkpoint, and the next run
+    resumes it, as in the pool."""
+    tasks = [
+        {
+            "function": "trainers.experiments.reproduce:run_batch_task",
+            "args": [group, agent, str(out.resolve()), list(run_args)],
+        }
+        for group in groups
+    ]
+
+    def on_result(result: dict) -> None:
+        for kind, value in result.get("events", []):
+            _apply(display, (kind, value))
+
+    run_tasks("warehouse reproduce --address", tasks, out, address, on_result)
+
+
 def _drain(events, display, timeout: float) -> None:
     """Apply every event waiting in ``events`` (waiting up to ``timeout`` for the first)."""
     import queue
@@ -330,7 +368,15 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     tb = options.tensorboard
     run_args = (tb, options.suite, maps)
     try:
-        if len(groups) == 1:
+        if options.address is not None and groups:
+            try:
+                _run_on_ray(groups, agent, out, run_args, options.address, display)
+            except ConfigError:  # no cluster: its one line, not the progress's closing one
+                if display is not None:
+                    display.close(final_line=False)
+                display = None
+                raise
+        elif len(groups) == 1:
             _run_group(groups[0], agent, str(out), _Direct(display), *run_args)
         elif groups:
             # The pool's resource tracker (a separate process) would print a warning about

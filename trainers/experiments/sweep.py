@@ -19,10 +19,6 @@ import io
 import itertools
 import json
 import math
-import os
-import subprocess
-import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,18 +30,9 @@ from ..runs.files import atomic_write, write_json
 from ..runs.provenance import machine, versions
 from ..training import check_robots
 from ..worlds import WorldSpec, make_world
+from .ray_cluster import install_hint, ray_available, run_driver
 
-NO_CLUSTER = 3  # the Ray driver's exit status when no cluster can be reached
-#: The Ray driver's first line once ``ray.init`` has returned (not shown to the user).
-CONNECTED = "ray driver: connected"
-#: Seconds the sweep waits for the driver to start or reach a cluster before giving up (an
-#: unreachable address can make ``ray.init`` wait forever); ``WAREHOUSE_RAY_CONNECT_S``
-#: overrides it.
-CONNECT_TIMEOUT_S = 120.0
-
-INSTALL_HINT = "warehouse sweep needs Ray: pip install -e '.[distributed]'"
-#: Unix socket paths must stay under 108 bytes; Ray puts its sockets deep in its temp folder.
-MAX_RAY_TEMP = 48
+INSTALL_HINT = install_hint("warehouse sweep")
 
 
 @dataclass(frozen=True)
@@ -117,23 +104,6 @@ def load_grid(path: str | Path) -> Grid:
     return result
 
 
-def ray_temp_dir(out: Path) -> str:
-    inside = (out / ".ray").resolve()
-    if len(str(inside)) <= MAX_RAY_TEMP:
-        inside.mkdir(parents=True, exist_ok=True)
-        return str(inside)
-    return tempfile.mkdtemp(prefix="wh-ray-")  # a deep --out would overflow Ray's socket paths
-
-
-def _ray_available() -> bool:
-    import importlib.util
-
-    try:
-        return importlib.util.find_spec("ray") is not None
-    except (ImportError, ValueError, AttributeError):
-        return False
-
-
 def sweep(
     grid: Grid, out: Path, address: str | None = None, cpus: int | None = None, progress=print
 ) -> dict:
@@ -143,7 +113,7 @@ def sweep(
     when it is imported, and the caller's process (which may have imported Ray through
     TorchRL) is left without Ray state. Its progress lines come back through
     ``progress``."""
-    if not _ray_available():
+    if not ray_available():
         raise ConfigError(INSTALL_HINT)
     out = Path(out)
     trials = grid.trials(out)
@@ -157,72 +127,11 @@ def sweep(
     )
     start = time.perf_counter()
     if todo:
-        env = dict(os.environ)
-        if not address:
-            # A private cluster bound to the loopback address needs no token (Ray would
-            # otherwise keep one in ~/.ray).
-            env.setdefault("RAY_AUTH_MODE", "disabled")
-        command = [sys.executable, "-m", "trainers.experiments.ray_driver", str(out)]
-        command += ["--address", address] if address else []
-        command += ["--cpus", str(cpus)] if cpus else []
-        with subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
-        ) as driver:
-            try:
-                limit = float(os.environ.get("WAREHOUSE_RAY_CONNECT_S", CONNECT_TIMEOUT_S))
-                answered, first = _connected(driver, limit)
-                if first:
-                    progress(first)
-                if not answered:
-                    driver.kill()
-                    driver.wait()
-                    where = f"at {address}" if address else "locally"
-                    raise ConfigError(
-                        f"cannot start or reach a Ray cluster {where}: no answer within "
-                        f"{limit:g} s" + (" (start one with 'ray start --head')" if address else "")
-                    )
-                for line in driver.stdout:
-                    progress(line.rstrip("\n"))
-                errors = driver.stderr.read()
-            except KeyboardInterrupt:
-                # Ctrl-C reached the driver too: let it shut Ray down, quietly.
-                try:
-                    driver.wait(timeout=30)
-                except (subprocess.TimeoutExpired, KeyboardInterrupt):
-                    driver.kill()
-                raise KeyboardInterrupt from None
-        if driver.returncode == 130:
-            raise KeyboardInterrupt
-        last = errors.strip().splitlines()[-1] if errors.strip() else ""
-        if driver.returncode == NO_CLUSTER:
-            raise ConfigError(last + (" (start one with 'ray start --head')" if address else ""))
-        if driver.returncode != 0:
-            raise RuntimeError(
-                f"the Ray driver stopped with status {driver.returncode}: {last}".rstrip(": ")
-            )
+        run_driver("trainers.experiments.ray_driver", out, address, cpus, progress)
     wall = time.perf_counter() - start
     status_file = out / "status.json"
     status = json.loads(status_file.read_text()) if status_file.exists() else {}
     return collect(trials, status, out, wall if todo else None)
-
-
-def _connected(driver: subprocess.Popen, limit: float) -> tuple[bool, str | None]:
-    """Wait at most ``limit`` seconds for the driver's first line: ``(answered, line)``, the
-    line None when it is :data:`CONNECTED` (or the driver exited, having said why on stderr);
-    ``(False, None)`` when nothing came (the driver is then still waiting on Ray)."""
-    import select
-
-    deadline = time.monotonic() + limit
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return False, None
-        ready, _, _ = select.select([driver.stdout], [], [], min(left, 1.0))
-        if ready:
-            line = driver.stdout.readline().rstrip("\n")
-            return True, (None if line in ("", CONNECTED) else line)
-        if driver.poll() is not None:
-            return True, None
 
 
 def _final_return(run_dir: Path) -> float | None:

@@ -165,6 +165,11 @@ class ReproduceOptions:
     ``TrainConfig.batch_size``, a minibatch of transitions)."""
     tensorboard: bool = False
     """Log each simulation's scalars to ``out/tensorboard/exp<E>-seed<S>``."""
+    address: str | None = None
+    """Run the batches as Ray tasks on the cluster at this address ("auto" or HOST:PORT,
+    as ``ray.init`` takes it) instead of a local process pool; ``out`` must then be a
+    folder every node of the cluster reads and writes. The batches are the pool's (``jobs``
+    and ``simulations_per_batch`` decide them), so the results are the same."""
 
     @property
     def table(self) -> dict[int, Experiment]:
@@ -188,6 +193,8 @@ class ReproduceOptions:
                 f"experiments must be ids from 1 to {len(table)} of the {self.suite} suite, "
                 f"got {self.experiments}"
             )
+        if self.address is not None and (not isinstance(self.address, str) or not self.address):
+            raise ConfigError(f"address must be auto or HOST:PORT, got {self.address!r}")
         for name in ("seeds", "episodes", "jobs", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -129,9 +129,11 @@ class BatchProgress:
             f"{elapsed:.0f} s elapsed, {eta}"
         )
 
-    def close(self) -> None:
+    def close(self, final_line: bool = True) -> None:
+        """End the display: close the bar, or print the last plain line (unless not
+        ``final_line``: the work never started)."""
         if self._bar is not None:
             self._bar.close()
             self._bar = None
-        else:
+        elif final_line:
             print(self.line(), file=self._stream, flush=True)

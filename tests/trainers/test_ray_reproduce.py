@@ -1,0 +1,139 @@
+"""``warehouse reproduce --address``: the suites' batches as Ray tasks on a real local cluster
+(``ray start --head``), giving exactly the local pool's results, keeping finished batches and
+resuming interrupted ones; one line and exit 2 when no cluster answers."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+import trainers.engines.batched
+from trainers import TrainConfig
+from trainers.experiments.reproduce import reproduce
+from trainers.experiments.thesis import ReproduceOptions
+
+#: Local Ray clusters are started one at a time (pytest-xdist runs these on one worker).
+pytestmark = pytest.mark.xdist_group("ray")
+
+AGENT = TrainConfig(buffer_size=60, batch_size=16, max_steps=40)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def ray_cluster():
+    """A real Ray head node on this machine, 2 CPUs: ``HOST:PORT``; stopped afterwards."""
+    ray = shutil.which("ray", path=os.path.dirname(sys.executable))
+    if ray is None:
+        pytest.fail("Ray's command line is missing: pip install -e '.[distributed]'")
+    temp = tempfile.mkdtemp(prefix="wh-rt-")  # short: Ray's socket paths must stay short
+    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    address = f"127.0.0.1:{_free_port()}"
+    subprocess.run(
+        [ray, "start", "--head", "--port", address.split(":")[1], "--num-cpus", "2",
+         "--node-ip-address", "127.0.0.1", "--include-dashboard", "false",
+         "--disable-usage-stats", "--temp-dir", temp],
+        check=True, capture_output=True, env=env, timeout=120,
+    )  # fmt: skip
+    os.environ["RAY_AUTH_MODE"] = "disabled"
+    try:
+        yield address
+    finally:
+        os.environ.pop("RAY_AUTH_MODE", None)
+        subprocess.run([ray, "stop", "--force"], capture_output=True, env=env, timeout=120)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def _options(out: Path, experiments=(1, 2), **changes) -> ReproduceOptions:
+    return ReproduceOptions(
+        list(experiments), seeds=2, episodes=6, out=out, agent=AGENT, checkpoint_every=2,
+        **changes,
+    )  # fmt: skip
+
+
+def _without_times(data):
+    if isinstance(data, dict):
+        return {k: _without_times(v) for k, v in data.items() if not k.endswith("_s")}
+    if isinstance(data, list):
+        return [_without_times(x) for x in data]
+    return data
+
+
+def _same_results(a: Path, b: Path) -> None:
+    first, second = (json.loads((p / "results.json").read_text()) for p in (a, b))
+    assert _without_times(first) == _without_times(second)
+    names = sorted(p.name for p in (a / "simulations").glob("*.json"))
+    assert names == sorted(p.name for p in (b / "simulations").glob("*.json")) and names
+    for name in names:
+        x, y = (json.loads((p / "simulations" / name).read_text()) for p in (a, b))
+        assert _without_times(x) == _without_times(y), name
+
+
+@pytest.mark.slow
+def test_reproduce_on_a_ray_cluster_equals_the_local_pool_keeps_and_resumes(
+    tmp_path, ray_cluster, monkeypatch
+):
+    quiet = lambda line: None  # noqa: E731
+    reproduce(_options(tmp_path / "local", jobs=2), progress=quiet)  # two batches, two processes
+    lines: list[str] = []
+    reproduce(_options(tmp_path / "ray", jobs=2, address=ray_cluster), progress=lines.append)
+    assert lines == ["4 simulations: 0 already finished, 4 to run"]
+    _same_results(tmp_path / "local", tmp_path / "ray")
+    assert not (tmp_path / "ray" / "ray-tasks.json").exists()
+
+    # finished simulations are kept: only experiment 3's run
+    stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "ray/simulations").iterdir()}
+    lines.clear()
+    reproduce(_options(tmp_path / "ray", (1, 2, 3), jobs=2, address=ray_cluster), lines.append)
+    assert lines[0] == "6 simulations: 4 already finished, 2 to run"
+    assert all(
+        (tmp_path / "ray/simulations" / name).stat().st_mtime_ns == stamp
+        for name, stamp in stamps.items()
+    )
+
+    # a batch interrupted in this process (Ctrl-C after its first checkpoint) resumes on the
+    # cluster and ends as the uninterrupted batch did
+    reproduce(_options(tmp_path / "whole", jobs=1), progress=quiet)
+    real_save = trainers.engines.batched.save_checkpoint
+
+    def interrupt_after_the_first_checkpoint(path, payload):
+        real_save(path, payload)
+        raise KeyboardInterrupt  # Ctrl-C right after the batch's first checkpoint
+
+    monkeypatch.setattr(
+        trainers.engines.batched, "save_checkpoint", interrupt_after_the_first_checkpoint
+    )
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(_options(tmp_path / "cut", jobs=1), progress=quiet)
+    monkeypatch.undo()
+    assert not list((tmp_path / "cut" / "simulations").glob("*.json"))
+    lines.clear()
+    reproduce(_options(tmp_path / "cut", jobs=1, address=ray_cluster), progress=lines.append)
+    assert "resuming 1 interrupted batch(es) from their checkpoints" in lines
+    _same_results(tmp_path / "whole", tmp_path / "cut")
+
+
+def test_reproduce_with_no_cluster_at_the_address_is_one_line_and_exit_2(
+    tmp_path, cli, monkeypatch
+):
+    monkeypatch.setenv("WAREHOUSE_RAY_CONNECT_S", "0.5")
+    code, _, err = cli(
+        "reproduce", "--experiments", "1", "--seeds", "1", "--episodes", "2", "--out",
+        tmp_path / "r", "--address", "127.0.0.1:1",
+    )  # fmt: skip
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert "cannot start or reach a Ray cluster at 127.0.0.1:1: no answer within 0.5 s" in lines[0]
+    assert not list((tmp_path / "r" / "simulations").glob("*.json"))

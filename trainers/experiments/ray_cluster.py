@@ -1,0 +1,227 @@
+"""Work on Ray, for ``warehouse sweep`` and ``warehouse reproduce --address``: one way to
+start a driver, reach a cluster and give up on one.
+
+Ray reads its settings when it is imported, so the work runs in a driver of its own, a fresh
+interpreter (``python -m MODULE OUT [--address A] [--cpus N]``): the caller's process, which
+may have imported Ray through TorchRL, keeps no Ray state. The driver calls :func:`connect`,
+prints :data:`CONNECTED` once the cluster answers, then one line per finished piece of work,
+which :func:`run_driver` hands to the caller's ``progress``. The wait for the cluster is
+bounded (:data:`CONNECT_TIMEOUT_S`): an unreachable address once hung ``ray.init`` for 10
+minutes.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from ..errors import ConfigError
+from ..runs.files import write_json
+
+NO_CLUSTER = 3  # a driver's exit status when no cluster can be reached
+#: A driver's first line once ``ray.init`` has returned (not shown to the user).
+CONNECTED = "ray driver: connected"
+#: Seconds the caller waits for its driver to start or reach a cluster before giving up;
+#: ``WAREHOUSE_RAY_CONNECT_S`` overrides it.
+CONNECT_TIMEOUT_S = 120.0
+#: Unix socket paths must stay under 108 bytes; Ray puts its sockets deep in its temp folder.
+MAX_RAY_TEMP = 48
+#: The tasks a reproduction's driver runs (:mod:`.ray_tasks`), written into its folder.
+TASKS_FILE = "ray-tasks.json"
+
+
+def install_hint(command: str) -> str:
+    return f"{command} needs Ray: pip install -e '.[distributed]'"
+
+
+def ray_available() -> bool:
+    try:
+        return importlib.util.find_spec("ray") is not None
+    except (ImportError, ValueError, AttributeError):
+        return False
+
+
+def ray_temp_dir(out: Path) -> str:
+    """A private local cluster's temporary folder: ``out/.ray`` when its path is short
+    enough for Ray's sockets, else a fresh folder under the system's temporary one."""
+    inside = (out / ".ray").resolve()
+    if len(str(inside)) <= MAX_RAY_TEMP:
+        inside.mkdir(parents=True, exist_ok=True)
+        return str(inside)
+    return tempfile.mkdtemp(prefix="wh-ray-")  # a deep --out would overflow Ray's socket paths
+
+
+def connect(out: Path, address: str | None, cpus: int | None) -> bool:
+    """In a driver: join the cluster at ``address``, or start a private local one (``cpus``
+    CPUs, no dashboard, bound to the loopback address, its files under ``out``). On failure
+    prints one line on stderr and returns False."""
+    import logging
+
+    import ray
+
+    # Ray warns that token authentication is off; on the private loopback cluster nothing
+    # else can reach it (docs/DISTRIBUTED.md), so the warning is noise.
+    logging.getLogger("ray").setLevel(logging.ERROR)
+    try:
+        if address:
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        else:
+            ray.init(
+                num_cpus=cpus or os.cpu_count(),
+                include_dashboard=False,
+                _node_ip_address="127.0.0.1",
+                _temp_dir=ray_temp_dir(out),
+                log_to_driver=False,
+                configure_logging=False,
+            )
+    except Exception as error:  # any failure to reach a cluster is one line
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        where = f"at {address}" if address else "locally"
+        print(f"cannot start or reach a Ray cluster {where}: {reason[:200]}", file=sys.stderr)
+        return False
+    print(CONNECTED, flush=True)  # the caller stops waiting for the cluster here
+    return True
+
+
+def run_driver(
+    module: str,
+    out: Path,
+    address: str | None,
+    cpus: int | None,
+    progress: Callable[[str], None],
+) -> None:
+    """Run the driver ``python -m module out`` and hand each line it prints to ``progress``.
+    Raises :class:`ConfigError` (one line) when no cluster answers in time or at all,
+    ``KeyboardInterrupt`` when the driver was interrupted (Ctrl-C reaches it too; it shuts
+    Ray down) and ``RuntimeError`` when it failed otherwise."""
+    env = dict(os.environ)
+    if not address:
+        # A private cluster bound to the loopback address needs no token (Ray would
+        # otherwise keep one in ~/.ray).
+        env.setdefault("RAY_AUTH_MODE", "disabled")
+    command = [sys.executable, "-m", module, str(out)]
+    command += ["--address", address] if address else []
+    command += ["--cpus", str(cpus)] if cpus else []
+    with subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    ) as driver:
+        try:
+            limit = float(os.environ.get("WAREHOUSE_RAY_CONNECT_S", CONNECT_TIMEOUT_S))
+            answered, first = _connected(driver, limit)
+            if first:
+                progress(first)
+            if not answered:
+                driver.kill()
+                driver.wait()
+                where = f"at {address}" if address else "locally"
+                raise ConfigError(
+                    f"cannot start or reach a Ray cluster {where}: no answer within "
+                    f"{limit:g} s" + (" (start one with 'ray start --head')" if address else "")
+                )
+            for line in driver.stdout:
+                progress(line.rstrip("\n"))
+            errors = driver.stderr.read()
+        except KeyboardInterrupt:
+            try:  # let the driver shut Ray down, quietly
+                driver.wait(timeout=30)
+            except (subprocess.TimeoutExpired, KeyboardInterrupt):
+                driver.kill()
+            raise KeyboardInterrupt from None
+    if driver.returncode == 130:
+        raise KeyboardInterrupt
+    last = errors.strip().splitlines()[-1] if errors.strip() else ""
+    if driver.returncode == NO_CLUSTER:
+        raise ConfigError(last + (" (start one with 'ray start --head')" if address else ""))
+    if driver.returncode != 0:
+        raise RuntimeError(
+            f"the Ray driver stopped with status {driver.returncode}: {last}".rstrip(": ")
+        )
+
+
+def run_tasks(
+    command: str,
+    tasks: list[dict],
+    out: Path,
+    address: str,
+    on_result: Callable[[dict], None],
+) -> None:
+    """Run ``tasks`` (each ``{"function": "module:name", "args": [...]}``, JSON) as Ray tasks
+    on the cluster at ``address`` through the driver :mod:`.ray_tasks`; ``on_result``
+    receives each finished task's result (a dict), in the order they finish. ``out`` must be
+    a folder every node of the cluster reads and writes."""
+    if not ray_available():
+        raise ConfigError(install_hint(command))
+    out = Path(out).resolve()  # the cluster's workers do not start in this folder
+    write_json(out / TASKS_FILE, tasks)
+
+    def on_line(line: str) -> None:
+        try:
+            result = json.loads(line)
+        except json.JSONDecodeError:
+            result = None
+        if isinstance(result, dict):
+            on_result(result)
+        elif line:
+            print(line, file=sys.stderr, flush=True)
+
+    run_driver("trainers.experiments.ray_tasks", out, address, None, on_line)
+    (out / TASKS_FILE).unlink(missing_ok=True)  # done: the folder holds what it always does
+
+
+def _connected(driver: subprocess.Popen, limit: float) -> tuple[bool, str | None]:
+    """Wait at most ``limit`` seconds for the driver's first line: ``(answered, line)``, the
+    line None when it is :data:`CONNECTED` (or the driver exited, having said why on stderr);
+    ``(False, None)`` when nothing came (the driver is then still waiting on Ray)."""
+    import select
+
+    deadline = time.monotonic() + limit
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False, None
+        ready, _, _ = select.select([driver.stdout], [], [], min(left, 1.0))
+        if ready:
+            line = driver.stdout.readline().rstrip("\n")
+            return True, (None if line in ("", CONNECTED) else line)
+        if driver.poll() is not None:
+            return True, None
+
+
+def driver_main(drive: Callable[[Path, str | None, int | None], int]) -> None:
+    """A driver module's ``__main__``: parse ``OUT [--address A] [--cpus N]``, run
+    ``drive(out, address, cpus)`` and exit with its status (130 on Ctrl-C, quietly)."""
+    import argparse
+    import signal
+
+    parser = argparse.ArgumentParser(description="A Ray driver of warehouse (internal).")
+    parser.add_argument("out")
+    parser.add_argument("--address")
+    parser.add_argument("--cpus", type=int)
+    options = parser.parse_args()
+    try:
+        code = drive(Path(options.out), options.address, options.cpus)
+    except KeyboardInterrupt:
+        code = 130
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not print a traceback
+    sys.exit(code)
+
+
+__all__ = [
+    "CONNECTED",
+    "CONNECT_TIMEOUT_S",
+    "NO_CLUSTER",
+    "connect",
+    "driver_main",
+    "install_hint",
+    "ray_available",
+    "ray_temp_dir",
+    "run_driver",
+    "run_tasks",
+]
