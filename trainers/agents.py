@@ -37,6 +37,7 @@ AGENT_KINDS: dict[str, AgentKind] = {
         AgentKind("batched", "trainers.engines.batched", "Q-networks of S batched simulations"),
         AgentKind("tabular", "trainers.engines.tabular", "Q-table baseline"),
         AgentKind("many-maps", "trainers.engines.many_maps", "one Q-network, many maps"),
+        AgentKind("ppo", "trainers.engines.ppo", "IPPO / MAPPO, PettingZoo env"),
     )
 }
 #: Checkpoints written before the ``"kind"`` key kept the kind under ``"agent"``, by these
@@ -62,6 +63,8 @@ def kind_of(config: TrainConfig) -> AgentKind:
     """The engine kind a config trains."""
     if config.agent == "tabular":
         return AGENT_KINDS["tabular"]
+    if config.agent in ("ippo", "mappo"):
+        return AGENT_KINDS["ppo"]
     if config.layouts is not None:
         return AGENT_KINDS["many-maps"]
     return AGENT_KINDS["batched" if config.engine == "batched" else "pettingzoo"]

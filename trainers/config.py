@@ -21,12 +21,25 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-AGENTS = ("dqn", "vdn", "qmix", "tabular")
+AGENTS = ("dqn", "vdn", "qmix", "tabular", "ippo", "mappo")
 #: How pieces are collected (warehouse.COLLECT_MODES; the world package is not imported here).
 COLLECT_MODES = ("step", "action")
 #: The learners on the Q-network: independent robots sharing it ("dqn"), or a team value mixed
 #: from the robots' values by TorchRL's VDNMixer ("vdn") or QMixer ("qmix").
 NETWORK_AGENTS = ("dqn", "vdn", "qmix")
+#: The actor-critics on TorchRL's ClipPPOLoss (trainers/ppo.py): a policy shared by the robots
+#: with each robot's own critic ("ippo") or one critic of the team's state ("mappo").
+PPO_AGENTS = ("ippo", "mappo")
+#: The fields of other readers ("network", "all") that the PPO agents read too; every other
+#: field of theirs is refused unless at its default.
+PPO_READS = frozenset(
+    {
+        "agent", "map", "vision", "n_robots", "collect", "max_steps", "episodes", "seed",
+        "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "observation",
+        "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
+        "activation", "lr", "batch_size", "frames_per_batch", "agent_id",
+    }
+)  # fmt: skip
 ENGINES = ("pettingzoo", "batched")
 OBSERVATIONS = ("thesis", "agnostic")
 ACTIVATIONS = ("sigmoid", "relu")
@@ -54,7 +67,9 @@ class TrainConfig:
     agent: str = _role("dqn", "experiment")
     """Learner: "dqn" (the thesis's MLP on TorchRL; in a fleet, independent robots sharing
     it), "vdn" / "qmix" (fleets: the team return through TorchRL's QMixerLoss with a VDNMixer
-    or a QMixer over the same MLP) or "tabular" (Q-table baseline, one robot)."""
+    or a QMixer over the same MLP), "tabular" (Q-table baseline, one robot), or "ippo" /
+    "mappo" (TorchRL's ClipPPOLoss with a policy the robots share and each robot's own
+    critic, or, fleets only, one critic of the team's state: trainers/ppo.py)."""
     engine: str = _role("pettingzoo", "run", "network")
     """How the DQN steps: "pettingzoo" (the env through TorchRL's PettingZooWrapper) or
     "batched" (a batch of one of the batched engine: the compiled tables for one robot, the
@@ -146,11 +161,21 @@ class TrainConfig:
     mixing_embed: int = _role(32, "learning", "qmix")
     """Width of the QMixer's mixing layer ("qmix" only)."""
     mixing_state: str = _role("compact", "learning", "qmix")
-    """The global state QMIX's hypernetworks read ("qmix" only): "compact", every robot's
+    """The global state QMIX's hypernetworks read ("qmix"), and MAPPO's critic ("mappo"):
+    "compact", every robot's
     pieces array and position (the map is fixed, so they fix what every window shows; n x
     (P + 2) numbers), "observations", every robot's whole observation (n x D), or "world",
     the env's world state (docs/RULES.md section 6.5: the walls, goal and pieces layers, a
     layer per robot and who holds which piece; (3 + n) H W + P n numbers)."""
+    ppo_epochs: int = _role(4, "learning", "ppo")
+    """Passes over each collected batch ("ippo" / "mappo"), in minibatches of
+    ceil(batch_size / n_robots) env steps."""
+    clip_epsilon: float = _role(0.2, "learning", "ppo")
+    """PPO's clip of the probability ratio ("ippo" / "mappo")."""
+    entropy_coef: float = _role(0.01, "learning", "ppo")
+    """Weight of the policy's entropy bonus in the loss ("ippo" / "mappo")."""
+    gae_lambda: float = _role(0.95, "learning", "ppo")
+    """Lambda of the generalised advantage estimate ("ippo" / "mappo")."""
     truncation_as_terminal: bool = _role(False, "learning")
     """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
     tabular_lr: float = _role(1.0, "learning", "tabular")
@@ -188,22 +213,33 @@ class TrainConfig:
         _choice("observation", self.observation, OBSERVATIONS)
         _choice("activation", self.activation, ACTIVATIONS)
         self._validate_layouts()
-        network = self.agent in NETWORK_AGENTS
-        foreign = TABULAR_FIELDS if network else NETWORK_FIELDS
+        network = self.agent in NETWORK_AGENTS or self.agent in PPO_AGENTS
         defaults = TrainConfig.__dataclass_fields__
-        for name in foreign:
-            if getattr(self, name) != defaults[name].default:
-                raise ConfigError(
-                    f"{name} is not used by agent = {self.agent}; drop it (it applies to "
-                    f"agent = {'tabular' if network else 'dqn'})"
-                )
+        if self.agent in PPO_AGENTS:
+            self._validate_ppo()
+        else:
+            foreign = (TABULAR_FIELDS if network else NETWORK_FIELDS) + PPO_FIELDS
+            for name in foreign:
+                if getattr(self, name) != defaults[name].default:
+                    users = "ippo or mappo" if name in PPO_FIELDS else (
+                        "tabular" if network else "dqn"
+                    )  # fmt: skip
+                    raise ConfigError(
+                        f"{name} is not used by agent = {self.agent}; drop it (it applies "
+                        f"to agent = {users})"
+                    )
         if self.agent != "qmix" and self.mixing_embed != defaults["mixing_embed"].default:
             raise ConfigError(f"mixing_embed is used by agent = qmix only, not {self.agent}")
         _choice("mixing_state", self.mixing_state, MIXING_STATES)
-        if self.agent != "qmix" and self.mixing_state != defaults["mixing_state"].default:
-            raise ConfigError(f"mixing_state is used by agent = qmix only, not {self.agent}")
+        if self.agent not in ("qmix", "mappo") and (
+            self.mixing_state != defaults["mixing_state"].default
+        ):
+            raise ConfigError(
+                f"mixing_state is the global state of agent = qmix's mixer or agent = mappo's "
+                f"critic; {self.agent} has neither"
+            )
         if (
-            self.agent == "qmix"
+            self.agent in ("qmix", "mappo")
             and self.mixing_state == "compact"
             and not (self.pieces_array or self.position)
         ):
@@ -270,6 +306,22 @@ class TrainConfig:
                 "keep at least one"
             )
         return self
+
+    def _validate_ppo(self) -> None:
+        """The actor-critics' fields: PPO's own in range, and nothing they do not read."""
+        defaults = TrainConfig.__dataclass_fields__
+        for f in dataclasses.fields(self):
+            if f.metadata["readers"] == "ppo" or f.name in PPO_READS or f.name == "mixing_state":
+                continue
+            if getattr(self, f.name) != defaults[f.name].default:
+                raise ConfigError(
+                    f"{f.name} is not used by agent = {self.agent} (TorchRL's ClipPPOLoss, "
+                    "on-policy: no replay memory, epsilon or target network); drop it"
+                )
+        _int("ppo_epochs", self.ppo_epochs, 1)
+        _float("clip_epsilon", self.clip_epsilon, 0.0, 1.0, low_open=True)
+        _float("entropy_coef", self.entropy_coef, 0.0, math.inf)
+        _float("gae_lambda", self.gae_lambda, 0.0, 1.0)
 
     def _validate_layouts(self) -> None:
         """The many-maps fields: a readable source, an observation that fits every layout
@@ -376,8 +428,9 @@ class TrainConfig:
 #: "run": where and how a run goes, not what it learns (files, logging, length, engine).
 ROLES = ("experiment", "world", "learning", "run")
 #: Who reads a field (its ``metadata["readers"]``): every agent ("all"), the agents on the
-#: Q-network ("network"), QMIX alone ("qmix", a network agent) or the tabular baseline.
-READERS = ("all", "network", "qmix", "tabular")
+#: Q-network ("network"), QMIX alone ("qmix", a network agent), the tabular baseline, or the
+#: actor-critics ("ppo"; which other fields they read is ``PPO_READS``).
+READERS = ("all", "network", "qmix", "tabular", "ppo")
 
 
 def fields_where(role: str | None = None, readers: tuple[str, ...] | None = None) -> tuple:
@@ -397,6 +450,8 @@ NETWORK_FIELDS = fields_where(readers=("network", "qmix"))
 QMIX_FIELDS = fields_where(readers=("qmix",))
 #: Fields only the tabular agent reads.
 TABULAR_FIELDS = fields_where(readers=("tabular",))
+#: Fields only the actor-critics (``PPO_AGENTS``) read.
+PPO_FIELDS = fields_where(readers=("ppo",))
 #: The boolean fields (validated as such; TOML true / false).
 BOOL_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.type == "bool")
 

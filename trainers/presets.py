@@ -1,10 +1,11 @@
 """Named sets of training fields: "thesis" (the defaults), "strong" (one robot,
-docs/SCIENCE.md), "fleets" (the fleet learners, docs/FLEETS.md) and "general" (one policy for
-unseen maps, docs/GENERALISATION.md).
+docs/SCIENCE.md), "fleets" (the fleet learners, docs/FLEETS.md), "general" (one policy for
+unseen maps, docs/GENERALISATION.md) and "ppo" (the actor-critics, docs/FLEETS.md).
 
 A preset only sets fields of :class:`~trainers.config.TrainConfig`; the network (D-50-4) and
 the budget (500 episodes of at most 500 steps) are the same in every preset but "general",
-which trains a larger network on many maps for its own budget. Precedence
+which trains a larger network on many maps for its own budget, and "ppo", whose actor and
+critic are larger and whose episodes end at 100 steps. Precedence
 everywhere: defaults < preset < the fields of a config file < command-line flags, so a
 preset is a starting point that single fields can still change.
 
@@ -86,9 +87,32 @@ PRESETS["general"] = {
     "target_interval": 500,
     "double": True,
 }
+PRESETS["ppo"] = {
+    # The actor-critics (agent = ippo / mappo; trainers/ppo.py), after TorchRL's multi-agent
+    # recipe (sota-implementations/multiagent/mappo_ippo.py), scaled to a CPU: batches of
+    # 1,000 env steps, 10 passes of minibatches of 100 env steps each, Adam 3e-4, a wider,
+    # deeper network with ReLU, gamma 0.99 and GAE's lambda 0.9. Episodes end at 100 steps,
+    # the recipe's length: an untrained policy's 500-step episodes would fill the first
+    # batches with the same wandering. Tuned on fleet_3, seed 0 (docs/FLEETS.md).
+    "hidden": 128,
+    "hidden_layers": 2,
+    "activation": "relu",
+    "lr": 3e-4,
+    "gamma": 0.99,
+    "gae_lambda": 0.9,
+    "frames_per_batch": 1000,
+    "batch_size": 200,
+    "ppo_epochs": 10,
+    "max_steps": 100,
+}
 PRESET_NAMES = tuple(PRESETS)
 #: Agents a preset is for (presets not listed serve every network agent).
-PRESET_AGENTS: dict[str, tuple[str, ...]] = {"strong": ("dqn",), "general": ("dqn",)}
+PRESET_AGENTS: dict[str, tuple[str, ...]] = {
+    "strong": ("dqn",),
+    "general": ("dqn",),
+    "fleets": ("dqn", "vdn", "qmix"),
+    "ppo": ("ippo", "mappo"),
+}
 #: The preset a reproduction suite starts from when neither ``--preset`` nor its config file
 #: names one (suites not listed: the thesis's settings).
 SUITE_PRESETS: dict[str, str] = {"fleets": "fleets", "generalisation": "general"}

@@ -63,6 +63,12 @@ def check_robots(config: TrainConfig, robots: int) -> None:
             f"agent = {config.agent} learns a team value and needs several robots; "
             f"{config.map} has one (use agent = dqn, or n_robots = 2 or more)"
         )
+    if config.agent == "mappo" and robots == 1:
+        raise ConfigError(
+            f"agent = mappo's critic reads the team's state and needs several robots; "
+            f"{config.map} has one (use agent = ippo, PPO for one robot, or n_robots = 2 "
+            "or more)"
+        )
 
 
 def _deterministic() -> None:

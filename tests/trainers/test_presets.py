@@ -28,7 +28,7 @@ def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
     assert (strong.hidden, strong.episodes, strong.max_steps) == (50, 500, 500)
     assert TrainConfig.preset("strong", gamma=0.95, map="complex_4").gamma == 0.95
     strong.validate()
-    names = "thesis, strong, fleets, general"
+    names = "thesis, strong, fleets, general, ppo"
     with pytest.raises(ConfigError, match=f"preset must be one of {names}; got"):
         TrainConfig.preset("best")
 

@@ -349,6 +349,6 @@ def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path
                             "specs": [{}, {}]})  # fmt: skip
     with pytest.raises(CheckpointError, match="a batch of 2 simulations in progress"):
         load_agent(batch)
-    save_checkpoint(batch, {"kind": "ppo", "config": TrainConfig().to_dict()})
-    with pytest.raises(CheckpointError, match="unknown agent kind 'ppo'"):
+    save_checkpoint(batch, {"kind": "a2c", "config": TrainConfig().to_dict()})
+    with pytest.raises(CheckpointError, match="unknown agent kind 'a2c'"):
         load_agent(batch)

@@ -123,6 +123,10 @@ DECIDED_FIELDS = {
     "quiet": "not used by the reproduction",
     "tabular_lr": "the reproduction trains the DQN agent",
     "tabular_init": "the reproduction trains the DQN agent",
+    "ppo_epochs": "the suites train the Q-network learners (train --agent ippo or mappo)",
+    "clip_epsilon": "the suites train the Q-network learners (train --agent ippo or mappo)",
+    "entropy_coef": "the suites train the Q-network learners (train --agent ippo or mappo)",
+    "gae_lambda": "the suites train the Q-network learners (train --agent ippo or mappo)",
 }
 
 

@@ -1,0 +1,186 @@
+"""IPPO and MAPPO (``agent = "ippo" | "mappo"``, TorchRL's ClipPPOLoss): the loss against a
+computation by hand on a tiny batch, a small map learned, resume exact, the policy loaded
+back, and bad input in one line."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+import trainers.engines.ppo
+import warehouse
+from trainers import ConfigError, TrainConfig, load_agent, resume, train
+from trainers.engines.ppo import build
+from trainers.keys import OBS_KEY
+from trainers.ppo import LOG_PROB_KEY, VALUE_KEY
+from trainers.worlds import make_world
+
+from .helpers import metrics_without_wall
+
+TWO_ROOMS = "SP.G\nS.P.\n"
+#: Small and quick: one short episode per batch or so.
+PPO_TINY = dict(
+    frames_per_batch=40, batch_size=16, ppo_epochs=2, hidden=16, max_steps=20, quiet=True
+)
+
+
+def _collected(config: TrainConfig, world, frames: int = 12):
+    """A real batch: ``frames`` env steps of the learner's policy through TorchRL's rollout."""
+    env, learner = build(config, world)
+    torch.manual_seed(0)
+    with torch.no_grad():  # as the collector acts
+        batch = env.rollout(frames, learner.policy, break_when_any_done=False)
+    return env, learner, batch
+
+
+@pytest.mark.parametrize("agent", ["ippo", "mappo"])
+def test_the_ppo_loss_is_the_clipped_surrogate_gae_and_entropy_computed_by_hand(tmp_path, agent):
+    path = tmp_path / "two_rooms.txt"
+    path.write_text(TWO_ROOMS)
+    config = TrainConfig(map=str(path), agent=agent, **PPO_TINY).validate()
+    world = make_world(config)
+    _, learner, batch = _collected(config, world)
+    gamma, lmbda = config.gamma, config.gae_lambda
+    with torch.no_grad():
+        learner.loss.value_estimator(
+            batch,
+            params=learner.loss.critic_network_params,
+            target_params=learner.loss.target_critic_network_params,
+        )
+        # GAE by hand, robot by robot, from the critic's values of both observations
+        value = learner.critic(batch.clone())[VALUE_KEY][..., 0]  # [T, n]
+        next_value = learner.critic(batch.get("next").clone())[VALUE_KEY][..., 0]
+        reward = batch["next", "robot", "reward"][..., 0]
+        done = batch["next", "robot", "done"][..., 0].float()
+        terminated = batch["next", "robot", "terminated"][..., 0].float()
+        delta = reward + gamma * (1 - terminated) * next_value - value
+        advantage = torch.zeros_like(delta)
+        running = torch.zeros_like(delta[0])
+        for t in reversed(range(len(delta))):
+            running = delta[t] + gamma * lmbda * (1 - done[t]) * running
+            advantage[t] = running
+        torch.testing.assert_close(batch["advantage"][..., 0], advantage)
+        torch.testing.assert_close(batch["value_target"][..., 0], advantage + value)
+        # the actor moves a little: the ratio is no longer 1, and some of it is clipped
+        for p in learner.actor_net.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+        out = learner.loss(batch)
+        logits = learner.actor_net(batch[OBS_KEY].reshape(1, -1, batch[OBS_KEY].shape[-1]))
+        logits = logits.reshape(*batch[OBS_KEY].shape[:-1], -1)
+        log_p = torch.log_softmax(logits, -1).gather(-1, batch["robot", "action"][..., None])
+        ratio = (log_p[..., 0] - batch[LOG_PROB_KEY]).exp()
+        eps = config.clip_epsilon
+        assert ((ratio < 1 - eps) | (ratio > 1 + eps)).any(), "the test must exercise the clip"
+        surrogate = torch.minimum(ratio * advantage, ratio.clamp(1 - eps, 1 + eps) * advantage)
+        torch.testing.assert_close(out["loss_objective"].reshape(-1), -surrogate.reshape(-1))
+        entropy = torch.distributions.Categorical(logits=logits).entropy()
+        torch.testing.assert_close(
+            out["loss_entropy"].reshape(-1), -config.entropy_coef * entropy.reshape(-1)
+        )
+        critic = torch.nn.functional.smooth_l1_loss(value, advantage + value, reduction="none")
+        torch.testing.assert_close(out["loss_critic"].reshape(-1), critic.reshape(-1))
+    if agent == "mappo":  # one value of the team's state, the same for every robot
+        assert torch.equal(value[:, 0], value[:, 1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["ippo", "mappo"])
+def test_ppo_learns_the_team_optimum_of_a_small_map(agent, tmp_path):
+    path = tmp_path / "two_rooms.txt"
+    path.write_text(TWO_ROOMS)
+    optimum = warehouse.solve(warehouse.load_map(str(path)))
+    config = TrainConfig(
+        map=str(path), agent=agent, episodes=300, frames_per_batch=200, batch_size=64,
+        ppo_epochs=4, hidden=64, hidden_layers=2, activation="relu", lr=0.003,
+        max_steps=30, gamma=0.98, out=str(tmp_path / "run"), quiet=True,
+    )  # fmt: skip
+    summary = train(config).summary
+    assert summary["greedy"]["return"] == optimum.total_return, summary["greedy"]
+    assert summary["greedy"]["result"] == "optimally performed"
+
+
+def test_ppo_on_one_robot_is_ippo_and_its_policy_loads_back(tmp_path):
+    run = train(TrainConfig(map="simple_1", agent="ippo", episodes=3, out=str(tmp_path / "r"),
+                            **PPO_TINY)).run_dir  # fmt: skip
+    data = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert data["kind"] == "ppo" and data["agent"] == "ippo"
+    agent = load_agent(run)
+    world = agent.world()
+    obs, _ = world.reset()
+    actions = agent.act(world, obs)
+    logits = agent.network(torch.as_tensor(obs["robot_0"])[None])
+    assert actions == {"robot_0": int(logits.argmax())}, "greedy: the most probable move"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["network_layers"] == [30, 16, 4]
+
+
+def test_a_killed_ppo_run_resumes_exactly(tmp_path, monkeypatch):
+    path = tmp_path / "two_rooms.txt"
+    path.write_text(TWO_ROOMS)
+    base = dict(map=str(path), agent="mappo", episodes=8, checkpoint_every=2, **PPO_TINY)
+    whole = train(TrainConfig(**base, out=str(tmp_path / "whole"))).run_dir
+    real_save = trainers.engines.ppo.save_checkpoint
+    saved = []
+
+    def ctrl_c_after_the_second_checkpoint(path, payload):
+        real_save(path, payload)
+        saved.append(payload["episodes"])
+        if len(saved) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(trainers.engines.ppo, "save_checkpoint", ctrl_c_after_the_second_checkpoint)
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainConfig(**base, out=str(tmp_path / "cut")))
+    monkeypatch.undo()
+    assert 0 < saved[-1] < 8
+    resume(tmp_path / "cut")
+    assert metrics_without_wall(tmp_path / "cut") == metrics_without_wall(whole)
+    a = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)
+    b = torch.load(whole / "checkpoint.pt", weights_only=False)
+    for part in ("actor", "critic"):
+        ours, theirs = a["learner"][part], b["learner"][part]
+        assert all(torch.equal(ours[k], theirs[k]) for k in ours), part
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"agent": "mappo", "map": "simple_1"}, "agent = mappo's critic reads the team's state"),
+        ({"agent": "ippo", "target": "hard"}, "target is not used by agent = ippo"),
+        ({"agent": "mappo", "buffer_size": 50}, "buffer_size is not used by agent = mappo"),
+        ({"agent": "dqn", "ppo_epochs": 3}, "ppo_epochs is not used by agent = dqn"),
+        ({"agent": "dqn", "mixing_state": "world"}, "dqn has neither"),
+        ({"agent": "ippo", "mixing_state": "world"}, "ippo has neither"),
+        ({"agent": "mappo", "clip_epsilon": 0.0}, "clip_epsilon"),
+        ({"agent": "mappo", "gae_lambda": 1.5}, "gae_lambda"),
+    ],
+)
+def test_bad_ppo_input_is_one_line(tmp_path, cli, changes, message):
+    config = {"map": "fleet_corridor", **changes}
+    with pytest.raises(ConfigError, match=message):
+        train(TrainConfig(**config, out=str(tmp_path / "r"), quiet=True))
+    flags = [x for k, v in config.items() for x in (f"--{k.replace('_', '-')}", str(v))]
+    code, _, err = cli("train", *flags, "--out", tmp_path / "c", "--quiet")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err
+    assert not (tmp_path / "c").exists(), "nothing is written for a bad config"
+
+
+#: The ppo preset as docs/FLEETS.md states it (written out, not read from the code).
+PPO = {"hidden": 128, "hidden_layers": 2, "activation": "relu", "lr": 3e-4, "gamma": 0.99,
+       "gae_lambda": 0.9, "frames_per_batch": 1000, "batch_size": 200, "ppo_epochs": 10,
+       "max_steps": 100}  # fmt: skip
+
+
+def test_the_ppo_preset_serves_the_actor_critics_only(tmp_path, cli):
+    config = TrainConfig.preset("ppo", agent="mappo", map="fleet_3").validate()
+    assert {k: getattr(config, k) for k in PPO} == PPO
+    changed = {k for k, v in config.to_dict().items() if v != getattr(TrainConfig(), k)}
+    assert changed == set(PPO) | {"agent", "map"}
+    for args, message in [
+        (["--agent", "dqn", "--preset", "ppo"], "the ppo preset is for agent = ippo or mappo"),
+        (["--agent", "mappo", "--preset", "fleets"], "the fleets preset is for agent = dqn"),
+    ]:
+        code, _, err = cli("train", "--map", "fleet_3", *args, "--out", tmp_path / "r")
+        assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err

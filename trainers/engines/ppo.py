@@ -1,0 +1,166 @@
+"""One IPPO or MAPPO simulation through the PettingZoo env: TorchRL's collector feeds the
+actor-critic learner (:mod:`trainers.ppo`).
+
+The loop is the PettingZoo engine's (:mod:`trainers.engines.pettingzoo`), on-policy: collect
+``frames_per_batch`` env steps through :class:`~trainers.engines.wrapper.WarehouseWrapper`
+with the shared policy sampling its moves, learn from them (GAE, ``ppo_epochs`` passes of
+minibatches), log each episode that ended through the same
+:class:`~trainers.engines.episodes.EpisodeLog` (its epsilon column is 0: the policy's
+randomness is its own), checkpoint at the end of the batch in which every
+``checkpoint_every``-th episode ended. A checkpoint holds the learner (actor, critic, Adam,
+both generators), the episode log, the episode in progress in the world and the wall time,
+so ``resume`` continues a killed run exactly; its ``network`` is the actor, the run's policy.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+
+import torch
+from torchrl.collectors import Collector
+
+import warehouse
+from warehouse.world_state import world_state_size
+
+from ..config import TrainConfig
+from ..evaluation import greedy_actor, make_summary, run_greedy_episode
+from ..keys import EPSILON_KEY, EXPLORATION_SEED, OBS_KEY
+from ..learner import NonFiniteLoss
+from ..network import policy_entries, robot_ids
+from ..ppo import PPOLearner
+from ..runs.checkpoint import save_checkpoint
+from ..runs.progress import Progress
+from ..runs.rundir import RunDir
+from ..runs.scalars import log_scalars
+from .episodes import EpisodeLog
+from .network_parts import checkpoint_due, vision_columns
+from .rows import step_arrays
+from .wrapper import make_env
+
+KIND = "ppo"
+
+
+def build(config: TrainConfig, world: warehouse.WarehouseEnv):
+    """``(env, learner)``: the wrapped env and the actor-critic of one simulation."""
+    layout = world.layout
+    world_state = config.agent == "mappo" and config.mixing_state == "world"
+    env = make_env(world, config.seed, return_state=world_state)
+    robots = len(world.possible_agents)
+    state_width = (
+        world_state_size(layout.height, layout.width, layout.n_robots, layout.n_pieces)
+        if world_state
+        else 0
+    )
+    learner = PPOLearner(
+        config,
+        robots,
+        int(env.observation_spec[OBS_KEY].shape[-1]),
+        vision_columns(layout, world.obs_config),
+        state_width,
+        masked=env.use_mask,
+    )
+    return env, learner
+
+
+def train(
+    config: TrainConfig,
+    run: RunDir,
+    world: warehouse.WarehouseEnv,
+    logger=None,
+    resume: dict | None = None,
+) -> dict:
+    """Train per ``config`` on ``world`` into ``run`` (continuing checkpoint ``resume`` if
+    given); returns the summary dictionary."""
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
+    env, learner = build(config, world)
+    robots = len(world.possible_agents)
+    episodes = EpisodeLog(1, robots, config.episodes)
+    wall_before = 0.0
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        collector = Collector(
+            env,
+            learner.policy,
+            frames_per_batch=config.frames_per_batch,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+            track_traj_ids=False,
+        )
+    # after the collector's probe of the policy: the run's draws start here
+    torch.manual_seed(config.seed + EXPLORATION_SEED)
+    if resume is not None:
+        learner.load_state_dict(resume["learner"])
+        episodes.load_state_dict(resume["episodes_log"])
+        wall_before = float(resume["wall_s"])
+        world.restore_on_next_reset(resume["world"])  # the collector's first reset continues it
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=int(episodes.count[0]))
+    start = time.perf_counter()
+
+    def checkpoint() -> None:
+        if not learner.weights_finite():
+            raise NonFiniteLoss(
+                f"non-finite weights after episode {int(episodes.count[0])}; the last good "
+                "checkpoint is kept"
+            )
+        save_checkpoint(
+            run.checkpoint_file,
+            {
+                "kind": KIND,
+                "agent": config.agent,
+                "config": config.to_dict(),
+                **policy_entries(learner.actor_net.member_state(0)),
+                "learner": learner.state_dict(),
+                "episodes_log": episodes.state_dict(),
+                "world": world.snapshot(),
+                "episodes": int(episodes.count[0]),
+                "wall_s": wall_before + time.perf_counter() - start,
+            },
+        )
+
+    try:
+        if episodes.learning[0]:
+            for batch in collector:
+                before = episodes.count.copy()
+                batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
+                losses = learner.update(batch)
+                if not all(loss == loss and abs(loss) != float("inf") for loss in losses):
+                    raise NonFiniteLoss(
+                        f"non-finite loss in episode {int(episodes.count[0]) + 1}; the last "
+                        "good checkpoint is kept"
+                    )
+                arrays = step_arrays(batch.unsqueeze(1))  # [T] -> [T, 1]: one simulation
+                episodes.add_losses(torch.tensor(losses).reshape(-1, 1).numpy())
+                for _, row in episodes.consume(arrays):
+                    metrics = row.as_metrics()
+                    metrics["wall_s"] = wall_before + time.perf_counter() - start
+                    run.log_episode(metrics)
+                    log_scalars(logger, metrics, learner.updates)
+                    progress.update(metrics)
+                if not episodes.learning[0]:
+                    break
+                if checkpoint_due(before, episodes, config.checkpoint_every):
+                    checkpoint()
+    finally:
+        collector.shutdown()
+        progress.close()
+    wall = wall_before + time.perf_counter() - start
+    checkpoint()
+    world.restore_on_next_reset(None)  # the greedy episode starts afresh
+    greedy = run_greedy_episode(
+        world, greedy_actor(learner.actor_net.member(0), robot_ids(config.agent_id, robots))
+    )
+    rows = episodes.rows[0]
+    return make_summary(
+        config,
+        world.layout,
+        rows[-1].env_steps if rows else 0,
+        wall,
+        learner.updates,
+        learner.actor_net.layers,
+        greedy,
+    )
+
+
+__all__ = ["KIND", "build", "train"]
