@@ -118,6 +118,9 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
         optimal = sum(x["greedy"]["result"] == "optimally performed" for x in summaries)
         mean = sum(x["greedy"]["return"] for x in summaries) / len(summaries)
         assert f"| {lr:g} | {optimal} of 2 ({mean:.4g}) |" in table, table
+        at_ceiling = sum(x["greedy"]["return"] >= x["ceiling"]["return"] for x in summaries)
+        (row,) = [r for r in rows if float(r["lr"]) == lr]
+        assert float(row["ceiling_rate"]) == at_ceiling / 2
     assert (tmp_path / "docs" / "reproduction" / "ablation" / "grid.json").exists()
 
 

@@ -169,7 +169,7 @@ def collect(trials: list[Trial], status: dict, out: Path, wall: float | None) ->
         entry = combos.setdefault(
             t.combination,
             {"params": t.params, "finals": [], "greedy": [], "optimal": 0, "steps": [],
-             "wall": [], "failed": []},
+             "wall": [], "failed": [], "ceiling": []},
         )  # fmt: skip
         summary_file = Path(t.config["out"]) / "summary.json"
         if summary_file.exists():
@@ -179,6 +179,9 @@ def collect(trials: list[Trial], status: dict, out: Path, wall: float | None) ->
                 entry["finals"].append(final)
             entry["greedy"].append(float(summary["greedy"]["return"]))
             entry["optimal"] += summary["greedy"]["result"] == "optimally performed"
+            ceiling = (summary.get("ceiling") or {}).get("return")
+            if ceiling is not None:  # at (or past) the discount's ceiling: gamma's best
+                entry["ceiling"].append(float(summary["greedy"]["return"]) >= ceiling)
             entry["steps"].append(summary["env_steps"])
             entry["wall"].append(summary["wall_time_s"])
         elif status.get(t.name, {}).get("status") == "failed":
@@ -192,6 +195,9 @@ def collect(trials: list[Trial], status: dict, out: Path, wall: float | None) ->
             **entry["params"],
             "trials": n,
             "optimal_rate": entry["optimal"] / n if n else None,
+            "ceiling_rate": (
+                sum(entry["ceiling"]) / len(entry["ceiling"]) if entry["ceiling"] else None
+            ),
             "greedy_return_mean": greedy_mean,
             "greedy_return_stderr": greedy_se,
             "final_return_mean": final_mean,
