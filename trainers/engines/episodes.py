@@ -13,6 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..runs.scalars import log_scalars
+
 
 @dataclass(frozen=True)
 class EpisodeRow:
@@ -143,3 +145,16 @@ class EpisodeLog:
         self._pieces = np.array(state["pieces"], dtype=np.int64)
         self._reached = np.array(state["reached"], dtype=bool)
         self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]
+
+
+def log_ended(ended, run, logger, progress, updates: int, wall) -> None:
+    """Log the episodes a batch ended (``ended``: ``(simulation, EpisodeRow)`` pairs of one
+    simulation): each row, with ``wall()`` (the run's wall time so far), goes to the run's
+    ``metrics.csv``, to TensorBoard (``logger``, may be None; at ``updates``) and to the
+    progress display. The engines of one simulation share it."""
+    for _, row in ended:
+        metrics = row.as_metrics()
+        metrics["wall_s"] = wall()
+        run.log_episode(metrics)
+        log_scalars(logger, metrics, updates)
+        progress.update(metrics)

@@ -28,7 +28,8 @@ from ..network import policy_entries, robot_ids
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
-from ..runs.scalars import log_learning, log_scalars
+from ..runs.scalars import log_learning
+from .episodes import log_ended
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 from .wrapper import make_env
 
@@ -109,12 +110,10 @@ def train(
                         "is kept"
                     ) from None
                 log_learning(logger, learner, 0)
-                for _, row in episodes.consume(arrays):
-                    metrics = row.as_metrics()
-                    metrics["wall_s"] = wall_before + time.perf_counter() - start
-                    run.log_episode(metrics)
-                    log_scalars(logger, metrics, learner.updates)
-                    progress.update(metrics)
+                log_ended(
+                    episodes.consume(arrays), run, logger, progress, learner.updates,
+                    lambda: wall_before + time.perf_counter() - start,
+                )  # fmt: skip
                 if not episodes.learning[0]:
                     break
                 if checkpoint_due(before, episodes, config.checkpoint_every):

@@ -33,8 +33,7 @@ from ..ppo import PPOLearner
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
-from ..runs.scalars import log_scalars
-from .episodes import EpisodeLog
+from .episodes import EpisodeLog, log_ended
 from .network_parts import checkpoint_due, vision_columns
 from .rows import step_arrays
 from .wrapper import make_env
@@ -132,12 +131,10 @@ def train(
                     )
                 arrays = step_arrays(batch.unsqueeze(1))  # [T] -> [T, 1]: one simulation
                 episodes.add_losses(torch.tensor(losses).reshape(-1, 1).numpy())
-                for _, row in episodes.consume(arrays):
-                    metrics = row.as_metrics()
-                    metrics["wall_s"] = wall_before + time.perf_counter() - start
-                    run.log_episode(metrics)
-                    log_scalars(logger, metrics, learner.updates)
-                    progress.update(metrics)
+                log_ended(
+                    episodes.consume(arrays), run, logger, progress, learner.updates,
+                    lambda: wall_before + time.perf_counter() - start,
+                )  # fmt: skip
                 if not episodes.learning[0]:
                     break
                 if checkpoint_due(before, episodes, config.checkpoint_every):
