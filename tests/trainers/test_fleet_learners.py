@@ -220,8 +220,8 @@ def test_robot_ids_are_appended_one_hot():
         ({"agent": "dqn", "mixing_embed": 8}, "mixing_embed is used by agent = qmix"),
         ({"agent": "tabular", "agent_id": True}, "agent_id is not used by agent = tabular"),
         ({"agent": "qmix", "mixing_embed": 0}, "mixing_embed must be an integer >= 1"),
-        ({"agent": "vdn", "mixing_state": "observations"}, "mixing_state is used by agent = qmix"),
-        ({"agent": "dqn", "mixing_state": "world"}, "used by agent = qmix only, not dqn"),
+        ({"agent": "vdn", "mixing_state": "observations"}, "qmix's mixer or agent = mappo's"),
+        ({"agent": "dqn", "mixing_state": "world"}, "critic; dqn has neither"),
         ({"agent": "qmix", "mixing_state": "global"}, "mixing_state must be one of compact"),
         (
             {"agent": "qmix", "pieces_array": False, "position": False},
