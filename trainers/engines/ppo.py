@@ -15,6 +15,7 @@ so ``resume`` continues a killed run exactly; its ``network`` is the actor, the 
 from __future__ import annotations
 
 import logging
+import math
 import time
 import warnings
 
@@ -124,7 +125,7 @@ def train(
                 before = episodes.count.copy()
                 batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
                 losses = learner.update(batch)
-                if not all(loss == loss and abs(loss) != float("inf") for loss in losses):
+                if not all(math.isfinite(loss) for loss in losses):
                     raise NonFiniteLoss(
                         f"non-finite loss in episode {int(episodes.count[0]) + 1}; the last "
                         "good checkpoint is kept"
