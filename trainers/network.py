@@ -32,7 +32,8 @@ class QNetwork(nn.Module):
     ``[S, A]`` (one input per member) or ``[S, B, D]`` -> ``[S, B, A]``; member ``i`` only ever
     sees row ``i``. Parameters, float32: ``w1`` ``[S, D, H]``, ``b1`` ``[S, 1, H]``, then
     ``w2``/``b2`` ... ``w{L+1}`` ``[S, H, A]``, ``b{L+1}`` ``[S, 1, A]`` (one hidden layer:
-    ``w1, b1, w2, b2``, as every run before hidden_layers had)."""
+    ``w1, b1, w2, b2``, as every run before hidden_layers had). ``width``: pad the inputs to
+    at least this width (a batch its widest members left keeps its ``D``)."""
 
     def __init__(
         self,
@@ -42,13 +43,14 @@ class QNetwork(nn.Module):
         n_actions: int = N_ACTIONS,
         hidden_layers: int = 1,
         activation: str = "sigmoid",
+        width: int | None = None,
     ) -> None:
         super().__init__()
         if len(widths) != len(seeds):
             raise ValueError("one width and one seed per member")
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}")
-        members, width = len(widths), max(widths)
+        members, width = len(widths), max(max(widths), width or 0)
         sizes = [width] + [hidden] * hidden_layers + [n_actions]
         weights = [torch.zeros(members, a, b) for a, b in zip(sizes, sizes[1:])]
         for i, (fan_in, seed) in enumerate(zip(widths, seeds)):

@@ -52,12 +52,15 @@ BATCHES = json.loads((GOLDEN_DIR / "batches_06da1d0.json").read_text())
 @pytest.mark.parametrize("name", sorted(BATCHES["batches"]))
 def test_a_batch_of_simulations_matches_the_batch_before_the_grouped_layout(name):
     """Several simulations in one batch (one robot on three maps; a fleet with two seeds) give
-    the episodes and weights they gave with the flat one-robot layout (commit 06da1d0)."""
+    the episodes and weights they gave with the flat one-robot layout (commit 06da1d0), when
+    finished members stay in the batch as they did then."""
     from tests.data.golden.make_batches import specs_of, weights_sha256
     from trainers.engines.batched import train_simulations
 
     golden = BATCHES["batches"][name]
-    results = train_simulations(specs_of(golden), TrainConfig(**golden["settings"]))
+    results = train_simulations(
+        specs_of(golden), TrainConfig(**golden["settings"]), leave_finished=False
+    )
     for result, expected in zip(results, golden["results"], strict=True):
         # as JSON text: a NaN mean loss (episodes before the first update) equals itself there
         assert json.dumps([asdict(r) for r in result.rows]) == json.dumps(expected["rows"])

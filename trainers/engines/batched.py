@@ -14,8 +14,10 @@ differently, and over hundreds of episodes such a bit can flip an argmax
 (docs/REPRODUCTION.md measures how often that changes a result).
 
 A simulation that reaches its episode count is finished at once: its weights are copied, its
-greedy episode is run and its result is handed to ``on_finish``; it keeps stepping with the
-others but no longer learns.
+greedy episode is run and its result is handed to ``on_finish``; after that collector batch it
+leaves the batch (its network slice, optimiser moments, memory column, exploration and world:
+:mod:`trainers.engines.members`), so a straggler no longer carries the finished members.
+Checkpoints name the members still in the batch, and a resume rebuilds exactly that batch.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
 from .batched_env import BatchedEnv
 from .episodes import EpisodeRow
+from .members import kept_snapshot, kept_state
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 
 KIND = "batched"
@@ -99,6 +102,7 @@ def train_simulations(
     keep_checkpoint: bool = False,
     tensorboard: Callable[[int], object] | None = None,
     resume: dict | None = None,
+    leave_finished: bool = True,
 ) -> list[SimulationResult]:
     """Train every simulation of ``specs`` with the agent settings of ``config`` (its world
     fields and seed are not used: each spec has its own).
@@ -111,25 +115,31 @@ def train_simulations(
     ``on_episode(i, row, updates)`` receives each episode simulation ``i`` finishes.
     ``tensorboard(i)``, when given, returns simulation ``i``'s TorchRL logger: its learning
     scalars go there (episode scalars are ``on_episode``'s to log).
+    With ``leave_finished`` (the default), the members finished in a collector batch leave
+    the batch after it (:func:`_without_finished`); without it they keep stepping with the
+    others, masked out of the updates (the batch before members left; for measurements).
     Returns the results of the simulations finished in this call."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.set_num_threads(1)
-    env, parts = build(specs, config)
-    parts.learner.track_values = tensorboard is not None
-    episodes = parts.episodes
     results: list[SimulationResult | None] = [None] * len(specs)
     wall_before = 0.0
     wanted = [s.as_dict() for s in specs]
     state = resume
     if state is None and checkpoint is not None and Path(checkpoint).exists():
         state = load_latest(Path(checkpoint))
+    #: the batch's members: the index in ``specs`` of each simulation still in the batch
+    members = list(range(len(specs)))
     if state is not None:
         if state.get("specs") != wanted:
             raise CheckpointError(f"{checkpoint}: holds other simulations than this batch")
+        members = [int(i) for i in state.get("members", members)]
+    env, parts = build([specs[i] for i in members], config, state and state.get("width"))
+    parts.learner.track_values = tensorboard is not None
+    if state is not None:
         parts.load_state_dict(state["parts"])
         env.restore_on_next_reset(state["env"])
         wall_before = float(state["wall_s"])
-    collector = parts.collector(env, len(specs) * config.frames_per_batch)
+    collector = parts.collector(env, len(members) * config.frames_per_batch)
     start = time.perf_counter()
 
     def save() -> None:
@@ -137,11 +147,13 @@ def train_simulations(
             "kind": KIND,
             "agent": config.agent,
             "specs": wanted,
+            "members": members,
+            "width": env.width,
             "config": config.to_dict(),
             "parts": parts.state_dict(),
             "env": env.snapshot(),
             "wall_s": wall_before + time.perf_counter() - start,
-            "episodes": int(episodes.count.min()),
+            "episodes": int(parts.episodes.count.min()),
         }
         if len(specs) == 1:
             payload.update(policy_entries(parts.net.member_state(0)))
@@ -150,35 +162,48 @@ def train_simulations(
         save_checkpoint(Path(checkpoint), payload)
 
     try:
-        if episodes.learning.any():
-            for batch in collector:
-                steps = batch.transpose(0, 1)  # [T, S]: time-major, as the storage is written
-                before = episodes.count.copy()
-                arrays = parts.learn(steps, config.truncation_as_terminal)
-                if tensorboard is not None:
-                    for i in np.flatnonzero(episodes.learning):
-                        log_learning(tensorboard(int(i)), parts.learner, int(i))
-                for i, row in episodes.consume(arrays):
-                    if on_episode is not None:
-                        on_episode(i, row, parts.learner.updates)
-                    if row.episode == episodes.limit:
-                        wall = wall_before + time.perf_counter() - start
-                        results[i] = _finish(specs[i], i, parts, wall, config)
-                        if on_finish is not None:
-                            on_finish(results[i])
-                if not episodes.learning.any():
-                    break
-                if checkpoint is not None and checkpoint_due(
-                    before, episodes, config.checkpoint_every
-                ):
-                    save()
+        batches = iter(collector)
+        while parts.episodes.learning.any():
+            steps = next(batches).transpose(0, 1)  # [T, S]: time-major, as stored
+            episodes = parts.episodes
+            before = episodes.count.copy()
+            arrays = parts.learn(steps, config.truncation_as_terminal)
+            if tensorboard is not None:
+                for k in np.flatnonzero(episodes.learning):
+                    log_learning(tensorboard(members[k]), parts.learner, int(k))
+            for k, row in episodes.consume(arrays):
+                i = members[k]
+                if on_episode is not None:
+                    on_episode(i, row, parts.learner.updates)
+                if row.episode == episodes.limit:
+                    wall = wall_before + time.perf_counter() - start
+                    results[i] = _finish(specs[i], k, parts, wall, config)
+                    if on_finish is not None:
+                        on_finish(results[i])
+            if not episodes.learning.any():
+                break
+            due = checkpoint is not None and checkpoint_due(
+                before, episodes, config.checkpoint_every
+            )
+            if leave_finished and not episodes.learning.all():
+                collector.shutdown()
+                keep = np.flatnonzero(episodes.learning).tolist()
+                env, parts = _without_finished(
+                    env, parts, keep, [specs[members[k]] for k in keep], config
+                )
+                members = [members[k] for k in keep]
+                collector = parts.collector(env, len(members) * config.frames_per_batch)
+                batches = iter(collector)
+            if due:
+                save()
     finally:
         collector.shutdown()
+    episodes = parts.episodes
     if keep_checkpoint:  # a finished run's result, even when its checkpoint was complete
-        for i in range(len(specs)):
-            if results[i] is None and not episodes.learning[i]:
+        for k, i in enumerate(members):
+            if results[i] is None and not episodes.learning[k]:
                 wall = wall_before + time.perf_counter() - start
-                results[i] = _finish(specs[i], i, parts, wall, config)
+                results[i] = _finish(specs[i], k, parts, wall, config)
     if checkpoint is not None:
         if keep_checkpoint:
             save()
@@ -188,11 +213,14 @@ def train_simulations(
     return [r for r in results if r is not None]
 
 
-def build(specs: list[SimulationSpec], config: TrainConfig):
+def build(specs: list[SimulationSpec], config: TrainConfig, width: int | None = None):
     """``(env, parts)`` of a batch: one robot per world over the compiled tables (each world
-    its own map and observation settings), or S copies of one fleet world over the rules."""
+    its own map and observation settings), or S copies of one fleet world over the rules;
+    observations and network inputs padded to ``width`` if it is wider than the widest
+    world's (a batch that its widest members left keeps its width, so the matmuls of the
+    members that stay see the same shapes)."""
     state_width = mixer_state_width(config, specs[0].world.layout())
-    env = BatchedEnv([s.world for s in specs], world_state=state_width > 0)
+    env = BatchedEnv([s.world for s in specs], world_state=state_width > 0, width=width)
     parts = NetworkParts.build(
         config,
         env.obs_widths,
@@ -200,8 +228,27 @@ def build(specs: list[SimulationSpec], config: TrainConfig):
         env.robots,
         vision_columns(env.layout, env.config),
         state_width=state_width,
+        width=env.width,
     )
     return env, parts
+
+
+def _without_finished(
+    env: BatchedEnv,
+    parts: NetworkParts,
+    keep: list[int],
+    specs: list[SimulationSpec],
+    config: TrainConfig,
+) -> tuple[BatchedEnv, NetworkParts]:
+    """The batch rebuilt for its members ``keep`` (their ``specs``), each with its state in
+    the old batch (:mod:`trainers.engines.members`); the old batch is left as it was."""
+    new_env, new_parts = build(specs, config, env.width)
+    new_parts.learner.track_values = parts.learner.track_values
+    fresh = new_parts.state_dict()
+    parameters = new_parts.learner.optimizer.param_groups[0]["params"]
+    new_parts.load_state_dict(kept_state(parts.state_dict(), fresh, keep, parameters))
+    new_env.restore_on_next_reset(kept_snapshot(env.snapshot(), new_env.snapshot(), keep))
+    return new_env, new_parts
 
 
 def _finish(

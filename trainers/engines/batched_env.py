@@ -89,13 +89,15 @@ class BatchedEnv(EnvBase):
     level drawn for each episode by :class:`~trainers.engines.levels.LevelDraws`).
     ``world_state``: also write each world's state at the root (``"state"`` float32
     ``[S, D_state]``, :func:`warehouse.world_state.world_state` over the map's grid), as
-    ``PettingZooWrapper(return_state=True)`` does with ``env.state()``."""
+    ``PettingZooWrapper(return_state=True)`` does with ``env.state()``. ``width``: pad the
+    observations with zeros to at least this width."""
 
     def __init__(
         self,
         worlds: list[WorldSpec] | ManyMapsSpec,
         rewards: Rewards = Rewards(),
         world_state: bool = False,
+        width: int | None = None,
     ) -> None:
         many = isinstance(worlds, ManyMapsSpec)
         s = worlds.envs if many else len(worlds)
@@ -124,7 +126,10 @@ class BatchedEnv(EnvBase):
             self.obs_widths = [self._world.observe().shape[-1]] * s
         else:
             self.obs_widths = [self.config.size(self.layout)] * s
-        self.robots, self.width = n, max(self.obs_widths)
+        #: the observation width: the widest world's, or ``width`` if larger (the extra
+        #: columns are zeros; a batch its widest members left keeps its width)
+        self.robots, self.width = n, max(max(self.obs_widths), width or 0)
+        self.__dict__["_pad"] = self.width - max(self.obs_widths)
         self.world_state = bool(world_state)
         state_spec = {}
         if self.world_state:
@@ -198,7 +203,7 @@ class BatchedEnv(EnvBase):
         shape = acted.shape
         f32 = np.float32
         last = _Outputs(
-            self._world.observe(),
+            self._observe(),
             state.active.copy(),
             out.terminated,
             out.truncated,
@@ -277,6 +282,13 @@ class BatchedEnv(EnvBase):
 
     # -- outputs ---------------------------------------------------------------------------
 
+    def _observe(self) -> np.ndarray:
+        """The worlds' observations ``[S, n, width]`` float32, zero-padded to ``width``."""
+        obs = self._world.observe()
+        if self._pad:
+            obs = np.concatenate([obs, np.zeros((*obs.shape[:-1], self._pad), obs.dtype)], -1)
+        return obs
+
     def _reset_output(self, chosen: np.ndarray, last: _Outputs | None) -> _Outputs:
         """The reset output: the worlds' current state where ``chosen`` (fresh worlds, or
         worlds just restored), the last output elsewhere."""
@@ -284,7 +296,7 @@ class BatchedEnv(EnvBase):
         no = np.zeros((len(state.steps), self.robots), dtype=bool)
         zero = no.astype(np.float32)
         fresh = _Outputs(
-            self._world.observe(), state.active.copy(), no, no, zero, zero,
+            self._observe(), state.active.copy(), no, no, zero, zero,
             self._world.carrying().astype(np.float32),
             np.broadcast_to(state.steps[:, None], no.shape).astype(np.float32),
             state.positions.astype(np.float32),

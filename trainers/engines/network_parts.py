@@ -72,13 +72,15 @@ class NetworkParts:
         mask: bool = True,
         worlds: int = 1,
         state_width: int = 0,
+        width: int | None = None,
     ) -> NetworkParts:
         """The parts of S simulations reading the grouped layout; ``mask``: whether the env
         writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not);
         ``worlds``: W worlds per member (one member only: a many-maps run), whose episodes
         are logged per world with no episode limit (the engine stops the run);
         ``state_width``: the world state's length when the env writes it (QMIX's
-        ``mixing_state = "world"``, :func:`mixer_state_width`)."""
+        ``mixing_state = "world"``, :func:`mixer_state_width`); ``width``: the network's
+        padded input width, if wider than the widest member's (the env's ``width``)."""
         if worlds > 1 and len(seeds) != 1:
             raise ValueError("several worlds per member is a run of one member")
         ids = robot_ids(config.agent_id, robots)
@@ -91,6 +93,7 @@ class NetworkParts:
             actions,
             config.hidden_layers,
             config.activation,
+            width=None if width is None else width + ids,
         )
         schedule = ThesisSchedule(
             len(seeds),
@@ -214,7 +217,8 @@ def upgrade_flat_memory(memory: dict) -> dict:
     ``[capacity, S]``); any other memory is returned as it is."""
     storage = memory.get("_storage", {})
     entries = storage.get("_storage") if isinstance(storage, dict) else None
-    if not isinstance(entries, dict) or "next.reward" not in entries:
+    flat = isinstance(entries, dict) and set(entries) <= set(FLAT_TO_ROW)
+    if not flat or "next.reward" not in entries:  # a fleet's team row has a team reward too
         return memory
     rows = type(entries)((FLAT_TO_ROW[key], value.unsqueeze(2)) for key, value in entries.items())
     rows._metadata = getattr(entries, "_metadata", None)  # the batch size [capacity, S]

@@ -62,7 +62,9 @@ def main() -> None:
     ).stdout.strip()
     out = {"commit": commit, "batches": {}}
     for name, batch in BATCHES.items():
-        results = train_simulations(specs_of(batch), TrainConfig(**batch["settings"]))
+        results = train_simulations(
+            specs_of(batch), TrainConfig(**batch["settings"]), leave_finished=False
+        )
         out["batches"][name] = {
             **batch,
             "results": [

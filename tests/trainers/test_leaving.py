@@ -1,0 +1,120 @@
+"""Finished members leave a batch: the members that stay learn what they learned with the
+finished ones still in it (up to float rounding), and a batch killed after members left
+resumes bit-identical to one that was not."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict
+
+import pytest
+import torch
+
+from trainers import TrainConfig
+from trainers.engines.batched import SimulationSpec, train_simulations
+from trainers.learner import Learner
+from trainers.worlds import WorldSpec
+
+pytestmark = pytest.mark.slow
+
+#: Three maps of different observation widths and piece counts (the widest, simple_3, is
+#: not the last to finish, so the batch keeps a width wider than its remaining members').
+MIXED = (
+    [SimulationSpec(WorldSpec(m, 3, max_steps=60), seed) for m, seed in
+     [("simple_1", 3), ("simple_3", 4), ("complex_2", 5)]],
+    TrainConfig(episodes=20, max_steps=60, buffer_size=200, batch_size=20),
+)  # fmt: skip
+#: Three QMIX seeds on a tiny map of three robots, whose episodes vary in length (the
+#: mixers' parameters leave with their members).
+TINY_FLEET = "generated-2x4-p2-r3-w0-s2"
+FLEET = (
+    [SimulationSpec(WorldSpec(TINY_FLEET, max_steps=60), seed) for seed in (0, 1, 2)],
+    TrainConfig(agent="qmix", episodes=30, max_steps=60, buffer_size=200, batch_size=32),
+)
+BATCHES = {"one robot, mixed maps": MIXED, "qmix fleet": FLEET}
+
+#: The fields of an episode row decided by actions (a float rounding of the loss may move
+#: ``mean_loss`` in its last digits; these would change if a member's state were mixed up).
+DISCRETE = ("episode", "total_return", "steps", "pieces", "reached_goal", "epsilon", "env_steps")
+
+
+def _sha(state: dict[str, torch.Tensor]) -> str:
+    data = b"".join(state[k].detach().contiguous().numpy().tobytes() for k in sorted(state))
+    return hashlib.sha256(data).hexdigest()
+
+
+def _batch_sizes(monkeypatch) -> list[int]:
+    """Record the members of every learning update (the learner itself is not changed)."""
+    sizes: list[int] = []
+    update = Learner.update
+
+    def recorded(self, memory, n_updates, learning=None):
+        if n_updates:
+            sizes.append(self.net.members)
+        return update(self, memory, n_updates, learning)
+
+    monkeypatch.setattr(Learner, "update", recorded)
+    return sizes
+
+
+@pytest.mark.parametrize("name", sorted(BATCHES))
+def test_finished_members_leave_and_the_others_learn_what_they_did(name, monkeypatch):
+    specs, config = BATCHES[name]
+    sizes = _batch_sizes(monkeypatch)
+    stayed = {r.spec.seed: r for r in train_simulations(specs, config, leave_finished=False)}
+    assert set(sizes) == {3}
+    sizes.clear()
+    left = {r.spec.seed: r for r in train_simulations(specs, config)}
+    assert sizes[0] == 3 and sizes[-1] == 1 and sorted(set(sizes)) == [1, 2, 3]
+    assert sizes == sorted(sizes, reverse=True)  # members only ever leave
+    for seed, result in left.items():
+        before = stayed[seed]
+        assert [[getattr(r, f) for f in DISCRETE] for r in result.rows] == [
+            [getattr(r, f) for f in DISCRETE] for r in before.rows
+        ]
+        assert result.greedy == before.greedy and result.env_steps == before.env_steps
+        losses = [r.mean_loss for r in result.rows if r.mean_loss == r.mean_loss]
+        expected = [r.mean_loss for r in before.rows if r.mean_loss == r.mean_loss]
+        assert losses == pytest.approx(expected, rel=1e-5)
+        for key, value in result.network.items():
+            assert value.shape == before.network[key].shape  # the member's own width
+            torch.testing.assert_close(value, before.network[key], rtol=1e-4, atol=1e-5)
+
+
+class Stop(Exception):
+    """Raised from a callback: the batch stops there, as a killed process would."""
+
+
+@pytest.mark.parametrize("name", sorted(BATCHES))
+def test_a_batch_stopped_after_members_left_resumes_bit_identical(name, tmp_path):
+    specs, config = BATCHES[name]
+    config = config.replace(checkpoint_every=1)
+    reference = {r.spec.seed: r for r in train_simulations(specs, config)}
+    checkpoint = tmp_path / "batch.pt"
+    finished: dict[int, object] = {}
+    members_when_stopped: list[list[int]] = []
+
+    def stop_at_second(result) -> None:
+        finished[result.spec.seed] = result
+        if len(finished) == 2:
+            members_when_stopped.append(torch.load(checkpoint, weights_only=False)["members"])
+            raise Stop
+
+    with pytest.raises(Stop):
+        train_simulations(specs, config, on_finish=stop_at_second, checkpoint=checkpoint)
+    # the last checkpoint before the stop was written after the first member had left
+    assert len(members_when_stopped[0]) == 2
+    first = next(iter(finished))
+    resumed = train_simulations(specs, config, checkpoint=checkpoint)
+    assert first not in {r.spec.seed for r in resumed}  # a finished member is not redone
+    results = {first: finished[first], **{r.spec.seed: r for r in resumed}}
+    assert sorted(results) == sorted(reference)
+    for seed, result in results.items():
+        expected = reference[seed]
+        assert json.dumps([asdict(r) for r in result.rows]) == json.dumps(
+            [asdict(r) for r in expected.rows]
+        )
+        assert _sha(result.network) == _sha(expected.network)
+        assert result.greedy == expected.greedy
+    assert not checkpoint.exists()

@@ -1,0 +1,119 @@
+"""Finished members leave a batch: the state of a batch's parts and env, kept for some members.
+
+A batch of S simulations (:mod:`trainers.engines.batched`) holds every member's state stacked:
+network, target and mixer parameters and Adam's moments ``[S, ...]``, exploration generators
+and undrawn numbers, the replay memory ``[capacity, S, ...]``, the episode log and the worlds.
+When members finish, the batch is rebuilt for the members still learning (a fresh
+:func:`~trainers.engines.batched.build` of their specs) and given their state, cut out of the
+old batch's by :func:`kept_state` and :func:`kept_snapshot`: the same path a resume takes from a
+checkpoint, so the members that stay compute what they computed in the larger batch (up to the
+float rounding of a smaller batched matmul; docs/REPRODUCTION.md counts such changes).
+
+Padded sizes shrink with the batch: member ``i``'s inputs are padded to the widest member
+(``w1`` rows, the memory's and the env's observations) and a world's pieces to the batch's
+most pieces; the padding is zeros (no pieces), so cutting it to the new batch's sizes, read
+from the new batch's own state, keeps every value the remaining members use.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import torch
+
+#: The memory entries whose last dimension is the observation width (padded to the widest).
+OBSERVATION_ENTRIES = ("observation", "next.observation")
+
+
+def fit(value: torch.Tensor, keep: torch.Tensor, like: torch.Size, member_dim: int = 0):
+    """``value`` with only the members ``keep`` along ``member_dim``, every other dimension
+    cut to ``like`` (the new batch's size of it; a padded size can only shrink)."""
+    out = value.index_select(member_dim, keep)
+    for dim, size in enumerate(like):
+        if dim != member_dim and out.shape[dim] != size:
+            if out.shape[dim] < size:
+                raise ValueError(f"cannot grow dimension {dim} of {tuple(value.shape)} to {size}")
+            out = out.narrow(dim, 0, size)
+    return out.clone()
+
+
+def _fit_tree(old, like, keep: torch.Tensor):
+    """Every tensor of the nested dict ``old`` fitted to its namesake in ``like``."""
+    if isinstance(old, dict):
+        return {key: _fit_tree(value, like[key], keep) for key, value in old.items()}
+    if isinstance(old, torch.Tensor) and old.dim() > 0:
+        return fit(old, keep, like.shape)
+    return old
+
+
+def _pick(values: list, keep: list[int]) -> list:
+    return [values[i] for i in keep]
+
+
+def kept_state(old: dict, new: dict, keep: list[int], parameters: list[torch.Tensor]) -> dict:
+    """The parts' state (:meth:`NetworkParts.state_dict`) of the members ``keep`` of ``old``,
+    shaped like ``new`` (the state of the parts built for those members); ``parameters``: the
+    new learner's optimised parameters, in the optimiser's order."""
+    index = torch.tensor(keep, dtype=torch.int64)
+    learner = dict(old["learner"])
+    learner["network"] = _fit_tree(learner["network"], new["learner"]["network"], index)
+    learner["loss"] = _fit_tree(learner["loss"], new["learner"]["loss"], index)
+    optimizer = learner["optimizer"]
+    learner["optimizer"] = {
+        "state": {
+            p: {
+                key: fit(value, index, parameters[p].shape) if value.dim() > 0 else value.clone()
+                for key, value in moments.items()
+            }
+            for p, moments in optimizer["state"].items()
+        },
+        "param_groups": optimizer["param_groups"],
+    }
+    exploration = dict(old["exploration"])
+    schedule = exploration["schedule"]
+    exploration["schedule"] = {key: _pick(values, keep) for key, values in schedule.items()}
+    exploration["generators"] = _pick(exploration["generators"], keep)
+    for key in ("uniform", "random"):
+        exploration[key] = fit(exploration[key], index, new["exploration"][key].shape)
+    return {
+        "learner": learner,
+        "exploration": exploration,
+        "memory": _kept_memory(old["memory"], index, keep, new_width(new)),
+        "episodes": {key: _pick(values, keep) for key, values in old["episodes"].items()},
+    }
+
+
+def new_width(new: dict) -> int:
+    """The new batch's padded input width: the rows of its network's ``w1``."""
+    return int(new["learner"]["network"]["w1"].shape[1])
+
+
+def _kept_memory(memory: dict, index: torch.Tensor, keep: list[int], width: int) -> dict:
+    """The replay memory's state (rows ``[capacity, S, ...]``) for the members ``keep``."""
+    storage = dict(memory["_storage"])
+    entries = storage.get("_storage")
+    if isinstance(entries, dict):
+        kept = OrderedDict()
+        for key, value in entries.items():
+            value = value.index_select(1, index)
+            if key in OBSERVATION_ENTRIES and value.shape[-1] > width:
+                value = value.narrow(-1, 0, width)
+            kept[key] = value.clone()
+        metadata = getattr(entries, "_metadata", None)
+        if metadata is not None:  # the TensorDict's batch size [capacity, S] per level
+            kept._metadata = OrderedDict(
+                (level, {**meta, "batch_size": torch.Size([meta["batch_size"][0], len(keep)])})
+                for level, meta in metadata.items()
+            )
+        storage["_storage"] = kept
+    sampler = dict(memory["_sampler"])
+    sampler["generators"] = _pick(sampler["generators"], keep)
+    return {**memory, "_storage": storage, "_sampler": sampler}
+
+
+def kept_snapshot(old: dict, new: dict, keep: list[int]) -> dict:
+    """The env's snapshot (:meth:`BatchedEnv.snapshot`) of the worlds ``keep``, shaped like
+    ``new`` (the snapshot of the env built for them)."""
+    if "levels" in old:
+        raise ValueError("a many-maps run has one member; it never shrinks")
+    return _fit_tree(old, new, torch.tensor(keep, dtype=torch.int64))
