@@ -99,9 +99,15 @@ def test_resume_trains_and_grades_on_the_kept_map_whatever_became_of_the_file(
         assert ours[key] == theirs[key], key
 
 
-@pytest.mark.parametrize("agent", ["dqn", "tabular"])
+#: A QMIX fleet whose replay memory is full at the checkpoint (a fleet's team rows were once
+#: taken for a 0.1.0 one-robot memory on load: KeyError 'mask').
+QMIX_FLEET = dict(TINY, map="fleet_corridor", agent="qmix", max_steps=60)
+
+
+@pytest.mark.parametrize("agent", ["dqn", "qmix", "tabular"])
 def test_resume_with_more_episodes_extends_a_finished_run_exactly(tmp_path, cli, agent):
-    base = dict(TINY, episodes=8) if agent == "dqn" else dict(agent="tabular", map="simple_1")
+    base = {"dqn": TINY, "qmix": QMIX_FLEET, "tabular": dict(agent="tabular", map="simple_1")}
+    base = base[agent]
     base = {**base, "episodes": 8, "checkpoint_every": 3, "quiet": True}
     longer = train(TrainConfig(**{**base, "episodes": 12}, out=str(tmp_path / "long")))
     short = train(TrainConfig(**base, out=str(tmp_path / "short"))).run_dir
@@ -110,8 +116,8 @@ def test_resume_with_more_episodes_extends_a_finished_run_exactly(tmp_path, cli,
     assert metrics_without_wall(short) == metrics_without_wall(longer.run_dir)
     a = torch.load(short / "checkpoint.pt", weights_only=True)
     b = torch.load(longer.run_dir / "checkpoint.pt", weights_only=True)
-    key = "network" if agent == "dqn" else "q_table"
-    if agent == "dqn":
+    key = "q_table" if agent == "tabular" else "network"
+    if agent != "tabular":
         assert all(torch.equal(a[key][k], b[key][k]) for k in a[key])
     else:
         assert torch.equal(a[key], b[key])
