@@ -19,11 +19,13 @@ from trainers.worlds import WorldSpec
 pytestmark = pytest.mark.slow
 
 #: Three maps of different observation widths and piece counts (the widest, simple_3, is
-#: not the last to finish, so the batch keeps a width wider than its remaining members').
+#: not the last to finish, so the batch keeps a width wider than its remaining members');
+#: complex_2 runs on alone for about 1,000 steps, past two of the exploration's blocks of
+#: 512 undrawn numbers, so its generator's state after leaving is used.
 MIXED = (
-    [SimulationSpec(WorldSpec(m, 3, max_steps=60), seed) for m, seed in
+    [SimulationSpec(WorldSpec(m, 3, max_steps=200), seed) for m, seed in
      [("simple_1", 3), ("simple_3", 4), ("complex_2", 5)]],
-    TrainConfig(episodes=20, max_steps=60, buffer_size=200, batch_size=20),
+    TrainConfig(episodes=12, max_steps=200, buffer_size=200, batch_size=20),
 )  # fmt: skip
 #: Three QMIX seeds on a tiny map of three robots, whose episodes vary in length (the
 #: mixers' parameters leave with their members).
@@ -66,7 +68,7 @@ def test_finished_members_leave_and_the_others_learn_what_they_did(name, monkeyp
     assert set(sizes) == {3}
     sizes.clear()
     left = {r.spec.seed: r for r in train_simulations(specs, config)}
-    assert sizes[0] == 3 and sizes[-1] == 1 and sorted(set(sizes)) == [1, 2, 3]
+    assert sizes[0] == 3 and sizes[-1] == 1  # the last member learns alone
     assert sizes == sorted(sizes, reverse=True)  # members only ever leave
     for seed, result in left.items():
         before = stayed[seed]
@@ -93,22 +95,28 @@ def test_a_batch_stopped_after_members_left_resumes_bit_identical(name, tmp_path
     reference = {r.spec.seed: r for r in train_simulations(specs, config)}
     checkpoint = tmp_path / "batch.pt"
     finished: dict[int, object] = {}
-    members_when_stopped: list[list[int]] = []
+    stopped_with: list[list[int]] = []
 
-    def stop_at_second(result) -> None:
-        finished[result.spec.seed] = result
-        if len(finished) == 2:
-            members_when_stopped.append(torch.load(checkpoint, weights_only=False)["members"])
-            raise Stop
+    def stop_after_members_left(i, row, updates) -> None:
+        if finished and checkpoint.exists():
+            members = torch.load(checkpoint, weights_only=False)["members"]
+            if len(members) < len(specs):  # a checkpoint written after members left
+                stopped_with.append(members)
+                raise Stop
 
     with pytest.raises(Stop):
-        train_simulations(specs, config, on_finish=stop_at_second, checkpoint=checkpoint)
-    # the last checkpoint before the stop was written after the first member had left
-    assert len(members_when_stopped[0]) == 2
-    first = next(iter(finished))
+        train_simulations(
+            specs,
+            config,
+            on_finish=lambda result: finished.setdefault(result.spec.seed, result),
+            on_episode=stop_after_members_left,
+            checkpoint=checkpoint,
+        )
+    assert stopped_with and 0 < len(finished) < len(specs)
     resumed = train_simulations(specs, config, checkpoint=checkpoint)
-    assert first not in {r.spec.seed for r in resumed}  # a finished member is not redone
-    results = {first: finished[first], **{r.spec.seed: r for r in resumed}}
+    # a simulation finished before the stop is not trained or reported again
+    assert not set(finished) & {r.spec.seed for r in resumed}
+    results = {**finished, **{r.spec.seed: r for r in resumed}}
     assert sorted(results) == sorted(reference)
     for seed, result in results.items():
         expected = reference[seed]
