@@ -28,22 +28,9 @@ epsilon mask), its env step (S worlds as lookups in the same compiled tables) an
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
-
-from trainers.runs.provenance import machine, versions
-
-
-def _time(fn, repeat: int) -> float:
-    """Seconds per call of ``fn`` (best of three rounds)."""
-    best = float("inf")
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(repeat):
-            fn()
-        best = min(best, (time.perf_counter() - start) / repeat)
-    return best
+from bench_train import _time, start_measuring  # _time: best of three rounds, s per call
 
 
 def ours(members: int, map_name: str, repeat: int) -> dict[str, float]:
@@ -219,10 +206,7 @@ def main() -> None:
     parser.add_argument("--map", default="simple_3")
     parser.add_argument("--repeat", type=int, default=300)
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    v = versions()
-    print(f"machine: {machine()}")
-    print(f"torch {v['torch']}, torchrl {v['torchrl']}, tensordict {v['tensordict']}")
+    start_measuring()
     sizes = [int(m) for m in args.members.split(",")]
     results = {m: (ours(m, args.map, args.repeat), plain(m, args.map, args.repeat)) for m in sizes}
     print(f"\n{args.map}, thesis settings, one update of 100 per env step; ms per env step of "

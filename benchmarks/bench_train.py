@@ -211,6 +211,14 @@ def plain_loop(map_name: str, steps: int, warmup: int = 10_000) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def start_measuring() -> None:
+    """One compute thread (docs/PERFORMANCE.md); print the machine and the versions."""
+    torch.set_num_threads(1)
+    v = versions()
+    print(f"machine: {machine()}")
+    print(f"torch {v['torch']}, torchrl {v['torchrl']}, tensordict {v['tensordict']}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--map", default="complex_4")
@@ -218,10 +226,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=2000)
     parser.add_argument("--plain-steps", type=int, default=20_000)
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    v = versions()
-    print(f"machine: {machine()}")
-    print(f"torch {v['torch']}, torchrl {v['torchrl']}, tensordict {v['tensordict']}")
+    start_measuring()
     print(f"\n1. {args.map}, thesis settings, {args.episodes} episodes, one update per env step")
     print(f"{'engine':12} {'steady env steps/s':>19} {'whole run steps/s':>18} {'env steps':>10}")
     for engine in ("pettingzoo", "batched"):
