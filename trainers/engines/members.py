@@ -9,10 +9,10 @@ old batch's by :func:`kept_state` and :func:`kept_snapshot`: the same path a res
 checkpoint, so the members that stay compute what they computed in the larger batch (up to the
 float rounding of a smaller batched matmul; docs/REPRODUCTION.md counts such changes).
 
-Padded sizes shrink with the batch: member ``i``'s inputs are padded to the widest member
-(``w1`` rows, the memory's and the env's observations) and a world's pieces to the batch's
-most pieces; the padding is zeros (no pieces), so cutting it to the new batch's sizes, read
-from the new batch's own state, keeps every value the remaining members use.
+Every cut is to the new batch's own sizes, read from its fresh state. The observation width
+stays (the batch is rebuilt with the old ``width``, so the networks keep their shapes); a
+padded size that the new batch makes smaller, such as the worlds' most pieces, is cut: the
+padding is zeros (no pieces), so every value the remaining members use is kept.
 """
 
 from __future__ import annotations
