@@ -21,9 +21,6 @@ from collections import OrderedDict
 
 import torch
 
-#: The memory entries whose last dimension is the observation width (padded to the widest).
-OBSERVATION_ENTRIES = ("observation", "next.observation")
-
 
 def fit(value: torch.Tensor, keep: torch.Tensor, like: torch.Size, member_dim: int = 0):
     """``value`` with only the members ``keep`` along ``member_dim``, every other dimension
@@ -78,27 +75,20 @@ def kept_state(old: dict, new: dict, keep: list[int], parameters: list[torch.Ten
     return {
         "learner": learner,
         "exploration": exploration,
-        "memory": _kept_memory(old["memory"], index, keep, new_width(new)),
+        "memory": _kept_memory(old["memory"], index, keep),
         "episodes": {key: _pick(values, keep) for key, values in old["episodes"].items()},
     }
 
 
-def new_width(new: dict) -> int:
-    """The new batch's padded input width: the rows of its network's ``w1``."""
-    return int(new["learner"]["network"]["w1"].shape[1])
-
-
-def _kept_memory(memory: dict, index: torch.Tensor, keep: list[int], width: int) -> dict:
-    """The replay memory's state (rows ``[capacity, S, ...]``) for the members ``keep``."""
+def _kept_memory(memory: dict, index: torch.Tensor, keep: list[int]) -> dict:
+    """The replay memory's state (rows ``[capacity, S, ...]``) for the members ``keep`` (the
+    rows keep their widths: the new batch keeps the old observation width)."""
     storage = dict(memory["_storage"])
     entries = storage.get("_storage")
     if isinstance(entries, dict):
         kept = OrderedDict()
         for key, value in entries.items():
-            value = value.index_select(1, index)
-            if key in OBSERVATION_ENTRIES and value.shape[-1] > width:
-                value = value.narrow(-1, 0, width)
-            kept[key] = value.clone()
+            kept[key] = value.index_select(1, index)
         metadata = getattr(entries, "_metadata", None)
         if metadata is not None:  # the TensorDict's batch size [capacity, S] per level
             kept._metadata = OrderedDict(
