@@ -189,7 +189,9 @@ def test_a_cluster_that_does_not_answer_is_given_up_in_bounded_time(tmp_path, cl
     )
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
-    assert "cannot start or reach a Ray cluster at 127.0.0.1:1: no answer within 0.5 s" in lines[0]
+    # no answer within the wait, or Ray's client refusing first (token authentication, where
+    # RAY_AUTH_MODE is unset): either way one line, well within the bound
+    assert "cannot start or reach a Ray cluster at 127.0.0.1:1: " in lines[0]
     assert time.monotonic() - start < 30
 
 
