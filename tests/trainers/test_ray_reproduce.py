@@ -139,3 +139,21 @@ def test_reproduce_with_no_cluster_at_the_address_is_one_line_and_exit_2(
     # authentication, where RAY_AUTH_MODE is unset), whichever comes first
     assert "cannot start or reach a Ray cluster at 127.0.0.1:1: " in lines[0]
     assert not list((tmp_path / "r" / "simulations").glob("*.json"))
+
+
+def test_rays_token_refusal_is_one_line_that_says_what_to_set(monkeypatch):
+    """Ray's client refuses at once when token authentication is on and the cluster has none;
+    its long message is cut to the sentence that says what to do, not mid-sentence."""
+    import ray
+
+    from trainers.experiments.ray_cluster import one_line
+
+    monkeypatch.delenv("RAY_AUTH_MODE", raising=False)
+    with pytest.raises(Exception) as refused:
+        ray.init(address="127.0.0.1:1", log_to_driver=False, configure_logging=False)
+    line = one_line(refused.value)
+    assert "\n" not in line and line.startswith("Token authentication is enabled")
+    assert line.endswith("If the cluster was started with RAY_AUTH_MODE=disabled, set "
+                         "RAY_AUTH_MODE=disabled here too.")  # fmt: skip
+    long = RuntimeError("word " * 100)
+    assert one_line(long) == ("word " * 40).strip() + " ..."

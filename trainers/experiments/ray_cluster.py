@@ -58,6 +58,26 @@ def ray_temp_dir(out: Path) -> str:
     return tempfile.mkdtemp(prefix="wh-ray-")  # a deep --out would overflow Ray's socket paths
 
 
+#: The sentence of Ray's token-authentication refusal that says what to do when the cluster
+#: runs without tokens (docs/DISTRIBUTED.md starts local clusters that way).
+AUTH_HINT = "If the cluster was started with RAY_AUTH_MODE=disabled"
+
+
+def one_line(error: BaseException, limit: int = 200) -> str:
+    """Ray's reason for not connecting, as one line of at most about ``limit`` characters: its
+    first line, cut at a word; for the token-authentication refusal, its first sentence and
+    the sentence that names ``RAY_AUTH_MODE``."""
+    text = str(error).strip()
+    if not text:
+        return type(error).__name__
+    if AUTH_HINT in text:
+        first = text.split(". ")[0]
+        hint = text[text.index(AUTH_HINT) :].split(". ")[0].rstrip(".")
+        return f"{first}. {hint}."
+    line = text.splitlines()[0]
+    return line if len(line) <= limit else line[:limit].rsplit(" ", 1)[0] + " ..."
+
+
 def connect(out: Path, address: str | None, cpus: int | None) -> bool:
     """In a driver: join the cluster at ``address``, or start a private local one (``cpus``
     CPUs, no dashboard, bound to the loopback address, its files under ``out``). On failure
@@ -82,9 +102,8 @@ def connect(out: Path, address: str | None, cpus: int | None) -> bool:
                 configure_logging=False,
             )
     except Exception as error:  # any failure to reach a cluster is one line
-        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         where = f"at {address}" if address else "locally"
-        print(f"cannot start or reach a Ray cluster {where}: {reason[:200]}", file=sys.stderr)
+        print(f"cannot start or reach a Ray cluster {where}: {one_line(error)}", file=sys.stderr)
         return False
     print(CONNECTED, flush=True)  # the caller stops waiting for the cluster here
     return True
