@@ -7,7 +7,8 @@ When members finish, the batch is rebuilt for the members still learning (a fres
 :func:`~trainers.engines.batched.build` of their specs) and given their state, cut out of the
 old batch's by :func:`kept_state` and :func:`kept_snapshot`: the same path a resume takes from a
 checkpoint, so the members that stay compute what they computed in the larger batch (up to the
-float rounding of a smaller batched matmul; docs/REPRODUCTION.md counts such changes).
+float rounding of a smaller batch; docs/PERFORMANCE.md, "Finished members leave the batch",
+counts such changes).
 
 Every cut is to the new batch's own sizes, read from its fresh state. The observation width
 stays (the batch is rebuilt with the old ``width``, so the networks keep their shapes); a
