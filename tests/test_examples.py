@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import re
+import runpy
 import subprocess
 import sys
 from pathlib import Path
@@ -28,6 +29,20 @@ def run_example(script: str, *args: str, cwd: Path) -> subprocess.CompletedProce
     )
     assert out.returncode == 0, out.stderr
     return out
+
+
+def run_example_here(script: str, *args: str, cwd: Path, monkeypatch, capsys) -> str:
+    """Run ``script`` as ``__main__`` in this interpreter, with its own ``sys.argv`` and
+    working directory; returns its stdout. The library examples run this way: this process
+    has torch, TorchRL and SB3 imported already, and a fresh interpreter spends 4-5 s of CPU
+    importing them again for each script."""
+    monkeypatch.chdir(cwd)
+    monkeypatch.setattr(sys, "argv", [str(EXAMPLES / script), *args])
+    try:
+        runpy.run_path(str(EXAMPLES / script), run_name="__main__")
+    except SystemExit as stop:  # argparse or the script itself
+        assert stop.code in (0, None), capsys.readouterr().err
+    return capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
@@ -93,10 +108,11 @@ LIBRARY_EXAMPLES = [
 @pytest.mark.parametrize(
     "script, args, needs, last_line", LIBRARY_EXAMPLES, ids=[e[0] for e in LIBRARY_EXAMPLES]
 )
-def test_library_example_runs(script, args, needs, last_line, tmp_path):
+def test_library_example_runs(script, args, needs, last_line, tmp_path, monkeypatch, capsys):
     if importlib.util.find_spec(needs) is None:
         pytest.skip(f"{needs} is not installed (pip install -e '.[dev]')")
-    lines = run_example(script, *args, cwd=tmp_path).stdout.strip().splitlines()
+    out = run_example_here(script, *args, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
+    lines = out.strip().splitlines()
     assert lines and re.fullmatch(last_line, lines[-1]), lines[-1:]
 
 

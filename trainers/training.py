@@ -18,7 +18,7 @@ from .config import ConfigError, TrainConfig
 from .errors import require_tensorboard
 from .evaluation import optimal_entry
 from .runs.rundir import RunDir
-from .worlds import make_world
+from .worlds import check_robots, make_world
 
 
 @dataclass(frozen=True)
@@ -54,21 +54,6 @@ def train(config: TrainConfig, warn=None) -> TrainResult:
     _deterministic()
     run = RunDir.create(config, world.layout)
     return _run(config, run, world)
-
-
-def check_robots(config: TrainConfig, robots: int) -> None:
-    """The team learners need a fleet; raises :class:`ConfigError` otherwise."""
-    if config.agent in ("vdn", "qmix") and robots == 1:
-        raise ConfigError(
-            f"agent = {config.agent} learns a team value and needs several robots; "
-            f"{config.map} has one (use agent = dqn, or n_robots = 2 or more)"
-        )
-    if config.agent == "mappo" and robots == 1:
-        raise ConfigError(
-            f"agent = mappo's critic reads the team's state and needs several robots; "
-            f"{config.map} has one (use agent = ippo, PPO for one robot, or n_robots = 2 "
-            "or more)"
-        )
 
 
 def _deterministic() -> None:

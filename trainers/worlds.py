@@ -156,3 +156,18 @@ def make_world(
     """The PettingZoo env ``config`` trains on (raises :class:`ConfigError` for a bad map);
     ``layout`` replaces the map file (a run's kept copy)."""
     return WorldSpec.of(config).build(render_mode, layout)
+
+
+def check_robots(config: TrainConfig, robots: int) -> None:
+    """The team learners need a fleet; raises :class:`ConfigError` otherwise."""
+    if config.agent in ("vdn", "qmix") and robots == 1:
+        raise ConfigError(
+            f"agent = {config.agent} learns a team value and needs several robots; "
+            f"{config.map} has one (use agent = dqn, or n_robots = 2 or more)"
+        )
+    if config.agent == "mappo" and robots == 1:
+        raise ConfigError(
+            f"agent = mappo's critic reads the team's state and needs several robots; "
+            f"{config.map} has one (use agent = ippo, PPO for one robot, or n_robots = 2 "
+            "or more)"
+        )

@@ -16,7 +16,8 @@ from trainers.engines.batched import SimulationSpec, train_simulations
 from trainers.learner import Learner
 from trainers.worlds import WorldSpec
 
-pytestmark = pytest.mark.slow
+#: One worker runs this file, so each batch's run with members leaving is made once.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("leaving")]
 
 #: Three maps of different observation widths and piece counts (the widest, simple_3, is
 #: not the last to finish, so the batch keeps a width wider than its remaining members');
@@ -39,6 +40,18 @@ BATCHES = {"one robot, mixed maps": MIXED, "qmix fleet": FLEET}
 #: The fields of an episode row decided by actions (a float rounding of the loss may move
 #: ``mean_loss`` in its last digits; these would change if a member's state were mixed up).
 DISCRETE = ("episode", "total_return", "steps", "pieces", "reached_goal", "epsilon", "env_steps")
+
+
+_LEFT: dict[str, dict[int, object]] = {}
+
+
+def _members_leaving(name: str) -> dict[int, object]:
+    """Batch ``name`` trained with finished members leaving (the default), by seed; made
+    once per worker and shared by the tests below."""
+    if name not in _LEFT:
+        specs, config = BATCHES[name]
+        _LEFT[name] = {r.spec.seed: r for r in train_simulations(specs, config)}
+    return _LEFT[name]
 
 
 def _sha(state: dict[str, torch.Tensor]) -> str:
@@ -67,7 +80,8 @@ def test_finished_members_leave_and_the_others_learn_what_they_did(name, monkeyp
     stayed = {r.spec.seed: r for r in train_simulations(specs, config, leave_finished=False)}
     assert set(sizes) == {3}
     sizes.clear()
-    left = {r.spec.seed: r for r in train_simulations(specs, config)}
+    _LEFT.pop(name, None)  # this run records its batch sizes
+    left = _members_leaving(name)
     assert sizes[0] == 3 and sizes[-1] == 1  # the last member learns alone
     assert sizes == sorted(sizes, reverse=True)  # members only ever leave
     for seed, result in left.items():
@@ -91,8 +105,9 @@ class Stop(Exception):
 @pytest.mark.parametrize("name", sorted(BATCHES))
 def test_a_batch_stopped_after_members_left_resumes_bit_identical(name, tmp_path):
     specs, config = BATCHES[name]
+    # the reference checkpoints nowhere, at the default interval: checkpoints change nothing
+    reference = _members_leaving(name)
     config = config.replace(checkpoint_every=1)
-    reference = {r.spec.seed: r for r in train_simulations(specs, config)}
     checkpoint = tmp_path / "batch.pt"
     finished: dict[int, object] = {}
     stopped_with: list[list[int]] = []

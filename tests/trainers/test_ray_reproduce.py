@@ -57,9 +57,10 @@ def ray_cluster():
 
 
 def _options(out: Path, experiments=(1, 2), **changes) -> ReproduceOptions:
+    """Each experiment's two seeds are one batch, whichever experiments run."""
     return ReproduceOptions(
         list(experiments), seeds=2, episodes=6, out=out, agent=AGENT, checkpoint_every=2,
-        **changes,
+        simulations_per_batch=2, **changes,
     )  # fmt: skip
 
 
@@ -71,14 +72,21 @@ def _without_times(data):
     return data
 
 
+def _same_simulations(reference: Path, run: Path) -> None:
+    """Every simulation file of ``run`` is the one of ``reference`` (times aside)."""
+    names = sorted(p.name for p in (run / "simulations").glob("*.json"))
+    assert names and set(names) <= {p.name for p in (reference / "simulations").glob("*.json")}
+    for name in names:
+        x, y = (json.loads((p / "simulations" / name).read_text()) for p in (reference, run))
+        assert _without_times(x) == _without_times(y), name
+
+
 def _same_results(a: Path, b: Path) -> None:
     first, second = (json.loads((p / "results.json").read_text()) for p in (a, b))
     assert _without_times(first) == _without_times(second)
     names = sorted(p.name for p in (a / "simulations").glob("*.json"))
-    assert names == sorted(p.name for p in (b / "simulations").glob("*.json")) and names
-    for name in names:
-        x, y = (json.loads((p / "simulations" / name).read_text()) for p in (a, b))
-        assert _without_times(x) == _without_times(y), name
+    assert names == sorted(p.name for p in (b / "simulations").glob("*.json"))
+    _same_simulations(a, b)
 
 
 @pytest.mark.slow
@@ -86,26 +94,16 @@ def test_reproduce_on_a_ray_cluster_equals_the_local_pool_keeps_and_resumes(
     tmp_path, ray_cluster, monkeypatch
 ):
     quiet = lambda line: None  # noqa: E731
-    reproduce(_options(tmp_path / "local", jobs=2), progress=quiet)  # two batches, two processes
+    # the reference: experiments 1-3 in the local pool (three batches, two processes)
+    reproduce(_options(tmp_path / "local", (1, 2, 3), jobs=2), progress=quiet)
     lines: list[str] = []
     reproduce(_options(tmp_path / "ray", jobs=2, address=ray_cluster), progress=lines.append)
     assert lines == ["4 simulations: 0 already finished, 4 to run"]
-    _same_results(tmp_path / "local", tmp_path / "ray")
+    _same_simulations(tmp_path / "local", tmp_path / "ray")
     assert not (tmp_path / "ray" / "ray-tasks.json").exists()
-
-    # finished simulations are kept: only experiment 3's run
     stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "ray/simulations").iterdir()}
-    lines.clear()
-    reproduce(_options(tmp_path / "ray", (1, 2, 3), jobs=2, address=ray_cluster), lines.append)
-    assert lines[0] == "6 simulations: 4 already finished, 2 to run"
-    assert all(
-        (tmp_path / "ray/simulations" / name).stat().st_mtime_ns == stamp
-        for name, stamp in stamps.items()
-    )
 
-    # a batch interrupted in this process (Ctrl-C after its first checkpoint) resumes on the
-    # cluster and ends as the uninterrupted batch did
-    reproduce(_options(tmp_path / "whole", jobs=1), progress=quiet)
+    # experiment 3's batch is interrupted in this process (Ctrl-C after its first checkpoint)
     real_save = trainers.engines.batched.save_checkpoint
 
     def interrupt_after_the_first_checkpoint(path, payload):
@@ -116,13 +114,21 @@ def test_reproduce_on_a_ray_cluster_equals_the_local_pool_keeps_and_resumes(
         trainers.engines.batched, "save_checkpoint", interrupt_after_the_first_checkpoint
     )
     with pytest.raises(KeyboardInterrupt):
-        reproduce(_options(tmp_path / "cut", jobs=1), progress=quiet)
+        reproduce(_options(tmp_path / "ray", (1, 2, 3), jobs=1), progress=quiet)
     monkeypatch.undo()
-    assert not list((tmp_path / "cut" / "simulations").glob("*.json"))
+    assert len(list((tmp_path / "ray" / "simulations").glob("*.json"))) == 4
+
+    # on the cluster, the finished simulations are kept and the interrupted batch resumes
+    # from its checkpoint, ending as the uninterrupted local run did
     lines.clear()
-    reproduce(_options(tmp_path / "cut", jobs=1, address=ray_cluster), progress=lines.append)
+    reproduce(_options(tmp_path / "ray", (1, 2, 3), jobs=2, address=ray_cluster), lines.append)
+    assert lines[0] == "6 simulations: 4 already finished, 2 to run"
     assert "resuming 1 interrupted batch(es) from their checkpoints" in lines
-    _same_results(tmp_path / "whole", tmp_path / "cut")
+    assert all(
+        (tmp_path / "ray/simulations" / name).stat().st_mtime_ns == stamp
+        for name, stamp in stamps.items()
+    )
+    _same_results(tmp_path / "local", tmp_path / "ray")
 
 
 def test_reproduce_with_no_cluster_at_the_address_is_one_line_and_exit_2(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -44,6 +45,34 @@ def _cli(*args, env=None, **kwargs):
         env=env,
         **kwargs,
     )
+
+
+def _run_cli(args: list[str], env: dict[str, str]) -> None:
+    os.environ.update(env)
+    from warehouse.cli import main
+
+    sys.exit(main(args))
+
+
+class _Forked:
+    """``warehouse ARGS`` in a forked copy of this test process, to be killed with a real
+    SIGKILL like :func:`_cli`'s subprocess, without a fresh interpreter's 4-5 s of importing
+    torch and TorchRL (the kill tests' main cost)."""
+
+    def __init__(self, *args: str, env: dict[str, str] | None = None):
+        context = multiprocessing.get_context("fork")
+        self.process = context.Process(target=_run_cli, args=(list(args), env or {}))
+        self.process.start()
+
+    def poll(self) -> int | None:
+        return self.process.exitcode
+
+    def send_signal(self, signum: int) -> None:
+        os.kill(self.process.pid, signum)
+
+    def wait(self) -> int | None:
+        self.process.join()
+        return self.process.exitcode
 
 
 def _rows(path: Path) -> int:
@@ -97,7 +126,7 @@ def _resume_and_compare(out: Path, reference: Path, cli) -> str:
 @pytest.mark.parametrize("kill_after_rows", [4, 13])
 def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_rows, cli):
     out = tmp_path / "run"
-    process = _cli("train", *ARGS, "--out", str(out))
+    process = _Forked("train", *ARGS, "--out", str(out))
     _kill_when(
         process,
         lambda: _rows(out / "metrics.csv") >= kill_after_rows and (out / "checkpoint.pt").exists(),
@@ -109,8 +138,7 @@ def test_kill_between_checkpoints_and_resume(tmp_path, reference, kill_after_row
 @pytest.mark.slow
 def test_kill_inside_a_checkpoint_write(tmp_path, reference, cli):
     out = tmp_path / "run"
-    env = {**os.environ, PAUSE_ENV: "2"}
-    process = _cli("train", *ARGS, "--out", str(out), env=env)
+    process = _Forked("train", *ARGS, "--out", str(out), env={PAUSE_ENV: "2"})
 
     def writing_second_checkpoint():
         return (out / "checkpoint.pt").exists() and any(out.glob(".checkpoint.pt.tmp-*"))
@@ -126,7 +154,7 @@ def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference, cli):
     out = tmp_path / "run"
     assert ARGS[-3:] == ["--checkpoint-every", "3", "--quiet"]
     rare = [*ARGS[:-2], "1000", "--quiet"]  # checkpoints only at the end; they change nothing
-    process = _cli("train", *rare, "--out", str(out))
+    process = _Forked("train", *rare, "--out", str(out))
     _kill_when(process, lambda: _rows(out / "metrics.csv") >= 1)
     assert not (out / "checkpoint.pt").exists()
     _resume_and_compare(out, reference, cli)
@@ -135,7 +163,7 @@ def test_kill_before_the_first_checkpoint_starts_over(tmp_path, reference, cli):
 @pytest.mark.slow
 def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference, cli):
     out = tmp_path / "run"
-    process = _cli("train", *ARGS, "--out", str(out))
+    process = _Forked("train", *ARGS, "--out", str(out))
     _kill_when(
         process,
         lambda: previous_path(out / "checkpoint.pt").exists() and _rows(out / "metrics.csv") >= 8,
@@ -240,9 +268,9 @@ def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path, c
         "--seeds",
         "2",
         "--episodes",
-        "60",
+        "24",
         "--checkpoint-every",
-        "5",
+        "4",
         "--jobs",
         "1",
     ]
@@ -252,7 +280,7 @@ def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path, c
     code, _, err = cli(*common, "--config", str(config), "--out", str(whole))
     assert code == 0, err
     part = tmp_path / "part"
-    process = _cli(*common, "--config", str(config), "--out", str(part))
+    process = _Forked(*common, "--config", str(config), "--out", str(part))
     _kill_when(
         process,
         lambda: (

@@ -28,8 +28,7 @@ from ..config import ConfigError, TrainConfig, field_names, read_toml
 from ..presets import expand_preset
 from ..runs.files import atomic_write, write_json
 from ..runs.provenance import machine, versions
-from ..training import check_robots
-from ..worlds import WorldSpec, make_world
+from ..worlds import WorldSpec, check_robots, make_world
 from .ray_cluster import install_hint, ray_available, run_driver
 
 INSTALL_HINT = install_hint("warehouse sweep")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import subprocess
@@ -13,6 +14,14 @@ PACKAGES = ("warehouse-rl", "torch", "torchrl", "tensordict", "pettingzoo", "gym
 
 
 def versions() -> dict[str, str | None]:
+    """The installed versions of :data:`PACKAGES` and Python (a fresh dict each call)."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str | None]:
+    # looked up once per process: each lookup scans every distribution on sys.path (about
+    # 0.2 s for the seven, paid by every run directory before)
     found = {}
     for name in PACKAGES:
         try:
