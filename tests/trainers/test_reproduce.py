@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -163,11 +164,11 @@ def test_reproduce_config_refuses_fields_it_decides_itself(tmp_path, cli, line, 
 
 
 def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path):
-    agent = TrainConfig(buffer_size=200, batch_size=32, max_steps=60)
+    agent = TrainConfig(buffer_size=100, batch_size=32, max_steps=60)  # learning from episode 2
     options = ReproduceOptions(
         [1, 6],
         seeds=2,
-        episodes=8,
+        episodes=5,
         out=tmp_path / "r",
         agent=agent,
         simulations_per_batch=1,
@@ -178,7 +179,7 @@ def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path)
         for seed in (0, 1):
             run = train(
                 agent.replace(
-                    map=map_name, vision=vision, seed=seed, episodes=8, quiet=True,
+                    map=map_name, vision=vision, seed=seed, episodes=5, quiet=True,
                     out=str(tmp_path / f"t{experiment}-{seed}"),
                 )
             )  # fmt: skip
@@ -186,6 +187,7 @@ def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path)
                 (tmp_path / "r/simulations" / f"exp{experiment}-seed{seed}.json").read_text()
             )
             rows = read_metrics(run.run_dir)
+            assert sum(float(r["mean_loss"]) == float(r["mean_loss"]) for r in rows) >= 3  # learned
             assert sim["returns"] == [float(r["return"]) for r in rows]
             assert sim["steps"] == [int(r["steps"]) for r in rows]
             assert sim["greedy"] == run.summary["greedy"]
@@ -201,6 +203,7 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
     options = ReproduceOptions(
         [1, 2], seeds=2, episodes=5, out=tmp_path / "r", jobs=2, tensorboard=True,
         agent=TrainConfig(buffer_size=200, batch_size=32, max_steps=60),
+        simulations_per_batch=2,
     )  # fmt: skip
     reproduce(options, progress=lambda line: None)
     err = capsys.readouterr().err.strip().splitlines()
@@ -208,6 +211,17 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
     assert "20/20 episodes" in err[-1] and "elapsed" in err[-1] and "optimal" in err[-1]
     logged = sorted(p.name for p in (tmp_path / "r" / "tensorboard").iterdir())
     assert logged == ["exp1-seed0", "exp1-seed1", "exp2-seed0", "exp2-seed1"]
+    # one job: the same two batches one after the other in this process, the same results
+    one = dataclasses.replace(options, jobs=1, tensorboard=False, out=tmp_path / "one")
+    reproduce(one, progress=lambda line: None)
+    assert "4/4 simulations, " in capsys.readouterr().err
+    for path in sorted((tmp_path / "r" / "simulations").glob("*.json")):
+        pool, here = (
+            json.loads(p.read_text()) for p in (path, tmp_path / "one/simulations" / path.name)
+        )
+        assert {k: v for k, v in pool.items() if not k.endswith("_s")} == {
+            k: v for k, v in here.items() if not k.endswith("_s")
+        }, path.name
 
 
 def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():

@@ -196,6 +196,8 @@ def test_determinism_same_seed_same_run_other_seed_other_run(tmp_path):
         train(TrainConfig(**small, seed=seed, out=str(tmp_path / f"r{i}")))
         for i, seed in enumerate((3, 3, 4))
     ]
+    assert torch.are_deterministic_algorithms_enabled(), "a run asks torch for determinism"
+    assert torch.is_deterministic_algorithms_warn_only_enabled()
     metrics = [_metrics_without_wall(r.run_dir / "metrics.csv") for r in runs]
     assert metrics[0] == metrics[1] and metrics[0] != metrics[2]
     w = [_weights(r.run_dir) for r in runs]

@@ -100,7 +100,7 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
 
     (out / "trials" / trials[0] / "summary.json").unlink()  # as if killed after a checkpoint
     lines.clear()
-    sweep(grid, out, progress=lines.append)
+    sweep(grid, out, cpus=1, progress=lines.append)  # one trial: one Ray worker to start
     assert lines[0] == "4 trials: 3 finished, 1 to resume, 0 to start"
     assert (out / "trials" / trials[0] / "summary.json").exists()
 
@@ -133,7 +133,8 @@ def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
     text = text.replace("episodes = 4", "episodes = 12")
     out = tmp_path / "sweep"
     lines = []
-    results = sweep(load_grid(_grid(tmp_path, text)), out, progress=lines.append)
+    # one CPU: the two trials share one Ray worker (each worker spends seconds importing torch)
+    results = sweep(load_grid(_grid(tmp_path, text)), out, cpus=1, progress=lines.append)
     assert any("failed: NonFiniteLoss" in line for line in lines), lines
     assert any("finished in" in line for line in lines)
     assert len(results["failed"]) == 1 and "non-finite" in results["failed"][0]

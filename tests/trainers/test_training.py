@@ -31,7 +31,7 @@ def collected(env_steps: int, frames_per_batch: int = 10) -> int:
     return math.ceil(env_steps / frames_per_batch) * frames_per_batch
 
 
-def test_cli_train_and_evaluate_smoke(tmp_path):
+def test_cli_train_and_evaluate_smoke(tmp_path, cli):
     out = tmp_path / "run"
     done = run_cli(
         "train",
@@ -93,10 +93,11 @@ def test_cli_train_and_evaluate_smoke(tmp_path):
         "wall_s",
     ]
 
-    shown = run_cli("evaluate", str(out), "--render", "ansi", "--gif", str(tmp_path / "a.gif"))
-    assert shown.returncode == 0, shown.stderr
-    assert "episode 1:" in shown.stdout and "optimum 188 in 12 steps" in shown.stdout
-    assert "step 0: robot_0 carries 0" in shown.stdout
+    # the evaluation in this process (the entry point is proven above)
+    code, shown, err = cli("evaluate", out, "--render", "ansi", "--gif", tmp_path / "a.gif")
+    assert code == 0, err
+    assert "episode 1:" in shown and "optimum 188 in 12 steps" in shown
+    assert "step 0: robot_0 carries 0" in shown
     assert (tmp_path / "a.gif").read_bytes()[:6] == b"GIF89a"
 
 

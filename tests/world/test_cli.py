@@ -244,10 +244,11 @@ class ClosedPipe(io.TextIOBase):
 
 @pytest.mark.parametrize("on_write", [True, False], ids=["on write", "on flush"])
 def test_a_closed_pipe_ends_quietly_with_status_0(on_write, monkeypatch, capsys):
-    """``warehouse maps | head -1``: no "Broken pipe" message, no traceback, exit 0."""
+    """``warehouse maps | head -1``: no "Broken pipe" message, no traceback, exit 0 (two
+    maps here: all of them take seconds to solve, and the pipe closes at the first line)."""
     pipe = ClosedPipe(on_write)
     monkeypatch.setattr(sys, "stdout", pipe)
-    assert main(["maps"]) == 0
+    assert main(["maps", "simple_1", "fleet_split"]) == 0
     assert sys.stdout is not pipe, "stdout now points at the null device"
     print("more output goes nowhere")
     sys.stdout.close()

@@ -376,8 +376,11 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
                     display.close(final_line=False)
                 display = None
                 raise
-        elif len(groups) == 1:
-            _run_group(groups[0], agent, str(out), _Direct(display), *run_args)
+        elif len(groups) == 1 or options.jobs == 1:
+            # in this process, batch after batch: a pool of one worker would only add its
+            # start (a fresh interpreter importing torch and TorchRL, seconds)
+            for group in groups:
+                _run_group(group, agent, str(out), _Direct(display), *run_args)
         elif groups:
             # The pool's resource tracker (a separate process) would print a warning about
             # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
