@@ -8,6 +8,7 @@ import json
 import pytest
 import torch
 
+import trainers.experiments.reproduce
 from trainers import ConfigError, TrainConfig, load_agent, train
 from trainers.experiments.reproduce import reproduce
 from trainers.experiments.thesis import ReproduceOptions
@@ -199,7 +200,9 @@ def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path)
             assert (agent_back.config.map, agent_back.config.seed) == (map_name, seed)
 
 
-def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboard(tmp_path, capsys):
+def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboard(
+    tmp_path, capsys, monkeypatch
+):
     options = ReproduceOptions(
         [1, 2], seeds=2, episodes=5, out=tmp_path / "r", jobs=2, tensorboard=True,
         agent=TrainConfig(buffer_size=200, batch_size=32, max_steps=60),
@@ -211,7 +214,13 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
     assert "20/20 episodes" in err[-1] and "elapsed" in err[-1] and "optimal" in err[-1]
     logged = sorted(p.name for p in (tmp_path / "r" / "tensorboard").iterdir())
     assert logged == ["exp1-seed0", "exp1-seed1", "exp2-seed0", "exp2-seed1"]
-    # one job: the same two batches one after the other in this process, the same results
+
+    # one job: the same two batches one after the other in this process (no pool is
+    # started), the same results
+    def no_pool(method=None):
+        raise AssertionError("--jobs 1 started a process pool")
+
+    monkeypatch.setattr(trainers.experiments.reproduce.multiprocessing, "get_context", no_pool)
     one = dataclasses.replace(options, jobs=1, tensorboard=False, out=tmp_path / "one")
     reproduce(one, progress=lambda line: None)
     assert "4/4 simulations, " in capsys.readouterr().err
