@@ -220,3 +220,16 @@ def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
     assert process.returncode == 130, err
     assert err.strip().splitlines() == ["warehouse: interrupted"], err
     assert "Traceback" not in out + err
+
+
+def test_the_sweep_driver_starts_without_torch():
+    """The driver only hands trials to Ray; torch is imported by the trials, in the workers
+    (a driver that imported it spent seconds of every sweep's start on it)."""
+    import subprocess
+
+    code = (
+        "import sys, trainers.experiments.ray_driver, trainers.experiments.sweep\n"
+        "print(sorted(m for m in ('torch', 'torchrl', 'tensordict') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
