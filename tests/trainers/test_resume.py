@@ -111,7 +111,7 @@ def _kill_when(process, condition, timeout=300):
 
 
 def _resume_and_compare(out: Path, reference: Path, cli) -> str:
-    """Resume the killed run in-process (the kill itself needs the subprocess) and compare."""
+    """Resume the killed run in-process (the kill itself needs a process of its own) and compare."""
     code, _, stderr = cli("train", "--resume", str(out))
     assert code == 0, stderr
     assert _metrics_without_wall(out / "metrics.csv") == _metrics_without_wall(
