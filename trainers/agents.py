@@ -139,7 +139,8 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
 
 def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     from .evaluation import greedy_actor
-    from .network import policy_network, robot_ids
+    from .network import robot_ids
+    from .q_networks import policy_network
     from .runs.checkpoint import CheckpointError
 
     if "network" not in data:
@@ -149,7 +150,7 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
             "evaluate a finished simulation's file (DIR/simulations/exp<E>-seed<S>.pt)"
         )
     try:
-        net = policy_network(data, config.hidden, config.hidden_layers, config.activation)
+        net = policy_network(data, config)
     except (RuntimeError, KeyError, ValueError, TypeError) as error:
         reason = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise CheckpointError(f"{path}: network weights do not fit ({reason})") from None

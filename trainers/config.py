@@ -43,6 +43,7 @@ PPO_READS = frozenset(
 ENGINES = ("pettingzoo", "batched")
 OBSERVATIONS = ("thesis", "agnostic")
 ACTIVATIONS = ("sigmoid", "relu")
+NETWORKS = ("mlp", "cnn")
 TARGETS = ("none", "hard", "soft")
 TABULAR_INITS = ("optimistic", "zero")
 MIXING_STATES = ("compact", "observations", "world")
@@ -122,6 +123,13 @@ class TrainConfig:
     """Hidden layers of ``hidden`` units (1: the thesis's D-50-4)."""
     activation: str = _role("sigmoid", "learning", "network")
     """Hidden-layer activation: "sigmoid" (the thesis's) or "relu"."""
+    network: str = _role("mlp", "learning", "network")
+    """The Q-network: "mlp" (``hidden_layers`` of ``hidden`` units; the thesis's D-50-4) or
+    "cnn" (``observation = "agnostic"`` only: two 3x3 convolutions of ``conv_channels``
+    channels over the view, the second with stride 2, then that MLP on their output and the
+    carried count; trainers/conv_network.py)."""
+    conv_channels: int = _role(16, "learning", "network")
+    """Channels of each of the CNN's two convolutions (``network = "cnn"``)."""
     lr: float = _role(0.005, "learning", "network")
     """Adam learning rate."""
     gamma: float = _role(0.95, "learning")
@@ -212,6 +220,14 @@ class TrainConfig:
         _choice("collect", self.collect, COLLECT_MODES)
         _choice("observation", self.observation, OBSERVATIONS)
         _choice("activation", self.activation, ACTIVATIONS)
+        _choice("network", self.network, NETWORKS)
+        _int("conv_channels", self.conv_channels, 1)
+        if self.network == "cnn" and self.observation != "agnostic":
+            raise ConfigError(
+                "network = cnn reads the agnostic observation's view; set observation = agnostic"
+            )
+        if self.network == "mlp" and self.conv_channels != TrainConfig.conv_channels:
+            raise ConfigError("conv_channels is read by network = cnn only; drop it")
         self._validate_layouts()
         network = self.agent in NETWORK_AGENTS or self.agent in PPO_AGENTS
         defaults = TrainConfig.__dataclass_fields__

@@ -125,26 +125,13 @@ class QNetwork(nn.Module):
         return state
 
 
-def policy_entries(state: dict[str, torch.Tensor]) -> dict:
+def policy_entries(state: dict[str, torch.Tensor], n_inputs: int | None = None) -> dict:
     """A trained policy as checkpoint entries, the one format every engine and the suites write
-    and :func:`policy_network` reads: ``n_inputs`` (the input width) and ``network`` (the
-    one-member state dict ``state``, from :meth:`QNetwork.member_state`)."""
-    return {"n_inputs": int(state["w1"].shape[1]), "network": state}
-
-
-def policy_network(
-    entries: dict, hidden: int, hidden_layers: int = 1, activation: str = "sigmoid"
-) -> QNetwork:
-    """The one-member :class:`QNetwork` of :func:`policy_entries`' entries (``hidden_layers``
-    layers of ``hidden`` units; the output width is read from the weights). Raises
-    ``KeyError`` for a missing entry, ``RuntimeError`` / ``ValueError`` for weights that do
-    not fit."""
-    last = entries["network"][f"w{hidden_layers + 1}"]
-    net = QNetwork(
-        [int(entries["n_inputs"])], [0], hidden, int(last.shape[2]), hidden_layers, activation
-    )
-    net.load_state_dict(entries["network"])
-    return net
+    and :func:`trainers.q_networks.policy_network` reads: ``n_inputs`` (the input width: given,
+    or read from an MLP's first weights) and ``network`` (the one-member state dict ``state``,
+    from ``member_state``)."""
+    width = int(state["w1"].shape[1]) if n_inputs is None else int(n_inputs)
+    return {"n_inputs": width, "network": state}
 
 
 def _xavier(fan_out: int, fan_in: int, generator: torch.Generator) -> torch.Tensor:

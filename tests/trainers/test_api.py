@@ -66,10 +66,11 @@ def test_every_writer_of_a_trained_policy_writes_the_one_format(tmp_path):
     import torch
 
     from trainers import TrainConfig, train
-    from trainers.network import QNetwork, policy_entries, policy_network
+    from trainers.network import QNetwork, policy_entries
+    from trainers.q_networks import policy_network
 
     net = QNetwork([7], [3], 5)
-    back = policy_network(policy_entries(net.member_state(0)), hidden=5)
+    back = policy_network(policy_entries(net.member_state(0)), TrainConfig(hidden=5))
     x = torch.rand(1, 4, 7)
     assert torch.equal(back(x), net(x))
     for engine in ("pettingzoo", "batched"):

@@ -32,7 +32,6 @@ import numpy as np
 import torch
 
 import warehouse
-from warehouse import n_actions
 
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
@@ -72,8 +71,9 @@ class SimulationResult:
     env_steps: int
     wall_s: float
     greedy: dict
-    network: dict[str, torch.Tensor]  # a one-member QNetwork state dict
+    network: dict[str, torch.Tensor]  # a one-member network state dict (``member_state``)
     updates: int
+    layers: list[int]  # the member's network layers, its input width first
 
     def as_dict(self) -> dict:
         """Plain data (no weights) for the reproduction's simulation files."""
@@ -156,7 +156,7 @@ def train_simulations(
             "episodes": int(parts.episodes.count.min()),
         }
         if len(specs) == 1:
-            payload.update(policy_entries(parts.net.member_state(0)))
+            payload.update(policy_entries(parts.net.member_state(0), parts.net.widths[0]))
         if not parts.learner.weights_finite():
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)
@@ -266,6 +266,7 @@ def _finish(
         greedy=greedy.as_dict(),
         network=parts.net.member_state(i),
         updates=parts.learner.updates,
+        layers=[parts.net.widths[i]] + parts.net.layers[1:],
     )
 
 
@@ -313,8 +314,6 @@ def train(
         result.env_steps,
         result.wall_s,
         result.updates,
-        [len(result.network["w1"][0])]
-        + [config.hidden] * config.hidden_layers
-        + [n_actions(config.collect)],
+        result.layers,
         result.greedy,
     )

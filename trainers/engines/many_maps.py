@@ -88,7 +88,7 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
                 "kind": KIND,
                 "agent": config.agent,
                 "config": config.to_dict(),
-                **policy_entries(parts.net.member_state(0)),
+                **policy_entries(parts.net.member_state(0), parts.net.widths[0]),
                 "parts": parts.state_dict(),
                 "env": env.snapshot(),
                 "episodes": done,

@@ -24,6 +24,7 @@ from warehouse import Layout, ObservationConfig, n_actions
 from warehouse.world_state import world_state_size
 
 from ..config import TrainConfig
+from ..conv_network import ConvQNetwork
 from ..exploration import ThesisPolicy
 from ..keys import (
     ACTION_KEY,
@@ -37,6 +38,7 @@ from ..keys import (
 from ..learner import Learner, memory_rows
 from ..memory import make_memory
 from ..network import QNetwork, RobotQ, robot_ids
+from ..q_networks import make_q_network
 from ..schedule import ThesisSchedule
 from .episodes import EpisodeLog, StepArrays
 from .rows import step_arrays, team_rows
@@ -52,7 +54,7 @@ class NetworkParts:
     ``vision_columns``: the observation's leading columns that hold the vision windows
     (:func:`vision_columns`)."""
 
-    net: QNetwork
+    net: QNetwork | ConvQNetwork
     learner: Learner
     policy: ThesisPolicy
     memory: ReplayBuffer
@@ -86,14 +88,13 @@ class NetworkParts:
         ids = robot_ids(config.agent_id, robots)
         widths = [w + ids for w in widths]  # the one-hot robot index, if any
         actions = n_actions(config.collect)
-        net = QNetwork(
+        net = make_q_network(
+            config,
             widths,
             [s + NETWORK_SEED for s in seeds],
-            config.hidden,
             actions,
-            config.hidden_layers,
-            config.activation,
             width=None if width is None else width + ids,
+            robots=robots,
         )
         schedule = ThesisSchedule(
             len(seeds),

@@ -247,7 +247,7 @@ def _run_group(
                 "kind": "batched",
                 "agent": simulation.agent,
                 "config": simulation.to_dict(),
-                **policy_entries(result.network),
+                **policy_entries(result.network, result.layers[0]),
                 "episodes": len(result.rows),
             },
         )
