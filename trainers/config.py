@@ -130,6 +130,9 @@ class TrainConfig:
     carried count; trainers/conv_network.py)."""
     conv_channels: int = _role(16, "learning", "network")
     """Channels of each of the CNN's two convolutions (``network = "cnn"``)."""
+    dueling: bool = _role(False, "learning", "network")
+    """A dueling output layer (Wang et al., 2016): a state value and one advantage per action,
+    Q = V + advantage - mean advantage (the MLP's and the CNN's last layer)."""
     lr: float = _role(0.005, "learning", "network")
     """Adam learning rate."""
     gamma: float = _role(0.95, "learning")

@@ -55,6 +55,7 @@ class ConvQNetwork(nn.Module):
         n_actions: int = N_ACTIONS,
         hidden_layers: int = 2,
         activation: str = "relu",
+        dueling: bool = False,
     ) -> None:
         super().__init__()
         layers, rows, cols = view
@@ -79,6 +80,7 @@ class ConvQNetwork(nn.Module):
             n_actions,
             hidden_layers,
             activation,
+            dueling=dueling,
         )
         c1 = torch.zeros(members, channels, layers, 3, 3)
         c2 = torch.zeros(members, channels, channels, 3, 3)

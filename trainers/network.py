@@ -33,7 +33,10 @@ class QNetwork(nn.Module):
     sees row ``i``. Parameters, float32: ``w1`` ``[S, D, H]``, ``b1`` ``[S, 1, H]``, then
     ``w2``/``b2`` ... ``w{L+1}`` ``[S, H, A]``, ``b{L+1}`` ``[S, 1, A]`` (one hidden layer:
     ``w1, b1, w2, b2``, as every run before hidden_layers had). ``width``: pad the inputs to
-    at least this width (a batch its widest members left keeps its ``D``)."""
+    at least this width (a batch its widest members left keeps its ``D``). ``dueling``: the
+    output layer has ``A + 1`` units, a state value V and A advantages, and ``Q = V + adv -
+    mean(adv)`` (Wang et al., 2016: the values' shared part learned once, the small
+    differences between actions on their own)."""
 
     def __init__(
         self,
@@ -44,6 +47,7 @@ class QNetwork(nn.Module):
         hidden_layers: int = 1,
         activation: str = "sigmoid",
         width: int | None = None,
+        dueling: bool = False,
     ) -> None:
         super().__init__()
         if len(widths) != len(seeds):
@@ -51,7 +55,7 @@ class QNetwork(nn.Module):
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {', '.join(ACTIVATIONS)}")
         members, width = len(widths), max(max(widths), width or 0)
-        sizes = [width] + [hidden] * hidden_layers + [n_actions]
+        sizes = [width] + [hidden] * hidden_layers + [n_actions + int(dueling)]
         weights = [torch.zeros(members, a, b) for a, b in zip(sizes, sizes[1:])]
         for i, (fan_in, seed) in enumerate(zip(widths, seeds)):
             generator = torch.Generator().manual_seed(seed)
@@ -62,6 +66,7 @@ class QNetwork(nn.Module):
             setattr(self, f"w{k}", nn.Parameter(w))
             setattr(self, f"b{k}", nn.Parameter(torch.zeros(members, 1, w.shape[2])))
         self.depth = len(weights)  # hidden_layers + 1 weight layers
+        self.dueling = dueling
         self.activation = activation
         self._act = ACTIVATIONS[activation]
         self.widths = list(widths)
@@ -76,11 +81,12 @@ class QNetwork(nn.Module):
     @property
     def n_actions(self) -> int:
         """The output width: 4 moves, 5 with the collect action."""
-        return self._pairs()[-1][0].shape[2]
+        return self._pairs()[-1][0].shape[2] - int(self.dueling)
 
     @property
     def layers(self) -> list[int]:
-        """``[D, H, ..., A]`` of member 0 (the thesis's 32-50-4 on simple_3)."""
+        """``[D, H, ..., A]`` of member 0 (the thesis's 32-50-4 on simple_3; A is the output
+        layer's width, A + 1 when dueling)."""
         return [self.widths[0]] + [w.shape[2] for w, _ in self._pairs()]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -96,6 +102,8 @@ class QNetwork(nn.Module):
                 x = self._act(torch.baddbmm(b, x, w))
             w, b = pairs[-1]
             q = torch.baddbmm(b, x, w)
+        if self.dueling:
+            q = dueling_values(q)
         return q.squeeze(1) if single else q
 
     def member(self, i: int) -> nn.Sequential:
@@ -112,6 +120,8 @@ class QNetwork(nn.Module):
             modules.append(linear)
             if k < len(pairs) - 1:
                 modules.append(nn.Sigmoid() if self.activation == "sigmoid" else nn.ReLU())
+        if self.dueling:
+            modules.append(Dueling())
         return nn.Sequential(*modules)
 
     def member_state(self, i: int) -> dict[str, torch.Tensor]:
@@ -123,6 +133,19 @@ class QNetwork(nn.Module):
             state[f"w{k}"] = w.detach().clone()
             state[f"b{k}"] = b[i : i + 1].detach().clone()
         return state
+
+
+def dueling_values(out: torch.Tensor) -> torch.Tensor:
+    """``[..., 1 + A]`` (V, then A advantages) -> ``[..., A]`` Q-values ``V + adv - mean(adv)``."""
+    advantages = out[..., 1:]
+    return out[..., :1] + advantages - advantages.mean(dim=-1, keepdim=True)
+
+
+class Dueling(nn.Module):
+    """:func:`dueling_values` as a module (the last layer of a dueling member's copy)."""
+
+    def forward(self, out: torch.Tensor) -> torch.Tensor:
+        return dueling_values(out)
 
 
 def policy_entries(state: dict[str, torch.Tensor], n_inputs: int | None = None) -> dict:

@@ -3,8 +3,9 @@
 ``network = "mlp"`` (the default; the thesis's D-50-4 and the deeper MLPs) is
 :class:`~trainers.network.QNetwork`; ``network = "cnn"`` (the agnostic observation only) is
 :class:`~trainers.conv_network.ConvQNetwork` over the view that ``observation_max`` sets. Both
-take ``[S, B, D]`` float32 observations to ``[S, B, A]`` values and write the same policy
-entries (:func:`~trainers.network.policy_entries`).
+take ``[S, B, D]`` float32 observations to ``[S, B, A]`` values (``dueling``: through a state
+value and advantages, :func:`~trainers.network.dueling_values`) and write the same policy entries
+(:func:`~trainers.network.policy_entries`).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def make_q_network(
             n_actions,
             config.hidden_layers,
             config.activation,
+            config.dueling,
         )
     return QNetwork(
         widths,
@@ -55,6 +57,7 @@ def make_q_network(
         config.hidden_layers,
         config.activation,
         width=width,
+        dueling=config.dueling,
     )
 
 
@@ -65,7 +68,7 @@ def policy_network(entries: dict, config: TrainConfig) -> QNetwork | ConvQNetwor
     that do not fit."""
     state = entries["network"]
     prefix = "head." if config.network == "cnn" else ""
-    actions = int(state[f"{prefix}w{config.hidden_layers + 1}"].shape[2])
+    actions = int(state[f"{prefix}w{config.hidden_layers + 1}"].shape[2]) - int(config.dueling)
     net = make_q_network(config, [int(entries["n_inputs"])], [0], actions)
     net.load_state_dict(state)
     return net

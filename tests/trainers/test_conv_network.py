@@ -1,7 +1,10 @@
-"""The CNN over the agnostic view (``network = "cnn"``): its arithmetic written out in numpy, its
-members independent in a batch, its runs deterministic and resumable, its bad settings refused."""
+"""The network options: the CNN over the agnostic view (``network = "cnn"``) and the dueling
+output layer (``dueling``): their arithmetic written out in numpy, members independent in a
+batch, runs deterministic and resumable, bad settings refused."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from trainers.agents import load_agent
 from trainers.config import ConfigError
 from trainers.conv_network import ConvQNetwork
 from trainers.engines.batched import SimulationSpec, train_simulations
+from trainers.network import QNetwork
 from trainers.runs.checkpoint import load_checkpoint
 from trainers.training import resume, train
 from trainers.worlds import WorldSpec
@@ -44,11 +48,18 @@ def _forward_numpy(net: ConvQNetwork, i: int, obs: np.ndarray) -> np.ndarray:
     h = np.maximum(_conv_numpy(image, p["c1_weight"][i], p["c1_bias"][i], 1), 0)
     h = np.maximum(_conv_numpy(h, p["c2_weight"][i], p["c2_bias"][i], 2), 0)
     x = np.concatenate([h.reshape(len(obs), -1), obs[:, cells:]], axis=1)
-    depth = net.head.depth
+    return _mlp_numpy(p, "head.", net.head.depth, i, x, net.head.dueling)
+
+
+def _mlp_numpy(p: dict, prefix: str, depth: int, i: int, x: np.ndarray, dueling: bool):
+    """Member ``i``'s ReLU MLP; with ``dueling`` its last layer is V then the advantages."""
     for k in range(1, depth + 1):
-        x = x @ p[f"head.w{k}"][i] + p[f"head.b{k}"][i]
+        x = x @ p[f"{prefix}w{k}"][i] + p[f"{prefix}b{k}"][i]
         if k < depth:
             x = np.maximum(x, 0)
+    if dueling:
+        value, advantages = x[:, :1], x[:, 1:]
+        x = value + advantages - advantages.mean(axis=1, keepdims=True)
     return x
 
 
@@ -73,6 +84,50 @@ def test_each_member_computes_its_convolutions_as_written_out_in_numpy():
     fresh = ConvQNetwork([width] * 3, [5, 6, 7], view, channels=4, hidden=8, hidden_layers=2)
     assert torch.equal(other(obs)[0], fresh(obs)[0]), "a member's weights are its own seed's"
     assert not torch.equal(other(obs)[1], fresh(obs)[1])
+
+
+@pytest.mark.parametrize("network", ["mlp", "cnn"])
+def test_a_dueling_layer_adds_the_state_value_to_the_centred_advantages(network):
+    view, width = (3, 5, 5), 3 * 25 + 1
+    if network == "cnn":
+        net = ConvQNetwork([width] * 2, [1, 2], view, 4, 8, 5, 1, "relu", dueling=True)
+        mlp, prefix = net.head, "head."
+    else:
+        net = mlp = QNetwork([width] * 2, [1, 2], 8, 5, 2, "relu", dueling=True)
+        prefix = ""
+    last = mlp.w2 if network == "cnn" else mlp.w3
+    assert last.shape[-1] == 6, "V and 5 advantages"
+    assert net.n_actions == 5
+    with torch.no_grad():
+        for name, value in net.named_parameters():
+            if re.search(r"(bias|b\d+)$", name):
+                value.copy_(torch.randn_like(value))
+    obs = torch.rand(2, 6, width)
+    q = net(obs)
+    assert q.shape == (2, 6, 5)
+    p = {k: v.detach().double().numpy() for k, v in net.state_dict().items()}
+    for i in range(2):
+        x = obs[i].double().numpy()
+        if network == "cnn":
+            expected = _forward_numpy(net, i, x)
+        else:
+            expected = _mlp_numpy(p, prefix, mlp.depth, i, x, True)
+        assert np.allclose(q[i].detach().numpy(), expected, atol=1e-5), i
+        assert torch.allclose(net.member(i)(obs[i]), q[i], atol=1e-6), "the greedy copy"
+    plain = QNetwork([width] * 2, [1, 2], 8, 5, 2, "relu")
+    assert plain.w3.shape[-1] == 5, "no dueling: one output per action"
+
+
+def test_a_dueling_run_saves_and_loads_its_policy(tmp_path):
+    run = train(tiny_config(tmp_path / "d", dueling=True, episodes=20)).run_dir
+    data = load_checkpoint(run)
+    assert data["network"]["w2"].shape[-1] == 5, "V and four advantages"
+    agent = load_agent(run)
+    x = torch.rand(3, data["n_inputs"])
+    net = QNetwork([data["n_inputs"]], [0], 32, 4, 1, "relu", dueling=True)
+    net.load_state_dict(data["network"])
+    assert agent.network(x).shape == (3, 4)
+    assert torch.equal(agent.network(x), net.member(0)(x))
 
 
 def test_a_view_too_small_or_an_input_too_short_is_refused():
