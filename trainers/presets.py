@@ -69,8 +69,11 @@ PRESETS["general"] = {
     "envs": 32,
     "episodes": 12_000,
     "max_steps": 80,
-    # A wider, deeper network with ReLU: the thesis's 32-50-4 cannot hold a map-agnostic
-    # value function over 508 inputs.
+    # A small CNN over the view (two 3x3 convolutions of 16 channels), then a wider, deeper
+    # MLP with ReLU: the thesis's 32-50-4 cannot hold a map-agnostic value function over 508
+    # inputs, and the CNN did better than the MLP alone on both seeds tried (66% and 69% of
+    # the validation layouts against 60% and 57%; docs/GENERALISATION.md).
+    "network": "cnn",
     "hidden": 256,
     "hidden_layers": 2,
     "activation": "relu",
@@ -80,7 +83,10 @@ PRESETS["general"] = {
     # 4 updates per 32 env steps: 12,000 episodes in about 10 minutes here, as good on the
     # validation layouts as twice the updates in 16 minutes (docs/GENERALISATION.md).
     "update_every": 8,
-    "gamma": 0.97,
+    # gamma stays the thesis's 0.95: its gamma-optimal policy still performs 96% of the
+    # validation layouts optimally (benchmarks/action_gaps.py), and its larger action gaps
+    # are easier to resolve than 0.97's (75% of the validation layouts against 66%, with the
+    # CNN; docs/GENERALISATION.md).
     "eps_decay": 0.9995,
     "eps_min": 0.05,
     "target": "hard",

@@ -36,8 +36,8 @@ def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
 #: The general preset as docs/GENERALISATION.md states it (written out, not read from the code).
 GENERAL = {"layouts": "generated:5-7x5-7:p1-4:w0.2", "observation": "agnostic",
            "observation_max": "7x7:p4", "envs": 32, "episodes": 12_000, "max_steps": 80,
-           "hidden": 256, "hidden_layers": 2, "activation": "relu", "lr": 0.001,
-           "buffer_size": 50_000, "batch_size": 128, "update_every": 8, "gamma": 0.97,
+           "network": "cnn", "hidden": 256, "hidden_layers": 2, "activation": "relu",
+           "lr": 0.001, "buffer_size": 50_000, "batch_size": 128, "update_every": 8,
            "eps_decay": 0.9995, "eps_min": 0.05, "target": "hard", "target_interval": 500,
            "double": True}  # fmt: skip
 
@@ -50,6 +50,7 @@ def test_the_general_preset_in_python_toml_and_flags(tmp_path, cli):
     assert {k: getattr(general, k) for k in GENERAL} == GENERAL
     changed = {k for k, v in general.to_dict().items() if v != getattr(TrainConfig(), k)}
     assert changed == set(GENERAL), "it sets exactly its fields"
+    assert general.gamma == 0.95, "the thesis's discount"
     path = tmp_path / "general.toml"
     path.write_text('preset = "general"\nenvs = 16\n')
     from_file = TrainConfig.from_toml(path)
