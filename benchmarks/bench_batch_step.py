@@ -2,10 +2,13 @@
 PyTorch batched step of the same S members.
 
     python benchmarks/bench_batch_step.py [--members 1,10,40] [--map simple_3] [--repeat 300]
+                                          [--preset thesis|strong]
 
 The batched engine (``warehouse reproduce``'s path) on the thesis's settings: S worlds of
 ``--map`` with 3x3 vision, the 32-50-4 MLP, one update of a minibatch of 100 per env step,
-the memory full. Each part is timed alone over ``--repeat`` calls (best of three rounds), per
+the memory full; ``--preset strong`` (the strong preset: four updates per env step, Double DQN
+with a hard target copy every 100 updates, gamma 0.98) times the update parts once and counts
+them four times. Each part is timed alone over ``--repeat`` calls (best of three rounds), per
 env step of the whole batch:
 
 - acting: the acting policy (every member's Q-network, argmax, epsilon) on S observations;
@@ -33,14 +36,15 @@ import torch
 from bench_train import _time, start_measuring  # _time: best of three rounds, s per call
 
 
-def ours(members: int, map_name: str, repeat: int) -> dict[str, float]:
+def ours(members: int, map_name: str, repeat: int, preset: str = "thesis") -> dict[str, float]:
     """Seconds per env step of each part of the batched engine with ``members`` members."""
     from trainers import TrainConfig
     from trainers.engines.batched import SimulationSpec, build
     from trainers.engines.rows import step_arrays, team_rows
     from trainers.worlds import WorldSpec
 
-    config = TrainConfig(map=map_name, vision=3)
+    config = TrainConfig.preset(preset, map=map_name, vision=3)
+    per_step = config.updates_per_step
     specs = [SimulationSpec(WorldSpec(map_name, 3), seed) for seed in range(members)]
     env, parts = build(specs, config)
     learner, memory = parts.learner, parts.memory
@@ -82,23 +86,29 @@ def ours(members: int, map_name: str, repeat: int) -> dict[str, float]:
     t_backward = _time(backward, repeat) - t_loss
     backward()
     t_optim = _time(learner.optimizer.step, repeat)
+    if learner.target_updater is not None:  # the target's bookkeeping, part of the optimiser
+        t_optim += _time(learner.target_updater.step, repeat)
     return {
         "acting": t_act,
         "env": t_env,
         "collector": t_collect - t_act - t_env,
         "storing": t_store,
         "bookkeeping": t_book,
-        "sampling": t_sample,
-        "loss": t_loss,
-        "backward": t_backward,
-        "optimiser": t_optim,
+        "sampling": t_sample * per_step,
+        "loss": t_loss * per_step,
+        "backward": t_backward * per_step,
+        "optimiser": t_optim * per_step,
     }
 
 
-def plain(members: int, map_name: str, repeat: int, capacity: int = 10_000) -> dict[str, float]:
+def plain(
+    members: int, map_name: str, repeat: int, preset: str = "thesis", capacity: int = 10_000
+) -> dict[str, float]:
     """Seconds per env step of the same S-member computation in plain PyTorch (the env: S
-    worlds as table lookups, the compiled tables of ``map_name``)."""
+    worlds as table lookups, the compiled tables of ``map_name``); with the strong preset
+    Double DQN on a target copy and four updates per env step."""
     import warehouse
+    from trainers import TrainConfig
     from warehouse.tables import compile_observations, compile_transitions
 
     world = warehouse.parallel_env(map=map_name, vision=3)
@@ -109,7 +119,9 @@ def plain(members: int, map_name: str, repeat: int, capacity: int = 10_000) -> d
     )
     width = obs_table.shape[1]
     torch.manual_seed(0)
-    hidden, actions, batch, gamma = 50, 4, 100, 0.95
+    config = TrainConfig.preset(preset)
+    hidden, actions, batch, gamma = 50, 4, 100, config.gamma
+    per_step, double = config.updates_per_step, config.double
     w1 = torch.nn.Parameter(torch.randn(members, width, hidden) * 0.1)
     b1 = torch.nn.Parameter(torch.zeros(members, 1, hidden))
     w2 = torch.nn.Parameter(torch.randn(members, hidden, actions) * 0.1)
@@ -117,8 +129,10 @@ def plain(members: int, map_name: str, repeat: int, capacity: int = 10_000) -> d
     params = [w1, b1, w2, b2]
     optimiser = torch.optim.Adam(params, lr=0.005, fused=True)
 
-    def q(x: torch.Tensor) -> torch.Tensor:  # [S, B, D] -> [S, B, A]
-        return torch.baddbmm(b2, torch.sigmoid(torch.baddbmm(b1, x, w1)), w2)
+    def q(x: torch.Tensor, p=params) -> torch.Tensor:  # [S, B, D] -> [S, B, A]
+        return torch.baddbmm(p[3], torch.sigmoid(torch.baddbmm(p[1], x, p[0])), p[2])
+
+    target_params = [p.detach().clone() for p in params]
 
     obs = torch.rand(capacity * members, width)  # [capacity, S] rows, flattened
     nxt = torch.rand(capacity * members, width)
@@ -140,7 +154,12 @@ def plain(members: int, map_name: str, repeat: int, capacity: int = 10_000) -> d
     def loss():
         x, x2, a, r, d = drawn
         with torch.no_grad():
-            target = r + gamma * (~d) * q(x2).max(-1).values
+            if double:  # the online network picks, the target network values
+                picked = q(x2).argmax(-1, keepdim=True)
+                following = q(x2, target_params).gather(-1, picked).squeeze(-1)
+            else:
+                following = q(x2).max(-1).values
+            target = r + gamma * (~d) * following
         chosen = q(x).gather(-1, a.unsqueeze(-1)).squeeze(-1)
         return ((chosen - target) ** 2).mean(dim=1).sum()
 
@@ -189,10 +208,10 @@ def plain(members: int, map_name: str, repeat: int, capacity: int = 10_000) -> d
         "acting": _time(act_step, repeat),
         "env": _time(env_step, repeat),
         "storing": _time(store, repeat),
-        "sampling": _time(sample, repeat),
-        "loss": t_loss,
-        "backward": t_backward,
-        "optimiser": t_optim,
+        "sampling": _time(sample, repeat) * per_step,
+        "loss": t_loss * per_step,
+        "backward": t_backward * per_step,
+        "optimiser": t_optim * per_step,
     }
 
 
@@ -205,12 +224,17 @@ def main() -> None:
     parser.add_argument("--members", default="1,10,40")
     parser.add_argument("--map", default="simple_3")
     parser.add_argument("--repeat", type=int, default=300)
+    parser.add_argument("--preset", default="thesis", choices=("thesis", "strong"))
     args = parser.parse_args()
     start_measuring()
     sizes = [int(m) for m in args.members.split(",")]
-    results = {m: (ours(m, args.map, args.repeat), plain(m, args.map, args.repeat)) for m in sizes}
-    print(f"\n{args.map}, thesis settings, one update of 100 per env step; ms per env step of "
-          "the batch (ours / plain PyTorch)")  # fmt: skip
+    run = (args.map, args.repeat, args.preset)
+    results = {m: (ours(m, *run), plain(m, *run)) for m in sizes}
+    from trainers import TrainConfig
+
+    per_step = TrainConfig.preset(args.preset).updates_per_step
+    print(f"\n{args.map}, {args.preset} settings, {per_step} update(s) of 100 per env step; ms per "
+          "env step of the batch (ours / plain PyTorch)")  # fmt: skip
     print("| part | " + " | ".join(f"S = {m}: ours | plain" for m in sizes) + " |")
     print("| --- |" + " --- | --- |" * len(sizes))
     for part in PARTS + ("total",):
