@@ -92,6 +92,9 @@ def over_layouts(args) -> None:
     layouts = heldout_layouts(source, args.split, args.count)
     tables = [compile_transitions(layout) for layout in layouts]
     print(f"{len(layouts)} {args.split} layouts of {source.spec}, step limit {args.max_steps}")
+    pieces = np.mean([layout.n_pieces for layout in layouts])
+    fewest = np.mean([warehouse.solve(layout).steps for layout in layouts])
+    print(f"on average {pieces:.2f} pieces and an optimum of {fewest:.1f} steps")
     print("| gamma | ceiling optimally performed | smallest gap, median | 10th percentile |")
     print("| --- | --- | --- | --- |")
     for gamma in (float(g) for g in args.gammas.split(",")):
