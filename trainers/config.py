@@ -360,6 +360,11 @@ class TrainConfig:
             )
         except ValueError as error:
             raise ConfigError(f"observation_max: {error}") from None
+        if self.network == "cnn" and min(limits[:2]) < 3:
+            raise ConfigError(
+                f"network = cnn reads a view of at least 5x5 cells: observation_max must be "
+                f"at least 3x3, got {self.observation_max}"
+            )
         if self.layouts is None:
             for name in ("envs", "piece_motion", "update_every"):
                 if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:

@@ -188,6 +188,8 @@ def test_cnn_members_of_one_batch_learn_as_they_would_alone():
         ({"conv_channels": 8}, "conv_channels is read by network = cnn only"),
         ({"network": "cnn", "observation": "agnostic", "conv_channels": 0},
          "conv_channels must be an integer >= 1"),
+        ({"network": "cnn", "observation": "agnostic", "observation_max": "2x3:p1"},
+         "observation_max must be at least 3x3, got 2x3:p1"),
     ],
 )  # fmt: skip
 def test_bad_network_settings_are_refused_in_one_line(changes, message, cli, tmp_path):
