@@ -36,7 +36,7 @@ import warehouse
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..learner import NonFiniteLoss
-from ..network import policy_entries, robot_ids
+from ..network import robot_ids
 from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
@@ -156,7 +156,7 @@ def train_simulations(
             "episodes": int(parts.episodes.count.min()),
         }
         if len(specs) == 1:
-            payload.update(policy_entries(parts.net.member_state(0), parts.net.widths[0]))
+            payload.update(parts.policy_entries())
         if not parts.learner.weights_finite():
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)

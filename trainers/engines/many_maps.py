@@ -29,7 +29,6 @@ import time
 from ..config import TrainConfig
 from ..heldout import evaluate_layouts, heldout_layouts
 from ..learner import NonFiniteLoss
-from ..network import policy_entries
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
@@ -88,7 +87,7 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
                 "kind": KIND,
                 "agent": config.agent,
                 "config": config.to_dict(),
-                **policy_entries(parts.net.member_state(0), parts.net.widths[0]),
+                **parts.policy_entries(),
                 "parts": parts.state_dict(),
                 "env": env.snapshot(),
                 "episodes": done,

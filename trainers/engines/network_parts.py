@@ -37,7 +37,7 @@ from ..keys import (
 )
 from ..learner import Learner, memory_rows
 from ..memory import make_memory
-from ..network import QNetwork, RobotQ, robot_ids
+from ..network import QNetwork, RobotQ, policy_entries, robot_ids
 from ..q_networks import make_q_network
 from ..schedule import ThesisSchedule
 from .episodes import EpisodeLog, StepArrays
@@ -125,6 +125,10 @@ class NetworkParts:
             episodes=EpisodeLog(slots, robots, limit),
             worlds=worlds,
         )
+
+    def policy_entries(self, i: int = 0) -> dict:
+        """Member ``i``'s trained policy as checkpoint entries (:func:`policy_entries`)."""
+        return policy_entries(self.net.member_state(i), self.net.widths[i])
 
     def learn(self, steps: TensorDictBase, truncation_as_terminal: bool) -> StepArrays:
         """The learning step after a collector batch, for every engine: store the team rows of

@@ -24,7 +24,7 @@ from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..keys import OBS_KEY
 from ..learner import NonFiniteLoss
-from ..network import policy_entries, robot_ids
+from ..network import robot_ids
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
@@ -88,7 +88,7 @@ def train(
                 "kind": KIND,
                 "agent": config.agent,
                 "config": config.to_dict(),
-                **policy_entries(parts.net.member_state(0), parts.net.widths[0]),
+                **parts.policy_entries(),
                 "parts": parts.state_dict(),
                 "world": world.snapshot(),
                 "episodes": int(episodes.count[0]),
