@@ -5,6 +5,12 @@ SHA-256 of the final network weights of four short runs made by ``warehouse trai
 ecc7e3a, the last one before the world's paths were put under one stepper protocol: one robot
 and a fleet, each through the PettingZoo engine and the batched engine (QMIX for the fleet).
 The same settings must give the same episodes and the same weights, bit for bit.
+
+They were recorded with ATen's AVX2 kernels, which ``tests/conftest.py`` selects on every
+machine that has them; under its AVX-512 kernels some reductions round differently (a mean
+loss moved in its ninth digit after four episodes). Where the AVX2 kernels are not in use (an
+ARM machine, or ``ATEN_CPU_CAPABILITY`` set to something else), these tests are skipped and
+say why.
 """
 
 from __future__ import annotations
@@ -20,6 +26,13 @@ import pytest
 import torch
 
 from trainers import TrainConfig, resume, train
+
+RECORDED_WITH = "AVX2"
+pytestmark = pytest.mark.skipif(
+    torch.backends.cpu.get_cpu_capability() != RECORDED_WITH,
+    reason=f"the golden runs were recorded with ATen's {RECORDED_WITH} kernels; this process "
+    f"uses {torch.backends.cpu.get_cpu_capability()}",
+)
 
 GOLDEN_DIR = Path(__file__).resolve().parents[1] / "data" / "golden"
 GOLDEN = json.loads((GOLDEN_DIR / "runs_ecc7e3a.json").read_text())
