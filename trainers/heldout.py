@@ -3,7 +3,8 @@
 The held-out evaluation of a many-maps run (``warehouse evaluate RUN --layouts SOURCE --split
 test``, and the summary of every such run): the greedy policy plays each layout once (policy
 and world are deterministic; with moving pieces, the episode is seeded 0) through the one
-episode runner (:func:`warehouse.episodes.run_episode`), and each episode gets Table 3.1's
+episode runner, every layout in lockstep with one network call per step for all of them
+(:func:`warehouse.episodes.run_episodes`), and each episode gets Table 3.1's
 class against that layout's exact optimum, whether it delivered every piece, and its return as
 a fraction of the optimum's. With moving pieces the optimum is the static layout's (the pieces
 may move closer or away), so such episodes are best read by pieces delivered and return.
@@ -18,7 +19,7 @@ import torch
 
 import warehouse
 from warehouse import TaskResult
-from warehouse.episodes import run_episode
+from warehouse.episodes import run_episodes
 from warehouse.layouts import GeneratorSource, LayoutSource
 
 from .config import ConfigError, TrainConfig
@@ -71,9 +72,8 @@ def evaluate_layouts(
     optimum, steps, delivered, return_ratio]}``; ``return_ratio`` is the mean of each
     episode's return over its layout's optimum."""
     check_fits(config, layouts)
-    rows = []
-    for layout in layouts:
-        world = warehouse.parallel_env(
+    worlds = [
+        warehouse.parallel_env(
             map=layout,
             vision=config.vision,
             max_steps=config.max_steps,
@@ -84,7 +84,11 @@ def evaluate_layouts(
             piece_motion=config.piece_motion,
             collect=config.collect,
         )
-        episode = run_episode(world, _greedy(net), seed=0)
+        for layout in layouts
+    ]
+    episodes = run_episodes(worlds, _greedy(net), [0] * len(worlds))
+    rows = []
+    for layout, world, episode in zip(layouts, worlds, episodes):
         optimum = warehouse.solve(layout, world.rewards, collect=config.collect)
         rows.append(
             {
@@ -113,12 +117,18 @@ def evaluate_layouts(
 
 
 def _greedy(net: torch.nn.Module):
-    def act(env, observations: dict) -> dict:
-        robots = list(observations)
-        x = torch.as_tensor(np.stack([observations[a] for a in robots]))
+    """Every env's robots in one network call: ``[k, D]`` stacked observations (k robots over
+    the envs, in order) to ``[k, A]`` values, each robot's argmax back to its env's dict."""
+
+    def act(envs: list, observations: list[dict]) -> list[dict]:
+        robots = [(i, a) for i, obs in enumerate(observations) for a in obs]
+        x = torch.as_tensor(np.stack([observations[i][a] for i, a in robots]))
         with torch.no_grad():
             chosen = net(x).argmax(dim=-1).tolist()
-        return dict(zip(robots, chosen))
+        actions: list[dict] = [{} for _ in observations]
+        for (i, a), action in zip(robots, chosen):
+            actions[i][a] = action
+        return actions
 
     return act
 

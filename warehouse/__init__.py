@@ -23,7 +23,7 @@ from . import _loading as _loading  # first: a Ctrl-C while `python -m warehouse
 from . import warehouse_v0, warehouse_v1, warehouse_v2
 from .ceiling import Ceiling, gamma_ceiling
 from .env import WarehouseEnv, env, parallel_env, raw_env
-from .episodes import Episode, run_episode
+from .episodes import Episode, run_episode, run_episodes
 from .fleet_ceiling import FleetCeiling
 from .fleet_solver import FleetSolution
 from .generator import GeneratorError, generate_map
@@ -91,6 +91,7 @@ __all__ = [
     "classify_episode",
     "Episode",
     "run_episode",
+    "run_episodes",
     "compile_observations",
     "compile_transitions",
     "env",

@@ -4,11 +4,14 @@ the package (``warehouse rollout``, the trainers' greedy episodes and ``warehous
 A policy is ``act(env, observations) -> actions``: the env's observation dict of the robots
 on the grid in, a dict of their actions out, as a PettingZoo loop has them. ``on_step(env,
 step)`` is called after the reset (step 0) and after every step, for renderings.
+:func:`run_episodes` is the same runner over several envs in lockstep (one policy call per
+step for all of them: the held-out evaluation of many layouts); :func:`run_episode` is its
+case of one env.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -51,40 +54,77 @@ def run_episode(
 ) -> Episode:
     """Reset ``env`` with ``seed``, play ``act`` until no robot is left on the grid and grade
     the episode with :func:`~warehouse.solver.classify_episode` (see the module doc)."""
-    observations, _ = env.reset(seed=seed)
-    names = env.possible_agents
-    pieces = dict.fromkeys(names, 0)
-    reached = dict.fromkeys(names, False)
-    steps = blocks = 0
+    (episode,) = run_episodes(
+        [env], lambda envs, observations: [act(envs[0], observations[0])], [seed], on_step
+    )
+    return episode
+
+
+def run_episodes(
+    envs: Sequence[Any],
+    act: Callable[[list, list[dict]], list[dict]],
+    seeds: Sequence[int | None],
+    on_step: Callable[[Any, int], None] | None = None,
+) -> list[Episode]:
+    """:func:`run_episode` on several envs in lockstep, each reset with its own seed: ``act``
+    gets the envs that still have robots on the grid and their observation dicts (in the
+    same order) and returns one action dict per env, so a policy can answer them all with one
+    network call. Each env's episode is exactly the one :func:`run_episode` plays on it."""
+    if len(seeds) != len(envs):
+        raise ValueError(f"run_episodes: {len(envs)} envs but {len(seeds)} seeds")
+    observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds)]
+    tallies = [_Tally(env.possible_agents) for env in envs]
     if on_step is not None:
-        on_step(env, 0)
-    while env.agents:
-        live = list(env.agents)
-        actions = act(env, {a: observations[a] for a in live})
-        observations, _, terms, _, infos = env.step(actions)
-        steps += 1
-        for a in live:
+        for env in envs:
+            on_step(env, 0)
+    live = [i for i, env in enumerate(envs) if env.agents]
+    while live:
+        asked = [{a: observations[i][a] for a in envs[i].agents} for i in live]
+        actions = act([envs[i] for i in live], asked)
+        for i, chosen in zip(live, actions, strict=True):
+            robots = list(envs[i].agents)
+            observations[i], _, terms, _, infos = envs[i].step(chosen)
+            tallies[i].count(robots, terms, infos)
+            if on_step is not None:
+                on_step(envs[i], tallies[i].steps)
+        live = [i for i in live if envs[i].agents]
+    return [tally.graded(env) for env, tally in zip(envs, tallies)]
+
+
+class _Tally:
+    """What one env's episode has done so far, per robot."""
+
+    def __init__(self, names: Sequence[str]):
+        self.names = list(names)
+        self.pieces = dict.fromkeys(self.names, 0)
+        self.reached = dict.fromkeys(self.names, False)
+        self.steps = self.blocks = 0
+
+    def count(self, robots: list[str], terms: dict, infos: dict) -> None:
+        self.steps += 1
+        for a in robots:
             if a in infos:
-                pieces[a] = infos[a]["carrying"]
-                reached[a] = bool(terms[a])
-                blocks += bool(infos[a]["blocked"] and not infos[a]["bumped"])
-        if on_step is not None:
-            on_step(env, steps)
-    total = float(sum(env.episode_returns.values()))
-    delivered = sum(pieces.values())
-    flags = [reached[a] for a in names]
-    try:
-        result, why = (
-            classify_episode(
-                env.layout, flags, delivered, steps, team_return=total, rewards=env.rewards,
-                collect=env.collect,
-            ),
-            "",
-        )  # fmt: skip
-    except SolverError as error:
-        result, why = None, str(error)
-    at_goal = sum(pieces[a] for a in names if reached[a])
-    return Episode(total, steps, delivered, tuple(flags), blocks, result, why, at_goal)
+                self.pieces[a] = infos[a]["carrying"]
+                self.reached[a] = bool(terms[a])
+                self.blocks += bool(infos[a]["blocked"] and not infos[a]["bumped"])
+
+    def graded(self, env) -> Episode:
+        total = float(sum(env.episode_returns.values()))
+        delivered = sum(self.pieces.values())
+        flags = [self.reached[a] for a in self.names]
+        try:
+            result, why = (
+                classify_episode(
+                    env.layout, flags, delivered, self.steps, team_return=total,
+                    rewards=env.rewards, collect=env.collect,
+                ),
+                "",
+            )  # fmt: skip
+        except SolverError as error:
+            result, why = None, str(error)
+        at_goal = sum(self.pieces[a] for a in self.names if self.reached[a])
+        return Episode(total, self.steps, delivered, tuple(flags), self.blocks, result, why,
+                       at_goal)  # fmt: skip
 
 
-__all__ = ["Episode", "run_episode"]
+__all__ = ["Episode", "run_episode", "run_episodes"]

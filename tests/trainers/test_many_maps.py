@@ -195,3 +195,25 @@ def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
     assert code == 2 and "fleet_3 have 3 robots; runs on many maps train one robot" in err
     code, _, err = cli("train", "--layouts", TINY, "--observation", "agnostic", "--envs", "0")
     assert code == 2 and err.strip() == "warehouse: error: envs must be an integer >= 1, got 0"
+
+
+def test_held_out_layouts_played_together_are_each_played_as_alone():
+    """The evaluation steps every layout in lockstep, one network call for all; a network
+    that reads the observation grades each layout as it does when that layout is alone."""
+    config = tiny_config("unused")
+    layouts = heldout_layouts(layout_source(TINY), "test", 12)
+    size = _observation_size(config, layouts[0])
+    torch.manual_seed(3)
+    net = torch.nn.Sequential(torch.nn.Linear(size, 16), torch.nn.Tanh(), torch.nn.Linear(16, 4))
+    together = evaluate_layouts(net, config, layouts)["layouts"]
+    alone = [evaluate_layouts(net, config, [layout])["layouts"][0] for layout in layouts]
+    assert together == alone
+    assert len({(row["steps"], row["return"]) for row in together}) > 3, "different episodes"
+
+
+def _observation_size(config, layout) -> int:
+    env = warehouse.parallel_env(
+        map=layout, observation=config.observation, observation_max=config.observation_max,
+        vision=config.vision,
+    )  # fmt: skip
+    return env.observation_space("robot_0").shape[0]

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import warehouse.cli
-from trainers import ConfigError
+from trainers import ConfigError, TrainConfig, train
 from trainers.experiments.sweep import load_grid, sweep
 
 GRID = """
@@ -64,9 +64,15 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
     token = Path.home() / ".ray" / "auth_token"
     had_token = token.exists()
     grid = load_grid(EXAMPLES / "small.toml")
+    # One trial as if killed after its last checkpoint (trained here, its summary deleted), so
+    # the one sweep both starts trials and resumes one: a Ray cluster costs seconds to start.
+    interrupted = grid.trials(out)[0]
+    train(TrainConfig(**interrupted.config))
+    (Path(interrupted.config["out"]) / "summary.json").unlink()
     results = sweep(grid, out, progress=lines.append)
-    assert lines[0] == "4 trials: 0 finished, 0 to resume, 4 to start"
+    assert lines[0] == "4 trials: 0 finished, 1 to resume, 3 to start"
     assert sum("finished in" in line for line in lines) == 4
+    assert (Path(interrupted.config["out"]) / "summary.json").exists()
     trials = sorted(p.name for p in (out / "trials").iterdir())
     assert len(trials) == 4 and all("seed" in t for t in trials)
     for name in trials:
@@ -97,12 +103,6 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
     assert stamps == {
         n: os.stat(out / "trials" / n / "summary.json").st_mtime_ns for n in trials
     }, "finished trials are not rerun"
-
-    (out / "trials" / trials[0] / "summary.json").unlink()  # as if killed after a checkpoint
-    lines.clear()
-    sweep(grid, out, cpus=1, progress=lines.append)  # one trial: one Ray worker to start
-    assert lines[0] == "4 trials: 3 finished, 1 to resume, 0 to start"
-    assert (out / "trials" / trials[0] / "summary.json").exists()
 
     from trainers.experiments.report import build_report
 
