@@ -20,7 +20,7 @@ from pathlib import Path
 
 from warehouse.text import count
 
-from .config import ConfigError, TrainConfig, field_docs
+from .config import PPO_AGENTS, ConfigError, TrainConfig, field_docs
 from .errors import require_tensorboard
 
 TRAIN_HINT = "pip install -e '.[train]'"
@@ -609,7 +609,8 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
     if chosen in PRESET_AGENTS and args.suite == "fleets":
         table = suite("fleets")
         learners = {table[e].agent for e in (experiments or table) if e in table}
-        others = sorted(learners - set(PRESET_AGENTS[chosen]))
+        # the actor-critic rows train with their own settings (ReproduceOptions.ppo_agent)
+        others = sorted(learners - set(PRESET_AGENTS[chosen]) - set(PPO_AGENTS))
         if others:
             raise ConfigError(
                 f"the {chosen} preset is for agent = {' or '.join(PRESET_AGENTS[chosen])}; "

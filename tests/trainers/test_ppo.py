@@ -4,7 +4,9 @@ back, and bad input in one line."""
 
 from __future__ import annotations
 
+import csv
 import json
+import os
 
 import pytest
 import torch
@@ -184,3 +186,73 @@ def test_the_ppo_preset_serves_the_actor_critics_only(tmp_path, cli):
     ]:
         code, _, err = cli("train", "--map", "fleet_3", *args, "--out", tmp_path / "r")
         assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err
+
+
+def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(tmp_path):
+    """Experiments of ippo and mappo in ``reproduce --suite fleets``: each simulation is the
+    run ``warehouse train`` makes with the rows' settings, written as a simulation file the
+    results, the report and ``warehouse evaluate`` read like the Q-learners'; a simulation
+    killed after an earlier checkpoint resumes to the same file."""
+    from trainers.experiments.ppo_rows import run_dir
+    from trainers.experiments.reproduce import reproduce
+    from trainers.experiments.thesis import ReproduceOptions, suite
+    from trainers.runs.checkpoint import previous_path
+
+    table = suite("fleets")
+    ids = [
+        i for i, x in table.items() if x.map == "fleet_corridor" and x.agent in ("ippo", "mappo")
+    ]
+    assert [table[i].agent for i in ids] == ["ippo", "mappo"]
+    small = TrainConfig(agent="ippo", **{**PPO_TINY, "frames_per_batch": 60, "max_steps": 30})
+    options = ReproduceOptions(
+        ids, suite="fleets", seeds=1, episodes=8, out=tmp_path / "f", jobs=1, ppo_agent=small,
+        checkpoint_every=2,
+    )  # fmt: skip
+    results = reproduce(options, progress=lambda line: None)
+    ceiling = warehouse.gamma_ceiling("fleet_corridor", small.gamma).total_return
+    for row in results["experiments"]:
+        assert row["gamma"] == small.gamma and row["ceiling_return"] == ceiling
+        assert row["simulations"] == 1 and row["mean_env_steps"] > 0
+    out = tmp_path / "f"
+    for e in ids:
+        for seed in (0,):
+            sim = json.loads((out / "simulations" / f"exp{e}-seed{seed}.json").read_text())
+            alone = train(
+                small.replace(agent=table[e].agent, map="fleet_corridor", vision=5, seed=seed,
+                              episodes=8, out=str(tmp_path / f"alone-{e}-{seed}"))
+            )  # fmt: skip
+            with open(alone.run_dir / "metrics.csv", newline="") as handle:
+                rows = list(csv.DictReader(handle))
+            assert sim["returns"] == [float(r["return"]) for r in rows]
+            assert sim["steps"] == [int(r["steps"]) for r in rows]
+            assert sim["env_steps"] == alone.summary["env_steps"]
+            assert sim["greedy"] == alone.summary["greedy"]
+            assert sim["learning_episodes"] > 0, "the learner learnt in some episodes"
+        agent = load_agent(out / "simulations" / f"exp{e}-seed0.pt")
+        assert agent.config.agent == table[e].agent and agent.kind == "ppo"
+        world = agent.world()
+        observations, _ = world.reset(seed=0)
+        assert set(agent.act(world, observations)) == set(world.agents)
+    text = (out / "results.md").read_text()
+    assert "Settings of the actor-critic rows: the thesis's except" in text
+    assert "| fleet_corridor | 2 | ippo |" in text and "| fleet_corridor | 2 | mappo |" in text
+
+    # killed after an earlier checkpoint: the simulation resumes from it to the same file
+    killed = run_dir(out, ids[1], 0)
+    before = json.loads((out / "simulations" / f"exp{ids[1]}-seed0.json").read_text())
+    for suffix in (".json", ".pt"):
+        (out / "simulations" / f"exp{ids[1]}-seed0{suffix}").unlink()
+    (killed / "summary.json").unlink()
+    os.replace(previous_path(killed / "checkpoint.pt"), killed / "checkpoint.pt")
+    kept = torch.load(killed / "checkpoint.pt", weights_only=False)["episodes"]
+    assert 0 < kept < 8
+    walls = [line.rsplit(",", 1)[1] for line in (killed / "metrics.csv").read_text().splitlines()]
+    lines: list[str] = []
+    reproduce(options, progress=lines.append)
+    assert lines[0] == "2 simulations: 1 already finished, 1 to run"
+    again = [line.rsplit(",", 1)[1] for line in (killed / "metrics.csv").read_text().splitlines()]
+    assert again[: kept + 1] == walls[: kept + 1], "the episodes before it are not trained again"
+    after = json.loads((out / "simulations" / f"exp{ids[1]}-seed0.json").read_text())
+    assert {k: v for k, v in after.items() if k != "wall_s"} == {
+        k: v for k, v in before.items() if k != "wall_s"
+    }

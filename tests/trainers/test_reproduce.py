@@ -234,8 +234,9 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
 
 
 def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
-    """The four fleets of up to four robots with every learner keep experiments 1-12 (older
-    folders resume by id); the larger bundled fleets follow with QMIX."""
+    """The four fleets of up to four robots with every Q-learner keep experiments 1-12 (older
+    folders resume by id); the larger bundled fleets follow with QMIX, then the four fleets
+    with the actor-critics."""
     import warehouse
     from trainers.experiments.thesis import suite
 
@@ -246,7 +247,9 @@ def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
     table = suite("fleets")
     assert [(x.map, x.agent) for x in table.values()] == [
         (m, a) for m in small for a in ("dqn", "vdn", "qmix")
-    ] + [(m, "qmix") for m in sorted(large, key=lambda m: warehouse.load_map(m).n_robots)]
+    ] + [(m, "qmix") for m in sorted(large, key=lambda m: warehouse.load_map(m).n_robots)] + [
+        (m, a) for m in small for a in ("ippo", "mappo")
+    ]
     assert list(table) == list(range(1, len(table) + 1))
     with pytest.raises(ConfigError, match="experiments must be ids from 1 to"):
         ReproduceOptions([len(table) + 1], suite="fleets").validate()
@@ -254,10 +257,10 @@ def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
 
 def test_fleet_suite_writes_team_results_and_resumes(tmp_path, cli):
     import warehouse
-    from trainers.experiments.thesis import suite
+    from trainers.experiments.thesis import FLEET_AGENTS, suite
 
     table = suite("fleets")
-    ids = [i for i, x in table.items() if x.map == "fleet_corridor"]  # dqn, vdn, qmix
+    ids = [i for i, x in table.items() if x.map == "fleet_corridor" and x.agent in FLEET_AGENTS]
     args = ["reproduce", "--suite", "fleets", "--experiments", ",".join(map(str, ids))]
     args += ["--seeds", "2", "--episodes", "3", "--out", tmp_path / "f", "--jobs", "1"]
     config = tmp_path / "agent.toml"

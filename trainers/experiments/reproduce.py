@@ -26,7 +26,7 @@ import threading
 import time
 from pathlib import Path
 
-from ..config import FORMER_DEFAULTS, ConfigError, TrainConfig
+from ..config import FORMER_DEFAULTS, PPO_AGENTS, ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.progress import BatchProgress
 from .ray_cluster import run_tasks
@@ -68,15 +68,18 @@ def _groups(
     table = suite(suite_name, maps)
     if suite_name == "fleets":
         # the dearest batches first, so that the pool's last batches are short ones: more
-        # robots, then QMIX (its hypernetworks), before fewer
+        # robots, then QMIX (its hypernetworks), before fewer; the actor-critics' simulations
+        # (each a run of its own) last, to fill the pool's gaps
+        on_policy = [p for p in pending if table[p[0]].agent in PPO_AGENTS]
         ids = sorted(
-            dict.fromkeys(e for e, _ in pending),
+            dict.fromkeys(e for e, _ in pending if table[e].agent not in PPO_AGENTS),
             key=lambda e: (-_robots(table[e].map), table[e].agent != "qmix", e),
         )
         parts = [[p for p in pending if p[0] == e] for e in ids]
-        if per_batch is None:
-            return parts
-        return [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
+        if per_batch is not None:
+            parts = [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
+        singles = sorted(on_policy, key=lambda p: (-_robots(table[p[0]].map), p))
+        return parts + [[p] for p in singles]
     vision = [p for p in pending if table[p[0]].vision > 0]
     blind = [p for p in pending if table[p[0]].vision == 0]
     parts = [g for g in (vision, blind) if g] if jobs >= 2 or per_batch else [pending]
@@ -183,9 +186,12 @@ def _run_group(
     tensorboard: bool = False,
     suite_name: str = "thesis",
     maps: int = GENERATED_MAPS,
+    ppo_agent: dict | None = None,
 ) -> float:
     """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
-    second and ``("finished", 1 if optimally performed else 0)`` per simulation."""
+    second and ``("finished", 1 if optimally performed else 0)`` per simulation. An
+    actor-critic experiment's simulations run one after the other, each a run of the PPO
+    engine (:func:`.ppo_rows.run_ppo_simulation`), with ``ppo_agent``'s settings."""
     from ..engines.batched import SimulationSpec, train_simulations
     from ..network import policy_entries
     from ..runs.checkpoint import save_checkpoint
@@ -196,7 +202,18 @@ def _run_group(
     learners = {table[e].agent for e, _ in group}
     if len(learners) != 1:
         raise ValueError(f"a batch trains one learner; got {sorted(learners)}")
-    config = TrainConfig(**agent).for_agent(learners.pop())
+    learner = learners.pop()
+    if learner in PPO_AGENTS:
+        from .ppo_rows import run_ppo_simulation
+
+        start = time.perf_counter()
+        for e, seed in group:
+            run_ppo_simulation(
+                TrainConfig(**(ppo_agent or {})).replace(agent=learner), table[e], seed,
+                Path(out), events, tensorboard,
+            )  # fmt: skip
+        return time.perf_counter() - start
+    config = TrainConfig(**agent).for_agent(learner)
     specs = [
         SimulationSpec(
             WorldSpec(
@@ -340,6 +357,8 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             if name in FORMER_DEFAULTS and learners & set(FORMER_DEFAULTS[name][1]):
                 value = FORMER_DEFAULTS[name][0]
             previous.setdefault("agent", {})[name] = value
+        if "ppo_agent" in options.settings():  # folders from before the actor-critic rows
+            previous.setdefault("ppo_agent", options.settings()["ppo_agent"])
         if previous != options.settings():
             raise ConfigError(
                 f"out: {out} holds a reproduction with other settings; choose another --out"
@@ -366,7 +385,8 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     start = time.perf_counter()
     display = BatchProgress(len(wanted), options.episodes, done=done) if pending else None
     tb = options.tensorboard
-    run_args = (tb, options.suite, maps)
+    ppo = options.ppo_agent.to_dict() if options.ppo_agent is not None else None
+    run_args = (tb, options.suite, maps, ppo)
     try:
         if options.address is not None and groups:
             try:

@@ -14,6 +14,7 @@ import numpy as np
 
 from warehouse import TaskResult
 
+from ..config import PPO_AGENTS
 from ..runs.provenance import machine, versions
 from .thesis import ReproduceOptions
 
@@ -50,7 +51,8 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
         optimum = warehouse.solve(name, collect=collect)
         robots = warehouse.load_map(name).n_robots
         stderr = float(finals.std(ddof=1) / math.sqrt(len(finals))) if len(finals) > 1 else None
-        ceiling = _gamma_ceiling(name, options.agent.gamma, collect)
+        gamma = options.learner_config(x.agent).gamma  # the actor-critics have their own
+        ceiling = _gamma_ceiling(name, gamma, collect)
         fleet = {
             "ceiling_return": None if ceiling is None else ceiling.total_return,
             "ceiling_result": None if ceiling is None else ceiling.result.value,
@@ -76,6 +78,7 @@ def collect_results(options: ReproduceOptions, out: Path, wall: float | None) ->
                 "map": name,
                 "vision": vision,
                 "agent": x.agent,
+                "gamma": gamma,
                 "robots": robots,
                 "simulations": len(sims),
                 "episodes": options.episodes,
@@ -191,8 +194,13 @@ def _heading(results: dict, title: str) -> list[str]:
     if warning:
         lines += [f"Warning: {warning}", ""]
     agent = results.get("settings", {}).get("agent")
-    if agent is not None:
+    ppo = results.get("settings", {}).get("ppo_agent")
+    learners = {x.get("agent") for x in runs}
+    if agent is not None and learners - set(PPO_AGENTS):
         lines += [f"Settings: {settings_line(agent)}.", ""]
+    if ppo is not None and learners & set(PPO_AGENTS):
+        described = settings_line({**ppo, "agent": PPO_AGENTS[0]})  # a preset for ippo, mappo
+        lines += [f"Settings of the actor-critic rows: {described}.", ""]
     return lines
 
 
@@ -346,8 +354,9 @@ def generated_markdown(results: dict) -> str:
 def fleet_markdown(results: dict) -> str:
     """``results.md`` of the fleets suite: every learner on every fleet map against the team
     optimum (docs/FLEETS.md explains the columns)."""
-    lines = _heading(results, "Fleets: every bundled fleet map x dqn, vdn, qmix")
-    gamma = results.get("settings", {}).get("agent", {}).get("gamma", 0.95)
+    learners = ", ".join(dict.fromkeys(x["agent"] for x in results["experiments"]))
+    lines = _heading(results, f"Fleets: the bundled fleet maps x {learners}")
+    default_gamma = results.get("settings", {}).get("agent", {}).get("gamma", 0.95)
     lines += [
         "| # | map | robots | learner | optimally performed | at the gamma ceiling | greedy "
         "mean team return (team optimum, gamma ceiling) | greedy mean makespan (optimum) | "
@@ -355,6 +364,7 @@ def fleet_markdown(results: dict) -> str:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for x in results["experiments"]:
+        gamma = x.get("gamma", default_gamma)  # each row's learner's (results before: one)
         best = f"{x['optimal_return']:g}"
         if not x["optimum_exact"]:  # a plan and a proven bound (docs/RULES.md section 6.4)
             bound = x.get("optimal_bound")
@@ -381,8 +391,9 @@ def fleet_markdown(results: dict) -> str:
         "episode; makespan is its steps until the last robot left. Robot blocks count the "
         "moves refused because of another robot, summed over the robots. The gamma ceiling is "
         "the team return of the joint plan exactly optimal for the discounted team return at "
-        "the agent's gamma (`warehouse solve MAP --gamma G`); at the ceiling counts the "
-        "simulations whose greedy team return reaches it.",
+        "the row's learner's gamma (`warehouse solve MAP --gamma G`; the actor-critics train "
+        "with their own); at the ceiling counts the simulations whose greedy team return "
+        "reaches it.",
         "",
         "![mean team return per episode](figure_returns.png)",
         "",

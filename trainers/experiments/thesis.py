@@ -4,8 +4,11 @@
 published figures (Tables 5.1 and 5.2; docs/RULES.md, "Published results"). The "fleets" suite
 is the four fleet maps of up to four robots (``FLEET_MAPS``, by name) x the learners dqn, vdn
 and qmix, numbered from 1 in that order, then the larger fleets with QMIX
-(``LARGE_FLEET_ROWS``, 13 and 14), all with 5x5 vision (``FLEET_VISION``; docs/FLEETS.md says
-why) (``suite("fleets")``).
+(``LARGE_FLEET_ROWS``, 13 and 14), then the four maps again with the actor-critics ippo and
+mappo (``PPO_FLEET_ROWS``, 15 to 22), all with 5x5 vision (``FLEET_VISION``; docs/FLEETS.md
+says why) (``suite("fleets")``). The Q-learners' rows train with the reproduction's agent
+settings (the fleets preset unless told otherwise), the actor-critics' with their own
+(``ReproduceOptions.ppo_agent``, the ppo preset unless told otherwise).
 """
 
 from __future__ import annotations
@@ -14,7 +17,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from ..config import QMIX_FIELDS, ConfigError, TrainConfig, fields_where
+from ..config import (
+    PPO_AGENTS,
+    PPO_FIELDS,
+    PPO_READS,
+    QMIX_FIELDS,
+    ConfigError,
+    TrainConfig,
+    fields_where,
+)
 from ..errors import require_tensorboard
 
 
@@ -62,6 +73,9 @@ FLEET_MAPS = ("fleet_3", "fleet_4", "fleet_corridor", "fleet_split")
 #: ... then the larger fleets with the best learner of the others (13 and 14; docs/FLEETS.md):
 #: six robots on 12x12 (exact team optimum) and eight on 16x16 (a plan and a bound).
 LARGE_FLEET_ROWS = (("fleet_6", "qmix"), ("fleet_8", "qmix"))
+#: ... then the four maps with the actor-critics (15-22), each simulation a run of the PPO
+#: engine (on-policy: no batch of members to share).
+PPO_FLEET_ROWS = tuple((m, a) for m in FLEET_MAPS for a in PPO_AGENTS)
 #: The fleets suite's vision: with 3x3 two robots two cells apart cannot see each other, and
 #: greedy robots that aim at the same cell (a junction, the goal) refuse each other forever.
 FLEET_VISION = 5
@@ -97,6 +111,7 @@ def suite(name: str, maps: int = GENERATED_MAPS) -> dict[int, Experiment]:
     if name != "fleets":
         raise ConfigError(f"suite must be one of {', '.join(SUITES)}; got {name!r}")
     pairs = [(m, a) for m in FLEET_MAPS for a in FLEET_AGENTS] + list(LARGE_FLEET_ROWS)
+    pairs += list(PPO_FLEET_ROWS)
     return {
         i: Experiment(i, m, FLEET_VISION, None, None, None, "", agent)
         for i, (m, agent) in enumerate(pairs, start=1)
@@ -106,6 +121,12 @@ def suite(name: str, maps: int = GENERATED_MAPS) -> dict[int, Experiment]:
 #: Agent fields that decide a reproduction's numbers; a resumed run must not change them: the
 #: learning fields of the network agents (the reproduction trains them).
 AGENT_FIELDS = fields_where("learning", ("all", "network", "qmix"))
+#: The fields that decide the actor-critic rows' numbers (``ReproduceOptions.ppo_agent``).
+PPO_SETTINGS = tuple(
+    name
+    for name in fields_where("learning")
+    if name in PPO_READS or name in PPO_FIELDS or name == "mixing_state"
+)
 #: Why a reproduction decides a field itself (a ``--config`` file naming one is refused): every
 #: field that is not one of ``AGENT_FIELDS`` (tested: the two cover every field, once).
 DECIDED_FIELDS = {
@@ -123,10 +144,10 @@ DECIDED_FIELDS = {
     "quiet": "not used by the reproduction",
     "tabular_lr": "the reproduction trains the DQN agent",
     "tabular_init": "the reproduction trains the DQN agent",
-    "ppo_epochs": "the suites train the Q-network learners (train --agent ippo or mappo)",
-    "clip_epsilon": "the suites train the Q-network learners (train --agent ippo or mappo)",
-    "entropy_coef": "the suites train the Q-network learners (train --agent ippo or mappo)",
-    "gae_lambda": "the suites train the Q-network learners (train --agent ippo or mappo)",
+    "ppo_epochs": "the actor-critic rows of the fleets suite train with the ppo preset",
+    "clip_epsilon": "the actor-critic rows of the fleets suite train with the ppo preset",
+    "entropy_coef": "the actor-critic rows of the fleets suite train with the ppo preset",
+    "gae_lambda": "the actor-critic rows of the fleets suite train with the ppo preset",
 }
 
 
@@ -148,7 +169,7 @@ class ReproduceOptions:
     experiments: list[int] | None = None
     """Experiment ids of the suite; None runs all of them."""
     suite: str = "thesis"
-    """"thesis" (Table 4.2), "fleets" (every bundled fleet map x dqn, vdn, qmix) or
+    """"thesis" (Table 4.2), "fleets" (the bundled fleet maps x dqn, vdn, qmix, ippo, mappo) or
     "generated" (``maps`` generated single-robot maps, each with 3x3 vision and without)."""
     maps: int | None = None
     """Maps of the generated suite (None: 20); only for that suite."""
@@ -159,7 +180,10 @@ class ReproduceOptions:
     out: Path = Path("reproduction")
     """Output folder."""
     agent: TrainConfig = field(default_factory=TrainConfig)
-    """Agent settings (only ``AGENT_FIELDS`` are used)."""
+    """Agent settings of the Q-network rows (only ``AGENT_FIELDS`` are used)."""
+    ppo_agent: TrainConfig | None = None
+    """Agent settings of the fleets suite's actor-critic rows (only ``PPO_SETTINGS`` are
+    used; None: the ppo preset)."""
     jobs: int = 2
     """Processes, one batch of simulations each."""
     checkpoint_every: int = 100
@@ -220,14 +244,29 @@ class ReproduceOptions:
         for name in QMIX_FIELDS:
             if getattr(self.agent, name) != getattr(defaults, name) and "qmix" not in in_suite:
                 raise ConfigError(f"{name} is used by agent = qmix only; this suite has none")
+        if self.suite == "fleets":
+            ppo = self.ppo_agent or TrainConfig.preset("ppo", agent=PPO_AGENTS[0])
+            self.ppo_agent = ppo.replace(
+                episodes=self.episodes, checkpoint_every=self.checkpoint_every, engine="pettingzoo"
+            )
+        elif self.ppo_agent is not None:
+            raise ConfigError(f"ppo_agent is for the fleets suite, not {self.suite}")
         for learner in learners:
             try:
-                self.agent.for_agent(learner).validate()
+                self.learner_config(learner).validate()
             except ConfigError as error:
                 raise ConfigError(f"the {learner} experiments: {error}") from None
         if self.tensorboard:
             require_tensorboard("--tensorboard")
         return self
+
+    def learner_config(self, learner: str) -> TrainConfig:
+        """The settings ``learner``'s rows train with (after :meth:`validate`): the
+        actor-critics' own, or the agent settings for that learner."""
+        if learner in PPO_AGENTS:
+            assert self.ppo_agent is not None, "validate() first"
+            return self.ppo_agent.replace(agent=learner)
+        return self.agent.for_agent(learner)
 
     def settings(self) -> dict:
         """What decides the numbers (a resumed reproduction must keep it)."""
@@ -239,12 +278,16 @@ class ReproduceOptions:
             settings["suite"] = self.suite
         if self.suite == "generated":
             settings["maps"] = self.maps or GENERATED_MAPS
+        if self.suite == "fleets" and self.ppo_agent is not None:
+            settings["ppo_agent"] = {k: getattr(self.ppo_agent, k) for k in PPO_SETTINGS}
         return settings
 
 
 __all__ = [
     "AGENT_FIELDS",
     "EXPERIMENTS",
+    "PPO_FLEET_ROWS",
+    "PPO_SETTINGS",
     "Experiment",
     "GENERATED_SEED",
     "ReproduceOptions",
