@@ -617,8 +617,19 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
                 f"these fleets experiments train {' and '.join(others)} (use the fleets or "
                 "thesis preset)"
             )
+    ppo_agent = None
+    if (
+        args.suite == "fleets"
+        and chosen in PRESET_AGENTS
+        and set(PRESET_AGENTS[chosen]) <= set(PPO_AGENTS)
+    ):
+        # a preset of the actor-critics (the check above: only their rows are chosen) sets
+        # their rows' settings; the Q-learners' stay the suite's
+        ppo_agent = agent.replace(agent=PPO_AGENTS[0])
+        agent = TrainConfig(**command_line_values(None, None, default)[1])
     if args.collect is not None:
         agent = agent.replace(collect=args.collect)
+        ppo_agent = ppo_agent and ppo_agent.replace(collect=args.collect)
     options = ReproduceOptions(
         experiments=experiments,
         suite=args.suite,
@@ -627,6 +638,7 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
         episodes=500 if args.episodes is None else args.episodes,
         out=Path(args.out),
         agent=agent,
+        ppo_agent=ppo_agent,
         jobs=args.jobs,
         checkpoint_every=args.checkpoint_every,
         simulations_per_batch=args.simulations_per_batch,

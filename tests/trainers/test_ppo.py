@@ -186,6 +186,16 @@ def test_the_ppo_preset_serves_the_actor_critics_only(tmp_path, cli):
     ]:
         code, _, err = cli("train", "--map", "fleet_3", *args, "--out", tmp_path / "r")
         assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err
+    # the fleets suite: the preset sets its actor-critic rows; its Q-learners' rows are
+    # refused it, and keep the suite's own preset when only actor-critics are chosen
+    fleet = ["reproduce", "--suite", "fleets", "--seeds", "1", "--episodes", "1", "--jobs", "1"]
+    code, _, err = cli(*fleet, "--experiments", "7,19", "--preset", "ppo", "--out", tmp_path / "q")
+    assert code == 2 and "these fleets experiments train dqn" in err, err
+    code, _, err = cli(*fleet, "--experiments", "19", "--preset", "ppo", "--out", tmp_path / "p")
+    assert code == 0, err
+    settings = json.loads((tmp_path / "p" / "settings.json").read_text())
+    assert {k: settings["ppo_agent"][k] for k in PPO} == PPO
+    assert (settings["agent"]["target"], settings["agent"]["agent_id"]) == ("soft", True)
 
 
 def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(tmp_path):
