@@ -493,8 +493,12 @@ class WarehouseEnv(ParallelEnv):
     def restore_on_next_reset(self, snapshot: dict[str, Any]) -> None:
         """Make ``reset()`` continue ``snapshot`` instead of starting afresh, until the next
         ``step()`` (for callers such as TorchRL collectors, which reset without options and
-        may reset more than once before stepping)."""
+        may reset more than once before stepping). ``None`` makes the next ``reset()`` start
+        afresh, deliberately leaving any episode in progress (a trainer's greedy episode
+        after training): no warning that a wrapper cut it short."""
         self._pending_snapshot = snapshot
+        if snapshot is None:
+            self._left_last_step = False
 
     def _restore(self, snap: dict[str, Any]):
         if "layout" in snap:

@@ -152,6 +152,20 @@ def test_torchrl_default_wrapper_ends_a_leaving_fleet_at_the_first_robot(torchrl
         td = env.rollout(12, policy=policy, break_when_any_done=False)
     assert td["next", "done"].squeeze(-1).nonzero().squeeze(-1).tolist() == [2, 5, 8, 11]
     assert sum("still on the grid" in str(w.message) for w in caught) == 1, "warned once"
+    # a trainer that leaves the episode on purpose says so, and is not warned
+    for deliberate in (False, True):
+        world = warehouse.parallel_env(map="fleet_3")
+        world.reset(seed=0)
+        moves = {"robot_0": warehouse.UP, "robot_1": warehouse.UP, "robot_2": warehouse.DOWN}
+        for _ in range(3):  # robot_2 reaches the goal and leaves at step 3
+            world.step({a: moves[a] for a in world.agents})
+        assert world.agents == ["robot_0", "robot_1"]
+        if deliberate:
+            world.restore_on_next_reset(None)
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always", UserWarning)
+            world.reset()
+        assert any("still on the grid" in str(w.message) for w in seen) != deliberate
     env = torchrl.Wrapper(warehouse.parallel_env(map="fleet_3"), use_mask=True, done_on_any=False)
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)  # the right settings: no warning
