@@ -169,9 +169,11 @@ def settings_note(summary: dict) -> str:
         name, source = "the thesis's", "docs/RULES.md section 7"
     else:
         changed = summary.get("preset_changes") or {}
-        source = {"fleets": "docs/FLEETS.md", "general": "docs/GENERALISATION.md"}.get(
-            preset, "docs/SCIENCE.md"
-        )
+        source = {
+            "fleets": "docs/FLEETS.md",
+            "ppo": "docs/FLEETS.md",
+            "general": "docs/GENERALISATION.md",
+        }.get(preset, "docs/SCIENCE.md")
         name = f"the {preset} preset"
     if not changed:
         return f"{name} ({source})"

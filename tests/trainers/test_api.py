@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 
 def test_trainers_lists_and_loads_its_lazy_names():
@@ -58,6 +59,13 @@ def test_a_runs_settings_note_points_to_the_doc_of_its_preset():
     assert settings_note({"preset": "thesis"}) == "the thesis's (docs/RULES.md section 7)"
     assert settings_note({"preset": "strong"}) == "the strong preset (docs/SCIENCE.md)"
     assert settings_note({"preset": "fleets"}) == "the fleets preset (docs/FLEETS.md)"
+    from trainers.presets import PRESET_NAMES
+
+    root = Path(__file__).resolve().parents[2]
+    for name in set(PRESET_NAMES) - {"thesis"}:  # each names the doc that shows its use
+        doc = settings_note({"preset": name}).split("(")[1].rstrip(")").split(" section")[0]
+        text = (root / doc).read_text()
+        assert f"--preset {name}" in text or f"the {name} preset" in text, (name, doc)
 
 
 def test_every_writer_of_a_trained_policy_writes_the_one_format(tmp_path):
