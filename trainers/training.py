@@ -40,7 +40,7 @@ def train(config: TrainConfig, warn=None) -> TrainResult:
         if config.tensorboard:
             require_tensorboard()
         _deterministic()
-        return _run(config, RunDir.create(config), None)
+        return _run_new(config, RunDir.create(config), None)
     world = make_world(config)
     check_robots(config, len(world.possible_agents))
     unknown = optimal_entry(world.layout, config.collect).get("unknown")
@@ -53,7 +53,17 @@ def train(config: TrainConfig, warn=None) -> TrainResult:
         require_tensorboard()
     _deterministic()
     run = RunDir.create(config, world.layout)
-    return _run(config, run, world)
+    return _run_new(config, run, world)
+
+
+def _run_new(config: TrainConfig, run: RunDir, world) -> TrainResult:
+    """:func:`_run` on a folder just created: a refusal (``ValueError``, ``ConfigError``
+    among them) before the first episode takes the folder's files with it."""
+    try:
+        return _run(config, run, world)
+    except ValueError:
+        run.undo_create()
+        raise
 
 
 def _deterministic() -> None:

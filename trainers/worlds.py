@@ -159,7 +159,13 @@ def make_world(
 
 
 def check_robots(config: TrainConfig, robots: int) -> None:
-    """The team learners need a fleet; raises :class:`ConfigError` otherwise."""
+    """The team learners need a fleet and the Q-table one robot; raises
+    :class:`ConfigError` otherwise."""
+    if config.agent == "tabular" and robots != 1:
+        raise ConfigError(
+            f"agent = tabular supports one robot; {config.map} has {robots} (use a network "
+            "agent, or n_robots = 1)"
+        )
     if config.agent in ("vdn", "qmix") and robots == 1:
         raise ConfigError(
             f"agent = {config.agent} learns a team value and needs several robots; "

@@ -212,3 +212,31 @@ def test_every_piece_on_a_map_beyond_the_solver_is_performed_with_the_optimum_un
     assert classify(True, 14, 300, 14, 300, optimum_unknown=True) is TaskResult.OPTIMALLY
     with pytest.raises(TypeError, match="needs min_steps"):
         classify(True, 14, 300, 14)
+
+
+def test_a_refusal_found_once_the_folder_exists_leaves_nothing_behind(tmp_path, monkeypatch):
+    """An engine that refuses its config after ``train`` made the run folder (here one made
+    to refuse) takes the folder's files with it, so the same ``--out`` works again; a run
+    that has logged episodes is kept for ``resume``."""
+    import trainers.training
+    from trainers import ConfigError
+    from trainers.runs.rundir import RunDir
+
+    def refuse(config, run, world, resume=None):
+        assert (run.path / "config.json").exists(), "the folder was written first"
+        raise ConfigError("refused once the parts were built")
+
+    out, empty = tmp_path / "run", tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.setattr(trainers.training, "_run", refuse)
+    for folder in (out, empty):
+        with pytest.raises(ConfigError, match="refused once"):
+            train(TrainConfig(**TINY, out=str(folder)))
+    assert not out.exists(), "a folder it made is removed"
+    assert empty.is_dir() and not any(empty.iterdir()), "a folder that was there stays, empty"
+    monkeypatch.undo()
+    finished = train(TrainConfig(**TINY, out=str(out))).run_dir
+    before = sorted(p.name for p in finished.iterdir())
+    assert (
+        not RunDir(finished).undo_create() and sorted(p.name for p in finished.iterdir()) == before
+    )

@@ -203,6 +203,10 @@ def test_existing_run_is_never_overwritten(tmp_path, cli):
         (["train", "--agent", "vdn", "--map", "simple_1"], "agent = vdn learns a team value"),
         (["train", "--agent", "tabular", "--double"], "double is not used by agent = tabular"),
         (
+            ["train", "--agent", "tabular", "--map", "fleet_corridor"],
+            "agent = tabular supports one robot; fleet_corridor has 2",
+        ),
+        (
             ["train", "--vision", "0", "--no-pieces-array", "--no-position"],
             "the observation is empty",
         ),

@@ -36,6 +36,8 @@ class RunDir:
     """One training run's folder."""
 
     path: Path
+    made_folder: bool = False
+    """Whether :meth:`create` made the folder itself (it may have existed, empty)."""
 
     @property
     def config_file(self) -> Path:
@@ -73,8 +75,9 @@ class RunDir:
             raise ConfigError(f"out: {path} exists and is not a directory")
         if (path / "config.json").exists():
             raise ConfigError(f"out: {path} already holds a run; choose another --out or remove it")
+        made = not path.exists()
         path.mkdir(parents=True, exist_ok=True)
-        run = cls(path)
+        run = cls(path, made)
         resolved = {**config.to_dict(), "out": str(path)}
         write_json(
             run.config_file,
@@ -98,6 +101,21 @@ class RunDir:
     @property
     def map_file(self) -> Path:
         return self.path / "map.txt"
+
+    def undo_create(self) -> bool:
+        """Remove what :meth:`create` wrote, if the run has not logged an episode or written
+        a checkpoint since (a refusal found once the parts are built, before training):
+        nothing half-written is left, and the same ``--out`` can be used again. Returns
+        whether it did."""
+        with open(self.metrics_file, newline="") as handle:
+            episodes = sum(1 for _ in handle) - 1
+        if episodes > 0 or self.checkpoint_file.exists():
+            return False
+        for path in (self.config_file, self.map_file, self.metrics_file):
+            path.unlink(missing_ok=True)
+        if self.made_folder and not any(self.path.iterdir()):
+            self.path.rmdir()
+        return True
 
     def kept_layout(self, original: str, warn=None):
         """The map kept in the run (None for runs made before maps were kept); ``warn``
