@@ -329,6 +329,13 @@ class TrainConfig:
     def _validate_ppo(self) -> None:
         """The actor-critics' fields: PPO's own in range, and nothing they do not read."""
         defaults = TrainConfig.__dataclass_fields__
+        for name in ("network", "dueling"):  # a reason of their own, not "no replay memory"
+            if getattr(self, name) != defaults[name].default:
+                raise ConfigError(
+                    f"{name} = {getattr(self, name)} is not built for agent = {self.agent}: "
+                    "its actor and critic are MLPs of hidden_layers x hidden (network = "
+                    "mlp, no dueling layer)"
+                )
         for f in dataclasses.fields(self):
             if f.metadata["readers"] == "ppo" or f.name in PPO_READS or f.name == "mixing_state":
                 continue

@@ -157,6 +157,10 @@ def test_a_killed_ppo_run_resumes_exactly(tmp_path, monkeypatch):
         ({"agent": "ippo", "mixing_state": "world"}, "ippo has neither"),
         ({"agent": "mappo", "clip_epsilon": 0.0}, "clip_epsilon"),
         ({"agent": "mappo", "gae_lambda": 1.5}, "gae_lambda"),
+        (
+            {"agent": "ippo", "network": "cnn", "observation": "agnostic"},
+            "network = cnn is not built for agent = ippo: its actor and critic are MLPs",
+        ),
     ],
 )
 def test_bad_ppo_input_is_one_line(tmp_path, cli, changes, message):
