@@ -51,10 +51,20 @@ def test_example_grids_load():
             (0.95, 1), (0.95, 4), (0.98, 1), (0.98, 4)
         }  # fmt: skip
         assert all(t.config["double"] and t.config["warmup_episodes"] == 100 for t in trials)
-    for path in sorted((EXAMPLES / "search").glob("*.toml")):
-        from trainers.config import TrainConfig, load_toml
+    import re
 
-        TrainConfig(**load_toml(path)).validate()
+    from trainers.config import command_line_values
+    from trainers.experiments.thesis import ReproduceOptions, agent_config
+    from trainers.presets import SUITE_PRESETS
+
+    for path in sorted((EXAMPLES / "search").glob("*.toml")):
+        # each a reproduction's --config: valid for the suite and experiments its comment names
+        text = path.read_text()
+        name = "fleets" if "--suite fleets" in text else "thesis"
+        experiments = [int(x) for x in re.findall(r"--experiments (\d+)", text)] or None
+        _, values = command_line_values(None, path, SUITE_PRESETS.get(name))
+        options = ReproduceOptions(experiments, suite=name, agent=agent_config(values, path))
+        options.validate()
 
 
 @pytest.mark.slow
