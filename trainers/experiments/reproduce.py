@@ -206,11 +206,13 @@ def _run_group(
     if learner in PPO_AGENTS:
         from .ppo_rows import run_ppo_simulation
 
+        if ppo_agent is None:
+            raise ValueError("the actor-critic rows need their settings (ppo_agent)")
         start = time.perf_counter()
         for e, seed in group:
             run_ppo_simulation(
-                TrainConfig(**(ppo_agent or {})).replace(agent=learner), table[e], seed,
-                Path(out), events, tensorboard,
+                TrainConfig(**ppo_agent).replace(agent=learner), table[e], seed, Path(out),
+                events, tensorboard,
             )  # fmt: skip
         return time.perf_counter() - start
     config = TrainConfig(**agent).for_agent(learner)
