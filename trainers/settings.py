@@ -26,17 +26,21 @@ def changed_settings(config) -> dict:
 
 def matching_preset(config) -> tuple[str, dict[str, Any]]:
     """The preset ``config`` is closest to and the fields it changes from it: the named
-    preset whose settings it keeps with the fewest other changes ("thesis" on a tie); a
-    preset's world and run fields (the general preset's layouts and episodes) may differ."""
-    changed = changed_settings(config)
-    best = ("thesis", changed)
+    preset from whose settings it differs in the fewest fields ("thesis" on a tie), a changed
+    field of the preset counted as one; a preset's world and run fields (the general preset's
+    layouts and episodes) may differ."""
+    defaults = TrainConfig()
+    best = ("thesis", changed_settings(config))
     for name, fields in PRESETS.items():
-        kept = all(getattr(config, k) == v for k, v in fields.items() if k not in NOT_SETTINGS)
-        if name == "thesis" or not kept:
+        if name == "thesis":
             continue
-        extra = {k: v for k, v in changed.items() if k not in fields}
-        if len(extra) < len(best[1]):
-            best = (name, extra)
+        changes = {
+            k: v
+            for k, v in config.to_dict().items()
+            if k not in NOT_SETTINGS and fields.get(k, getattr(defaults, k)) != v
+        }
+        if len(changes) < len(best[1]):
+            best = (name, changes)
     return best
 
 

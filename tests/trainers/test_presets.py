@@ -62,6 +62,9 @@ def test_the_general_preset_in_python_toml_and_flags(tmp_path, cli):
     longer = general.replace(episodes=24_000, layouts="generated:8x8:p2")
     assert matching_preset(longer) == ("general", {}), "its layouts and budget may change"
     assert matching_preset(general.replace(tau=0.05)) == ("general", {"tau": 0.05})
+    # a field of the preset changed, even back to the thesis's value: one change of the preset
+    wider = general.replace(observation_max="9x9:p4", network="mlp")
+    assert matching_preset(wider) == ("general", {"observation_max": "9x9:p4", "network": "mlp"})
     code, _, err = cli("train", "--preset", "general", "--agent", "vdn")
     assert code == 2 and "the general preset is for agent = dqn" in err
 
