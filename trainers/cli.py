@@ -510,8 +510,9 @@ def add_reproduce_parser(sub) -> None:
         help="run the thesis's Table 4.2 experiments (or the fleets suite) and write their table",
         description="Train experiments 1-8 (each map with 3x3 vision and without, 10 "
         "simulations of 500 episodes) as batched computations; write results.json, "
-        "results.md and figures. --suite fleets trains every bundled fleet map with the "
-        "learners dqn, vdn and qmix instead, --suite generated maps nobody tuned for. "
+        "results.md and figures. --suite fleets trains the bundled fleet maps with the "
+        "learners dqn, vdn, qmix, ippo and mappo instead, --suite generated maps nobody "
+        "tuned for. "
         "Running it again resumes: finished simulations are kept.",
     )
     p.add_argument(

@@ -22,7 +22,6 @@ from ..config import TrainConfig
 from ..runs.checkpoint import load_checkpoint, save_checkpoint
 from ..runs.files import write_json
 from ..training import resume, train
-from ..worlds import WorldSpec
 from .results import sim_file
 from .thesis import Experiment
 
@@ -70,11 +69,7 @@ def run_ppo_simulation(
 def _simulation_data(folder: Path, summary: dict, config: TrainConfig, experiment) -> dict:
     with open(folder / "metrics.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
-    spec = WorldSpec(
-        experiment.map, experiment.vision, config.pieces_array, config.position,
-        config.max_steps, collect=config.collect, observation=config.observation,
-        observation_max=config.observation_max,
-    )  # fmt: skip
+    spec = experiment.world(config)
     return {
         "spec": {"world": spec.as_dict(), "seed": config.seed, "tag": str(experiment.id)},
         "returns": [float(r["return"]) for r in rows],

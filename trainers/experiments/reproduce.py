@@ -196,7 +196,6 @@ def _run_group(
     from ..network import policy_entries
     from ..runs.checkpoint import save_checkpoint
     from ..runs.scalars import log_scalars
-    from ..worlds import WorldSpec
 
     table = suite(suite_name, maps)
     learners = {table[e].agent for e, _ in group}
@@ -216,23 +215,7 @@ def _run_group(
             )  # fmt: skip
         return time.perf_counter() - start
     config = TrainConfig(**agent).for_agent(learner)
-    specs = [
-        SimulationSpec(
-            WorldSpec(
-                table[e].map,
-                table[e].vision,
-                config.pieces_array,
-                config.position,
-                config.max_steps,
-                collect=config.collect,
-                observation=config.observation,
-                observation_max=config.observation_max,
-            ),
-            seed,
-            tag=str(e),
-        )
-        for e, seed in group
-    ]
+    specs = [SimulationSpec(table[e].world(config), seed, tag=str(e)) for e, seed in group]
     start = time.perf_counter()
     pending = {"episodes": 0, "sent": time.perf_counter()}
     loggers: dict[int, object] = {}

@@ -27,6 +27,7 @@ from ..config import (
     fields_where,
 )
 from ..errors import require_tensorboard
+from ..worlds import WorldSpec
 
 
 class Experiment(NamedTuple):
@@ -42,7 +43,15 @@ class Experiment(NamedTuple):
     """Average wall time of one thesis simulation (hardware unknown, Keras)."""
     note: str
     agent: str = "dqn"
-    """The learner (fleets: dqn, vdn or qmix)."""
+    """The learner (fleets: dqn, vdn, qmix, ippo or mappo)."""
+
+    def world(self, config: TrainConfig) -> WorldSpec:
+        """The world this experiment's simulations train on, with ``config``'s observation."""
+        return WorldSpec(
+            self.map, self.vision, config.pieces_array, config.position, config.max_steps,
+            collect=config.collect, observation=config.observation,
+            observation_max=config.observation_max,
+        )  # fmt: skip
 
 
 EXPERIMENTS: dict[int, Experiment] = {
