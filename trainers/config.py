@@ -7,6 +7,7 @@ Every field has a docstring; the command line and TOML files are built from thes
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 from dataclasses import dataclass, fields
@@ -491,8 +492,10 @@ def field_names() -> set[str]:
     return {f.name for f in fields(TrainConfig)}
 
 
+@functools.cache
 def field_docs() -> dict[str, str]:
-    """The docstring under each field, read from this file's source."""
+    """The docstring under each field, read from this file's source (once a process: every
+    command line parser asks for them)."""
     import ast
     import inspect
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import os
 import time
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from ..config import ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.provenance import machine, versions
 from .ray_cluster import run_tasks
+from .workers import worker_context
 
 #: The distribution every row trains on and is tested on (the ``general`` preset's).
 DISTRIBUTION = "generated:5-7x5-7:p1-4:w0.2"
@@ -158,7 +158,7 @@ def reproduce_generalisation(options: GeneralisationOptions, progress=print) -> 
         for config in pending:
             progress(_train_one(config.to_dict()))
     elif pending:
-        context = multiprocessing.get_context("spawn")
+        context = worker_context()
         os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
         with context.Pool(min(options.jobs, len(pending))) as pool:
             for line in pool.imap_unordered(_train_one, [c.to_dict() for c in pending]):

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import multiprocessing
 import os
 import signal
 import sys
@@ -32,6 +31,7 @@ from ..runs.progress import BatchProgress
 from .ray_cluster import run_tasks
 from .results import collect_results, plot_figures, results_markdown, sim_file
 from .thesis import GENERATED_MAPS, ReproduceOptions, suite
+from .workers import worker_context
 
 Pair = tuple[int, int]  # (experiment id, seed)
 
@@ -96,23 +96,41 @@ def _groups(
 def _terminate_raises():
     """While the pool runs, SIGTERM (``kill``, a scheduler's stop) ends the command as a
     Ctrl-C does: the exception unwinds the pool, which terminates its workers, instead of
-    leaving them running as orphans. Exit status 143."""
+    leaving them running as orphans. Exit status 143.
+
+    Yields ``started()``, to call once the pool's workers exist: a SIGTERM or Ctrl-C that
+    comes while they are still starting (a worker forked from the server mid-import) is
+    held until then, and takes effect there; unwinding earlier would leave a starting worker
+    reading a queue already taken down (a traceback on the terminal)."""
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield lambda: None
         return
+    held: list[int] = []
+    armed = [False]
 
     def stop(signum, frame):
+        if not armed[0]:
+            held.append(signum)
+            return
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
         print(
             "warehouse: terminated; finished simulations are kept, the same command resumes",
             file=sys.stderr,
         )
         raise SystemExit(128 + signal.SIGTERM)
 
-    previous = signal.signal(signal.SIGTERM, stop)
+    def started() -> None:
+        armed[0] = True
+        if held:
+            stop(held[0], None)
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        yield
+        yield started
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _robots(map_name: str) -> int:
@@ -275,6 +293,22 @@ def _run_group(
     return time.perf_counter() - start
 
 
+#: In a worker of the pool: the queue its batches' progress events go to.
+_POOL_EVENTS = None
+
+
+def _join_pool(events) -> None:
+    """A pool worker's start: keep the pool's event queue (a queue reaches a worker only as
+    it starts, not with each task)."""
+    global _POOL_EVENTS
+    _POOL_EVENTS = events
+
+
+def _run_group_in_pool(group: list[Pair], agent: dict, out: str, *run_args) -> float:
+    """:func:`_run_group` in a worker of the pool, its events to the pool's queue."""
+    return _run_group(group, agent, out, _POOL_EVENTS, *run_args)
+
+
 class _Kept:
     """Events of a batch run in a Ray task, kept to be sent back with its result."""
 
@@ -390,15 +424,16 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             # The pool's resource tracker (a separate process) would print a warning about
             # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
             os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
-            context = multiprocessing.get_context("spawn")
+            context = worker_context()
+            events = context.Queue()  # handed to each worker as it starts
+            jobs = min(len(groups), options.jobs)
             with (
-                _terminate_raises(),
-                context.Manager() as manager,
-                context.Pool(min(len(groups), options.jobs)) as pool,
+                _terminate_raises() as started,
+                context.Pool(jobs, initializer=_join_pool, initargs=(events,)) as pool,
             ):
-                events = manager.Queue()
+                started()
                 waits = [
-                    pool.apply_async(_run_group, (g, agent, str(out), events, *run_args))
+                    pool.apply_async(_run_group_in_pool, (g, agent, str(out), *run_args))
                     for g in groups
                 ]
                 while not all(w.ready() for w in waits):
