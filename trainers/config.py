@@ -36,7 +36,7 @@ PPO_AGENTS = ("ippo", "mappo")
 PPO_READS = frozenset(
     {
         "agent", "map", "vision", "n_robots", "collect", "max_steps", "episodes", "seed",
-        "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "observation",
+        "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "plot", "observation",
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
         "activation", "lr", "batch_size", "frames_per_batch", "agent_id",
     }
@@ -207,6 +207,9 @@ class TrainConfig:
     """Also log scalars through TorchRL's TensorboardLogger (needs tensorboard)."""
     quiet: bool = _role(False, "run")
     """No progress (a bar on a terminal, else a line on stderr every 5 seconds)."""
+    plot: bool = _role(True, "run")
+    """Draw ``learning_curve.png`` at the end of the run (matplotlib, about 0.1 s a run);
+    false leaves it out, for sweeps of many short runs (its data stays in ``metrics.csv``)."""
 
     def validate(self) -> TrainConfig:
         """Check every field; raises :class:`ConfigError` naming the first bad one."""

@@ -79,7 +79,8 @@ def _run(config: TrainConfig, run: RunDir, world, resume: dict | None = None) ->
     summary["run_dir"] = str(run.path)
     run.write_summary(summary)
     where = config.layouts if config.layouts is not None else Path(config.map).stem
-    run.plot_learning_curve(f"{config.agent} on {where}, seed {config.seed}")
+    if config.plot:
+        run.plot_learning_curve(f"{config.agent} on {where}, seed {config.seed}")
     return TrainResult(run.path, summary)
 
 

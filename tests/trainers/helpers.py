@@ -5,8 +5,12 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-#: A run that fills a small memory early and learns for a while: seconds, not minutes.
-TINY = dict(map="simple_1", episodes=6, buffer_size=300, batch_size=32, max_steps=100, quiet=True)
+#: A run that fills a small memory early and learns for a while: seconds, not minutes. No
+#: learning curve is drawn (its 0.1 s was a fifth of such a run); the CLI smoke test draws it.
+TINY = dict(
+    map="simple_1", episodes=6, buffer_size=300, batch_size=32, max_steps=100, quiet=True,
+    plot=False,
+)  # fmt: skip
 
 
 #: A many-maps run on 4x4 maps with one piece and no walls, a new layout every episode.

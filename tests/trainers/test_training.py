@@ -35,7 +35,10 @@ def test_cli_train_and_evaluate_smoke(tmp_path, cli):
     out = tmp_path / "run"
     done = run_cli(
         "train",
-        *sum(([f"--{k.replace('_', '-')}", str(v)] for k, v in TINY.items() if k != "quiet"), []),
+        *sum(
+            ([f"--{k.replace('_', '-')}", str(v)] for k, v in TINY.items() if type(v) is not bool),
+            [],
+        ),
         "--out",
         str(out),
         "--quiet",
@@ -335,6 +338,7 @@ def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path
         result = train(TrainConfig(**TINY, **changes, out=str(tmp_path / kind)))
         agent = load_agent(result.run_dir)
         assert agent.kind == kind and agent.config.map == "simple_1"
+        assert not (result.run_dir / "learning_curve.png").exists(), "plot = false draws none"
         world = agent.world()
         obs, _ = world.reset()
         assert agent.act(world, obs["robot_0"][None]).shape == (1,)

@@ -151,6 +151,7 @@ DECIDED_FIELDS = {
     "checkpoint_every": "use --checkpoint-every",
     "tensorboard": "use --tensorboard",
     "quiet": "not used by the reproduction",
+    "plot": "not used by the reproduction (it draws its own figures)",
     "tabular_lr": "the reproduction trains the DQN agent",
     "tabular_init": "the reproduction trains the DQN agent",
     "ppo_epochs": "the actor-critic rows of the fleets suite train with the ppo preset",
