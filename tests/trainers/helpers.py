@@ -13,6 +13,15 @@ TINY = dict(
 )  # fmt: skip
 
 
+def tiny_flags(plot: bool = False) -> list[str]:
+    """:data:`TINY` as ``warehouse train`` flags, without ``--quiet``; ``--no-plot`` unless
+    ``plot``."""
+    flags = sum(
+        ([f"--{k.replace('_', '-')}", str(v)] for k, v in TINY.items() if type(v) is not bool), []
+    )
+    return flags + ([] if plot else ["--no-plot"])
+
+
 #: A many-maps run on 4x4 maps with one piece and no walls, a new layout every episode.
 FOUR_BY_FOUR = dict(
     layouts="generated:4x4:p1:w0",

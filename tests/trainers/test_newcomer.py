@@ -11,7 +11,7 @@ import torch
 
 from trainers import TrainConfig, train
 
-from .helpers import TINY, metrics_without_wall
+from .helpers import TINY, metrics_without_wall, tiny_flags
 
 
 def test_a_run_that_never_learns_says_so_with_the_fix(tmp_path, cli):
@@ -23,12 +23,8 @@ def test_a_run_that_never_learns_says_so_with_the_fix(tmp_path, cli):
     assert json.loads((out / "summary.json").read_text())["updates"] == 0
     assert "2 episodes" in stdout and "0 learning updates" in stdout
     assert "settings: the thesis's" in stdout
-    code, stdout, err = cli("train", *_tiny_flags(), "--out", tmp_path / "ok")
+    code, stdout, err = cli("train", *tiny_flags(), "--out", tmp_path / "ok")
     assert code == 0 and "warning" not in err, "a run that learns gets no warning"
-
-
-def _tiny_flags() -> list[str]:
-    return sum(([f"--{k.replace('_', '-')}", str(v)] for k, v in TINY.items() if k != "quiet"), [])
 
 
 @pytest.mark.parametrize("command", [["train"], ["evaluate", "x"], ["reproduce"]])
@@ -51,7 +47,7 @@ def test_a_run_keeps_its_map_and_says_when_the_file_changed(tmp_path, cli, monke
     (maps / "mine.txt").write_text("S.P\n...\n..G\n")
     monkeypatch.chdir(tmp_path)
     out = tmp_path / "run"
-    code, _, err = cli("train", *_tiny_flags()[2:], "--map", "maps/mine.txt", "--out", out)
+    code, _, err = cli("train", *tiny_flags()[2:], "--map", "maps/mine.txt", "--out", out)
     assert code == 0, err
     assert (out / "map.txt").read_text().splitlines()[-3:] == ["S.P", "...", "..G"]
     elsewhere = tmp_path / "elsewhere"

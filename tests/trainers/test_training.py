@@ -16,7 +16,7 @@ import warehouse
 from trainers import TrainConfig, load_agent, train
 from trainers.runs.checkpoint import CheckpointError
 
-from .helpers import TINY
+from .helpers import TINY, tiny_flags
 from .helpers import read_metrics as metrics
 
 CLI = [sys.executable, "-m", "warehouse"]
@@ -35,10 +35,7 @@ def test_cli_train_and_evaluate_smoke(tmp_path, cli):
     out = tmp_path / "run"
     done = run_cli(
         "train",
-        *sum(
-            ([f"--{k.replace('_', '-')}", str(v)] for k, v in TINY.items() if type(v) is not bool),
-            [],
-        ),
+        *tiny_flags(plot=True),
         "--out",
         str(out),
         "--quiet",
