@@ -149,6 +149,7 @@ def test_a_fleet_batch_must_share_one_world():
         train_simulations(specs, TrainConfig(**FLEET_TINY))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("agent", ["dqn", "vdn", "qmix"])
 def test_every_fleet_learner_learns_the_team_optimum_of_a_small_map(agent, tmp_path):
     path = tmp_path / "two_rooms.txt"

@@ -34,6 +34,7 @@ def small_options(out, **changes) -> GeneralisationOptions:
     return GeneralisationOptions(**{**fields, **changes})
 
 
+@pytest.mark.slow
 def test_the_suite_runs_resumes_and_reports(tmp_path):
     out = tmp_path / "suite"
     lines: list[str] = []

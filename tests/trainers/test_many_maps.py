@@ -88,6 +88,7 @@ def test_epsilon_decays_once_per_episode_of_any_world():
     assert schedule.eps[0] == pytest.approx(0.9**3)
 
 
+@pytest.mark.slow
 def test_a_run_is_deterministic_and_resumes_exactly(tmp_path):
     first = train(tiny_config(tmp_path / "a")).run_dir
     again = train(tiny_config(tmp_path / "b")).run_dir

@@ -94,8 +94,9 @@ def test_reproduce_on_a_ray_cluster_equals_the_local_pool_keeps_and_resumes(
     tmp_path, ray_cluster, monkeypatch
 ):
     quiet = lambda line: None  # noqa: E731
-    # the reference: experiments 1-3 in the local pool (three batches, two processes)
-    reproduce(_options(tmp_path / "local", (1, 2, 3), jobs=2), progress=quiet)
+    # the reference: experiments 1-3 run locally, batch after batch in this process (the pool
+    # gives what this does: test_reproduce.py)
+    reproduce(_options(tmp_path / "local", (1, 2, 3), jobs=1), progress=quiet)
     lines: list[str] = []
     reproduce(_options(tmp_path / "ray", jobs=2, address=ray_cluster), progress=lines.append)
     assert lines == ["4 simulations: 0 already finished, 4 to run"]

@@ -31,6 +31,7 @@ def collected(env_steps: int, frames_per_batch: int = 10) -> int:
     return math.ceil(env_steps / frames_per_batch) * frames_per_batch
 
 
+@pytest.mark.slow
 def test_cli_train_and_evaluate_smoke(tmp_path, cli):
     out = tmp_path / "run"
     done = run_cli(

@@ -56,6 +56,7 @@ def play(layout, backend: str, seed: int, steps: int, **kwargs) -> list:
     finished=st.sampled_from(["leave", "stay"]),
     flags=st.tuples(st.booleans(), st.booleans()),
 )
+@pytest.mark.slow
 def test_fast_fleet_env_equals_the_rules_backend(layout, seed, vision, finished, flags):
     options = dict(
         vision=vision,
