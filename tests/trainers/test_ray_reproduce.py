@@ -1,16 +1,11 @@
 """``warehouse reproduce --address``: the suites' batches as Ray tasks on a real local cluster
-(``ray start --head``), giving exactly the local pool's results, keeping finished batches and
-resuming interrupted ones; one line and exit 2 when no cluster answers."""
+(``ray start --head``: the ``ray_address`` fixture), giving exactly the local run's results,
+keeping finished batches and resuming interrupted ones; one line and exit 2 when no cluster
+answers."""
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import socket
-import subprocess
-import sys
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -24,36 +19,6 @@ from trainers.experiments.thesis import ReproduceOptions
 pytestmark = pytest.mark.xdist_group("ray")
 
 AGENT = TrainConfig(buffer_size=60, batch_size=16, max_steps=40)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def ray_cluster():
-    """A real Ray head node on this machine, 2 CPUs: ``HOST:PORT``; stopped afterwards."""
-    ray = shutil.which("ray", path=os.path.dirname(sys.executable))
-    if ray is None:
-        pytest.fail("Ray's command line is missing: pip install -e '.[distributed]'")
-    temp = tempfile.mkdtemp(prefix="wh-rt-")  # short: Ray's socket paths must stay short
-    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
-    address = f"127.0.0.1:{_free_port()}"
-    subprocess.run(
-        [ray, "start", "--head", "--port", address.split(":")[1], "--num-cpus", "2",
-         "--node-ip-address", "127.0.0.1", "--include-dashboard", "false",
-         "--disable-usage-stats", "--temp-dir", temp],
-        check=True, capture_output=True, env=env, timeout=120,
-    )  # fmt: skip
-    os.environ["RAY_AUTH_MODE"] = "disabled"
-    try:
-        yield address
-    finally:
-        os.environ.pop("RAY_AUTH_MODE", None)
-        subprocess.run([ray, "stop", "--force"], capture_output=True, env=env, timeout=120)
-        shutil.rmtree(temp, ignore_errors=True)
 
 
 def _options(out: Path, experiments=(1, 2), **changes) -> ReproduceOptions:
@@ -91,14 +56,14 @@ def _same_results(a: Path, b: Path) -> None:
 
 @pytest.mark.slow
 def test_reproduce_on_a_ray_cluster_equals_the_local_pool_keeps_and_resumes(
-    tmp_path, ray_cluster, monkeypatch
+    tmp_path, ray_address, monkeypatch
 ):
     quiet = lambda line: None  # noqa: E731
     # the reference: experiments 1-3 run locally, batch after batch in this process (the pool
     # gives what this does: test_reproduce.py)
     reproduce(_options(tmp_path / "local", (1, 2, 3), jobs=1), progress=quiet)
     lines: list[str] = []
-    reproduce(_options(tmp_path / "ray", jobs=2, address=ray_cluster), progress=lines.append)
+    reproduce(_options(tmp_path / "ray", jobs=2, address=ray_address), progress=lines.append)
     assert lines == ["4 simulations: 0 already finished, 4 to run"]
     _same_simulations(tmp_path / "local", tmp_path / "ray")
     assert not (tmp_path / "ray" / "ray-tasks.json").exists()
@@ -116,13 +81,13 @@ def test_reproduce_on_a_ray_cluster_equals_the_local_pool_keeps_and_resumes(
     )
     with pytest.raises(KeyboardInterrupt):
         reproduce(_options(tmp_path / "ray", (1, 2, 3), jobs=1), progress=quiet)
-    monkeypatch.undo()
+    monkeypatch.setattr(trainers.engines.batched, "save_checkpoint", real_save)
     assert len(list((tmp_path / "ray" / "simulations").glob("*.json"))) == 4
 
     # on the cluster, the finished simulations are kept and the interrupted batch resumes
     # from its checkpoint, ending as the uninterrupted local run did
     lines.clear()
-    reproduce(_options(tmp_path / "ray", (1, 2, 3), jobs=2, address=ray_cluster), lines.append)
+    reproduce(_options(tmp_path / "ray", (1, 2, 3), jobs=2, address=ray_address), lines.append)
     assert lines[0] == "6 simulations: 4 already finished, 2 to run"
     assert "resuming 1 interrupted batch(es) from their checkpoints" in lines
     assert all(

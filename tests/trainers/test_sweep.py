@@ -68,18 +68,16 @@ def test_example_grids_load():
 
 
 @pytest.mark.slow
-def test_local_ray_sweep_restart_and_resume(tmp_path):
+def test_a_ray_sweep_restarts_and_resumes(tmp_path, ray_address):
     out = tmp_path / "sweep"
     lines = []
-    token = Path.home() / ".ray" / "auth_token"
-    had_token = token.exists()
     grid = load_grid(EXAMPLES / "small.toml")
     # One trial as if killed after its last checkpoint (trained here, its summary deleted), so
     # the one sweep both starts trials and resumes one: a Ray cluster costs seconds to start.
     interrupted = grid.trials(out)[0]
     train(TrainConfig(**interrupted.config))
     (Path(interrupted.config["out"]) / "summary.json").unlink()
-    results = sweep(grid, out, progress=lines.append)
+    results = sweep(grid, out, address=ray_address, progress=lines.append)
     assert lines[0] == "4 trials: 0 finished, 1 to resume, 3 to start"
     assert sum("finished in" in line for line in lines) == 4
     assert (Path(interrupted.config["out"]) / "summary.json").exists()
@@ -103,12 +101,10 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
     assert results["combinations"][0]["greedy_return_mean"] == means[0]
     assert sum(line.startswith("[1/4, ") for line in lines) == 1, "trials done of total"
     assert any("ETA" in line for line in lines)
-    assert had_token or not token.exists(), "nothing is written under the home directory"
-    assert (out / ".ray").is_dir() or len(str(out)) > 48, "Ray's files stay in the sweep"
 
     stamps = {n: os.stat(out / "trials" / n / "summary.json").st_mtime_ns for n in trials}
     lines.clear()
-    sweep(grid, out, progress=lines.append)
+    sweep(grid, out, address=ray_address, progress=lines.append)
     assert lines == ["4 trials: 4 finished, 0 to resume, 0 to start"]
     assert stamps == {
         n: os.stat(out / "trials" / n / "summary.json").st_mtime_ns for n in trials
@@ -135,7 +131,7 @@ def test_local_ray_sweep_restart_and_resume(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
+def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path, ray_address):
     text = GRID.replace("lr = [0.005, 0.01]", "lr = [0.005, 1e38]").replace(
         "seeds = 2", "seeds = 1"
     )
@@ -143,8 +139,9 @@ def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
     text = text.replace("episodes = 4", "episodes = 12")
     out = tmp_path / "sweep"
     lines = []
-    # one CPU: the two trials share one Ray worker (each worker spends seconds importing torch)
-    results = sweep(load_grid(_grid(tmp_path, text)), out, cpus=1, progress=lines.append)
+    results = sweep(
+        load_grid(_grid(tmp_path, text)), out, address=ray_address, progress=lines.append
+    )
     assert any("failed: NonFiniteLoss" in line for line in lines), lines
     assert any("finished in" in line for line in lines)
     assert len(results["failed"]) == 1 and "non-finite" in results["failed"][0]
@@ -213,6 +210,8 @@ def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
     import time
 
     text = GRID.replace("episodes = 4", "episodes = 200").replace("seeds = 2", "seeds = 4")
+    token = Path.home() / ".ray" / "auth_token"
+    had_token = token.exists()
     process = subprocess.Popen(
         [sys.executable, "-m", "warehouse", "sweep", str(_grid(tmp_path, text)), "--out",
          str(tmp_path / "s"), "--cpus", "1"],
@@ -230,6 +229,10 @@ def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
     assert process.returncode == 130, err
     assert err.strip().splitlines() == ["warehouse: interrupted"], err
     assert "Traceback" not in out + err
+    # the private local cluster (no --address) keeps its files in the sweep, none at home
+    sweep_dir = tmp_path / "s"
+    assert (sweep_dir / ".ray").is_dir() or len(str(sweep_dir)) > 48
+    assert had_token or not token.exists(), "nothing is written under the home directory"
 
 
 def test_the_sweep_driver_starts_without_torch():
