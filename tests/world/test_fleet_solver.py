@@ -28,6 +28,10 @@ from warehouse.cli import main
 from warehouse.fleet_solver import _FleetSearch, solve_fleet
 from warehouse.types import State
 
+#: One worker runs these and `warehouse maps`'s test: fleet_6 and fleet_8 are solved (4 s)
+#: once there, not once per worker (the solver keeps its answers for the process).
+pytestmark = pytest.mark.xdist_group("bundled_fleets")
+
 FLEETS = [name for name in warehouse.bundled_maps() if load_map(name).n_robots > 1]
 
 
