@@ -217,10 +217,10 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
 
     # one job: the same two batches one after the other in this process (no pool is
     # started), the same results
-    def no_pool():
+    def no_pool(*args, **kwargs):
         raise AssertionError("--jobs 1 started a process pool")
 
-    monkeypatch.setattr(trainers.experiments.reproduce, "worker_context", no_pool)
+    monkeypatch.setattr(trainers.experiments.reproduce, "worker_pool", no_pool)
     one = dataclasses.replace(options, jobs=1, tensorboard=False, out=tmp_path / "one")
     reproduce(one, progress=lambda line: None)
     assert "4/4 simulations, " in capsys.readouterr().err

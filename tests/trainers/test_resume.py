@@ -303,12 +303,21 @@ def test_reproduce_killed_mid_simulation_resumes_from_its_checkpoint(tmp_path, c
 
 
 @pytest.mark.slow
-def test_a_terminated_reproduction_takes_its_workers_with_it(tmp_path):
-    """SIGTERM to ``warehouse reproduce`` (a scheduler's stop, ``kill``) stops its pool's
-    worker processes too, with one line and exit status 143; they used to run on as orphans."""
+@pytest.mark.parametrize("stop", ["SIGTERM", "Ctrl-C"])
+def test_a_stopped_reproduction_takes_its_workers_with_it(tmp_path, stop):
+    """SIGTERM to ``warehouse reproduce`` (a scheduler's stop, ``kill``) or Ctrl-C on its
+    terminal (SIGINT to the whole process group, workers included) stops its pool's worker
+    processes too, with one line and exit status 143 or 130, even while the workers are still
+    starting (a worker that took the Ctrl-C mid-import printed a traceback; the workers used
+    to run on as orphans after a SIGTERM)."""
     out = tmp_path / "r"
     args = ["reproduce", "--experiments", "1,2", "--seeds", "2", "--episodes", "400"]
-    process = _cli(*args, "--jobs", "2", "--out", str(out), start_new_session=True)
+    process = _cli(
+        *args, "--jobs", "2", "--out", str(out), start_new_session=True,
+        # a shell that starts jobs in the background hands them SIGINT ignored; a terminal
+        # does not: restore the default so Python turns Ctrl-C into KeyboardInterrupt
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
 
     def children() -> list[int]:
         found = subprocess.run(
@@ -317,16 +326,23 @@ def test_a_terminated_reproduction_takes_its_workers_with_it(tmp_path):
         return [int(pid) for pid in found if int(pid) != process.pid]
 
     start = time.time()
-    while len(children()) < 2:  # the pool's workers (and its manager) are up
+    while len(children()) < 2:  # the pool's workers are up, still importing torch
         assert process.poll() is None and time.time() - start < 120, "no workers started"
         time.sleep(0.2)
-    time.sleep(2.0)
+    time.sleep(0.5)
     workers = children()
-    process.send_signal(signal.SIGTERM)
+    if stop == "SIGTERM":
+        process.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(process.pid, signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
-    assert process.returncode == 143, stderr
-    assert "warehouse: terminated; finished simulations are kept" in stderr, stderr
-    assert "Traceback" not in stderr
+    if stop == "SIGTERM":
+        assert process.returncode == 143, stderr
+        assert "warehouse: terminated; finished simulations are kept" in stderr, stderr
+    else:
+        assert process.returncode == 130, stderr
+        assert stderr.strip().splitlines()[-1] == "warehouse: interrupted", stderr
+    assert "Traceback" not in stderr and "Process " not in stderr, stderr
     deadline = time.time() + 30
     while time.time() < deadline and any(_alive(pid) for pid in workers):
         time.sleep(0.2)

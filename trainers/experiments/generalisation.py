@@ -32,7 +32,7 @@ from ..config import ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.provenance import machine, versions
 from .ray_cluster import run_tasks
-from .workers import worker_context
+from .workers import worker_pool
 
 #: The distribution every row trains on and is tested on (the ``general`` preset's).
 DISTRIBUTION = "generated:5-7x5-7:p1-4:w0.2"
@@ -158,9 +158,8 @@ def reproduce_generalisation(options: GeneralisationOptions, progress=print) -> 
         for config in pending:
             progress(_train_one(config.to_dict()))
     elif pending:
-        context = worker_context()
         os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
-        with context.Pool(min(options.jobs, len(pending))) as pool:
+        with worker_pool(min(options.jobs, len(pending))) as pool:
             for line in pool.imap_unordered(_train_one, [c.to_dict() for c in pending]):
                 progress(line)
     wall_file = out / "wall_time.json"

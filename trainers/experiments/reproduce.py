@@ -31,7 +31,7 @@ from ..runs.progress import BatchProgress
 from .ray_cluster import run_tasks
 from .results import collect_results, plot_figures, results_markdown, sim_file
 from .thesis import GENERATED_MAPS, ReproduceOptions, suite
-from .workers import worker_context
+from .workers import spawn_context, worker_pool
 
 Pair = tuple[int, int]  # (experiment id, seed)
 
@@ -424,12 +424,11 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             # The pool's resource tracker (a separate process) would print a warning about
             # semaphores that TorchRL's collectors leave to it at exit; it is harmless.
             os.environ.setdefault("PYTHONWARNINGS", "ignore:resource_tracker:UserWarning")
-            context = worker_context()
-            events = context.Queue()  # handed to each worker as it starts
+            events = spawn_context().Queue()  # handed to each worker as it starts
             jobs = min(len(groups), options.jobs)
             with (
                 _terminate_raises() as started,
-                context.Pool(jobs, initializer=_join_pool, initargs=(events,)) as pool,
+                worker_pool(jobs, initializer=_join_pool, initargs=(events,)) as pool,
             ):
                 started()
                 waits = [

@@ -1,5 +1,4 @@
-"""The processes of a local pool of simulation workers (``reproduce --jobs``, the
-generalisation suite)."""
+"""The local pool of simulation workers (``reproduce --jobs``, the generalisation suite)."""
 
 from __future__ import annotations
 
@@ -7,31 +6,25 @@ import multiprocessing
 import signal
 import threading
 from multiprocessing.context import BaseContext
-
-#: What every worker imports before its first task: the engines, torch and TorchRL.
-PRELOAD = ["trainers.engines.batched", "trainers.training"]
+from multiprocessing.pool import Pool
 
 
-def worker_context() -> BaseContext:
-    """``forkserver`` where the platform has it: each worker is forked from one server
-    process that imported :data:`PRELOAD` once, so a worker starts in milliseconds instead
-    of importing torch and TorchRL again (seconds each). The server is single-threaded and
-    computes nothing, so forking from it is safe. Elsewhere (Windows) ``spawn``.
+def spawn_context() -> BaseContext:
+    """Fresh interpreters (``spawn``): a forked copy of a process that runs torch is unsafe,
+    and a fork server that imports torch once starts the workers of one command later, not
+    sooner (its import is as long as theirs, which run side by side)."""
+    return multiprocessing.get_context("spawn")
 
-    The server starts here, with Ctrl-C ignored: a Ctrl-C on the terminal reaches every
-    process of the group, and the command alone handles it (its pool then terminates the
-    workers, which ignore it too). The server keeps the environment variables of its start
-    for every later pool of this process."""
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return multiprocessing.get_context("spawn")
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(PRELOAD)
-    from multiprocessing import forkserver
 
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
-            forkserver.ensure_running()
-        finally:
-            signal.signal(signal.SIGINT, previous)
-    return context
+def worker_pool(processes: int, **kwargs) -> Pool:
+    """A pool of ``processes`` spawned workers that ignore Ctrl-C: the terminal sends it to
+    every process of the group, and the command alone handles it (leaving the pool, which
+    terminates the workers). A worker that took it mid-start printed a traceback."""
+    context = spawn_context()
+    if threading.current_thread() is not threading.main_thread():
+        return context.Pool(processes, **kwargs)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the workers
+    try:
+        return context.Pool(processes, **kwargs)
+    finally:
+        signal.signal(signal.SIGINT, previous)
