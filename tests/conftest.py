@@ -38,11 +38,3 @@ def map_name(request) -> str:
     """Each bundled map in turn."""
     return request.param
 
-
-def pytest_collection_modifyitems(config, items) -> None:
-    """The files that hold slow tests first, each file's tests kept together (a stable
-    sort): pytest-xdist hands tests out in this order, so the long ones start at once and the
-    short ones fill the end of both workers' queues instead of one worker finishing a long
-    test alone."""
-    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.path not in slow_files)
