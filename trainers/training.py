@@ -68,9 +68,7 @@ def _run_new(config: TrainConfig, run: RunDir, world) -> TrainResult:
 
 def _deterministic() -> None:
     torch.set_num_threads(1)  # faster for this model size (docs/PERFORMANCE.md)
-    # the same switch as use_deterministic_algorithms(True, warn_only=True) for eager ops,
-    # without importing torch._inductor (1.4 s a process) for a compiler setting never used
-    torch.set_deterministic_debug_mode("warn")
+    torch.use_deterministic_algorithms(True, warn_only=True)
 
 
 def _run(config: TrainConfig, run: RunDir, world, resume: dict | None = None) -> TrainResult:

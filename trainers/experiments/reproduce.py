@@ -98,10 +98,10 @@ def _terminate_raises():
     Ctrl-C does: the exception unwinds the pool, which terminates its workers, instead of
     leaving them running as orphans. Exit status 143.
 
-    Yields ``started()``, to call once the pool's workers exist: a SIGTERM or Ctrl-C that
-    comes while they are still starting (a worker forked from the server mid-import) is
-    held until then, and takes effect there; unwinding earlier would leave a starting worker
-    reading a queue already taken down (a traceback on the terminal)."""
+    Yields ``started()``, to call once the pool exists: a SIGTERM or Ctrl-C that comes while
+    the pool is being made is held until then and takes effect there, where leaving the pool
+    terminates every worker (unwinding from inside ``Pool()`` could leave a worker started
+    and not terminated)."""
     if threading.current_thread() is not threading.main_thread():
         yield lambda: None
         return
