@@ -5,8 +5,9 @@
 Builds the batched engine's parts for ``--members`` simulations of ``--map`` (5x5 vision, the
 fleets preset: soft target, robot ids), fills the memory with 2,000 team rows from TorchRL's
 collector (the acting policy, epsilon 1), then times ``--updates`` updates of each learner
-(dqn, vdn, qmix with the compact mixing state and with whole observations) and 2,000 env
-steps through the collector; prints the machine and a table in ms.
+(dqn, vdn, qmix with the compact mixing state and with whole observations), each beside the
+same update written in plain PyTorch (:func:`plain_update`), and 2,000 env steps through the
+collector; prints the machine and a table in ms.
 """
 
 from __future__ import annotations
@@ -109,14 +110,10 @@ def plain_update(parts, agent: str, updates: int, compact_state: int | None) -> 
             team_done = b["done"].min(-1).values
             if agent == "vdn":
                 q_team, best_team = (chosen * b["mask"]).sum(-1), (best * b["mask"]).sum(-1)
-            else:
-
-                def state(x):
-                    return x.flatten(-2)[..., :width]
-
-                q_team = mix(chosen, state(b["obs"]), online)
+            else:  # a state of the hypernetworks' width, cut from the observations
+                q_team = mix(chosen, b["obs"].flatten(-2)[..., :width], online)
                 with torch.no_grad():
-                    best_team = mix(best, state(b["next"]), target)
+                    best_team = mix(best, b["next"].flatten(-2)[..., :width], target)
             y = b["reward"].sum(-1) + gamma * (1 - team_done) * best_team
             per_member = ((q_team - y) ** 2).mean(1)
         optimizer.zero_grad(set_to_none=True)
