@@ -6,17 +6,18 @@ PyTorch batched step of the same S members.
 
 The batched engine (``warehouse reproduce``'s path) on the thesis's settings: S worlds of
 ``--map`` with 3x3 vision, the 32-50-4 MLP, one update of a minibatch of 100 per env step,
-the memory full; ``--preset strong`` (the strong preset: four updates per env step, Double DQN
-with a hard target copy every 100 updates, gamma 0.98) times the update parts once and counts
-them four times. Each part is timed alone over ``--repeat`` calls (best of three rounds), per
-env step of the whole batch:
+the memory full; ``--preset strong`` (the strong preset: one update of 400 per env step,
+Double DQN with a hard target copy every 25 updates, gamma 0.98) times the preset's update
+(its minibatch size, its learning rate) and counts it ``updates_per_step`` times. Each part
+is timed alone over ``--repeat`` calls (best of three rounds), per env step of the whole
+batch:
 
 - acting: the acting policy (every member's Q-network, argmax, epsilon) on S observations;
 - env: the batched env's step (the compiled tables) through TorchRL's ``EnvBase.step``;
 - collector: the rest of a collector batch of 10 steps (less acting and env), per step;
 - storing: the team rows of a step into the per-simulation memory;
 - bookkeeping: the episode log of the step (``step_arrays`` and ``EpisodeLog.consume``);
-- sampling: a minibatch of 100 per member (``memory.sample``);
+- sampling: a minibatch of ``batch_size`` per member (``memory.sample``);
 - loss: the learner's loss forward (``DQNLoss`` on S members, per-member means);
 - backward, optimiser: ``backward()`` and the fused Adam step.
 
@@ -105,8 +106,9 @@ def plain(
     members: int, map_name: str, repeat: int, preset: str = "thesis", capacity: int = 10_000
 ) -> dict[str, float]:
     """Seconds per env step of the same S-member computation in plain PyTorch (the env: S
-    worlds as table lookups, the compiled tables of ``map_name``); with the strong preset
-    Double DQN on a target copy and four updates per env step."""
+    worlds as table lookups, the compiled tables of ``map_name``), with the preset's minibatch
+    size, learning rate and updates per env step; with the strong preset Double DQN on a
+    target copy."""
     import warehouse
     from trainers import TrainConfig
     from warehouse.tables import compile_observations, compile_transitions
@@ -120,14 +122,14 @@ def plain(
     width = obs_table.shape[1]
     torch.manual_seed(0)
     config = TrainConfig.preset(preset)
-    hidden, actions, batch, gamma = 50, 4, 100, config.gamma
+    hidden, actions, batch, gamma = 50, 4, config.batch_size, config.gamma
     per_step, double = config.updates_per_step, config.double
     w1 = torch.nn.Parameter(torch.randn(members, width, hidden) * 0.1)
     b1 = torch.nn.Parameter(torch.zeros(members, 1, hidden))
     w2 = torch.nn.Parameter(torch.randn(members, hidden, actions) * 0.1)
     b2 = torch.nn.Parameter(torch.zeros(members, 1, actions))
     params = [w1, b1, w2, b2]
-    optimiser = torch.optim.Adam(params, lr=0.005, fused=True)
+    optimiser = torch.optim.Adam(params, lr=config.lr, fused=True)
 
     def q(x: torch.Tensor, p=params) -> torch.Tensor:  # [S, B, D] -> [S, B, A]
         return torch.baddbmm(p[3], torch.sigmoid(torch.baddbmm(p[1], x, p[0])), p[2])
@@ -232,9 +234,10 @@ def main() -> None:
     results = {m: (ours(m, *run), plain(m, *run)) for m in sizes}
     from trainers import TrainConfig
 
-    per_step = TrainConfig.preset(args.preset).updates_per_step
-    print(f"\n{args.map}, {args.preset} settings, {per_step} update(s) of 100 per env step; ms per "
-          "env step of the batch (ours / plain PyTorch)")  # fmt: skip
+    config = TrainConfig.preset(args.preset)
+    print(f"\n{args.map}, {args.preset} settings, {config.updates_per_step} update(s) of "
+          f"{config.batch_size} per env step; ms per env step of the batch (ours / plain "
+          "PyTorch)")  # fmt: skip
     print("| part | " + " | ".join(f"S = {m}: ours | plain" for m in sizes) + " |")
     print("| --- |" + " --- | --- |" * len(sizes))
     for part in PARTS + ("total",):

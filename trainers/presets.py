@@ -29,12 +29,19 @@ from .errors import ConfigError
 PRESETS: dict[str, dict[str, Any]] = {
     "thesis": {},
     "strong": {
-        # Four updates per env step (the thesis's Algorithm 3 did 100 single-transition
-        # steps; one minibatch update per step is our default), stabilised by a target
-        # network copied every 100 updates and Double DQN's action selection.
-        "updates_per_step": 4,
+        # One update of 400 transitions per env step at lr 0.02 (the thesis's Algorithm 3 did
+        # 100 single-transition steps; one minibatch update of 100 at lr 0.005 is our default,
+        # and learns too little from the same experience). The preset's first form, four
+        # updates of 100 at lr 0.005, was optimally performed in 79 of the 80 reproduction
+        # simulations; this one is in 80 of 80 in two thirds of the time, since an update's
+        # cost here is mostly fixed, not per transition (docs/SCIENCE.md).
+        "updates_per_step": 1,
+        "batch_size": 400,
+        "lr": 0.02,
+        # stabilised by a target network copied every 25 updates (25 env steps) and Double
+        # DQN's action selection
         "target": "hard",
-        "target_interval": 100,
+        "target_interval": 25,
         "double": True,
         # gamma 0.98: at 0.95 the detour for a far piece is worth little more than going
         # home (simple_3 without vision settles for two of three pieces), and on larger maps

@@ -13,9 +13,9 @@ from trainers.presets import PRESETS
 from .helpers import TINY
 
 #: The strong preset as docs/SCIENCE.md states it (written out, not read from the code).
-STRONG = {"updates_per_step": 4, "target": "hard", "target_interval": 100, "double": True,
-          "warmup_episodes": 100,
-          "gamma": 0.98}  # fmt: skip
+STRONG = {"updates_per_step": 1, "batch_size": 400, "lr": 0.02, "target": "hard",
+          "target_interval": 25, "double": True, "gamma": 0.98,
+          "warmup_episodes": 100}  # fmt: skip
 
 
 def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
@@ -24,7 +24,7 @@ def test_presets_set_exactly_their_fields_and_keep_the_network_and_budget():
     assert PRESETS["strong"] == STRONG
     changed = {k: v for k, v in strong.to_dict().items() if v != getattr(TrainConfig(), k)}
     assert {k: getattr(strong, k) for k in STRONG} == STRONG
-    assert changed == {k: v for k, v in STRONG.items() if k != "target_interval"}, "the rest"
+    assert changed == {k: v for k, v in STRONG.items() if k != "updates_per_step"}, "the rest"
     assert (strong.hidden, strong.episodes, strong.max_steps) == (50, 500, 500)
     assert TrainConfig.preset("strong", gamma=0.95, map="complex_4").gamma == 0.95
     strong.validate()
@@ -80,11 +80,11 @@ def test_precedence_defaults_preset_file_flags(tmp_path, cli):
         return config_from_args(build_parser().parse_args(["train", *map(str, args)]))
 
     from_file = config("--config", path)
-    assert (from_file.gamma, from_file.updates_per_step, from_file.lr) == (0.98, 4, 0.001)
+    assert (from_file.gamma, from_file.batch_size, from_file.lr) == (0.98, 400, 0.001)
     flagged = config("--config", path, "--gamma", "0.9", "--lr", "0.002")
-    assert (flagged.gamma, flagged.updates_per_step, flagged.lr) == (0.9, 4, 0.002)
+    assert (flagged.gamma, flagged.batch_size, flagged.lr) == (0.9, 400, 0.002)
     replaced = config("--config", path, "--preset", "thesis")
-    assert (replaced.gamma, replaced.updates_per_step, replaced.lr) == (0.95, 1, 0.001)
+    assert (replaced.gamma, replaced.batch_size, replaced.lr) == (0.95, 100, 0.001)
     assert config("--preset", "strong") == TrainConfig.preset("strong").validate()
     own = tmp_path / "own.toml"
     own.write_text('preset = "strong"\ngamma = 0.9\nupdates_per_step = 2\n')
@@ -125,7 +125,8 @@ def test_reproduce_with_the_preset_records_its_fields(tmp_path, cli):
     assert code == 0, err
     agent = json.loads((out / "settings.json").read_text())["agent"]
     assert {k: agent[k] for k in STRONG} == STRONG
-    assert "Settings: the strong preset (updates_per_step = 4" in (out / "results.md").read_text()
+    settings = "Settings: the strong preset (updates_per_step = 1, batch_size = 400, lr = 0.02"
+    assert settings in (out / "results.md").read_text()
     code, _, err = cli("reproduce", "--experiments", "1", "--seeds", "1", "--episodes", "2",
                        "--out", out)  # fmt: skip
     assert code == 2 and "other settings" in err, "the thesis's settings cannot resume it"
@@ -173,11 +174,11 @@ def test_a_grid_may_name_a_preset_and_its_fields_still_vary(tmp_path):
     trials = load_grid(path).trials(tmp_path)
     assert [t.config["gamma"] for t in trials] == [0.95, 0.99]
     for t in trials:
-        assert t.config["updates_per_step"] == 4 and t.config["double"] is True
+        assert t.config["batch_size"] == 400 and t.config["double"] is True
         assert "preset" not in t.config
     path.write_text('episodes = 3\n[grid]\npreset = ["thesis", "strong"]\n')
     configs = [TrainConfig(**t.config) for t in load_grid(path).trials(tmp_path)]
-    assert [c.updates_per_step for c in configs] == [1, 4]
+    assert [c.batch_size for c in configs] == [100, 400]
     path.write_text('preset = "best"\n[grid]\ngamma = [0.9]\n')
     with pytest.raises(ConfigError, match="preset must be one of"):
         load_grid(path)

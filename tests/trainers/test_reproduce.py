@@ -385,7 +385,7 @@ def test_a_report_of_several_reproductions_starts_with_their_overview(tmp_path, 
         )
 
     assert rows[1].startswith(f"| thesis | the thesis's | {optimal(a, 1)}/2 | {optimal(a, 2)}/2 |")
-    assert rows[2].startswith("| strong | the strong preset (updates_per_step = 4")
+    assert rows[2].startswith("| strong | the strong preset (updates_per_step = 1, batch_size")
     assert f"| - | {optimal(b, 2)}/2 |" in rows[2]
     # the report rebuilt from the copies it keeps beside itself (the runs may be gone)
     kept = tmp_path / "reproduction"

@@ -50,7 +50,10 @@ def test_example_grids_load():
         assert {(t.config["gamma"], t.config["updates_per_step"]) for t in trials} == {
             (0.95, 1), (0.95, 4), (0.98, 1), (0.98, 4)
         }  # fmt: skip
+        # the strong preset's first form, whatever the preset is now (docs/SCIENCE.md)
         assert all(t.config["double"] and t.config["warmup_episodes"] == 100 for t in trials)
+        assert {(t.config["batch_size"], t.config["lr"], t.config["target_interval"])
+                for t in trials} == {(100, 0.005, 100)}  # fmt: skip
     import re
 
     from trainers.config import command_line_values
