@@ -206,6 +206,40 @@ def test_a_cluster_that_does_not_answer_is_given_up_in_bounded_time(tmp_path, cl
     assert time.monotonic() - start < 30
 
 
+def test_a_private_clusters_sockets_fit_whatever_the_out_folder():
+    """A private cluster keeps its files in ``out/.ray`` when Ray's sockets fit there, else in
+    a short folder under the system's temporary one. Either way Ray's own check passes on its
+    longest socket path: the plasma store's (with an index), in a session folder named by the
+    date to the microsecond and a 7-digit pid (``ray/_private/node.py``)."""
+    import datetime
+    import shutil
+    import tempfile
+
+    from ray._private.utils import validate_socket_filepath
+
+    from trainers.experiments.ray_cluster import ray_temp_dir
+
+    when = datetime.datetime(2026, 12, 21, 17, 46, 34, 193222).strftime("%Y-%m-%d_%H-%M-%S_%f")
+    session = f"session_{when}_4194304"
+    base = Path(tempfile.mkdtemp(prefix="w-"))  # short: every length from here on is tried
+    made = []
+    try:
+        inside = 0
+        for extra in range(90):
+            out = base / ("o" * (extra + 1))
+            temp = ray_temp_dir(out)
+            if temp == str((out / ".ray").resolve()):
+                inside += 1
+            else:
+                made.append(temp)
+            validate_socket_filepath(f"{temp}/{session}/sockets/plasma_store.1")
+        assert inside > 0 and made, "both the sweep's own folder and the fallback were used"
+    finally:
+        shutil.rmtree(base)
+        for temp in made:
+            shutil.rmtree(temp, ignore_errors=True)
+
+
 @pytest.mark.slow
 def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
     import signal
@@ -234,7 +268,10 @@ def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
     assert "Traceback" not in out + err
     # the private local cluster (no --address) keeps its files in the sweep, none at home
     sweep_dir = tmp_path / "s"
-    assert (sweep_dir / ".ray").is_dir() or len(str(sweep_dir)) > 48
+    from trainers.experiments.ray_cluster import MAX_RAY_TEMP
+
+    in_sweep = len(str((sweep_dir / ".ray").resolve()).encode()) <= MAX_RAY_TEMP
+    assert (sweep_dir / ".ray").is_dir() or not in_sweep
     assert had_token or not token.exists(), "nothing is written under the home directory"
 
 

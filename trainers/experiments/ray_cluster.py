@@ -31,8 +31,13 @@ CONNECTED = "ray driver: connected"
 #: Seconds the caller waits for its driver to start or reach a cluster before giving up;
 #: ``WAREHOUSE_RAY_CONNECT_S`` overrides it.
 CONNECT_TIMEOUT_S = 120.0
-#: Unix socket paths must stay under 108 bytes; Ray puts its sockets deep in its temp folder.
-MAX_RAY_TEMP = 48
+#: The longest path Ray puts under its temp folder (``ray/_private/node.py``): a session
+#: folder named by the date to the microsecond and the driver's pid (up to 7 digits on Linux),
+#: then its plasma store's socket, with an index if that name is taken.
+RAY_SOCKET_TAIL = len("/session_2026-12-21_17-46-34_193222_4194304/sockets/plasma_store.1")
+#: The longest temp folder whose sockets fit: Unix socket paths hold at most 107 bytes on
+#: Linux and 103 on macOS (Ray's own ``validate_socket_filepath``).
+MAX_RAY_TEMP = 103 - RAY_SOCKET_TAIL
 #: The tasks a reproduction's driver runs (:mod:`.ray_tasks`), written into its folder.
 TASKS_FILE = "ray-tasks.json"
 
@@ -52,7 +57,7 @@ def ray_temp_dir(out: Path) -> str:
     """A private local cluster's temporary folder: ``out/.ray`` when its path is short
     enough for Ray's sockets, else a fresh folder under the system's temporary one."""
     inside = (out / ".ray").resolve()
-    if len(str(inside)) <= MAX_RAY_TEMP:
+    if len(str(inside).encode()) <= MAX_RAY_TEMP:
         inside.mkdir(parents=True, exist_ok=True)
         return str(inside)
     return tempfile.mkdtemp(prefix="wh-ray-")  # a deep --out would overflow Ray's socket paths
