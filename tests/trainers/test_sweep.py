@@ -54,6 +54,14 @@ def test_example_grids_load():
         assert all(t.config["double"] and t.config["warmup_episodes"] == 100 for t in trials)
         assert {(t.config["batch_size"], t.config["lr"], t.config["target_interval"])
                 for t in trials} == {(100, 0.005, 100)}  # fmt: skip
+    for name in ("ablation_strong_thesis_maps.toml", "ablation_strong_generated.toml"):
+        trials = load_grid(EXAMPLES / name).trials(Path("x"))
+        assert len(trials) == 16  # the strong preset now: its knobs, each back to the thesis's
+        knobs = {(t.config["gamma"], t.config["batch_size"], t.config["lr"]) for t in trials}
+        assert knobs == {
+            (g, b, lr) for g in (0.95, 0.98) for b in (100, 400) for lr in (0.005, 0.02)
+        }
+        assert all(TrainConfig(**t.config).target_interval == 25 for t in trials)
     import re
 
     from trainers.config import command_line_values
