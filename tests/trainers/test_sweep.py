@@ -252,11 +252,13 @@ def test_a_private_clusters_sockets_fit_whatever_the_out_folder():
 def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
     import signal
     import subprocess
+    import tempfile
     import time
 
     text = GRID.replace("episodes = 4", "episodes = 200").replace("seeds = 2", "seeds = 4")
     token = Path.home() / ".ray" / "auth_token"
     had_token = token.exists()
+    fallbacks = set(Path(tempfile.gettempdir()).glob("wh-ray-*"))
     process = subprocess.Popen(
         [sys.executable, "-m", "warehouse", "sweep", str(_grid(tmp_path, text)), "--out",
          str(tmp_path / "s"), "--cpus", "1"],
@@ -280,6 +282,8 @@ def test_ctrl_c_stops_the_sweep_with_one_line_and_status_130(tmp_path):
 
     in_sweep = len(str((sweep_dir / ".ray").resolve()).encode()) <= MAX_RAY_TEMP
     assert (sweep_dir / ".ray").is_dir() or not in_sweep
+    # a short temporary folder used instead (a deep sweep folder) is gone with the cluster
+    assert set(Path(tempfile.gettempdir()).glob("wh-ray-*")) <= fallbacks
     assert had_token or not token.exists(), "nothing is written under the home directory"
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -53,14 +54,33 @@ def ray_available() -> bool:
         return False
 
 
+#: The short temporary folders this process made for a private cluster (:func:`disconnect`
+#: removes them).
+_FALLBACKS: list[str] = []
+
+
 def ray_temp_dir(out: Path) -> str:
     """A private local cluster's temporary folder: ``out/.ray`` when its path is short
-    enough for Ray's sockets, else a fresh folder under the system's temporary one."""
+    enough for Ray's sockets, else a fresh folder under the system's temporary one, which
+    :func:`disconnect` removes."""
     inside = (out / ".ray").resolve()
     if len(str(inside).encode()) <= MAX_RAY_TEMP:
         inside.mkdir(parents=True, exist_ok=True)
         return str(inside)
-    return tempfile.mkdtemp(prefix="wh-ray-")  # a deep --out would overflow Ray's socket paths
+    temp = tempfile.mkdtemp(prefix="wh-ray-")  # a deep --out would overflow Ray's socket paths
+    _FALLBACKS.append(temp)
+    return temp
+
+
+def disconnect() -> None:
+    """In a driver: shut Ray down (a private cluster's processes with it), then remove the
+    short temporary folder that cluster used instead of ``out/.ray``, if it used one (Ray's
+    own exit hook would run only after any of ours, so this is done here)."""
+    import ray
+
+    ray.shutdown()
+    while _FALLBACKS:
+        shutil.rmtree(_FALLBACKS.pop(), ignore_errors=True)
 
 
 #: The sentence of Ray's token-authentication refusal that says what to do when the cluster
@@ -107,6 +127,7 @@ def connect(out: Path, address: str | None, cpus: int | None) -> bool:
                 configure_logging=False,
             )
     except Exception as error:  # any failure to reach a cluster is one line
+        disconnect()
         where = f"at {address}" if address else "locally"
         print(f"cannot start or reach a Ray cluster {where}: {one_line(error)}", file=sys.stderr)
         return False
@@ -242,6 +263,7 @@ __all__ = [
     "CONNECT_TIMEOUT_S",
     "NO_CLUSTER",
     "connect",
+    "disconnect",
     "driver_main",
     "install_hint",
     "ray_available",

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..config import TrainConfig
 from ..runs.files import write_json
-from .ray_cluster import NO_CLUSTER, connect, driver_main
+from .ray_cluster import NO_CLUSTER, connect, disconnect, driver_main
 from .sweep import Grid
 
 
@@ -83,7 +83,7 @@ def drive(out: Path, address: str | None, cpus: int | None) -> int:
     except KeyboardInterrupt:
         return 130  # the caller says "interrupted"; finished trials are kept
     finally:
-        ray.shutdown()
+        disconnect()
     return 0
 
 

@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from .ray_cluster import NO_CLUSTER, TASKS_FILE, connect, driver_main
+from .ray_cluster import NO_CLUSTER, TASKS_FILE, connect, disconnect, driver_main
 
 
 def run_task(function: str, args: list) -> dict:
@@ -50,7 +50,7 @@ def drive(out: Path, address: str | None, cpus: int | None) -> int:
     except KeyboardInterrupt:
         return 130  # the caller says "interrupted"; what finished is kept
     finally:
-        ray.shutdown()
+        disconnect()
     return 0
 
 
