@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import importlib.util
 import sys
 import typing
@@ -586,6 +587,29 @@ def add_reproduce_parser(sub) -> None:
     p.set_defaults(func=cmd_reproduce)
 
 
+def _cluster_failure_is_one_line(command):
+    """A command that may drive Ray: a cluster that fails under it
+    (:class:`~trainers.experiments.ray_cluster.ClusterFailure`) is one line on stderr and
+    exit status 1, not a traceback; what finished is kept."""
+
+    @functools.wraps(command)
+    def run(args: argparse.Namespace):
+        from .experiments.ray_cluster import ClusterFailure
+
+        try:
+            return command(args)
+        except ClusterFailure as error:
+            print(
+                f"warehouse: error: {error} (what finished is kept: the same command goes on "
+                "from there)",
+                file=sys.stderr,
+            )
+            return 1
+
+    return run
+
+
+@_cluster_failure_is_one_line
 def cmd_reproduce(args: argparse.Namespace) -> None:
     require_training("reproduce")
     from .config import command_line_values
@@ -747,6 +771,7 @@ def add_sweep_parser(sub) -> None:
     p.set_defaults(func=cmd_sweep)
 
 
+@_cluster_failure_is_one_line
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .experiments.sweep import load_grid, sweep
 

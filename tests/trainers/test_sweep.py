@@ -214,6 +214,35 @@ def test_a_cluster_that_does_not_answer_is_given_up_in_bounded_time(tmp_path, cl
     assert time.monotonic() - start < 30
 
 
+def test_a_driver_that_fails_under_the_work_is_one_line_and_status_1(tmp_path, cli, monkeypatch):
+    """A Ray driver that stops with an error becomes ``ClusterFailure`` with the driver's last
+    line (here a real driver whose task file is missing); ``warehouse sweep`` and ``warehouse
+    reproduce --address`` print it as one line and exit 1 (a raylet that died under a sweep
+    printed a traceback)."""
+    import trainers.experiments.reproduce
+    import trainers.experiments.sweep
+    from trainers.experiments.ray_cluster import ClusterFailure, run_driver
+
+    with pytest.raises(ClusterFailure, match=r"status 1: FileNotFoundError: .*ray-tasks\.json"):
+        run_driver("trainers.experiments.ray_tasks", tmp_path, "127.0.0.1:1", None, print)
+
+    def raylet_died(*args, **kwargs):
+        raise ClusterFailure("the Ray driver stopped with status 1: ray.exceptions."
+                             "LocalRayletDiedError: The task's local raylet died.")  # fmt: skip
+
+    monkeypatch.setattr(trainers.experiments.sweep, "run_driver", raylet_died)
+    monkeypatch.setattr(trainers.experiments.reproduce, "run_tasks", raylet_died)
+    for command in (
+        ["sweep", _grid(tmp_path), "--out", tmp_path / "s"],
+        ["reproduce", "--experiments", "1", "--seeds", "1", "--episodes", "2", "--out",
+         tmp_path / "r", "--address", "127.0.0.1:1"],
+    ):  # fmt: skip
+        code, _, err = cli(*command)
+        errors = [line for line in err.splitlines() if line.startswith("warehouse:")]
+        assert code == 1 and len(errors) == 1 and "Traceback" not in err, err  # and progress
+        assert "LocalRayletDiedError" in errors[0] and "what finished is kept" in errors[0]
+
+
 def test_a_private_clusters_sockets_fit_whatever_the_out_folder():
     """A private cluster keeps its files in ``out/.ray`` when Ray's sockets fit there, else in
     a short folder under the system's temporary one. Either way Ray's own check passes on its

@@ -27,6 +27,12 @@ from ..errors import ConfigError
 from ..runs.files import write_json
 
 NO_CLUSTER = 3  # a driver's exit status when no cluster can be reached
+
+
+class ClusterFailure(RuntimeError):
+    """The Ray driver stopped with an error while the work ran: the cluster failed under it
+    (a raylet died, a node was lost) or a task raised. What had finished is kept, so the
+    same command goes on from there; the message is one line, the driver's last."""
 #: A driver's first line once ``ray.init`` has returned (not shown to the user).
 CONNECTED = "ray driver: connected"
 #: Seconds the caller waits for its driver to start or reach a cluster before giving up;
@@ -145,7 +151,7 @@ def run_driver(
     """Run the driver ``python -m module out`` and hand each line it prints to ``progress``.
     Raises :class:`ConfigError` (one line) when no cluster answers in time or at all,
     ``KeyboardInterrupt`` when the driver was interrupted (Ctrl-C reaches it too; it shuts
-    Ray down) and ``RuntimeError`` when it failed otherwise."""
+    Ray down) and :class:`ClusterFailure` when it failed otherwise."""
     env = dict(os.environ)
     if not address:
         # A private cluster bound to the loopback address needs no token (Ray would
@@ -185,7 +191,7 @@ def run_driver(
     if driver.returncode == NO_CLUSTER:
         raise ConfigError(last + (" (start one with 'ray start --head')" if address else ""))
     if driver.returncode != 0:
-        raise RuntimeError(
+        raise ClusterFailure(
             f"the Ray driver stopped with status {driver.returncode}: {last}".rstrip(": ")
         )
 
@@ -260,6 +266,7 @@ def driver_main(drive: Callable[[Path, str | None, int | None], int]) -> None:
 
 __all__ = [
     "CONNECTED",
+    "ClusterFailure",
     "CONNECT_TIMEOUT_S",
     "NO_CLUSTER",
     "connect",
