@@ -214,6 +214,17 @@ def test_a_cluster_that_does_not_answer_is_given_up_in_bounded_time(tmp_path, cl
     assert time.monotonic() - start < 30
 
 
+def test_a_damaged_status_file_is_one_line_before_any_trial_runs(tmp_path, cli):
+    out = tmp_path / "s"
+    out.mkdir()
+    for damage in ("{not json", "[1, 2]"):
+        (out / "status.json").write_text(damage)
+        code, _, err = cli("sweep", _grid(tmp_path), "--out", out)
+        assert code == 2 and err.count("\n") == 1, err
+        assert f"{out / 'status.json'}: not a sweep's status file" in err
+        assert not list((out / "trials").glob("*/config.json")), "no trial started"
+
+
 def test_a_driver_that_fails_under_the_work_is_one_line_and_status_1(tmp_path, cli, monkeypatch):
     """A Ray driver that stops with an error becomes ``ClusterFailure`` with the driver's last
     line (here a real driver whose task file is missing); ``warehouse sweep`` and ``warehouse

@@ -33,6 +33,8 @@ class ClusterFailure(RuntimeError):
     """The Ray driver stopped with an error while the work ran: the cluster failed under it
     (a raylet died, a node was lost) or a task raised. What had finished is kept, so the
     same command goes on from there; the message is one line, the driver's last."""
+
+
 #: A driver's first line once ``ray.init`` has returned (not shown to the user).
 CONNECTED = "ray driver: connected"
 #: Seconds the caller waits for its driver to start or reach a cluster before giving up;

@@ -15,7 +15,7 @@ from pathlib import Path
 from ..config import TrainConfig
 from ..runs.files import write_json
 from .ray_cluster import NO_CLUSTER, connect, disconnect, driver_main
-from .sweep import Grid
+from .sweep import Grid, read_status
 
 
 def run_trial(config: dict) -> dict:
@@ -54,7 +54,7 @@ def drive(out: Path, address: str | None, cpus: int | None) -> int:
     grid = Grid(data["fixed"], data["grid"], data["seeds"])
     todo = [t for t in grid.trials(out) if not (Path(t.config["out"]) / "summary.json").exists()]
     status_file = out / "status.json"
-    status = json.loads(status_file.read_text()) if status_file.exists() else {}
+    status = read_status(out)
     if not connect(out, address, cpus):
         return NO_CLUSTER
     start, done, total = time.perf_counter(), 0, len(todo)

@@ -124,13 +124,31 @@ def sweep(
         f"{len(trials)} trials: {len(trials) - len(todo)} finished, {len(resumed)} to "
         f"resume, {len(todo) - len(resumed)} to start"
     )
+    read_status(out)  # a damaged file is refused before any trial runs
     start = time.perf_counter()
     if todo:
         run_driver("trainers.experiments.ray_driver", out, address, cpus, progress)
     wall = time.perf_counter() - start
-    status_file = out / "status.json"
-    status = json.loads(status_file.read_text()) if status_file.exists() else {}
-    return collect(trials, status, out, wall if todo else None)
+    return collect(trials, read_status(out), out, wall if todo else None)
+
+
+def read_status(out: Path) -> dict:
+    """The sweep's ``status.json`` (each trial's outcome, written by the driver as trials
+    end), or ``{}`` before the first; a file that is not one raises ``ConfigError``."""
+    status_file = Path(out) / "status.json"
+    if not status_file.exists():
+        return {}
+    try:
+        status = json.loads(status_file.read_text())
+        why = None if isinstance(status, dict) else f"it holds a {type(status).__name__}"
+    except (ValueError, UnicodeDecodeError) as error:
+        why = str(error)
+    if why is not None:
+        raise ConfigError(
+            f"{status_file}: not a sweep's status file ({why}); remove it and run the sweep "
+            "again (finished trials are kept in their folders)"
+        )
+    return status
 
 
 def _final_return(run_dir: Path) -> float | None:
