@@ -36,7 +36,8 @@ def _free_port() -> int:
 def ray_cluster():
     """A real Ray head node on this machine, 2 CPUs, started once for the tests that use
     it (all in the ``xdist_group("ray")``, so on one worker): ``HOST:PORT``; stopped at the
-    end of the session."""
+    end of the session by ``ray stop --force``, which stops every Ray cluster of this user on
+    the machine (Ray has no narrower stop): do not run the suite beside local Ray work."""
     ray = shutil.which("ray", path=os.path.dirname(sys.executable))
     if ray is None:
         pytest.fail("Ray's command line is missing: pip install -e '.[distributed]'")
