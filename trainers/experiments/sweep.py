@@ -115,6 +115,7 @@ def sweep(
     if not ray_available():
         raise ConfigError(INSTALL_HINT)
     out = Path(out)
+    read_status(out)  # a damaged file is refused before anything is written or run
     trials = grid.trials(out)
     (out / "trials").mkdir(parents=True, exist_ok=True)
     write_json(out / "grid.json", {"fixed": grid.fixed, "grid": grid.grid, "seeds": grid.seeds})
@@ -124,7 +125,6 @@ def sweep(
         f"{len(trials)} trials: {len(trials) - len(todo)} finished, {len(resumed)} to "
         f"resume, {len(todo) - len(resumed)} to start"
     )
-    read_status(out)  # a damaged file is refused before any trial runs
     start = time.perf_counter()
     if todo:
         run_driver("trainers.experiments.ray_driver", out, address, cpus, progress)
