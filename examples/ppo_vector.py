@@ -177,7 +177,7 @@ def evaluate(agent: Agent, args: Args) -> tuple[int, int, float]:
                 action = int(agent.actor(torch.as_tensor(obs)).argmax())
             obs, reward, term, trunc, step_info = env.step(action)
             total, done = total + reward, term or trunc
-        optimum = info["optimum"]
+        optimum = env.optimum()
         optimal += int(term and total == optimum)
         delivered += int(term and step_info["carrying"] == env.layout.n_pieces)
         ratios.append(total / optimum)

@@ -58,6 +58,27 @@ class WorldSpec:
             settings.pop("observation_max")
         return settings
 
+    def world(self, layout: warehouse.Layout | None = None) -> warehouse.World:
+        """These settings as the world description (on ``layout``, else ``kept``, instead of
+        loading ``map``, when given); a bad map or observation raises :class:`ConfigError`."""
+        layout = self.kept if layout is None else layout
+        try:
+            return warehouse.World.of(
+                map=self.map if layout is None else layout,
+                vision=self.vision,
+                max_steps=self.max_steps,
+                n_robots=self.n_robots,
+                pieces_array=self.pieces_array,
+                position=self.position,
+                collect=self.collect,
+                observation=self.observation,
+                observation_max=self.observation_max,
+            )
+        except warehouse.MapError as error:
+            raise ConfigError(f"map: {error}") from None
+        except ValueError as error:  # an agnostic observation smaller than the map
+            raise ConfigError(f"observation: {error}") from None
+
     def observation_config(self) -> warehouse.ObservationConfig:
         """The world's observation settings."""
         rows, cols, pieces = warehouse.types.observation_max_of(self.observation_max)
@@ -68,27 +89,8 @@ class WorldSpec:
     def build(
         self, render_mode: str | None = None, layout: warehouse.Layout | None = None
     ) -> warehouse.WarehouseEnv:
-        """The PettingZoo env of these settings (on ``layout``, else ``kept``, instead of
-        loading ``map``, when given: a run's kept copy); a bad map raises
-        :class:`ConfigError`."""
-        layout = self.kept if layout is None else layout
-        try:
-            return warehouse.parallel_env(
-                map=self.map if layout is None else layout,
-                vision=self.vision,
-                max_steps=self.max_steps,
-                n_robots=self.n_robots,
-                pieces_array=self.pieces_array,
-                position=self.position,
-                render_mode=render_mode,
-                collect=self.collect,
-                observation=self.observation,
-                observation_max=self.observation_max,
-            )
-        except warehouse.MapError as error:
-            raise ConfigError(f"map: {error}") from None
-        except ValueError as error:  # an agnostic observation smaller than the map
-            raise ConfigError(f"observation: {error}") from None
+        """The PettingZoo env of these settings (:meth:`world`)."""
+        return warehouse.parallel_env(world=self.world(layout), render_mode=render_mode)
 
     def layout(self) -> warehouse.Layout:
         layout = warehouse.load_map(self.map) if self.kept is None else self.kept

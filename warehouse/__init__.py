@@ -7,13 +7,14 @@
     584.0
 
 Layers, bottom up (docs/DESIGN.md): :mod:`warehouse.types`, :mod:`warehouse.text` and
-:mod:`warehouse.maps` (data), :mod:`warehouse.rules` (pure batched rules, a layout per world),
-:mod:`warehouse.tables` and :mod:`warehouse.fleet_tables` (the rules compiled),
-:mod:`warehouse.stepper` (one stepper protocol over B worlds), :mod:`warehouse.values`,
-:mod:`warehouse.solver`, :mod:`warehouse.fleet_solver`, :mod:`warehouse.ceiling` (optima),
-:mod:`warehouse.generator` and :mod:`warehouse.layouts` (layout sources), then the adapters:
-:mod:`warehouse.env` (PettingZoo), :mod:`warehouse.vector` (Gymnasium vector env),
-:mod:`warehouse.gym_env` (Gymnasium, one robot), and :mod:`warehouse.render` (optional).
+:mod:`warehouse.maps` (data), :mod:`warehouse.world` (the world description),
+:mod:`warehouse.rules` (pure batched rules, a layout per world), :mod:`warehouse.tables` and
+:mod:`warehouse.fleet_tables` (the rules compiled), :mod:`warehouse.stepper` (one stepper
+protocol over B worlds), :mod:`warehouse.values`, :mod:`warehouse.solver`,
+:mod:`warehouse.fleet_solver`, :mod:`warehouse.ceiling` (optima), :mod:`warehouse.generator`
+and :mod:`warehouse.layouts` (layout sources), then the adapters: :mod:`warehouse.env`
+(PettingZoo), :mod:`warehouse.vector` (Gymnasium vector env), :mod:`warehouse.gym_env`
+(Gymnasium, one robot), and :mod:`warehouse.render` (optional).
 No module here imports torch.
 """
 
@@ -50,6 +51,7 @@ from .types import (
     n_actions,
 )
 from .vector import WarehouseVectorEnv, vector_env
+from .world import World
 
 try:  # one version, written in pyproject.toml
     __version__ = _metadata.version("warehouse-rl")
@@ -86,6 +88,7 @@ __all__ = [
     "TaskResult",
     "WarehouseEnv",
     "WarehouseVectorEnv",
+    "World",
     "bundled_maps",
     "classify",
     "classify_episode",

@@ -17,9 +17,10 @@ import numpy as np
 
 from .fleet_ceiling import FleetCeiling, fleet_gamma_ceiling
 from .maps import load_map
-from .solver import MAX_SOLVER_STATES, SolverError, TaskResult, classify, solve
+from .solver import MAX_SOLVER_STATES, SolverError, TaskResult, classify, solve, world_problem
 from .tables import StateSpaceTooLarge, compile_transitions
 from .types import Layout, Rewards
+from .world import World
 
 #: Value-iteration stops when no value moves by more than this.
 TOLERANCE = 1e-10
@@ -47,14 +48,15 @@ class Ceiling:
 
 
 def gamma_ceiling(
-    layout: Layout | str,
+    layout: Layout | str | World,
     gamma: float,
     rewards: Rewards = Rewards(),
     max_steps: int = 500,
     max_states: int = MAX_SOLVER_STATES,
     collect: str = "step",
 ) -> Ceiling | FleetCeiling:
-    """The ceiling of discount ``gamma`` (in (0, 1]) for the robots of ``layout`` (under
+    """The ceiling of discount ``gamma`` (in (0, 1]) for the robots of ``layout`` (a map, or a
+    :class:`~warehouse.World` of one map, whose rewards, step limit and collect rule count; under
     the collect mode ``collect``): for one robot a :class:`Ceiling`, for a fleet the joint
     plan best for the discounted team return (:mod:`warehouse.fleet_ceiling`, a
     :class:`~warehouse.fleet_ceiling.FleetCeiling`; ``steps`` is its makespan).
@@ -64,6 +66,11 @@ def gamma_ceiling(
     :class:`~warehouse.solver.SolverError` for a state space beyond ``max_states`` (for a
     fleet: joint states in one step of its search), or a gamma outside (0, 1].
     """
+    if isinstance(layout, World):  # its layout, rewards, step limit and collect rule
+        if max_steps != 500:
+            raise SolverError("give a World or max_steps=, not both")
+        max_steps = layout.max_steps
+        layout, rewards, collect = world_problem(layout, rewards, collect)
     layout = load_map(layout)
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
         raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")

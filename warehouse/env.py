@@ -18,6 +18,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import operator
 import warnings
@@ -28,27 +29,17 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 
 from .fleet_tables import FleetStepper, fleet_tables
-from .layouts import SPLITS, LayoutSource, LayoutSpec, layout_source
+from .layouts import LayoutSource
 from .maps import load_map
-from .solver import SolverError, solve
+from .solver import optimum_of
 from .stepper import RulesStepper, Stepper, TableStepper
 from .tables import MAX_TABLE_STATES, n_states
-from .types import (
-    COLLECT_MODES,
-    Layout,
-    ObservationConfig,
-    Rewards,
-    State,
-    n_actions,
-    observation_max_of,
-)
+from .types import Layout, State
+from .world import DEFAULT_MAX_STEPS, World, compose_signature, world_of
 from .world_state import world_state, world_state_size
 
 RENDER_MODES = ("ansi", "rgb_array", "human")
-#: The step limit when neither ``max_steps`` nor ``max_cycles`` is given (thesis Table 4.3).
-DEFAULT_MAX_STEPS = 500
-#: What a robot that finished does until the episode ends (see ``WarehouseEnv``).
-FINISHED_MODES = ("leave", "stay")
+__all__ = ["DEFAULT_MAX_STEPS", "ENV_SIGNATURE", "WarehouseEnv", "env", "parallel_env", "raw_env"]
 #: What ``state()`` gives: the world (v2) or every robot's observation, concatenated (v1).
 STATE_MODES = ("world", "observations")
 
@@ -128,9 +119,10 @@ class WarehouseEnv(ParallelEnv):
     ``piece_motion`` it also seeds the env's stream (``numpy.random.default_rng(s)``), from
     which each reset draws the episode's layout and each step the pieces' moves; a reset
     without a seed goes on with the stream. Infos then add ``layout`` (the layout's name,
-    which ``warehouse show`` loads), ``level`` (its index in the split: generator seed
-    ``level``, or ``2^30 + level`` on the test split; a list's position) and ``optimum`` (its
-    exact optimum return; the static map's when pieces move).
+    which ``warehouse show`` loads; with ``layout_info=True``), ``level`` (its index in the
+    split: generator seed ``level``, or ``2^30 + level`` on the test split; a list's
+    position) and ``optimum`` (its exact optimum return, with ``layout_info=True``; the
+    static map's when pieces move).
 
     Episode End
     -----------
@@ -187,12 +179,17 @@ class WarehouseEnv(ParallelEnv):
         neighbouring cell after every step (docs/RULES.md section 10.2); 0.
     collect: ``"step"`` (entering a piece's cell collects it, the thesis's) or ``"action"``
         (only COLLECT does; docs/RULES.md section 10.3).
-    layout_info: with ``layouts``, put the layout's name in the infos (``"layout"``, a str);
-        False leaves it out, for consumers that take numbers only, such as TorchRL's
-        ``PettingZooWrapper`` (``"level"`` and ``"optimum"`` stay).
+    layout_info: put the episode's layout name (``"layout"``, a str, which ``warehouse show``
+        loads) and its exact optimum (``"optimum"``, computed once per layout) in the infos;
+        False (the default) leaves both out, so resets run no solver and consumers that take
+        numbers only (TorchRL's ``PettingZooWrapper``) work as they are. ``env.optimum()``
+        gives the optimum on request either way.
     state: what ``state()`` gives: ``"world"`` (the default, v2), the world's state
         (docs/RULES.md section 6.5), or ``"observations"`` (v1's), every robot's observation
         concatenated.
+    world: a :class:`warehouse.World` (the world description, validated) instead of the
+        world's arguments above (``map`` to ``collect``); the others (``render_mode``,
+        ``backend``, ``layout_info``, ``state``) still apply.
 
     Registered Configurations
     -------------------------
@@ -239,85 +236,54 @@ class WarehouseEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(
-        self,
-        map: str | Layout | None = None,
-        vision: int = 3,
-        max_steps: int | None = None,
-        render_mode: str | None = None,
-        n_robots: int | None = None,
-        rewards: Rewards | dict | None = None,
-        pieces_array: bool = True,
-        position: bool = True,
-        backend: str = "auto",
-        finished: str = "leave",
-        max_cycles: int | None = None,
-        layouts: LayoutSpec | None = None,
-        split: str = "train",
-        observation: str = "thesis",
-        observation_max: tuple[int, int, int] | str | None = None,
-        piece_motion: float = 0.0,
-        collect: str = "step",
-        layout_info: bool = True,
-        state: str = "world",
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        # The signature is ENV_SIGNATURE (set below): the world's arguments (World.of) and
+        # the adapter's own, composed once.
+        bound = ENV_SIGNATURE.bind(None, *args, **kwargs).arguments
+        own = {name: bound.get(name, ENV_OWN[name].default) for name in ENV_OWN}
+        world = world_of(bound, own.pop("world"))
+        self._setup(world, **own)
+
+    def _setup(
+        self, world: World, render_mode: str | None, backend: str, layout_info: bool, state: str
     ) -> None:
         if state not in STATE_MODES:
             raise ValueError(f"state must be 'world' or 'observations', got {state!r}")
-        self.state_mode = state
-        if collect not in COLLECT_MODES:
-            raise ValueError(f"collect must be 'step' or 'action', got {collect!r}")
-        self.collect = collect
-        self.layout_info = bool(layout_info)
-        self.piece_motion = _probability(piece_motion)
-        if split not in SPLITS:
-            raise ValueError(f"split must be 'train', 'validation' or 'test', got {split!r}")
-        self.split = split
-        max_rows, max_cols, max_pieces = observation_max_of(observation_max)
-        self.obs_config = ObservationConfig(
-            vision, bool(pieces_array), bool(position), observation, max_rows, max_cols, max_pieces
-        )
-        self.source: LayoutSource | None = None
-        if layouts is not None:
-            self.source = layout_source(layouts)
-            if n_robots is not None and _positive_int("n_robots", n_robots) != self.source.n_robots:
-                raise ValueError(
-                    f"n_robots={n_robots} disagrees with the layouts' {self.source.n_robots} robots"
-                )
-            _check_fits(self.obs_config, self.source)
-            layout = self.source.layout(0, split)
-        else:
-            layout = load_map("simple_3" if map is None else map)
-            if n_robots is not None:
-                layout = layout.with_robots(_positive_int("n_robots", n_robots))
-            self.obs_config.check(layout)
-        self.layout = layout
-        self.max_steps = _step_limit(max_steps, max_cycles)
-        self.rewards = _rewards(rewards)
-        self._n_actions = n_actions(collect)
-        self._rng = np.random.default_rng()
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
                 f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
             )
-        if finished not in FINISHED_MODES:
-            raise ValueError(f"finished must be 'leave' or 'stay', got {finished!r}")
+        #: The world description this env plays (:class:`warehouse.World`).
+        self.world = world
+        self.state_mode = state
+        self.collect = world.collect
+        self.layout_info = bool(layout_info)
+        self.piece_motion = world.piece_motion
+        self.split = world.split
+        self.obs_config = world.observation
+        self.source: LayoutSource | None = world.source
+        self.layout = layout = world.layout
+        self._max_steps = world.max_steps
+        self.rewards = world.rewards
+        self._n_actions = world.n_actions
+        self._rng = np.random.default_rng()
         self.render_mode = render_mode
-        self.finished = finished
+        self.finished = finished = world.finished
         self.possible_agents = [f"robot_{i}" for i in range(layout.n_robots)]
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
         self._no_actions = [0] * len(self.possible_agents)  # copied for each step's actions
         self.agents: list[str] = []
         self._live: list[str] = []  # the robots on the grid; ``agents`` with "leave"
         #: Piece slots of every episode's state (the source's largest piece count).
-        self._piece_slots = self.source.max_pieces if self.source else layout.n_pieces
-        size = self.obs_config.size(layout, n_pieces=self._piece_slots)
+        self._piece_slots = world.max_pieces
+        size = world.observation_size
         # One space object per robot, returned on every call.
         self.observation_spaces = {
             a: spaces.Box(0.0, 1.0, (size,), np.float32) for a in self.possible_agents
         }
         self.action_spaces = {a: spaces.Discrete(self._n_actions) for a in self.possible_agents}
         #: The grid :meth:`state` covers: the map's, or the source's largest.
-        self._state_shape = self.source.max_shape if self.source else layout.shape
+        self._state_shape = world.max_shape
         if state == "world":
             state_size = world_state_size(*self._state_shape, layout.n_robots, self._piece_slots)
         else:
@@ -325,7 +291,7 @@ class WarehouseEnv(ParallelEnv):
         #: What :meth:`state` returns, for every episode (docs/RULES.md section 6.5).
         self.state_space = spaces.Box(0.0, 1.0, (state_size,), np.float32)
         self.backend = _choose_backend(backend, layout, self._table_refusal())
-        self._moving = self.piece_motion > 0
+        self._moving = world.moving
         #: One robot, "leave", one fixed layout, no moving pieces, no window: :meth:`step`'s
         #: shortcut applies (everything else takes its general path, which gives the same).
         self._solo = (
@@ -333,8 +299,11 @@ class WarehouseEnv(ParallelEnv):
             and finished == "leave"
             and self.source is None
             and not self._moving
+            and not self.layout_info
             and render_mode != "human"
         )
+        #: Whether infos carry the layout's level (a source) or name and optimum.
+        self._tagged = self.source is not None or self.layout_info
         self._world: Stepper = self._make_world()
         self._started = False
         self._warned_cut = False  # see _warn_cut_episode
@@ -342,7 +311,8 @@ class WarehouseEnv(ParallelEnv):
         self._pending_snapshot: dict | None = None
         self._viewer = None
         self._last_obs: list[np.ndarray | None] = [None] * layout.n_robots
-        self._episode_optimum = float("nan")
+        self._level = 0
+        self._episode_optimum: float | None = None  # computed on request
 
     def _make_world(self) -> Stepper:
         """The stepper of this episode's world (B = 1): the compiled tables for one robot,
@@ -364,13 +334,13 @@ class WarehouseEnv(ParallelEnv):
     def optimum(self, layout: Layout | None = None) -> float:
         """The exact optimum return of ``layout`` (this episode's when None) under the env's
         rewards and collect mode: one robot's best return, a fleet's team optimum; NaN
-        where the solver cannot answer. With moving pieces it is the static map's."""
-        try:
-            return float(
-                solve(layout or self.layout, self.rewards, collect=self.collect).total_return
-            )
-        except SolverError:
-            return float("nan")
+        where the solver cannot answer. With moving pieces it is the static map's. Computed
+        on request (and cached per layout), never on reset."""
+        if layout is not None and layout is not self.layout:
+            return optimum_of(self.world, layout)
+        if self._episode_optimum is None:
+            self._episode_optimum = optimum_of(self.world, self.layout)
+        return self._episode_optimum
 
     @property
     def max_steps(self) -> int:
@@ -380,6 +350,7 @@ class WarehouseEnv(ParallelEnv):
     @max_steps.setter
     def max_steps(self, value: int) -> None:
         self._max_steps = value
+        self.world = dataclasses.replace(self.world, max_steps=value)
         if "_world" in self.__dict__:
             self._world.max_steps = value
 
@@ -425,11 +396,9 @@ class WarehouseEnv(ParallelEnv):
             return self._restore(snapshot)
         self._warn_cut_episode()
         self._left_last_step = False
-        if self.source is not None:  # as source.draw does: one level from the stream
-            self._level = int(self._rng.integers(self.source.levels_in(self.split)))
-            self.layout = self.source.layout(self._level, self.split)
-            self.obs_config.check(self.layout)
-            self._episode_optimum = self.optimum()
+        if self.source is not None:  # one level from the stream
+            self._level, self.layout = self.world.draw(self._rng)
+            self._episode_optimum = None
         n = self.layout.n_robots
         self._blocked = [False] * n  # per robot, the last step it took
         self._bumped = [False] * n
@@ -505,8 +474,7 @@ class WarehouseEnv(ParallelEnv):
             self.layout = load_map(snap["layout"])
             self._level = int(snap.get("level", 0))
             self._rng.bit_generator.state = snap["rng"]
-            if self.source is not None:
-                self._episode_optimum = self.optimum()
+            self._episode_optimum = None
         n = self.layout.n_robots
         width = len(snap["owner"])
         state = State(
@@ -602,7 +570,7 @@ class WarehouseEnv(ParallelEnv):
                 terminations[agent], truncations[agent] = terminated, truncated
                 if terminated or truncated:
                     ended = True
-            if self.source is not None:
+            if self._tagged:
                 for info in infos.values():
                     self._add_layout_info(info)
             if ended:  # the robots that finished leave (most steps: nobody)
@@ -644,16 +612,16 @@ class WarehouseEnv(ParallelEnv):
 
     def _info(self, i: int) -> dict[str, Any]:
         info = self._world.info_one(i, self._blocked[i], self._bumped[i])
-        if self.source is not None:
+        if self._tagged:
             self._add_layout_info(info)
         return info
 
     def _add_layout_info(self, info: dict[str, Any]) -> None:
-        """Which layout this episode plays (its level in the split, and its name unless
-        ``layout_info=False``) and its exact optimum."""
-        info["level"], info["optimum"] = self._level, self._episode_optimum
+        """With a layout source, which level this episode plays; with ``layout_info=True``
+        also the layout's name and exact optimum (computed on request, cached per layout)."""
+        info["level"] = self._level
         if self.layout_info:
-            info["layout"] = self.layout.name
+            info["layout"], info["optimum"] = self.layout.name, self.optimum()
 
     def _current_state(self) -> State:
         return self._world.state
@@ -747,58 +715,10 @@ def _action_value(agent: str, action: Any, n: int = 4) -> int:
     return value
 
 
-def _probability(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-        raise ValueError(f"piece_motion must be a probability in [0, 1], got {value!r}")
-    return float(value)
-
-
-def _check_fits(config: ObservationConfig, source: LayoutSource) -> None:
-    """An agnostic observation must hold every layout the source can draw."""
-    rows, cols = source.max_shape
-    if config.agnostic and (
-        rows > config.max_rows or cols > config.max_cols or source.max_pieces > config.max_pieces
-    ):
-        raise ValueError(
-            f"layouts {source.spec} reach {rows}x{cols} with {source.max_pieces} pieces, beyond "
-            f"the agnostic observation's maximum {config.max_rows}x{config.max_cols} with "
-            f"{config.max_pieces} pieces (raise observation_max)"
-        )
-
-
 def _positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
-
-
-def _step_limit(max_steps: int | None, max_cycles: int | None) -> int:
-    """``max_steps``, or its PettingZoo name ``max_cycles``; they must agree when both are
-    given; 500 when neither is."""
-    if max_steps is None and max_cycles is None:
-        return DEFAULT_MAX_STEPS
-    if max_cycles is None:
-        return _positive_int("max_steps", max_steps)
-    cycles = _positive_int("max_cycles", max_cycles)
-    if max_steps is not None and _positive_int("max_steps", max_steps) != cycles:
-        raise ValueError(
-            f"max_steps={max_steps!r} and max_cycles={max_cycles!r} disagree: they name the "
-            "same step limit; give one of them"
-        )
-    return cycles
-
-
-def _rewards(rewards: Rewards | dict | None) -> Rewards:
-    if rewards is None:
-        return Rewards()
-    if isinstance(rewards, Rewards):
-        return rewards
-    if isinstance(rewards, dict):
-        try:
-            return Rewards(**rewards)
-        except TypeError as error:
-            raise ValueError(f"bad rewards {rewards!r}: {error}") from None
-    raise ValueError(f"rewards must be a Rewards or a dict, got {type(rewards).__name__}")
 
 
 def _choose_backend(backend: str, layout: Layout, refusal: str | None = None) -> str:
@@ -832,84 +752,75 @@ def _shares_the_env_doc(factory):
     return factory
 
 
-@_shares_the_env_doc
-def parallel_env(
-    map: str | Layout | None = None,
-    vision: int = 3,
-    max_steps: int | None = None,
-    render_mode: str | None = None,
-    n_robots: int | None = None,
-    rewards: Rewards | dict | None = None,
-    pieces_array: bool = True,
-    position: bool = True,
-    backend: str = "auto",
-    finished: str = "leave",
-    max_cycles: int | None = None,
-    layouts: LayoutSpec | None = None,
-    split: str = "train",
-    observation: str = "thesis",
-    observation_max: tuple[int, int, int] | str | None = None,
-    piece_motion: float = 0.0,
-    collect: str = "step",
-    layout_info: bool = True,
-    state: str = "world",
-) -> WarehouseEnv:
+#: The PettingZoo adapter's own arguments, beside the world's (:data:`WORLD_ARGUMENTS`).
+ENV_OWN: dict[str, inspect.Parameter] = {
+    name: inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=kind)
+    for name, default, kind in (
+        ("render_mode", None, "str | None"),
+        ("backend", "auto", "str"),
+        ("layout_info", False, "bool"),
+        ("state", "world", "str"),
+        ("world", None, "World | None"),
+    )
+}
+#: The env's arguments in their order (positional callers keep working): the one signature
+#: of :class:`WarehouseEnv`, :func:`parallel_env`, :func:`raw_env` and :func:`env`.
+ENV_SIGNATURE = compose_signature(
+    [inspect.Parameter("self", inspect.Parameter.POSITIONAL_ONLY)],
+    [
+        "map",
+        "vision",
+        "max_steps",
+        "render_mode",
+        "n_robots",
+        "rewards",
+        "pieces_array",
+        "position",
+        "backend",
+        "finished",
+        "max_cycles",
+        "layouts",
+        "split",
+        "observation",
+        "observation_max",
+        "piece_motion",
+        "collect",
+        "layout_info",
+        "state",
+        "world",
+    ],  # fmt: skip
+    ENV_OWN,
+)
+WarehouseEnv.__init__.__signature__ = ENV_SIGNATURE  # type: ignore[attr-defined]
+
+
+def _factory(function, returns: str):
+    """``function`` with the env's one signature, returning ``returns``, and the env's
+    documentation after its own first line (PettingZoo's ``parallel_wrapper_fn`` pattern)."""
+    parameters = list(ENV_SIGNATURE.parameters.values())[1:]
+    function.__signature__ = inspect.Signature(parameters, return_annotation=returns)
+    return _shares_the_env_doc(function)
+
+
+def parallel_env(*args: Any, **kwargs: Any) -> WarehouseEnv:
     """The warehouse under PettingZoo's Parallel API: a :class:`WarehouseEnv`."""
-    return WarehouseEnv(**locals())  # the explicit signature above, forwarded
+    return WarehouseEnv(*args, **kwargs)
 
 
-@_shares_the_env_doc
-def raw_env(
-    map: str | Layout | None = None,
-    vision: int = 3,
-    max_steps: int | None = None,
-    render_mode: str | None = None,
-    n_robots: int | None = None,
-    rewards: Rewards | dict | None = None,
-    pieces_array: bool = True,
-    position: bool = True,
-    backend: str = "auto",
-    finished: str = "leave",
-    max_cycles: int | None = None,
-    layouts: LayoutSpec | None = None,
-    split: str = "train",
-    observation: str = "thesis",
-    observation_max: tuple[int, int, int] | str | None = None,
-    piece_motion: float = 0.0,
-    collect: str = "step",
-    layout_info: bool = True,
-    state: str = "world",
-) -> WarehouseEnv:
+def raw_env(*args: Any, **kwargs: Any) -> WarehouseEnv:
     """The unwrapped env, PettingZoo's ``raw_env``: the :class:`WarehouseEnv` (a
     ``ParallelEnv``) that :func:`parallel_env` returns too, as this env has no wrappers."""
-    return WarehouseEnv(**locals())  # the explicit signature above, forwarded
+    return WarehouseEnv(*args, **kwargs)
 
 
-@_shares_the_env_doc
-def env(
-    map: str | Layout | None = None,
-    vision: int = 3,
-    max_steps: int | None = None,
-    render_mode: str | None = None,
-    n_robots: int | None = None,
-    rewards: Rewards | dict | None = None,
-    pieces_array: bool = True,
-    position: bool = True,
-    backend: str = "auto",
-    finished: str = "leave",
-    max_cycles: int | None = None,
-    layouts: LayoutSpec | None = None,
-    split: str = "train",
-    observation: str = "thesis",
-    observation_max: tuple[int, int, int] | str | None = None,
-    piece_motion: float = 0.0,
-    collect: str = "step",
-    layout_info: bool = True,
-    state: str = "world",
-) -> AECEnv:
+def env(*args: Any, **kwargs: Any) -> AECEnv:
     """The warehouse under PettingZoo's AEC API: ``parallel_to_aec`` of the
     :class:`WarehouseEnv` (robots act in turn, the world steps after the last one)."""
-    arguments = dict(locals())  # the explicit signature above
     from pettingzoo.utils.conversions import parallel_to_aec
 
-    return parallel_to_aec(WarehouseEnv(**arguments))
+    return parallel_to_aec(WarehouseEnv(*args, **kwargs))
+
+
+parallel_env = _factory(parallel_env, "WarehouseEnv")
+raw_env = _factory(raw_env, "WarehouseEnv")
+env = _factory(env, "AECEnv")

@@ -36,8 +36,10 @@ class PieceCollectEnv(gymnasium.Env):
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        kwargs.setdefault("n_robots", 1)
-        if kwargs["n_robots"] != 1:
+        if kwargs.get("world") is None:
+            kwargs.setdefault("n_robots", 1)
+        robots = kwargs["world"].n_robots if kwargs.get("world") else kwargs["n_robots"]
+        if robots != 1:
             raise ValueError("PieceCollect has one robot; use warehouse.parallel_env for fleets")
         self._env = WarehouseEnv(render_mode=render_mode, **kwargs)
         #: whether the caller chose the world's step limit (then a TimeLimit leaves it)
@@ -51,6 +53,15 @@ class PieceCollectEnv(gymnasium.Env):
     @property
     def layout(self):
         return self._env.layout
+
+    @property
+    def world(self):
+        """The :class:`warehouse.World` this env plays."""
+        return self._env.world
+
+    def optimum(self) -> float:
+        """The exact optimum return of this episode's layout (computed on request, cached)."""
+        return self._env.optimum()
 
     @property
     def unwrapped_parallel(self) -> WarehouseEnv:

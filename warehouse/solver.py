@@ -20,6 +20,7 @@ from .maps import load_map
 from .tables import StateSpaceTooLarge, Transitions, compile_transitions
 from .types import COLLECT_MODES, Layout, Rewards
 from .values import MAX_SOLVER_STATES, SolverError, best_values, continuation
+from .world import World
 
 
 @dataclass(frozen=True)
@@ -51,13 +52,16 @@ class Solution:
 
 
 def solve(
-    layout: Layout | str,
+    layout: Layout | str | World,
     rewards: Rewards = Rewards(),
     max_states: int = MAX_SOLVER_STATES,
     n_robots: int | None = None,
     collect: str = "step",
 ) -> Solution | FleetSolution:
     """The optimal plan for the robots of ``layout`` (``n_robots`` of them if given).
+
+    ``layout`` may be a :class:`~warehouse.World` of one map: its layout, rewards and collect
+    rule are then the problem's (``rewards`` and ``collect`` must be left at their defaults).
 
     One robot: a :class:`Solution`. It maximises the undiscounted return under ``rewards``;
     among plans of equal return it takes the fewest steps, then the lowest actions. Under the
@@ -74,6 +78,8 @@ def solve(
     states, when the rewards make some cycle pay (positive energy), so no optimum exists, or
     when a fleet is beyond the fleet solver (the message names the limit).
     """
+    if isinstance(layout, World):
+        layout, rewards, collect = world_problem(layout, rewards, collect)
     layout = load_map(layout)
     if n_robots is not None:
         layout = layout.with_robots(n_robots)
@@ -87,6 +93,32 @@ def solve(
     if layout.n_robots > 1:
         return solve_fleet(layout, rewards, max_states, BEAM_WIDTH, collect)
     return _solve(layout, rewards, max_states, collect)
+
+
+def world_problem(world: World, rewards: Rewards, collect: str) -> tuple[Layout, Rewards, str]:
+    """A one-map world's (layout, rewards, collect) for the solvers; ``rewards`` and
+    ``collect`` as the caller passed them must be the defaults. Raises :class:`SolverError`
+    for a world with a layout source (one optimum per layout: pass ``world.level(i)``)."""
+    if world.source is not None:
+        raise SolverError(
+            f"the world draws its layouts from {world.source.spec}: each layout has its own "
+            "optimum (solve world.level(i) with the world's rewards)"
+        )
+    if rewards != Rewards() or collect != "step":
+        raise SolverError("give a World or rewards= and collect=, not both")
+    return world.layout, world.rewards, world.collect
+
+
+def optimum_of(world: World, layout: Layout | None = None) -> float:
+    """The exact optimum return of ``layout`` (the world's own when None) under the world's
+    rewards and collect rule: one robot's best return, a fleet's team optimum; NaN where the
+    solver cannot answer. Cached per layout (:func:`solve`'s cache)."""
+    try:
+        return float(
+            solve(layout or world.layout, world.rewards, collect=world.collect).total_return
+        )
+    except SolverError:
+        return float("nan")
 
 
 @lru_cache(maxsize=4096)

@@ -137,7 +137,7 @@ def test_no_motion_is_the_static_world():
 
 def test_layout_draws_are_seeded_and_the_splits_disjoint():
     def names(split, seed):
-        env = warehouse.parallel_env(layouts=SPEC, split=split)
+        env = warehouse.parallel_env(layouts=SPEC, split=split, layout_info=True)
         first = env.reset(seed=seed)[1]["robot_0"]["layout"]
         return [first] + [env.reset()[1]["robot_0"]["layout"] for _ in range(30)]
 
@@ -151,16 +151,20 @@ def test_layout_draws_are_seeded_and_the_splits_disjoint():
     for name in train[:5]:  # every drawn name loads, with the optimum the infos state
         layout = warehouse.load_map(name)
         assert 5 <= layout.height <= 7 and 1 <= layout.n_pieces <= 3
-    env = warehouse.parallel_env(layouts=SPEC)
+    env = warehouse.parallel_env(layouts=SPEC, layout_info=True)
     info = env.reset(seed=3)[1]["robot_0"]
-    assert info["optimum"] == warehouse.solve(info["layout"]).total_return
+    assert info["optimum"] == warehouse.solve(info["layout"]).total_return == env.optimum()
+    plain = warehouse.parallel_env(layouts=SPEC)  # the default: the level only, no solver run
+    info = plain.reset(seed=3)[1]["robot_0"]
+    assert set(info) == {"position", "carrying", "blocked", "bumped", "steps", "level"}
+    assert plain.layout == env.layout and plain.optimum() == env.optimum()
 
 
 def test_a_list_of_maps_and_a_folder_are_sources(tmp_path):
     for name in ("simple_1", "simple_3"):
         (tmp_path / f"{name}.txt").write_text(warehouse.format_layout(warehouse.load_map(name)))
     for spec in (["simple_1", "simple_3"], str(tmp_path), "simple_1,simple_3"):
-        env = warehouse.parallel_env(layouts=spec)
+        env = warehouse.parallel_env(layouts=spec, layout_info=True)
         env.reset(seed=0)
         seen = {env.reset()[1]["robot_0"]["optimum"] for _ in range(20)}
         assert seen == {188.0, 584.0}
@@ -213,50 +217,6 @@ def test_api_checkers_pass_with_a_new_layout_every_episode():
 
 
 @pytest.mark.parametrize(
-    "kwargs",
-    [
-        dict(map="complex_4"),
-        dict(layouts=SPEC + ":n64"),
-        dict(layouts=SPEC + ":n64", observation="agnostic", observation_max=(7, 7, 3)),
-        dict(layouts=SPEC + ":n64", collect="action", piece_motion=0.3),
-        dict(layouts=["simple_1", "complex_4"], split="test"),
-    ],
-)
-def test_the_vector_env_equals_sync_vector_env(kwargs):
-    n = 6
-    vec = warehouse.vector_env(n, max_steps=30, **kwargs)
-    sync = gymnasium.vector.SyncVectorEnv(
-        [lambda: warehouse.PieceCollectEnv(max_steps=30, **kwargs) for _ in range(n)]
-    )
-    obs_v, info_v = vec.reset(seed=7)
-    obs_s, info_s = sync.reset(seed=7)
-    assert np.array_equal(obs_v, obs_s)
-    rng = np.random.default_rng(1)
-    ends = 0
-    for _ in range(150):
-        actions = rng.integers(0, vec.single_action_space.n, n)
-        out_v, out_s = vec.step(actions), sync.step(actions)
-        for a, b in zip(out_v[:4], out_s[:4]):
-            assert np.array_equal(a, b)
-        assert np.array_equal(out_v[4]["steps"], out_s[4]["steps"])
-        assert np.array_equal(out_v[4]["carrying"], out_s[4]["carrying"])
-        ends += int((out_v[2] | out_v[3]).sum())
-    assert ends > n  # autoresets happened
-    if "layouts" in kwargs:
-        assert vec.optimum(0) == warehouse.solve(vec.layout(0)).total_return or kwargs.get(
-            "collect"
-        )
-
-
-def test_the_vector_env_holds_fleets():
-    vec = warehouse.vector_env(4, map="fleet_3", max_steps=20)
-    obs, _ = vec.reset(seed=0)
-    assert obs.shape == (4, 3, 42) and vec.action_space.shape == (4, 3)
-    obs, reward, term, trunc, info = vec.step(np.zeros((4, 3), dtype=np.int64))
-    assert reward.shape == (4, 3) and term.shape == (4,) and info["carrying"].shape == (4, 3)
-
-
-@pytest.mark.parametrize(
     ("kwargs", "message"),
     [
         (dict(layouts="generated:2x2:p5"), "need 7"),
@@ -304,13 +264,14 @@ def test_rendering_draws_pieces_where_they_moved():
 
 
 def test_torchrls_wrapper_takes_a_new_layout_every_episode_with_numeric_infos():
-    """TorchRL's PettingZooWrapper keeps numeric infos only: layout_info=False drops the name
-    and keeps the level, from which the same layout is rebuilt."""
+    """TorchRL's PettingZooWrapper, with its defaults, keeps numeric infos only: the env's
+    default (layout_info=False) leaves the name out and keeps the level, from which the same
+    layout is rebuilt."""
     pytest.importorskip("torchrl")
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
-    base = warehouse.parallel_env(layouts=SPEC, layout_info=False, max_steps=20)
-    env = PettingZooWrapper(base, categorical_actions=True)
+    base = warehouse.parallel_env(layouts=SPEC, max_steps=20)
+    env = PettingZooWrapper(base)
     env.set_seed(0)
     rollout = env.rollout(60, break_when_any_done=False)
     levels = rollout.get(("next", "robot", "info", "level"))[:, 0].unique()
@@ -319,5 +280,5 @@ def test_torchrls_wrapper_takes_a_new_layout_every_episode_with_numeric_infos():
     for level in levels.tolist():
         layout = source.layout(int(level))
         assert warehouse.load_map(layout.name) == layout
-    info = warehouse.parallel_env(layouts=SPEC).reset(seed=5)[1]["robot_0"]
+    info = warehouse.parallel_env(layouts=SPEC, layout_info=True).reset(seed=5)[1]["robot_0"]
     assert info["layout"] == source.layout(info["level"]).name

@@ -294,7 +294,7 @@ def test_the_snippets_of_ecosystem_md_run(torchrl):
     block only when SuperSuit is installed."""
     text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 5
+    assert len(blocks) == 6
     namespace: dict = {}
     for block in blocks:
         if "import supersuit" in block and importlib.util.find_spec("supersuit") is None:
@@ -302,6 +302,7 @@ def test_the_snippets_of_ecosystem_md_run(torchrl):
         exec(compile(block, "docs/ECOSYSTEM.md", "exec"), namespace)
     assert namespace["td"].batch_size == (60,), "the AEC rollout ran"
     assert namespace["observation"].shape == (3 * 9 + 4 + 2,)
+    assert namespace["rollout"].batch_size == (8, 50), "the vector env's rollout ran"
 
 
 def test_supersuit_vector_env_needs_robots_that_stay():
