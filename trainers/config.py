@@ -275,9 +275,10 @@ class TrainConfig:
                 f"double = true is for agent = dqn; {self.agent} (TorchRL's QMixerLoss) "
                 "takes the target network's own greedy action"
             )
-        _int("vision", self.vision, 0)
-        if self.vision and self.vision % 2 == 0:
-            raise ConfigError(f"vision must be 0 or a positive odd integer, got {self.vision}")
+        k = self.vision
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0 or (k and k % 2 == 0):
+            # the world's own message (warehouse.ObservationConfig), word for word
+            raise ConfigError(f"vision must be 0 or a positive odd integer, got {k!r}")
         if self.n_robots is not None:
             _int("n_robots", self.n_robots, 1)
         if self.warmup_episodes is not None:

@@ -15,7 +15,7 @@ import torch
 
 from .agents import checkpoint_kind, kind_of
 from .config import ConfigError, TrainConfig
-from .errors import require_tensorboard
+from .errors import Interrupted, require_tensorboard, resume_hint
 from .evaluation import optimal_entry
 from .runs.rundir import RunDir
 from .worlds import check_robots, make_world
@@ -64,6 +64,8 @@ def _run_new(config: TrainConfig, run: RunDir, world) -> TrainResult:
     except ValueError:
         run.undo_create()
         raise
+    except KeyboardInterrupt as stop:
+        raise _with_hint(stop, run) from None
 
 
 def _deterministic() -> None:
@@ -139,7 +141,16 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None, note=Non
     if note is not None:
         start = f"after episode {done}" if done else "from the start (no checkpoint yet)"
         note(f"resuming {run.path} {start}, up to episode {config.episodes}")
-    return _run(config, run, world, state)
+    try:
+        return _run(config, run, world, state)
+    except KeyboardInterrupt as stop:
+        raise _with_hint(stop, run) from None
+
+
+def _with_hint(stop: KeyboardInterrupt, run: RunDir) -> KeyboardInterrupt:
+    """A Ctrl-C during a run, saying how to resume it (the folder is kept: a resume goes on
+    from its last checkpoint, or from the start)."""
+    return stop if isinstance(stop, Interrupted) else Interrupted(resume_hint(run.path))
 
 
 def _tensorboard(run: RunDir):

@@ -516,15 +516,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ArithmeticError as error:  # a computation that diverged, e.g. a plugin's training
         print(f"warehouse: error: {error}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        return _interrupted()
+    except KeyboardInterrupt as stop:
+        return _interrupted(getattr(stop, "hint", None))
     return status if isinstance(status, int) else 0
 
 
-def _interrupted() -> int:
+def _interrupted(hint: str | None = None) -> int:
     """Ctrl-C: one line and exit status 130 (the command's entry point, warehouse_command.py,
-    then ignores a second Ctrl-C while the interpreter exits)."""
-    print("warehouse: interrupted", file=sys.stderr)
+    then ignores a second Ctrl-C while the interpreter exits); a command's ``hint`` (how to
+    go on, e.g. the resume command of a training run) ends the line."""
+    print("warehouse: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
     return 130
 
 

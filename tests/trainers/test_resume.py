@@ -355,3 +355,77 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return True
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path):
+    """Ctrl-C ends a training run in one line that says how to go on; that command finishes
+    the run."""
+    run = tmp_path / "run"
+    args = ["train", "--map", "simple_1", "--episodes", "40", "--checkpoint-every", "2",
+            "--no-plot", "--quiet", "--out", str(run)]  # fmt: skip
+    process = _cli(
+        *args, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    start = time.time()
+    while not (run / "checkpoint.pt").exists():
+        assert process.poll() is None and time.time() - start < 120, process.stderr.read()
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    line = stderr.strip().splitlines()[-1]
+    assert line == f"warehouse: interrupted; resume with: warehouse train --resume {run}", stderr
+    again = _cli(*line.split("resume with: warehouse ", 1)[1].split())
+    stdout, stderr = again.communicate(timeout=240)
+    assert again.returncode == 0, stderr
+    assert "resuming" in stdout and (run / "summary.json").exists()
+
+
+PPO_ARGS = ["--map", "fleet_corridor", "--preset", "ppo", "--frames-per-batch", "400",
+            "--quiet", "--no-plot"]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("agent", "episodes", "every"),
+    # the first checkpoints at which one of the two robots has reached the goal (seed 0)
+    [("ippo", 48, 44), ("mappo", 30, 12)],
+)
+def test_an_actor_critic_killed_mid_episode_resumes_exactly(tmp_path, agent, episodes, every, cli):
+    """Killed after a checkpoint taken mid-episode, with a robot already at the goal: the
+    resumed run continues that episode and equals the uninterrupted run, metrics and every
+    saved tensor (the collector once started a fresh episode instead)."""
+    from warehouse.cli import main
+
+    args = ["train", "--agent", agent, *PPO_ARGS, "--episodes", str(episodes),
+            "--checkpoint-every", str(every)]  # fmt: skip
+    reference = tmp_path / "ref"
+    assert main([*args, "--out", str(reference)]) == 0
+    out = tmp_path / "killed"
+    process = _Forked(*args, "--out", str(out))
+    _kill_when(process, (out / "checkpoint.pt").exists)
+    snapshot = load_checkpoint(out / "checkpoint.pt")
+    assert 0 < sum(snapshot["world"]["active"]) < 2, "a robot had left at the checkpoint"
+    code, _, stderr = cli("train", "--resume", str(out))
+    assert code == 0, stderr
+    assert _metrics_without_wall(out / "metrics.csv") == _metrics_without_wall(
+        reference / "metrics.csv"
+    )
+    ref = torch.load(reference / "checkpoint.pt", weights_only=True)
+    got = torch.load(out / "checkpoint.pt", weights_only=True)
+    tensors = _tensors(ref)
+    assert tensors and all(torch.equal(v, _tensors(got)[k]) for k, v in tensors.items())
+
+
+def _tensors(tree, prefix: str = "") -> dict:
+    """Every tensor of a checkpoint, by its path."""
+    if torch.is_tensor(tree):
+        return {prefix: tree}
+    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(
+        tree, (list, tuple)) else ()  # fmt: skip
+    out = {}
+    for key, value in items:
+        out.update(_tensors(value, f"{prefix}/{key}"))
+    return out

@@ -78,6 +78,8 @@ def train(
     robots = len(world.possible_agents)
     episodes = EpisodeLog(1, robots, config.episodes)
     wall_before = 0.0
+    if resume is not None:  # before the collector is built: its first reset continues it
+        world.restore_on_next_reset(resume["world"])
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         collector = Collector(
@@ -94,7 +96,6 @@ def train(
         learner.load_state_dict(resume["learner"])
         episodes.load_state_dict(resume["episodes_log"])
         wall_before = float(resume["wall_s"])
-        world.restore_on_next_reset(resume["world"])  # the collector's first reset continues it
     progress = Progress(config.episodes, enabled=not config.quiet, initial=int(episodes.count[0]))
     start = time.perf_counter()
 

@@ -56,6 +56,19 @@ class WarehouseWrapper(PettingZooWrapper):
         self._info_width = column
         self._info_dtype = next(iter(info.values())).dtype if column else torch.float32
 
+    def _reset_parallel(self, **kwargs):
+        """The env's reset; an episode it continues (a checkpoint's, in which robots have
+        left) gives those robots what a step gives them: a zero observation and zero infos
+        (their mask is False, from ``agents``)."""
+        observations, infos = super()._reset_parallel(**kwargs)
+        names = self._env.possible_agents
+        if len(observations) < len(names):
+            zero = np.zeros_like(next(iter(observations.values())))
+            blank = {k: np.zeros_like(v) for k, v in next(iter(infos.values())).items()}
+            observations = {a: observations.get(a, zero) for a in names}
+            infos = {a: infos.get(a, blank) for a in names}
+        return observations, infos
+
     def _update_action_mask(self, td, observation_dict, info_dict):
         return observation_dict, info_dict  # the warehouse has no action masks
 
