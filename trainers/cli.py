@@ -317,14 +317,22 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     if args.fps is not None and not 0 < args.fps <= 1000:
         raise ConfigError(f"--fps must be a number in (0, 1000], got {args.fps}")
     agent = load_agent(args.run_dir, warn=_warn)  # once: a checkpoint holds the memory too
+    if args.render == "human":
+        _say_if_no_display()
     explicit = args.layouts is not None or args.split is not None or args.json
     many = explicit or agent.config.layouts is not None
     if args.episodes is None:
         args.episodes = 200 if many else 1
     if many:
+        watch = (
+            Watch(args.render, args.gif, args.fps, args.scale) if args.render or args.gif else None
+        )
+        if watch is not None and args.json:
+            raise ConfigError("--json prints one JSON object; drop --render / --gif to use it")
         for line in evaluate_layouts_run(
-            args.run_dir, args.layouts, args.split, args.episodes, args.json, explicit, agent
-        ):
+            args.run_dir, args.layouts, args.split, args.episodes, args.json, explicit, agent,
+            watch,
+        ):  # fmt: skip
             print(line)
         return
     for line in evaluate_run(
@@ -340,6 +348,20 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         agent=agent,
     ):
         print(line)
+
+
+def _say_if_no_display() -> None:
+    """One warning line when ``--render human`` can show nothing (no display), instead of the
+    window's Python warning."""
+    import warnings
+
+    from warehouse.render import NoDisplayWarning, no_display
+
+    reason = no_display()
+    if reason is not None:
+        _warn(reason.replace("render_mode='human'", "--render human").replace(
+            "render_mode='ansi' or 'rgb_array'", "--render ansi or --gif FILE"))  # fmt: skip
+        warnings.filterwarnings("ignore", category=NoDisplayWarning)
 
 
 def evaluate_run(
@@ -415,6 +437,48 @@ def evaluate_run(
         yield f"animation written to {gif} ({len(frames)} frames)"
 
 
+@dataclasses.dataclass(frozen=True)
+class Watch:
+    """How ``warehouse evaluate --layouts`` shows its episodes: ``render`` ``"ansi"`` (each
+    step's grid among the lines) or ``"human"`` (a live window), and/or a ``gif`` file."""
+
+    render: str | None = None
+    gif: str | None = None
+    fps: float | None = None
+    scale: int = 2
+
+
+def watch_layouts(agent, layouts: list, watch: Watch) -> Iterator[str]:
+    """Replay the greedy policy once on each of ``layouts``, shown as ``watch`` says: the
+    same episodes the grade above counted (the policy and each layout are deterministic)."""
+    import time
+
+    from .evaluation import run_greedy_episode
+    from .worlds import WorldSpec
+
+    frames: list | None = [] if watch.gif else None
+    spec = WorldSpec.of(agent.config)
+    for layout in layouts:
+        world = spec.build(render_mode=watch.render, layout=layout)
+        if watch.render == "human":
+            world.metadata = {**world.metadata, "render_fps": watch.fps or 4}
+        start = len(frames) if frames is not None else 0
+        episode = run_greedy_episode(world, agent.act, render=watch.render == "ansi", rgb=frames)
+        world.close()
+        if frames is not None:
+            frames[start:] = [(f, f"{layout.name}  {c}") for f, c in frames[start:]]
+        if watch.render == "ansi":
+            yield f"-- {layout.name}"
+            for frame in episode.frames:
+                yield frame
+                if watch.fps:
+                    time.sleep(1.0 / watch.fps)
+    if watch.gif:
+        write_gif(frames, watch.gif, scale=watch.scale)
+        shown = count(len(layouts), "layout")
+        yield f"animation written to {watch.gif} ({len(frames)} frames, {shown})"
+
+
 def evaluate_layouts_run(
     path: str | Path,
     layouts: str | None,
@@ -423,18 +487,20 @@ def evaluate_layouts_run(
     as_json: bool = False,
     explicit: bool = True,
     agent=None,
+    watch: Watch | None = None,
 ) -> Iterator[str]:
     """Lines of ``warehouse evaluate RUN --layouts SOURCE --split S``: the greedy policy on
     ``episodes`` layouts (distinct levels of a generator spec's split; every map of a list),
     per layout and overall (:func:`trainers.heldout.evaluate_layouts`); ``as_json``: one
     JSON object. Without ``layouts``, a many-maps run is graded on its own source; ``agent``:
-    the run's :class:`~trainers.agents.LoadedAgent` when already loaded."""
+    the run's :class:`~trainers.agents.LoadedAgent` when already loaded; ``watch``: then show
+    each graded episode (:func:`watch_layouts`)."""
     import json
 
     import warehouse
 
     from .agents import load_agent
-    from .heldout import evaluate_layouts, heldout_layouts
+    from .heldout import evaluate_layouts, heldout_layouts, misfits
 
     agent = agent if agent is not None else load_agent(path, warn=_warn)
     config = agent.config
@@ -462,13 +528,22 @@ def evaluate_layouts_run(
     except (ValueError, warehouse.MapError) as error:
         raise ConfigError(f"--layouts: {error}") from None
     chosen = heldout_layouts(source, split or "test", episodes)
+    skipped = misfits(config, chosen)
+    if skipped and len(skipped) < len(chosen):  # grade the others, and say which were left out
+        chosen = [layout for layout in chosen if layout.name not in skipped]
+    else:
+        skipped = {}  # none fit: evaluate_layouts refuses, naming the first
     report = evaluate_layouts(agent.network, config, chosen)
+    if skipped:
+        report["skipped"] = skipped
     report = {"source": source.spec, "split": split or "test", **report}
     if as_json:
         yield json.dumps(report)
         return
     if not explicit:
         yield f"note: {path} trained on many maps; grading it on {source.spec} (test split)"
+    for reason in skipped.values():
+        yield f"note: skipped {reason}"
     for row in report["layouts"]:
         yield (
             f"{row['layout']} ({row['size']}, {count(row['pieces'], 'piece')}): "
@@ -482,6 +557,8 @@ def evaluate_layouts_run(
         f"{report['delivered_fraction']:.1%}, mean return {report['return_ratio']:.1%} of "
         "the optimum"
     )
+    if watch is not None:
+        yield from watch_layouts(agent, chosen, watch)
 
 
 def write_gif(frames: list, path: str, duration_ms: int = 250, scale: int = 2) -> None:

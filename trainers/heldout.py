@@ -33,32 +33,41 @@ def heldout_layouts(source: LayoutSource, split: str, count: int) -> list[wareho
     return list(source.maps)
 
 
-def check_fits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> None:
-    """Refuse, in one line, layouts the run's observation cannot be fed: a thesis observation
-    (tied to its map's pieces and size) on any other map, an agnostic one smaller than a map."""
+def misfits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> dict[str, str]:
+    """Why the run's observation cannot be fed each layout that it cannot (by name): a
+    thesis observation (tied to its map's pieces and size) on any other map, another robot
+    count, an agnostic one smaller than the map."""
     limits = warehouse.types.observation_max_of(config.observation_max)
     own = set()
     if config.observation == "thesis":  # the maps it trained on, and only those
         trained = [config.map] if config.layouts is None else config.layouts
         own = {layout.rows for layout in warehouse.layout_source(trained).first(10**6)}
+    found = {}
     for layout in layouts:
         if config.observation == "thesis" and layout.rows not in own:
-            raise ConfigError(
-                f"layouts: {layout.name} is not the map this run trained on; the thesis "
-                "observation (its pieces array and position) is tied to that map, other "
-                "layouts need a run with observation = agnostic"
+            found[layout.name] = (
+                f"{layout.name} is not the map this run trained on; the thesis observation "
+                "(its pieces array and position) is tied to that map, other layouts need a "
+                "run with observation = agnostic"
             )
-        if layout.n_robots != 1:
-            raise ConfigError(f"layouts: {layout.name} has {layout.n_robots} robots; the run "
-                              "trained one")  # fmt: skip
-        if config.observation == "agnostic" and (
+        elif layout.n_robots != 1:
+            found[layout.name] = f"{layout.name} has {layout.n_robots} robots; the run trained one"
+        elif config.observation == "agnostic" and (
             layout.height > limits[0] or layout.width > limits[1] or (layout.n_pieces > limits[2])
         ):
-            raise ConfigError(
-                f"layouts: {layout.name} is {layout.height}x{layout.width} with "
-                f"{layout.n_pieces} pieces, beyond the run's agnostic observation "
-                f"(observation_max {config.observation_max})"
+            found[layout.name] = (
+                f"{layout.name} is {layout.height}x{layout.width} with {layout.n_pieces} "
+                f"pieces, beyond the run's agnostic observation (observation_max "
+                f"{config.observation_max})"
             )
+    return found
+
+
+def check_fits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> None:
+    """Refuse, in one line, the first layout the run's observation cannot be fed
+    (:func:`misfits`)."""
+    for reason in misfits(config, layouts).values():
+        raise ConfigError(f"layouts: {reason}")
 
 
 def evaluate_layouts(

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 
 import numpy as np
 
@@ -95,11 +96,24 @@ def to_rgb(layout: Layout, state: State, world: int = 0, cell: int = CELL_PIXELS
     return image
 
 
+#: matplotlib's backends that draw to files or memory only.
+_NO_SCREEN = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
+
+
+class NoDisplayWarning(UserWarning):
+    """``render_mode="human"`` with a matplotlib backend that shows nothing (no display)."""
+
+
 class Window:
-    """A matplotlib window for ``render_mode="human"`` (matplotlib is imported here)."""
+    """A matplotlib window for ``render_mode="human"`` (matplotlib is imported here); it
+    warns once (:class:`NoDisplayWarning`) when the backend can show nothing."""
 
     def __init__(self, title: str, fps: float) -> None:
         import matplotlib.pyplot as plt
+
+        reason = no_display()
+        if reason is not None:
+            warnings.warn(reason, NoDisplayWarning, stacklevel=4)
 
         self._plt = plt
         self._pause = 1.0 / fps
@@ -125,6 +139,21 @@ class Window:
 
     def close(self) -> None:
         self._plt.close(self._figure)
+
+
+def no_display() -> str | None:
+    """Why a ``render_mode="human"`` window would show nothing (matplotlib's backend draws
+    to no screen: no display, or ``MPLBACKEND=Agg``), or None when it can show one."""
+    import matplotlib
+
+    backend = matplotlib.get_backend().lower()
+    if backend in _NO_SCREEN:
+        return (
+            f"render_mode='human' shows nothing: matplotlib's backend is {backend!r} (no "
+            "display); use render_mode='ansi' or 'rgb_array', or set MPLBACKEND to a "
+            "window backend"
+        )
+    return None
 
 
 class TextWindow:

@@ -218,3 +218,33 @@ def _observation_size(config, layout) -> int:
         vision=config.vision,
     )  # fmt: skip
     return env.observation_space("robot_0").shape[0]
+
+
+def test_a_generalist_is_watched_and_a_map_too_large_is_skipped(tmp_path, cli):
+    """``evaluate --layouts FOLDER --render ansi --gif F``: every map that fits is graded and
+    shown (its frames among the lines, and in the GIF); one beyond the run's observation is
+    named in a note and left out, not a reason to refuse the others."""
+    run = train(tiny_config(tmp_path / "run", episodes=10)).run_dir
+    folder = tmp_path / "maps"
+    folder.mkdir()
+    small = [warehouse.generate_map(4, 4, 1, seed=s) for s in (3, 4)]
+    for layout in small:
+        (folder / f"{layout.name}.txt").write_text(warehouse.format_layout(layout))
+    (folder / "big.txt").write_text(warehouse.format_layout(warehouse.load_map("simple_3")))
+    gif = tmp_path / "watch.gif"
+    code, out, err = cli("evaluate", run, "--layouts", folder, "--render", "ansi", "--gif", gif)
+    assert code == 0, err
+    assert "note: skipped big is 5x5 with 3 pieces" in out
+    assert "2 layouts of" in out
+    for layout in small:
+        assert f"-- {layout.name}" in out  # its frames follow
+    frames = out.split(f"-- {small[0].name}", 1)[1]
+    assert "G" in frames and "step" in out and gif.exists() and gif.stat().st_size > 0
+    code, _, err = cli("evaluate", run, "--layouts", folder, "--json", "--render", "ansi")
+    assert code == 2 and "drop --render" in err
+    code, out, err = cli("evaluate", run, "--layouts", folder, "--render", "human")  # Agg here
+    assert code == 0 and "2 layouts of" in out, err
+    assert err.strip().splitlines() == [
+        "warehouse: warning: --render human shows nothing: matplotlib's backend is 'agg' (no "
+        "display); use --render ansi or --gif FILE, or set MPLBACKEND to a window backend"
+    ]

@@ -215,15 +215,21 @@ def test_two_human_windows_in_one_process(monkeypatch):
     import matplotlib
 
     matplotlib.use("Agg")
+    from warehouse.render import NoDisplayWarning
+
     first = warehouse.parallel_env(map="simple_3", render_mode="human")
     second = warehouse.parallel_env(map="simple_3", render_mode="human")
-    first.reset(seed=0)
+    with pytest.warns(NoDisplayWarning, match="shows nothing: matplotlib's backend is 'agg'"):
+        first.reset(seed=0)  # Agg draws to no screen: said, not silent
     second.reset(seed=0)
+    figures = {first._viewer._figure, second._viewer._figure}
+    assert len(figures) == 2  # each env its own figure
     first.close()
     del first
     third = warehouse.parallel_env(map="simple_3", render_mode="human")
     third.reset(seed=0)
     third.step({"robot_0": warehouse.RIGHT})
+    assert third._viewer._figure not in figures and second._viewer._figure in figures
     second.close()
     third.close()
 
