@@ -536,12 +536,15 @@ def evaluate_layouts_run(
     report = evaluate_layouts(agent.network, config, chosen)
     if skipped:
         report["skipped"] = skipped
-    report = {"source": source.spec, "split": split or "test", **report}
+    # a list of maps is its own split: no "test" label on a user's own maps
+    listed = isinstance(source, warehouse.layouts.MapListSource)
+    report = {"source": source.spec, "split": None if listed else split or "test", **report}
     if as_json:
         yield json.dumps(report)
         return
     if not explicit:
-        yield f"note: {path} trained on many maps; grading it on {source.spec} (test split)"
+        where = "" if listed else " (test split)"
+        yield f"note: {path} trained on many maps; grading it on {source.spec}{where}"
     for reason in skipped.values():
         yield f"note: skipped {reason}"
     for row in report["layouts"]:
@@ -552,7 +555,8 @@ def evaluate_layouts_run(
             f"{count(row['optimal_steps'], 'step')}"
         )
     yield (
-        f"{count(report['episodes'], 'layout')} of {source.spec} ({report['split']}): "
+        f"{count(report['episodes'], 'layout')} of {source.spec}"
+        f"{'' if listed else ' (' + report['split'] + ')'}: "
         f"{report['optimal_fraction']:.1%} optimally performed, every piece delivered on "
         f"{report['delivered_fraction']:.1%}, mean return {report['return_ratio']:.1%} of "
         "the optimum"

@@ -109,3 +109,27 @@ def test_a_run_off_a_terminal_prints_a_progress_line_every_interval():
         {"return": 1.0, "epsilon": 1.0, "pieces": 0}
     )
     assert quiet.getvalue() == ""
+
+
+def test_the_eta_follows_the_recent_pace_and_ppo_shows_no_epsilon(monkeypatch):
+    """A run whose first episodes were fast (a warm-up) and later ones slow: the ETA reads
+    the last 30 s, not the whole run's average."""
+    import io
+    import time
+
+    from trainers.runs.progress import Progress
+
+    clock = [0.0]
+    monkeypatch.setattr(time, "perf_counter", lambda: clock[0])
+    stream = io.StringIO()
+    progress = Progress(200, interval=5.0, stream=stream, epsilon=False)
+    row = {"return": 1.0, "epsilon": 0.3, "pieces": 0}
+    for _ in range(100):  # 100 episodes in 10 s
+        clock[0] += 0.1
+        progress.update(row)
+    for _ in range(20):  # then 2 s each: 40 s
+        clock[0] += 2.0
+        progress.update(row)
+    last = stream.getvalue().splitlines()[-1]
+    # 81 episodes left at 2 s each; the whole run's average (119 in 48 s) would say 33 s
+    assert last == "episode 119/200: return 1, pieces 0, 48 s elapsed, ETA 162 s", last

@@ -235,7 +235,7 @@ def test_a_generalist_is_watched_and_a_map_too_large_is_skipped(tmp_path, cli):
     code, out, err = cli("evaluate", run, "--layouts", folder, "--render", "ansi", "--gif", gif)
     assert code == 0, err
     assert "note: skipped big is 5x5 with 3 pieces" in out
-    assert "2 layouts of" in out
+    assert "2 layouts of" in out and "(test)" not in out  # a list is its own split
     for layout in small:
         assert f"-- {layout.name}" in out  # its frames follow
     frames = out.split(f"-- {small[0].name}", 1)[1]

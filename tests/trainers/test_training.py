@@ -262,7 +262,11 @@ def test_evaluate_refuses_truncated_foreign_and_malicious_files(tmp_path, cli):
     torch_malicious = tmp_path / "malicious_zip.pt"
     torch.save({"format": "warehouse-checkpoint", "x": Exploit()}, torch_malicious)
     marker.unlink(missing_ok=True)
+    text = tmp_path / "notes.pt"
+    text.write_text("episode,return\n1,-500\n")  # a text file (it was a traceback)
     for path, message in [
+        (text, "not a warehouse checkpoint (not a torch file"),
+        (result.run_dir / "metrics.csv", "not a warehouse checkpoint (not a torch file"),
         (truncated, "not a warehouse checkpoint (truncated"),
         (random_bytes, "not a warehouse checkpoint"),
         (foreign, "not a warehouse checkpoint"),

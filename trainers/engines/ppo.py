@@ -96,7 +96,9 @@ def train(
         learner.load_state_dict(resume["learner"])
         episodes.load_state_dict(resume["episodes_log"])
         wall_before = float(resume["wall_s"])
-    progress = Progress(config.episodes, enabled=not config.quiet, initial=int(episodes.count[0]))
+    progress = Progress(
+        config.episodes, enabled=not config.quiet, initial=int(episodes.count[0]), epsilon=False
+    )
     start = time.perf_counter()
 
     def checkpoint() -> None:

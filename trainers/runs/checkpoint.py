@@ -85,10 +85,23 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{path}: no such checkpoint file")
     with contextlib.suppress(ImportError):  # older checkpoints hold TensorDicts, which
         import tensordict  # noqa: F401  (load once tensordict is imported)
+    with open(path, "rb") as handle:  # torch.save writes a zip archive (a pickle before 1.6)
+        head = handle.read(4)
+    if head[:2] != b"PK" and head[:1] != b"\x80":
+        raise CheckpointError(
+            f"{path}: not a warehouse checkpoint (not a torch file: a checkpoint is the zip "
+            "archive torch.save writes)"
+        )
+    if head[:2] == b"PK" and not zipfile.is_zipfile(path):
+        raise CheckpointError(f"{path}: not a warehouse checkpoint (truncated or corrupt zip)")
     try:
         with warnings.catch_warnings():  # torch warns about legacy pickles; we say it below
             warnings.simplefilter("ignore")
             data = torch.load(path, map_location="cpu", weights_only=True)
+    except (IndexError, KeyError, TypeError, AttributeError) as error:  # a damaged pickle
+        raise CheckpointError(
+            f"{path}: not a warehouse checkpoint (corrupt: {type(error).__name__})"
+        ) from None
     except pickle.UnpicklingError as error:
         if "Weights only load failed" in str(error):
             found = re.search(r"GLOBAL (\S+)", str(error))

@@ -5,10 +5,17 @@ from __future__ import annotations
 import sys
 
 
+#: The plain line's ETA reads the pace of the episodes of the last this many seconds: a run's
+#: early episodes (a random warm-up, short learned ones) are no guide to its later ones.
+PACE_WINDOW_S = 30.0
+
+
 class Progress:
     """Progress of one run's ``total`` episodes when ``enabled``: tqdm when the stream
     (stderr) is a terminal, else one plain line every ``interval`` seconds (logs, CI, a
-    notebook's captured output), so a long run is never silent."""
+    notebook's captured output), so a long run is never silent. The line's ETA comes from the
+    recent pace (:data:`PACE_WINDOW_S`; tqdm smooths its own). ``epsilon``: show the
+    exploration rate (False for learners without one, the actor-critics)."""
 
     def __init__(
         self,
@@ -17,14 +24,17 @@ class Progress:
         initial: int = 0,
         interval: float = 5.0,
         stream=None,
+        epsilon: bool = True,
     ) -> None:
         import time
+        from collections import deque
 
         self._bar = None
         self._stream = stream if stream is not None else sys.stderr
         self.total, self.done, self._initial = total, initial, initial
-        self.interval, self.enabled = interval, enabled
+        self.interval, self.enabled, self.epsilon = interval, enabled, epsilon
         self._start = self._last = time.perf_counter()
+        self._pace = deque([(self._start, initial)])  # (time, episodes done) samples
         if enabled and self._stream.isatty():
             from tqdm import tqdm
 
@@ -37,23 +47,25 @@ class Progress:
 
         self.done += 1
         if self._bar is not None:
-            self._bar.set_postfix(
-                ret=f"{row['return']:.0f}",
-                eps=f"{row['epsilon']:.3f}",
-                pieces=row["pieces"],
-                refresh=False,
-            )
+            shown = {"ret": f"{row['return']:.0f}"}
+            if self.epsilon:
+                shown["eps"] = f"{row['epsilon']:.3f}"
+            self._bar.set_postfix(**shown, pieces=row["pieces"], refresh=False)
             self._bar.update(1)
             return
         now = time.perf_counter()
         if self.enabled and now - self._last >= self.interval:
             self._last = now
-            elapsed = now - self._start
-            rate = (self.done - self._initial) / elapsed if elapsed > 0 else 0.0
+            self._pace.append((now, self.done))
+            while len(self._pace) > 2 and now - self._pace[1][0] >= PACE_WINDOW_S:
+                self._pace.popleft()  # keep one sample at least the window old
+            then, done_then = self._pace[0]
+            rate = (self.done - done_then) / (now - then) if now > then else 0.0
             eta = f"ETA {(self.total - self.done) / rate:.0f} s" if rate > 0 else "ETA unknown"
+            epsilon = f"epsilon {row['epsilon']:.3f}, " if self.epsilon else ""
             print(
-                f"episode {self.done}/{self.total}: return {row['return']:.0f}, epsilon "
-                f"{row['epsilon']:.3f}, pieces {row['pieces']}, {elapsed:.0f} s elapsed, {eta}",
+                f"episode {self.done}/{self.total}: return {row['return']:.0f}, {epsilon}"
+                f"pieces {row['pieces']}, {now - self._start:.0f} s elapsed, {eta}",
                 file=self._stream,
                 flush=True,
             )
