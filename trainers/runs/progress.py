@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 
-
 #: The plain line's ETA reads the pace of the episodes of the last this many seconds: a run's
 #: early episodes (a random warm-up, short learned ones) are no guide to its later ones.
 PACE_WINDOW_S = 30.0
