@@ -72,6 +72,12 @@ LIBRARY_EXAMPLES = [
         rf"greedy return {R}, optimum 188",
     ),
     (
+        "sb3_vector.py",
+        ["--steps", "1", "--n-steps", "32"],
+        "stable_baselines3",
+        rf"greedy return {R}, optimum 188",
+    ),
+    (
         "supersuit_ppo_fleet.py",
         ["--steps", "1", "--n-steps", "32", "--max-steps", "50"],
         "supersuit",
@@ -114,6 +120,42 @@ def test_library_example_runs(script, args, needs, last_line, tmp_path, monkeypa
     out = run_example_here(script, *args, cwd=tmp_path, monkeypatch=monkeypatch, capsys=capsys)
     lines = out.strip().splitlines()
     assert lines and re.fullmatch(last_line, lines[-1]), lines[-1:]
+
+
+def test_the_sb3_adapter_equals_sb3s_own_vec_env_over_the_single_env():
+    """``examples/sb3_vector.py``'s ``WarehouseVecEnv`` steps as SB3's ``DummyVecEnv`` over
+    ``PieceCollectEnv`` does: observations, rewards, dones, terminal observations and
+    time-limit flags, through resets, on a new layout every episode."""
+    pytest.importorskip("stable_baselines3")
+    import numpy as np
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import warehouse
+
+    spec = importlib.util.spec_from_file_location("sb3_vector", EXAMPLES / "sb3_vector.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    kwargs = dict(layouts="generated:5-6x5-6:p1-2:w0.2:n32", max_steps=12)
+    ours = module.WarehouseVecEnv(4, **kwargs)
+    theirs = DummyVecEnv([lambda: warehouse.PieceCollectEnv(**kwargs) for _ in range(4)])
+    ours.seed(3)
+    theirs.seed(3)
+    assert np.array_equal(ours.reset(), theirs.reset())
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(60):
+        actions = rng.integers(0, 4, 4)
+        a, b = ours.step(actions), theirs.step(actions)
+        for x, y in zip(a[:3], b[:3]):
+            assert np.array_equal(x, y)
+        for info_a, info_b in zip(a[3], b[3]):
+            assert ("terminal_observation" in info_a) == ("terminal_observation" in info_b)
+            if "terminal_observation" in info_b:
+                last_a, last_b = info_a["terminal_observation"], info_b["terminal_observation"]
+                assert np.array_equal(last_a, last_b)
+                assert info_a["TimeLimit.truncated"] == info_b["TimeLimit.truncated"]
+        ends += int(a[2].sum())
+    assert ends > 4
 
 
 @pytest.mark.parametrize(
