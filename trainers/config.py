@@ -35,7 +35,8 @@ PPO_AGENTS = ("ippo", "mappo")
 #: field of theirs is refused unless at its default.
 PPO_READS = frozenset(
     {
-        "agent", "map", "vision", "n_robots", "collect", "max_steps", "episodes", "seed",
+        "agent", "map", "vision", "n_robots", "collect", "capacity", "max_steps", "episodes",
+        "seed",
         "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "plot", "observation",
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
         "activation", "lr", "batch_size", "frames_per_batch", "agent_id",
@@ -111,6 +112,10 @@ class TrainConfig:
     collect: str = _role("step", "learning")
     """How pieces are collected: "step" (entering a piece's cell, the thesis) or "action" (only
     the fifth action, COLLECT, does: thesis 6.2.3; the network's output layer has 5 units)."""
+    capacity: int | None = _role(None, "learning")
+    """The most pieces a robot carries (pickup and delivery: the goal is a drop-off,
+    docs/RULES.md section 10.5); None: unlimited, the thesis's rule. One map, not the
+    tabular agent."""
     max_steps: int = _role(500, "learning")
     """Step limit of an episode (truncation)."""
     episodes: int = _role(500, "run")
@@ -281,6 +286,15 @@ class TrainConfig:
             raise ConfigError(f"vision must be 0 or a positive odd integer, got {k!r}")
         if self.n_robots is not None:
             _int("n_robots", self.n_robots, 1)
+        if self.capacity is not None:
+            _int("capacity", self.capacity, 1)
+            if self.agent == "tabular":
+                raise ConfigError(
+                    "capacity is for the network agents and the actor-critics; the Q-table "
+                    "(agent = tabular) indexes the thesis's states"
+                )
+            if self.layouts is not None:
+                raise ConfigError("capacity trains on one map (map = ...), not on layouts")
         if self.warmup_episodes is not None:
             _int("warmup_episodes", self.warmup_episodes, 1)
             if self.agent in ("vdn", "qmix"):

@@ -130,16 +130,18 @@ def make_summary(
         **preset_entries(config),
         **extra,
         "greedy": greedy,
-        "ceiling": _ceiling(layout, config.gamma, config.collect),
-        "optimal": optimal_entry(layout, config.collect),
+        "ceiling": _ceiling(layout, config.gamma, config.collect, config.capacity),
+        "optimal": optimal_entry(layout, config.collect, config.capacity),
     }
 
 
-def optimal_entry(layout: warehouse.Layout, collect: str = "step") -> dict:
+def optimal_entry(
+    layout: warehouse.Layout, collect: str = "step", capacity: int | None = None
+) -> dict:
     """``summary.json``'s ``optimal``: the exact optimum, or ``{"unknown": why}`` on a map
     beyond the exact solver (docs/RULES.md section 5: its limit)."""
     try:
-        optimum = warehouse.solve(layout, collect=collect)
+        optimum = warehouse.solve(layout, collect=collect, capacity=capacity)
     except warehouse.SolverError as error:
         return {"unknown": str(error)}
     if layout.n_robots > 1:
@@ -159,11 +161,13 @@ def optimal_entry(layout: warehouse.Layout, collect: str = "step") -> dict:
     }
 
 
-def _ceiling(layout: warehouse.Layout, gamma: float, collect: str = "step") -> dict | None:
+def _ceiling(
+    layout: warehouse.Layout, gamma: float, collect: str = "step", capacity: int | None = None
+) -> dict | None:
     """What the gamma-discounted optimal policy earns (a fleet's: the joint plan best for the
     discounted team return); None for a map beyond the solvers."""
     try:
-        return warehouse.gamma_ceiling(layout, gamma, collect=collect).as_dict()
+        return warehouse.gamma_ceiling(layout, gamma, collect=collect, capacity=capacity).as_dict()
     except warehouse.SolverError:
         return None
 

@@ -43,7 +43,7 @@ def train(config: TrainConfig, warn=None) -> TrainResult:
         return _run_new(config, RunDir.create(config), None)
     world = make_world(config)
     check_robots(config, len(world.possible_agents))
-    unknown = optimal_entry(world.layout, config.collect).get("unknown")
+    unknown = optimal_entry(world.layout, config.collect, config.capacity).get("unknown")
     if unknown is not None and warn is not None:
         warn(
             f"{unknown}: the run trains, and its greedy episode is graded without an optimum "

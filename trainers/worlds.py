@@ -31,6 +31,7 @@ class WorldSpec:
     collect: str = "step"
     observation: str = "thesis"
     observation_max: str = "10x10:p5"
+    capacity: int | None = None
     kept: warehouse.Layout | None = field(default=None, compare=False, repr=False)
 
     @classmethod
@@ -45,6 +46,7 @@ class WorldSpec:
             config.collect,
             config.observation,
             config.observation_max,
+            config.capacity,
             kept,
         )
 
@@ -53,6 +55,8 @@ class WorldSpec:
         they are the thesis's: the records of runs that predate them stay the same)."""
         settings = asdict(self)
         settings.pop("kept")
+        if self.capacity is None:  # the records of runs that predate it stay the same
+            settings.pop("capacity")
         if self.observation == "thesis":
             settings.pop("observation")
             settings.pop("observation_max")
@@ -73,6 +77,7 @@ class WorldSpec:
                 collect=self.collect,
                 observation=self.observation,
                 observation_max=self.observation_max,
+                capacity=self.capacity,
             )
         except warehouse.MapError as error:
             raise ConfigError(f"map: {error}") from None

@@ -54,6 +54,7 @@ def gamma_ceiling(
     max_steps: int = 500,
     max_states: int = MAX_SOLVER_STATES,
     collect: str = "step",
+    capacity: int | None = None,
 ) -> Ceiling | FleetCeiling:
     """The ceiling of discount ``gamma`` (in (0, 1]) for the robots of ``layout`` (a map, or a
     :class:`~warehouse.World` of one map, whose rewards, step limit and collect rule count; under
@@ -70,15 +71,19 @@ def gamma_ceiling(
         if max_steps != 500:
             raise SolverError("give a World or max_steps=, not both")
         max_steps = layout.max_steps
-        layout, rewards, collect = world_problem(layout, rewards, collect)
+        layout, rewards, collect, capacity = world_problem(layout, rewards, collect, capacity)
     layout = load_map(layout)
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
         raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
     if layout.n_robots != 1:  # the team's: the joint plan best for the discounted team return
+        if capacity is not None:
+            raise SolverError(f"map {layout.name!r}: a fleet's ceiling takes no capacity")
         return fleet_gamma_ceiling(layout, gamma, rewards, max_steps, max_states, collect)
-    optimum = solve(layout, rewards, max_states, collect=collect)
+    optimum = solve(layout, rewards, max_states, collect=collect, capacity=capacity)
     try:
-        table = compile_transitions(layout, rewards, max_states=max_states, collect=collect)
+        table = compile_transitions(
+            layout, rewards, max_states=max_states, collect=collect, capacity=capacity
+        )
     except StateSpaceTooLarge as error:
         raise SolverError(f"{error}; the ceiling is not computed") from None
     if gamma == 1:  # the undiscounted optimum itself
@@ -93,7 +98,7 @@ def gamma_ceiling(
         reached = bool(table.terminated[state, action])
         state = int(table.next_state[state, action])
         steps += 1
-    pieces = int(table.carrying[state])
+    pieces = int(table.gathered[state])
     result = classify(reached, pieces, steps, layout.n_pieces, optimum.min_steps)
     return Ceiling(float(gamma), total, steps, pieces, reached, result)
 

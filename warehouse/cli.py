@@ -182,7 +182,7 @@ def _show(layout: Layout, args: argparse.Namespace) -> None:
         f"{count(layout.n_robots, 'robot')}"
     )
     print("\n".join(layout.rows))
-    plan = solve(layout, collect=args.collect)
+    plan = solve(layout, collect=args.collect, capacity=args.capacity)
     if isinstance(plan, FleetSolution):
         print(_team_summary(plan))
         print("\n".join(_robot_lines(plan)))
@@ -201,10 +201,12 @@ def cmd_solve(args: argparse.Namespace) -> None:
 
 
 def _solve(layout: Layout, args: argparse.Namespace) -> None:
-    plan = solve(layout, collect=args.collect)
+    plan = solve(layout, collect=args.collect, capacity=args.capacity)
     ceiling = None
     if args.gamma is not None:
-        ceiling = gamma_ceiling(layout, _gamma(args.gamma), collect=args.collect)
+        ceiling = gamma_ceiling(
+            layout, _gamma(args.gamma), collect=args.collect, capacity=args.capacity
+        )
     if isinstance(plan, FleetSolution):
         if args.json:
             data = plan.as_dict()
@@ -284,9 +286,10 @@ def _rollout(layout: Layout, args: argparse.Namespace) -> None:
         max_steps=args.max_steps,
         render_mode="ansi" if args.render else None,
         collect=args.collect,
+        capacity=args.capacity,
     )
     rng = np.random.default_rng(args.seed)
-    plan = solve(env.layout, collect=args.collect)
+    plan = solve(env.world)
     index = {agent: i for i, agent in enumerate(env.possible_agents)}
     n_act = n_actions(args.collect)
     fleet = len(index) > 1
@@ -346,6 +349,13 @@ def _source_options(p: argparse.ArgumentParser, seed: bool = True) -> None:
         choices=COLLECT_MODES,
         default="step",
         help="step: entering a piece's cell collects it (the thesis); action: only COLLECT does",
+    )
+    p.add_argument(
+        "--capacity",
+        type=_positive,
+        default=None,
+        help="the most pieces a robot carries; the goal becomes a drop-off (docs/RULES.md "
+        "section 10.5; default: unlimited, the thesis's rule)",
     )
 
 

@@ -321,7 +321,7 @@ class WarehouseEnv(ParallelEnv):
         if self.backend == "rules":
             return RulesStepper(
                 self.layout, 1, self.rewards, self.obs_config, self.max_steps, self.collect,
-                self.piece_motion, self._piece_slots,
+                self.piece_motion, self._piece_slots, self.world.capacity,
             )  # fmt: skip
         if self.layout.n_robots == 1:
             return TableStepper(
@@ -373,6 +373,8 @@ class WarehouseEnv(ParallelEnv):
             return "a fleet with the collect action"
         if self.layout.n_robots > 1 and self.obs_config.agnostic:
             return "a fleet with the agnostic observation"
+        if self.world.capacity is not None:
+            return "a robot capacity (capacity=)"
         return None
 
     # -- PettingZoo API ---------------------------------------------------------------------
@@ -787,6 +789,7 @@ ENV_SIGNATURE = compose_signature(
         "collect",
         "layout_info",
         "state",
+        "capacity",
         "world",
     ],  # fmt: skip
     ENV_OWN,

@@ -104,7 +104,8 @@ class _Tally:
         self.steps += 1
         for a in robots:
             if a in infos:
-                self.pieces[a] = infos[a]["carrying"]
+                # a capacity's robot hands pieces over at the goal and goes on
+                self.pieces[a] = infos[a]["carrying"] + infos[a].get("delivered", 0)
                 self.reached[a] = bool(terms[a])
                 self.blocks += bool(infos[a]["blocked"] and not infos[a]["bumped"])
 
@@ -116,7 +117,7 @@ class _Tally:
             result, why = (
                 classify_episode(
                     env.layout, flags, delivered, self.steps, team_return=total,
-                    rewards=env.rewards, collect=env.collect,
+                    rewards=env.rewards, collect=env.collect, capacity=env.world.capacity,
                 ),
                 "",
             )  # fmt: skip

@@ -33,6 +33,7 @@ import numpy as np
 from .types import (
     ABSENT,
     COLLECT,
+    DELIVERED,
     MOVES,
     Layout,
     LayoutSet,
@@ -95,8 +96,9 @@ def step(
     rewards: Rewards = Rewards(),
     max_steps: int | None = None,
     collect: str = "step",
+    capacity: int | None = None,
 ) -> tuple[State, StepOutcome]:
-    """Advance B worlds by one step (docs/RULES.md sections 1 and 6).
+    """Advance B worlds by one step (docs/RULES.md sections 1, 6 and 10.5).
 
     Args:
         layout: the map shared by the B worlds, or the :class:`LayoutSet` that
@@ -109,6 +111,10 @@ def step(
             is truncated. ``None`` for no limit.
         collect: ``"step"`` (entering a piece's cell collects it, the thesis's rule) or
             ``"action"`` (only COLLECT on the piece's cell does; docs/RULES.md section 10.3).
+        capacity: the most pieces a robot carries (docs/RULES.md section 10.5), or None
+            (unlimited, the thesis's rule): a robot collects only while it carries fewer;
+            arriving at the goal it delivers what it carries and goes on, unless it arrived
+            carrying nothing or no piece is left in the world (then it finishes).
 
     Returns:
         The next state and the per-robot outcome, all arrays (B, n_robots).
@@ -126,9 +132,14 @@ def step(
     moved = moving & ~robot_blocked
     there = np.where(moved, target, here)
     takers = moved if collect == "step" else collecting
+    if capacity is not None:  # only a robot with room takes a piece
+        takers = takers & (state.carrying() < capacity)
     owner, collected = _collect(geo, state, there, takers)
-    reached = _deliver(geo, state, there, moved)
-    reward = _reward(rewards, owner, active, reached, bumped, robot_blocked, collected)
+    arrived = _deliver(geo, state, there, moved)
+    reward = _reward(rewards, owner, active, arrived, bumped, robot_blocked, collected)
+    reached = arrived
+    if capacity is not None:
+        owner, reached = _drop_off(owner, arrived)
     steps, truncated = _truncate(state.steps, active, reached, max_steps)
     next_state = State(
         geo.rc[there],
@@ -225,6 +236,21 @@ def _collect(
 def _deliver(geo: _Geometry, state: State, there: np.ndarray, moved: np.ndarray) -> np.ndarray:
     """(B, n) bool: robots that moved into the goal; they terminate (docs/RULES.md 1.6)."""
     return moved & (there == _goal(geo, state))
+
+
+def _drop_off(owner: np.ndarray, arrived: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A capacity's goal (docs/RULES.md section 10.5): each robot that ``arrived`` (B, n)
+    hands over what it carries (its pieces become ``DELIVERED - r``; ``_reward`` has paid
+    them) and finishes only if it carried nothing or no piece lies in the world. Returns the
+    new ``owner`` (B, P) and ``finished`` (B, n)."""
+    if not arrived.any():
+        return owner, arrived
+    mine = owner[:, None, :] == _robot_ids(arrived.shape[1])  # (B, n, P)
+    carried = mine.sum(-1)
+    handing = mine & arrived[..., None]
+    owner = np.where(handing.any(1), DELIVERED - handing.argmax(1), owner)
+    empty_world = ~(owner == -1).any(axis=1)  # (B,)
+    return owner, arrived & ((carried == 0) | empty_world[:, None])
 
 
 def _reward(
@@ -476,7 +502,11 @@ def observe(layout: Layout | LayoutSet, state: State, config: ObservationConfig)
         mine = state.owner[:, None, :] == _robot_ids(n)
         taken = (state.owner >= 0)[:, None, :]
         other = 0.5 if n > 1 else 1.0
-        out[..., at : at + n_pieces] = np.where(mine, 1.0, np.where(taken, other, 0.0))
+        array = np.where(mine, 1.0, np.where(taken, other, 0.0))
+        delivered = (state.owner <= DELIVERED)[:, None, :]  # only with a capacity
+        if delivered.any():
+            array = np.where(delivered, 0.5, array)
+        out[..., at : at + n_pieces] = array
         at += n_pieces
     if config.position:
         if state.layout_id is None:

@@ -18,7 +18,7 @@ import numpy as np
 from .fleet_solver import BEAM_WIDTH, FleetSolution, solve_fleet
 from .maps import load_map
 from .tables import StateSpaceTooLarge, Transitions, compile_transitions
-from .types import COLLECT_MODES, Layout, Rewards
+from .types import COLLECT_MODES, Layout, Rewards, check_capacity
 from .values import MAX_SOLVER_STATES, SolverError, best_values, continuation
 from .world import World
 
@@ -57,8 +57,11 @@ def solve(
     max_states: int = MAX_SOLVER_STATES,
     n_robots: int | None = None,
     collect: str = "step",
+    capacity: int | None = None,
 ) -> Solution | FleetSolution:
-    """The optimal plan for the robots of ``layout`` (``n_robots`` of them if given).
+    """The optimal plan for the robots of ``layout`` (``n_robots`` of them if given), under
+    the collect rule ``collect`` and the robot ``capacity`` (None: unlimited; docs/RULES.md
+    section 10.5).
 
     ``layout`` may be a :class:`~warehouse.World` of one map: its layout, rewards and collect
     rule are then the problem's (``rewards`` and ``collect`` must be left at their defaults).
@@ -72,14 +75,16 @@ def solve(
     :class:`~warehouse.fleet_solver.FleetSolution`, the team optimum -- the joint plan of the
     highest total return in which every robot reaches the goal, under the env's fleet rules
     (ties: the shortest makespan). When the joint search would hold more than ``max_states``
-    states, it has ``exact=False``, a plan and a proven ``bound``.
+    states, it has ``exact=False``, a plan and a proven ``bound``. The team search does not
+    take a capacity (it raises :class:`SolverError`).
 
     Raises :class:`SolverError` when the layout has more than ``max_states`` single-robot
     states, when the rewards make some cycle pay (positive energy), so no optimum exists, or
     when a fleet is beyond the fleet solver (the message names the limit).
     """
     if isinstance(layout, World):
-        layout, rewards, collect = world_problem(layout, rewards, collect)
+        layout, rewards, collect, capacity = world_problem(layout, rewards, collect, capacity)
+    capacity = check_capacity(capacity)
     layout = load_map(layout)
     if n_robots is not None:
         layout = layout.with_robots(n_robots)
@@ -91,22 +96,30 @@ def solve(
     if collect not in COLLECT_MODES:
         raise SolverError(f"collect must be 'step' or 'action', got {collect!r}")
     if layout.n_robots > 1:
+        if capacity is not None:
+            raise SolverError(
+                f"map {layout.name!r}: the team solver does not search worlds with a robot "
+                "capacity (one robot's solver does)"
+            )
         return solve_fleet(layout, rewards, max_states, BEAM_WIDTH, collect)
-    return _solve(layout, rewards, max_states, collect)
+    return _solve(layout, rewards, max_states, collect, capacity)
 
 
-def world_problem(world: World, rewards: Rewards, collect: str) -> tuple[Layout, Rewards, str]:
-    """A one-map world's (layout, rewards, collect) for the solvers; ``rewards`` and
-    ``collect`` as the caller passed them must be the defaults. Raises :class:`SolverError`
-    for a world with a layout source (one optimum per layout: pass ``world.level(i)``)."""
+def world_problem(
+    world: World, rewards: Rewards, collect: str, capacity: int | None = None
+) -> tuple[Layout, Rewards, str, int | None]:
+    """A one-map world's (layout, rewards, collect, capacity) for the solvers; ``rewards``,
+    ``collect`` and ``capacity`` as the caller passed them must be the defaults. Raises
+    :class:`SolverError` for a world with a layout source (one optimum per layout: pass
+    ``world.level(i)``)."""
     if world.source is not None:
         raise SolverError(
             f"the world draws its layouts from {world.source.spec}: each layout has its own "
             "optimum (solve world.level(i) with the world's rewards)"
         )
-    if rewards != Rewards() or collect != "step":
-        raise SolverError("give a World or rewards= and collect=, not both")
-    return world.layout, world.rewards, world.collect
+    if rewards != Rewards() or collect != "step" or capacity is not None:
+        raise SolverError("give a World or rewards=, collect= and capacity=, not both")
+    return world.layout, world.rewards, world.collect, world.capacity
 
 
 def optimum_of(world: World, layout: Layout | None = None) -> float:
@@ -115,16 +128,23 @@ def optimum_of(world: World, layout: Layout | None = None) -> float:
     solver cannot answer. Cached per layout (:func:`solve`'s cache)."""
     try:
         return float(
-            solve(layout or world.layout, world.rewards, collect=world.collect).total_return
-        )
+            solve(
+                layout or world.layout, world.rewards, collect=world.collect,
+                capacity=world.capacity,
+            ).total_return
+        )  # fmt: skip
     except SolverError:
         return float("nan")
 
 
 @lru_cache(maxsize=4096)
-def _solve(layout: Layout, rewards: Rewards, max_states: int, collect: str = "step") -> Solution:
+def _solve(
+    layout: Layout, rewards: Rewards, max_states: int, collect: str = "step", capacity=None
+) -> Solution:
     try:
-        table = compile_transitions(layout, rewards, max_states=max_states, collect=collect)
+        table = compile_transitions(
+            layout, rewards, max_states=max_states, collect=collect, capacity=capacity
+        )
     except StateSpaceTooLarge as error:
         raise SolverError(f"{error}; the exact solver does not search it") from None
     value, length = best_values(table)
@@ -142,7 +162,7 @@ def _solve(layout: Layout, rewards: Rewards, max_states: int, collect: str = "st
         actions=tuple(actions),
         steps=len(actions),
         total_return=float(value[start]),
-        pieces=int(table.carrying[state]),
+        pieces=int(table.gathered[state]),
         n_pieces=layout.n_pieces,
         min_steps=min_steps_all_pieces(table),
     )
@@ -155,15 +175,16 @@ def _best_action(table: Transitions, value, length, state: int) -> int:
 
 
 def min_steps_all_pieces(table: Transitions) -> int:
-    """Fewest steps from robot 0's start that collect every piece and reach the goal."""
-    full = (1 << table.layout.n_pieces) - 1
+    """Fewest steps from robot 0's start that collect every piece and reach the goal
+    (the last time, with a capacity)."""
+    full = table.layout.n_pieces
     seen = np.zeros(table.n_states, dtype=bool)
     frontier = np.array([table.start])
     seen[frontier] = True
     depth = 0
     while frontier.size:
         depth += 1
-        done = table.terminated[frontier] & (table.mask[frontier] == full)[:, None]
+        done = table.terminated[frontier] & (table.gathered[frontier] == full)[:, None]
         if done.any():
             return depth
         nxt = table.next_state[frontier][~table.terminated[frontier]]
@@ -258,6 +279,7 @@ def classify_episode(
     n_robots: int | None = None,
     rewards: Rewards = Rewards(),
     collect: str = "step",
+    capacity: int | None = None,
 ) -> TaskResult:
     """Table 3.1 for an episode on ``layout``, against the exact solver: the one grading
     entry of the package (the env's rollouts, the trainers' greedy episodes and evaluation).
@@ -274,7 +296,7 @@ def classify_episode(
     if layout.n_robots == 1:
         reached = bool(reached_goal[0]) if np.ndim(reached_goal) == 1 else bool(reached_goal)
         try:
-            min_steps = solve(layout, rewards, collect=collect).min_steps
+            min_steps = solve(layout, rewards, collect=collect, capacity=capacity).min_steps
         except SolverError:  # beyond the exact solver: graded without it
             min_steps = None
         return classify(reached, pieces, steps, layout.n_pieces, min_steps, optimum_unknown=True)
@@ -284,5 +306,5 @@ def classify_episode(
         steps,
         layout.n_pieces,
         team_return=team_return,
-        optimum=solve(layout, rewards, collect=collect),
+        optimum=solve(layout, rewards, collect=collect, capacity=capacity),
     )

@@ -32,7 +32,16 @@ import numpy as np
 
 from . import rules
 from .tables import compile_observations, compile_transitions
-from .types import ABSENT, Layout, LayoutSet, ObservationConfig, Rewards, State, StepOutcome
+from .types import (
+    ABSENT,
+    DELIVERED,
+    Layout,
+    LayoutSet,
+    ObservationConfig,
+    Rewards,
+    State,
+    StepOutcome,
+)
 
 #: What the fleet lookups give a robot that was not on the grid (reward, flags).
 IDLE = (0.0, False, False, False, False)
@@ -57,6 +66,8 @@ class Stepper(abc.ABC):
 
     batch: int
     n_robots: int
+    #: The most pieces a robot carries (docs/RULES.md section 10.5), or None: unlimited.
+    capacity: int | None = None
 
     @property
     def max_steps(self) -> int | None:
@@ -138,13 +149,16 @@ class Stepper(abc.ABC):
         """:func:`robot_info` of world 0's ``robot`` (``blocked``/``bumped``: its last move)."""
         state = self.state
         carrying = int((state.owner[0] == robot).sum())
-        return robot_info(
+        info = robot_info(
             state.positions[0, robot].copy(),
             carrying,
             int(blocked),
             int(bumped),
             int(state.steps[0]),
         )
+        if self.capacity is not None:  # what it has handed over already
+            info["delivered"] = int((state.owner[0] == DELIVERED - robot).sum())
+        return info
 
 
 class RulesStepper(Stepper):
@@ -162,6 +176,7 @@ class RulesStepper(Stepper):
         collect: ``"step"`` or ``"action"``.
         piece_motion: the probability p that a piece in the world moves after a step.
         n_pieces: piece slots per world (at least the set's largest piece count).
+        capacity: the most pieces a robot carries, or None (docs/RULES.md section 10.5).
     """
 
     def __init__(
@@ -174,8 +189,10 @@ class RulesStepper(Stepper):
         collect: str = "step",
         piece_motion: float = 0.0,
         n_pieces: int | None = None,
+        capacity: int | None = None,
     ) -> None:
         self.batch, self.rewards, self.config = batch, rewards, config
+        self.capacity = capacity
         self.max_steps, self.collect, self.piece_motion = max_steps, collect, piece_motion
         # One layout with its own pieces, lying still: the rules' static path (no piece
         # cells, no layout ids in the state); anything else plays a LayoutSet.
@@ -226,8 +243,9 @@ class RulesStepper(Stepper):
         ``draws`` (B, P, 2) floats in [0, 1) for the moving pieces (:func:`rules.move_pieces`;
         needed when ``piece_motion > 0``; ``draws[b, :, 0] = 1`` keeps world b's pieces)."""
         self._state, outcome = rules.step(
-            self._rules_layout, self._state, actions, self.rewards, self.max_steps, self.collect
-        )
+            self._rules_layout, self._state, actions, self.rewards, self.max_steps, self.collect,
+            self.capacity,
+        )  # fmt: skip
         if self.piece_motion > 0:
             self._state = rules.move_pieces(self.layouts, self._state, self.piece_motion, draws)
         return outcome

@@ -7,7 +7,9 @@ action yields the whole dynamics as arrays, which then serve both speeds: the Pe
 is not in the table; the caller counts steps.
 
 State index: ``s = free_cell_index * 2**P + mask``, bit ``i`` of ``mask`` set when piece ``i``
-(row-major) has been collected.
+(row-major) has been collected. With a robot capacity (docs/RULES.md section 10.5) a piece is
+in the world, carried or delivered: ``s = free_cell_index * 3**P + code``, digit ``i`` of the
+base-3 ``code`` that state of piece ``i`` (0, 1, 2).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import rules
-from .types import Layout, ObservationConfig, Rewards, State, n_actions
+from .types import DELIVERED, Layout, ObservationConfig, Rewards, State, n_actions
 
 #: The largest state space the env compiles into tables; larger maps step through the rules.
 MAX_TABLE_STATES = 1 << 16
@@ -28,9 +30,15 @@ class StateSpaceTooLarge(ValueError):
     """The layout has more single-robot states than a table or a search allows."""
 
 
-def n_states(layout: Layout) -> int:
-    """Number of single-robot states (free cells x collected sets)."""
-    return int((~layout.walls).sum()) << layout.n_pieces
+def n_states(layout: Layout, capacity: int | None = None) -> int:
+    """Number of single-robot states (free cells x collected sets; with a capacity free
+    cells x 3^pieces: each piece in the world, carried or delivered)."""
+    return int((~layout.walls).sum()) * _base(capacity) ** layout.n_pieces
+
+
+def _base(capacity: int | None) -> int:
+    """States of one piece: in the world or collected; with a capacity also delivered."""
+    return 2 if capacity is None else 3
 
 
 @dataclass(frozen=True)
@@ -46,10 +54,12 @@ class Transitions:
     blocked: np.ndarray  # (S, A) bool: the move is refused (wall or border)
     collected: np.ndarray  # (S, A) bool: the move collects a piece
     position: np.ndarray  # (S, 2) int64: (row, col) of each state
-    mask: np.ndarray  # (S,) int64: collected-set bit mask of each state
-    carrying: np.ndarray  # (S,) int64: number of collected pieces of each state
+    mask: np.ndarray  # (S,) int64: collected-set bit mask (with a capacity: base-3 code)
+    carrying: np.ndarray  # (S,) int64: number of pieces the robot holds in each state
     cell_index: np.ndarray  # (M, N) int64: free-cell index of each cell, -1 on walls
     collect: str = "step"  # the collect mode the table was compiled under
+    capacity: int | None = None  # the robot capacity it was compiled under
+    gathered: np.ndarray | None = None  # (S,) int64: pieces out of the world (held or handed over)
 
     @property
     def n_actions(self) -> int:
@@ -59,9 +69,15 @@ class Transitions:
     def n_states(self) -> int:
         return self.next_state.shape[0]
 
+    @property
+    def n_codes(self) -> int:
+        """Piece states per cell: ``2**P`` (``3**P`` with a capacity)."""
+        return _base(self.capacity) ** self.layout.n_pieces
+
     def state_index(self, row: int, col: int, mask: int = 0) -> int:
-        """The index of the state with the robot at (row, col) and collected set ``mask``."""
-        return int(self.cell_index[row, col]) * (1 << self.layout.n_pieces) + mask
+        """The index of the state with the robot at (row, col) and collected set ``mask``
+        (with a capacity, the base-3 code of the pieces' states)."""
+        return int(self.cell_index[row, col]) * self.n_codes + mask
 
     @property
     def start(self) -> int:
@@ -70,19 +86,30 @@ class Transitions:
 
     def states(self) -> State:
         """All S states as a batch of one-robot worlds, in index order."""
-        return _single_robot_states(self.position, self.mask, self.layout.n_pieces)
+        return _single_robot_states(self.position, self.mask, self.layout.n_pieces, self.capacity)
 
     def states_at(self, index: np.ndarray) -> State:
         """The states with indices ``index`` (B,) as a batch of one-robot worlds."""
-        return _single_robot_states(self.position[index], self.mask[index], self.layout.n_pieces)
+        return _single_robot_states(
+            self.position[index], self.mask[index], self.layout.n_pieces, self.capacity
+        )
 
 
-def _single_robot_states(position: np.ndarray, mask: np.ndarray, n_pieces: int) -> State:
-    bits = (mask[:, None] >> np.arange(n_pieces)[None, :]) & 1
+def _digits(mask: np.ndarray, n_pieces: int, capacity: int | None) -> np.ndarray:
+    """(S, P) int64: each piece's state in each state's mask or code (0 in the world, 1
+    held, 2 delivered)."""
+    base = _base(capacity)
+    return (mask[:, None] // base ** np.arange(n_pieces)[None, :]) % base
+
+
+def _single_robot_states(
+    position: np.ndarray, mask: np.ndarray, n_pieces: int, capacity: int | None = None
+) -> State:
+    digits = _digits(mask, n_pieces, capacity)
     size = len(mask)
     return State(
         positions=position[:, None, :].copy(),
-        owner=np.where(bits == 1, 0, -1).astype(np.int64),
+        owner=np.select([digits == 1, digits == 2], [0, DELIVERED], -1).astype(np.int64),
         active=np.ones((size, 1), dtype=bool),
         steps=np.zeros(size, dtype=np.int64),
     )
@@ -100,32 +127,40 @@ def compile_transitions(
     rewards: Rewards = Rewards(),
     max_states: int = MAX_TABLE_STATES,
     collect: str = "step",
+    capacity: int | None = None,
 ) -> Transitions:
     """Tabulate :func:`rules.step` for every single-robot state and action (the four moves,
-    and COLLECT under ``collect="action"``).
+    and COLLECT under ``collect="action"``), under the robot ``capacity`` (None: unlimited).
 
     Raises :class:`StateSpaceTooLarge` when the layout has more than ``max_states`` states.
     """
-    size = n_states(layout)
+    size = n_states(layout, capacity)
     if size > max_states:
+        kinds = "2^pieces" if capacity is None else "3^pieces"
         raise StateSpaceTooLarge(
-            f"map {layout.name!r} has {size:,} single-robot states (free cells x 2^pieces), "
+            f"map {layout.name!r} has {size:,} single-robot states (free cells x {kinds}), "
             f"more than the {max_states:,} allowed"
         )
-    n_masks = 1 << layout.n_pieces
+    base, n_pieces = _base(capacity), layout.n_pieces
+    n_masks = base**n_pieces
     free = np.argwhere(~layout.walls)  # (F, 2), row-major
     cell_index = np.full(layout.shape, -1, dtype=np.int64)
     cell_index[free[:, 0], free[:, 1]] = np.arange(len(free))
     position = np.repeat(free, n_masks, axis=0).astype(np.int64)
     mask = np.tile(np.arange(n_masks, dtype=np.int64), len(free))
-    carrying = np.array([bin(m).count("1") for m in range(n_masks)], dtype=np.int64)[mask]
-    batch = _single_robot_states(position, mask, layout.n_pieces)
+    digits = _digits(np.arange(n_masks, dtype=np.int64), n_pieces, capacity)
+    carrying = (digits == 1).sum(axis=1)[mask]
+    gathered = (digits != 0).sum(axis=1)[mask]
+    batch = _single_robot_states(position, mask, n_pieces, capacity)
     columns: dict[str, list[np.ndarray]] = {k: [] for k in ("next", "rew", "term", "blk", "col")}
-    weights = 1 << np.arange(layout.n_pieces, dtype=np.int64)
+    weights = base ** np.arange(n_pieces, dtype=np.int64)
     for action in range(n_actions(collect)):
-        after, out = rules.step(layout, batch, np.full((size, 1), action), rewards, None, collect)
+        after, out = rules.step(
+            layout, batch, np.full((size, 1), action), rewards, None, collect, capacity
+        )
         new_pos = after.positions[:, 0]
-        new_mask = ((after.owner != -1) * weights).sum(axis=1)
+        state_of = np.select([after.owner == 0, after.owner == DELIVERED], [1, 2], 0)
+        new_mask = (state_of * weights).sum(axis=1)
         columns["next"].append(cell_index[new_pos[:, 0], new_pos[:, 1]] * n_masks + new_mask)
         columns["rew"].append(out.reward[:, 0])
         columns["term"].append(out.terminated[:, 0])
@@ -136,6 +171,7 @@ def compile_transitions(
         layout=layout,
         rewards=rewards,
         collect=collect,
+        capacity=capacity,
         **_readonly(
             next_state=stack["next"].astype(np.int64),
             reward=stack["rew"].astype(np.float32),
@@ -146,6 +182,7 @@ def compile_transitions(
             mask=mask,
             carrying=carrying,
             cell_index=cell_index,
+            gathered=gathered,
         ),
     )
 

@@ -31,6 +31,16 @@ def n_actions(collect: str = "step") -> int:
     return N_ACTIONS + (collect == "action")
 
 
+def check_capacity(capacity) -> int | None:
+    """A robot capacity: None (unlimited, the thesis's rule) or a positive int; raises
+    ``ValueError`` otherwise."""
+    if capacity is None:
+        return None
+    if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
+        raise ValueError(f"capacity must be None or a positive integer, got {capacity!r}")
+    return int(capacity)
+
+
 class Action(enum.IntEnum):
     """The four moves in the thesis order, then COLLECT (docs/RULES.md section 1.3); plain ints.
 
@@ -378,6 +388,10 @@ class LayoutSet:
 #: ``State.owner`` of a piece slot that the world's layout does not have (worlds of a
 #: :class:`LayoutSet` with fewer pieces than the set's largest).
 ABSENT = -2
+#: ``State.owner`` of a piece robot ``r`` has delivered, in a world with a robot capacity:
+#: ``DELIVERED - r`` (-3 for robot 0). Without a capacity a robot's delivered pieces keep its
+#: index, as it leaves with them.
+DELIVERED = -3
 
 
 @dataclass
@@ -385,7 +399,8 @@ class State:
     """The state of B worlds at once; every array has the batch dimension first.
 
     Pieces are tracked by owner: -1 while a piece lies in the world, else the index of the
-    robot that collected it (:data:`ABSENT`, -2, for a padding slot). A robot that reached
+    robot that collected it (:data:`ABSENT`, -2, for a padding slot; in a world with a robot
+    capacity ``DELIVERED - r``, -3 - r, once robot r has delivered it). A robot that reached
     the goal is inactive and off the grid. ``pieces`` is ``None`` while the pieces lie where
     the layout puts them; moving pieces (and worlds of a :class:`LayoutSet`) carry their
     cells. ``layout_id`` is ``None`` for worlds of one :class:`Layout`, else each world's
@@ -410,6 +425,12 @@ class State:
     def carrying(self) -> np.ndarray:
         """(B, n_robots) int64: the number of pieces each robot holds."""
         robots = np.arange(self.n_robots)
+        return (self.owner[:, None, :] == robots[None, :, None]).sum(axis=-1)
+
+    def delivered(self) -> np.ndarray:
+        """(B, n_robots) int64: the pieces each robot has delivered and no longer holds (a
+        world with a robot capacity; 0 without one, where delivering ends a robot)."""
+        robots = DELIVERED - np.arange(self.n_robots)
         return (self.owner[:, None, :] == robots[None, :, None]).sum(axis=-1)
 
     def copy(self) -> State:

@@ -125,7 +125,7 @@ class WarehouseVectorEnv(VectorEnv):
         self.n_robots = self.pool.n_robots
         self._stepper = RulesStepper(
             self.pool, num_envs, self.rewards, world.observation, self.max_steps,
-            world.collect, self.piece_motion, world.max_pieces,
+            world.collect, self.piece_motion, world.max_pieces, world.capacity,
         )  # fmt: skip
         width = world.observation.size(self.pool, n_pieces=world.max_pieces)
         shape = (width,) if self.n_robots == 1 else (self.n_robots, width)
@@ -267,6 +267,8 @@ class WarehouseVectorEnv(VectorEnv):
             "bumped": self._bumped[:, 0] if solo else self._bumped,
             "steps": state.steps,
         }
+        if self.world.capacity is not None:  # the single env's key, with a capacity
+            values["delivered"] = state.delivered()[:, 0] if solo else state.delivered()
         if self.source is not None:
             values["level"] = state.layout_id
         infos: dict[str, np.ndarray] = {}
@@ -362,6 +364,7 @@ VECTOR_SIGNATURE = compose_signature(
         "max_cycles",
         "autoreset_mode",
         "layout_info",
+        "capacity",
         "world",
     ],  # fmt: skip
     VECTOR_OWN,

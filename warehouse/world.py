@@ -33,6 +33,7 @@ from .types import (
     Layout,
     ObservationConfig,
     Rewards,
+    check_capacity,
     n_actions,
     observation_max_of,
 )
@@ -72,6 +73,9 @@ class World:
     """The probability that each piece in the world moves after a step (section 10.2)."""
     finished: str = "leave"
     """What a robot that finished does in the PettingZoo env: ``"leave"`` or ``"stay"``."""
+    capacity: int | None = None
+    """The most pieces a robot carries (pickup and delivery, docs/RULES.md section 10.5), or
+    None: unlimited, the thesis's rule."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.layout, Layout):
@@ -83,6 +87,7 @@ class World:
         if self.finished not in FINISHED_MODES:
             raise ValueError(f"finished must be 'leave' or 'stay', got {self.finished!r}")
         _positive_int("max_steps", self.max_steps)
+        check_capacity(self.capacity)
         p = self.piece_motion
         if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0 <= p <= 1:
             raise ValueError(f"piece_motion must be a probability in [0, 1], got {p!r}")
@@ -130,6 +135,7 @@ class World:
         observation_max: tuple[int, int, int] | str | None = None,
         piece_motion: float = 0.0,
         collect: str = "step",
+        capacity: int | None = None,
     ) -> World:
         """The world of these keyword arguments (documented in ``help(warehouse.env)``,
         Arguments): the one place they are read."""
@@ -161,6 +167,7 @@ class World:
             collect,
             _probability(piece_motion),
             finished,
+            check_capacity(capacity),
         )
 
     def options(self) -> dict[str, Any]:
@@ -181,6 +188,7 @@ class World:
             "observation_max": (config.max_rows, config.max_cols, config.max_pieces),
             "piece_motion": self.piece_motion,
             "collect": self.collect,
+            "capacity": self.capacity,
         }
 
     def replace(self, **changes: Any) -> World:

@@ -197,6 +197,7 @@ def test_both_engines_give_the_same_rows_and_episode_arrays_for_one_robot():
         {"target": "hard", "target_interval": 50, "double": True, "updates_per_step": 2},
         {"target": "soft", "tau": 0.05, "truncation_as_terminal": True, "max_steps": 40},
         {"map": "complex_2", "vision": 0, "frames_per_batch": 7, "checkpoint_every": 4},
+        {"map": "simple_3", "capacity": 1, "max_steps": 60},  # the rules, both engines
     ],
 )
 def test_batched_engine_writes_exactly_the_run_of_the_pettingzoo_engine(tmp_path, changes):

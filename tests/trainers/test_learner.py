@@ -357,6 +357,8 @@ def test_learner_state_round_trips():
         ({"eps_init": 2.0}, "eps_init must be a number in [0.0, 1.0]"),
         ({"vision": 2}, "vision must be 0 or a positive odd integer"),
         ({"vision": -3}, "vision must be 0 or a positive odd integer"),
+        ({"capacity": 0}, "capacity must be an integer >= 1"),
+        ({"capacity": 2, "agent": "tabular"}, "the Q-table (agent = tabular) indexes"),
         ({"batch_size": 20_000}, "batch_size (20000) must not exceed buffer_size (10000)"),
         ({"target": "polyak"}, "target must be one of none, hard, soft"),
         ({"agent": "ppo"}, "agent must be one of dqn, vdn, qmix, tabular"),

@@ -15,7 +15,8 @@ PettingZoo exactly:
   step), ``("robot", "action")`` int64 ``[S, n]``, ``("robot", "mask")`` bool ``[S, n]`` (on
   the grid), ``("robot", "reward")`` float32 ``[S, n, 1]``, ``("robot", "done" | "terminated" |
   "truncated")`` bool ``[S, n, 1]`` (True for robots that left earlier),
-  ``("robot", "info", "blocked" | "bumped" | "carrying" | "steps")`` float32 ``[S, n]`` and
+  ``("robot", "info", "blocked" | "bumped" | "carrying" | "steps")`` float32 ``[S, n]``
+  (``carrying`` with a capacity: held and handed over) and
   ``("robot", "info", "position")`` ``[S, n, 2]`` (zeros for robots that left earlier);
 - root ``done`` / ``terminated`` / ``truncated`` bool ``[S, 1]``: every robot's flag;
 - with ``world_state=True``, root ``"state"`` float32 ``[S, D_state]``: the world's state
@@ -54,21 +55,24 @@ def make_stepper(worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> Stepp
     """The stepper of S simulations: the compiled tables when every world has one robot (each
     its own map and observation settings), else the batched rules over S copies of the one
     fleet world. The worlds share their step limit and collect rule."""
-    for key in ("max_steps", "collect"):
+    for key in ("max_steps", "collect", "capacity"):
         values = {getattr(w, key) for w in worlds}
         if len(values) != 1:
             raise ValueError(f"a batch of simulations shares one {key}; got {sorted(values)}")
-    max_steps, collect = worlds[0].max_steps, worlds[0].collect
+    max_steps, collect, capacity = worlds[0].max_steps, worlds[0].collect, worlds[0].capacity
     layouts = [w.layout() for w in worlds]
     configs = [w.observation_config() for w in worlds]
-    if all(layout.n_robots == 1 for layout in layouts):
+    if capacity is None and all(layout.n_robots == 1 for layout in layouts):
         return TableStepper(list(zip(layouts, configs)), rewards, max_steps, collect)
     if any(w != worlds[0] for w in worlds):
         raise ValueError(
             "a batch of fleet simulations shares one world (map, robots and observation "
             f"settings); got {sorted({w.map for w in worlds})}"
         )
-    return RulesStepper(layouts[0], len(worlds), rewards, configs[0], max_steps, collect)
+    # a fleet, or a capacity (the compiled tables serve the thesis's one-robot states only)
+    return RulesStepper(
+        layouts[0], len(worlds), rewards, configs[0], max_steps, collect, capacity=capacity
+    )
 
 
 def many_maps_stepper(spec: ManyMapsSpec, levels: LevelDraws, rewards: Rewards) -> RulesStepper:
@@ -209,7 +213,7 @@ class BatchedEnv(EnvBase):
             out.truncated,
             out.blocked.astype(f32),
             out.bumped.astype(f32),
-            self._world.carrying().astype(f32),
+            self._gathered().astype(f32),
             np.broadcast_to(state.steps[:, None], shape).astype(f32),
             state.positions.astype(f32),
         )
@@ -289,6 +293,14 @@ class BatchedEnv(EnvBase):
             obs = np.concatenate([obs, np.zeros((*obs.shape[:-1], self._pad), obs.dtype)], -1)
         return obs
 
+    def _gathered(self) -> np.ndarray:
+        """(S, n): the pieces each robot holds and, with a capacity, has handed over (the
+        ``carrying`` column: what the episode log counts as delivered at the end)."""
+        held = self._world.carrying()
+        if self._world.capacity is None:
+            return held
+        return held + self._world.state.delivered()
+
     def _reset_output(self, chosen: np.ndarray, last: _Outputs | None) -> _Outputs:
         """The reset output: the worlds' current state where ``chosen`` (fresh worlds, or
         worlds just restored), the last output elsewhere."""
@@ -297,7 +309,7 @@ class BatchedEnv(EnvBase):
         zero = no.astype(np.float32)
         fresh = _Outputs(
             self._observe(), state.active.copy(), no, no, zero, zero,
-            self._world.carrying().astype(np.float32),
+            self._gathered().astype(np.float32),
             np.broadcast_to(state.steps[:, None], no.shape).astype(np.float32),
             state.positions.astype(np.float32),
         )  # fmt: skip

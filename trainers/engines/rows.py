@@ -87,6 +87,14 @@ def team_rows(
     return rows if keys is None else rows.select(*keys)
 
 
+def _held_or_delivered(info: TensorDictBase) -> torch.Tensor:
+    """``[..., n]`` int64: the pieces each robot holds and, in a world with a capacity
+    (its info ``delivered``), has handed over at the goal already."""
+    pieces = info.get("carrying").to(torch.int64)
+    delivered = info.get("delivered", None)
+    return pieces if delivered is None else pieces + delivered.to(torch.int64)
+
+
 def step_arrays(steps: TensorDictBase) -> StepArrays:
     """Time-major grouped steps ``[T, S]`` as ``StepArrays`` (n robots)."""
     group, nxt = steps.get(GROUP), steps.get(("next", GROUP))
@@ -98,7 +106,7 @@ def step_arrays(steps: TensorDictBase) -> StepArrays:
         done=steps.get(("next", "done"))[..., 0].numpy(),
         finishing=(nxt.get("done").squeeze(-1) & acted).numpy(),
         terminated=nxt.get("terminated").squeeze(-1).numpy(),
-        carrying=info.get("carrying").to(torch.int64).numpy(),
+        carrying=_held_or_delivered(info).numpy(),
         epsilon=steps.get(EPSILON_KEY)[..., 0].numpy(),
         robot_blocks=robot_blocked.sum(-1).numpy(),
     )
