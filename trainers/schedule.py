@@ -14,6 +14,8 @@ env step (in a fleet, a team row holding every robot's transition).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -87,3 +89,40 @@ class ThesisSchedule:
         self.eps = np.array(state["eps"], dtype=np.float64)
         self.transitions = np.array(state["transitions"], dtype=np.int64)
         self.episodes = np.array(state["episodes"], dtype=np.int64)
+
+
+def schedule_fit(
+    episodes: int,
+    buffer_size: int,
+    max_steps: int,
+    eps_init: float,
+    eps_decay: float,
+    eps_min: float,
+    warmup_episodes: int | None = None,
+) -> str | None:
+    """Why a run of ``episodes`` does not fit its schedule, in one line naming the fields to
+    scale, or None when it does. Episodes last at most ``max_steps`` env steps, so the
+    random warm-up lasts at least ``buffer_size / max_steps`` episodes (or
+    ``warmup_episodes``); epsilon then decays once an episode. The run does not fit when
+    epsilon cannot reach twice its floor by the end, or the warm-up takes at least half the
+    run."""
+    warm = math.ceil(buffer_size / max_steps)
+    if warmup_episodes is not None:
+        warm = min(warm, warmup_episodes)
+    decaying = max(episodes - warm, 0)
+    final = max(eps_min, eps_init * eps_decay**decaying) if eps_decay < 1 else eps_init
+    troubles = []
+    if final > 2 * eps_min and final > eps_min + 0.05:
+        troubles.append(f"epsilon ends at {final:.2f} or more (its floor eps_min is {eps_min:g})")
+    if warm >= episodes / 2:
+        troubles.append(f"the random warm-up (buffer_size = {buffer_size}) takes {warm} or more")
+    if not troubles or eps_decay >= 1:
+        return None
+    need = warm + math.log(eps_min / eps_init) / math.log(eps_decay)
+    scale = episodes / max(need, 1.0)
+    return (
+        f"--episodes {episodes} is short for this schedule: " + "; ".join(troubles) + ". It "
+        f"fits about {need:.0f} episodes; for a shorter version of it scale eps_decay to "
+        f"{eps_decay ** (1 / scale):.5f} and buffer_size to {max(1, round(buffer_size * scale))}"
+        " (--eps-decay, --buffer-size)"
+    )

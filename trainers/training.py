@@ -14,10 +14,11 @@ from pathlib import Path
 import torch
 
 from .agents import checkpoint_kind, kind_of
-from .config import ConfigError, TrainConfig
+from .config import NETWORK_AGENTS, ConfigError, TrainConfig
 from .errors import Interrupted, require_tensorboard, resume_hint
 from .evaluation import optimal_entry
 from .runs.rundir import RunDir
+from .schedule import schedule_fit
 from .worlds import check_robots, make_world
 
 
@@ -37,12 +38,14 @@ def train(config: TrainConfig, warn=None) -> TrainResult:
     run then trains and is graded without an optimum: docs/RULES.md section 5)."""
     config.validate()
     if config.layouts is not None:  # many maps: the engine builds its worlds
+        _check_schedule(config, warn)
         if config.tensorboard:
             require_tensorboard()
         _deterministic()
         return _run_new(config, RunDir.create(config), None)
     world = make_world(config)
     check_robots(config, len(world.possible_agents))
+    _check_schedule(config, warn)
     unknown = optimal_entry(world.layout, config.collect, config.capacity).get("unknown")
     if unknown is not None and warn is not None:
         warn(
@@ -54,6 +57,19 @@ def train(config: TrainConfig, warn=None) -> TrainResult:
     _deterministic()
     run = RunDir.create(config, world.layout)
     return _run_new(config, run, world)
+
+
+def _check_schedule(config: TrainConfig, warn) -> None:
+    """One warning line when ``episodes`` is too short for the exploration schedule of an
+    epsilon-greedy learner (:func:`trainers.schedule.schedule_fit`)."""
+    if warn is None or config.agent not in NETWORK_AGENTS:
+        return
+    why = schedule_fit(
+        config.episodes, config.buffer_size, config.max_steps, config.eps_init,
+        config.eps_decay, config.eps_min, config.warmup_episodes,
+    )  # fmt: skip
+    if why is not None:
+        warn(why)
 
 
 def _run_new(config: TrainConfig, run: RunDir, world) -> TrainResult:

@@ -187,6 +187,9 @@ class WarehouseEnv(ParallelEnv):
     state: what ``state()`` gives: ``"world"`` (the default, v2), the world's state
         (docs/RULES.md section 6.5), or ``"observations"`` (v1's), every robot's observation
         concatenated.
+    capacity: the most pieces a robot carries; the goal becomes a drop-off (a loaded robot
+        hands its pieces over and goes on; docs/RULES.md section 10.5). None (the default):
+        unlimited, the thesis's rule.
     world: a :class:`warehouse.World` (the world description, validated) instead of the
         world's arguments above (``map`` to ``collect``); the others (``render_mode``,
         ``backend``, ``layout_info``, ``state``) still apply.

@@ -244,3 +244,30 @@ def test_every_config_field_has_one_role_and_the_lists_follow_from_them():
     assert not learning & set(NOT_SETTINGS), "what decides the numbers is a setting"
     assert {"map", "seed", "out", "quiet", "engine"} <= set(NOT_SETTINGS)
     assert {"tabular_lr", "tabular_init"} <= set(DECIDED_FIELDS), "no drift between them"
+
+
+def test_a_run_too_short_for_its_schedule_says_what_to_scale():
+    """The general preset cut to 2,500 of its 12,000 episodes ends far from its epsilon
+    floor: one line names eps_decay and buffer_size with values that fit; those values, and
+    the presets at their own budgets, raise nothing."""
+    import re
+
+    from trainers.schedule import schedule_fit
+
+    def fit(config):
+        return schedule_fit(
+            config.episodes, config.buffer_size, config.max_steps, config.eps_init,
+            config.eps_decay, config.eps_min, config.warmup_episodes,
+        )  # fmt: skip
+
+    for name in ("thesis", "strong", "general"):
+        assert fit(TrainConfig.preset(name)) is None, name
+    short = TrainConfig.preset("general", episodes=2500)
+    line = fit(short)
+    # 50,000 rows of episodes of at most 80 steps: at least 625 warm-up episodes, then 1,875
+    # decays of 0.9995 from 1.0: 0.39 at the least
+    assert line.startswith("--episodes 2500 is short for this schedule: epsilon ends at 0.39")
+    decay, buffer = re.search(r"eps_decay to ([\d.]+) and buffer_size to (\d+)", line).groups()
+    scaled = short.replace(eps_decay=float(decay), buffer_size=int(buffer))
+    assert fit(scaled) is None
+    assert 1.0 * float(decay) ** (2500 - int(buffer) / 80) <= 2 * short.eps_min

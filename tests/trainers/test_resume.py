@@ -362,8 +362,8 @@ def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path):
     """Ctrl-C ends a training run in one line that says how to go on; that command finishes
     the run."""
     run = tmp_path / "run"
-    args = ["train", "--map", "simple_1", "--episodes", "40", "--checkpoint-every", "2",
-            "--no-plot", "--quiet", "--out", str(run)]  # fmt: skip
+    args = ["train", *ARGS, "--episodes", "30", "--checkpoint-every", "2", "--no-plot",
+            "--out", str(run)]  # fmt: skip
     process = _cli(
         *args, start_new_session=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),

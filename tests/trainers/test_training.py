@@ -43,7 +43,12 @@ def test_cli_train_and_evaluate_smoke(tmp_path, cli):
     )
     assert done.returncode == 0, done.stderr
     assert "dqn (30-50-4) on simple_1" in done.stdout and "run directory" in done.stdout
-    assert done.stderr == "", "no warnings or log lines leak to the user"
+    # no log lines leak to the user; the one warning is that 6 episodes are short for the
+    # thesis's exploration schedule (trainers/schedule.py::schedule_fit)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        "warehouse: warning: --episodes 6 is short for this schedule: epsilon ends at"
+    ), done.stderr
     for name in (
         "config.json",
         "metrics.csv",
