@@ -14,6 +14,8 @@ import sys
 
 #: The exit status of a command stopped by Ctrl-C (128 + SIGINT), as warehouse.cli's.
 EXIT_INTERRUPTED = 130
+#: The exit status of a command stopped by SIGTERM (128 + SIGTERM), as warehouse.cli's.
+EXIT_TERMINATED = 143
 
 
 def main() -> int:
@@ -24,8 +26,9 @@ def main() -> int:
         print("warehouse: interrupted", file=sys.stderr)
     else:
         status = run()
-    if status == EXIT_INTERRUPTED:  # a second Ctrl-C while the interpreter exits: no trace
+    if status in (EXIT_INTERRUPTED, EXIT_TERMINATED):  # a second one while exiting: no trace
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return status
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from importlib import metadata
@@ -41,6 +42,8 @@ from .text import count
 from .types import ACTION_NAMES, COLLECT_MODES, Layout, n_actions
 
 EXIT_USAGE = 2
+#: The exit status of a command stopped by SIGTERM (128 + 15).
+EXIT_TERMINATED = 143
 #: The entry-point group through which other packages add subcommands.
 COMMANDS_GROUP = "warehouse.commands"
 
@@ -498,6 +501,37 @@ def _unknown_command(parser: argparse.ArgumentParser, argv: Sequence[str]) -> bo
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``warehouse`` command: its exit status (0, 2 for bad input, 130 for Ctrl-C, 143
+    for SIGTERM, which stops a command as Ctrl-C does: a training run keeps its checkpoint
+    and says how to resume)."""
+    previous = _stop_on_sigterm()
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+#: Set while a SIGTERM is being handled, so the line says what stopped the command.
+_TERMINATED: list[bool] = []
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one while cleaning up: ignored
+    _TERMINATED.append(True)
+    raise KeyboardInterrupt
+
+
+def _stop_on_sigterm():
+    """Handle SIGTERM as Ctrl-C (the previous handler, or None off the main thread)."""
+    _TERMINATED.clear()
+    try:
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: leave the signal alone
+        return None
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         parser = build_parser()  # loads the plugins' commands: imports that a Ctrl-C may meet
     except KeyboardInterrupt:
@@ -534,9 +568,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _interrupted(hint: str | None = None) -> int:
     """Ctrl-C: one line and exit status 130 (the command's entry point, warehouse_command.py,
     then ignores a second Ctrl-C while the interpreter exits); a command's ``hint`` (how to
-    go on, e.g. the resume command of a training run) ends the line."""
-    print("warehouse: interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
-    return 130
+    go on, e.g. the resume command of a training run) ends the line. SIGTERM: the same line
+    saying ``terminated``, exit status 143 (128 + SIGTERM)."""
+    what, status = ("terminated", EXIT_TERMINATED) if _TERMINATED else ("interrupted", 130)
+    print(f"warehouse: {what}" + (f"; {hint}" if hint else ""), file=sys.stderr)
+    return status
 
 
 def _silence_stdout() -> None:

@@ -17,9 +17,9 @@ import re
 import numpy as np
 
 from .fleet_solver import BEAM_WIDTH, solve_fleet
-from .maps import MapError, format_layout, parse_map, register_name_loader
+from .maps import MapError, format_layout, register_name_loader
 from .text import count
-from .types import Layout, Rewards, grid_layers
+from .types import Layout, Rewards
 from .values import MAX_SOLVER_STATES, SolverError
 
 #: Draws tried before a request is declared impossible.
@@ -61,9 +61,10 @@ def generate_map(
         grid.flat[goal] = "G"
         grid.flat[starts] = "S"
         grid.flat[spots] = "P"
-        text = "\n".join("".join(row) for row in grid)
         name = f"generated-{rows}x{cols}-p{pieces}-r{robots}-w{walls:g}-s{seed}"
-        layout = parse_map(text, source=name, name=name)
+        # valid by construction (one goal, distinct cells, all reachable): parse_map's
+        # checks would only repeat the search above
+        layout = Layout(tuple("".join(row) for row in grid), name=name)
         if robots > 1:
             unplanned = _team_plan_error(layout)
             if unplanned is not None:
@@ -105,19 +106,37 @@ def _check(rows: int, cols: int, pieces: int, robots: int, walls: float, seed: i
 def _solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int]) -> bool:
     """Every start and piece in the region of start 0 not entering the goal, which the goal
     borders."""
-    rows, cols = wall.shape
-    goal_cell = divmod(goal, cols)
-    layers = grid_layers(
-        rows,
-        cols,
-        [divmod(starts[0], cols)],
-        passable=lambda r, c: not wall[r, c],
-        expands=lambda r, c: (r, c) != goal_cell,
-    )
-    seen = {r * cols + c for layer in layers for r, c in layer}
-    touches_goal = goal in seen
-    seen.discard(goal)
-    return touches_goal and all(c in seen for c in starts) and all(p in seen for p in pieces)
+    cols = wall.shape[1]
+    seen = _region(wall, goal, starts[0])
+
+    def bit(cell: int) -> int:  # a flat cell index as its bit in _region's mask
+        return 1 << (cell + cell // cols)
+
+    if not seen & bit(goal):
+        return False
+    return all(seen & bit(cell) for cell in (*starts, *pieces))
+
+
+def _region(wall: np.ndarray, goal: int, start: int) -> int:
+    """The cells a robot at ``start`` reaches without passing through the goal (the goal
+    itself included when it borders them), as a bit mask: cell (r, c) is bit
+    ``r * (N + 1) + c``, a zero column between rows, so that a shift by one never wraps a
+    row. The same set as :func:`warehouse.types.grid_layers` from ``start`` with the goal
+    not expanding (``tests/world/test_generator.py`` checks them equal), by repeated
+    4-neighbour growth on Python integers."""
+    cols = wall.shape[1]
+    stride = cols + 1
+    free = 0
+    for cell in np.flatnonzero(~wall).tolist():
+        free |= 1 << (cell + cell // cols)
+    through = free & ~(1 << (goal + goal // cols))  # the goal is entered, never crossed
+    seen = 1 << (start + start // cols)
+    while True:
+        grow = seen & through
+        reach = (seen | grow << 1 | grow >> 1 | grow << stride | grow >> stride) & free
+        if reach == seen:
+            return seen
+        seen = reach
 
 
 def _team_plan_error(layout: Layout) -> SolverError | None:

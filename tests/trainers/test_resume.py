@@ -358,9 +358,10 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.slow
-def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path):
-    """Ctrl-C ends a training run in one line that says how to go on; that command finishes
-    the run."""
+@pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path, stop):
+    """Ctrl-C (or SIGTERM: ``kill``, a scheduler's stop) ends a training run in one line that
+    says how to go on, with no leaked-semaphore warning; that command finishes the run."""
     run = tmp_path / "run"
     args = ["train", *ARGS, "--episodes", "30", "--checkpoint-every", "2", "--no-plot",
             "--out", str(run)]  # fmt: skip
@@ -372,11 +373,16 @@ def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path):
     while not (run / "checkpoint.pt").exists():
         assert process.poll() is None and time.time() - start < 120, process.stderr.read()
         time.sleep(0.05)
-    os.killpg(process.pid, signal.SIGINT)
+    if stop == "SIGTERM":
+        process.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(process.pid, signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
-    assert process.returncode == 130, stderr
+    word, status = ("terminated", 143) if stop == "SIGTERM" else ("interrupted", 130)
+    assert process.returncode == status, stderr
     line = stderr.strip().splitlines()[-1]
-    assert line == f"warehouse: interrupted; resume with: warehouse train --resume {run}", stderr
+    assert line == f"warehouse: {word}; resume with: warehouse train --resume {run}", stderr
+    assert "Traceback" not in stderr and "leaked" not in stderr, stderr
     again = _cli(*line.split("resume with: warehouse ", 1)[1].split())
     stdout, stderr = again.communicate(timeout=240)
     assert again.returncode == 0, stderr

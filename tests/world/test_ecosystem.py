@@ -291,18 +291,26 @@ def test_the_version_is_stated_in_one_place_per_api_and_documented():
 
 def test_the_snippets_of_ecosystem_md_run(torchrl):
     """Each ``python`` block of docs/ECOSYSTEM.md, in order in one namespace; the SuperSuit
-    block only when SuperSuit is installed."""
+    block only when SuperSuit is installed, the RLlib block only with the ``rllib`` extra
+    (which ``[dev]`` leaves out: it pins gymnasium)."""
     text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 6
+    assert len(blocks) == 7
     namespace: dict = {}
     for block in blocks:
         if "import supersuit" in block and importlib.util.find_spec("supersuit") is None:
+            continue
+        if "ray.rllib" in block and not _rllib_installed():
             continue
         exec(compile(block, "docs/ECOSYSTEM.md", "exec"), namespace)
     assert namespace["td"].batch_size == (60,), "the AEC rollout ran"
     assert namespace["observation"].shape == (3 * 9 + 4 + 2,)
     assert namespace["rollout"].batch_size == (8, 50), "the vector env's rollout ran"
+
+
+def _rllib_installed() -> bool:
+    """RLlib's own dependencies (the ``rllib`` extra), not only ``ray``."""
+    return all(importlib.util.find_spec(name) for name in ("tree", "pandas", "pyarrow"))
 
 
 def test_supersuit_vector_env_needs_robots_that_stay():

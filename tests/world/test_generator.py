@@ -193,3 +193,33 @@ def test_a_request_the_team_solver_refuses_names_the_solver_not_the_walls():
     assert "lower --walls" not in str(caught.value) and "at most 8" in str(caught.value)
     with pytest.raises(GeneratorError, match="lower --walls"):  # walls that wall everyone in
         generate_map(2, 2, 1, robots=1, walls=0.99, seed=0)
+
+
+def test_generator_region_is_the_plain_search_on_random_grids():
+    """The generator's bit-mask growth finds the cells a plain BFS (this file's, on the rows)
+    finds, on random walls, goals and starts of many shapes: a shift that wrapped a row or
+    a goal that let the search through it would show here."""
+    from warehouse.generator import _region
+
+    rng = np.random.default_rng(7)
+    for _ in range(400):
+        rows, cols = (int(n) for n in rng.integers(2, 12, size=2))
+        wall = rng.random((rows, cols)) < rng.uniform(0.0, 0.5)
+        free = np.flatnonzero(~wall)
+        if len(free) < 2:
+            continue
+        goal, start = (int(c) for c in rng.choice(free, size=2, replace=False))
+        grid = np.where(wall, "#", ".")
+        grid.flat[goal], grid.flat[start] = "G", "S"
+        layout = warehouse.Layout(tuple("".join(row) for row in grid))
+        expected = {r * cols + c for r, c in _reachable_without_goal(layout)}
+        if any(divmod(cell, cols) in _neighbours(divmod(goal, cols)) for cell in expected):
+            expected.add(goal)
+        mask = _region(wall, goal, start)
+        found = {cell for cell in range(rows * cols) if mask >> (cell + cell // cols) & 1}
+        assert found == expected, (layout.rows, sorted(found ^ expected))
+
+
+def _neighbours(cell: tuple[int, int]) -> set[tuple[int, int]]:
+    r, c = cell
+    return {(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)}
