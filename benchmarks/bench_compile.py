@@ -3,7 +3,7 @@
     python benchmarks/bench_compile.py [--members 1] [--updates 300] [--mode default]
 
 Builds the members' Q-network and TorchRL's ``DQNLoss`` exactly as the learner does
-(:func:`trainers.learner.make_loss`, the strong preset: Double DQN, a hard target copied every
+(:func:`trainers.q_learner.make_loss`, the strong preset: Double DQN, a hard target copied every
 100 updates), then runs the same ``--updates`` minibatches of 100 random transitions through
 two copies: one eager, one with the loss's forward under ``torch.compile`` (TorchRL's own DQN
 example compiles its update). Prints the machine, the first compiled call's time (the
@@ -29,8 +29,8 @@ def main() -> None:
     from tensordict import TensorDict
 
     from trainers import TrainConfig
-    from trainers.learner import make_loss, make_value_network
     from trainers.network import QNetwork
+    from trainers.q_learner import make_loss, make_value_network
     from trainers.runs.provenance import machine
 
     torch.set_num_threads(1)

@@ -26,8 +26,8 @@ def main() -> None:
     import torch
 
     import warehouse
-    from trainers.agents import load_agent
     from trainers.heldout import evaluate_layouts, heldout_layouts
+    from trainers.kinds import load_agent
     from trainers.runs.provenance import machine
 
     torch.set_num_threads(1)

@@ -24,7 +24,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     args = parser.parse_args()
     import warehouse
-    from trainers.agents import load_agent
+    from trainers.kinds import load_agent
     from trainers.runs.provenance import machine
 
     m = machine()

@@ -26,8 +26,8 @@ def main() -> None:
     parser.add_argument("--last", type=int, default=20)
     args = parser.parse_args()
     import warehouse
-    from trainers.agents import load_agent
     from trainers.heldout import heldout_layouts
+    from trainers.kinds import load_agent
     from trainers.runs.provenance import machine
 
     m = machine()

@@ -31,8 +31,8 @@ _LAZY = {
     "train": "training",
     "resume": "training",
     "TrainResult": "training",
-    "load_agent": "agents",
-    "LoadedAgent": "agents",
+    "load_agent": "kinds",
+    "LoadedAgent": "kinds",
 }
 
 

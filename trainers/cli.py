@@ -306,7 +306,7 @@ def add_evaluate_parser(sub) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     require_training("evaluate")
-    from .agents import load_agent
+    from .kinds import load_agent
 
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
@@ -379,13 +379,13 @@ def evaluate_run(
     """Lines of ``warehouse evaluate``: each episode's Table 3.1 result against the optimum.
     ``render``: each step's text grid among the lines (``fps``: that many a second);
     ``human``: the env's own live view (``fps`` steps a second, 4 by default); ``agent``: the
-    run's :class:`~trainers.agents.LoadedAgent` when already loaded."""
+    run's :class:`~trainers.kinds.LoadedAgent` when already loaded."""
     import time
 
     import warehouse
 
-    from .agents import load_agent
     from .evaluation import epsilon_actor, run_greedy_episode
+    from .kinds import load_agent
 
     agent = agent if agent is not None else load_agent(path, warn=_warn)
     act = epsilon_actor(agent.act, epsilon, seed)
@@ -493,14 +493,14 @@ def evaluate_layouts_run(
     ``episodes`` layouts (distinct levels of a generator spec's split; every map of a list),
     per layout and overall (:func:`trainers.heldout.evaluate_layouts`); ``as_json``: one
     JSON object. Without ``layouts``, a many-maps run is graded on its own source; ``agent``:
-    the run's :class:`~trainers.agents.LoadedAgent` when already loaded; ``watch``: then show
+    the run's :class:`~trainers.kinds.LoadedAgent` when already loaded; ``watch``: then show
     each graded episode (:func:`watch_layouts`)."""
     import json
 
     import warehouse
 
-    from .agents import load_agent
     from .heldout import evaluate_layouts, heldout_layouts, misfits
+    from .kinds import load_agent
 
     agent = agent if agent is not None else load_agent(path, warn=_warn)
     config = agent.config

@@ -28,8 +28,8 @@ COLLECT_MODES = ("step", "action")
 #: The learners on the Q-network: independent robots sharing it ("dqn"), or a team value mixed
 #: from the robots' values by TorchRL's VDNMixer ("vdn") or QMixer ("qmix").
 NETWORK_AGENTS = ("dqn", "vdn", "qmix")
-#: The actor-critics on TorchRL's ClipPPOLoss (trainers/ppo.py): a policy shared by the robots
-#: with each robot's own critic ("ippo") or one critic of the team's state ("mappo").
+#: The actor-critics on TorchRL's ClipPPOLoss (trainers/actor_critic.py): a policy shared by
+#: the robots, with each robot's own critic ("ippo") or one critic of the team's state ("mappo").
 PPO_AGENTS = ("ippo", "mappo")
 #: The fields of other readers ("network", "all") that the PPO agents read too; every other
 #: field of theirs is refused unless at its default.
@@ -72,7 +72,7 @@ class TrainConfig:
     it), "vdn" / "qmix" (fleets: the team return through TorchRL's QMixerLoss with a VDNMixer
     or a QMixer over the same MLP), "tabular" (Q-table baseline, one robot), or "ippo" /
     "mappo" (TorchRL's ClipPPOLoss with a policy the robots share and each robot's own
-    critic, or, fleets only, one critic of the team's state: trainers/ppo.py)."""
+    critic, or, fleets only, one critic of the team's state: trainers/actor_critic.py)."""
     engine: str = _role("pettingzoo", "run", "network")
     """How the DQN steps: "pettingzoo" (the env through TorchRL's PettingZooWrapper) or
     "batched" (a batch of one of the batched engine: the compiled tables for one robot, the
@@ -377,6 +377,14 @@ class TrainConfig:
                 f"observation_max must be ROWSxCOLS:pPIECES like 10x10:p5, got "
                 f"{self.observation_max!r}"
             )
+        reads_world = (
+            self.layouts is not None
+            or self.observation == "agnostic"
+            or self.observation_max != TrainConfig.observation_max
+        )
+        if not reads_world:  # the thesis's one map: nothing here needs the world package
+            self._no_layout_fields()
+            return
         import warehouse
 
         try:
@@ -392,12 +400,7 @@ class TrainConfig:
                 f"at least 3x3, got {self.observation_max}"
             )
         if self.layouts is None:
-            for name in ("envs", "piece_motion", "update_every"):
-                if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:
-                    raise ConfigError(
-                        f"{name} is read by runs on many maps only; set layouts (a generator "
-                        "spec, or map names: layouts = simple_3 for one map)"
-                    )
+            self._no_layout_fields()
             return
         if self.agent != "dqn":
             raise ConfigError(f"layouts trains agent = dqn; got agent = {self.agent}")
@@ -423,6 +426,15 @@ class TrainConfig:
                 f"layouts {source.spec} reach {rows}x{cols} with {source.max_pieces} pieces, "
                 f"beyond observation_max {self.observation_max} (raise it)"
             )
+
+    def _no_layout_fields(self) -> None:
+        """Without ``layouts``, the fields only runs on many maps read keep their defaults."""
+        for name in ("envs", "piece_motion", "update_every"):
+            if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:
+                raise ConfigError(
+                    f"{name} is read by runs on many maps only; set layouts (a generator "
+                    "spec, or map names: layouts = simple_3 for one map)"
+                )
 
     @classmethod
     def preset(cls, name: str, **changes: Any) -> TrainConfig:

@@ -11,6 +11,7 @@ import torch
 import warehouse
 from warehouse import TaskResult
 
+from .kinds import kind_of
 from .network import with_robot_ids
 from .settings import changed_settings, preset_entries
 
@@ -117,7 +118,7 @@ def make_summary(
     return {
         "map": config.map,
         "agent": config.agent,
-        "engine": config.engine,
+        "engine": kind_of(config).name,  # the engine that ran (a tabular run: tabular)
         "vision": config.vision,
         "episodes": config.episodes,
         "seed": config.seed,

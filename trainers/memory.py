@@ -8,7 +8,7 @@ generator, so simulation ``i`` sees only its own transitions and its draws do no
 the other members. ``ReplayBuffer.sample(n)`` returns ``[S, n]``.
 
 One run is S = 1; a memory of ``buffer_size`` robot transitions holds
-ceil(buffer_size / n) rows (:func:`trainers.learner.memory_rows`).
+ceil(buffer_size / n) rows (:func:`trainers.q_learner.memory_rows`).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ acts on its own Q-values, so the team's greedy action is every robot's argmax.
 The S members stay independent: each has its own mixer (VDN's has no parameters; QMIX's is
 :class:`MemberQMixer`, one TorchRL ``QMixer`` per member initialised from the member's seed),
 its own slice of the Q-network and its own minibatch. ``QMixerLoss`` averages over every
-member's samples; :class:`~trainers.learner.Learner` multiplies by S, so each member gets
+member's samples; :class:`~trainers.q_learner.Learner` multiplies by S, so each member gets
 exactly the gradient of its own mean.
 
 Robots that have left the grid contribute 0 to the team value: their Q-values are masked by

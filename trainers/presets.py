@@ -101,10 +101,10 @@ PRESETS["general"] = {
     "double": True,
 }
 PRESETS["ppo"] = {
-    # The actor-critics (agent = ippo / mappo; trainers/ppo.py), after TorchRL's multi-agent
-    # recipe (sota-implementations/multiagent/mappo_ippo.py), scaled to a CPU: batches of
-    # 1,000 env steps, 10 passes of minibatches of 100 env steps each, Adam 3e-4, a wider,
-    # deeper network with ReLU, gamma 0.99 and GAE's lambda 0.9. Episodes end at 100 steps,
+    # The actor-critics (agent = ippo / mappo; trainers/actor_critic.py), after TorchRL's
+    # multi-agent recipe (sota-implementations/multiagent/mappo_ippo.py), scaled to a CPU:
+    # batches of 1,000 env steps, 10 passes of minibatches of 100 env steps each, Adam 3e-4,
+    # a wider, deeper network with ReLU, gamma 0.99 and GAE's lambda 0.9. Episodes end at 100 steps,
     # the recipe's length: an untrained policy's 500-step episodes would fill the first
     # batches with the same wandering. Tuned on fleet_3, seed 0 (docs/FLEETS.md).
     "hidden": 128,

@@ -1,7 +1,7 @@
 """``train(config) -> TrainResult`` and ``resume(run_dir)``: the entry points of every run.
 
 Both validate, build the world once (a bad map fails before any file is written), pick the
-engine from the agent registry (:mod:`trainers.agents`), run it, and write ``summary.json``
+engine from the agent registry (:mod:`trainers.kinds`), run it, and write ``summary.json``
 and ``learning_curve.png``.
 """
 
@@ -13,10 +13,10 @@ from pathlib import Path
 
 import torch
 
-from .agents import checkpoint_kind, kind_of
 from .config import NETWORK_AGENTS, ConfigError, TrainConfig
 from .errors import Interrupted, require_tensorboard, resume_hint
 from .evaluation import optimal_entry
+from .kinds import checkpoint_kind, kind_of
 from .runs.rundir import RunDir
 from .schedule import schedule_fit
 from .worlds import check_robots, make_world

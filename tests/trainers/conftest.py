@@ -3,12 +3,15 @@ configs are ``tests/trainers/helpers.py``'s ``TINY``)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import time
 
 import pytest
 
@@ -35,26 +38,58 @@ def _free_port() -> int:
 @pytest.fixture(scope="session")
 def ray_cluster():
     """A real Ray head node on this machine, 2 CPUs, started once for the tests that use
-    it (all in the ``xdist_group("ray")``, so on one worker): ``HOST:PORT``; stopped at the
-    end of the session by ``ray stop --force``, which stops every Ray cluster of this user on
-    the machine (Ray has no narrower stop): do not run the suite beside local Ray work."""
+    it (all in the ``xdist_group("ray")``, so on one worker): ``HOST:PORT``. It runs as
+    ``ray start --block`` in a process group of its own, and the end of the session stops
+    that group only (``ray stop`` would stop every Ray cluster of this user on the machine)."""
     ray = shutil.which("ray", path=os.path.dirname(sys.executable))
     if ray is None:
         pytest.fail("Ray's command line is missing: pip install -e '.[distributed]'")
     temp = tempfile.mkdtemp(prefix="wh-rt-")  # short: Ray's socket paths must stay short
     env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
-    address = f"127.0.0.1:{_free_port()}"
-    subprocess.run(
-        [ray, "start", "--head", "--port", address.split(":")[1], "--num-cpus", "2",
+    port = _free_port()
+    head = subprocess.Popen(
+        [ray, "start", "--head", "--block", "--port", str(port), "--num-cpus", "2",
          "--node-ip-address", "127.0.0.1", "--include-dashboard", "false",
          "--disable-usage-stats", "--temp-dir", temp],
-        check=True, capture_output=True, env=env, timeout=120,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, start_new_session=True,
     )  # fmt: skip
     try:
-        yield address
+        _wait_for_port(port, head)
+        yield f"127.0.0.1:{port}"
     finally:
-        subprocess.run([ray, "stop", "--force"], capture_output=True, env=env, timeout=120)
+        _stop_group(head)
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def _wait_for_port(port: int, head: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Until the head's GCS accepts connections on ``port`` (fails if the head exits)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if head.poll() is not None:
+            pytest.fail(f"ray start exited with {head.returncode}: {head.stderr.read()[-800:]}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    pytest.fail(f"the Ray head did not open port {port} in {timeout:.0f} s")
+
+
+def _stop_group(head: subprocess.Popen) -> None:
+    """SIGTERM to the head's process group (``ray start --block`` stops its node on it),
+    then SIGKILL to whatever of the group is left after 30 s."""
+    group = os.getpgid(head.pid)
+    os.killpg(group, signal.SIGTERM)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        head.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(group, signal.SIGKILL)
 
 
 @pytest.fixture

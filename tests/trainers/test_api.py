@@ -133,3 +133,18 @@ def test_the_eta_follows_the_recent_pace_and_ppo_shows_no_epsilon(monkeypatch):
     last = stream.getvalue().splitlines()[-1]
     # 81 episodes left at 2 s each; the whole run's average (119 in 48 s) would say 33 s
     assert last == "episode 119/200: return 1, pieces 0, 48 s elapsed, ETA 162 s", last
+
+
+def test_validating_a_one_map_config_leaves_the_world_package_unimported():
+    """config.py imports the world only where a setting needs it (layouts, the agnostic
+    observation's limits): the thesis's and the strong preset's settings validate without it,
+    a layouts setting imports it."""
+    code = (
+        "import sys; from trainers.config import TrainConfig; "
+        "TrainConfig().validate(); TrainConfig.preset('strong', map='complex_4').validate(); "
+        "assert 'warehouse' not in sys.modules, 'imported by a one-map config'; "
+        "TrainConfig(layouts='generated:5x5:p1', observation='agnostic').validate(); "
+        "assert 'warehouse' in sys.modules"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr

@@ -12,10 +12,10 @@ import torch
 
 import warehouse
 from trainers import TrainConfig
-from trainers.agents import load_agent
 from trainers.config import ConfigError
 from trainers.conv_network import ConvQNetwork
 from trainers.engines.batched import SimulationSpec, train_simulations
+from trainers.kinds import load_agent
 from trainers.network import QNetwork
 from trainers.runs.checkpoint import load_checkpoint
 from trainers.training import resume, train

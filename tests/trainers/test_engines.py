@@ -16,7 +16,7 @@ from trainers.engines.batched import SimulationSpec, train_simulations
 from trainers.engines.batched_env import BatchedEnv
 from trainers.engines.rows import step_arrays, team_rows
 from trainers.engines.wrapper import make_env
-from trainers.learner import ROBOT_ROW_KEYS
+from trainers.q_learner import ROBOT_ROW_KEYS
 from trainers.worlds import WorldSpec, make_world
 
 from .helpers import TINY, metrics_without_wall, read_metrics

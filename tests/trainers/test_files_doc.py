@@ -42,8 +42,10 @@ def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
             )
         ),  # fmt: skip
     ]
+    engines = []
     for run in runs:
         summary = json.loads((run.run_dir / "summary.json").read_text())
+        engines.append(summary["engine"])
         assert not _undocumented(summary), run.run_dir
         for part in ("greedy", "ceiling", "optimal", "validation"):
             assert not _undocumented(summary.get(part) or {}), (run.run_dir, part)
@@ -52,6 +54,8 @@ def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
         assert not _undocumented(json.loads((run.run_dir / "config.json").read_text()))
         checkpoint = torch.load(run.run_dir / "checkpoint.pt", weights_only=False)
         assert not _undocumented(checkpoint), (run.run_dir, sorted(checkpoint))
+    # each summary names the engine that ran (a tabular run used to say "pettingzoo")
+    assert engines == ["pettingzoo", "pettingzoo", "tabular", "batched", "many-maps"]
 
 
 def test_every_field_of_a_reproductions_results_is_named_in_files_md(tmp_path):

@@ -11,10 +11,10 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 
 from trainers import ConfigError, TrainConfig
-from trainers.learner import Learner
 from trainers.memory import make_memory
 from trainers.mixers import MemberQMixer
 from trainers.network import QNetwork, RobotQ
+from trainers.q_learner import Learner
 
 ROBOTS, WIDTH, MEMBERS = 2, 3, 2
 ROWS = 8  # batch_size 16 transitions = 8 team rows of 2 robots

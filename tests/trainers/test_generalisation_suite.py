@@ -10,7 +10,6 @@ import torch
 
 import warehouse
 from trainers import TrainConfig
-from trainers.agents import load_agent
 from trainers.config import ConfigError
 from trainers.experiments.generalisation import (
     DISTRIBUTION,
@@ -20,6 +19,7 @@ from trainers.experiments.generalisation import (
 )
 from trainers.experiments.report import build_report
 from trainers.heldout import evaluate_layouts, heldout_layouts
+from trainers.kinds import load_agent
 from trainers.training import train
 from warehouse.layouts import layout_source
 

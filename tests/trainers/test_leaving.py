@@ -13,7 +13,7 @@ import torch
 
 from trainers import TrainConfig
 from trainers.engines.batched import SimulationSpec, train_simulations
-from trainers.learner import Learner
+from trainers.q_learner import Learner
 from trainers.worlds import WorldSpec
 
 #: One worker runs this file, so each batch's run with members leaving is made once.

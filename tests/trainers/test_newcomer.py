@@ -19,11 +19,15 @@ def test_a_run_that_never_learns_says_so_with_the_fix(tmp_path, cli):
     code, stdout, err = cli("train", "--map", "simple_1", "--episodes", "2", "--out", out)
     assert code == 0
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and "no learning updates" in lines[0] and "--buffer-size" in lines[0]
+    # before the run: too short for its schedule; after it: what that cost, each with the fix
+    assert len(lines) == 2, lines
+    assert "is short for this schedule" in lines[0] and "--buffer-size" in lines[0]
+    assert "no learning updates" in lines[1] and "--buffer-size" in lines[1]
     assert json.loads((out / "summary.json").read_text())["updates"] == 0
     assert "2 episodes" in stdout and "0 learning updates" in stdout
     assert "settings: the thesis's" in stdout
-    code, stdout, err = cli("train", *tiny_flags(), "--out", tmp_path / "ok")
+    fits = ["--warmup-episodes", "1", "--eps-decay", "0.5"]  # a schedule 6 episodes fit
+    code, stdout, err = cli("train", *tiny_flags(), *fits, "--out", tmp_path / "ok")
     assert code == 0 and "warning" not in err, "a run that learns gets no warning"
 
 

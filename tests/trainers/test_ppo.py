@@ -14,9 +14,9 @@ import torch
 import trainers.engines.ppo
 import warehouse
 from trainers import ConfigError, TrainConfig, load_agent, resume, train
+from trainers.actor_critic import LOG_PROB_KEY, VALUE_KEY
 from trainers.engines.ppo import build
 from trainers.keys import OBS_KEY
-from trainers.ppo import LOG_PROB_KEY, VALUE_KEY
 from trainers.worlds import make_world
 
 from .helpers import metrics_without_wall

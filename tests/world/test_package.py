@@ -234,13 +234,16 @@ def test_two_human_windows_in_one_process(monkeypatch):
     third.close()
 
 
-def _package_imports(package: str) -> dict[str, set[str]]:
+def _package_imports(package: str, root=None) -> dict[str, set[str]]:
     """Module -> the modules of ``package`` it imports (dotted names inside the package,
     sub-packages included), function-local imports counted: a local import hides a circle, it
-    does not remove one. Package ``__init__`` files are not counted as targets."""
+    does not remove one. Every form counts: ``from . import x``, ``from .x import y``,
+    ``import package.x.y`` and a string naming a module that ``importlib`` loads later
+    (``"package.x.y"`` or ``"package.x.y:function"``). Package ``__init__`` files are not
+    counted as targets."""
     from pathlib import Path
 
-    root = Path(warehouse.__file__).resolve().parent.parent / package
+    root = root or Path(warehouse.__file__).resolve().parent.parent / package
     modules = {}
     for path in root.rglob("*.py"):
         parts = path.relative_to(root).with_suffix("").parts
@@ -250,6 +253,19 @@ def _package_imports(package: str) -> dict[str, set[str]]:
     for name, path in modules.items():
         here = name.split(".")[:-1]  # the module's own sub-package
         for node in ast.walk(ast.parse(path.read_text())):
+            dotted = []  # import package.x.y, and strings naming a module
+            if isinstance(node, ast.Import):
+                dotted = [alias.name for alias in node.names]
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+                dotted = [node.value.split(":")[0]]
+            for target in dotted:
+                parts = target.split(".")
+                inside = ".".join(parts[1:])
+                if parts[0] != package or inside not in modules or inside == name:
+                    continue  # a module naming itself is no circle
+                if isinstance(node, ast.Constant) and _is_program(modules[inside]):
+                    continue  # named to run as its own process (python -m), not imported
+                edges[name].add(inside)
             if not isinstance(node, ast.ImportFrom):
                 continue
             if node.level:
@@ -265,6 +281,10 @@ def _package_imports(package: str) -> dict[str, set[str]]:
                         edges[name].add(candidate)
                         break
     return edges
+
+
+def _is_program(path) -> bool:
+    return '__name__ == "__main__"' in path.read_text()
 
 
 def _circle(edges: dict[str, set[str]]) -> list[str] | None:
@@ -288,6 +308,31 @@ def _circle(edges: dict[str, set[str]]) -> list[str] | None:
         if found:
             return found
     return None
+
+
+def test_the_circle_walk_reads_every_import_form(tmp_path):
+    """``import pkg.x``, ``from .x import y`` and a module named in a string (``"pkg.x"``,
+    ``"pkg.x:function"``) are edges of the walk; a module named to run as a program
+    (``python -m``) is not; in a package written here and in the trainers' agent registry."""
+    root = tmp_path / "pkg"
+    (root / "sub").mkdir(parents=True)
+    files = {
+        "__init__.py": "",
+        "a.py": "def f():\n    import pkg.b\n",
+        "b.py": "LOADS = 'pkg.sub.c:main'\n",
+        "sub/__init__.py": "",
+        "sub/c.py": "from ..d import x\n",
+        "d.py": "RUNS = 'pkg.prog'\n",
+        "prog.py": 'from . import a\nif __name__ == "__main__":\n    pass\n',
+    }
+    for name, text in files.items():
+        (root / name).write_text(text)
+    edges = _package_imports("pkg", root)
+    assert edges == {"a": {"b"}, "b": {"sub.c"}, "sub.c": {"d"}, "d": set(), "prog": {"a"}}
+    assert _circle(edges) is None
+    (root / "d.py").write_text("import pkg.a\n")
+    assert _circle(_package_imports("pkg", root)) == ["a", "b", "sub.c", "d", "a"]
+    assert "engines.pettingzoo" in _package_imports("trainers")["agents"]
 
 
 @pytest.mark.parametrize("package", ["warehouse", "trainers"])

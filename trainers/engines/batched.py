@@ -6,7 +6,7 @@ the batched rules for S copies of one fleet world), in the grouped robot layout 
 count. Each env step stores one team row ``[S]`` (:mod:`trainers.engines.rows`; n = 1 for one
 robot), one loop for one robot and fleets; each update samples a minibatch per
 simulation and runs one loss call over all of them (the one
-:class:`~trainers.learner.Learner`). Every simulation draws only from its own generators
+:class:`~trainers.q_learner.Learner`). Every simulation draws only from its own generators
 (weights, exploration, minibatches), so a batch of one computes exactly what the PettingZoo
 engine computes, and a batch of k gives the episodes of k separate runs up to float
 rounding: the batched matmuls of a larger or padded batch may round the last bit
@@ -35,14 +35,14 @@ import warehouse
 
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
-from ..learner import NonFiniteLoss
 from ..network import robot_ids
+from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
 from .batched_env import BatchedEnv
-from .episodes import EpisodeRow
+from .episode_log import EpisodeRow
 from .members import kept_snapshot, kept_state
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 

@@ -28,7 +28,7 @@ import time
 
 from ..config import TrainConfig
 from ..heldout import evaluate_layouts, heldout_layouts
-from ..learner import NonFiniteLoss
+from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
@@ -36,7 +36,7 @@ from ..runs.scalars import log_learning, log_scalars
 from ..settings import changed_settings, preset_entries
 from ..worlds import ManyMapsSpec
 from .batched_env import BatchedEnv
-from .episodes import EpisodeRow
+from .episode_log import EpisodeRow
 from .network_parts import NetworkParts, vision_columns
 
 KIND = "many-maps"

@@ -4,7 +4,7 @@ built and checkpointed in one place.
 An engine (one run through PettingZoo, or S simulations of the batched env) differs only in its
 env; both emit the grouped robot layout (n = 1 for one robot), so a collected batch becomes
 stored team rows and ``StepArrays`` by one conversion (:mod:`trainers.engines.rows`).
-Everything else is here: the members' network, the one :class:`~trainers.learner.Learner`, the
+Everything else is here: the members' network, the one :class:`~trainers.q_learner.Learner`, the
 schedule and acting policy, the per-simulation memory, the episode log, the collector, the
 learning step after each batch and the checkpoint rule.
 """
@@ -35,12 +35,12 @@ from ..keys import (
     REPLAY_SEED,
     STEPS_KEY,
 )
-from ..learner import Learner, memory_rows
 from ..memory import make_memory
 from ..network import QNetwork, RobotQ, policy_entries, robot_ids
+from ..q_learner import Learner, memory_rows
 from ..q_networks import make_q_network
 from ..schedule import ThesisSchedule
-from .episodes import EpisodeLog, StepArrays
+from .episode_log import EpisodeLog, StepArrays
 from .rows import step_arrays, team_rows
 
 #: The episode limit of a log with one slot per world (the many-maps engine counts episodes).

@@ -23,13 +23,13 @@ import warehouse
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..keys import OBS_KEY
-from ..learner import NonFiniteLoss
 from ..network import robot_ids
+from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning
-from .episodes import log_ended
+from .episode_log import log_ended
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 from .wrapper import make_env
 

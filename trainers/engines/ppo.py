@@ -1,11 +1,11 @@
 """One IPPO or MAPPO simulation through the PettingZoo env: TorchRL's collector feeds the
-actor-critic learner (:mod:`trainers.ppo`).
+actor-critic learner (:mod:`trainers.actor_critic`).
 
 The loop is the PettingZoo engine's (:mod:`trainers.engines.pettingzoo`), on-policy: collect
 ``frames_per_batch`` env steps through :class:`~trainers.engines.wrapper.WarehouseWrapper`
 with the shared policy sampling its moves, learn from them (GAE, ``ppo_epochs`` passes of
 minibatches), log each episode that ended through the same
-:class:`~trainers.engines.episodes.EpisodeLog` (its epsilon column is 0: the policy's
+:class:`~trainers.engines.episode_log.EpisodeLog` (its epsilon column is 0: the policy's
 randomness is its own), checkpoint at the end of the batch in which every
 ``checkpoint_every``-th episode ended. A checkpoint holds the learner (actor, critic, Adam,
 both generators), the episode log, the episode in progress in the world and the wall time,
@@ -25,16 +25,16 @@ from torchrl.collectors import Collector
 import warehouse
 from warehouse.world_state import world_state_size
 
+from ..actor_critic import PPOLearner
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..keys import EPSILON_KEY, EXPLORATION_SEED, OBS_KEY
-from ..learner import NonFiniteLoss
 from ..network import policy_entries, robot_ids
-from ..ppo import PPOLearner
+from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
-from .episodes import EpisodeLog, log_ended
+from .episode_log import EpisodeLog, log_ended
 from .network_parts import checkpoint_due, vision_columns
 from .rows import step_arrays
 from .wrapper import make_env

@@ -30,7 +30,7 @@ key                              shape        meaning
 ===============================  ===========  ==============================================
 
 With ``truncation_as_terminal`` the step limit ends bootstrapping for robots and team alike.
-The memory keeps the entries its learner reads (:attr:`trainers.learner.Learner.row_keys`).
+The memory keeps the entries its learner reads (:attr:`trainers.q_learner.Learner.row_keys`).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from ..keys import EPSILON_KEY, GROUP, WORLD_STATE_KEY
-from .episodes import StepArrays
+from .episode_log import StepArrays
 
 
 def acting(group: TensorDictBase) -> torch.Tensor:

@@ -34,7 +34,7 @@ from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_scalars
 from ..schedule import ThesisSchedule
-from .episodes import EpisodeRow
+from .episode_log import EpisodeRow
 
 KIND = "tabular"
 

@@ -199,8 +199,8 @@ def _graded(out: Path, row: GeneralRow, config: TrainConfig) -> dict:
     """Run (row, seed)'s grades (cached in ``OUT/evaluations``)."""
     import warehouse
 
-    from ..agents import load_agent
     from ..heldout import check_fits, evaluate_layouts
+    from ..kinds import load_agent
 
     cache = out / "evaluations" / f"{Path(config.out).name}.json"
     cache.parent.mkdir(exist_ok=True)

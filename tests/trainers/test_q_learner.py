@@ -13,9 +13,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from trainers import ConfigError, TrainConfig
 from trainers.exploration import ThesisPolicy
-from trainers.learner import Learner, updates_due
 from trainers.memory import make_memory
 from trainers.network import QNetwork
+from trainers.q_learner import Learner, updates_due
 from trainers.schedule import ThesisSchedule
 
 # -- the network ---------------------------------------------------------------------------
@@ -320,7 +320,7 @@ def test_soft_target_moves_by_tau():
 
 
 def test_non_finite_loss_names_the_simulation():
-    from trainers.learner import NonFiniteLoss
+    from trainers.q_learner import NonFiniteLoss
 
     config = TrainConfig(batch_size=8, buffer_size=64)
     learner = Learner(config, QNetwork([2, 2], [0, 1]))
