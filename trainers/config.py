@@ -39,7 +39,7 @@ PPO_READS = frozenset(
         "seed",
         "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "plot", "observation",
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
-        "activation", "lr", "batch_size", "frames_per_batch", "agent_id",
+        "activation", "lr", "batch_size", "frames_per_batch", "agent_id", "envs", "engine",
     }
 )  # fmt: skip
 ENGINES = ("pettingzoo", "batched")
@@ -74,9 +74,10 @@ class TrainConfig:
     "mappo" (TorchRL's ClipPPOLoss with a policy the robots share and each robot's own
     critic, or, fleets only, one critic of the team's state: trainers/actor_critic.py)."""
     engine: str = _role("pettingzoo", "run", "network")
-    """How the DQN steps: "pettingzoo" (the env through TorchRL's PettingZooWrapper) or
-    "batched" (a batch of one of the batched engine: the compiled tables for one robot, the
-    batched rules for a fleet). Both give exactly the same run."""
+    """How the DQN or actor-critic steps: "pettingzoo" (the env through TorchRL's
+    PettingZooWrapper) or "batched" (the batched env: the compiled tables for one robot, the
+    batched rules for a fleet). Both give exactly the same run; an actor-critic with envs
+    above 1 steps the batched env."""
     map: str = _role("simple_3", "experiment")
     """Bundled map name or map file path (not used with ``layouts``)."""
     layouts: str | None = _role(None, "experiment", "network")
@@ -88,7 +89,9 @@ class TrainConfig:
     ``warehouse evaluate RUN --layouts SOURCE --split test`` grades it on held-out layouts."""
     envs: int = _role(1, "learning", "network")
     """Worlds stepping together for the one learner of a ``layouts`` run, each with its own
-    episode and layout (1 without ``layouts``)."""
+    episode and layout (1 without ``layouts``), or for an actor-critic (``ippo`` /
+    ``mappo``): E copies of its world in the batched env, a collector batch of E worlds x
+    ceil(frames_per_batch / E) steps."""
     update_every: int = _role(1, "learning", "network")
     """A ``layouts`` run's update rounds: ``updates_per_step`` updates after every
     ``update_every``-th stored transition (its ``envs`` worlds store ``envs`` per step)."""
@@ -363,6 +366,7 @@ class TrainConfig:
                     f"{f.name} is not used by agent = {self.agent} (TorchRL's ClipPPOLoss, "
                     "on-policy: no replay memory, epsilon or target network); drop it"
                 )
+        _int("envs", self.envs, 1)
         _int("ppo_epochs", self.ppo_epochs, 1)
         _float("clip_epsilon", self.clip_epsilon, 0.0, 1.0, low_open=True)
         _float("entropy_coef", self.entropy_coef, 0.0, math.inf)
@@ -428,8 +432,12 @@ class TrainConfig:
             )
 
     def _no_layout_fields(self) -> None:
-        """Without ``layouts``, the fields only runs on many maps read keep their defaults."""
-        for name in ("envs", "piece_motion", "update_every"):
+        """Without ``layouts``, the fields only runs on many maps read keep their defaults
+        (``envs`` is the actor-critics' too: their batched worlds)."""
+        names = ("piece_motion", "update_every")
+        if self.agent not in PPO_AGENTS:
+            names = ("envs", *names)
+        for name in names:
             if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:
                 raise ConfigError(
                     f"{name} is read by runs on many maps only; set layouts (a generator "

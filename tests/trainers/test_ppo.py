@@ -103,6 +103,49 @@ def test_ppo_learns_the_team_optimum_of_a_small_map(agent, tmp_path):
     assert summary["greedy"]["result"] == "optimally performed"
 
 
+@pytest.mark.parametrize(
+    ("agent", "map_name", "extra"),
+    [("ippo", "simple_1", {}), ("ippo", "fleet_corridor", {}),
+     ("mappo", "fleet_corridor", {"mixing_state": "world"})],
+)  # fmt: skip
+def test_a_batched_ppo_run_of_one_world_is_the_pettingzoo_run(tmp_path, agent, map_name, extra):
+    """The batched env with E = 1 (engine = "batched") gives the PettingZoo run's metrics and
+    weights exactly: the same observations, rewards, flags and masks reach the same loss."""
+    runs = {}
+    for engine in ("pettingzoo", "batched"):
+        config = TrainConfig(
+            map=map_name, agent=agent, episodes=12, engine=engine, plot=False,
+            out=str(tmp_path / engine), **PPO_TINY, **extra,
+        )  # fmt: skip
+        runs[engine] = train(config).run_dir
+    reference, batched = runs["pettingzoo"], runs["batched"]
+    assert metrics_without_wall(batched) == metrics_without_wall(reference)
+    assert len(metrics_without_wall(reference)) == 1 + 12
+    ref = torch.load(reference / "checkpoint.pt", weights_only=True)["learner"]
+    got = torch.load(batched / "checkpoint.pt", weights_only=True)
+    assert "env" in got and "world" not in got, "the batched run stepped the batched env"
+    for net in ("actor", "critic"):
+        assert ref[net].keys() == got["learner"][net].keys()
+        assert all(torch.equal(v, got["learner"][net][k]) for k, v in ref[net].items()), net
+
+
+def test_ppo_on_many_worlds_numbers_their_episodes_and_counts_every_worlds_steps(tmp_path):
+    """``envs = 4``: the episodes of the four worlds are numbered in the order they end, each
+    row's env steps those of all four worlds so far (a multiple of 4), and each collector
+    batch is 4 worlds x ceil(frames_per_batch / 4) steps."""
+    config = TrainConfig(map="simple_1", agent="ippo", episodes=20, envs=4, plot=False,
+                         out=str(tmp_path / "r"), **PPO_TINY)  # fmt: skip
+    run = train(config)
+    rows = list(csv.DictReader((run.run_dir / "metrics.csv").open()))
+    assert [int(r["episode"]) for r in rows] == list(range(1, 21))
+    steps = [int(r["env_steps"]) for r in rows]
+    assert all(s % 4 == 0 for s in steps) and steps == sorted(steps)
+    per_world = sum(int(r["steps"]) for r in rows)
+    assert per_world <= steps[-1], "every world's steps are counted"
+    summary = run.summary
+    assert summary["engine"] == "ppo" and summary["env_steps"] % (4 * 10) == 0
+
+
 def test_ppo_on_one_robot_is_ippo_and_its_policy_loads_back(tmp_path):
     run = train(TrainConfig(map="simple_1", agent="ippo", episodes=3, out=str(tmp_path / "r"),
                             **PPO_TINY)).run_dir  # fmt: skip

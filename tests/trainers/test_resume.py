@@ -425,6 +425,34 @@ def test_an_actor_critic_killed_mid_episode_resumes_exactly(tmp_path, agent, epi
     assert tensors and all(torch.equal(v, _tensors(got)[k]) for k, v in tensors.items())
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["ippo", "mappo"])
+def test_an_actor_critic_on_batched_worlds_killed_resumes_exactly(tmp_path, agent, cli):
+    """``--envs 4``: killed after its first checkpoint, the resumed run equals the
+    uninterrupted one, metrics and every saved tensor (the worlds, the episodes that ended
+    after the last logged one, the learner and torch's generator)."""
+    from warehouse.cli import main
+
+    args = ["train", "--agent", agent, *PPO_ARGS, "--envs", "4", "--episodes", "40",
+            "--checkpoint-every", "12"]  # fmt: skip
+    reference = tmp_path / "ref"
+    assert main([*args, "--out", str(reference)]) == 0
+    out = tmp_path / "killed"
+    process = _Forked(*args, "--out", str(out))
+    _kill_when(process, (out / "checkpoint.pt").exists)
+    assert 0 < load_checkpoint(out / "checkpoint.pt")["episodes"] < 40
+    code, _, stderr = cli("train", "--resume", str(out))
+    assert code == 0, stderr
+    assert _metrics_without_wall(out / "metrics.csv") == _metrics_without_wall(
+        reference / "metrics.csv"
+    )
+    ref = torch.load(reference / "checkpoint.pt", weights_only=True)
+    got = torch.load(out / "checkpoint.pt", weights_only=True)
+    tensors = _tensors(ref)
+    assert tensors and all(torch.equal(v, _tensors(got)[k]) for k, v in tensors.items())
+    assert ref["env"]["positions"].shape[0] == 4, "four worlds"
+
+
 def _tensors(tree, prefix: str = "") -> dict:
     """Every tensor of a checkpoint, by its path."""
     if torch.is_tensor(tree):

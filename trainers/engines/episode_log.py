@@ -8,12 +8,15 @@ episode in progress, so a finished run can be extended exactly (``--resume --epi
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
 
 from ..runs.scalars import log_scalars
+
+#: The episode limit of a log with one slot per world (its engine counts the episodes).
+NO_LIMIT = 1 << 62
 
 
 @dataclass(frozen=True)
@@ -158,3 +161,63 @@ def log_ended(ended, run, logger, progress, updates: int, wall) -> None:
         run.log_episode(metrics)
         log_scalars(logger, metrics, updates)
         progress.update(metrics)
+
+
+class WorldsLog:
+    """The episodes of one simulation that steps W worlds (``worlds``), numbered 1, 2, ... in
+    the order they end (world by world within a step), each row's ``env_steps`` the steps of
+    all W worlds so far; rows after the run's ``episodes``-th wait (``unlogged``, kept in the
+    checkpoint) for a run extended with ``--resume --episodes``. One world: the rows of
+    :class:`EpisodeLog` for one simulation, unchanged."""
+
+    def __init__(self, worlds: int, robots: int, episodes: int) -> None:
+        self.worlds, self.episodes = worlds, episodes
+        self.log = EpisodeLog(worlds, robots, NO_LIMIT)
+        self.done = 0
+        self.unlogged: list[EpisodeRow] = []
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps of all the worlds so far."""
+        return int(self.log.env_steps.sum())
+
+    def add_losses(self, losses: list[float]) -> None:
+        """The losses of a batch's updates, counted in every world's running episode."""
+        column = np.asarray(losses, dtype=np.float64).reshape(-1, 1)
+        self.log.add_losses(np.repeat(column, self.worlds, axis=1))
+
+    def consume(self, steps: StepArrays) -> list[EpisodeRow]:
+        """The rows of the episodes that ended in ``steps`` (``[T, W]``), in order."""
+        ended = [row for _, row in self.log.consume(steps)]
+        self.log.rows = [[] for _ in self.log.rows]  # returned; the checkpoint stays small
+        return ended
+
+    def take_waiting(self) -> list[EpisodeRow]:
+        """The rows kept after the run's last episode (a run extended: log them first)."""
+        waiting, self.unlogged = self.unlogged, []
+        return waiting
+
+    def write(self, rows: list[EpisodeRow], run, logger, progress, updates: int, wall) -> None:
+        """Number ``rows`` and log them as :func:`log_ended` does, up to the run's last
+        episode; keep the rest."""
+        numbered = []
+        for row in rows:
+            if self.done == self.episodes:
+                self.unlogged.append(row)
+                continue
+            self.done += 1
+            numbered.append((0, replace(row, episode=self.done,
+                                        env_steps=row.env_steps * self.worlds)))  # fmt: skip
+        log_ended(numbered, run, logger, progress, updates, wall)
+
+    def state_dict(self) -> dict:
+        return {
+            "log": self.log.state_dict(),
+            "done": self.done,
+            "unlogged": [list(asdict(row).values()) for row in self.unlogged],
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.log.load_state_dict(state["log"])
+        self.done = int(state["done"])
+        self.unlogged = [EpisodeRow(*row) for row in state["unlogged"]]

@@ -40,11 +40,8 @@ from ..network import QNetwork, RobotQ, policy_entries, robot_ids
 from ..q_learner import Learner, memory_rows
 from ..q_networks import make_q_network
 from ..schedule import ThesisSchedule
-from .episode_log import EpisodeLog, StepArrays
+from .episode_log import NO_LIMIT, EpisodeLog, StepArrays
 from .rows import step_arrays, team_rows
-
-#: The episode limit of a log with one slot per world (the many-maps engine counts episodes).
-NO_LIMIT = 1 << 62
 
 
 @dataclass

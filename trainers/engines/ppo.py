@@ -10,6 +10,15 @@ randomness is its own), checkpoint at the end of the batch in which every
 ``checkpoint_every``-th episode ended. A checkpoint holds the learner (actor, critic, Adam,
 both generators), the episode log, the episode in progress in the world and the wall time,
 so ``resume`` continues a killed run exactly; its ``network`` is the actor, the run's policy.
+
+With ``envs = E`` above 1 (or ``engine = "batched"``) the simulation steps E copies of its
+world as one :class:`~trainers.engines.batched_env.BatchedEnv` (the compiled tables for one
+robot, the batched rules for a fleet), the batched engines' TorchRL env: a collector batch is
+E worlds x ``ceil(frames_per_batch / E)`` steps (time the last dimension, as GAE reads it),
+and the episodes of all worlds are numbered in the order they end (world by world within a
+step; :class:`~trainers.engines.episode_log.WorldsLog`), each row's ``env_steps`` the steps
+of all E worlds so far. With E = 1 it is the PettingZoo run, number for number
+(``tests/trainers/test_ppo.py``).
 """
 
 from __future__ import annotations
@@ -34,7 +43,9 @@ from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
-from .episode_log import EpisodeLog, log_ended
+from ..worlds import WorldSpec
+from .batched_env import BatchedEnv
+from .episode_log import EpisodeLog, WorldsLog, log_ended
 from .network_parts import checkpoint_due, vision_columns
 from .rows import step_arrays
 from .wrapper import make_env
@@ -64,6 +75,33 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
     return env, learner
 
 
+def batched(config: TrainConfig) -> bool:
+    """Whether the run steps the batched env (``envs`` above 1, or ``engine = "batched"``)."""
+    return config.envs > 1 or config.engine == "batched"
+
+
+def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv):
+    """``(env, learner)``: ``config.envs`` copies of the world as one BatchedEnv, and the
+    actor-critic (the same as :func:`build`'s, for the same widths)."""
+    layout = world.layout
+    world_state = config.agent == "mappo" and config.mixing_state == "world"
+    env = BatchedEnv([WorldSpec.of(config, layout)] * config.envs, world_state=world_state)
+    state_width = (
+        world_state_size(layout.height, layout.width, layout.n_robots, layout.n_pieces)
+        if world_state
+        else 0
+    )
+    learner = PPOLearner(
+        config,
+        env.robots,
+        env.width,
+        vision_columns(layout, world.obs_config),
+        state_width,
+        masked=len(world.possible_agents) > 1,  # as make_env's use_mask
+    )
+    return env, learner
+
+
 def train(
     config: TrainConfig,
     run: RunDir,
@@ -74,6 +112,8 @@ def train(
     """Train per ``config`` on ``world`` into ``run`` (continuing checkpoint ``resume`` if
     given); returns the summary dictionary."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
+    if batched(config):
+        return _train_batched(config, run, world, logger, resume)
     env, learner = build(config, world)
     robots = len(world.possible_agents)
     episodes = EpisodeLog(1, robots, config.episodes)
@@ -148,20 +188,104 @@ def train(
         progress.close()
     wall = wall_before + time.perf_counter() - start
     checkpoint()
+    rows = episodes.rows[0]
+    return _summary(config, world, learner, rows[-1].env_steps if rows else 0, wall)
+
+
+def _train_batched(
+    config: TrainConfig,
+    run: RunDir,
+    world: warehouse.WarehouseEnv,
+    logger=None,
+    resume: dict | None = None,
+) -> dict:
+    """:func:`train` on ``config.envs`` batched copies of the world (the module doc)."""
+    env, learner = build_batched(config, world)
+    worlds = config.envs
+    log = WorldsLog(worlds, env.robots, config.episodes)
+    wall_before = 0.0
+    if resume is not None:  # before the collector is built: its first reset continues it
+        env.restore_on_next_reset(resume["env"])
+    steps_per_world = math.ceil(config.frames_per_batch / worlds)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        collector = Collector(
+            env,
+            learner.policy,
+            frames_per_batch=worlds * steps_per_world,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+            track_traj_ids=False,
+        )
+    torch.manual_seed(config.seed + EXPLORATION_SEED)  # after the collector's probe
+    if resume is not None:
+        learner.load_state_dict(resume["learner"])
+        log.load_state_dict(resume["episodes_log"])
+        wall_before = float(resume["wall_s"])
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=log.done, epsilon=False)
+    start = time.perf_counter()
+
+    def wall() -> float:
+        return wall_before + time.perf_counter() - start
+
+    def checkpoint() -> None:
+        if not learner.weights_finite():
+            raise NonFiniteLoss(
+                f"non-finite weights after episode {log.done}; the last good checkpoint is kept"
+            )
+        save_checkpoint(
+            run.checkpoint_file,
+            {
+                "kind": KIND,
+                "agent": config.agent,
+                "config": config.to_dict(),
+                **policy_entries(learner.actor_net.member_state(0)),
+                "learner": learner.state_dict(),
+                "episodes_log": log.state_dict(),
+                "env": env.snapshot(),
+                "episodes": log.done,
+                "wall_s": wall(),
+            },
+        )
+
+    try:
+        log.write(log.take_waiting(), run, logger, progress, learner.updates, wall)
+        if log.done < config.episodes:
+            for batch in collector:  # [E, T]: time last, as GAE reads it
+                before = log.done
+                batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
+                losses = learner.update(batch)
+                if not all(math.isfinite(loss) for loss in losses):
+                    raise NonFiniteLoss(
+                        f"non-finite loss in episode {log.done + 1}; the last good checkpoint "
+                        "is kept"
+                    )
+                log.add_losses(losses)
+                ended = log.consume(step_arrays(batch.transpose(0, 1)))  # time-major [T, E]
+                log.write(ended, run, logger, progress, learner.updates, wall)
+                if log.done >= config.episodes:
+                    break
+                every = config.checkpoint_every
+                if log.done // every > before // every:
+                    checkpoint()
+    finally:
+        collector.shutdown()
+        progress.close()
+    total = wall()
+    checkpoint()
+    return _summary(config, world, learner, log.env_steps, total)
+
+
+def _summary(config: TrainConfig, world, learner: PPOLearner, env_steps: int, wall: float):
+    """``summary.json``: the greedy episode of the shared policy on a fresh episode."""
     world.restore_on_next_reset(None)  # the greedy episode starts afresh
+    robots = len(world.possible_agents)
     greedy = run_greedy_episode(
         world, greedy_actor(learner.actor_net.member(0), robot_ids(config.agent_id, robots))
     )
-    rows = episodes.rows[0]
     return make_summary(
-        config,
-        world.layout,
-        rows[-1].env_steps if rows else 0,
-        wall,
-        learner.updates,
-        learner.actor_net.layers,
-        greedy,
+        config, world.layout, env_steps, wall, learner.updates, learner.actor_net.layers, greedy
     )
 
 
-__all__ = ["KIND", "build", "train"]
+__all__ = ["KIND", "batched", "build", "build_batched", "train"]
