@@ -40,6 +40,7 @@ PPO_READS = frozenset(
         "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "plot", "observation",
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
         "activation", "lr", "batch_size", "frames_per_batch", "agent_id", "envs", "engine",
+        "layouts", "piece_motion",
     }
 )  # fmt: skip
 ENGINES = ("pettingzoo", "batched")
@@ -406,8 +407,10 @@ class TrainConfig:
         if self.layouts is None:
             self._no_layout_fields()
             return
-        if self.agent != "dqn":
-            raise ConfigError(f"layouts trains agent = dqn; got agent = {self.agent}")
+        if self.agent not in ("dqn", "ippo"):
+            raise ConfigError(
+                f"layouts trains agent = dqn or ippo (one robot); got agent = {self.agent}"
+            )
         try:
             source = warehouse.layout_source(self.layouts)
         except (ValueError, warehouse.MapError) as error:

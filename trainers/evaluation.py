@@ -11,7 +11,6 @@ import torch
 import warehouse
 from warehouse import TaskResult
 
-from .kinds import kind_of
 from .network import with_robot_ids
 from .settings import changed_settings, preset_entries
 
@@ -104,6 +103,7 @@ def greedy_actor(net: torch.nn.Module, robot_ids: int = 0):
 
 
 def make_summary(
+    engine: str,
     config,
     layout: warehouse.Layout,
     env_steps: int,
@@ -113,12 +113,13 @@ def make_summary(
     greedy: GreedyEpisode | dict,
     **extra,
 ) -> dict:
-    """The content of ``summary.json`` (every agent kind writes the same fields)."""
+    """The content of ``summary.json`` (every agent kind writes the same fields); ``engine``:
+    the kind of the engine that ran (its ``KIND``)."""
     greedy = greedy if isinstance(greedy, dict) else greedy.as_dict()
     return {
         "map": config.map,
         "agent": config.agent,
-        "engine": kind_of(config).name,  # the engine that ran (a tabular run: tabular)
+        "engine": engine,  # the engine that ran (a tabular run: tabular)
         "vision": config.vision,
         "episodes": config.episodes,
         "seed": config.seed,

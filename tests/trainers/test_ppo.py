@@ -146,6 +146,34 @@ def test_ppo_on_many_worlds_numbers_their_episodes_and_counts_every_worlds_steps
     assert summary["engine"] == "ppo" and summary["env_steps"] % (4 * 10) == 0
 
 
+def test_ippo_on_a_layout_source_extends_exactly_and_is_graded_on_validation_layouts(tmp_path, cli):
+    """IPPO on generated layouts (the agnostic observation, 4 worlds, a level each episode):
+    a run of 12 episodes extended to 24 with ``--resume --episodes`` equals a run of 24,
+    metrics and every saved tensor (the episodes that ended after the 12th in its last batch
+    wait in the checkpoint); the summary grades the policy on validation layouts, and
+    ``evaluate --layouts`` takes the run."""
+    flags = ["--agent", "ippo", "--layouts", "generated:4x4:p1:w0", "--observation",
+             "agnostic", "--observation-max", "4x4:p1", "--envs", "4", "--frames-per-batch",
+             "40", "--batch-size", "16", "--ppo-epochs", "2", "--hidden", "16", "--max-steps",
+             "20", "--quiet", "--no-plot"]  # fmt: skip
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    assert cli("train", *flags, "--episodes", "24", "--out", whole)[0] == 0
+    assert cli("train", *flags, "--episodes", "12", "--out", part)[0] == 0
+    kept = torch.load(part / "checkpoint.pt", weights_only=True)["episodes_log"]["unlogged"]
+    code, _, err = cli("train", "--resume", part, "--episodes", "24")
+    assert code == 0, err
+    assert metrics_without_wall(part) == metrics_without_wall(whole)
+    ref = torch.load(whole / "checkpoint.pt", weights_only=True)
+    got = torch.load(part / "checkpoint.pt", weights_only=True)
+    for net in ("actor", "critic"):
+        assert all(torch.equal(v, got["learner"][net][k]) for k, v in ref["learner"][net].items())
+    summary = json.loads((whole / "summary.json").read_text())
+    assert summary["engine"] == "ppo" and summary["validation"]["episodes"] > 0
+    code, out, err = cli("evaluate", whole, "--layouts", "generated:4x4:p1:w0", "--split", "test")
+    assert code == 0 and "optimally performed" in out, err
+    assert kept, "episodes that ended after the 12th wait in the checkpoint"
+
+
 def test_ppo_on_one_robot_is_ippo_and_its_policy_loads_back(tmp_path):
     run = train(TrainConfig(map="simple_1", agent="ippo", episodes=3, out=str(tmp_path / "r"),
                             **PPO_TINY)).run_dir  # fmt: skip

@@ -313,7 +313,7 @@ def _circle(edges: dict[str, set[str]]) -> list[str] | None:
 def test_the_circle_walk_reads_every_import_form(tmp_path):
     """``import pkg.x``, ``from .x import y`` and a module named in a string (``"pkg.x"``,
     ``"pkg.x:function"``) are edges of the walk; a module named to run as a program
-    (``python -m``) is not; in a package written here and in the trainers' agent registry."""
+    (``python -m``) is not; in a package written here and in the trainers' engine registry."""
     root = tmp_path / "pkg"
     (root / "sub").mkdir(parents=True)
     files = {
@@ -332,7 +332,7 @@ def test_the_circle_walk_reads_every_import_form(tmp_path):
     assert _circle(edges) is None
     (root / "d.py").write_text("import pkg.a\n")
     assert _circle(_package_imports("pkg", root)) == ["a", "b", "sub.c", "d", "a"]
-    assert "engines.pettingzoo" in _package_imports("trainers")["agents"]
+    assert "engines.pettingzoo" in _package_imports("trainers")["kinds"]
 
 
 @pytest.mark.parametrize("package", ["warehouse", "trainers"])

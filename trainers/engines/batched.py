@@ -309,6 +309,7 @@ def train(
         progress.close()
     result = results[0]
     return make_summary(
+        KIND,
         config,
         world.layout,
         result.env_steps,

@@ -140,27 +140,46 @@ def summary(config: TrainConfig, parts: NetworkParts, env_steps: int, wall: floa
     """``summary.json`` of a many-maps run: the training source and the greedy policy graded
     on :data:`SUMMARY_LAYOUTS` layouts of its validation split (or the maps themselves, for a
     list)."""
+    net = parts.net
+    return layouts_summary(
+        KIND, config, net.member(0), net.layers, parts.learner.updates, env_steps, wall, env
+    )
+
+
+def layouts_summary(
+    engine: str,
+    config: TrainConfig,
+    policy,
+    layers: list[int],
+    updates: int,
+    env_steps: int,
+    wall: float,
+    env,
+) -> dict:
+    """:func:`summary` of any learner on a layout source, trained by ``engine`` (its kind):
+    ``policy`` (observations ``[k, D]`` -> ``[k, A]``, greedy by argmax) graded on the
+    validation split; ``layers`` its widths."""
     source = env.levels.source
     validation = heldout_layouts(source, "validation", SUMMARY_LAYOUTS)
-    graded = evaluate_layouts(parts.net.member(0), config, validation)
+    graded = evaluate_layouts(policy, config, validation)
     return {
         "layouts": source.spec,
         "training_levels": env.levels.describe(),
         "agent": config.agent,
-        "engine": "many-maps",
+        "engine": engine,
         "envs": config.envs,
         "observation": config.observation,
         "episodes": config.episodes,
         "seed": config.seed,
         "env_steps": env_steps,
-        "updates": parts.learner.updates,
+        "updates": updates,
         "wall_time_s": round(wall, 3),
         "env_steps_per_s": round(env_steps / wall, 1) if wall > 0 else None,
-        "network_layers": parts.net.layers,
+        "network_layers": layers,
         "changed_settings": changed_settings(config),
         **preset_entries(config),
         "validation": {k: v for k, v in graded.items() if k != "layouts"},
     }
 
 
-__all__ = ["KIND", "build", "train", "summary"]
+__all__ = ["KIND", "build", "layouts_summary", "train", "summary"]

@@ -130,6 +130,7 @@ def train(
     )
     rows = episodes.rows[0]
     return make_summary(
+        KIND,
         config,
         world.layout,
         rows[-1].env_steps if rows else 0,  # the env steps of the run's episodes

@@ -23,6 +23,7 @@ of all E worlds so far. With E = 1 it is the PettingZoo run, number for number
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -43,9 +44,10 @@ from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
-from ..worlds import WorldSpec
+from ..worlds import ManyMapsSpec, WorldSpec
 from .batched_env import BatchedEnv
 from .episode_log import EpisodeLog, WorldsLog, log_ended
+from .many_maps import layouts_summary
 from .network_parts import checkpoint_due, vision_columns
 from .rows import step_arrays
 from .wrapper import make_env
@@ -76,13 +78,24 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
 
 
 def batched(config: TrainConfig) -> bool:
-    """Whether the run steps the batched env (``envs`` above 1, or ``engine = "batched"``)."""
-    return config.envs > 1 or config.engine == "batched"
+    """Whether the run steps the batched env (``envs`` above 1, ``engine = "batched"``, or a
+    layout source)."""
+    return config.envs > 1 or config.engine == "batched" or config.layouts is not None
 
 
-def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv):
-    """``(env, learner)``: ``config.envs`` copies of the world as one BatchedEnv, and the
+def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv | None):
+    """``(env, learner)``: ``config.envs`` copies of the world as one BatchedEnv (or, with
+    ``layouts``, the envs worlds of the many-maps engine, a level each episode), and the
     actor-critic (the same as :func:`build`'s, for the same widths)."""
+    if config.layouts is not None:
+        steps = math.ceil(config.frames_per_batch / config.envs)
+        spec = dataclasses.replace(
+            ManyMapsSpec.of(config),
+            episodes_started=config.episodes + config.envs * (steps + 1),
+        )
+        env = BatchedEnv(spec)
+        learner = PPOLearner(config, 1, env.width, vision_columns(env.layout, env.config))
+        return env, learner
     layout = world.layout
     world_state = config.agent == "mappo" and config.mixing_state == "world"
     env = BatchedEnv([WorldSpec.of(config, layout)] * config.envs, world_state=world_state)
@@ -195,7 +208,7 @@ def train(
 def _train_batched(
     config: TrainConfig,
     run: RunDir,
-    world: warehouse.WarehouseEnv,
+    world: warehouse.WarehouseEnv | None,
     logger=None,
     resume: dict | None = None,
 ) -> dict:
@@ -273,6 +286,11 @@ def _train_batched(
         progress.close()
     total = wall()
     checkpoint()
+    if config.layouts is not None:
+        net = learner.actor_net
+        return layouts_summary(
+            KIND, config, net.member(0), net.layers, learner.updates, log.env_steps, total, env
+        )
     return _summary(config, world, learner, log.env_steps, total)
 
 
@@ -283,8 +301,9 @@ def _summary(config: TrainConfig, world, learner: PPOLearner, env_steps: int, wa
     greedy = run_greedy_episode(
         world, greedy_actor(learner.actor_net.member(0), robot_ids(config.agent_id, robots))
     )
+    layers = learner.actor_net.layers
     return make_summary(
-        config, world.layout, env_steps, wall, learner.updates, learner.actor_net.layers, greedy
+        KIND, config, world.layout, env_steps, wall, learner.updates, layers, greedy
     )
 
 

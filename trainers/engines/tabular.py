@@ -199,6 +199,7 @@ def train(
     )
     env_steps = int(schedule.transitions[0])
     return make_summary(
+        KIND,
         config,
         world.layout,
         env_steps,
