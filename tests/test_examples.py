@@ -164,17 +164,20 @@ def test_the_sb3_adapter_equals_sb3s_own_vec_env_over_the_single_env():
     ids=lambda p: p.name,
 )
 def test_example_config_files_load_into_a_fleet_qmix_config(path):
-    """Every config file in examples/configs/ loads (under the fleets preset, as the fleets
-    suite's --config reads it) into a valid QMIX config holding the file's own values."""
+    """Every config file in examples/configs/ loads into a valid config holding the file's
+    own values (its ``[world]`` table's too): a file that names its agent as it is, the others
+    under the fleets preset, as the fleets suite's --config reads them, as QMIX's."""
     import tomllib
 
     from trainers import TrainConfig
-    from trainers.config import command_line_values
+    from trainers.config import command_line_values, flatten_world
 
-    _, values = command_line_values(None, path, "fleets")
-    config = TrainConfig(**{**values, "agent": "qmix", "map": "fleet_3"})
-    written = tomllib.loads(path.read_text())
+    written = flatten_world(tomllib.loads(path.read_text()), path)
     assert written, path
+    _, values = command_line_values(None, path, "fleets")
+    if "agent" not in written:
+        values = {**values, "agent": "qmix", "map": "fleet_3"}
+    config = TrainConfig(**values).validate()
     for field, value in written.items():
         if field != "preset":
             assert getattr(config, field) == value, field

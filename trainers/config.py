@@ -466,6 +466,7 @@ class TrainConfig:
         value they had then (``FORMER_DEFAULTS``), so an older run resumes as it trained."""
         if not isinstance(data, dict):
             raise TypeError(f"a saved config is a table of fields, got {type(data).__name__}")
+        data = flatten_world(data, "saved config")
         agent = data.get("agent", cls.agent)
         former = {
             name: value
@@ -485,7 +486,12 @@ class TrainConfig:
         return self.replace(**changes)
 
     def to_dict(self) -> dict[str, Any]:
+        """Every field, flat (as ``config.json`` and checkpoints hold them)."""
         return dataclasses.asdict(self)
+
+    def world_table(self) -> dict[str, Any]:
+        """The world's fields (:data:`WORLD_FIELDS`), as a config file's ``[world]`` table."""
+        return {name: getattr(self, name) for name in WORLD_FIELDS}
 
     def replace(self, **changes: Any) -> TrainConfig:
         unknown = set(changes) - field_names()
@@ -588,6 +594,38 @@ def command_line_values(
     return chosen, preset_fields(chosen) if chosen else {}
 
 
+#: The fields that describe the world a run trains in: the map or layout source, the robots,
+#: what each robot observes, the collect rule, the capacity, the step limit and the pieces'
+#: motion. A config file may hold them in a ``[world]`` table (README, "Training").
+WORLD_FIELDS = (
+    "map", "layouts", "n_robots", "vision", "observation", "observation_max", "pieces_array",
+    "position", "collect", "capacity", "max_steps", "piece_motion",
+)  # fmt: skip
+
+
+def flatten_world(data: dict[str, Any], where: str | Path) -> dict[str, Any]:
+    """The one upgrade of a table of config fields: its ``world`` table (a config file's
+    ``[world]``, a saved config's ``"world"``) merged into the flat fields that every older
+    file and checkpoint holds; a table without one is returned as it is. A ``[world]`` key
+    that is no world field (:data:`WORLD_FIELDS`), or a field given both there and at the top
+    level, raises :class:`ConfigError` naming it and ``where``."""
+    world = data.get("world")
+    if world is None:
+        return data
+    if not isinstance(world, dict):
+        raise ConfigError(
+            f"{where}: world must be a table of world fields ([world]), got {world!r}"
+        )
+    unknown = sorted(set(world) - set(WORLD_FIELDS))
+    if unknown:
+        where_else = " (a top-level field, not a world one)" if unknown[0] in field_names() else ""
+        raise ConfigError(f"{where}: [world] has no field {unknown[0]!r}{where_else}")
+    both = sorted(set(world) & set(data))
+    if both:
+        raise ConfigError(f"{where}: {both[0]} is given both in [world] and at the top level")
+    return {**{k: v for k, v in data.items() if k != "world"}, **world}
+
+
 def config_values(
     data: dict[str, Any],
     path: str | Path,
@@ -595,6 +633,7 @@ def config_values(
     default_preset: str | None = None,
 ) -> dict:
     """:func:`load_toml` on a document already read from ``path``."""
+    data = flatten_world(data, path)
     unknown = set(data) - field_names() - {"preset"}
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
@@ -630,6 +669,8 @@ def _float(name: str, value: Any, low: float, high: float, low_open: bool = Fals
 
 __all__ = [
     "TrainConfig",
+    "WORLD_FIELDS",
+    "flatten_world",
     "ConfigError",
     "command_line_values",
     "load_toml",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -36,6 +37,40 @@ def test_train_config_from_toml_reads_a_file_and_names_a_bad_field(tmp_path):
     path.write_text("epsiodes = 3\n")
     with pytest.raises(ConfigError, match=r"run.toml: unknown config field 'epsiodes'"):
         TrainConfig.from_toml(path)
+
+
+def test_a_world_table_is_the_flat_world_fields_and_bad_ones_name_the_field(tmp_path, cli):
+    """``[world]`` holds the world's fields: the same config as the flat file, on the command
+    line too; a key that is no world field, one given twice, or a world that is no table,
+    is one error naming it; a saved config with a world table loads (the one upgrade)."""
+    import pytest
+
+    from trainers import TrainConfig
+    from trainers.config import WORLD_FIELDS, ConfigError
+
+    flat, nested = tmp_path / "flat.toml", tmp_path / "nested.toml"
+    flat.write_text('agent = "ippo"\nepisodes = 3\nmap = "fleet_3"\nvision = 5\nmax_steps = 40\n')
+    nested.write_text(
+        'agent = "ippo"\nepisodes = 3\n\n[world]\nmap = "fleet_3"\nvision = 5\nmax_steps = 40\n'
+    )
+    config = TrainConfig.from_toml(nested)
+    assert config == TrainConfig.from_toml(flat)
+    assert (config.map, config.vision, config.max_steps) == ("fleet_3", 5, 40)
+    assert set(config.world_table()) == set(WORLD_FIELDS) and "agent" not in WORLD_FIELDS
+    for text, message in [
+        ("[world]\nepisodes = 3\n", "[world] has no field 'episodes' (a top-level field"),
+        ("[world]\nmapp = 'x'\n", "[world] has no field 'mapp'"),
+        ("map = 'simple_1'\n[world]\nmap = 'simple_3'\n", "map is given both in [world]"),
+        ("world = 3\n", "world must be a table of world fields"),
+    ]:
+        nested.write_text(text)
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            TrainConfig.from_toml(nested)
+        code, _, err = cli("train", "--config", nested)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err
+    saved = {**TrainConfig(map="fleet_3").to_dict()}
+    world = {name: saved.pop(name) for name in ("map", "vision")}
+    assert TrainConfig.from_saved({**saved, "world": world}) == TrainConfig(map="fleet_3")
 
 
 def test_out_is_a_string_and_empty_means_the_default_folder(tmp_path, monkeypatch):
