@@ -173,6 +173,13 @@ class PPOLearner:
             mask = steps.get(MASK_KEY).to(torch.float32)
         else:
             mask = torch.ones(steps.shape[0], self.robots)
+        # only what the loss reads from a minibatch (indexing every entry, infos and next
+        # observations included, took a tenth of an update at 256 worlds)
+        keys = self.loss.tensor_keys
+        wanted = (OBS_KEY, ACTION_KEY, LOG_PROB_KEY, keys.advantage, keys.value_target,
+                  WORLD_STATE_KEY)  # fmt: skip
+        present = set(steps.keys(include_nested=True))
+        steps = steps.select(*(key for key in wanted if key in present))
         losses = []
         for _ in range(self.config.ppo_epochs):
             order = torch.randperm(steps.shape[0], generator=self.generator)
