@@ -19,8 +19,9 @@ the 2-layer MLP (128 x 2, ReLU), episodes of at most 100 steps.
   worlds, one update of 128 transitions per E stored (``update_every = E``), a memory of
   2,000, learning from the second episode on (VDN and QMIX: once the memory is full), a hard
   target every 25 updates.
-- ``vdn`` / ``qmix`` on ``fleet_3`` and ``tabular`` on ``simple_3`` train one world
-  (E = 1, the batched engine's batch of one); at E > 1 their rows say ``not built``.
+- ``vdn`` / ``qmix`` on ``fleet_3``: the DQN's settings (E = 1: the batched engine's
+  batch of one; E > 1: the many-maps engine over E copies of the map). ``tabular`` on
+  ``simple_3`` trains one world; at E > 1 its rows say ``not built``.
 
 The floors are written here in plain PyTorch and numpy over the same steppers
 (``warehouse.stepper``: the compiled tables for one robot, the batched rules for a fleet and
@@ -79,7 +80,9 @@ def dqn_config(agent: str, world: str, envs: int, episodes: int):
     )  # fmt: skip
     if agent in ("vdn", "qmix"):  # they start once the memory is full
         common.pop("warmup_episodes")
-        return TrainConfig(map=world, engine="batched", **common)
+        if envs == 1:  # the batched engine's batch of one
+            return TrainConfig(map=world, engine="batched", **common)
+        return TrainConfig(map=world, envs=envs, update_every=envs, **common)
     observation = (
         dict(observation="agnostic", observation_max="5x5:p2")
         if world.startswith("generated")
@@ -273,8 +276,8 @@ def rows(envs: list[int]) -> list[tuple]:
         out.append(("dqn", GENERATED, e, lambda n, e=e: dqn_config("dqn", GENERATED, e, n),
                     lambda s, e=e: dqn_floor(GENERATED, e, s)))  # fmt: skip
         for agent in ("vdn", "qmix"):
-            build = (lambda n, a=agent: dqn_config(a, "fleet_3", 1, n)) if e == 1 else None
-            out.append((agent, "fleet_3", e, build, None))
+            out.append((agent, "fleet_3", e, lambda n, a=agent, e=e: dqn_config(a, "fleet_3", e, n),
+                        None))  # fmt: skip
         build = (
             (
                 lambda n: TrainConfig(

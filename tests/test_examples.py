@@ -53,6 +53,7 @@ def run_example_here(script: str, *args: str, cwd: Path, monkeypatch, capsys) ->
         ("gymnasium_view.py", "replayed optimal return 774, terminated=True"),
     ],
 )
+@pytest.mark.slow
 def test_example_runs(script, expected, tmp_path):
     assert expected in run_example(script, cwd=tmp_path).stdout
 
@@ -114,6 +115,7 @@ LIBRARY_EXAMPLES = [
 @pytest.mark.parametrize(
     "script, args, needs, last_line", LIBRARY_EXAMPLES, ids=[e[0] for e in LIBRARY_EXAMPLES]
 )
+@pytest.mark.slow
 def test_library_example_runs(script, args, needs, last_line, tmp_path, monkeypatch, capsys):
     if importlib.util.find_spec(needs) is None:
         pytest.skip(f"{needs} is not installed (pip install -e '.[dev]')")

@@ -89,10 +89,11 @@ class TrainConfig:
     ``envs`` worlds stepping together through the batched env (``engine`` is not read);
     ``warehouse evaluate RUN --layouts SOURCE --split test`` grades it on held-out layouts."""
     envs: int = _role(1, "learning", "network")
-    """Worlds stepping together for the one learner of a ``layouts`` run, each with its own
-    episode and layout (1 without ``layouts``), or for an actor-critic (``ippo`` /
-    ``mappo``): E copies of its world in the batched env, a collector batch of E worlds x
-    ceil(frames_per_batch / E) steps."""
+    """Worlds stepping together for the one learner of a run, each with its own episode:
+    with ``layouts`` each its own layout; on one map E copies of the map in the batched env
+    (a Q-learner through the many-maps engine, ``update_every`` then read; an actor-critic,
+    ``ippo`` / ``mappo``, with a collector batch of E worlds x ceil(frames_per_batch / E)
+    steps)."""
     update_every: int = _role(1, "learning", "network")
     """A ``layouts`` run's update rounds: ``updates_per_step`` updates after every
     ``update_every``-th stored transition (its ``envs`` worlds store ``envs`` per step)."""
@@ -436,10 +437,10 @@ class TrainConfig:
 
     def _no_layout_fields(self) -> None:
         """Without ``layouts``, the fields only runs on many maps read keep their defaults
-        (``envs`` is the actor-critics' too: their batched worlds)."""
-        names = ("piece_motion", "update_every")
-        if self.agent not in PPO_AGENTS:
-            names = ("envs", *names)
+        (``envs`` is any learner's batched worlds of its one map; ``update_every`` is read
+        with them)."""
+        many = isinstance(self.envs, int) and not isinstance(self.envs, bool) and self.envs > 1
+        names = ("piece_motion",) if many else ("piece_motion", "update_every")
         for name in names:
             if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:
                 raise ConfigError(

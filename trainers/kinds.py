@@ -36,7 +36,7 @@ AGENT_KINDS: dict[str, AgentKind] = {
         AgentKind("pettingzoo", "trainers.engines.pettingzoo", "Q-network, PettingZoo env"),
         AgentKind("batched", "trainers.engines.batched", "Q-networks of S batched simulations"),
         AgentKind("tabular", "trainers.engines.tabular", "Q-table baseline"),
-        AgentKind("many-maps", "trainers.engines.many_maps", "one Q-network, many maps"),
+        AgentKind("many-maps", "trainers.engines.many_maps", "one Q-network, many worlds"),
         AgentKind("ppo", "trainers.engines.ppo", "IPPO / MAPPO, PettingZoo env"),
     )
 }
@@ -65,7 +65,7 @@ def kind_of(config: TrainConfig) -> AgentKind:
         return AGENT_KINDS["tabular"]
     if config.agent in ("ippo", "mappo"):
         return AGENT_KINDS["ppo"]
-    if config.layouts is not None:
+    if config.layouts is not None or config.envs > 1:  # one learner over E worlds
         return AGENT_KINDS["many-maps"]
     return AGENT_KINDS["batched" if config.engine == "batched" else "pettingzoo"]
 

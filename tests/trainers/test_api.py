@@ -7,7 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 
+
+@pytest.mark.slow
 def test_trainers_lists_and_loads_its_lazy_names():
     code = (
         "import sys, trainers; assert 'torch' not in sys.modules; "

@@ -137,6 +137,7 @@ def test_a_view_too_small_or_an_input_too_short_is_refused():
         ConvQNetwork([70], [0], (3, 5, 5))
 
 
+@pytest.mark.slow
 def test_a_many_maps_run_with_the_cnn_is_deterministic_resumes_and_evaluates(tmp_path):
     config = tiny_config(tmp_path / "a", network="cnn", conv_channels=4, episodes=40)
     first = train(config)
@@ -161,6 +162,7 @@ def test_a_many_maps_run_with_the_cnn_is_deterministic_resumes_and_evaluates(tmp
     assert torch.equal(agent.network(x), net.member(0)(x)), "the saved policy is what plays"
 
 
+@pytest.mark.slow
 def test_cnn_members_of_one_batch_learn_as_they_would_alone():
     config = TrainConfig(
         observation="agnostic", observation_max="5x5:p3", network="cnn", conv_channels=4,

@@ -200,6 +200,7 @@ def test_both_engines_give_the_same_rows_and_episode_arrays_for_one_robot():
         {"map": "simple_3", "capacity": 1, "max_steps": 60},  # the rules, both engines
     ],
 )
+@pytest.mark.slow
 def test_batched_engine_writes_exactly_the_run_of_the_pettingzoo_engine(tmp_path, changes):
     config = TrainConfig(**{**TINY, "episodes": 10, **changes})
     runs = {
@@ -217,6 +218,7 @@ def test_batched_engine_writes_exactly_the_run_of_the_pettingzoo_engine(tmp_path
         assert sa[key] == sb[key], key
 
 
+@pytest.mark.slow
 def test_a_batch_of_k_simulations_equals_k_runs_of_the_pettingzoo_engine(tmp_path):
     seeds = (0, 1, 2)
     specs = [SimulationSpec(WorldSpec("simple_1", 3, max_steps=80), seed) for seed in seeds]
@@ -235,6 +237,7 @@ def test_a_batch_of_k_simulations_equals_k_runs_of_the_pettingzoo_engine(tmp_pat
     assert together[0].rows != together[1].rows, "seeds differ"
 
 
+@pytest.mark.slow
 def test_mixed_maps_and_widths_in_one_batch_give_the_same_episodes():
     specs = [
         SimulationSpec(WorldSpec("simple_1", 3, max_steps=80), 0),
@@ -257,6 +260,7 @@ def _row(row) -> tuple:
 
 
 @pytest.mark.parametrize("updates_per_step", [1, 3])
+@pytest.mark.slow
 def test_batched_engine_learns_only_once_the_memory_is_full(updates_per_step):
     config = SMALL.replace(updates_per_step=updates_per_step, frames_per_batch=4)
     specs = [SimulationSpec(WorldSpec("simple_1", 3, max_steps=80), s) for s in (0, 1)]

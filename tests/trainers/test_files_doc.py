@@ -7,6 +7,7 @@ import json
 import re
 from pathlib import Path
 
+import pytest
 import torch
 
 from trainers import TrainConfig, train
@@ -21,6 +22,7 @@ def _undocumented(keys) -> set[str]:
     return {k for k in keys if k not in NAMED}
 
 
+@pytest.mark.slow
 def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
     short = dict(episodes=2, max_steps=10, quiet=True)
     runs = [
@@ -73,6 +75,7 @@ def test_every_field_of_a_reproductions_results_is_named_in_files_md(tmp_path):
         assert f"`{name}`" in DOC or f"`{name}/`" in DOC, name
 
 
+@pytest.mark.slow
 def test_every_field_of_the_generalisation_suites_results_is_named_in_files_md(tmp_path):
     from trainers.experiments.generalisation import (
         GeneralisationOptions,

@@ -35,6 +35,7 @@ def _same_entries(ours, theirs, where) -> None:
 @pytest.mark.parametrize(
     "world", [WorldSpec("fleet_3", max_steps=40), WorldSpec("fleet_corridor", 5, max_steps=25)]
 )
+@pytest.mark.slow
 def test_batched_fleet_env_gives_what_the_pettingzoo_wrapper_gives(world, state):
     """Entry for entry, resets included; with ``state`` also the world's state, which the
     wrapper takes from the PettingZoo env's ``state()``."""
@@ -110,6 +111,7 @@ def test_team_rows_of_a_scripted_episode():
         ("qmix", {"target": "soft", "mixing_state": "world"}),
     ],
 )
+@pytest.mark.slow
 def test_fleet_engines_compute_the_same_run(agent, extra, tmp_path):
     runs = []
     for engine in ("pettingzoo", "batched"):
@@ -130,6 +132,7 @@ def test_fleet_engines_compute_the_same_run(agent, extra, tmp_path):
 
 
 @pytest.mark.parametrize("agent", ["dqn", "qmix"])
+@pytest.mark.slow
 def test_a_fleet_batch_equals_its_simulations_run_apart(agent):
     config = TrainConfig(agent=agent, target="hard", **FLEET_TINY)
     specs = [SimulationSpec(WorldSpec("fleet_split", max_steps=60), seed) for seed in (0, 4, 9)]

@@ -59,6 +59,7 @@ def test_maps_is_for_the_generated_suite_only(cli, tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_a_generated_reproduction_reports_fractions_from_its_simulations(tmp_path, cli):
     out = tmp_path / "g"
     code, stdout, err = cli("reproduce", "--suite", "generated", "--maps", "2", "--seeds", "2",

@@ -116,6 +116,34 @@ def test_a_run_is_deterministic_and_resumes_exactly(tmp_path):
     assert metrics(other) != metrics(first)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["dqn", "qmix"])
+def test_a_q_learner_on_batched_copies_of_one_map_resumes_exactly(tmp_path, agent):
+    """``envs = 4`` on one map (a fleet: ``fleet_corridor``) without a layout source: one
+    learner over four copies of the world, each world's episodes logged, its greedy episode
+    graded on the map; killed after a checkpoint, or extended, it ends as the uninterrupted
+    run, metrics and weights."""
+    fields = dict(map="fleet_corridor", agent=agent, envs=4, update_every=4, episodes=40,
+                  buffer_size=200, batch_size=32, hidden=16, max_steps=30,
+                  checkpoint_every=12, quiet=True, plot=False)  # fmt: skip
+    first = train(TrainConfig(**fields, out=str(tmp_path / "a"))).run_dir
+    summary = json.loads((first / "summary.json").read_text())
+    assert summary["engine"] == "many-maps" and summary["envs"] == 4
+    assert summary["greedy"]["result"] and summary["optimal"]["return"] is not None
+    assert [int(r["episode"]) for r in metrics(first)] == list(range(1, 41))
+    killed = train(TrainConfig(**fields, out=str(tmp_path / "k"))).run_dir
+    (killed / "summary.json").unlink()
+    os.replace(previous_path(killed / "checkpoint.pt"), killed / "checkpoint.pt")
+    assert load_checkpoint(killed)["episodes"] < 40
+    resume(killed)
+    short = train(TrainConfig(**{**fields, "episodes": 25}, out=str(tmp_path / "s"))).run_dir
+    resume(short, episodes=40)
+    for run in (killed, short):
+        assert metrics(run) == metrics(first)
+        for key, value in weights(first).items():
+            assert torch.equal(value, weights(run)[key]), (run, key)
+
+
 def test_rows_are_stored_per_world_and_updates_follow_update_every(tmp_path):
     run = train(tiny_config(tmp_path / "r", episodes=30, update_every=3)).run_dir
     summary = json.loads((run / "summary.json").read_text())
@@ -159,6 +187,7 @@ def test_held_out_grading_against_each_layouts_optimum():
     assert report["return_ratio"] == pytest.approx(np.mean(ratios))
 
 
+@pytest.mark.slow
 def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
     with pytest.raises(ConfigError, match="layouts that vary need observation = agnostic"):
         tiny_config(tmp_path, observation="thesis").validate()
@@ -220,6 +249,7 @@ def _observation_size(config, layout) -> int:
     return env.observation_space("robot_0").shape[0]
 
 
+@pytest.mark.slow
 def test_a_generalist_is_watched_and_a_map_too_large_is_skipped(tmp_path, cli):
     """``evaluate --layouts FOLDER --render ansi --gif F``: every map that fits is graded and
     shown (its frames among the lines, and in the GIF); one beyond the run's observation is

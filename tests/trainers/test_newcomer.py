@@ -14,6 +14,7 @@ from trainers import TrainConfig, train
 from .helpers import TINY, metrics_without_wall, tiny_flags
 
 
+@pytest.mark.slow
 def test_a_run_that_never_learns_says_so_with_the_fix(tmp_path, cli):
     out = tmp_path / "r"
     code, stdout, err = cli("train", "--map", "simple_1", "--episodes", "2", "--out", out)
@@ -68,6 +69,7 @@ def test_a_run_keeps_its_map_and_says_when_the_file_changed(tmp_path, cli, monke
 
 @pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
 @pytest.mark.parametrize("change", ["piece moved", "piece added", "file moved"])
+@pytest.mark.slow
 def test_resume_trains_and_grades_on_the_kept_map_whatever_became_of_the_file(
     tmp_path, cli, monkeypatch, engine, change
 ):
@@ -105,6 +107,7 @@ QMIX_FLEET = dict(TINY, map="fleet_corridor", agent="qmix", max_steps=60)
 
 
 @pytest.mark.parametrize("agent", ["dqn", "qmix", "tabular"])
+@pytest.mark.slow
 def test_resume_with_more_episodes_extends_a_finished_run_exactly(tmp_path, cli, agent):
     base = {"dqn": TINY, "qmix": QMIX_FLEET, "tabular": dict(agent="tabular", map="simple_1")}
     base = base[agent]
@@ -126,6 +129,7 @@ def test_resume_with_more_episodes_extends_a_finished_run_exactly(tmp_path, cli,
     assert code == 2 and "can only extend it" in err
 
 
+@pytest.mark.slow
 def test_evaluate_says_greedy_repeats_offers_epsilon_and_draws_every_step(tmp_path, cli):
     from PIL import Image
 
@@ -157,6 +161,7 @@ def test_evaluate_says_greedy_repeats_offers_epsilon_and_draws_every_step(tmp_pa
         assert code == 2 and message in err
 
 
+@pytest.mark.slow
 def test_evaluate_can_be_watched_live_and_paced(tmp_path, cli, monkeypatch):
     """``--render human`` plays the episode in the env's own live view (here the text grid:
     no matplotlib), one frame per step; ``--render ansi --fps F`` waits 1/F s per frame."""

@@ -108,6 +108,7 @@ def test_ppo_learns_the_team_optimum_of_a_small_map(agent, tmp_path):
     [("ippo", "simple_1", {}), ("ippo", "fleet_corridor", {}),
      ("mappo", "fleet_corridor", {"mixing_state": "world"})],
 )  # fmt: skip
+@pytest.mark.slow
 def test_a_batched_ppo_run_of_one_world_is_the_pettingzoo_run(tmp_path, agent, map_name, extra):
     """The batched env with E = 1 (engine = "batched") gives the PettingZoo run's metrics and
     weights exactly: the same observations, rewards, flags and masks reach the same loss."""
@@ -146,6 +147,7 @@ def test_ppo_on_many_worlds_numbers_their_episodes_and_counts_every_worlds_steps
     assert summary["engine"] == "ppo" and summary["env_steps"] % (4 * 10) == 0
 
 
+@pytest.mark.slow
 def test_ippo_on_a_layout_source_extends_exactly_and_is_graded_on_validation_layouts(tmp_path, cli):
     """IPPO on generated layouts (the agnostic observation, 4 worlds, a level each episode):
     a run of 12 episodes extended to 24 with ``--resume --episodes`` equals a run of 24,
@@ -189,6 +191,7 @@ def test_ppo_on_one_robot_is_ippo_and_its_policy_loads_back(tmp_path):
     assert summary["network_layers"] == [30, 16, 4]
 
 
+@pytest.mark.slow
 def test_a_killed_ppo_run_resumes_exactly(tmp_path, monkeypatch):
     path = tmp_path / "two_rooms.txt"
     path.write_text(TWO_ROOMS)
@@ -250,6 +253,7 @@ PPO = {"hidden": 128, "hidden_layers": 2, "activation": "relu", "lr": 3e-4, "gam
        "max_steps": 100}  # fmt: skip
 
 
+@pytest.mark.slow
 def test_the_ppo_preset_serves_the_actor_critics_only(tmp_path, cli):
     config = TrainConfig.preset("ppo", agent="mappo", map="fleet_3").validate()
     assert {k: getattr(config, k) for k in PPO} == PPO
@@ -273,6 +277,7 @@ def test_the_ppo_preset_serves_the_actor_critics_only(tmp_path, cli):
     assert (settings["agent"]["target"], settings["agent"]["agent_id"]) == ("soft", True)
 
 
+@pytest.mark.slow
 def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(tmp_path):
     """Experiments of ippo and mappo in ``reproduce --suite fleets``: each simulation is the
     run ``warehouse train`` makes with the rows' settings, written as a simulation file the

@@ -103,6 +103,7 @@ def test_precedence_defaults_preset_file_flags(tmp_path, cli):
     assert code == 2 and "the strong preset is for agent = dqn" in err
 
 
+@pytest.mark.slow
 def test_a_run_says_which_preset_it_followed(tmp_path, capsys):
     from trainers.cli import settings_note
 
@@ -189,6 +190,7 @@ SHORT = "generated-6x6-p1-r1-w0.2-s1011"
 
 
 @pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
+@pytest.mark.slow
 def test_the_warm_up_starts_learning_where_the_memory_never_fills(tmp_path, engine):
     from .helpers import read_metrics
 

@@ -16,6 +16,7 @@ from trainers.experiments.thesis import ReproduceOptions
 from .helpers import read_metrics
 
 
+@pytest.mark.slow
 def test_reproduce_writes_results_and_resumes(tmp_path):
     options = ReproduceOptions(
         [1, 4],
@@ -85,6 +86,7 @@ def test_reproduce_writes_results_and_resumes(tmp_path):
         reproduce(other, progress=lines.append)
 
 
+@pytest.mark.slow
 def test_reproduce_and_report_command_lines(tmp_path, cli):
     out = tmp_path / "rep"
     code, stdout, err = cli(
@@ -164,6 +166,7 @@ def test_reproduce_config_refuses_fields_it_decides_itself(tmp_path, cli, line, 
     assert not (tmp_path / "r").exists(), "nothing is written"
 
 
+@pytest.mark.slow
 def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path):
     agent = TrainConfig(buffer_size=100, batch_size=32, max_steps=60)  # learning from episode 2
     options = ReproduceOptions(
@@ -200,6 +203,7 @@ def test_batches_of_one_equal_warehouse_train_simulation_by_simulation(tmp_path)
             assert (agent_back.config.map, agent_back.config.seed) == (map_name, seed)
 
 
+@pytest.mark.slow
 def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboard(
     tmp_path, capsys, monkeypatch
 ):
@@ -255,6 +259,7 @@ def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
         ReproduceOptions([len(table) + 1], suite="fleets").validate()
 
 
+@pytest.mark.slow
 def test_fleet_suite_writes_team_results_and_resumes(tmp_path, cli):
     import warehouse
     from trainers.experiments.thesis import FLEET_AGENTS, suite
@@ -362,6 +367,7 @@ def test_fleet_batches_run_the_dearest_first():
     assert all(len(g) == 3 and len({e for e, _ in g}) == 1 for g in groups)
 
 
+@pytest.mark.slow
 def test_a_report_of_several_reproductions_starts_with_their_overview(tmp_path, cli):
     a, b = tmp_path / "a", tmp_path / "b"
     common = ["--seeds", "2", "--episodes", "2", "--jobs", "1"]

@@ -175,6 +175,7 @@ def test_corrupt_checkpoint_falls_back_to_the_previous_one(tmp_path, reference, 
     assert str(out / "checkpoint.pt") in stderr
 
 
+@pytest.mark.slow
 def test_resume_of_a_finished_run_changes_nothing(tmp_path, reference, cli):
     before = (reference / "metrics.csv").read_bytes()
     code, _, _ = cli("train", "--resume", str(reference))
@@ -188,6 +189,7 @@ def test_resume_refuses_config_flags_and_missing_runs(tmp_path, cli):
     assert code == 2 and "holds no run" in err
 
 
+@pytest.mark.slow
 def test_determinism_same_seed_same_run_other_seed_other_run(tmp_path):
     small = dict(
         map="simple_1", episodes=8, buffer_size=200, batch_size=16, max_steps=80, quiet=True
@@ -239,6 +241,7 @@ def test_non_finite_loss_stops_with_a_clear_message_and_keeps_the_checkpoint(tmp
         assert all(torch.isfinite(v).all() for v in data["network"].values())
 
 
+@pytest.mark.slow
 def test_tabular_resume_is_exact(tmp_path):
     from trainers.training import resume
 

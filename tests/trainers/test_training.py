@@ -107,6 +107,7 @@ def test_cli_train_and_evaluate_smoke(tmp_path, cli):
     assert (tmp_path / "a.gif").read_bytes()[:6] == b"GIF89a"
 
 
+@pytest.mark.slow
 def test_no_learning_before_the_memory_is_full(tmp_path):
     result = train(TrainConfig(**TINY, out=str(tmp_path / "r")))
     rows = metrics(result.run_dir)
@@ -118,6 +119,7 @@ def test_no_learning_before_the_memory_is_full(tmp_path):
     assert any(not math.isnan(float(r["mean_loss"])) for r in rows)
 
 
+@pytest.mark.slow
 def test_updates_per_step_multiplies_updates(tmp_path):
     one = train(TrainConfig(**TINY, out=str(tmp_path / "one"))).summary
     two = train(TrainConfig(**TINY, updates_per_step=2, out=str(tmp_path / "two"))).summary
@@ -135,6 +137,7 @@ def test_updates_per_step_multiplies_updates(tmp_path):
         {"vision": 0, "pieces_array": False},
     ],
 )
+@pytest.mark.slow
 def test_options_run_end_to_end(tmp_path, changes):
     result = train(TrainConfig(**{**TINY, **changes}, out=str(tmp_path / "r")))
     assert len(metrics(result.run_dir)) == TINY["episodes"]
@@ -167,6 +170,7 @@ def test_fleet_shares_one_network(tmp_path):
 
 
 @pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
+@pytest.mark.slow
 def test_tensorboard_logs_episodes_loss_q_values_and_td_error(tmp_path, engine):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -285,6 +289,7 @@ def test_evaluate_refuses_truncated_foreign_and_malicious_files(tmp_path, cli):
 
 
 @pytest.mark.parametrize("map_name", ["simple_1", "simple_3", "complex_2", "complex_4"])
+@pytest.mark.slow
 def test_tabular_agent_reaches_the_optimum(tmp_path, map_name):
     result = train(TrainConfig(agent="tabular", map=map_name, out=str(tmp_path / "t"), quiet=True))
     assert result.summary["greedy"]["result"] == "optimally performed"
@@ -300,6 +305,7 @@ def test_tabular_agent_reaches_the_optimum(tmp_path, map_name):
         ("generated-10x8-p5", 0.95, None),
     ],
 )
+@pytest.mark.slow
 def test_optimistic_tabular_reaches_the_discounts_ceiling(tmp_path, map_name, gamma, grade):
     if map_name.startswith("generated"):
         size, pieces = map_name.split("-")[1:]
@@ -340,6 +346,7 @@ def test_dqn_learns_simple_1_optimally_within_the_thesis_schedule(tmp_path):
     assert result.summary["greedy"]["return"] == 188.0
 
 
+@pytest.mark.slow
 def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path):
     for changes, kind in [({}, "pettingzoo"), ({"engine": "batched"}, "batched")]:
         result = train(TrainConfig(**TINY, **changes, out=str(tmp_path / kind)))

@@ -25,6 +25,7 @@ from warehouse.cli import COMMANDS_GROUP, main
 
 
 @pytest.mark.xdist_group("bundled_fleets")  # with tests/world/test_fleet_solver.py
+@pytest.mark.slow
 def test_maps_lists_every_bundled_map(capsys):
     assert main(["maps"]) == 0
     out = capsys.readouterr().out

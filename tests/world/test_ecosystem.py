@@ -289,6 +289,7 @@ def test_the_version_is_stated_in_one_place_per_api_and_documented():
         assert "bump" in doc
 
 
+@pytest.mark.slow
 def test_the_snippets_of_ecosystem_md_run(torchrl):
     """Each ``python`` block of docs/ECOSYSTEM.md, in order in one namespace; the SuperSuit
     block only when SuperSuit is installed, the RLlib block only with the ``rllib`` extra

@@ -82,6 +82,7 @@ TINY = [
 
 @pytest.mark.parametrize("layout", TINY, ids=lambda x: x.name)
 @pytest.mark.parametrize("gamma", [0.3, 0.8, 0.95])
+@pytest.mark.slow
 def test_the_ceiling_is_the_discounted_optimum_of_every_joint_state(layout, gamma):
     ceiling = fleet_gamma_ceiling(layout, gamma)
     assert ceiling.discounted_return == pytest.approx(_reachable_values(layout, gamma), abs=1e-6)

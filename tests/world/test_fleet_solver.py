@@ -215,6 +215,7 @@ def test_the_collect_action_matches_the_brute_force(layout):
         [Rewards(), Rewards(piece=3, delivery=2, bump=-1), Rewards(piece=-2, robot_block=0)]
     ),
 )
+@pytest.mark.slow
 def test_three_robots_and_other_rewards_match_the_brute_force(layout, rewards):
     best, fewest = brute_force(layout, rewards)
     plan = solve(layout, rewards)
@@ -233,6 +234,7 @@ def test_four_robots_match_the_brute_force():
 
 
 @pytest.mark.parametrize("name", FLEETS)
+@pytest.mark.slow
 def test_bundled_fleet_plans_replay_in_the_env(name):
     layout = load_map(name)
     plan = solve(name)

@@ -73,6 +73,7 @@ def test_fast_fleet_env_equals_the_rules_backend(layout, seed, vision, finished,
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(layout=crowded_fleet_maps(), seed=st.integers(0, 2**16))
+@pytest.mark.slow
 def test_stepper_equals_rules_step_transition_by_transition(layout, seed):
     """FleetStepper alone against rules.step and rules.observe, including robots that bump,
     block each other and finish, over several episodes."""
@@ -115,6 +116,7 @@ def test_stepper_equals_rules_step_transition_by_transition(layout, seed):
 
 @pytest.mark.parametrize("name", FLEETS)
 @pytest.mark.parametrize("finished", ["leave", "stay"])
+@pytest.mark.slow
 def test_bundled_fleets_give_identical_episodes_on_both_backends(name, finished):
     assert warehouse.parallel_env(map=name).backend == "table"  # what users get by default
     fast = play(warehouse.load_map(name), "table", 3, 1500, max_steps=60, finished=finished)

@@ -29,6 +29,7 @@ def _reachable_without_goal(layout) -> set:
     return seen
 
 
+@pytest.mark.slow
 def test_thousands_of_generated_maps_parse_validate_and_are_solved_with_every_piece():
     rng = np.random.default_rng(0)
     for seed in range(2000):
@@ -121,6 +122,7 @@ def _discounted_best(layout, gamma: float, depth: int) -> float:
     return best(rules.initial_state(layout), depth)
 
 
+@pytest.mark.slow
 def test_ceiling_follows_the_discounted_optimum_found_by_brute_force():
     layout = warehouse.parse_map("S.P\nP.G")
     for gamma in (0.5, 0.9):

@@ -141,6 +141,7 @@ def test_with_robots_adds_starts_near_the_existing_ones():
         Layout(("SG", "P.")).with_robots(3)
 
 
+@pytest.mark.slow
 def test_names_load_after_a_non_editable_install(tmp_path):
     """Build the wheel, install it into a folder and load a map by name from elsewhere."""
     import subprocess

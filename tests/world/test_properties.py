@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -84,6 +85,7 @@ def test_solver_plan_replays_to_the_optimal_return(layout):
 
 @SETTINGS
 @given(layout=maps(max_robots=1), seed=st.integers(0, 2**16))
+@pytest.mark.slow
 def test_table_and_rule_backends_agree_on_random_maps(layout, seed):
     envs = [warehouse.parallel_env(map=layout, backend=b, max_steps=25) for b in ("table", "rules")]
     for env in envs:

@@ -13,6 +13,7 @@ SINGLE = [m for m in ALL_MAPS if warehouse.load_map(m).n_robots == 1]
 
 
 @pytest.mark.parametrize("name", SINGLE)
+@pytest.mark.slow
 def test_table_and_rules_backends_give_identical_episodes(name):
     logs = []
     for backend in ("table", "rules"):

@@ -50,6 +50,7 @@ def _pair(n, mode, **kwargs):
         dict(layouts=["simple_1", "complex_4"], split="test"),
     ],
 )
+@pytest.mark.slow
 def test_the_vector_env_equals_sync_vector_env(kwargs, mode):
     n = 6
     vec, sync = _pair(n, mode, **kwargs)

@@ -1,4 +1,5 @@
-"""One learner on many maps: ``envs`` worlds stepping together, a new layout each episode.
+"""One learner on many worlds: ``envs`` worlds stepping together, a new layout each episode
+(``layouts``) or E copies of one map.
 
 A run with ``TrainConfig.layouts`` (the generalisation agent, docs/GENERALISATION.md) trains
 one network from W = ``envs`` one-robot worlds of :class:`~trainers.engines.batched_env.
@@ -18,6 +19,12 @@ extended with ``--resume --episodes`` logs exactly what the longer run would hav
 checkpoint holds the parts, the worlds (their levels and the level stream) and the wall
 time, so ``--resume`` continues a killed run exactly. The summary grades the greedy policy
 on layouts of the source's validation split (:func:`trainers.heldout.evaluate_layouts`).
+
+Without a layout source (``envs`` above 1 on one map, any Q-learner: dqn, vdn, qmix, a
+fleet's team rows included) the W worlds are copies of the run's map in
+:class:`~trainers.engines.batched_env.BatchedEnv` (the compiled tables for one robot, the
+batched rules for a fleet), and the summary is the one-map engines' (the greedy episode on
+the map against its optimum).
 """
 
 from __future__ import annotations
@@ -27,17 +34,19 @@ import logging
 import time
 
 from ..config import TrainConfig
+from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..heldout import evaluate_layouts, heldout_layouts
+from ..network import robot_ids
 from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..settings import changed_settings, preset_entries
-from ..worlds import ManyMapsSpec
+from ..worlds import ManyMapsSpec, WorldSpec
 from .batched_env import BatchedEnv
 from .episode_log import EpisodeRow
-from .network_parts import NetworkParts, vision_columns
+from .network_parts import NetworkParts, mixer_state_width, vision_columns
 
 KIND = "many-maps"
 #: Validation layouts the summary grades the final policy on (the split for tuning: never
@@ -45,25 +54,35 @@ KIND = "many-maps"
 SUMMARY_LAYOUTS = 100
 
 
-def build(config: TrainConfig) -> tuple[BatchedEnv, NetworkParts]:
-    """``(env, parts)``: the W worlds and the learning parts of their one member."""
-    env = BatchedEnv(ManyMapsSpec.of(config))
+def build(config: TrainConfig, world=None) -> tuple[BatchedEnv, NetworkParts]:
+    """``(env, parts)``: the W worlds and the learning parts of their one member. With a
+    layout source the worlds draw a level each episode; without one (``world``: the run's
+    PettingZoo env, for its layout) they are W copies of the one map, a fleet's included."""
+    if config.layouts is not None:
+        env = BatchedEnv(ManyMapsSpec.of(config))
+        state_width = 0
+    else:
+        layout = world.layout if world is not None else None
+        state_width = mixer_state_width(config, layout or WorldSpec.of(config).layout())
+        env = BatchedEnv([WorldSpec.of(config, layout)] * config.envs, world_state=state_width > 0)
     parts = NetworkParts.build(
         config,
         [env.obs_widths[0]],
         [config.seed],
-        1,
+        env.robots,
         vision_columns(env.layout, env.config),
         worlds=config.envs,
+        state_width=state_width,
     )
     return env, parts
 
 
 def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None) -> dict:
     """Train per ``config`` into ``run`` (continuing checkpoint ``resume`` if given); returns
-    the summary. ``world`` is not used: the worlds come from ``config.layouts``."""
+    the summary. ``world``: the run's PettingZoo env of its one map (None with a layout
+    source, whose worlds come from ``config.layouts``)."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)
-    env, parts = build(config)
+    env, parts = build(config, world)
     episodes, learner = parts.episodes, parts.learner
     learner.track_values = logger is not None
     done, wall_before = 0, 0.0
@@ -133,6 +152,15 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
         progress.close()
     wall = wall_before + time.perf_counter() - start
     checkpoint()
+    if config.layouts is None:  # one map: its greedy episode, as every one-map engine
+        robots = env.robots
+        greedy = run_greedy_episode(
+            world, greedy_actor(parts.net.member(0), robot_ids(config.agent_id, robots))
+        )
+        return make_summary(
+            KIND, config, world.layout, int(episodes.env_steps.sum()), wall,
+            parts.learner.updates, parts.net.layers, greedy, envs=config.envs,
+        )  # fmt: skip
     return summary(config, parts, int(episodes.env_steps.sum()), wall, env)
 
 
