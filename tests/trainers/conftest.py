@@ -75,21 +75,17 @@ def _wait_for_port(port: int, head: subprocess.Popen, timeout: float = 120.0) ->
 
 
 def _stop_group(head: subprocess.Popen) -> None:
-    """SIGTERM to the head's process group (``ray start --block`` stops its node on it),
-    then SIGKILL to whatever of the group is left after 30 s."""
+    """SIGTERM to the head's process group, then, after a second's grace, SIGKILL to what is
+    left of it (as ``ray stop --force`` kills a node's processes; ``ray start --block`` lets
+    its node's processes outlive a SIGTERM by a minute or more)."""
     group = os.getpgid(head.pid)
     os.killpg(group, signal.SIGTERM)
     with contextlib.suppress(subprocess.TimeoutExpired):
-        head.wait(timeout=30)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(group, 0)
-        except ProcessLookupError:
-            return
-        time.sleep(0.2)
+        head.wait(timeout=1)
     with contextlib.suppress(ProcessLookupError):
         os.killpg(group, signal.SIGKILL)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        head.wait(timeout=10)
 
 
 @pytest.fixture

@@ -386,6 +386,8 @@ def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path, stop):
     line = stderr.strip().splitlines()[-1]
     assert line == f"warehouse: {word}; resume with: warehouse train --resume {run}", stderr
     assert "Traceback" not in stderr and "leaked" not in stderr, stderr
+    if stop == "SIGTERM":  # the same checkpoint as a Ctrl-C's: its resume is the case below
+        return
     again = _cli(*line.split("resume with: warehouse ", 1)[1].split())
     stdout, stderr = again.communicate(timeout=240)
     assert again.returncode == 0, stderr
