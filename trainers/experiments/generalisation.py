@@ -168,7 +168,7 @@ def reproduce_generalisation(options: GeneralisationOptions, progress=print) -> 
     write_json(wall_file, {"seconds": wall})
     progress("grading every run on the held-out layouts and the thesis maps")
     graded = [_graded(out, row, config) for (row, _), config in zip(runs, configs)]
-    results = collect(options, runs, graded, wall)
+    results = gather(options, runs, graded, wall)
     write_json(out / "results.json", results)
     (out / "results.md").write_text(generalisation_markdown(results))
     plot_curve(results, out / "figure_generalisation.png")
@@ -246,7 +246,7 @@ def _mean_stderr(values: list[float]) -> tuple[float, float | None]:
     return float(array.mean()), stderr
 
 
-def collect(options: GeneralisationOptions, runs, graded: list[dict], wall: float) -> dict:
+def gather(options: GeneralisationOptions, runs, graded: list[dict], wall: float) -> dict:
     """``results.json``: one row per suite row, its runs' grades and their means."""
     rows = []
     for row in options.chosen_rows():

@@ -29,7 +29,7 @@ from ..config import FORMER_DEFAULTS, PPO_AGENTS, ConfigError, TrainConfig
 from ..runs.files import write_json
 from ..runs.progress import BatchProgress
 from .ray_cluster import run_tasks
-from .results import collect_results, plot_figures, results_markdown, sim_file
+from .results import gather_results, plot_figures, results_markdown, sim_file
 from .thesis import GENERATED_MAPS, ReproduceOptions, suite
 from .workers import spawn_context, worker_pool
 
@@ -448,7 +448,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     if not pending:  # a rebuild keeps the time of the run that trained them, if it knew it
         previous = out / "results.json"
         wall = json.loads(previous.read_text()).get("wall_time_s") if previous.exists() else None
-    results = collect_results(options, out, wall)
+    results = gather_results(options, out, wall)
     write_json(out / "results.json", results)
     (out / "results.md").write_text(results_markdown(results))
     plot_figures(results, options, out)

@@ -35,7 +35,7 @@ def _batch_of(simulation: dict) -> int:
     return simulation.get("simulations_in_batch", simulation.get("batch_size"))
 
 
-def collect_results(options: ReproduceOptions, out: Path, wall: float | None) -> dict:
+def gather_results(options: ReproduceOptions, out: Path, wall: float | None) -> dict:
     """``results.json``'s dict: one structured row per experiment, from the simulation files."""
     import warehouse
 

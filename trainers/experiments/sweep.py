@@ -129,7 +129,7 @@ def sweep(
     if todo:
         run_driver("trainers.experiments.ray_driver", out, address, cpus, progress)
     wall = time.perf_counter() - start
-    return collect(trials, read_status(out), out, wall if todo else None)
+    return gather(trials, read_status(out), out, wall if todo else None)
 
 
 def read_status(out: Path) -> dict:
@@ -175,7 +175,7 @@ def _tidy(value: Any) -> Any:
     return float(f"{value:.6g}") if isinstance(value, float) else value
 
 
-def collect(trials: list[Trial], status: dict, out: Path, wall: float | None) -> dict:
+def gather(trials: list[Trial], status: dict, out: Path, wall: float | None) -> dict:
     """Aggregate per combination and write ``results.csv``, ``results.md``, ``results.png``.
 
     Combinations are ranked by what each trial's greedy episode achieved (the result every
