@@ -161,7 +161,7 @@ def test_ippo_on_a_layout_source_extends_exactly_and_is_graded_on_validation_lay
     whole, part = tmp_path / "whole", tmp_path / "part"
     assert cli("train", *flags, "--episodes", "24", "--out", whole)[0] == 0
     assert cli("train", *flags, "--episodes", "12", "--out", part)[0] == 0
-    kept = torch.load(part / "checkpoint.pt", weights_only=True)["episodes_log"]["unlogged"]
+    kept = torch.load(part / "checkpoint.pt", weights_only=True)["unlogged"]
     code, _, err = cli("train", "--resume", part, "--episodes", "24")
     assert code == 0, err
     assert metrics_without_wall(part) == metrics_without_wall(whole)

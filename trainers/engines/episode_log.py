@@ -166,13 +166,16 @@ def log_ended(ended, run, logger, progress, updates: int, wall) -> None:
 class WorldsLog:
     """The episodes of one simulation that steps W worlds (``worlds``), numbered 1, 2, ... in
     the order they end (world by world within a step), each row's ``env_steps`` the steps of
-    all W worlds so far; rows after the run's ``episodes``-th wait (``unlogged``, kept in the
-    checkpoint) for a run extended with ``--resume --episodes``. One world: the rows of
-    :class:`EpisodeLog` for one simulation, unchanged."""
+    all W worlds up to its end; rows after the run's ``episodes``-th wait (``unlogged``,
+    kept in the checkpoint) for a run extended with ``--resume --episodes``. ``log``: the
+    per-world :class:`EpisodeLog` to read (one with no episode limit; a new one when None).
+    One world: the rows of :class:`EpisodeLog` for one simulation, unchanged."""
 
-    def __init__(self, worlds: int, robots: int, episodes: int) -> None:
+    def __init__(
+        self, worlds: int, robots: int, episodes: int, log: EpisodeLog | None = None
+    ) -> None:
         self.worlds, self.episodes = worlds, episodes
-        self.log = EpisodeLog(worlds, robots, NO_LIMIT)
+        self.log = log if log is not None else EpisodeLog(worlds, robots, NO_LIMIT)
         self.done = 0
         self.unlogged: list[EpisodeRow] = []
 
@@ -187,8 +190,12 @@ class WorldsLog:
         self.log.add_losses(np.repeat(column, self.worlds, axis=1))
 
     def consume(self, steps: StepArrays) -> list[EpisodeRow]:
-        """The rows of the episodes that ended in ``steps`` (``[T, W]``), in order."""
-        ended = [row for _, row in self.log.consume(steps)]
+        """The rows of the episodes that ended in ``steps`` (``[T, W]``), in order, their
+        ``env_steps`` those of all W worlds (the worlds step together)."""
+        ended = [
+            replace(row, env_steps=row.env_steps * self.worlds)
+            for _, row in self.log.consume(steps)
+        ]
         self.log.rows = [[] for _ in self.log.rows]  # returned; the checkpoint stays small
         return ended
 
@@ -206,18 +213,5 @@ class WorldsLog:
                 self.unlogged.append(row)
                 continue
             self.done += 1
-            numbered.append((0, replace(row, episode=self.done,
-                                        env_steps=row.env_steps * self.worlds)))  # fmt: skip
+            numbered.append((0, replace(row, episode=self.done)))
         log_ended(numbered, run, logger, progress, updates, wall)
-
-    def state_dict(self) -> dict:
-        return {
-            "log": self.log.state_dict(),
-            "done": self.done,
-            "unlogged": [list(asdict(row).values()) for row in self.unlogged],
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        self.log.load_state_dict(state["log"])
-        self.done = int(state["done"])
-        self.unlogged = [EpisodeRow(*row) for row in state["unlogged"]]

@@ -12,8 +12,8 @@ team rows (n = 1) in the one replay memory, ``updates_per_step`` updates run aft
 exploration schedule decays once per episode of any world.
 
 ``metrics.csv`` gets one row per episode in the order they end (world by world within a
-step); its ``env_steps`` counts the steps of all W worlds up to the end of the collector batch
-in which the episode ended. The run stops at the batch in which its ``episodes``-th episode
+step); its ``env_steps`` counts the steps of all W worlds up to the step in which the episode
+ended. The run stops at the batch in which its ``episodes``-th episode
 ends; the episodes that end after it in that batch are kept in the checkpoint, so a run
 extended with ``--resume --episodes`` logs exactly what the longer run would have. A
 checkpoint holds the parts, the worlds (their levels and the level stream) and the wall
@@ -29,24 +29,20 @@ the map against its optimum).
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import time
 
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..heldout import evaluate_layouts, heldout_layouts
 from ..network import robot_ids
-from ..q_learner import NonFiniteLoss
-from ..runs.checkpoint import save_checkpoint
-from ..runs.progress import Progress
 from ..runs.rundir import RunDir
-from ..runs.scalars import log_learning, log_scalars
+from ..runs.scalars import log_learning
 from ..settings import changed_settings, preset_entries
 from ..worlds import ManyMapsSpec, WorldSpec
 from .batched_env import BatchedEnv
-from .episode_log import EpisodeRow
+from .episode_log import WorldsLog
 from .network_parts import NetworkParts, mixer_state_width, vision_columns
+from .worlds_loop import WorldsLearner, run_worlds
 
 KIND = "many-maps"
 #: Validation layouts the summary grades the final policy on (the split for tuning: never
@@ -80,88 +76,44 @@ def build(config: TrainConfig, world=None) -> tuple[BatchedEnv, NetworkParts]:
 def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None) -> dict:
     """Train per ``config`` into ``run`` (continuing checkpoint ``resume`` if given); returns
     the summary. ``world``: the run's PettingZoo env of its one map (None with a layout
-    source, whose worlds come from ``config.layouts``)."""
+    source, whose worlds come from ``config.layouts``). The loop is the one of every learner
+    over E worlds (:func:`~trainers.engines.worlds_loop.run_worlds`)."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     env, parts = build(config, world)
     episodes, learner = parts.episodes, parts.learner
     learner.track_values = logger is not None
-    done, wall_before = 0, 0.0
-    unlogged: list[EpisodeRow] = []  # episodes that ended after the last one logged
+    log = WorldsLog(config.envs, env.robots, config.episodes, episodes)
     if resume is not None:
         parts.load_state_dict(resume["parts"])
         env.restore_on_next_reset(resume["env"])
-        done, wall_before = int(resume["episodes"]), float(resume["wall_s"])
-        unlogged = [EpisodeRow(*row) for row in resume.get("unlogged", [])]
     collector = parts.collector(env, config.envs * config.frames_per_batch)
-    progress = Progress(config.episodes, enabled=not config.quiet, initial=done)
-    start = time.perf_counter()
 
-    def checkpoint() -> None:
-        if not learner.weights_finite():
-            raise NonFiniteLoss(f"non-finite weights after episode {done}; the last good "
-                                "checkpoint is kept")  # fmt: skip
-        save_checkpoint(
-            run.checkpoint_file,
-            {
-                "kind": KIND,
-                "agent": config.agent,
-                "config": config.to_dict(),
-                **parts.policy_entries(),
-                "parts": parts.state_dict(),
-                "env": env.snapshot(),
-                "episodes": done,
-                "unlogged": [list(dataclasses.astuple(row)) for row in unlogged],
-                "wall_s": wall_before + time.perf_counter() - start,
-            },
-        )
+    def learn(batch):
+        arrays = parts.learn(batch.transpose(0, 1), config.truncation_as_terminal)
+        log_learning(logger, learner, 0)
+        return arrays
 
-    def log(rows: list[EpisodeRow], world_steps: int | None) -> None:
-        """Log ``rows`` in order up to the run's last episode; keep the rest."""
-        nonlocal done
-        for row in rows:
-            if world_steps is not None:
-                row = dataclasses.replace(row, env_steps=world_steps)
-            if done == config.episodes:
-                unlogged.append(row)
-                continue
-            done += 1
-            row = dataclasses.replace(row, episode=done)
-            metrics = row.as_metrics()
-            metrics["wall_s"] = wall_before + time.perf_counter() - start
-            run.log_episode(metrics)
-            log_scalars(logger, metrics, learner.updates)
-            progress.update(metrics)
+    def entries() -> dict:
+        return {
+            "kind": KIND,
+            "agent": config.agent,
+            "config": config.to_dict(),
+            **parts.policy_entries(),
+            "parts": parts.state_dict(),
+        }
 
-    try:
-        waiting, unlogged = unlogged, []
-        log(waiting, None)  # an extended run: what ended after its old last episode
-        if done < config.episodes:
-            for batch in collector:
-                before = done
-                arrays = parts.learn(batch.transpose(0, 1), config.truncation_as_terminal)
-                log_learning(logger, learner, 0)
-                ended = [row for _, row in episodes.consume(arrays)]
-                log(ended, int(episodes.env_steps.sum()))
-                episodes.rows = [[] for _ in episodes.rows]  # logged; the checkpoint stays small
-                if done >= config.episodes:
-                    break
-                if done // config.checkpoint_every > before // config.checkpoint_every:
-                    checkpoint()
-    finally:
-        collector.shutdown()
-        progress.close()
-    wall = wall_before + time.perf_counter() - start
-    checkpoint()
+    learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
+    wall = run_worlds(config, run, env, collector, learning, log, logger, resume)
     if config.layouts is None:  # one map: its greedy episode, as every one-map engine
         robots = env.robots
         greedy = run_greedy_episode(
             world, greedy_actor(parts.net.member(0), robot_ids(config.agent_id, robots))
         )
         return make_summary(
-            KIND, config, world.layout, int(episodes.env_steps.sum()), wall,
+            KIND, config, world.layout, log.env_steps, wall,
             parts.learner.updates, parts.net.layers, greedy, envs=config.envs,
         )  # fmt: skip
-    return summary(config, parts, int(episodes.env_steps.sum()), wall, env)
+    return summary(config, parts, log.env_steps, wall, env)
 
 
 def summary(config: TrainConfig, parts: NetworkParts, env_steps: int, wall: float, env) -> dict:

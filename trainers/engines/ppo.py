@@ -50,6 +50,7 @@ from .episode_log import EpisodeLog, WorldsLog, log_ended
 from .many_maps import layouts_summary
 from .network_parts import checkpoint_due, vision_columns
 from .rows import step_arrays
+from .worlds_loop import WorldsLearner, run_worlds
 from .wrapper import make_env
 
 KIND = "ppo"
@@ -212,20 +213,19 @@ def _train_batched(
     logger=None,
     resume: dict | None = None,
 ) -> dict:
-    """:func:`train` on ``config.envs`` batched copies of the world (the module doc)."""
+    """:func:`train` on ``config.envs`` batched worlds (the module doc), in the one loop of
+    a learner over E worlds (:func:`~trainers.engines.worlds_loop.run_worlds`)."""
     env, learner = build_batched(config, world)
-    worlds = config.envs
-    log = WorldsLog(worlds, env.robots, config.episodes)
-    wall_before = 0.0
+    log = WorldsLog(config.envs, env.robots, config.episodes)
     if resume is not None:  # before the collector is built: its first reset continues it
         env.restore_on_next_reset(resume["env"])
-    steps_per_world = math.ceil(config.frames_per_batch / worlds)
+    steps_per_world = math.ceil(config.frames_per_batch / config.envs)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         collector = Collector(
             env,
             learner.policy,
-            frames_per_batch=worlds * steps_per_world,
+            frames_per_batch=config.envs * steps_per_world,
             total_frames=-1,
             auto_register_policy_transforms=False,
             track_traj_ids=False,
@@ -233,59 +233,30 @@ def _train_batched(
     torch.manual_seed(config.seed + EXPLORATION_SEED)  # after the collector's probe
     if resume is not None:
         learner.load_state_dict(resume["learner"])
-        log.load_state_dict(resume["episodes_log"])
-        wall_before = float(resume["wall_s"])
-    progress = Progress(config.episodes, enabled=not config.quiet, initial=log.done, epsilon=False)
-    start = time.perf_counter()
+        log.log.load_state_dict(resume["episodes_log"])
 
-    def wall() -> float:
-        return wall_before + time.perf_counter() - start
-
-    def checkpoint() -> None:
-        if not learner.weights_finite():
+    def learn(batch):  # [E, T]: time last, as GAE reads it
+        batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
+        losses = learner.update(batch)
+        if not all(math.isfinite(loss) for loss in losses):
             raise NonFiniteLoss(
-                f"non-finite weights after episode {log.done}; the last good checkpoint is kept"
+                f"non-finite loss in episode {log.done + 1}; the last good checkpoint is kept"
             )
-        save_checkpoint(
-            run.checkpoint_file,
-            {
-                "kind": KIND,
-                "agent": config.agent,
-                "config": config.to_dict(),
-                **policy_entries(learner.actor_net.member_state(0)),
-                "learner": learner.state_dict(),
-                "episodes_log": log.state_dict(),
-                "env": env.snapshot(),
-                "episodes": log.done,
-                "wall_s": wall(),
-            },
-        )
+        log.add_losses(losses)
+        return step_arrays(batch.transpose(0, 1))  # time-major [T, E]
 
-    try:
-        log.write(log.take_waiting(), run, logger, progress, learner.updates, wall)
-        if log.done < config.episodes:
-            for batch in collector:  # [E, T]: time last, as GAE reads it
-                before = log.done
-                batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
-                losses = learner.update(batch)
-                if not all(math.isfinite(loss) for loss in losses):
-                    raise NonFiniteLoss(
-                        f"non-finite loss in episode {log.done + 1}; the last good checkpoint "
-                        "is kept"
-                    )
-                log.add_losses(losses)
-                ended = log.consume(step_arrays(batch.transpose(0, 1)))  # time-major [T, E]
-                log.write(ended, run, logger, progress, learner.updates, wall)
-                if log.done >= config.episodes:
-                    break
-                every = config.checkpoint_every
-                if log.done // every > before // every:
-                    checkpoint()
-    finally:
-        collector.shutdown()
-        progress.close()
-    total = wall()
-    checkpoint()
+    def entries() -> dict:
+        return {
+            "kind": KIND,
+            "agent": config.agent,
+            "config": config.to_dict(),
+            **policy_entries(learner.actor_net.member_state(0)),
+            "learner": learner.state_dict(),
+            "episodes_log": log.log.state_dict(),
+        }
+
+    parts = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
+    total = run_worlds(config, run, env, collector, parts, log, logger, resume, epsilon=False)
     if config.layouts is not None:
         net = learner.actor_net
         return layouts_summary(

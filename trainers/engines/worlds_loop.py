@@ -1,0 +1,109 @@
+"""The one training loop of a learner over E worlds: the many-maps engine's Q-learner (a
+layout source, or E copies of one map) and the actor-critic on batched worlds.
+
+An engine supplies the TorchRL collector over its :class:`~trainers.engines.batched_env.
+BatchedEnv` and a :class:`WorldsLearner`: how it learns from a collector batch ``[E, T]``
+(returning the batch's steps as :class:`~trainers.engines.episode_log.StepArrays`, time-major
+``[T, E]``), its checkpoint entries, and whether its weights are finite. The loop does the
+rest, once for both: progress, numbering the episodes of all worlds in the order they end
+(:class:`~trainers.engines.episode_log.WorldsLog`), the checkpoint every
+``checkpoint_every``-th episode and at the end (the worlds, the episode count, the episodes
+that ended after the run's last one, the wall time), the collector's lifetime, and a run
+extended with ``--resume --episodes`` logging first what ended after its old last episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from tensordict import TensorDictBase
+
+from ..config import TrainConfig
+from ..q_learner import NonFiniteLoss
+from ..runs.checkpoint import save_checkpoint
+from ..runs.progress import Progress
+from ..runs.rundir import RunDir
+from .episode_log import EpisodeRow, StepArrays, WorldsLog
+
+
+@dataclass(frozen=True)
+class WorldsLearner:
+    """What a learner over E worlds gives :func:`run_worlds`."""
+
+    learn: Callable[[TensorDictBase], StepArrays]
+    """Learn from a collector batch ``[E, T]``; its steps as StepArrays ``[T, E]``."""
+    entries: Callable[[], dict]
+    """The checkpoint's entries of the engine and learner (kind, agent, config, policy,
+    learner state)."""
+    finite: Callable[[], bool]
+    """Whether every weight is finite (a checkpoint is refused otherwise)."""
+    updates: Callable[[], int]
+    """The learning updates so far (TensorBoard's step)."""
+
+
+def run_worlds(
+    config: TrainConfig,
+    run: RunDir,
+    env,
+    collector,
+    learner: WorldsLearner,
+    log: WorldsLog,
+    logger=None,
+    resume: dict | None = None,
+    epsilon: bool = True,
+) -> float:
+    """Train until ``config.episodes`` episodes are logged; returns the run's wall time
+    (seconds, the resumed run's included). ``resume``: the checkpoint continued (its
+    ``episodes``, ``unlogged`` and ``wall_s``; the engine restored the rest); ``epsilon``:
+    whether the progress lines show it."""
+    wall_before = 0.0
+    if resume is not None:
+        log.done, wall_before = int(resume["episodes"]), float(resume["wall_s"])
+        log.unlogged = [EpisodeRow(*row) for row in resume.get("unlogged", [])]
+    progress = Progress(config.episodes, enabled=not config.quiet, initial=log.done,
+                        epsilon=epsilon)  # fmt: skip
+    start = time.perf_counter()
+
+    def wall() -> float:
+        return wall_before + time.perf_counter() - start
+
+    def checkpoint() -> None:
+        if not learner.finite():
+            raise NonFiniteLoss(
+                f"non-finite weights after episode {log.done}; the last good checkpoint is kept"
+            )
+        save_checkpoint(
+            run.checkpoint_file,
+            {
+                **learner.entries(),
+                "env": env.snapshot(),
+                "episodes": log.done,
+                "unlogged": [list(dataclasses.astuple(row)) for row in log.unlogged],
+                "wall_s": wall(),
+            },
+        )
+
+    try:
+        log.write(log.take_waiting(), run, logger, progress, learner.updates(), wall)
+        if log.done < config.episodes:
+            for batch in collector:
+                before = log.done
+                ended = log.consume(learner.learn(batch))
+                log.write(ended, run, logger, progress, learner.updates(), wall)
+                if log.done >= config.episodes:
+                    break
+                every = config.checkpoint_every
+                if log.done // every > before // every:
+                    checkpoint()
+    finally:
+        collector.shutdown()
+        progress.close()
+    total = wall()
+    checkpoint()
+    return total
+
+
+__all__ = ["WorldsLearner", "run_worlds"]
