@@ -1,8 +1,14 @@
 """Learned env steps per second of every learner at E = 1, 16 and 256 worlds, beside a
 plain-PyTorch floor of the same computation in the same run.
 
-    python benchmarks/bench_learners.py                 # about 6 minutes on a 2-core CPU
+    python benchmarks/bench_learners.py                 # about 3 minutes on a 2-core CPU
     python benchmarks/bench_learners.py --envs 1,16 --scale 0.5
+    python benchmarks/bench_learners.py --row ippo,simple_3,256 --against OTHER_CHECKOUT
+
+``--row LEARNER,WORLD,E`` times that row's learner only (no floor); with ``--against`` it
+times this checkout and OTHER_CHECKOUT in turn, ``--rounds`` times each, every run a fresh
+interpreter importing that checkout's packages (``PYTHONPATH``), so a drift of the machine's
+speed hits both alike.
 
 Each row trains with ``trainers.train`` (one compute thread, no progress) and reports the
 summary's env steps over its wall time (the collector's and the learner's time, every env
@@ -296,13 +302,56 @@ def rows(envs: list[int]) -> list[tuple]:
     return out
 
 
+def one_row(row: str, scale: float) -> float:
+    """The learned rate of the row ``LEARNER,WORLD,E`` of :func:`rows`."""
+    learner, world, e = row.split(",")
+    for name, where, envs, build, _ in rows([int(e)]):
+        if (name, where, envs) == (learner, world, int(e)) and build is not None:
+            return learned_rate(build(max(20, int(scale * 40 * envs ** (2 / 3)))))[0]
+    raise SystemExit(f"bench_learners: no row {row!r}")
+
+
+def against(args) -> None:
+    """``--against``: this checkout and another in turn, one fresh process a run."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = str(Path(__file__).resolve().parents[1])
+    checkouts = {"this checkout": here, "other": str(Path(args.against).resolve())}
+    print(machine())
+    print(f"row {args.row}, learned env steps/s, {args.rounds} rounds in turn")
+    for round_ in range(1, args.rounds + 1):
+        cells = []
+        for name, path in checkouts.items():
+            env = {**os.environ, "PYTHONPATH": path}
+            out = subprocess.run(
+                [sys.executable, __file__, "--row", args.row, "--scale", str(args.scale)],
+                capture_output=True, text=True, env=env, check=True,
+            )  # fmt: skip
+            cells.append(f"{name} {float(out.stdout.split()[-1]):,.0f}")
+        print(f"round {round_}: " + ", ".join(cells), flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="1,16,256", help="comma-separated E values")
     parser.add_argument("--scale", type=float, default=1.0, help="multiply every budget")
     parser.add_argument("--floor-seconds", type=float, default=4.0)
+    parser.add_argument("--row", help="LEARNER,WORLD,E: time that row's learner only")
+    parser.add_argument("--against", help="another checkout to time in turn (with --row)")
+    parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.against:
+        if not args.row:
+            raise SystemExit("bench_learners: --against needs --row")
+        against(args)
+        return
+    if args.row:
+        print(f"{one_row(args.row, args.scale):.1f}")
+        return
     envs = [int(e) for e in args.envs.split(",")]
     print(machine())
     print(f"torch {torch.__version__}, one compute thread")
