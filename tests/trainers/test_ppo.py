@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import trainers.engines.ppo
+import trainers.engines.worlds_loop
 import warehouse
 from trainers import ConfigError, TrainConfig, load_agent, resume, train
 from trainers.actor_critic import LOG_PROB_KEY, VALUE_KEY
@@ -132,8 +133,8 @@ def test_a_batched_ppo_run_of_one_world_is_the_pettingzoo_run(tmp_path, agent, m
 
 def test_ppo_on_many_worlds_numbers_their_episodes_and_counts_every_worlds_steps(tmp_path):
     """``envs = 4``: the episodes of the four worlds are numbered in the order they end, each
-    row's env steps those of all four worlds so far (a multiple of 4), and each collector
-    batch is 4 worlds x ceil(frames_per_batch / 4) steps."""
+    row's env steps those of all four worlds so far (a multiple of 4), the summary's those of
+    the run's episodes."""
     config = TrainConfig(map="simple_1", agent="ippo", episodes=20, envs=4, plot=False,
                          out=str(tmp_path / "r"), **PPO_TINY)  # fmt: skip
     run = train(config)
@@ -144,7 +145,7 @@ def test_ppo_on_many_worlds_numbers_their_episodes_and_counts_every_worlds_steps
     per_world = sum(int(r["steps"]) for r in rows)
     assert per_world <= steps[-1], "every world's steps are counted"
     summary = run.summary
-    assert summary["engine"] == "ppo" and summary["env_steps"] % (4 * 10) == 0
+    assert summary["engine"] == "ppo" and summary["env_steps"] == steps[-1]
 
 
 @pytest.mark.slow
@@ -197,7 +198,7 @@ def test_a_killed_ppo_run_resumes_exactly(tmp_path, monkeypatch):
     path.write_text(TWO_ROOMS)
     base = dict(map=str(path), agent="mappo", episodes=8, checkpoint_every=2, **PPO_TINY)
     whole = train(TrainConfig(**base, out=str(tmp_path / "whole"))).run_dir
-    real_save = trainers.engines.ppo.save_checkpoint
+    real_save = trainers.engines.worlds_loop.save_checkpoint
     saved = []
 
     def ctrl_c_after_the_second_checkpoint(path, payload):
@@ -206,7 +207,9 @@ def test_a_killed_ppo_run_resumes_exactly(tmp_path, monkeypatch):
         if len(saved) == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(trainers.engines.ppo, "save_checkpoint", ctrl_c_after_the_second_checkpoint)
+    monkeypatch.setattr(
+        trainers.engines.worlds_loop, "save_checkpoint", ctrl_c_after_the_second_checkpoint
+    )
     with pytest.raises(KeyboardInterrupt):
         train(TrainConfig(**base, out=str(tmp_path / "cut")))
     monkeypatch.undo()

@@ -178,11 +178,21 @@ class WorldsLog:
         self.log = log if log is not None else EpisodeLog(worlds, robots, NO_LIMIT)
         self.done = 0
         self.unlogged: list[EpisodeRow] = []
+        self._last: EpisodeRow | None = None
 
     @property
     def env_steps(self) -> int:
         """Env steps of all the worlds so far."""
         return int(self.log.env_steps.sum())
+
+    @property
+    def logged_env_steps(self) -> int:
+        """The env steps up to the end of the last episode logged (0 before the first): the
+        env steps of the run's episodes."""
+        if self._last is None:  # nothing logged in this process: a resumed log's own rows
+            rows = [row for slot in self.log.rows for row in slot]
+            return max((row.env_steps for row in rows), default=0) * self.worlds
+        return self._last.env_steps
 
     def add_losses(self, losses: list[float]) -> None:
         """The losses of a batch's updates, counted in every world's running episode."""
@@ -213,5 +223,6 @@ class WorldsLog:
                 self.unlogged.append(row)
                 continue
             self.done += 1
-            numbered.append((0, replace(row, episode=self.done)))
+            self._last = replace(row, episode=self.done)
+            numbered.append((0, self._last))
         log_ended(numbered, run, logger, progress, updates, wall)

@@ -100,10 +100,11 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
             "config": config.to_dict(),
             **parts.policy_entries(),
             "parts": parts.state_dict(),
+            "env": env.snapshot(),
         }
 
     learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
-    wall = run_worlds(config, run, env, collector, learning, log, logger, resume)
+    wall = run_worlds(config, run, collector, learning, log, logger, resume)
     if config.layouts is None:  # one map: its greedy episode, as every one-map engine
         robots = env.robots
         greedy = run_greedy_episode(

@@ -16,7 +16,6 @@ world and the wall time, so ``resume`` continues a killed run exactly.
 from __future__ import annotations
 
 import logging
-import time
 
 import warehouse
 
@@ -25,12 +24,11 @@ from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..keys import OBS_KEY
 from ..network import robot_ids
 from ..q_learner import NonFiniteLoss
-from ..runs.checkpoint import save_checkpoint
-from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning
-from .episode_log import log_ended
-from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
+from .episode_log import WorldsLog
+from .network_parts import NetworkParts, mixer_state_width, vision_columns
+from .worlds_loop import WorldsLearner, run_worlds
 from .wrapper import make_env
 
 KIND = "pettingzoo"
@@ -62,83 +60,55 @@ def train(
     resume: dict | None = None,
 ) -> dict:
     """Train per ``config`` on ``world`` into ``run`` (continuing checkpoint ``resume`` if
-    given); returns the summary dictionary."""
+    given); returns the summary dictionary. The loop is the one of every simulation over its
+    worlds (:func:`~trainers.engines.worlds_loop.run_worlds`), with one world."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
     env, parts = build(config, world)
     episodes, learner = parts.episodes, parts.learner
     learner.track_values = logger is not None
-    wall_before = 0.0
+    log = WorldsLog(1, len(world.possible_agents), config.episodes, episodes)
     if resume is not None:
         parts.load_state_dict(resume["parts"])
-        wall_before = float(resume["wall_s"])
         world.restore_on_next_reset(resume["world"])  # the collector's first reset continues it
     collector = parts.collector(env, config.frames_per_batch)
-    progress = Progress(config.episodes, enabled=not config.quiet, initial=int(episodes.count[0]))
-    start = time.perf_counter()
 
-    def checkpoint() -> None:
-        if not learner.weights_finite():
+    def learn(batch):
+        try:  # [T] -> [T, 1]: a batch of one simulation
+            arrays = parts.learn(batch.unsqueeze(1), config.truncation_as_terminal)
+        except NonFiniteLoss:
             raise NonFiniteLoss(
-                f"non-finite weights after episode {int(episodes.count[0])}; the last good "
-                "checkpoint is kept"
-            )
-        save_checkpoint(
-            run.checkpoint_file,
-            {
-                "kind": KIND,
-                "agent": config.agent,
-                "config": config.to_dict(),
-                **parts.policy_entries(),
-                "parts": parts.state_dict(),
-                "world": world.snapshot(),
-                "episodes": int(episodes.count[0]),
-                "wall_s": wall_before + time.perf_counter() - start,
-            },
-        )
+                f"non-finite loss in episode {int(episodes.count[0]) + 1}, between env "
+                f"steps {int(episodes.env_steps[0]) + 1} and "
+                f"{int(episodes.env_steps[0]) + len(batch)}; the last good checkpoint "
+                "is kept"
+            ) from None
+        log_learning(logger, learner, 0)
+        return arrays
 
-    try:
-        if episodes.learning[0]:
-            for batch in collector:
-                before = episodes.count.copy()
-                try:  # [T] -> [T, 1]: a batch of one simulation
-                    arrays = parts.learn(batch.unsqueeze(1), config.truncation_as_terminal)
-                except NonFiniteLoss:
-                    raise NonFiniteLoss(
-                        f"non-finite loss in episode {int(episodes.count[0]) + 1}, between env "
-                        f"steps {int(episodes.env_steps[0]) + 1} and "
-                        f"{int(episodes.env_steps[0]) + len(batch)}; the last good checkpoint "
-                        "is kept"
-                    ) from None
-                log_learning(logger, learner, 0)
-                log_ended(
-                    episodes.consume(arrays), run, logger, progress, learner.updates,
-                    lambda: wall_before + time.perf_counter() - start,
-                )  # fmt: skip
-                if not episodes.learning[0]:
-                    break
-                if checkpoint_due(before, episodes, config.checkpoint_every):
-                    checkpoint()
-    finally:
-        collector.shutdown()
-        progress.close()
-    wall = wall_before + time.perf_counter() - start
-    checkpoint()
+    def entries() -> dict:
+        return {
+            "kind": KIND,
+            "agent": config.agent,
+            "config": config.to_dict(),
+            **parts.policy_entries(),
+            "parts": parts.state_dict(),
+            "world": world.snapshot(),
+        }
+
+    learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
+    wall = run_worlds(config, run, collector, learning, log, logger, resume)
     world.restore_on_next_reset(None)  # the greedy episode starts afresh
     greedy = run_greedy_episode(
         world,
         greedy_actor(parts.net.member(0), robot_ids(config.agent_id, len(world.possible_agents))),
     )
-    rows = episodes.rows[0]
     return make_summary(
         KIND,
         config,
         world.layout,
-        rows[-1].env_steps if rows else 0,  # the env steps of the run's episodes
+        log.logged_env_steps,  # the env steps of the run's episodes
         wall,
         learner.updates,
         parts.net.layers,
         greedy,
     )
-
-
-__all__ = ["KIND", "build", "train"]

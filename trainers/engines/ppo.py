@@ -1,24 +1,25 @@
-"""One IPPO or MAPPO simulation through the PettingZoo env: TorchRL's collector feeds the
-actor-critic learner (:mod:`trainers.actor_critic`).
+"""One IPPO or MAPPO simulation: TorchRL's collector feeds the actor-critic learner
+(:mod:`trainers.actor_critic`) in the one loop of a simulation over its worlds
+(:func:`~trainers.engines.worlds_loop.run_worlds`), on-policy.
 
-The loop is the PettingZoo engine's (:mod:`trainers.engines.pettingzoo`), on-policy: collect
-``frames_per_batch`` env steps through :class:`~trainers.engines.wrapper.WarehouseWrapper`
-with the shared policy sampling its moves, learn from them (GAE, ``ppo_epochs`` passes of
-minibatches), log each episode that ended through the same
-:class:`~trainers.engines.episode_log.EpisodeLog` (its epsilon column is 0: the policy's
-randomness is its own), checkpoint at the end of the batch in which every
-``checkpoint_every``-th episode ended. A checkpoint holds the learner (actor, critic, Adam,
-both generators), the episode log, the episode in progress in the world and the wall time,
-so ``resume`` continues a killed run exactly; its ``network`` is the actor, the run's policy.
+Through the PettingZoo env (the default): collect ``frames_per_batch`` env steps through
+:class:`~trainers.engines.wrapper.WarehouseWrapper` with the shared policy sampling its
+moves, learn from them (GAE, ``ppo_epochs`` passes of minibatches), log each episode that
+ended (its epsilon column is 0: the policy's randomness is its own), checkpoint at the end of
+the batch in which every ``checkpoint_every``-th episode ended. A checkpoint holds the learner
+(actor, critic, Adam, both generators), the episode log, the episode in progress in the world
+(``world``) and the wall time, so ``resume`` continues a killed run exactly; its ``network``
+is the actor, the run's policy.
 
-With ``envs = E`` above 1 (or ``engine = "batched"``) the simulation steps E copies of its
-world as one :class:`~trainers.engines.batched_env.BatchedEnv` (the compiled tables for one
-robot, the batched rules for a fleet), the batched engines' TorchRL env: a collector batch is
-E worlds x ``ceil(frames_per_batch / E)`` steps (time the last dimension, as GAE reads it),
-and the episodes of all worlds are numbered in the order they end (world by world within a
-step; :class:`~trainers.engines.episode_log.WorldsLog`), each row's ``env_steps`` the steps
-of all E worlds so far. With E = 1 it is the PettingZoo run, number for number
-(``tests/trainers/test_ppo.py``).
+With ``envs = E`` above 1 (or ``engine = "batched"``, or a layout source) the simulation
+steps E copies of its world as one :class:`~trainers.engines.batched_env.BatchedEnv` (the
+compiled tables for one robot, the batched rules for a fleet; with ``layouts`` a level each
+episode), the batched engines' TorchRL env (its state is the checkpoint's ``env``): a
+collector batch is E worlds x ``ceil(frames_per_batch / E)`` steps (time the last dimension,
+as GAE reads it), and the episodes of all worlds are numbered in the order they end (world
+by world within a step; :class:`~trainers.engines.episode_log.WorldsLog`), each row's
+``env_steps`` the steps of all E worlds so far. With E = 1 it is the PettingZoo run, number
+for number (``tests/trainers/test_ppo.py``).
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import time
 import warnings
 
 import torch
@@ -41,14 +41,12 @@ from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..keys import EPSILON_KEY, EXPLORATION_SEED, OBS_KEY
 from ..network import policy_entries, robot_ids
 from ..q_learner import NonFiniteLoss
-from ..runs.checkpoint import save_checkpoint
-from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from ..worlds import ManyMapsSpec, WorldSpec
 from .batched_env import BatchedEnv
-from .episode_log import EpisodeLog, WorldsLog, log_ended
+from .episode_log import WorldsLog
 from .many_maps import layouts_summary
-from .network_parts import checkpoint_due, vision_columns
+from .network_parts import vision_columns
 from .rows import step_arrays
 from .worlds_loop import WorldsLearner, run_worlds
 from .wrapper import make_env
@@ -119,27 +117,30 @@ def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv | None):
 def train(
     config: TrainConfig,
     run: RunDir,
-    world: warehouse.WarehouseEnv,
+    world: warehouse.WarehouseEnv | None,
     logger=None,
     resume: dict | None = None,
 ) -> dict:
     """Train per ``config`` on ``world`` into ``run`` (continuing checkpoint ``resume`` if
-    given); returns the summary dictionary."""
+    given); returns the summary dictionary. One loop for both envs, the one of every learner
+    (:func:`~trainers.engines.worlds_loop.run_worlds`): the PettingZoo env (a batch ``[T]``)
+    or E batched worlds (``[E, T]``, time last, as GAE reads it)."""
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # it prints INFO lines to stdout
-    if batched(config):
-        return _train_batched(config, run, world, logger, resume)
-    env, learner = build(config, world)
-    robots = len(world.possible_agents)
-    episodes = EpisodeLog(1, robots, config.episodes)
-    wall_before = 0.0
+    many = batched(config)
+    env, learner = build_batched(config, world) if many else build(config, world)
+    worlds = config.envs if many else 1
+    log = WorldsLog(worlds, env.robots if many else len(world.possible_agents), config.episodes)
     if resume is not None:  # before the collector is built: its first reset continues it
-        world.restore_on_next_reset(resume["world"])
+        if many:
+            env.restore_on_next_reset(resume["env"])
+        else:
+            world.restore_on_next_reset(resume["world"])
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         collector = Collector(
             env,
             learner.policy,
-            frames_per_batch=config.frames_per_batch,
+            frames_per_batch=worlds * math.ceil(config.frames_per_batch / worlds),
             total_frames=-1,
             auto_register_policy_transforms=False,
             track_traj_ids=False,
@@ -148,94 +149,9 @@ def train(
     torch.manual_seed(config.seed + EXPLORATION_SEED)
     if resume is not None:
         learner.load_state_dict(resume["learner"])
-        episodes.load_state_dict(resume["episodes_log"])
-        wall_before = float(resume["wall_s"])
-    progress = Progress(
-        config.episodes, enabled=not config.quiet, initial=int(episodes.count[0]), epsilon=False
-    )
-    start = time.perf_counter()
-
-    def checkpoint() -> None:
-        if not learner.weights_finite():
-            raise NonFiniteLoss(
-                f"non-finite weights after episode {int(episodes.count[0])}; the last good "
-                "checkpoint is kept"
-            )
-        save_checkpoint(
-            run.checkpoint_file,
-            {
-                "kind": KIND,
-                "agent": config.agent,
-                "config": config.to_dict(),
-                **policy_entries(learner.actor_net.member_state(0)),
-                "learner": learner.state_dict(),
-                "episodes_log": episodes.state_dict(),
-                "world": world.snapshot(),
-                "episodes": int(episodes.count[0]),
-                "wall_s": wall_before + time.perf_counter() - start,
-            },
-        )
-
-    try:
-        if episodes.learning[0]:
-            for batch in collector:
-                before = episodes.count.copy()
-                batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
-                losses = learner.update(batch)
-                if not all(math.isfinite(loss) for loss in losses):
-                    raise NonFiniteLoss(
-                        f"non-finite loss in episode {int(episodes.count[0]) + 1}; the last "
-                        "good checkpoint is kept"
-                    )
-                arrays = step_arrays(batch.unsqueeze(1))  # [T] -> [T, 1]: one simulation
-                episodes.add_losses(torch.tensor(losses).reshape(-1, 1).numpy())
-                log_ended(
-                    episodes.consume(arrays), run, logger, progress, learner.updates,
-                    lambda: wall_before + time.perf_counter() - start,
-                )  # fmt: skip
-                if not episodes.learning[0]:
-                    break
-                if checkpoint_due(before, episodes, config.checkpoint_every):
-                    checkpoint()
-    finally:
-        collector.shutdown()
-        progress.close()
-    wall = wall_before + time.perf_counter() - start
-    checkpoint()
-    rows = episodes.rows[0]
-    return _summary(config, world, learner, rows[-1].env_steps if rows else 0, wall)
-
-
-def _train_batched(
-    config: TrainConfig,
-    run: RunDir,
-    world: warehouse.WarehouseEnv | None,
-    logger=None,
-    resume: dict | None = None,
-) -> dict:
-    """:func:`train` on ``config.envs`` batched worlds (the module doc), in the one loop of
-    a learner over E worlds (:func:`~trainers.engines.worlds_loop.run_worlds`)."""
-    env, learner = build_batched(config, world)
-    log = WorldsLog(config.envs, env.robots, config.episodes)
-    if resume is not None:  # before the collector is built: its first reset continues it
-        env.restore_on_next_reset(resume["env"])
-    steps_per_world = math.ceil(config.frames_per_batch / config.envs)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=DeprecationWarning)
-        collector = Collector(
-            env,
-            learner.policy,
-            frames_per_batch=config.envs * steps_per_world,
-            total_frames=-1,
-            auto_register_policy_transforms=False,
-            track_traj_ids=False,
-        )
-    torch.manual_seed(config.seed + EXPLORATION_SEED)  # after the collector's probe
-    if resume is not None:
-        learner.load_state_dict(resume["learner"])
         log.log.load_state_dict(resume["episodes_log"])
 
-    def learn(batch):  # [E, T]: time last, as GAE reads it
+    def learn(batch):
         batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
         losses = learner.update(batch)
         if not all(math.isfinite(loss) for loss in losses):
@@ -243,7 +159,8 @@ def _train_batched(
                 f"non-finite loss in episode {log.done + 1}; the last good checkpoint is kept"
             )
         log.add_losses(losses)
-        return step_arrays(batch.transpose(0, 1))  # time-major [T, E]
+        # time-major [T, E]; the PettingZoo env's [T] is one world
+        return step_arrays(batch.transpose(0, 1) if many else batch.unsqueeze(1))
 
     def entries() -> dict:
         return {
@@ -253,16 +170,17 @@ def _train_batched(
             **policy_entries(learner.actor_net.member_state(0)),
             "learner": learner.state_dict(),
             "episodes_log": log.log.state_dict(),
+            **({"env": env.snapshot()} if many else {"world": world.snapshot()}),
         }
 
     parts = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
-    total = run_worlds(config, run, env, collector, parts, log, logger, resume, epsilon=False)
+    total = run_worlds(config, run, collector, parts, log, logger, resume, epsilon=False)
     if config.layouts is not None:
         net = learner.actor_net
         return layouts_summary(
             KIND, config, net.member(0), net.layers, learner.updates, log.env_steps, total, env
         )
-    return _summary(config, world, learner, log.env_steps, total)
+    return _summary(config, world, learner, log.logged_env_steps, total)
 
 
 def _summary(config: TrainConfig, world, learner: PPOLearner, env_steps: int, wall: float):

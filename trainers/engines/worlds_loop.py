@@ -1,15 +1,17 @@
-"""The one training loop of a learner over E worlds: the many-maps engine's Q-learner (a
-layout source, or E copies of one map) and the actor-critic on batched worlds.
+"""The one training loop of one simulation over E worlds (E = 1 included): the PettingZoo
+engine's Q-learner, the many-maps engine's (a layout source, or E copies of one map) and the
+actor-critics (the PettingZoo env, or E batched worlds).
 
-An engine supplies the TorchRL collector over its :class:`~trainers.engines.batched_env.
-BatchedEnv` and a :class:`WorldsLearner`: how it learns from a collector batch ``[E, T]``
-(returning the batch's steps as :class:`~trainers.engines.episode_log.StepArrays`, time-major
-``[T, E]``), its checkpoint entries, and whether its weights are finite. The loop does the
-rest, once for both: progress, numbering the episodes of all worlds in the order they end
+An engine supplies the TorchRL collector over its env (the PettingZoo wrapper, or a
+:class:`~trainers.engines.batched_env.BatchedEnv`) and a :class:`WorldsLearner`: how it
+learns from a collector batch ``[E, T]`` (or ``[T]``), returning the batch's steps as
+:class:`~trainers.engines.episode_log.StepArrays`, time-major ``[T, E]``; its checkpoint
+entries (the worlds' state among them); whether its weights are finite. The loop does the
+rest, once for all: progress, numbering the episodes of all worlds in the order they end
 (:class:`~trainers.engines.episode_log.WorldsLog`), the checkpoint every
-``checkpoint_every``-th episode and at the end (the worlds, the episode count, the episodes
-that ended after the run's last one, the wall time), the collector's lifetime, and a run
-extended with ``--resume --episodes`` logging first what ended after its old last episode.
+``checkpoint_every``-th episode and at the end (the episode count, the episodes that ended
+after the run's last one, the wall time), the collector's lifetime, and a run extended with
+``--resume --episodes`` logging first what ended after its old last episode.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ class WorldsLearner:
     """Learn from a collector batch ``[E, T]``; its steps as StepArrays ``[T, E]``."""
     entries: Callable[[], dict]
     """The checkpoint's entries of the engine and learner (kind, agent, config, policy,
-    learner state)."""
+    learner state, the worlds' state)."""
     finite: Callable[[], bool]
     """Whether every weight is finite (a checkpoint is refused otherwise)."""
     updates: Callable[[], int]
@@ -47,7 +49,6 @@ class WorldsLearner:
 def run_worlds(
     config: TrainConfig,
     run: RunDir,
-    env,
     collector,
     learner: WorldsLearner,
     log: WorldsLog,
@@ -79,7 +80,6 @@ def run_worlds(
             run.checkpoint_file,
             {
                 **learner.entries(),
-                "env": env.snapshot(),
                 "episodes": log.done,
                 "unlogged": [list(dataclasses.astuple(row)) for row in log.unlogged],
                 "wall_s": wall(),
