@@ -408,26 +408,10 @@ def test_an_actor_critic_killed_mid_episode_resumes_exactly(tmp_path, agent, epi
     """Killed after a checkpoint taken mid-episode, with a robot already at the goal: the
     resumed run continues that episode and equals the uninterrupted run, metrics and every
     saved tensor (the collector once started a fresh episode instead)."""
-    from warehouse.cli import main
-
     args = ["train", "--agent", agent, *PPO_ARGS, "--episodes", str(episodes),
             "--checkpoint-every", str(every)]  # fmt: skip
-    reference = tmp_path / "ref"
-    assert main([*args, "--out", str(reference)]) == 0
-    out = tmp_path / "killed"
-    process = _Forked(*args, "--out", str(out))
-    _kill_when(process, (out / "checkpoint.pt").exists)
-    snapshot = load_checkpoint(out / "checkpoint.pt")
+    snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
     assert 0 < sum(snapshot["world"]["active"]) < 2, "a robot had left at the checkpoint"
-    code, _, stderr = cli("train", "--resume", str(out))
-    assert code == 0, stderr
-    assert _metrics_without_wall(out / "metrics.csv") == _metrics_without_wall(
-        reference / "metrics.csv"
-    )
-    ref = torch.load(reference / "checkpoint.pt", weights_only=True)
-    got = torch.load(out / "checkpoint.pt", weights_only=True)
-    tensors = _tensors(ref)
-    assert tensors and all(torch.equal(v, _tensors(got)[k]) for k, v in tensors.items())
 
 
 @pytest.mark.slow
@@ -436,16 +420,24 @@ def test_an_actor_critic_on_batched_worlds_killed_resumes_exactly(tmp_path, agen
     """``--envs 4``: killed after its first checkpoint, the resumed run equals the
     uninterrupted one, metrics and every saved tensor (the worlds, the episodes that ended
     after the last logged one, the learner and torch's generator)."""
-    from warehouse.cli import main
-
     args = ["train", "--agent", agent, *PPO_ARGS, "--envs", "4", "--episodes", "40",
             "--checkpoint-every", "12"]  # fmt: skip
+    snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
+    assert 0 < snapshot["episodes"] < 40 and snapshot["env"]["positions"].shape[0] == 4
+
+
+def _killed_run_resumes_as_the_whole(tmp_path, cli, args: list[str]) -> dict:
+    """Run ``args`` whole, and again killed (SIGKILL) once its first checkpoint exists, then
+    resumed: both end with the same metrics and every saved tensor equal. Returns the
+    killed run's checkpoint as it was at the kill."""
+    from warehouse.cli import main
+
     reference = tmp_path / "ref"
     assert main([*args, "--out", str(reference)]) == 0
     out = tmp_path / "killed"
     process = _Forked(*args, "--out", str(out))
     _kill_when(process, (out / "checkpoint.pt").exists)
-    assert 0 < load_checkpoint(out / "checkpoint.pt")["episodes"] < 40
+    snapshot = load_checkpoint(out / "checkpoint.pt")
     code, _, stderr = cli("train", "--resume", str(out))
     assert code == 0, stderr
     assert _metrics_without_wall(out / "metrics.csv") == _metrics_without_wall(
@@ -455,7 +447,7 @@ def test_an_actor_critic_on_batched_worlds_killed_resumes_exactly(tmp_path, agen
     got = torch.load(out / "checkpoint.pt", weights_only=True)
     tensors = _tensors(ref)
     assert tensors and all(torch.equal(v, _tensors(got)[k]) for k, v in tensors.items())
-    assert ref["env"]["positions"].shape[0] == 4, "four worlds"
+    return snapshot
 
 
 def _tensors(tree, prefix: str = "") -> dict:

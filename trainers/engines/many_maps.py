@@ -94,14 +94,7 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
         return arrays
 
     def entries() -> dict:
-        return {
-            "kind": KIND,
-            "agent": config.agent,
-            "config": config.to_dict(),
-            **parts.policy_entries(),
-            "parts": parts.state_dict(),
-            "env": env.snapshot(),
-        }
+        return {**parts.checkpoint_entries(KIND, config), "env": env.snapshot()}
 
     learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
     wall = run_worlds(config, run, collector, learning, log, logger, resume)

@@ -127,6 +127,17 @@ class NetworkParts:
         """Member ``i``'s trained policy as checkpoint entries (:func:`policy_entries`)."""
         return policy_entries(self.net.member_state(i), self.net.widths[i])
 
+    def checkpoint_entries(self, kind: str, config: TrainConfig) -> dict:
+        """The checkpoint entries of one simulation of engine ``kind``: the kind, the agent,
+        the config, member 0's policy and every part's state (the engine adds its worlds)."""
+        return {
+            "kind": kind,
+            "agent": config.agent,
+            "config": config.to_dict(),
+            **self.policy_entries(),
+            "parts": self.state_dict(),
+        }
+
     def learn(self, steps: TensorDictBase, truncation_as_terminal: bool) -> StepArrays:
         """The learning step after a collector batch, for every engine: store the team rows of
         the time-major grouped ``steps`` ``[T, S]`` (one per env step and simulation), run

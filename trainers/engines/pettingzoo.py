@@ -86,14 +86,7 @@ def train(
         return arrays
 
     def entries() -> dict:
-        return {
-            "kind": KIND,
-            "agent": config.agent,
-            "config": config.to_dict(),
-            **parts.policy_entries(),
-            "parts": parts.state_dict(),
-            "world": world.snapshot(),
-        }
+        return {**parts.checkpoint_entries(KIND, config), "world": world.snapshot()}
 
     learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
     wall = run_worlds(config, run, collector, learning, log, logger, resume)

@@ -54,17 +54,20 @@ from .wrapper import make_env
 KIND = "ppo"
 
 
+def _state_width(config: TrainConfig, layout: warehouse.Layout) -> int:
+    """The world state's length when MAPPO's critic reads it (``mixing_state = "world"``),
+    else 0 (the env then writes none)."""
+    if config.agent != "mappo" or config.mixing_state != "world":
+        return 0
+    return world_state_size(layout.height, layout.width, layout.n_robots, layout.n_pieces)
+
+
 def build(config: TrainConfig, world: warehouse.WarehouseEnv):
     """``(env, learner)``: the wrapped env and the actor-critic of one simulation."""
     layout = world.layout
-    world_state = config.agent == "mappo" and config.mixing_state == "world"
-    env = make_env(world, config.seed, return_state=world_state)
+    state_width = _state_width(config, layout)
+    env = make_env(world, config.seed, return_state=state_width > 0)
     robots = len(world.possible_agents)
-    state_width = (
-        world_state_size(layout.height, layout.width, layout.n_robots, layout.n_pieces)
-        if world_state
-        else 0
-    )
     learner = PPOLearner(
         config,
         robots,
@@ -96,13 +99,8 @@ def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv | None):
         learner = PPOLearner(config, 1, env.width, vision_columns(env.layout, env.config))
         return env, learner
     layout = world.layout
-    world_state = config.agent == "mappo" and config.mixing_state == "world"
-    env = BatchedEnv([WorldSpec.of(config, layout)] * config.envs, world_state=world_state)
-    state_width = (
-        world_state_size(layout.height, layout.width, layout.n_robots, layout.n_pieces)
-        if world_state
-        else 0
-    )
+    state_width = _state_width(config, layout)
+    env = BatchedEnv([WorldSpec.of(config, layout)] * config.envs, world_state=state_width > 0)
     learner = PPOLearner(
         config,
         env.robots,
