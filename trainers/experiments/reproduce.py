@@ -346,17 +346,21 @@ def _run_on_ray(groups, agent: dict, out: Path, run_args, address: str, display)
     run_tasks("warehouse reproduce --address", tasks, out, address, on_result)
 
 
-def _drain(events, display, timeout: float) -> None:
-    """Apply every event waiting in ``events`` (waiting up to ``timeout`` for the first)."""
+def _drain(events, display, timeout: float) -> bool:
+    """Apply every event waiting in ``events`` (waiting up to ``timeout`` for the first);
+    whether there was any."""
     import queue
 
+    any_event = False
     try:
         event = events.get(timeout=timeout) if timeout else events.get_nowait()
         while True:
             _apply(display, event)
+            any_event = True
             event = events.get_nowait()
     except queue.Empty:
         pass
+    return any_event
 
 
 def reproduce(options: ReproduceOptions, progress=print) -> dict:
@@ -437,7 +441,10 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
                 ]
                 while not all(w.ready() for w in waits):
                     _drain(events, display, timeout=0.5)
-                _drain(events, display, timeout=0)
+                # a worker's last events travel through its queue's feeder thread and may
+                # arrive after its result: apply them until the queue stays quiet
+                while _drain(events, display, timeout=0.5):
+                    pass
                 for wait in waits:
                     wait.get()
     finally:
