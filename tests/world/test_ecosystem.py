@@ -292,8 +292,9 @@ def test_the_version_is_stated_in_one_place_per_api_and_documented():
 @pytest.mark.slow
 def test_the_snippets_of_ecosystem_md_run(torchrl):
     """Each ``python`` block of docs/ECOSYSTEM.md, in order in one namespace; the SuperSuit
-    block only when SuperSuit is installed, the RLlib block only with the ``rllib`` extra
-    (which ``[dev]`` leaves out: it pins gymnasium)."""
+    block only when SuperSuit is installed; the RLlib block runs with the ``rllib`` extra
+    (which ``[dev]`` leaves out: it pins gymnasium) and, without it, stops at RLlib's
+    imports."""
     text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
     assert len(blocks) == 7
@@ -302,6 +303,9 @@ def test_the_snippets_of_ecosystem_md_run(torchrl):
         if "import supersuit" in block and importlib.util.find_spec("supersuit") is None:
             continue
         if "ray.rllib" in block and not _rllib_installed():
+            # without the extra the block fails as the doc says it does: RLlib's imports
+            with pytest.raises(ImportError):
+                exec(compile(block, "docs/ECOSYSTEM.md", "exec"), dict(namespace))
             continue
         exec(compile(block, "docs/ECOSYSTEM.md", "exec"), namespace)
     assert namespace["td"].batch_size == (60,), "the AEC rollout ran"

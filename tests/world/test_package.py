@@ -4,6 +4,7 @@ the public names exist."""
 from __future__ import annotations
 
 import ast
+import functools
 import inspect
 import pydoc
 import subprocess
@@ -283,7 +284,9 @@ def _package_imports(package: str, root=None) -> dict[str, set[str]]:
     return edges
 
 
+@functools.cache
 def _is_program(path) -> bool:
+    """Whether the module at ``path`` runs as a program (read once per file)."""
     return '__name__ == "__main__"' in path.read_text()
 
 

@@ -154,7 +154,7 @@ def log_ended(ended, run, logger, progress, updates: int, wall) -> None:
     """Log the episodes a batch ended (``ended``: ``(simulation, EpisodeRow)`` pairs of one
     simulation): each row, with ``wall()`` (the run's wall time so far), goes to the run's
     ``metrics.csv``, to TensorBoard (``logger``, may be None; at ``updates``) and to the
-    progress display. The engines of one simulation share it."""
+    progress display (:meth:`WorldsLog.write`'s last step, for every engine in the one loop)."""
     for _, row in ended:
         metrics = row.as_metrics()
         metrics["wall_s"] = wall()
