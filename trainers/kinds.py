@@ -40,23 +40,6 @@ AGENT_KINDS: dict[str, AgentKind] = {
         AgentKind("ppo", "trainers.engines.ppo", "IPPO / MAPPO, PettingZoo env"),
     )
 }
-#: Checkpoints written before the ``"kind"`` key kept the kind under ``"agent"``, by these
-#: names (a QMIX run's said "dqn"); they still load.
-OLD_KIND_NAMES = {
-    "dqn": "pettingzoo",
-    "dqn-batched": "batched",
-    "dqn-many-maps": "many-maps",
-    "tabular": "tabular",
-}
-
-
-def checkpoint_kind(data: dict) -> Any:
-    """The engine kind of a checkpoint's contents: its ``"kind"``, or for a checkpoint from
-    before that key the kind it kept under ``"agent"`` (:data:`OLD_KIND_NAMES`)."""
-    if "kind" in data:
-        return data["kind"]
-    old = data.get("agent")
-    return OLD_KIND_NAMES.get(old, old) if isinstance(old, str) else old
 
 
 def kind_of(config: TrainConfig) -> AgentKind:
@@ -118,8 +101,8 @@ def load_agent(path: str | Path, warn: Callable[[str], None] | None = None) -> L
     from .runs.checkpoint import CheckpointError, load_checkpoint
     from .runs.rundir import RunDir
 
-    data = load_checkpoint(path)
-    kind = checkpoint_kind(data)
+    data = load_checkpoint(path)  # in the current layout (upgraded as it loads)
+    kind = data.get("kind")
     if kind not in AGENT_KINDS:
         raise CheckpointError(f"{path}: unknown agent kind {kind!r} in the checkpoint")
     try:

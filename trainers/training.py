@@ -16,7 +16,7 @@ import torch
 from .config import NETWORK_AGENTS, ConfigError, TrainConfig
 from .errors import Interrupted, require_tensorboard, resume_hint
 from .evaluation import optimal_entry
-from .kinds import checkpoint_kind, kind_of
+from .kinds import kind_of
 from .runs.rundir import RunDir
 from .schedule import schedule_fit
 from .worlds import check_robots, make_world
@@ -140,9 +140,9 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None, note=Non
         if "no such checkpoint" not in str(error):
             raise
         state = None  # killed before the first checkpoint: start over in the same folder
-    if state is not None and checkpoint_kind(state) != kind_of(config).name:
+    if state is not None and state.get("kind") != kind_of(config).name:
         raise CheckpointError(
-            f"{run.checkpoint_file}: holds a {checkpoint_kind(state)!r} run, the run's config "
+            f"{run.checkpoint_file}: holds a {state.get('kind')!r} run, the run's config "
             f"trains {kind_of(config).name!r}"
         )
     if config.tensorboard:

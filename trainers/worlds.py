@@ -148,6 +148,20 @@ class ManyMapsSpec:
         except (ValueError, warehouse.MapError) as error:
             raise ConfigError(f"layouts: {error}") from None
 
+    def world(self, split: str = "train") -> warehouse.World:
+        """One world of these settings over the layout source's ``split`` (a new level each
+        reset, as ``warehouse.parallel_env(layouts=...)`` draws them); a bad source or
+        observation raises :class:`ConfigError`."""
+        try:
+            return warehouse.World.of(
+                layouts=self.layouts, split=split, vision=self.vision,
+                max_steps=self.max_steps, pieces_array=self.pieces_array,
+                position=self.position, collect=self.collect, observation=self.observation,
+                observation_max=self.observation_max, piece_motion=self.piece_motion,
+            )  # fmt: skip
+        except (ValueError, warehouse.MapError) as error:
+            raise ConfigError(f"layouts: {error}") from None
+
     def observation_config(self) -> warehouse.ObservationConfig:
         return WorldSpec(
             "", self.vision, self.pieces_array, self.position,
@@ -161,7 +175,12 @@ def make_world(
     layout: warehouse.Layout | None = None,
 ) -> warehouse.WarehouseEnv:
     """The PettingZoo env ``config`` trains on (raises :class:`ConfigError` for a bad map);
-    ``layout`` replaces the map file (a run's kept copy)."""
+    ``layout`` replaces the map file (a run's kept copy). With a layout source
+    (``config.layouts``) and no ``layout``: one env over the source's training split, a new
+    level each reset."""
+    if config.layouts is not None and layout is None:
+        world = ManyMapsSpec.of(config).world()
+        return warehouse.parallel_env(world=world, render_mode=render_mode)
     return WorldSpec.of(config).build(render_mode, layout)
 
 

@@ -150,7 +150,7 @@ def test_rows_are_stored_per_world_and_updates_follow_update_every(tmp_path):
     stored = summary["env_steps"]  # rows stored: one per world and env step
     rounds = stored // 3 - (300 - 1) // 3  # after every third row once 300 are stored
     assert summary["updates"] == rounds
-    state = load_checkpoint(run)["parts"]
+    state = load_checkpoint(run)["training"]
     assert state["exploration"]["schedule"]["transitions"] == [stored]
 
 

@@ -123,12 +123,13 @@ def test_a_batched_ppo_run_of_one_world_is_the_pettingzoo_run(tmp_path, agent, m
     reference, batched = runs["pettingzoo"], runs["batched"]
     assert metrics_without_wall(batched) == metrics_without_wall(reference)
     assert len(metrics_without_wall(reference)) == 1 + 12
-    ref = torch.load(reference / "checkpoint.pt", weights_only=True)["learner"]
+    ref = torch.load(reference / "checkpoint.pt", weights_only=True)["training"]["learner"]
     got = torch.load(batched / "checkpoint.pt", weights_only=True)
-    assert "env" in got and "world" not in got, "the batched run stepped the batched env"
+    assert "positions" in got["worlds"], "the batched run stepped the batched env"
+    learned = got["training"]["learner"]
     for net in ("actor", "critic"):
-        assert ref[net].keys() == got["learner"][net].keys()
-        assert all(torch.equal(v, got["learner"][net][k]) for k, v in ref[net].items()), net
+        assert ref[net].keys() == learned[net].keys()
+        assert all(torch.equal(v, learned[net][k]) for k, v in ref[net].items()), net
 
 
 def test_ppo_on_many_worlds_numbers_their_episodes_and_counts_every_worlds_steps(tmp_path):
@@ -166,10 +167,10 @@ def test_ippo_on_a_layout_source_extends_exactly_and_is_graded_on_validation_lay
     code, _, err = cli("train", "--resume", part, "--episodes", "24")
     assert code == 0, err
     assert metrics_without_wall(part) == metrics_without_wall(whole)
-    ref = torch.load(whole / "checkpoint.pt", weights_only=True)
-    got = torch.load(part / "checkpoint.pt", weights_only=True)
+    ref = torch.load(whole / "checkpoint.pt", weights_only=True)["training"]["learner"]
+    got = torch.load(part / "checkpoint.pt", weights_only=True)["training"]["learner"]
     for net in ("actor", "critic"):
-        assert all(torch.equal(v, got["learner"][net][k]) for k, v in ref["learner"][net].items())
+        assert all(torch.equal(v, got[net][k]) for k, v in ref[net].items())
     summary = json.loads((whole / "summary.json").read_text())
     assert summary["engine"] == "ppo" and summary["validation"]["episodes"] > 0
     code, out, err = cli("evaluate", whole, "--layouts", "generated:4x4:p1:w0", "--split", "test")
@@ -219,7 +220,7 @@ def test_a_killed_ppo_run_resumes_exactly(tmp_path, monkeypatch):
     a = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)
     b = torch.load(whole / "checkpoint.pt", weights_only=False)
     for part in ("actor", "critic"):
-        ours, theirs = a["learner"][part], b["learner"][part]
+        ours, theirs = a["training"]["learner"][part], b["training"]["learner"][part]
         assert all(torch.equal(ours[k], theirs[k]) for k in ours), part
 
 

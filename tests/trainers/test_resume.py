@@ -411,7 +411,7 @@ def test_an_actor_critic_killed_mid_episode_resumes_exactly(tmp_path, agent, epi
     args = ["train", "--agent", agent, *PPO_ARGS, "--episodes", str(episodes),
             "--checkpoint-every", str(every)]  # fmt: skip
     snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
-    assert 0 < sum(snapshot["world"]["active"]) < 2, "a robot had left at the checkpoint"
+    assert 0 < sum(snapshot["worlds"]["active"]) < 2, "a robot had left at the checkpoint"
 
 
 @pytest.mark.slow
@@ -423,7 +423,7 @@ def test_an_actor_critic_on_batched_worlds_killed_resumes_exactly(tmp_path, agen
     args = ["train", "--agent", agent, *PPO_ARGS, "--envs", "4", "--episodes", "40",
             "--checkpoint-every", "12"]  # fmt: skip
     snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
-    assert 0 < snapshot["episodes"] < 40 and snapshot["env"]["positions"].shape[0] == 4
+    assert 0 < snapshot["episodes"] < 40 and snapshot["worlds"]["positions"].shape[0] == 4
 
 
 def _killed_run_resumes_as_the_whole(tmp_path, cli, args: list[str]) -> dict:

@@ -362,16 +362,19 @@ def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path
         world.step(actions)
     tab = train(TrainConfig(agent="tabular", map="simple_1", episodes=3, out=str(tmp_path / "t")))
     assert load_agent(tab.run_dir).kind == "tabular"
-    from trainers.runs.checkpoint import save_checkpoint
+    from trainers.runs.checkpoint import FORMAT, save_checkpoint
 
     batch = tmp_path / "batch.pt"
-    save_checkpoint(batch, {"agent": "dqn-batched", "specs": [{}, {}]})
+    old = {"format": FORMAT, "version": 1, "agent": "dqn-batched"}  # before "kind"
+    torch.save({**old, "specs": [{}, {}]}, batch)
     with pytest.raises(CheckpointError, match="no usable config"):
         load_agent(batch)
-    save_checkpoint(batch, {"agent": "dqn-batched", "config": TrainConfig().to_dict(),
-                            "specs": [{}, {}]})  # fmt: skip
+    torch.save({**old, "config": TrainConfig().to_dict(), "specs": [{}, {}]}, batch)
     with pytest.raises(CheckpointError, match="a batch of 2 simulations in progress"):
         load_agent(batch)
     save_checkpoint(batch, {"kind": "a2c", "config": TrainConfig().to_dict()})
     with pytest.raises(CheckpointError, match="unknown agent kind 'a2c'"):
+        load_agent(batch)
+    save_checkpoint(batch, {"config": TrainConfig().to_dict()})
+    with pytest.raises(CheckpointError, match="unknown agent kind None"):
         load_agent(batch)

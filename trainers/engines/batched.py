@@ -136,8 +136,8 @@ def train_simulations(
     env, parts = build([specs[i] for i in members], config, state and state.get("width"))
     parts.learner.track_values = tensorboard is not None
     if state is not None:
-        parts.load_state_dict(state["parts"])
-        env.restore_on_next_reset(state["env"])
+        parts.load_state_dict(state["training"])
+        env.restore_on_next_reset(state["worlds"])
         wall_before = float(state["wall_s"])
     collector = parts.collector(env, len(members) * config.frames_per_batch)
     start = time.perf_counter()
@@ -150,10 +150,11 @@ def train_simulations(
             "members": members,
             "width": env.width,
             "config": config.to_dict(),
-            "parts": parts.state_dict(),
-            "env": env.snapshot(),
+            "training": parts.state_dict(),
+            "worlds": env.snapshot(),
             "wall_s": wall_before + time.perf_counter() - start,
             "episodes": int(parts.episodes.count.min()),
+            "unlogged": [],  # each member's episodes are logged as they end
         }
         if len(specs) == 1:
             payload.update(parts.policy_entries())

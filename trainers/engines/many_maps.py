@@ -84,8 +84,8 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
     learner.track_values = logger is not None
     log = WorldsLog(config.envs, env.robots, config.episodes, episodes)
     if resume is not None:
-        parts.load_state_dict(resume["parts"])
-        env.restore_on_next_reset(resume["env"])
+        parts.load_state_dict(resume["training"])
+        env.restore_on_next_reset(resume["worlds"])
     collector = parts.collector(env, config.envs * config.frames_per_batch)
 
     def learn(batch):
@@ -94,7 +94,7 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
         return arrays
 
     def entries() -> dict:
-        return {**parts.checkpoint_entries(KIND, config), "env": env.snapshot()}
+        return {**parts.checkpoint_entries(KIND, config), "worlds": env.snapshot()}
 
     learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
     wall = run_worlds(config, run, collector, learning, log, logger, resume)

@@ -129,13 +129,14 @@ class NetworkParts:
 
     def checkpoint_entries(self, kind: str, config: TrainConfig) -> dict:
         """The checkpoint entries of one simulation of engine ``kind``: the kind, the agent,
-        the config, member 0's policy and every part's state (the engine adds its worlds)."""
+        the config, member 0's policy and every part's state as its ``training`` (the engine
+        adds its ``worlds``)."""
         return {
             "kind": kind,
             "agent": config.agent,
             "config": config.to_dict(),
             **self.policy_entries(),
-            "parts": self.state_dict(),
+            "training": self.state_dict(),
         }
 
     def learn(self, steps: TensorDictBase, truncation_as_terminal: bool) -> StepArrays:
@@ -209,33 +210,8 @@ class NetworkParts:
     def load_state_dict(self, state: dict) -> None:
         self.learner.load_state_dict(state["learner"])
         self.policy.load_exploration_state(state["exploration"])
-        self.memory.load_state_dict(upgrade_flat_memory(state["memory"]))
+        self.memory.load_state_dict(state["memory"])
         self.episodes.load_state_dict(state["episodes"])
-
-
-#: A one-robot memory of 0.1.0 held flat transitions; their entries in a team row of n = 1.
-FLAT_TO_ROW = {
-    "observation": "observation",
-    "action": "action",
-    "next.observation": "next.observation",
-    "next.reward": "next.robot_reward",
-    "next.done": "next.robot_done",
-    "next.terminated": "next.robot_terminated",
-}
-
-
-def upgrade_flat_memory(memory: dict) -> dict:
-    """A replay memory's state dict with 0.1.0's flat one-robot transitions ``[capacity, S]``
-    rewritten as team rows of one robot (every entry gains the agent dimension n = 1 after
-    ``[capacity, S]``); any other memory is returned as it is."""
-    storage = memory.get("_storage", {})
-    entries = storage.get("_storage") if isinstance(storage, dict) else None
-    flat = isinstance(entries, dict) and set(entries) <= set(FLAT_TO_ROW)
-    if not flat or "next.reward" not in entries:  # a fleet's team row has a team reward too
-        return memory
-    rows = type(entries)((FLAT_TO_ROW[key], value.unsqueeze(2)) for key, value in entries.items())
-    rows._metadata = getattr(entries, "_metadata", None)  # the batch size [capacity, S]
-    return {**memory, "_storage": {**storage, "_storage": rows}}
 
 
 def vision_columns(layout: Layout, observation: ObservationConfig) -> int:

@@ -68,8 +68,8 @@ def train(
     learner.track_values = logger is not None
     log = WorldsLog(1, len(world.possible_agents), config.episodes, episodes)
     if resume is not None:
-        parts.load_state_dict(resume["parts"])
-        world.restore_on_next_reset(resume["world"])  # the collector's first reset continues it
+        parts.load_state_dict(resume["training"])
+        world.restore_on_next_reset(resume["worlds"])  # the collector's first reset continues it
     collector = parts.collector(env, config.frames_per_batch)
 
     def learn(batch):
@@ -86,7 +86,7 @@ def train(
         return arrays
 
     def entries() -> dict:
-        return {**parts.checkpoint_entries(KIND, config), "world": world.snapshot()}
+        return {**parts.checkpoint_entries(KIND, config), "worlds": world.snapshot()}
 
     learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
     wall = run_worlds(config, run, collector, learning, log, logger, resume)

@@ -130,9 +130,9 @@ def train(
     log = WorldsLog(worlds, env.robots if many else len(world.possible_agents), config.episodes)
     if resume is not None:  # before the collector is built: its first reset continues it
         if many:
-            env.restore_on_next_reset(resume["env"])
+            env.restore_on_next_reset(resume["worlds"])
         else:
-            world.restore_on_next_reset(resume["world"])
+            world.restore_on_next_reset(resume["worlds"])
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         collector = Collector(
@@ -146,8 +146,8 @@ def train(
     # after the collector's probe of the policy: the run's draws start here
     torch.manual_seed(config.seed + EXPLORATION_SEED)
     if resume is not None:
-        learner.load_state_dict(resume["learner"])
-        log.log.load_state_dict(resume["episodes_log"])
+        learner.load_state_dict(resume["training"]["learner"])
+        log.log.load_state_dict(resume["training"]["episodes"])
 
     def learn(batch):
         batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
@@ -166,9 +166,8 @@ def train(
             "agent": config.agent,
             "config": config.to_dict(),
             **policy_entries(learner.actor_net.member_state(0)),
-            "learner": learner.state_dict(),
-            "episodes_log": log.log.state_dict(),
-            **({"env": env.snapshot()} if many else {"world": world.snapshot()}),
+            "training": {"learner": learner.state_dict(), "episodes": log.log.state_dict()},
+            "worlds": env.snapshot() if many else world.snapshot(),
         }
 
     parts = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)

@@ -133,8 +133,8 @@ def train(
     if resume is not None:
         q = resume["q_table"].numpy().copy()
         tried = resume["tried"].numpy().copy() if "tried" in resume else tried
-        rng.bit_generator.state = resume["rng"]
-        schedule.load_state_dict(resume["schedule"])
+        rng.bit_generator.state = resume["training"]["rng"]
+        schedule.load_state_dict(resume["training"]["schedule"])
         first, wall_before = int(resume["episodes"]) + 1, float(resume["wall_s"])
     progress = Progress(config.episodes, enabled=not config.quiet, initial=first - 1)
     start = time.perf_counter()
@@ -186,9 +186,10 @@ def train(
                     "config": config.to_dict(),
                     "q_table": torch.from_numpy(q.copy()),
                     "tried": torch.from_numpy(tried.copy()),
-                    "rng": rng.bit_generator.state,
-                    "schedule": schedule.state_dict(),
+                    "training": {"rng": rng.bit_generator.state, "schedule": schedule.state_dict()},
+                    "worlds": None,  # an episode is never cut by a checkpoint
                     "episodes": episode,
+                    "unlogged": [],
                     "wall_s": wall_before + time.perf_counter() - start,
                 },
             )

@@ -25,9 +25,9 @@ from ..training import resume, train
 from .results import sim_file
 from .thesis import Experiment
 
-#: Checkpoint entries that are the run's training state, not its policy (left out of the
-#: simulation's ``.pt``, which ``warehouse evaluate`` loads).
-TRAINING_STATE = ("learner", "episodes_log", "world", "wall_s")
+#: Checkpoint entries that are the run's training state, not its policy (None in the
+#: simulation's ``.pt``, a policy-only checkpoint that ``warehouse evaluate`` loads).
+TRAINING_STATE = ("training", "worlds")
 
 
 def run_dir(out: Path, experiment: int, seed: int) -> Path:
@@ -57,7 +57,7 @@ def run_ppo_simulation(
     else:
         summary = train(simulation).summary
     data = _simulation_data(folder, summary, simulation, experiment)
-    policy = {k: v for k, v in load_checkpoint(folder).items() if k not in TRAINING_STATE}
+    policy = {**load_checkpoint(folder), **dict.fromkeys(TRAINING_STATE)}
     save_checkpoint(sim_file(out, experiment.id, seed, ".pt"), policy)
     write_json(sim_file(out, experiment.id, seed), data)
     if events is not None:

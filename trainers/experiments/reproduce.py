@@ -268,7 +268,11 @@ def _run_group(
                 "agent": simulation.agent,
                 "config": simulation.to_dict(),
                 **policy_entries(result.network, result.layers[0]),
+                "training": None,  # a policy-only checkpoint: the simulation has finished
+                "worlds": None,
                 "episodes": len(result.rows),
+                "unlogged": [],
+                "wall_s": result.wall_s,
             },
         )
         data = result.as_dict()

@@ -1,9 +1,25 @@
 """Checkpoints: plain tensors and data only, written atomically, loaded with ``weights_only``.
 
-A checkpoint is a dict ``{"format": "warehouse-checkpoint", "version": 1, "agent": ...,
-"config": {...}, ...}``. Loading never unpickles code: ``torch.load(..., weights_only=True)``
-refuses anything but tensors and plain containers, and the refusal is reported as a
-:class:`CheckpointError` naming the file.
+One layout for every engine (version 2, docs/FILES.md "checkpoint.pt"), a dict of:
+
+- ``format`` (``"warehouse-checkpoint"``), ``version`` (2);
+- ``kind`` (the engine that wrote it), ``agent`` (the learner), ``config`` (every
+  ``TrainConfig`` field, flat; :meth:`~trainers.config.TrainConfig.from_saved` upgrades it);
+- the greedy policy: ``n_inputs`` and ``network`` (a network agent), or ``q_table`` and
+  ``tried`` (the Q-table);
+- ``training``: everything else the learner needs to go on (the engine's own dict: a
+  Q-learner's learner, exploration, memory and episode log; an actor-critic's learner and
+  episode log; the Q-table's random stream and schedule), or None in a policy-only file;
+- ``worlds``: the worlds' state (the episode in progress of the PettingZoo env, or of the E
+  batched worlds), or None;
+- ``episodes`` (finished so far), ``unlogged`` (episodes that ended after the last logged
+  one), ``wall_s``;
+- the batched engine's batch: ``specs``, ``members``, ``width``.
+
+A file of an older layout is upgraded once, as it loads (:func:`upgrade_checkpoint`, the one
+upgrade path), so every reader sees this layout. Loading never unpickles code:
+``torch.load(..., weights_only=True)`` refuses anything but tensors and plain containers, and
+the refusal is reported as a :class:`CheckpointError` naming the file.
 """
 
 from __future__ import annotations
@@ -24,7 +40,9 @@ import torch
 from .files import atomic_write
 
 FORMAT = "warehouse-checkpoint"
-VERSION = 1
+VERSION = 2
+#: The layout versions this code reads (older ones are upgraded as they load).
+READS = (1, 2)
 
 
 class CheckpointError(ValueError):
@@ -125,8 +143,84 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         ) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a warehouse checkpoint")
-    if data.get("version") != VERSION:
+    if data.get("version") not in READS:
         raise CheckpointError(
-            f"{path}: checkpoint version {data.get('version')!r}, this warehouse reads {VERSION}"
+            f"{path}: checkpoint version {data.get('version')!r}, this warehouse reads versions "
+            f"{READS[0]} to {READS[-1]} (a newer warehouse wrote it?)"
         )
+    return upgrade_checkpoint(data, path)
+
+
+#: Version 1 checkpoints written before the ``"kind"`` key kept the engine kind under
+#: ``"agent"``, by these names (a QMIX run's said "dqn").
+OLD_KIND_NAMES = {
+    "dqn": "pettingzoo",
+    "dqn-batched": "batched",
+    "dqn-many-maps": "many-maps",
+    "tabular": "tabular",
+}
+#: Version 1's training state of the Q-table, at the top level.
+V1_TABULAR_TRAINING = ("rng", "schedule")
+
+
+def upgrade_checkpoint(data: dict[str, Any], where: str | Path) -> dict[str, Any]:
+    """``data`` in the current layout (the module docstring); ``where`` names the file in an
+    error. Version 1 differed by engine: the Q-learners kept their training state as
+    ``parts`` (a 0.1.0 one-robot memory in flat transitions), the actor-critics as
+    ``learner`` and ``episodes_log``, the Q-table as ``rng`` and ``schedule``; the worlds as
+    ``world`` (the PettingZoo env) or ``env`` (batched worlds); before ``kind`` the engine
+    was named in ``agent``; ``unlogged`` was the many-maps engine's alone. Tensors are moved,
+    never changed, so an upgraded run resumes bit-identically."""
+    if data.get("version") == VERSION:
+        return data
+    data = dict(data)
+    if "kind" not in data:
+        old = data.get("agent")
+        data["kind"] = OLD_KIND_NAMES.get(old, old) if isinstance(old, str) else old
+        config = data.get("config")
+        if isinstance(config, dict) and "agent" in config:
+            data["agent"] = config["agent"]
+    kind = data["kind"]
+    if kind == "ppo" and "learner" in data:
+        data["training"] = {"learner": data.pop("learner"),
+                            "episodes": data.pop("episodes_log", None)}  # fmt: skip
+    elif kind == "tabular" and "rng" in data:
+        data["training"] = {key: data.pop(key) for key in V1_TABULAR_TRAINING if key in data}
+    elif "parts" in data:
+        training = dict(data.pop("parts"))
+        if isinstance(training.get("memory"), dict):
+            training["memory"] = _upgrade_flat_memory(training["memory"])
+        data["training"] = training
+    data.setdefault("training", None)
+    worlds = [data.pop(key) for key in ("world", "env") if key in data]
+    if len(worlds) > 1:
+        raise CheckpointError(f"{where}: a version-1 checkpoint with both world and env")
+    data["worlds"] = worlds[0] if worlds else None
+    data.setdefault("unlogged", [])
+    data["version"] = VERSION
     return data
+
+
+#: A one-robot memory of 0.1.0 held flat transitions; their entries in a team row of n = 1.
+FLAT_TO_ROW = {
+    "observation": "observation",
+    "action": "action",
+    "next.observation": "next.observation",
+    "next.reward": "next.robot_reward",
+    "next.done": "next.robot_done",
+    "next.terminated": "next.robot_terminated",
+}
+
+
+def _upgrade_flat_memory(memory: dict) -> dict:
+    """A replay memory's state dict with 0.1.0's flat one-robot transitions ``[capacity, S]``
+    rewritten as team rows of one robot (every entry gains the agent dimension n = 1 after
+    ``[capacity, S]``); any other memory is returned as it is."""
+    storage = memory.get("_storage", {})
+    entries = storage.get("_storage") if isinstance(storage, dict) else None
+    flat = isinstance(entries, dict) and set(entries) <= set(FLAT_TO_ROW)
+    if not flat or "next.reward" not in entries:  # a fleet's team row has a team reward too
+        return memory
+    rows = type(entries)((FLAT_TO_ROW[key], value.unsqueeze(2)) for key, value in entries.items())
+    rows._metadata = getattr(entries, "_metadata", None)  # the batch size [capacity, S]
+    return {**memory, "_storage": {**storage, "_storage": rows}}
