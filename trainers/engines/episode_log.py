@@ -80,6 +80,12 @@ class EpisodeLog:
             self._loss_sum += losses.sum(axis=0, dtype=np.float64)
             self._loss_count += len(losses)
 
+    def add_loss_sum(self, total: float, count: int) -> None:
+        """``count`` losses summing to ``total``, counted in every running episode (a learner
+        that sums its own, in its own order: the Q-table's squared TD errors)."""
+        self._loss_sum += total
+        self._loss_count += count
+
     def consume(self, steps: StepArrays) -> list[tuple[int, EpisodeRow]]:
         """Feed T steps; returns ``(simulation, row)`` for each episode that ended in them."""
         ended = []

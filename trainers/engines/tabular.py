@@ -13,13 +13,12 @@ idea), replays every transition seen after each episode until it settles, and re
 discount's ceiling (:func:`warehouse.gamma_ceiling`) where a zero start with the thesis's
 epsilon schedule settles on part of the pieces, or never leaves the random phase on maps
 whose goal lies next to the start. It steps the
-world through the compiled transition table, the same arrays the env's table backend uses.
-One robot only.
+world through the compiled transition table, the same arrays the env's table backend uses,
+in the one training loop (:func:`~trainers.engines.worlds_loop.run_worlds`; its episodes
+stand in for a collector's batches: :class:`TableEpisodes`). One robot only.
 """
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import torch
@@ -29,12 +28,10 @@ from warehouse.tables import compile_transitions
 
 from ..config import ConfigError, TrainConfig
 from ..evaluation import make_summary, run_greedy_episode
-from ..runs.checkpoint import save_checkpoint
-from ..runs.progress import Progress
 from ..runs.rundir import RunDir
-from ..runs.scalars import log_scalars
 from ..schedule import ThesisSchedule
-from .episode_log import EpisodeRow
+from .episode_log import StepArrays, WorldsLog
+from .worlds_loop import WorldsLearner, run_worlds
 
 KIND = "tabular"
 
@@ -104,6 +101,95 @@ def greedy_values(q: np.ndarray, tried: np.ndarray | None, config: TrainConfig, 
     return known
 
 
+class TableEpisodes:
+    """The Q-table's episodes as :func:`~trainers.engines.worlds_loop.run_worlds` reads a
+    collector: iterating steps one episode through the compiled table, learning as it goes
+    (online Q-learning: each step's update is read by the next step's choice, so acting and
+    learning cannot be split into a batch and its update), and yields the episode as
+    :class:`StepArrays` ``[T, 1]`` with its summed squared TD error (``errors``, for the
+    episode's mean loss). Its state is the table, ``tried``, the random stream and the
+    schedule."""
+
+    def __init__(self, config: TrainConfig, world: warehouse.WarehouseEnv) -> None:
+        self.config = config
+        self.table = table = compile_transitions(world.layout, world.rewards, collect=world.collect)
+        self.q = np.full((table.n_states, table.n_actions), initial_value(config, world))
+        self.tried = np.zeros((table.n_states, table.n_actions), dtype=bool)  # seen so far
+        self.rng = np.random.default_rng(config.seed)
+        self.schedule = ThesisSchedule(
+            1, config.buffer_size, config.eps_init, config.eps_decay, config.eps_min,
+            config.warmup_episodes,
+        )  # fmt: skip
+        self.errors = 0.0
+
+    def load(self, policy: dict, training: dict) -> None:
+        self.q = policy["q_table"].numpy().copy()
+        if policy.get("tried") is not None:
+            self.tried = policy["tried"].numpy().copy()
+        self.rng.bit_generator.state = training["rng"]
+        self.schedule.load_state_dict(training["schedule"])
+
+    def entries(self) -> dict:
+        """The checkpoint's policy and training entries."""
+        return {
+            "q_table": torch.from_numpy(self.q.copy()),
+            "tried": torch.from_numpy(self.tried.copy()),
+            "training": {
+                "rng": self.rng.bit_generator.state,
+                "schedule": self.schedule.state_dict(),
+            },
+            "worlds": None,  # an episode is never cut by a checkpoint
+        }
+
+    def __iter__(self):
+        while True:
+            yield self.episode()
+
+    def shutdown(self) -> None:
+        """Nothing to stop (a collector's method)."""
+
+    def episode(self) -> StepArrays:
+        config, table, q, rng, schedule = self.config, self.table, self.q, self.rng, self.schedule
+        optimistic = config.tabular_init == "optimistic"
+        reward, epsilons, carrying = [], [], []
+        s, done, self.errors = table.start, False, 0.0
+        for step in range(1, config.max_steps + 1):
+            # the optimistic table explores by its optimism (greedy on untried actions); the
+            # zero-started one by the thesis's epsilon schedule
+            epsilon = 0.0 if optimistic else float(schedule.epsilon()[0])
+            explore = rng.random() < epsilon
+            a = int(rng.integers(table.n_actions)) if explore else int(q[s].argmax())
+            schedule.record(1)
+            s2, r = int(table.next_state[s, a]), float(table.reward[s, a])
+            done = bool(table.terminated[s, a])
+            stop = done or (config.truncation_as_terminal and step == config.max_steps)
+            target = r if stop else r + config.gamma * q[s2].max()
+            error = target - q[s, a]
+            q[s, a] += config.tabular_lr * error
+            self.tried[s, a] = True
+            self.errors += error * error
+            reward.append(r)
+            epsilons.append(epsilon)
+            s = s2
+            carrying.append(int(table.carrying[s]))
+            if done:
+                break
+        schedule.end_episodes(np.ones(1, dtype=bool))
+        if optimistic:
+            replay(q, self.tried, table, config)
+        steps = len(reward)
+        last = np.zeros((steps, 1, 1), dtype=bool)
+        last[-1] = True  # the robot finishes at the episode's last step, by the goal or the limit
+        return StepArrays(
+            reward=np.array(reward, dtype=np.float64)[:, None],
+            done=last[:, :, 0].copy(),
+            finishing=last,
+            terminated=last & done,
+            carrying=np.array(carrying, dtype=np.int64)[:, None, None],
+            epsilon=np.array(epsilons)[:, None],
+        )
+
+
 def train(
     config: TrainConfig,
     run: RunDir,
@@ -111,102 +197,45 @@ def train(
     logger=None,
     resume: dict | None = None,
 ) -> dict:
-    """Train the Q-table per ``config`` on ``world`` into ``run``; returns the summary."""
+    """Train the Q-table per ``config`` on ``world`` into ``run``, continuing checkpoint
+    ``resume`` if given, in the one training loop; returns the summary."""
     if len(world.possible_agents) != 1:
         raise ConfigError("agent = tabular supports one robot; set n_robots = 1")
-    table = compile_transitions(world.layout, world.rewards, collect=world.collect)
-    actions = table.n_actions
-    q = np.full((table.n_states, actions), initial_value(config, world))
-    optimistic = config.tabular_init == "optimistic"
-    tried = np.zeros((table.n_states, actions), dtype=bool)  # the transitions seen so far
-    rng = np.random.default_rng(config.seed)
-    schedule = ThesisSchedule(
-        1, config.buffer_size, config.eps_init, config.eps_decay, config.eps_min,
-        config.warmup_episodes,
-    )  # fmt: skip
-    next_state, reward, terminal = (
-        table.next_state,
-        table.reward.astype(np.float64),
-        table.terminated,
-    )
-    first, wall_before = 1, 0.0
+    episodes = TableEpisodes(config, world)
     if resume is not None:
-        q = resume["q_table"].numpy().copy()
-        tried = resume["tried"].numpy().copy() if "tried" in resume else tried
-        rng.bit_generator.state = resume["training"]["rng"]
-        schedule.load_state_dict(resume["training"]["schedule"])
-        first, wall_before = int(resume["episodes"]) + 1, float(resume["wall_s"])
-    progress = Progress(config.episodes, enabled=not config.quiet, initial=first - 1)
-    start = time.perf_counter()
-    for episode in range(first, config.episodes + 1):
-        s, total, sq_err, reached = table.start, 0.0, 0.0, False
-        for step in range(1, config.max_steps + 1):
-            # the optimistic table explores by its optimism (greedy on untried actions); the
-            # zero-started one by the thesis's epsilon schedule
-            epsilon = 0.0 if optimistic else float(schedule.epsilon()[0])
-            explore = rng.random() < epsilon
-            a = int(rng.integers(actions)) if explore else int(q[s].argmax())
-            schedule.record(1)
-            s2, r = int(next_state[s, a]), reward[s, a]
-            done = bool(terminal[s, a])
-            stop = done or (config.truncation_as_terminal and step == config.max_steps)
-            target = r if stop else r + config.gamma * q[s2].max()
-            error = target - q[s, a]
-            q[s, a] += config.tabular_lr * error
-            tried[s, a] = True
-            sq_err += error * error
-            total += r
-            s = s2
-            if done:
-                reached = True
-                break
-        schedule.end_episodes(np.ones(1, dtype=bool))
-        if optimistic:
-            replay(q, tried, table, config)
-        row = EpisodeRow(  # the one row of metrics.csv, as the network engines write it
-            episode=episode,
-            total_return=total,
-            steps=step,
-            pieces=int(table.carrying[s]),
-            reached_goal=reached,
-            epsilon=epsilon,
-            mean_loss=sq_err / step,
-            env_steps=int(schedule.transitions[0]),
-        ).as_metrics()
-        row["wall_s"] = wall_before + time.perf_counter() - start
-        run.log_episode(row)
-        log_scalars(logger, row, int(schedule.transitions[0]))
-        progress.update(row)
-        if episode % config.checkpoint_every == 0 or episode == config.episodes:
-            save_checkpoint(
-                run.checkpoint_file,
-                {
-                    "kind": KIND,
-                    "agent": config.agent,
-                    "config": config.to_dict(),
-                    "q_table": torch.from_numpy(q.copy()),
-                    "tried": torch.from_numpy(tried.copy()),
-                    "training": {"rng": rng.bit_generator.state, "schedule": schedule.state_dict()},
-                    "worlds": None,  # an episode is never cut by a checkpoint
-                    "episodes": episode,
-                    "unlogged": [],
-                    "wall_s": wall_before + time.perf_counter() - start,
-                },
-            )
-    progress.close()
-    wall = wall_before + time.perf_counter() - start
+        episodes.load(resume, resume["training"])
+    log = WorldsLog(1, 1, config.episodes)
+    # a checkpoint falls between episodes: the log's one count is the env steps so far
+    log.log.env_steps[:] = episodes.schedule.transitions
+
+    def learn(steps: StepArrays) -> StepArrays:
+        log.log.add_loss_sum(episodes.errors, len(steps.reward))  # learned as it stepped
+        return steps
+
+    def entries() -> dict:
+        return {"kind": KIND, "agent": config.agent, "config": config.to_dict(),
+                **episodes.entries()}  # fmt: skip
+
+    def finite() -> bool:
+        return bool(np.isfinite(episodes.q).all())
+
+    def transitions() -> int:
+        return int(episodes.schedule.transitions[0])
+
+    learner = WorldsLearner(learn, entries, finite, transitions)
+    wall = run_worlds(config, run, episodes, learner, log, logger, resume)
+    table, q = episodes.table, episodes.q
     greedy = run_greedy_episode(
-        world, greedy_table_actor(greedy_values(q, tried, config, table), table)
+        world, greedy_table_actor(greedy_values(q, episodes.tried, config, table), table)
     )
-    env_steps = int(schedule.transitions[0])
     return make_summary(
         KIND,
         config,
         world.layout,
-        env_steps,
+        transitions(),
         wall,
-        env_steps,
+        transitions(),
         None,
         greedy,
-        q_table_shape=[table.n_states, actions],
+        q_table_shape=[table.n_states, table.n_actions],
     )

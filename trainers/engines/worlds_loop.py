@@ -1,9 +1,11 @@
 """The one training loop of one simulation over E worlds (E = 1 included): the PettingZoo
-engine's Q-learner, the many-maps engine's (a layout source, or E copies of one map) and the
-actor-critics (the PettingZoo env, or E batched worlds).
+engine's Q-learner, the many-maps engine's (a layout source, or E copies of one map), the
+actor-critics (the PettingZoo env, or E batched worlds) and the Q-table.
 
 An engine supplies the TorchRL collector over its env (the PettingZoo wrapper, or a
-:class:`~trainers.engines.batched_env.BatchedEnv`) and a :class:`WorldsLearner`: how it
+:class:`~trainers.engines.batched_env.BatchedEnv`; the Q-table's episodes,
+:class:`~trainers.engines.tabular.TableEpisodes`, stand in for one) and a
+:class:`WorldsLearner`: how it
 learns from a collector batch ``[E, T]`` (or ``[T]``), returning the batch's steps as
 :class:`~trainers.engines.episode_log.StepArrays`, time-major ``[T, E]``; its checkpoint
 entries (the worlds' state among them); whether its weights are finite. The loop does the
