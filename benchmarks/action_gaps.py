@@ -60,7 +60,7 @@ def main() -> None:
         return over_layouts(args)
     import warehouse
     from trainers.runs.provenance import machine
-    from warehouse.ceiling import _q_values
+    from warehouse.ceiling import optimal_action_values
     from warehouse.tables import compile_transitions
 
     m = machine()
@@ -72,7 +72,7 @@ def main() -> None:
         table = compile_transitions(warehouse.load_map(name))
         cells = []
         for gamma in gammas:
-            q = _q_values(table, gamma)
+            q = optimal_action_values(table, gamma)
             gap = smallest_gap(table, q)
             cells.append(f"{gap:.2f} ({100 * gap / q[table.start].max():.1f}%)")
         print(f"| {name} | " + " | ".join(cells) + " |")
@@ -83,7 +83,7 @@ def over_layouts(args) -> None:
     import warehouse
     from trainers.heldout import heldout_layouts
     from trainers.runs.provenance import machine
-    from warehouse.ceiling import _q_values, gamma_ceiling
+    from warehouse.ceiling import gamma_ceiling, optimal_action_values
     from warehouse.tables import compile_transitions
 
     m = machine()
@@ -102,7 +102,7 @@ def over_layouts(args) -> None:
         for layout, table in zip(layouts, tables):
             ceiling = gamma_ceiling(layout, gamma, max_steps=args.max_steps)
             optimal += ceiling.result == warehouse.TaskResult.OPTIMALLY
-            q = _q_values(table, gamma)
+            q = optimal_action_values(table, gamma)
             gaps.append(100 * smallest_gap(table, q) / q[table.start].max())
         median, low = np.percentile(gaps, 50), np.percentile(gaps, 10)
         print(f"| {gamma:g} | {100 * optimal / len(layouts):.0f}% | {median:.1f}% | {low:.1f}% |")

@@ -114,13 +114,15 @@ def _optional(base):
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     from .config import command_line_values
-    from .presets import check_preset_agent
+    from .presets import check_preset_agent, without_unread
 
     preset, values = command_line_values(getattr(args, "preset", None), args.config)
+    flags = {}
     for f in dataclasses.fields(TrainConfig):
         given = getattr(args, f.name, None)
         if given is not None:
-            values[f.name] = given
+            flags[f.name] = given
+    values = without_unread({**values, **flags}, preset, keep=flags)
     config = TrainConfig(**values)  # config_values has refused unknown names
     check_preset_agent(preset, config.agent)
     return config.validate()
@@ -241,7 +243,7 @@ def _format_many_maps(summary: dict) -> str:
     return "\n".join(
         [
             f"{summary['agent']} ({net}) on {summary['layouts']} "
-            f"({summary['training_levels']}), {summary['envs']} worlds, seed "
+            f"({summary['training_levels']}), {count(summary['envs'], 'world')}, seed "
             f"{summary['seed']}: {heldout['optimal_fraction']:.0%} optimally performed of "
             f"{count(heldout['episodes'], 'validation layout')} (never trained on)",
             f"  every piece delivered on {heldout['delivered_fraction']:.0%}; mean greedy "

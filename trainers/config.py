@@ -22,7 +22,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-AGENTS = ("dqn", "vdn", "qmix", "tabular", "ippo", "mappo")
+AGENTS = ("dqn", "vdn", "qmix", "tabular", "ippo", "mappo", "supervised")
 #: How pieces are collected (warehouse.COLLECT_MODES; the world package is not imported here).
 COLLECT_MODES = ("step", "action")
 #: The learners on the Q-network: independent robots sharing it ("dqn"), or a team value mixed
@@ -43,6 +43,19 @@ PPO_READS = frozenset(
         "layouts", "piece_motion",
     }
 )  # fmt: skip
+#: The fields of other readers that the supervised learner (``agent = "supervised"``, the
+#: representation ceiling: trainers/engines/supervised.py) reads; every other field of theirs
+#: is refused unless at its default.
+SUPERVISED_READS = frozenset(
+    {
+        "agent", "layouts", "update_every", "observation", "observation_max",
+        "vision", "pieces_array", "position", "collect", "max_steps", "episodes", "seed",
+        "hidden", "hidden_layers", "activation", "network", "conv_channels", "dueling", "lr",
+        "gamma", "buffer_size", "batch_size", "updates_per_step", "out", "checkpoint_every",
+        "tensorboard", "quiet", "plot",
+    }
+)  # fmt: skip
+SUPERVISED_LOSSES = ("values", "actions")
 ENGINES = ("pettingzoo", "batched")
 OBSERVATIONS = ("thesis", "agnostic")
 ACTIVATIONS = ("sigmoid", "relu")
@@ -202,6 +215,11 @@ class TrainConfig:
     """Treat the step limit as terminal (no bootstrap), as the thesis's Algorithm 3 does."""
     tabular_lr: float = _role(1.0, "learning", "tabular")
     """Learning rate alpha of the tabular baseline (1 suits the deterministic world)."""
+    supervised_loss: str = _role("values", "learning", "supervised")
+    """What ``agent = "supervised"`` learns from each state's exact optimal action values Q*
+    (value iteration at ``gamma`` over its layout's compiled table): "values" (the network
+    regresses Q* of every action, squared error) or "actions" (cross-entropy on the optimal
+    action, ties to the lowest, as greedy play breaks them)."""
     tabular_init: str = _role("optimistic", "learning", "tabular")
     """Initial Q-values of the tabular baseline: "optimistic" (every entry starts above any
     return, so untried actions look best until tried, and the transitions seen are replayed
@@ -246,15 +264,21 @@ class TrainConfig:
         if self.network == "mlp" and self.conv_channels != TrainConfig.conv_channels:
             raise ConfigError("conv_channels is read by network = cnn only; drop it")
         self._validate_layouts()
-        network = self.agent in NETWORK_AGENTS or self.agent in PPO_AGENTS
+        network = self.agent in NETWORK_AGENTS + PPO_AGENTS + ("supervised",)
         defaults = TrainConfig.__dataclass_fields__
+        _choice("supervised_loss", self.supervised_loss, SUPERVISED_LOSSES)
         if self.agent in PPO_AGENTS:
             self._validate_ppo()
+        elif self.agent == "supervised":
+            self._validate_supervised()
         else:
             foreign = (TABULAR_FIELDS if network else NETWORK_FIELDS) + PPO_FIELDS
+            foreign += SUPERVISED_FIELDS
             for name in foreign:
                 if getattr(self, name) != defaults[name].default:
-                    users = "ippo or mappo" if name in PPO_FIELDS else (
+                    users = "ippo or mappo" if name in PPO_FIELDS else "supervised" if (
+                        name in SUPERVISED_FIELDS
+                    ) else (
                         "tabular" if network else "dqn"
                     )  # fmt: skip
                     raise ConfigError(
@@ -374,6 +398,25 @@ class TrainConfig:
         _float("entropy_coef", self.entropy_coef, 0.0, math.inf)
         _float("gae_lambda", self.gae_lambda, 0.0, 1.0)
 
+    def _validate_supervised(self) -> None:
+        """The supervised learner's fields: a layout source, and nothing it does not read."""
+        defaults = TrainConfig.__dataclass_fields__
+        if self.layouts is None:
+            raise ConfigError(
+                "agent = supervised learns from the exact values of a layout source's levels: "
+                "set layouts (a generator spec, or map names: layouts = simple_3 for one map)"
+            )
+        for f in dataclasses.fields(self):
+            if f.metadata["readers"] == "supervised" or f.name in SUPERVISED_READS:
+                continue
+            if getattr(self, f.name) != defaults[f.name].default:
+                raise ConfigError(
+                    f"{f.name} is not used by agent = supervised (it regresses the exact "
+                    "optimal values of every reachable state: no exploration, target network "
+                    "or moving pieces); drop it"
+                )
+        _int("update_every", self.update_every, 1)
+
     def _validate_layouts(self) -> None:
         """The many-maps fields: a readable source, an observation that fits every layout
         it can draw, and ``envs`` / ``piece_motion`` only where they are read."""
@@ -408,9 +451,10 @@ class TrainConfig:
         if self.layouts is None:
             self._no_layout_fields()
             return
-        if self.agent not in ("dqn", "ippo"):
+        if self.agent not in ("dqn", "ippo", "supervised"):
             raise ConfigError(
-                f"layouts trains agent = dqn or ippo (one robot); got agent = {self.agent}"
+                f"layouts trains agent = dqn, ippo or supervised (one robot); got agent = "
+                f"{self.agent}"
             )
         try:
             source = warehouse.layout_source(self.layouts)
@@ -452,7 +496,9 @@ class TrainConfig:
     def preset(cls, name: str, **changes: Any) -> TrainConfig:
         """The config of preset ``name`` ("thesis" or "strong"; :mod:`trainers.presets`)
         with ``changes`` on top, e.g. ``TrainConfig.preset("strong", map="complex_4")``."""
-        return cls().replace(**{**preset_fields(name), **changes})
+        from .presets import without_unread
+
+        return cls().replace(**without_unread({**preset_fields(name), **changes}, name, changes))
 
     @classmethod
     def from_toml(cls, path: str | Path, **changes: Any) -> TrainConfig:
@@ -509,8 +555,9 @@ class TrainConfig:
 ROLES = ("experiment", "world", "learning", "run")
 #: Who reads a field (its ``metadata["readers"]``): every agent ("all"), the agents on the
 #: Q-network ("network"), QMIX alone ("qmix", a network agent), the tabular baseline, or the
-#: actor-critics ("ppo"; which other fields they read is ``PPO_READS``).
-READERS = ("all", "network", "qmix", "tabular", "ppo")
+#: actor-critics ("ppo"; which other fields they read is ``PPO_READS``), or the supervised
+#: learner ("supervised"; ``SUPERVISED_READS``).
+READERS = ("all", "network", "qmix", "tabular", "ppo", "supervised")
 
 
 def fields_where(role: str | None = None, readers: tuple[str, ...] | None = None) -> tuple:
@@ -532,6 +579,8 @@ QMIX_FIELDS = fields_where(readers=("qmix",))
 TABULAR_FIELDS = fields_where(readers=("tabular",))
 #: Fields only the actor-critics (``PPO_AGENTS``) read.
 PPO_FIELDS = fields_where(readers=("ppo",))
+#: Fields only the supervised learner reads.
+SUPERVISED_FIELDS = fields_where(readers=("supervised",))
 #: The boolean fields (validated as such; TOML true / false).
 BOOL_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.type == "bool")
 

@@ -38,6 +38,7 @@ AGENT_KINDS: dict[str, AgentKind] = {
         AgentKind("tabular", "trainers.engines.tabular", "Q-table baseline"),
         AgentKind("many-maps", "trainers.engines.many_maps", "one Q-network, many worlds"),
         AgentKind("ppo", "trainers.engines.ppo", "IPPO / MAPPO, PettingZoo env"),
+        AgentKind("supervised", "trainers.engines.supervised", "Q-network on exact Q*, layouts"),
     )
 }
 
@@ -48,6 +49,8 @@ def kind_of(config: TrainConfig) -> AgentKind:
         return AGENT_KINDS["tabular"]
     if config.agent in ("ippo", "mappo"):
         return AGENT_KINDS["ppo"]
+    if config.agent == "supervised":
+        return AGENT_KINDS["supervised"]
     if config.layouts is not None or config.envs > 1:  # one learner over E worlds
         return AGENT_KINDS["many-maps"]
     return AGENT_KINDS["batched" if config.engine == "batched" else "pettingzoo"]

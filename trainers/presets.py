@@ -122,7 +122,7 @@ PRESET_NAMES = tuple(PRESETS)
 #: Agents a preset is for (presets not listed serve every network agent).
 PRESET_AGENTS: dict[str, tuple[str, ...]] = {
     "strong": ("dqn",),
-    "general": ("dqn",),
+    "general": ("dqn", "supervised"),
     "fleets": ("dqn", "vdn", "qmix"),
     "ppo": ("ippo", "mappo"),
 }
@@ -158,6 +158,25 @@ def expand_preset(
         raise ConfigError(f"{source}: {error}") from None
 
 
+def without_unread(values: dict[str, Any], preset: str | None, keep=()) -> dict[str, Any]:
+    """``values`` less the fields that ``preset`` set and its agent does not read, for a
+    preset that serves a learner reading fewer fields than the one it was tuned for: the
+    general preset for ``agent = "supervised"`` gives its network, layouts and budget, not its
+    exploration and target network (``SUPERVISED_READS``). Fields named in ``keep`` (the
+    user's own), or changed from the preset's value, stay, to be refused by ``validate``."""
+    from .config import SUPERVISED_FIELDS, SUPERVISED_READS
+
+    if preset is None or values.get("agent") != "supervised":
+        return values
+    reads = SUPERVISED_READS | set(SUPERVISED_FIELDS)
+    chosen = preset_fields(preset)
+    return {
+        name: value
+        for name, value in values.items()
+        if name in reads or name in keep or name not in chosen or chosen[name] != value
+    }
+
+
 def check_preset_agent(preset: str | None, agent: str) -> None:
     """Refuse a preset for an agent it does not serve (``PRESET_AGENTS``), in one line."""
     allowed = PRESET_AGENTS.get(preset or "thesis")
@@ -176,4 +195,5 @@ __all__ = [
     "preset_fields",
     "expand_preset",
     "check_preset_agent",
+    "without_unread",
 ]

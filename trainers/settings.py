@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from .config import TrainConfig, fields_where
-from .presets import PRESETS
+from .presets import PRESETS, without_unread
 
 #: Fields that do not decide what is learnt (where files go, logging, the engine, which gives
 #: the same numbers) and the world's own settings, printed separately.
@@ -34,6 +34,8 @@ def matching_preset(config) -> tuple[str, dict[str, Any]]:
     for name, fields in PRESETS.items():
         if name == "thesis":
             continue
+        # as the preset serves this agent (the supervised learner reads fewer fields)
+        fields = without_unread({**fields, "agent": config.agent}, name)
         changes = {
             k: v
             for k, v in config.to_dict().items()

@@ -90,7 +90,7 @@ def gamma_ceiling(
         return Ceiling(1.0, optimum.total_return, optimum.steps, optimum.pieces, True,
                        classify(True, optimum.pieces, optimum.steps, layout.n_pieces,
                                 optimum.min_steps))  # fmt: skip
-    q = _q_values(table, float(gamma))
+    q = optimal_action_values(table, float(gamma))
     state, total, steps, reached = table.start, 0.0, 0, False
     while steps < max_steps and not reached:
         action = int(np.argmax(q[state] >= q[state].max() - TOLERANCE))
@@ -103,8 +103,11 @@ def gamma_ceiling(
     return Ceiling(float(gamma), total, steps, pieces, reached, result)
 
 
-def _q_values(table, gamma: float) -> np.ndarray:
-    """(S, A) float64: the optimal discounted action values (value iteration to TOLERANCE)."""
+def optimal_action_values(table, gamma: float) -> np.ndarray:
+    """(S, A) float64: the optimal discounted action values Q* of every state of the compiled
+    ``table`` (:func:`~warehouse.tables.compile_transitions`) at discount ``gamma`` in (0, 1),
+    by value iteration to ``TOLERANCE``; the goal ends a return, the step limit does not (the
+    values a learner that bootstraps through the limit estimates)."""
     reward = table.reward.astype(np.float64)
     going_on = ~table.terminated
     value = np.zeros(table.n_states)
@@ -116,4 +119,4 @@ def _q_values(table, gamma: float) -> np.ndarray:
         value = new
 
 
-__all__ = ["Ceiling", "gamma_ceiling"]
+__all__ = ["Ceiling", "gamma_ceiling", "optimal_action_values"]

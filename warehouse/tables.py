@@ -88,6 +88,19 @@ class Transitions:
         """All S states as a batch of one-robot worlds, in index order."""
         return _single_robot_states(self.position, self.mask, self.layout.n_pieces, self.capacity)
 
+    def reachable(self) -> np.ndarray:
+        """(R,) int64, ascending: the states the robot can reach from :attr:`start`; a move
+        into the goal ends the episode, so the states after it are not reached through it."""
+        seen = np.zeros(self.n_states, dtype=bool)
+        seen[self.start] = True
+        frontier = np.array([self.start])
+        while len(frontier):
+            going_on = ~self.terminated[frontier]
+            nxt = np.unique(self.next_state[frontier][going_on])
+            frontier = nxt[~seen[nxt]]
+            seen[frontier] = True
+        return np.flatnonzero(seen)
+
     def states_at(self, index: np.ndarray) -> State:
         """The states with indices ``index`` (B,) as a batch of one-robot worlds."""
         return _single_robot_states(

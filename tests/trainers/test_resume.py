@@ -460,3 +460,19 @@ def _tensors(tree, prefix: str = "") -> dict:
     for key, value in items:
         out.update(_tensors(value, f"{prefix}/{key}"))
     return out
+
+
+SUPERVISED_ARGS = ["--agent", "supervised", "--layouts", "generated:4x4:p1:w0", "--observation",
+                   "agnostic", "--observation-max", "4x4:p1", "--max-steps", "30", "--hidden",
+                   "16", "--batch-size", "16", "--buffer-size", "400", "--quiet",
+                   "--no-plot"]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_the_supervised_learner_killed_resumes_exactly(tmp_path, cli):
+    """Killed (SIGKILL) after its first checkpoint and resumed, the supervised run equals the
+    uninterrupted one: metrics and every saved tensor (network, Adam, the memory of samples
+    with its generator, the level stream)."""
+    args = ["train", *SUPERVISED_ARGS, "--episodes", "200", "--checkpoint-every", "10"]
+    snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
+    assert 0 < snapshot["episodes"] < 200 and snapshot["kind"] == "supervised"

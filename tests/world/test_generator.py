@@ -128,10 +128,10 @@ def test_ceiling_follows_the_discounted_optimum_found_by_brute_force():
     for gamma in (0.5, 0.9):
         ceiling = gamma_ceiling(layout, gamma)
         # replay the ceiling's episode and discount it: it must match the brute force
-        from warehouse.ceiling import _q_values
+        from warehouse.ceiling import optimal_action_values
         from warehouse.tables import compile_transitions
 
-        q = _q_values(compile_transitions(layout), gamma)
+        q = optimal_action_values(compile_transitions(layout), gamma)
         table = compile_transitions(layout)
         brute = _discounted_best(layout, gamma, 7)  # the best plan takes 5 steps
         assert q[table.start].max() == pytest.approx(brute, abs=1e-6)

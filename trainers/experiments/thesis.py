@@ -158,6 +158,8 @@ DECIDED_FIELDS = {
     "clip_epsilon": "the actor-critic rows of the fleets suite train with the ppo preset",
     "entropy_coef": "the actor-critic rows of the fleets suite train with the ppo preset",
     "gae_lambda": "the actor-critic rows of the fleets suite train with the ppo preset",
+    "supervised_loss": "the reproduction trains the reinforcement learners (the supervised "
+    "ceiling: benchmarks/supervised_ceiling.py)",
 }
 
 
