@@ -21,7 +21,14 @@ from pathlib import Path
 
 from warehouse.text import count
 
-from .config import PPO_AGENTS, ConfigError, TrainConfig, field_docs
+from .config import (
+    PPO_AGENTS,
+    ConfigError,
+    TrainConfig,
+    WorldSettings,
+    config_fields,
+    field_docs,
+)
 from .errors import require_tensorboard
 
 TRAIN_HINT = "pip install -e '.[train]'"
@@ -67,8 +74,8 @@ def add_train_parser(sub) -> None:
         "--episodes N, extend a run to N episodes",
     )
     docs = field_docs()
-    hints = typing.get_type_hints(TrainConfig)
-    for f in dataclasses.fields(TrainConfig):
+    hints = {**typing.get_type_hints(TrainConfig), **typing.get_type_hints(WorldSettings)}
+    for f in config_fields():
         flag = "--" + f.name.replace("_", "-")
         kind = hints[f.name]
         help_text = f"{docs.get(f.name, '')} (default: {f.default})"
@@ -113,16 +120,16 @@ def _optional(base):
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    from .config import command_line_values
+    from .config import command_line_values, supervised_reads
     from .presets import check_preset_agent, without_unread
 
     preset, values = command_line_values(getattr(args, "preset", None), args.config)
     flags = {}
-    for f in dataclasses.fields(TrainConfig):
+    for f in config_fields():
         given = getattr(args, f.name, None)
         if given is not None:
             flags[f.name] = given
-    values = without_unread({**values, **flags}, preset, keep=flags)
+    values = without_unread({**values, **flags}, preset, supervised_reads(), keep=flags)
     config = TrainConfig(**values)  # config_values has refused unknown names
     check_preset_agent(preset, config.agent)
     return config.validate()
@@ -135,7 +142,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     if args.resume:
         given = [
             f.name
-            for f in dataclasses.fields(TrainConfig)
+            for f in config_fields()
             if getattr(args, f.name, None) is not None and f.name not in ("quiet", "episodes")
         ]
         if given or args.config or args.preset:

@@ -10,12 +10,12 @@ import dataclasses
 import functools
 import math
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
-from .presets import expand_preset, preset_fields
+from .presets import expand_preset, preset_fields, without_unread
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -77,21 +77,13 @@ def _role(default: Any, role: str, readers: str = "all") -> Any:
     return dataclasses.field(default=default, metadata={"role": role, "readers": readers})
 
 
-@dataclass
-class TrainConfig:
-    """Everything that decides a training run."""
+@dataclass(frozen=True)
+class WorldSettings:
+    """The world a run trains in (:data:`WORLD_FIELDS`): a config file's ``[world]`` table,
+    ``TrainConfig.world``. Plain values, validated with the rest by
+    :meth:`TrainConfig.validate`; ``trainers/worlds.py`` turns them into a
+    :class:`warehouse.World`."""
 
-    agent: str = _role("dqn", "experiment")
-    """Learner: "dqn" (the thesis's MLP on TorchRL; in a fleet, independent robots sharing
-    it), "vdn" / "qmix" (fleets: the team return through TorchRL's QMixerLoss with a VDNMixer
-    or a QMixer over the same MLP), "tabular" (Q-table baseline, one robot), or "ippo" /
-    "mappo" (TorchRL's ClipPPOLoss with a policy the robots share and each robot's own
-    critic, or, fleets only, one critic of the team's state: trainers/actor_critic.py)."""
-    engine: str = _role("pettingzoo", "run", "network")
-    """How the DQN or actor-critic steps: "pettingzoo" (the env through TorchRL's
-    PettingZooWrapper) or "batched" (the batched env: the compiled tables for one robot, the
-    batched rules for a fleet). Both give exactly the same run; an actor-critic with envs
-    above 1 steps the batched env."""
     map: str = _role("simple_3", "experiment")
     """Bundled map name or map file path (not used with ``layouts``)."""
     layouts: str | None = _role(None, "experiment", "network")
@@ -101,15 +93,6 @@ class TrainConfig:
     episode) or map names, files or folders separated by commas. One learner learns from
     ``envs`` worlds stepping together through the batched env (``engine`` is not read);
     ``warehouse evaluate RUN --layouts SOURCE --split test`` grades it on held-out layouts."""
-    envs: int = _role(1, "learning", "network")
-    """Worlds stepping together for the one learner of a run, each with its own episode:
-    with ``layouts`` each its own layout; on one map E copies of the map in the batched env
-    (a Q-learner through the many-maps engine, ``update_every`` then read; an actor-critic,
-    ``ippo`` / ``mappo``, with a collector batch of E worlds x ceil(frames_per_batch / E)
-    steps)."""
-    update_every: int = _role(1, "learning", "network")
-    """A ``layouts`` run's update rounds: ``updates_per_step`` updates after every
-    ``update_every``-th stored transition (its ``envs`` worlds store ``envs`` per step)."""
     observation: str = _role("thesis", "learning", "network")
     """"thesis" (vision window, pieces array, position: tied to one map) or "agnostic" (a
     whole-map egocentric view and the pieces carried, the same length on every map up to
@@ -136,6 +119,41 @@ class TrainConfig:
     tabular agent."""
     max_steps: int = _role(500, "learning")
     """Step limit of an episode (truncation)."""
+
+
+@dataclass(init=False)
+class TrainConfig:
+    """Everything that decides a training run: the world (``world``, a
+    :class:`WorldSettings`) and the learner's and run's fields.
+
+    Built from keyword arguments, the world's fields among them, flat as a config file or
+    the command line names them (``TrainConfig(map="simple_1", episodes=20)``), or with
+    ``world=WorldSettings(...)``; each world field reads through, ``config.map`` being
+    ``config.world.map``."""
+
+    agent: str = _role("dqn", "experiment")
+    """Learner: "dqn" (the thesis's MLP on TorchRL; in a fleet, independent robots sharing
+    it), "vdn" / "qmix" (fleets: the team return through TorchRL's QMixerLoss with a VDNMixer
+    or a QMixer over the same MLP), "tabular" (Q-table baseline, one robot), or "ippo" /
+    "mappo" (TorchRL's ClipPPOLoss with a policy the robots share and each robot's own
+    critic, or, fleets only, one critic of the team's state: trainers/actor_critic.py)."""
+    engine: str = _role("pettingzoo", "run", "network")
+    """How the DQN or actor-critic steps: "pettingzoo" (the env through TorchRL's
+    PettingZooWrapper) or "batched" (the batched env: the compiled tables for one robot, the
+    batched rules for a fleet). Both give exactly the same run; an actor-critic with envs
+    above 1 steps the batched env."""
+    world: WorldSettings = dataclasses.field(default_factory=WorldSettings)
+    """The world: map or layout source, robots, observation, collect rule, capacity, step
+    limit, pieces' motion (:class:`WorldSettings`; its fields read through)."""
+    envs: int = _role(1, "learning", "network")
+    """Worlds stepping together for the one learner of a run, each with its own episode:
+    with ``layouts`` each its own layout; on one map E copies of the map in the batched env
+    (a Q-learner through the many-maps engine, ``update_every`` then read; an actor-critic,
+    ``ippo`` / ``mappo``, with a collector batch of E worlds x ceil(frames_per_batch / E)
+    steps)."""
+    update_every: int = _role(1, "learning", "network")
+    """A ``layouts`` run's update rounds: ``updates_per_step`` updates after every
+    ``update_every``-th stored transition (its ``envs`` worlds store ``envs`` per step)."""
     episodes: int = _role(500, "run")
     """Episodes per run (a thesis "simulation")."""
     seed: int = _role(0, "experiment")
@@ -239,6 +257,22 @@ class TrainConfig:
     """Draw ``learning_curve.png`` at the end of the run (matplotlib, about 0.1 s a run);
     false leaves it out, for sweeps of many short runs (its data stays in ``metrics.csv``)."""
 
+    def __init__(self, world: WorldSettings | dict | None = None, **values: Any) -> None:
+        unknown = sorted(set(values) - set(FIELD_ORDER))
+        if unknown:
+            raise TypeError(f"TrainConfig got an unexpected keyword argument {unknown[0]!r}")
+        if world is None:
+            world = WorldSettings()
+        elif isinstance(world, dict):
+            world = WorldSettings(**world)
+        elif not isinstance(world, WorldSettings):
+            raise TypeError(f"world must be a WorldSettings or a dict, got {world!r}")
+        changes = {name: values.pop(name) for name in WORLD_FIELDS if name in values}
+        self.world = dataclasses.replace(world, **changes) if changes else world
+        for f in dataclasses.fields(TrainConfig):
+            if f.name != "world":
+                setattr(self, f.name, values.get(f.name, f.default))
+
     def validate(self) -> TrainConfig:
         """Check every field; raises :class:`ConfigError` naming the first bad one."""
         for name in BOOL_FIELDS:
@@ -265,7 +299,7 @@ class TrainConfig:
             raise ConfigError("conv_channels is read by network = cnn only; drop it")
         self._validate_layouts()
         network = self.agent in NETWORK_AGENTS + PPO_AGENTS + ("supervised",)
-        defaults = TrainConfig.__dataclass_fields__
+        defaults = FIELDS_BY_NAME
         _choice("supervised_loss", self.supervised_loss, SUPERVISED_LOSSES)
         if self.agent in PPO_AGENTS:
             self._validate_ppo()
@@ -376,7 +410,7 @@ class TrainConfig:
 
     def _validate_ppo(self) -> None:
         """The actor-critics' fields: PPO's own in range, and nothing they do not read."""
-        defaults = TrainConfig.__dataclass_fields__
+        defaults = FIELDS_BY_NAME
         for name in ("network", "dueling"):  # a reason of their own, not "no replay memory"
             if getattr(self, name) != defaults[name].default:
                 raise ConfigError(
@@ -384,7 +418,7 @@ class TrainConfig:
                     "its actor and critic are MLPs of hidden_layers x hidden (network = "
                     "mlp, no dueling layer)"
                 )
-        for f in dataclasses.fields(self):
+        for f in config_fields():
             if f.metadata["readers"] == "ppo" or f.name in PPO_READS or f.name == "mixing_state":
                 continue
             if getattr(self, f.name) != defaults[f.name].default:
@@ -400,13 +434,13 @@ class TrainConfig:
 
     def _validate_supervised(self) -> None:
         """The supervised learner's fields: a layout source, and nothing it does not read."""
-        defaults = TrainConfig.__dataclass_fields__
+        defaults = FIELDS_BY_NAME
         if self.layouts is None:
             raise ConfigError(
                 "agent = supervised learns from the exact values of a layout source's levels: "
                 "set layouts (a generator spec, or map names: layouts = simple_3 for one map)"
             )
-        for f in dataclasses.fields(self):
+        for f in config_fields():
             if f.metadata["readers"] == "supervised" or f.name in SUPERVISED_READS:
                 continue
             if getattr(self, f.name) != defaults[f.name].default:
@@ -429,7 +463,7 @@ class TrainConfig:
         reads_world = (
             self.layouts is not None
             or self.observation == "agnostic"
-            or self.observation_max != TrainConfig.observation_max
+            or self.observation_max != field_default("observation_max")
         )
         if not reads_world:  # the thesis's one map: nothing here needs the world package
             self._no_layout_fields()
@@ -486,7 +520,7 @@ class TrainConfig:
         many = isinstance(self.envs, int) and not isinstance(self.envs, bool) and self.envs > 1
         names = ("piece_motion",) if many else ("piece_motion", "update_every")
         for name in names:
-            if getattr(self, name) != TrainConfig.__dataclass_fields__[name].default:
+            if getattr(self, name) != field_default(name):
                 raise ConfigError(
                     f"{name} is read by runs on many maps only; set layouts (a generator "
                     "spec, or map names: layouts = simple_3 for one map)"
@@ -496,9 +530,8 @@ class TrainConfig:
     def preset(cls, name: str, **changes: Any) -> TrainConfig:
         """The config of preset ``name`` ("thesis" or "strong"; :mod:`trainers.presets`)
         with ``changes`` on top, e.g. ``TrainConfig.preset("strong", map="complex_4")``."""
-        from .presets import without_unread
-
-        return cls().replace(**without_unread({**preset_fields(name), **changes}, name, changes))
+        values = {**preset_fields(name), **changes}
+        return cls().replace(**without_unread(values, name, supervised_reads(), changes))
 
     @classmethod
     def from_toml(cls, path: str | Path, **changes: Any) -> TrainConfig:
@@ -528,23 +561,72 @@ class TrainConfig:
         them."""
         changes: dict[str, Any] = {"agent": agent}
         if agent != "qmix":
-            defaults = TrainConfig.__dataclass_fields__
+            defaults = FIELDS_BY_NAME
             changes.update({name: defaults[name].default for name in QMIX_FIELDS})
         return self.replace(**changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """Every field, flat (as ``config.json`` and checkpoints hold them)."""
-        return dataclasses.asdict(self)
+        """Every field, the world's flat among them (as ``config.json`` and checkpoints hold
+        them), in :data:`FIELD_ORDER`."""
+        return {name: getattr(self, name) for name in FIELD_ORDER}
 
     def world_table(self) -> dict[str, Any]:
         """The world's fields (:data:`WORLD_FIELDS`), as a config file's ``[world]`` table."""
-        return {name: getattr(self, name) for name in WORLD_FIELDS}
+        return dataclasses.asdict(self.world)
 
     def replace(self, **changes: Any) -> TrainConfig:
-        unknown = set(changes) - field_names()
+        unknown = set(changes) - field_names() - {"world"}
         if unknown:
             raise ConfigError(f"unknown config field {sorted(unknown)[0]!r}")
         return dataclasses.replace(self, **changes)
+
+
+#: Every config field, the world's flat in the place of ``world``, in the order of the
+#: command line's flags, ``config.json`` and ``to_dict``.
+FIELD_ORDER = tuple(
+    name
+    for f in dataclasses.fields(TrainConfig)
+    for name in (
+        [w.name for w in dataclasses.fields(WorldSettings)] if f.name == "world" else [f.name]
+    )
+)
+
+
+def _world_field(name: str) -> property:
+    def get(self: TrainConfig) -> Any:
+        return getattr(self.world, name)
+
+    def put(self: TrainConfig, value: Any) -> None:
+        self.world = dataclasses.replace(self.world, **{name: value})
+
+    return property(get, put, doc=f"``world.{name}`` (:class:`WorldSettings`).")
+
+
+for _name in (f.name for f in dataclasses.fields(WorldSettings)):  # each reads through
+    setattr(TrainConfig, _name, _world_field(_name))
+
+
+def supervised_reads() -> frozenset[str]:
+    """Every field the supervised learner reads (its own and ``SUPERVISED_READS``)."""
+    return SUPERVISED_READS | set(SUPERVISED_FIELDS)
+
+
+def config_fields() -> tuple[dataclasses.Field, ...]:
+    """Every config field (TrainConfig's own and the world's, not ``world`` itself), in
+    :data:`FIELD_ORDER`: what the command line, TOML files and the role lists are built from."""
+    by_name = {f.name: f for f in dataclasses.fields(TrainConfig) if f.name != "world"}
+    by_name.update({f.name: f for f in dataclasses.fields(WorldSettings)})
+    return tuple(by_name[name] for name in FIELD_ORDER)
+
+
+def field_default(name: str) -> Any:
+    """The default of config field ``name`` (a world field's included)."""
+    return _DEFAULTS[name]
+
+
+_DEFAULTS = {f.name: f.default for f in config_fields()}
+#: Every config field by name (a world field's included).
+FIELDS_BY_NAME = {f.name: f for f in config_fields()}
 
 
 #: The roles of a field (its ``metadata["role"]``; exactly one each, tested):
@@ -565,7 +647,7 @@ def fields_where(role: str | None = None, readers: tuple[str, ...] | None = None
     when None), in declaration order."""
     return tuple(
         f.name
-        for f in dataclasses.fields(TrainConfig)
+        for f in config_fields()
         if (role is None or f.metadata["role"] == role)
         and (readers is None or f.metadata["readers"] in readers)
     )
@@ -582,11 +664,11 @@ PPO_FIELDS = fields_where(readers=("ppo",))
 #: Fields only the supervised learner reads.
 SUPERVISED_FIELDS = fields_where(readers=("supervised",))
 #: The boolean fields (validated as such; TOML true / false).
-BOOL_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.type == "bool")
+BOOL_FIELDS = tuple(f.name for f in config_fields() if f.type == "bool")
 
 
 def field_names() -> set[str]:
-    return {f.name for f in fields(TrainConfig)}
+    return {f.name for f in config_fields()}
 
 
 @functools.cache
@@ -596,12 +678,13 @@ def field_docs() -> dict[str, str]:
     import ast
     import inspect
 
-    tree = ast.parse(inspect.getsource(TrainConfig))
     docs: dict[str, str] = {}
-    body = tree.body[0].body
-    for node, after in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(after, ast.Expr):
-            docs[node.target.id] = after.value.value
+    for cls in (WorldSettings, TrainConfig):
+        body = ast.parse(inspect.getsource(cls)).body[0].body
+        for node, after in zip(body, body[1:]):
+            if isinstance(node, ast.AnnAssign) and isinstance(after, ast.Expr):
+                docs[node.target.id] = after.value.value
+    docs.pop("world")
     return docs
 
 
@@ -647,10 +730,7 @@ def command_line_values(
 #: The fields that describe the world a run trains in: the map or layout source, the robots,
 #: what each robot observes, the collect rule, the capacity, the step limit and the pieces'
 #: motion. A config file may hold them in a ``[world]`` table (README, "Training").
-WORLD_FIELDS = (
-    "map", "layouts", "n_robots", "vision", "observation", "observation_max", "pieces_array",
-    "position", "collect", "capacity", "max_steps", "piece_motion",
-)  # fmt: skip
+WORLD_FIELDS = tuple(f.name for f in dataclasses.fields(WorldSettings))
 
 
 def flatten_world(data: dict[str, Any], where: str | Path) -> dict[str, Any]:
@@ -719,6 +799,9 @@ def _float(name: str, value: Any, low: float, high: float, low_open: bool = Fals
 
 __all__ = [
     "TrainConfig",
+    "WorldSettings",
+    "config_fields",
+    "field_default",
     "WORLD_FIELDS",
     "flatten_world",
     "ConfigError",

@@ -158,17 +158,16 @@ def expand_preset(
         raise ConfigError(f"{source}: {error}") from None
 
 
-def without_unread(values: dict[str, Any], preset: str | None, keep=()) -> dict[str, Any]:
-    """``values`` less the fields that ``preset`` set and its agent does not read, for a
-    preset that serves a learner reading fewer fields than the one it was tuned for: the
-    general preset for ``agent = "supervised"`` gives its network, layouts and budget, not its
-    exploration and target network (``SUPERVISED_READS``). Fields named in ``keep`` (the
-    user's own), or changed from the preset's value, stay, to be refused by ``validate``."""
-    from .config import SUPERVISED_FIELDS, SUPERVISED_READS
-
+def without_unread(
+    values: dict[str, Any], preset: str | None, reads: frozenset[str], keep=()
+) -> dict[str, Any]:
+    """``values`` less the fields that ``preset`` set and the supervised learner does not
+    read (``reads``: ``trainers.config.supervised_reads()``), when ``values`` trains it: the
+    general preset for ``agent = "supervised"`` gives its network, layouts and budget, not
+    its exploration and target network. Fields named in ``keep`` (the user's own), or
+    changed from the preset's value, stay, to be refused by ``validate``."""
     if preset is None or values.get("agent") != "supervised":
         return values
-    reads = SUPERVISED_READS | set(SUPERVISED_FIELDS)
     chosen = preset_fields(preset)
     return {
         name: value

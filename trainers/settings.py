@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .config import TrainConfig, fields_where
+from .config import TrainConfig, fields_where, supervised_reads
 from .presets import PRESETS, without_unread
 
 #: Fields that do not decide what is learnt (where files go, logging, the engine, which gives
@@ -35,7 +35,7 @@ def matching_preset(config) -> tuple[str, dict[str, Any]]:
         if name == "thesis":
             continue
         # as the preset serves this agent (the supervised learner reads fewer fields)
-        fields = without_unread({**fields, "agent": config.agent}, name)
+        fields = without_unread({**fields, "agent": config.agent}, name, supervised_reads())
         changes = {
             k: v
             for k, v in config.to_dict().items()

@@ -76,6 +76,33 @@ def test_a_world_table_is_the_flat_world_fields_and_bad_ones_name_the_field(tmp_
     assert TrainConfig.from_saved({**saved, "world": world}) == TrainConfig(map="fleet_3")
 
 
+def test_the_config_holds_the_world_as_one_field():
+    """``TrainConfig.world`` is one WorldSettings: built from the flat keywords or given
+    whole, read through by each world field, replaced as a whole or field by field; the
+    flat dict (config.json) and the flags list every field once, the world's included."""
+    import dataclasses
+
+    import pytest
+
+    from trainers import TrainConfig
+    from trainers.config import FIELD_ORDER, WORLD_FIELDS, WorldSettings, config_fields
+
+    config = TrainConfig(map="fleet_3", vision=5, episodes=3)
+    assert config.world == WorldSettings(map="fleet_3", vision=5)
+    assert config == TrainConfig(world=WorldSettings(map="fleet_3", vision=5), episodes=3)
+    assert config == TrainConfig(world={"map": "fleet_3", "vision": 5}, episodes=3)
+    assert TrainConfig(world=config.world, vision=3).world == WorldSettings(map="fleet_3")
+    moved = config.replace(max_steps=40)
+    assert moved.world == dataclasses.replace(config.world, max_steps=40) and moved.episodes == 3
+    assert config.replace(world=WorldSettings()).map == "simple_3"
+    assert "world" not in config.to_dict() and list(config.to_dict()) == list(FIELD_ORDER)
+    assert [f.name for f in config_fields()] == list(FIELD_ORDER)
+    assert set(WORLD_FIELDS) == {f.name for f in dataclasses.fields(WorldSettings)}
+    assert TrainConfig.from_saved(config.to_dict()) == config
+    with pytest.raises(TypeError, match="unexpected keyword argument 'mapp'"):
+        TrainConfig(mapp="x")
+
+
 def test_out_is_a_string_and_empty_means_the_default_folder(tmp_path, monkeypatch):
     import pytest
 

@@ -220,7 +220,6 @@ def test_every_config_field_has_one_role_and_the_lists_follow_from_them():
     """Each TrainConfig field declares one role and its readers (field metadata); the lists
     the code uses are derived from them, and a reproduction either takes a field from its
     agent settings or decides it itself, never both, never neither."""
-    import dataclasses
 
     from trainers.config import (
         BOOL_FIELDS,
@@ -228,12 +227,12 @@ def test_every_config_field_has_one_role_and_the_lists_follow_from_them():
         READERS,
         ROLES,
         TABULAR_FIELDS,
-        TrainConfig,
+        config_fields,
     )
     from trainers.experiments.thesis import AGENT_FIELDS, DECIDED_FIELDS
     from trainers.settings import NOT_SETTINGS
 
-    fields = dataclasses.fields(TrainConfig)
+    fields = config_fields()
     for f in fields:
         assert f.metadata.get("role") in ROLES, f.name
         assert f.metadata.get("readers") in READERS, f.name

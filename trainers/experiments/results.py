@@ -14,7 +14,7 @@ import numpy as np
 
 from warehouse import TaskResult
 
-from ..config import PPO_AGENTS
+from ..config import PPO_AGENTS, field_names
 from ..runs.provenance import machine, versions
 from .thesis import ReproduceOptions
 
@@ -225,7 +225,7 @@ def settings_line(agent: dict) -> str:
     from ..presets import preset_fields
     from ..settings import matching_preset
 
-    known = {k: v for k, v in agent.items() if k in TrainConfig.__dataclass_fields__}
+    known = {k: v for k, v in agent.items() if k in field_names()}
     name, changes = matching_preset(TrainConfig(**known))
 
     def listed(values: dict) -> str:
