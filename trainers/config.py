@@ -767,7 +767,7 @@ def config_values(
     unknown = set(data) - field_names() - {"preset"}
     if unknown:
         raise ConfigError(f"{path}: unknown config field {sorted(unknown)[0]!r}")
-    return expand_preset(data, str(path), preset, default_preset)
+    return expand_preset(data, str(path), preset, default_preset, supervised_reads())
 
 
 def _one_map(source: Any) -> bool:

@@ -139,12 +139,17 @@ def preset_fields(name: str) -> dict[str, Any]:
 
 
 def expand_preset(
-    values: dict[str, Any], source: str, preset: str | None = None, default: str | None = None
+    values: dict[str, Any],
+    source: str,
+    preset: str | None = None,
+    default: str | None = None,
+    reads: frozenset[str] | None = None,
 ) -> dict:
     """``values`` (fields of a config file, which may name ``preset``) with the preset's
     fields filled in underneath: the file's own fields win. ``preset`` (a command-line
     ``--preset``) replaces the file's choice; ``default`` applies when neither names one.
-    ``source`` names the file in errors."""
+    ``source`` names the file in errors; ``reads``: the supervised learner's fields
+    (:func:`without_unread`, for a file that trains it)."""
     values = dict(values)
     named = values.pop("preset", None)
     if named is not None and not isinstance(named, str):
@@ -153,9 +158,10 @@ def expand_preset(
     if chosen is None:
         return values
     try:
-        return {**preset_fields(chosen), **values}
+        merged = {**preset_fields(chosen), **values}
     except ConfigError as error:
         raise ConfigError(f"{source}: {error}") from None
+    return merged if reads is None else without_unread(merged, chosen, reads, keep=values)
 
 
 def without_unread(

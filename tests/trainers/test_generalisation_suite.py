@@ -105,3 +105,23 @@ def test_a_small_agent_beats_a_random_policy_on_held_out_layouts(tmp_path):
     assert trained["return_ratio"] > random["return_ratio"] + 0.5, (trained, random)
     assert trained["optimal_fraction"] > max(0.2, 2 * random["optimal_fraction"])
     assert np.isfinite(trained["return_ratio"])
+
+
+@pytest.mark.slow
+def test_the_suite_trains_the_supervised_ceiling_without_the_moving_pieces_row(tmp_path):
+    """The representation ceiling through the suite: every row but the moving pieces' (no
+    exact values there), each graded on the test layouts as the RL rows are."""
+    agent = TrainConfig.preset("general", agent="supervised", buffer_size=400, batch_size=32,
+                               hidden=32, hidden_layers=1, update_every=8)  # fmt: skip
+    options = small_options(tmp_path / "ceiling", agent=agent, rows=None)
+    assert "motion" not in [row.key for row in options.chosen_rows()]
+    with pytest.raises(ConfigError, match="rows: motion moves the pieces"):
+        small_options(tmp_path / "x", agent=agent, rows=("motion",)).chosen_rows()
+    results = reproduce_generalisation(
+        small_options(tmp_path / "ceiling", agent=agent, rows=("k10", "collect")),
+        progress=lambda line: None,
+    )
+    rows = {row["key"]: row for row in results["rows"]}
+    assert set(rows) == {"k10", "collect"}
+    assert rows["k10"]["runs"][0]["heldout"]["episodes"] == TEST_LAYOUTS
+    assert load_agent(tmp_path / "ceiling" / "runs" / "k10-seed0").kind == "supervised"

@@ -94,13 +94,25 @@ class GeneralisationOptions:
     ``ReproduceOptions.address``) instead of a local process pool."""
 
     def chosen_rows(self) -> list[GeneralRow]:
-        if self.rows is None:
-            return list(ROWS)
+        """The rows to run: ``rows``, or every row the agent trains (the supervised
+        learner, ``agent = "supervised"``, has no exact values under moving pieces, so it
+        leaves the motion row out)."""
         keys = {row.key: row for row in ROWS}
+        if self.rows is None:
+            return [row for row in ROWS if self._takes(row)]
         unknown = [k for k in self.rows if k not in keys]
         if unknown:
             raise ConfigError(f"rows: unknown row {unknown[0]!r}; the rows are {', '.join(keys)}")
+        refused = [k for k in self.rows if not self._takes(keys[k])]
+        if refused:
+            raise ConfigError(
+                f"rows: {refused[0]} moves the pieces, and agent = {self.agent.agent} learns "
+                "exact values of static layouts; leave it out"
+            )
         return [keys[k] for k in self.rows]
+
+    def _takes(self, row: GeneralRow) -> bool:
+        return self.agent.agent != "supervised" or "piece_motion" not in dict(row.changes)
 
     def run_config(self, row: GeneralRow, seed: int) -> TrainConfig:
         """The config of run (row, seed)."""
