@@ -136,7 +136,9 @@ class TrainConfig:
     it), "vdn" / "qmix" (fleets: the team return through TorchRL's QMixerLoss with a VDNMixer
     or a QMixer over the same MLP), "tabular" (Q-table baseline, one robot), or "ippo" /
     "mappo" (TorchRL's ClipPPOLoss with a policy the robots share and each robot's own
-    critic, or, fleets only, one critic of the team's state: trainers/actor_critic.py)."""
+    critic, or, fleets only, one critic of the team's state: trainers/actor_critic.py), or
+    "supervised" (``layouts`` only: the Q-network trained on each level's exact optimal
+    values, the representation ceiling: trainers/engines/supervised.py)."""
     engine: str = _role("pettingzoo", "run", "network")
     """How the DQN or actor-critic steps: "pettingzoo" (the env through TorchRL's
     PettingZooWrapper) or "batched" (the batched env: the compiled tables for one robot, the
