@@ -1,16 +1,18 @@
 """The actor-critic learners: IPPO and MAPPO on TorchRL's ``ClipPPOLoss``, for one robot or a
 fleet (EPyMARL's names; TorchRL's ``sota-implementations/multiagent/mappo_ippo.py``).
 
-The robots share one actor: a :class:`~trainers.network.QNetwork` of one member (the same
-MLP as the Q-learners', ``hidden`` x ``hidden_layers`` with ``activation``) whose outputs are
-the logits of a categorical policy over the moves, read per robot (with a one-hot robot id
-when ``agent_id``). Its weights are the run's policy, written in the one policy format
-(:func:`~trainers.network.policy_entries`): greedy play takes the most probable move, as a
-Q-learner's takes the best value. The critic is a second MLP of the same shape with one
-output: each robot's value of its own observation (``ippo``, decentralised), or one value
-of the team's global state for every robot (``mappo``, centralised; the state is
-``mixing_state``'s: "compact" every robot's pieces array and position, "observations" every
-robot's whole observation, "world" the env's world state, docs/RULES.md section 6.5).
+The robots share one actor: the Q-network of the same settings, of one member
+(:func:`~trainers.q_networks.make_q_network`: the same MLP as the Q-learners', ``hidden`` x
+``hidden_layers`` with ``activation``, or with ``network = "cnn"`` the CNN over the agnostic
+view before it), whose outputs are the logits of a categorical policy over the moves, read per
+robot (with a one-hot robot id when ``agent_id``). Its weights are the run's policy, written in
+the one policy format (:func:`~trainers.network.policy_entries`): greedy play takes the most
+probable move, as a Q-learner's takes the best value. The critic is a second network of the
+same shape with one output: each robot's value of its own observation (``ippo``, decentralised;
+the CNN too with ``network = "cnn"``), or one value of the team's global state for every robot
+(``mappo``, centralised, always an MLP; the state is ``mixing_state``'s: "compact" every
+robot's pieces array and position, "observations" every robot's whole observation, "world" the
+env's world state, docs/RULES.md section 6.5).
 
 Each collected batch of ``frames_per_batch`` env steps gets TorchRL's GAE
 (``gamma``, ``gae_lambda``; robots' own rewards and done flags), then ``ppo_epochs`` passes
@@ -39,6 +41,7 @@ from warehouse import n_actions
 from .config import TrainConfig
 from .keys import GROUP, MASK_KEY, NETWORK_SEED, OBS_KEY, REPLAY_SEED, WORLD_STATE_KEY
 from .network import QNetwork, RobotQ, robot_ids
+from .q_networks import make_q_network
 
 #: The critic's weights of a simulation with seed s come from ``s + CRITIC_SEED``.
 CRITIC_SEED = 5
@@ -105,7 +108,11 @@ class PPOLearner:
         self.config, self.robots, self.masked = config, robots, masked
         ids = robot_ids(config.agent_id, robots)
         shape = (config.hidden, n_actions(config.collect), config.hidden_layers, config.activation)
-        self.actor_net = QNetwork([width + ids], [config.seed + NETWORK_SEED], *shape)
+        # the MLP, or (network = "cnn", the agnostic view) the CNN before it: the Q-network
+        # of the same settings, its outputs the logits
+        self.actor_net = make_q_network(
+            config, [width + ids], [config.seed + NETWORK_SEED], shape[1], robots=robots
+        )
         central = None if config.agent == "ippo" else config.mixing_state
         critic_width = {
             None: width + ids,
@@ -114,9 +121,14 @@ class PPOLearner:
             "world": state_width,
         }[central]
         hidden, _, layers, activation = shape
-        self.critic_net = QNetwork(
-            [critic_width], [config.seed + CRITIC_SEED], hidden, 1, layers, activation
-        )
+        if central is None:  # each robot's value of its own observation: the actor's network
+            self.critic_net = make_q_network(
+                config, [critic_width], [config.seed + CRITIC_SEED], 1, robots=robots
+            )
+        else:  # a team state is no view: an MLP
+            self.critic_net = QNetwork(
+                [critic_width], [config.seed + CRITIC_SEED], hidden, 1, layers, activation
+            )
         actor = TensorDictModule(
             SharedActor(self.actor_net, robots, ids > 0), in_keys=[OBS_KEY], out_keys=[LOGITS_KEY]
         )
@@ -216,8 +228,9 @@ class PPOLearner:
     def load_state_dict(self, state: dict) -> None:
         with torch.no_grad():
             for net, key in ((self.actor_net, "actor"), (self.critic_net, "critic")):
+                own = net.state_dict(keep_vars=True)  # "head.w1" is a nested module's
                 for name, value in state[key].items():
-                    getattr(net, name).copy_(value)  # in place: the loss shares the storage
+                    own[name].copy_(value)  # in place: the loss shares the storage
         self.optimiser.load_state_dict(state["optimiser"])
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])

@@ -40,7 +40,7 @@ PPO_READS = frozenset(
         "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "plot", "observation",
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
         "activation", "lr", "batch_size", "frames_per_batch", "agent_id", "envs", "engine",
-        "layouts", "piece_motion",
+        "layouts", "piece_motion", "network", "conv_channels", "dueling",
     }
 )  # fmt: skip
 #: The fields of other readers that the supervised learner (``agent = "supervised"``, the
@@ -413,13 +413,11 @@ class TrainConfig:
     def _validate_ppo(self) -> None:
         """The actor-critics' fields: PPO's own in range, and nothing they do not read."""
         defaults = FIELDS_BY_NAME
-        for name in ("network", "dueling"):  # a reason of their own, not "no replay memory"
-            if getattr(self, name) != defaults[name].default:
-                raise ConfigError(
-                    f"{name} = {getattr(self, name)} is not built for agent = {self.agent}: "
-                    "its actor and critic are MLPs of hidden_layers x hidden (network = "
-                    "mlp, no dueling layer)"
-                )
+        if self.dueling:  # a reason of its own, not "no replay memory"
+            raise ConfigError(
+                f"dueling = true is not built for agent = {self.agent}: its actor gives "
+                "logits and its critic one value (no advantages to split)"
+            )
         for f in config_fields():
             if f.metadata["readers"] == "ppo" or f.name in PPO_READS or f.name == "mixing_state":
                 continue

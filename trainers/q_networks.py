@@ -69,7 +69,10 @@ def policy_network(entries: dict, config: TrainConfig) -> QNetwork | ConvQNetwor
     state = entries["network"]
     prefix = "head." if config.network == "cnn" else ""
     actions = int(state[f"{prefix}w{config.hidden_layers + 1}"].shape[2]) - int(config.dueling)
-    net = make_q_network(config, [int(entries["n_inputs"])], [0], actions)
+    # a fleet's agnostic view has a robots layer (4 layers, one robot's 3): the CNN's first
+    # convolution says which
+    robots = 2 if "c1_weight" in state and state["c1_weight"].shape[2] == 4 else 1
+    net = make_q_network(config, [int(entries["n_inputs"])], [0], actions, robots=robots)
     net.load_state_dict(state)
     return net
 

@@ -235,10 +235,7 @@ def test_a_killed_ppo_run_resumes_exactly(tmp_path, monkeypatch):
         ({"agent": "ippo", "mixing_state": "world"}, "ippo has neither"),
         ({"agent": "mappo", "clip_epsilon": 0.0}, "clip_epsilon"),
         ({"agent": "mappo", "gae_lambda": 1.5}, "gae_lambda"),
-        (
-            {"agent": "ippo", "network": "cnn", "observation": "agnostic"},
-            "network = cnn is not built for agent = ippo: its actor and critic are MLPs",
-        ),
+        ({"agent": "ippo", "network": "cnn"}, "network = cnn reads the agnostic observation"),
     ],
 )
 def test_bad_ppo_input_is_one_line(tmp_path, cli, changes, message):
@@ -350,3 +347,41 @@ def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(
     assert {k: v for k, v in after.items() if k != "wall_s"} == {
         k: v for k, v in before.items() if k != "wall_s"
     }
+
+
+@pytest.mark.slow
+def test_ippo_with_the_cnn_extends_exactly_and_plays_one_robot_and_a_fleet(tmp_path, cli):
+    """``network = cnn``: the actor (and IPPO's per-robot critic) is the CNN over the agnostic
+    view; on generated layouts a run extended from 12 to 24 episodes equals a run of 24
+    (metrics and every tensor), ``evaluate --layouts`` grades it; on a fleet (four layers in
+    the view) the saved policy loads and plays greedily."""
+    flags = ["--agent", "ippo", "--network", "cnn", "--layouts", "generated:4x4:p1:w0",
+             "--observation", "agnostic", "--observation-max", "4x4:p1", "--envs", "4",
+             "--frames-per-batch", "40", "--batch-size", "16", "--ppo-epochs", "2", "--hidden",
+             "16", "--max-steps", "20", "--conv-channels", "4", "--quiet", "--no-plot"]  # fmt: skip
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    assert cli("train", *flags, "--episodes", "24", "--out", whole)[0] == 0
+    assert cli("train", *flags, "--episodes", "12", "--out", part)[0] == 0
+    assert cli("train", "--resume", part, "--episodes", "24")[0] == 0
+    assert metrics_without_wall(part) == metrics_without_wall(whole)
+    ref = torch.load(whole / "checkpoint.pt", weights_only=True)
+    got = torch.load(part / "checkpoint.pt", weights_only=True)
+    assert ref["network"]["c1_weight"].shape == (1, 4, 3, 3, 3), "the CNN is the actor"
+    assert "c1_weight" in ref["training"]["learner"]["critic"], "and IPPO's critic"
+    for net in ("actor", "critic"):
+        learned = got["training"]["learner"][net]
+        assert all(torch.equal(v, learned[k]) for k, v in ref["training"]["learner"][net].items())
+    code, out, err = cli("evaluate", whole, "--layouts", "generated:4x4:p1:w0", "--split",
+                         "test", "--json")  # fmt: skip
+    assert code == 0 and json.loads(out)["episodes"] > 0, err
+    with pytest.raises(ConfigError, match="dueling = true is not built for agent = ippo"):
+        TrainConfig(agent="ippo", dueling=True).validate()
+    fleet = train(TrainConfig(agent="ippo", network="cnn", map="fleet_corridor",
+                              observation="agnostic", observation_max="4x13:p2", envs=2,
+                              episodes=2, conv_channels=4, out=str(tmp_path / "f"),
+                              **PPO_TINY))  # fmt: skip
+    agent = load_agent(fleet.run_dir)
+    assert agent.network is not None and fleet.summary["engine"] == "ppo"
+    world = agent.world()
+    observations, _ = world.reset(seed=0)
+    assert set(agent.act(world, observations)) == set(world.agents)

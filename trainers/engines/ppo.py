@@ -165,7 +165,7 @@ def train(
             "kind": KIND,
             "agent": config.agent,
             "config": config.to_dict(),
-            **policy_entries(learner.actor_net.member_state(0)),
+            **policy_entries(learner.actor_net.member_state(0), learner.actor_net.widths[0]),
             "training": {"learner": learner.state_dict(), "episodes": log.log.state_dict()},
             "worlds": env.snapshot() if many else world.snapshot(),
         }
