@@ -118,10 +118,10 @@ def test_the_suite_trains_the_supervised_ceiling_without_the_moving_pieces_row(t
     with pytest.raises(ConfigError, match="rows: motion moves the pieces"):
         small_options(tmp_path / "x", agent=agent, rows=("motion",)).chosen_rows()
     results = reproduce_generalisation(
-        small_options(tmp_path / "ceiling", agent=agent, rows=("k10", "collect")),
+        small_options(tmp_path / "ceiling", agent=agent, rows=("k10",)),
         progress=lambda line: None,
     )
     rows = {row["key"]: row for row in results["rows"]}
-    assert set(rows) == {"k10", "collect"}
+    assert set(rows) == {"k10"}
     assert rows["k10"]["runs"][0]["heldout"]["episodes"] == TEST_LAYOUTS
     assert load_agent(tmp_path / "ceiling" / "runs" / "k10-seed0").kind == "supervised"

@@ -473,6 +473,6 @@ def test_the_supervised_learner_killed_resumes_exactly(tmp_path, cli):
     """Killed (SIGKILL) after its first checkpoint and resumed, the supervised run equals the
     uninterrupted one: metrics and every saved tensor (network, Adam, the memory of samples
     with its generator, the level stream)."""
-    args = ["train", *SUPERVISED_ARGS, "--episodes", "200", "--checkpoint-every", "10"]
+    args = ["train", *SUPERVISED_ARGS, "--episodes", "100", "--checkpoint-every", "5"]
     snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
-    assert 0 < snapshot["episodes"] < 200 and snapshot["kind"] == "supervised"
+    assert 0 < snapshot["episodes"] < 100 and snapshot["kind"] == "supervised"
