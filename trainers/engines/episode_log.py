@@ -52,6 +52,26 @@ class StepArrays(NamedTuple):
     robot_blocks: np.ndarray | None = None  # (T, S) int: robots refused by another robot
 
 
+def one_episode(
+    reward: list[float], carrying: list[int], reached: bool, epsilon: list[float] | float = 0.0
+) -> StepArrays:
+    """One robot's whole episode of T steps as :class:`StepArrays` ``[T, 1]``: the reward and
+    the pieces it carries after each step, whether it ended at the goal (else at the step
+    limit), the epsilon of each step (or one for all). For the learners that play an episode
+    through the compiled table (the Q-table, the supervised learner's trials)."""
+    steps = len(reward)
+    last = np.zeros((steps, 1, 1), dtype=bool)
+    last[-1] = True  # the robot finishes at the last step, at the goal or the step limit
+    return StepArrays(
+        reward=np.array(reward, dtype=np.float64)[:, None],
+        done=last[:, :, 0].copy(),
+        finishing=last,
+        terminated=last & reached,
+        carrying=np.array(carrying, dtype=np.int64)[:, None, None],
+        epsilon=np.broadcast_to(np.asarray(epsilon, dtype=np.float64), (steps,))[:, None].copy(),
+    )
+
+
 class EpisodeLog:
     """Running episodes of S simulations; ``rows[i]`` are simulation ``i``'s finished ones."""
 

@@ -44,7 +44,7 @@ from ..network import policy_entries
 from ..q_networks import make_q_network
 from ..runs.rundir import RunDir
 from ..worlds import ManyMapsSpec
-from .episode_log import StepArrays, WorldsLog
+from .episode_log import StepArrays, WorldsLog, one_episode
 from .levels import LevelDraws
 from .many_maps import layouts_summary
 from .worlds_loop import WorldsLearner, run_worlds
@@ -102,16 +102,7 @@ def trial(targets: LevelTargets, values: np.ndarray, max_steps: int) -> StepArra
         carrying.append(int(table.carrying[state]))
         if reached:
             break
-    last = np.zeros((len(rewards), 1, 1), dtype=bool)
-    last[-1] = True  # the robot finishes at the last step, at the goal or the step limit
-    return StepArrays(
-        reward=np.array(rewards, dtype=np.float64)[:, None],
-        done=last[:, :, 0].copy(),
-        finishing=last,
-        terminated=last & reached,
-        carrying=np.array(carrying, dtype=np.int64)[:, None, None],
-        epsilon=np.zeros((len(rewards), 1)),
-    )
+    return one_episode(rewards, carrying, reached)
 
 
 class SupervisedLearner:

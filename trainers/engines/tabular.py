@@ -30,7 +30,7 @@ from ..config import ConfigError, TrainConfig
 from ..evaluation import make_summary, run_greedy_episode
 from ..runs.rundir import RunDir
 from ..schedule import ThesisSchedule
-from .episode_log import StepArrays, WorldsLog
+from .episode_log import StepArrays, WorldsLog, one_episode
 from .worlds_loop import WorldsLearner, run_worlds
 
 KIND = "tabular"
@@ -177,17 +177,7 @@ class TableEpisodes:
         schedule.end_episodes(np.ones(1, dtype=bool))
         if optimistic:
             replay(q, self.tried, table, config)
-        steps = len(reward)
-        last = np.zeros((steps, 1, 1), dtype=bool)
-        last[-1] = True  # the robot finishes at the episode's last step, by the goal or the limit
-        return StepArrays(
-            reward=np.array(reward, dtype=np.float64)[:, None],
-            done=last[:, :, 0].copy(),
-            finishing=last,
-            terminated=last & done,
-            carrying=np.array(carrying, dtype=np.int64)[:, None, None],
-            epsilon=np.array(epsilons)[:, None],
-        )
+        return one_episode(reward, carrying, done, epsilons)
 
 
 def train(
