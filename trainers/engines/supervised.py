@@ -7,11 +7,12 @@ layout source's training split (the same draws as a many-maps run of the same se
 compiled table gives Q* of every state (:func:`warehouse.ceiling.optimal_action_values`, the
 values behind :func:`warehouse.gamma_ceiling`), and the observation of every state the robot
 can reach joins a replay memory of ``buffer_size`` samples with its Q*. The network regresses
-Q* of every action (``supervised_loss = "values"``) or learns the optimal action by
-cross-entropy (``"actions"``; ties to the lowest action, as greedy play breaks them), one
-update of ``batch_size`` samples per ``update_every`` samples stored (``updates_per_step``
-each), from the first full minibatch on. What it then achieves on held-out layouts is the most
-this network can generalise from these levels, whatever reinforcement learning does.
+Q* of every action (``supervised_loss = "values"``, over :data:`VALUE_SCALE`) or learns the
+optimal action by cross-entropy (``"actions"``; ties to the lowest action, as greedy play
+breaks them), one update of ``batch_size`` samples per ``update_every`` samples stored
+(``updates_per_step`` each), from the first full minibatch on. What it then achieves on held-
+out layouts is the most this network can generalise from these levels, whatever reinforcement
+learning does.
 
 An episode of the run is one level: before the level is learnt, the current network plays it
 greedily (through the compiled table: the argmax of its values at every reachable state, one
@@ -121,7 +122,6 @@ class SupervisedLearner:
         self.memory = make_memory(config.buffer_size, [config.seed + REPLAY_SEED])
         self.stored = 0  # samples stored so far (the update schedule counts them)
         self.updates = 0
-        self.losses: list[float] = []
 
     def next_level(self) -> tuple[StepArrays, LevelTargets]:
         """The next level's targets and the current network's greedy trial of it (``[T, 1]``)."""
