@@ -10,9 +10,9 @@ can reach joins a replay memory of ``buffer_size`` samples with its Q*. The netw
 Q* of every action (``supervised_loss = "values"``, over :data:`VALUE_SCALE`) or learns the
 optimal action by cross-entropy (``"actions"``; ties to the lowest action, as greedy play
 breaks them), one update of ``batch_size`` samples per ``update_every`` samples stored
-(``updates_per_step`` each), from the first full minibatch on. What it then achieves on held-
-out layouts is the most this network can generalise from these levels, whatever reinforcement
-learning does.
+(``updates_per_step`` each), from the first full minibatch on. What it then achieves on
+held-out layouts is the most this network can generalise from these levels, whatever
+reinforcement learning does.
 
 An episode of the run is one level: before the level is learnt, the current network plays it
 greedily (through the compiled table: the argmax of its values at every reachable state, one
