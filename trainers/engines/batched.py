@@ -37,7 +37,13 @@ from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..network import robot_ids
 from ..q_learner import NonFiniteLoss
-from ..runs.checkpoint import CheckpointError, load_latest, previous_path, save_checkpoint
+from ..runs.checkpoint import (
+    CheckpointError,
+    load_latest,
+    previous_path,
+    run_entries,
+    save_checkpoint,
+)
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
@@ -143,21 +149,16 @@ def train_simulations(
     start = time.perf_counter()
 
     def save() -> None:
+        policy = parts.policy_entries() if len(specs) == 1 else {}
         payload = {
-            "kind": KIND,
-            "agent": config.agent,
+            **run_entries(KIND, config, policy, parts.state_dict(), env.snapshot()),
             "specs": wanted,
             "members": members,
             "width": env.width,
-            "config": config.to_dict(),
-            "training": parts.state_dict(),
-            "worlds": env.snapshot(),
             "wall_s": wall_before + time.perf_counter() - start,
             "episodes": int(parts.episodes.count.min()),
             "unlogged": [],  # each member's episodes are logged as they end
         }
-        if len(specs) == 1:
-            payload.update(parts.policy_entries())
         if not parts.learner.weights_finite():
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)

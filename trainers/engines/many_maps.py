@@ -94,7 +94,7 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
         return arrays
 
     def entries() -> dict:
-        return {**parts.checkpoint_entries(KIND, config), "worlds": env.snapshot()}
+        return parts.checkpoint_entries(KIND, config, env.snapshot())
 
     learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
     wall = run_worlds(config, run, collector, learning, log, logger, resume)
@@ -116,8 +116,9 @@ def summary(config: TrainConfig, parts: NetworkParts, env_steps: int, wall: floa
     list)."""
     net = parts.net
     return layouts_summary(
-        KIND, config, net.member(0), net.layers, parts.learner.updates, env_steps, wall, env
-    )
+        KIND, config, net.member(0), net.layers, parts.learner.updates, env_steps, wall,
+        env.levels,
+    )  # fmt: skip
 
 
 def layouts_summary(
@@ -128,17 +129,18 @@ def layouts_summary(
     updates: int,
     env_steps: int,
     wall: float,
-    env,
+    levels,
 ) -> dict:
     """:func:`summary` of any learner on a layout source, trained by ``engine`` (its kind):
     ``policy`` (observations ``[k, D]`` -> ``[k, A]``, greedy by argmax) graded on the
-    validation split; ``layers`` its widths."""
-    source = env.levels.source
+    validation split; ``layers`` its widths; ``levels`` the run's
+    :class:`~trainers.engines.levels.LevelDraws`."""
+    source = levels.source
     validation = heldout_layouts(source, "validation", SUMMARY_LAYOUTS)
     graded = evaluate_layouts(policy, config, validation)
     return {
         "layouts": source.spec,
-        "training_levels": env.levels.describe(),
+        "training_levels": levels.describe(),
         "agent": config.agent,
         "engine": engine,
         "envs": config.envs,

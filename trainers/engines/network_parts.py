@@ -39,6 +39,7 @@ from ..memory import make_memory
 from ..network import QNetwork, RobotQ, policy_entries, robot_ids
 from ..q_learner import Learner, memory_rows
 from ..q_networks import make_q_network
+from ..runs.checkpoint import run_entries
 from ..schedule import ThesisSchedule
 from .episode_log import NO_LIMIT, EpisodeLog, StepArrays
 from .rows import step_arrays, team_rows
@@ -127,17 +128,11 @@ class NetworkParts:
         """Member ``i``'s trained policy as checkpoint entries (:func:`policy_entries`)."""
         return policy_entries(self.net.member_state(i), self.net.widths[i])
 
-    def checkpoint_entries(self, kind: str, config: TrainConfig) -> dict:
-        """The checkpoint entries of one simulation of engine ``kind``: the kind, the agent,
-        the config, member 0's policy and every part's state as its ``training`` (the engine
-        adds its ``worlds``)."""
-        return {
-            "kind": kind,
-            "agent": config.agent,
-            "config": config.to_dict(),
-            **self.policy_entries(),
-            "training": self.state_dict(),
-        }
+    def checkpoint_entries(self, kind: str, config: TrainConfig, worlds: dict) -> dict:
+        """The checkpoint entries of one simulation of engine ``kind``
+        (:func:`~trainers.runs.checkpoint.run_entries`): member 0's policy, every part's
+        state as its ``training``, and ``worlds`` (the env's snapshot)."""
+        return run_entries(kind, config, self.policy_entries(), self.state_dict(), worlds)
 
     def learn(self, steps: TensorDictBase, truncation_as_terminal: bool) -> StepArrays:
         """The learning step after a collector batch, for every engine: store the team rows of

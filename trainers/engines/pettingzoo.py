@@ -86,7 +86,7 @@ def train(
         return arrays
 
     def entries() -> dict:
-        return {**parts.checkpoint_entries(KIND, config), "worlds": world.snapshot()}
+        return parts.checkpoint_entries(KIND, config, world.snapshot())
 
     learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
     wall = run_worlds(config, run, collector, learning, log, logger, resume)

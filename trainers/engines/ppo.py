@@ -41,6 +41,7 @@ from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..keys import EPSILON_KEY, EXPLORATION_SEED, OBS_KEY
 from ..network import policy_entries, robot_ids
 from ..q_learner import NonFiniteLoss
+from ..runs.checkpoint import run_entries
 from ..runs.rundir import RunDir
 from ..worlds import ManyMapsSpec, WorldSpec
 from .batched_env import BatchedEnv
@@ -161,22 +162,21 @@ def train(
         return step_arrays(batch.transpose(0, 1) if many else batch.unsqueeze(1))
 
     def entries() -> dict:
-        return {
-            "kind": KIND,
-            "agent": config.agent,
-            "config": config.to_dict(),
-            **policy_entries(learner.actor_net.member_state(0), learner.actor_net.widths[0]),
-            "training": {"learner": learner.state_dict(), "episodes": log.log.state_dict()},
-            "worlds": env.snapshot() if many else world.snapshot(),
-        }
+        net = learner.actor_net
+        return run_entries(
+            KIND, config, policy_entries(net.member_state(0), net.widths[0]),
+            {"learner": learner.state_dict(), "episodes": log.log.state_dict()},
+            env.snapshot() if many else world.snapshot(),
+        )  # fmt: skip
 
     parts = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
     total = run_worlds(config, run, collector, parts, log, logger, resume, epsilon=False)
     if config.layouts is not None:
         net = learner.actor_net
         return layouts_summary(
-            KIND, config, net.member(0), net.layers, learner.updates, log.env_steps, total, env
-        )
+            KIND, config, net.member(0), net.layers, learner.updates, log.env_steps, total,
+            env.levels,
+        )  # fmt: skip
     return _summary(config, world, learner, log.logged_env_steps, total)
 
 

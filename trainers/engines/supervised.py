@@ -43,6 +43,7 @@ from ..keys import LAYOUT_SEED, NETWORK_SEED, REPLAY_SEED
 from ..memory import make_memory
 from ..network import policy_entries
 from ..q_networks import make_q_network
+from ..runs.checkpoint import run_entries
 from ..runs.rundir import RunDir
 from ..worlds import ManyMapsSpec
 from .episode_log import StepArrays, WorldsLog, one_episode
@@ -194,13 +195,6 @@ class LevelBatches:
         """Nothing to stop (a collector's method)."""
 
 
-class _Worlds:
-    """What :func:`layouts_summary` reads of a run's worlds: their level draws."""
-
-    def __init__(self, levels: LevelDraws) -> None:
-        self.levels = levels
-
-
 def train(
     config: TrainConfig,
     run: RunDir,
@@ -227,21 +221,18 @@ def train(
         return steps
 
     def entries() -> dict:
-        return {
-            "kind": KIND,
-            "agent": config.agent,
-            "config": config.to_dict(),
-            **policy_entries(learner.net.member_state(0), learner.width),
-            "training": {"learner": learner.state_dict(), "episodes": log.log.state_dict()},
-            "worlds": {"levels": learner.levels.state_dict()},
-        }
+        return run_entries(
+            KIND, config, policy_entries(learner.net.member_state(0), learner.width),
+            {"learner": learner.state_dict(), "episodes": log.log.state_dict()},
+            {"levels": learner.levels.state_dict()},
+        )  # fmt: skip
 
     parts = WorldsLearner(learn, entries, learner.finite, lambda: learner.updates)
     wall = run_worlds(config, run, batches, parts, log, logger, resume, epsilon=False)
     net = learner.net
     return layouts_summary(
         KIND, config, net.member(0), net.layers, learner.updates, log.env_steps, wall,
-        _Worlds(learner.levels),
+        learner.levels,
     )  # fmt: skip
 
 

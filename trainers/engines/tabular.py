@@ -28,6 +28,7 @@ from warehouse.tables import compile_transitions
 
 from ..config import ConfigError, TrainConfig
 from ..evaluation import make_summary, run_greedy_episode
+from ..runs.checkpoint import run_entries
 from ..runs.rundir import RunDir
 from ..schedule import ThesisSchedule
 from .episode_log import StepArrays, WorldsLog, one_episode
@@ -129,17 +130,13 @@ class TableEpisodes:
         self.rng.bit_generator.state = training["rng"]
         self.schedule.load_state_dict(training["schedule"])
 
-    def entries(self) -> dict:
-        """The checkpoint's policy and training entries."""
-        return {
-            "q_table": torch.from_numpy(self.q.copy()),
-            "tried": torch.from_numpy(self.tried.copy()),
-            "training": {
-                "rng": self.rng.bit_generator.state,
-                "schedule": self.schedule.state_dict(),
-            },
-            "worlds": None,  # an episode is never cut by a checkpoint
-        }
+    def entries(self) -> tuple[dict, dict, None]:
+        """The checkpoint's policy, training and worlds entries (no worlds: an episode is never
+        cut by a checkpoint)."""
+        policy = {"q_table": torch.from_numpy(self.q.copy()),
+                  "tried": torch.from_numpy(self.tried.copy())}  # fmt: skip
+        training = {"rng": self.rng.bit_generator.state, "schedule": self.schedule.state_dict()}
+        return policy, training, None
 
     def __iter__(self):
         while True:
@@ -203,8 +200,7 @@ def train(
         return steps
 
     def entries() -> dict:
-        return {"kind": KIND, "agent": config.agent, "config": config.to_dict(),
-                **episodes.entries()}  # fmt: skip
+        return run_entries(KIND, config, *episodes.entries())
 
     def finite() -> bool:
         return bool(np.isfinite(episodes.q).all())

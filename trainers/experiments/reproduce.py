@@ -212,7 +212,7 @@ def _run_group(
     engine (:func:`.ppo_rows.run_ppo_simulation`), with ``ppo_agent``'s settings."""
     from ..engines.batched import SimulationSpec, train_simulations
     from ..network import policy_entries
-    from ..runs.checkpoint import save_checkpoint
+    from ..runs.checkpoint import run_entries, save_checkpoint
     from ..runs.scalars import log_scalars
 
     table = suite(suite_name, maps)
@@ -263,13 +263,14 @@ def _run_group(
         simulation = config.replace(map=world.map, vision=world.vision, seed=seed)
         save_checkpoint(
             sim_file(Path(out), experiment, seed, ".pt"),
-            {
-                "kind": "batched",
-                "agent": simulation.agent,
-                "config": simulation.to_dict(),
-                **policy_entries(result.network, result.layers[0]),
-                "training": None,  # a policy-only checkpoint: the simulation has finished
-                "worlds": None,
+            {  # a policy-only checkpoint (no training, no worlds): the simulation has finished
+                **run_entries(
+                    "batched",
+                    simulation,
+                    policy_entries(result.network, result.layers[0]),
+                    None,
+                    None,
+                ),  # fmt: skip
                 "episodes": len(result.rows),
                 "unlogged": [],
                 "wall_s": result.wall_s,

@@ -54,6 +54,22 @@ class CheckpointError(ValueError):
 PAUSE_ENV = "WAREHOUSE_CHECKPOINT_PAUSE_S"
 
 
+def run_entries(kind: str, config: Any, policy: dict, training: Any, worlds: Any) -> dict:
+    """The entries of the current layout that say who wrote a checkpoint and what it holds:
+    ``kind``, ``agent`` and ``config`` (of ``config``, a ``TrainConfig``), the ``policy``
+    entries (``n_inputs`` and ``network``, or ``q_table`` and ``tried``), ``training`` and
+    ``worlds``; :func:`~trainers.engines.worlds_loop.run_worlds` adds the episode count,
+    the unlogged episodes and the wall time."""
+    return {
+        "kind": kind,
+        "agent": config.agent,
+        "config": config.to_dict(),
+        **policy,
+        "training": training,
+        "worlds": worlds,
+    }
+
+
 def previous_path(path: Path) -> Path:
     """Where the checkpoint before the latest one is kept (the fallback)."""
     return Path(path).with_name(Path(path).stem + ".prev" + Path(path).suffix)
