@@ -33,6 +33,7 @@ from . import __version__
 from .ceiling import gamma_ceiling
 from .env import WarehouseEnv
 from .episodes import run_episode
+from .fleet_ceiling import GammaBracket, fleet_gamma_bracket
 from .fleet_solver import FleetSolution
 from .generator import generate_map, generated_text, parse_size
 from .layouts import SPLITS, layout_source
@@ -135,7 +136,10 @@ def _team_summary(plan: FleetSolution) -> str:
         f"{count(plan.n_pieces, 'piece')}"
     )
     if not plan.exact:
-        line += f" (not proven optimal: the optimum is at most {plan.bound:g})"
+        line += (
+            f" (not proven optimal: the optimum lies in [{plan.lower:g}, {plan.upper:g}], "
+            f"found by {plan.method})"
+        )
     return line
 
 
@@ -207,24 +211,35 @@ def _solve(layout: Layout, args: argparse.Namespace) -> None:
     plan = solve(layout, collect=args.collect, capacity=args.capacity)
     ceiling = None
     if args.gamma is not None:
-        ceiling = gamma_ceiling(
-            layout, _gamma(args.gamma), collect=args.collect, capacity=args.capacity
-        )
+        ceiling = _ceiling_or_bracket(layout, _gamma(args.gamma), args)
     if isinstance(plan, FleetSolution):
         if args.json:
             data = plan.as_dict()
-            keys = ("steps", "return", "actions", "makespan", "sum_of_steps", "exact", "bound")
+            keys = (
+                "steps", "return", "actions", "makespan", "sum_of_steps", "exact", "bound",
+                "lower", "upper", "method",
+            )  # fmt: skip
             data = {key: data[key] for key in keys}
-            if ceiling is not None:
+            if isinstance(ceiling, GammaBracket):
+                data["ceiling"] = {k: v for k, v in ceiling.as_dict().items() if k != "actions"}
+            elif ceiling is not None:
                 data["ceiling"] = {
                     key: ceiling.as_dict()[key]
                     for key in ("return", "makespan", "pieces", "result", "discounted_return")
                 }
+                data["ceiling"].update(exact=True, discounted_upper=ceiling.discounted_return)
             print(json.dumps(data))
         else:
             print(_team_summary(plan))
             print("\n".join(_robot_lines(plan)))
-            if ceiling is not None:
+            if isinstance(ceiling, GammaBracket):
+                print(
+                    f"gamma {ceiling.gamma:g} ceiling (team): too large to compute; its "
+                    f"discounted team return lies in [{ceiling.lower:.2f}, {ceiling.upper:.2f}] "
+                    f"(the plan above: makespan {count(ceiling.makespan, 'step')}, team return "
+                    f"{ceiling.total_return:g})"
+                )
+            elif ceiling is not None:
                 print(
                     f"gamma {ceiling.gamma:g} ceiling (team): makespan "
                     f"{count(ceiling.makespan, 'step')}, team return {ceiling.total_return:g}, "
@@ -252,6 +267,17 @@ def _solve(layout: Layout, args: argparse.Namespace) -> None:
                 f"{ceiling.total_return:g}, {count(ceiling.pieces, 'piece')} of "
                 f"{layout.n_pieces}, {ceiling.result.value}"
             )
+
+
+def _ceiling_or_bracket(layout: Layout, gamma: float, args: argparse.Namespace):
+    """The gamma ceiling; for a fleet too large for its search, the bracket of its
+    discounted return (:func:`warehouse.fleet_ceiling.fleet_gamma_bracket`)."""
+    try:
+        return gamma_ceiling(layout, gamma, collect=args.collect, capacity=args.capacity)
+    except SolverError:
+        if layout.n_robots == 1 or args.capacity is not None:
+            raise
+        return fleet_gamma_bracket(layout, gamma, collect=args.collect)
 
 
 def cmd_generate(args: argparse.Namespace) -> None:

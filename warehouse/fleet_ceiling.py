@@ -148,6 +148,67 @@ def fleet_gamma_ceiling(
 _REFUSED: dict[tuple, str] = {}
 
 
+@dataclass(frozen=True)
+class GammaBracket:
+    """Where a fleet's gamma ceiling is not computed: an interval for its objective, the
+    discounted team return ``sum_t gamma^t R_t`` of the discounted-optimal plan."""
+
+    gamma: float
+    lower: float
+    """The discounted team return of ``actions``, a real plan: at most the ceiling's."""
+    upper: float
+    """A proven upper bound on the ceiling's discounted team return: ``U`` of the start, the
+    best split of the pieces among lone robots each earning its exact discounted value."""
+    total_return: float
+    """The undiscounted team return of ``actions`` (the team solver's best plan)."""
+    makespan: int
+    pieces: int
+    actions: tuple[tuple[int, ...], ...]
+
+    def as_dict(self) -> dict:
+        return {
+            "gamma": self.gamma,
+            "exact": False,
+            "discounted_return": self.lower,
+            "discounted_upper": self.upper,
+            "return": self.total_return,
+            "makespan": self.makespan,
+            "pieces": self.pieces,
+            "actions": [list(a) for a in self.actions],
+        }
+
+
+def fleet_gamma_bracket(
+    layout: Layout, gamma: float, rewards: Rewards = Rewards(), collect: str = "step"
+) -> GammaBracket:
+    """An interval for the gamma ceiling's discounted team return, for fleets past the exact
+    search (any robot count the team solver takes): the discounted return of the team
+    solver's plan (:func:`~warehouse.fleet_solver.solve_fleet`, prioritised planning past six
+    robots) and the bound ``U`` of the start (the module docstring says why it holds).
+    Raises :class:`~warehouse.values.SolverError` as :func:`fleet_gamma_ceiling` does for the
+    rewards and the gamma."""
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
+        raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
+    check_fleet_rewards(rewards)
+    if rewards.delivery < 0 or rewards.energy > 0:
+        raise SolverError("the fleet's gamma ceiling needs delivery >= 0 and energy <= 0")
+    plan = solve_fleet(layout, rewards, collect=collect)
+    played = _replay(layout, [np.asarray(a) for a in plan.actions], rewards, gamma, collect)
+    search = _CeilingSearch(layout, rewards, gamma, collect)
+    starts = search.cell_index[tuple(np.array(layout.starts).T)]
+    codes = np.sort(starts * search.slots)[None, :]
+    upper = float(search.upper(codes, np.zeros(1, dtype=np.int64))[0])
+    return GammaBracket(
+        gamma=float(gamma),
+        lower=played.discounted,
+        upper=max(upper, played.discounted),
+        total_return=played.total,
+        makespan=played.makespan,
+        pieces=played.pieces,
+        actions=tuple(tuple(int(x) for x in a) for a in played.actions),
+    )
+
+
 @lru_cache(maxsize=32)
 def _fleet_ceiling(
     layout, gamma, rewards, max_steps, max_states, collect, max_moves
@@ -426,4 +487,11 @@ def _lone_values(table, gamma: float) -> np.ndarray:
     return value[:, (cells[:, None] << p) + gone[None, :]].transpose(1, 0, 2)
 
 
-__all__ = ["MAX_CEILING_MOVES", "MAX_CEILING_STATES", "FleetCeiling", "fleet_gamma_ceiling"]
+__all__ = [
+    "MAX_CEILING_MOVES",
+    "MAX_CEILING_STATES",
+    "FleetCeiling",
+    "GammaBracket",
+    "fleet_gamma_bracket",
+    "fleet_gamma_ceiling",
+]

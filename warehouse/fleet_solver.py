@@ -35,13 +35,15 @@ compared exactly, otherwise up to rounding at 1e-9.
 When the search would hold more than ``max_states`` joint states it stops. The highest key
 still open is then a proven upper bound on the team return (every unexplored plan passes
 an open state, and keys only fall along a plan), and a beam search over the same rules
-(the ``beam_width`` best states by ``g + U`` at each step) supplies a plan: the solution
-then says ``exact=False`` and gives both.
+(the ``beam_width`` best states by ``g + U`` at each step) supplies a plan, and so does
+prioritised planning (:mod:`warehouse.fleet_planner`); the better one is kept. The solution
+then says ``exact=False`` and gives the interval: ``lower``, the plan's return, and ``upper``,
+the bound.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from itertools import product
 from math import comb
@@ -49,6 +51,7 @@ from math import comb
 import numpy as np
 
 from . import rules
+from .fleet_planner import plan_fleet
 from .tables import StateSpaceTooLarge, compile_transitions
 from .types import Layout, Rewards, State
 from .values import SolverError, best_split, best_values
@@ -67,7 +70,8 @@ MAX_FLEET_ROBOTS = 8
 MAX_EXACT_ROBOTS = 6
 GREEDY_ACTIONS = 2
 #: States per step of that greedy beam (``fleet_8``: a plan of 1,482 against the bound 1,502
-#: in about 3 s here; the full beam of width 4 finds 1,500 in 200 s).
+#: in about 3 s here; the full beam of width 4 finds 1,500 in 200 s, and prioritised planning,
+#: tried beside it, 1,500 in under 1 s: :mod:`warehouse.fleet_planner`).
 GREEDY_BEAM_WIDTH = 8
 #: The bound's table of robot pairs: at most this many entries (free cells^2 x 2^pieces) and
 #: this much work to build (free cells^2 x 3^pieces).
@@ -105,6 +109,25 @@ class FleetSolution:
     """A proven upper bound on the team optimum; ``total_return`` when ``exact``."""
     states: int
     """Joint states the exact search held (a measure of its work)."""
+    method: str = "search"
+    """What found the plan: ``"search"`` (the exact search), ``"beam"`` (its beam search,
+    when the exact one stops) or ``"prioritised"`` (:mod:`warehouse.fleet_planner`)."""
+
+    @property
+    def lower(self) -> float:
+        """A proven lower bound on the team optimum: the return of the plan in ``actions``."""
+        return self.total_return
+
+    @property
+    def upper(self) -> float:
+        """A proven upper bound on the team optimum (``bound``); equal to ``lower`` when
+        ``exact``."""
+        return self.bound
+
+    @property
+    def gap(self) -> float:
+        """``upper - lower``: how far the plan may be from the optimum (0 when exact)."""
+        return self.bound - self.total_return
 
     @property
     def steps(self) -> int:
@@ -124,6 +147,9 @@ class FleetSolution:
             "sum_of_steps": self.sum_of_steps,
             "exact": self.exact,
             "bound": self.bound,
+            "lower": self.total_return,
+            "upper": self.bound,
+            "method": self.method,
             "pieces": self.pieces,
             "returns": list(self.returns),
         }
@@ -164,18 +190,46 @@ def solve_fleet(
 @lru_cache(maxsize=32)
 def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: int, collect: str):
     search = _FleetSearch(layout, rewards, collect)
-    if layout.n_robots > MAX_EXACT_ROBOTS:  # 4^n joint moves per state: bound and greedy beam
+    if layout.n_robots > MAX_EXACT_ROBOTS:  # 4^n joint moves per state: bound and plans
         bound = float(search.upper(search.start()[0], search.start()[1])[0])
         path, value = search.beam(min(beam_width, GREEDY_BEAM_WIDTH), greedy=True)
-        return search.solution(path, value, exact=value >= bound, bound=max(bound, value))
+        plan = search.solution(path, value, exact=False, bound=bound)
+        return _best_plan(plan, layout, rewards, collect)
     found = search.astar(max_states)
     if found is not None:
         path, value = found
         return search.solution(path, value, exact=True, bound=value)
     bound = search.open_bound
     path, value = search.beam(max(32, min(beam_width, BEAM_WORLDS >> 2 * layout.n_robots)))
-    exact = value >= bound  # the beam's plan may meet the bound: then it is optimal too
-    return search.solution(path, value, exact=exact, bound=max(bound, value))
+    plan = search.solution(path, value, exact=False, bound=bound)
+    return _best_plan(plan, layout, rewards, collect)
+
+
+def _best_plan(
+    beam: FleetSolution, layout: Layout, rewards: Rewards, collect: str
+) -> FleetSolution:
+    """The better of the beam's plan and prioritised planning's
+    (:func:`warehouse.fleet_planner.plan_fleet`), with the bound; ``exact`` where the plan
+    meets the bound."""
+    planned = plan_fleet(layout, rewards, collect)
+    best = beam
+    if planned is not None and planned.total_return > beam.total_return:
+        best = FleetSolution(
+            actions=planned.actions,
+            total_return=planned.total_return,
+            makespan=len(planned.actions),
+            sum_of_steps=int(sum(planned.robot_steps)),
+            pieces=planned.pieces,
+            n_pieces=layout.n_pieces,
+            returns=planned.returns,
+            robot_steps=planned.robot_steps,
+            exact=False,
+            bound=beam.bound,
+            states=beam.states,
+            method="prioritised",
+        )
+    bound = max(best.bound, best.total_return)
+    return replace(best, exact=best.total_return >= bound, bound=bound)
 
 
 class _FleetSearch:
@@ -494,6 +548,7 @@ class _FleetSearch:
             exact=exact,
             bound=float(bound),
             states=self.states,
+            method="search" if exact else "beam",
         )
 
 
