@@ -14,6 +14,8 @@ from pathlib import Path
 import torch
 
 from .config import NETWORK_AGENTS, ConfigError, TrainConfig
+from warehouse.cli import interruption_in
+
 from .errors import Interrupted, require_tensorboard, resume_hint
 from .evaluation import optimal_entry
 from .kinds import kind_of
@@ -82,6 +84,10 @@ def _run_new(config: TrainConfig, run: RunDir, world) -> TrainResult:
         raise
     except KeyboardInterrupt as stop:
         raise _with_hint(stop, run) from None
+    except Exception as error:  # a library's error while it handled the Ctrl-C: a stop
+        if interruption_in(error) is None:
+            raise
+        raise _with_hint(interruption_in(error), run) from None
 
 
 def _deterministic() -> None:
@@ -161,6 +167,10 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None, note=Non
         return _run(config, run, world, state)
     except KeyboardInterrupt as stop:
         raise _with_hint(stop, run) from None
+    except Exception as error:  # a library's error while it handled the Ctrl-C: a stop
+        if interruption_in(error) is None:
+            raise
+        raise _with_hint(interruption_in(error), run) from None
 
 
 def _with_hint(stop: KeyboardInterrupt, run: RunDir) -> KeyboardInterrupt:

@@ -577,18 +577,33 @@ def _main(argv: Sequence[str] | None) -> int:
             error = f"{error} ({why})"
         print(f"warehouse: error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    except ValueError as error:  # MapError, SolverError, bad arguments of the library
-        print(f"warehouse: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as error:
-        print(f"warehouse: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
-    except ArithmeticError as error:  # a computation that diverged, e.g. a plugin's training
-        print(f"warehouse: error: {error}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt as stop:
         return _interrupted(getattr(stop, "hint", None))
+    except Exception as error:
+        stop = interruption_in(error)
+        if stop is not None:  # a library's error while it handled the Ctrl-C: a stop
+            return _interrupted(getattr(stop, "hint", None))
+        if isinstance(error, (ValueError, OSError)):  # MapError, SolverError, bad arguments
+            print(f"warehouse: error: {error}", file=sys.stderr)
+            return EXIT_USAGE
+        if isinstance(error, ArithmeticError):  # a computation that diverged (a training)
+            print(f"warehouse: error: {error}", file=sys.stderr)
+            return 1
+        raise
     return status if isinstance(status, int) else 0
+
+
+def interruption_in(error: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C (or SIGTERM, raised as one) that ``error`` was raised while handling, if
+    any: a library that catches every exception can turn the interruption into its own error
+    (a TorchRL loss does, leaving its target network's parameters), which is still a stop."""
+    seen: set[int] = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return None
 
 
 def _interrupted(hint: str | None = None) -> int:

@@ -476,3 +476,44 @@ def test_the_supervised_learner_killed_resumes_exactly(tmp_path, cli):
     args = ["train", *SUPERVISED_ARGS, "--episodes", "100", "--checkpoint-every", "5"]
     snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
     assert 0 < snapshot["episodes"] < 100 and snapshot["kind"] == "supervised"
+
+
+def test_a_ctrl_c_that_a_torchrl_loss_turns_into_its_own_error_is_still_a_stop():
+    """A Ctrl-C (or SIGTERM) that lands in the target network's forward pass of TorchRL's
+    DQN loss leaves it as a RuntimeError from the context manager that holds the target
+    parameters (it once printed a traceback where ``warehouse: terminated`` belonged): the
+    command line finds the interruption in the error's context."""
+    from tensordict import TensorDict
+    from torchrl.data import OneHot
+    from torchrl.modules import QValueActor
+    from torchrl.objectives import DQNLoss
+
+    from warehouse.cli import interruption_in
+
+    class StopsWhenArmed(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.layer, self.armed = torch.nn.Linear(3, 4), False
+
+        def forward(self, x):
+            if self.armed:
+                raise KeyboardInterrupt
+            return self.layer(x)
+
+    net = StopsWhenArmed()
+    loss = DQNLoss(QValueActor(net, in_keys=["observation"], spec=OneHot(4)),
+                   action_space="one-hot", delay_value=True)  # fmt: skip
+    zeros = torch.zeros(5, 1, dtype=torch.bool)
+    batch = TensorDict({
+        "observation": torch.randn(5, 3),
+        "action": torch.nn.functional.one_hot(torch.randint(4, (5,)), 4),
+        ("next", "observation"): torch.randn(5, 3), ("next", "reward"): torch.randn(5, 1),
+        ("next", "done"): zeros, ("next", "terminated"): zeros,
+    }, [5])  # fmt: skip
+    loss(batch)
+    net.armed = True
+    with pytest.raises(Exception) as caught:
+        loss(batch)
+    assert not isinstance(caught.value, KeyboardInterrupt), "TorchRL raises its own error"
+    assert isinstance(interruption_in(caught.value), KeyboardInterrupt)
+    assert interruption_in(ValueError("a plain error")) is None
