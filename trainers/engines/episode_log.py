@@ -35,9 +35,18 @@ class EpisodeRow:
     """Moves refused because of another robot, summed over the robots (0 for one robot)."""
 
     def as_metrics(self) -> dict:
-        row = asdict(self)
-        row["return"] = row.pop("total_return")
-        return row
+        """The row as ``metrics.csv`` names its fields (``return`` for ``total_return``)."""
+        return {
+            "episode": self.episode,
+            "return": self.total_return,
+            "steps": self.steps,
+            "pieces": self.pieces,
+            "reached_goal": self.reached_goal,
+            "epsilon": self.epsilon,
+            "mean_loss": self.mean_loss,
+            "env_steps": self.env_steps,
+            "robot_blocks": self.robot_blocks,
+        }
 
 
 class StepArrays(NamedTuple):
@@ -181,12 +190,17 @@ def log_ended(ended, run, logger, progress, updates: int, wall) -> None:
     simulation): each row, with ``wall()`` (the run's wall time so far), goes to the run's
     ``metrics.csv``, to TensorBoard (``logger``, may be None; at ``updates``) and to the
     progress display (:meth:`WorldsLog.write`'s last step, for every engine in the one loop)."""
+    if not ended:
+        return
+    now = wall()  # one wall time for the batch's rows: they ended in the same batch
+    rows = []
     for _, row in ended:
         metrics = row.as_metrics()
-        metrics["wall_s"] = wall()
-        run.log_episode(metrics)
+        metrics["wall_s"] = now
+        rows.append(metrics)
         log_scalars(logger, metrics, updates)
         progress.update(metrics)
+    run.log_episodes(rows)
 
 
 class WorldsLog:

@@ -146,8 +146,14 @@ class RunDir:
 
     def log_episode(self, row: dict[str, Any]) -> None:
         """Append one episode's row to ``metrics.csv`` and flush it to disk."""
+        self.log_episodes([row])
+
+    def log_episodes(self, rows: list[dict[str, Any]]) -> None:
+        """Append episode rows to ``metrics.csv`` in one write, flushed to disk."""
         buffer = io.StringIO()
-        csv.writer(buffer).writerow([_cell(row[name]) for name in METRIC_FIELDS])
+        writer = csv.writer(buffer)
+        for row in rows:
+            writer.writerow([_cell(row[name]) for name in METRIC_FIELDS])
         with open(self.metrics_file, "a", newline="") as handle:
             handle.write(buffer.getvalue())
             handle.flush()
