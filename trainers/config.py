@@ -485,19 +485,26 @@ class TrainConfig:
         if self.layouts is None:
             self._no_layout_fields()
             return
-        if self.agent not in ("dqn", "ippo", "supervised"):
+        if self.agent not in NETWORK_AGENTS + PPO_AGENTS + ("supervised",):
             raise ConfigError(
-                f"layouts trains agent = dqn, ippo or supervised (one robot); got agent = "
-                f"{self.agent}"
+                f"layouts trains agent = {', '.join(NETWORK_AGENTS + PPO_AGENTS)} or "
+                f"supervised; got agent = {self.agent}"
             )
         try:
             source = warehouse.layout_source(self.layouts)
         except (ValueError, warehouse.MapError) as error:
             raise ConfigError(f"layouts: {error}") from None
-        if source.n_robots != 1:
+        if source.n_robots != 1 and self.agent == "supervised":
             raise ConfigError(
-                f"layouts {source.spec} have {source.n_robots} robots; runs on many maps train "
-                "one robot"
+                f"layouts {source.spec} have {source.n_robots} robots; agent = supervised "
+                "learns one robot's optimal action values"
+            )
+        if source.n_robots != 1 and self.mixing_state == "world" and self.agent in (
+            "qmix", "mappo"
+        ):  # fmt: skip
+            raise ConfigError(
+                f"mixing_state = 'world' is not built for layout sources (layouts "
+                f"{source.spec}); use mixing_state = 'compact' or 'observations'"
             )
         if self.observation == "thesis" and not _one_map(source):
             raise ConfigError(

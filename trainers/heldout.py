@@ -23,6 +23,7 @@ from warehouse.episodes import run_episodes
 from warehouse.layouts import GeneratorSource, LayoutSource
 
 from .config import ConfigError, TrainConfig
+from .network import robot_ids, with_robot_ids
 
 
 def heldout_layouts(source: LayoutSource, split: str, count: int) -> list[warehouse.Layout]:
@@ -42,6 +43,7 @@ def misfits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> dict[st
     if config.observation == "thesis":  # the maps it trained on, and only those
         trained = [config.map] if config.layouts is None else config.layouts
         own = {layout.rows for layout in warehouse.layout_source(trained).first(10**6)}
+    robots = trained_robots(config)
     found = {}
     for layout in layouts:
         if config.observation == "thesis" and layout.rows not in own:
@@ -50,8 +52,10 @@ def misfits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> dict[st
                 "(its pieces array and position) is tied to that map, other layouts need a "
                 "run with observation = agnostic"
             )
-        elif layout.n_robots != 1:
-            found[layout.name] = f"{layout.name} has {layout.n_robots} robots; the run trained one"
+        elif layout.n_robots != robots:
+            found[layout.name] = (
+                f"{layout.name} has {layout.n_robots} robot(s); the run trained {robots}"
+            )
         elif config.observation == "agnostic" and (
             layout.height > limits[0] or layout.width > limits[1] or (layout.n_pieces > limits[2])
         ):
@@ -61,6 +65,16 @@ def misfits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> dict[st
                 f"{config.observation_max})"
             )
     return found
+
+
+def trained_robots(config: TrainConfig) -> int:
+    """The robots of the worlds the run trained on: its layout source's, or its map's (or
+    ``n_robots``)."""
+    if config.n_robots is not None:
+        return int(config.n_robots)
+    if config.layouts is not None:
+        return warehouse.layout_source(config.layouts).n_robots
+    return warehouse.load_map(config.map).n_robots
 
 
 def check_fits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> None:
@@ -95,7 +109,8 @@ def evaluate_layouts(
         )
         for layout in layouts
     ]
-    episodes = run_episodes(worlds, _greedy(net), [0] * len(worlds))
+    ids = robot_ids(config.agent_id, trained_robots(config))
+    episodes = run_episodes(worlds, _greedy(net, ids), [0] * len(worlds))
     rows = []
     for layout, world, episode in zip(layouts, worlds, episodes):
         optimum = warehouse.solve(layout, world.rewards, collect=config.collect)
@@ -125,13 +140,18 @@ def evaluate_layouts(
     }
 
 
-def _greedy(net: torch.nn.Module):
+def _greedy(net: torch.nn.Module, ids: int = 0):
     """Every env's robots in one network call: ``[k, D]`` stacked observations (k robots over
-    the envs, in order) to ``[k, A]`` values, each robot's argmax back to its env's dict."""
+    the envs, in order) to ``[k, A]`` values, each robot's argmax back to its env's dict.
+    ``ids``: the robot count of a network trained with ``agent_id`` (each observation gets
+    its robot's one-hot index appended), else 0."""
 
     def act(envs: list, observations: list[dict]) -> list[dict]:
         robots = [(i, a) for i, obs in enumerate(observations) for a in obs]
         x = torch.as_tensor(np.stack([observations[i][a] for i, a in robots]))
+        if ids:
+            index = torch.tensor([envs[i].possible_agents.index(a) for i, a in robots])
+            x = with_robot_ids(x, ids, index)
         with torch.no_grad():
             chosen = net(x).argmax(dim=-1).tolist()
         actions: list[dict] = [{} for _ in observations]
@@ -142,4 +162,4 @@ def _greedy(net: torch.nn.Module):
     return act
 
 
-__all__ = ["check_fits", "evaluate_layouts", "heldout_layouts"]
+__all__ = ["check_fits", "evaluate_layouts", "heldout_layouts", "trained_robots"]

@@ -142,8 +142,10 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
         raise CheckpointError(f"{path}: network weights do not fit ({reason})") from None
     from .worlds import WorldSpec
 
-    if config.layouts is not None:  # many maps: one robot
-        robots = 1
+    if config.layouts is not None:  # many maps: the source's robots
+        from warehouse import layout_source
+
+        robots = layout_source(config.layouts).n_robots
     else:
         robots = config.n_robots or (layout or WorldSpec.of(config).layout()).n_robots
     module = net.member(0)

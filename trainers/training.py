@@ -13,9 +13,9 @@ from pathlib import Path
 
 import torch
 
-from .config import NETWORK_AGENTS, ConfigError, TrainConfig
 from warehouse.cli import interruption_in
 
+from .config import NETWORK_AGENTS, ConfigError, TrainConfig
 from .errors import Interrupted, require_tensorboard, resume_hint
 from .evaluation import optimal_entry
 from .kinds import kind_of

@@ -104,7 +104,8 @@ class WorldSpec:
 
 @dataclass(frozen=True)
 class ManyMapsSpec:
-    """The worlds of a many-maps run (``TrainConfig.layouts``): ``envs`` one-robot worlds,
+    """The worlds of a many-maps run (``TrainConfig.layouts``): ``envs`` worlds (of the
+    source's robots: one, or a fleet's),
     each episode a level of ``layouts``' training split (:mod:`trainers.engines.levels`),
     observed with the run's observation settings; ``seed`` is the run's (the levels and the
     pieces' moves come from ``seed + LAYOUT_SEED``); ``episodes_started``, the most episodes

@@ -52,6 +52,18 @@ def weights(run_dir) -> dict:
     return load_checkpoint(run_dir)["network"]
 
 
+def tensors(tree, prefix: str = "") -> dict[str, torch.Tensor]:
+    """Every tensor of a nested checkpoint, by its path."""
+    if isinstance(tree, torch.Tensor):
+        return {prefix: tree}
+    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(
+        tree, (list, tuple)) else ()  # fmt: skip
+    found = {}
+    for key, value in items:
+        found.update(tensors(value, f"{prefix}/{key}"))
+    return found
+
+
 def test_unlimited_levels_are_training_seeds_never_test_ones_and_a_prefix_of_longer_runs():
     source = layout_source("generated:5-7x5-7:p1-4:w0.2")
     draws = LevelDraws(source, worlds=4, episodes=300, seed=7)
@@ -226,8 +238,14 @@ def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
     assert code == 2 and len(lines) == 1 and "not the map this run trained on" in lines[0]
     code, out, err = cli("evaluate", thesis, "--json")
     assert code == 0 and json.loads(out)["episodes"] == 1, err
-    code, _, err = cli("train", "--layouts", "fleet_3", "--observation", "agnostic")
-    assert code == 2 and "fleet_3 have 3 robots; runs on many maps train one robot" in err
+    code, _, err = cli("train", "--agent", "supervised", "--layouts", "fleet_3",
+                       "--observation", "agnostic")  # fmt: skip
+    assert code == 2 and "agent = supervised learns one robot's optimal action values" in err
+    code, _, err = cli("train", "--agent", "qmix", "--mixing-state", "world", "--layouts",
+                       "fleet_3", "--observation", "agnostic")  # fmt: skip
+    assert code == 2 and "mixing_state = 'world' is not built for layout sources" in err
+    code, _, err = cli("evaluate", run, "--layouts", "fleet_3")  # a one-robot run
+    assert code == 2 and "fleet_3 has 3 robot(s); the run trained 1" in err
     code, _, err = cli("train", "--layouts", TINY, "--observation", "agnostic", "--envs", "0")
     assert code == 2 and err.strip() == "warehouse: error: envs must be an integer >= 1, got 0"
 
@@ -283,3 +301,64 @@ def test_a_generalist_is_watched_and_a_map_too_large_is_skipped(tmp_path, cli):
         "warehouse: warning: --render human shows nothing: matplotlib's backend is 'agg' (no "
         "display); use --render ansi or --gif FILE, or set MPLBACKEND to a window backend"
     ]
+
+
+FLEET_LAYOUTS = "generated:4x5:p1-2:r2:w0.1"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["qmix", "mappo"])
+def test_a_team_learner_on_fleet_layouts_extends_exactly_and_is_graded_by_the_team(tmp_path, agent):
+    """A layout source of two-robot levels (each world a new level every episode): QMIX (the
+    many-maps engine's team rows) and MAPPO (the batched actor-critic, its central critic
+    over both robots) train on it; a run extended with ``--resume --episodes`` ends as the
+    longer run, metrics and weights; the summary grades the greedy team on validation
+    layouts against each one's team optimum."""
+    fields = dict(agent=agent, layouts=FLEET_LAYOUTS, observation="agnostic",
+                  observation_max="4x5:p2", envs=4, episodes=30, batch_size=32,
+                  hidden=16, max_steps=25, checkpoint_every=10, quiet=True,
+                  plot=False)  # fmt: skip
+    if agent == "qmix":
+        fields.update(update_every=4, buffer_size=200)
+    else:
+        fields.update(frames_per_batch=64)
+    whole = train(TrainConfig(**fields, out=str(tmp_path / "a"))).run_dir
+    short = train(TrainConfig(**{**fields, "episodes": 18}, out=str(tmp_path / "s"))).run_dir
+    resume(short, episodes=30)
+    assert metrics(short) == metrics(whole)
+    expected, got = tensors(load_checkpoint(whole)), tensors(load_checkpoint(short))
+    assert expected.keys() == got.keys() and len(expected) > 10
+    for key, value in expected.items():
+        assert torch.equal(value, got[key]), key
+    summary = json.loads((whole / "summary.json").read_text())
+    graded = summary["validation"]
+    assert graded["episodes"] == 100 and summary["layouts"] == layout_source(FLEET_LAYOUTS).spec
+    validation = heldout_layouts(layout_source(FLEET_LAYOUTS), "validation", 100)
+    assert all(layout.n_robots == 2 for layout in validation)
+    assert sum(graded["results"].values()) == 100
+
+
+def test_held_out_fleets_are_graded_against_each_team_optimum_with_robot_ids():
+    """A network trained with ``agent_id`` reads its robot's one-hot index at the end of
+    each observation: here robot 0 always moves right and robot 1 always down; each layout's
+    episode, replayed by hand in the env, and the team solver's optimum are the report's."""
+
+    class ByRobot(torch.nn.Module):
+        def forward(self, x):
+            q = torch.zeros(x.shape[0], 4)
+            q[:, warehouse.RIGHT] = x[:, -2]  # robot 0's one-hot column
+            q[:, warehouse.DOWN] = x[:, -1]  # robot 1's
+            return q
+
+    config = TrainConfig(agent="qmix", layouts=FLEET_LAYOUTS, observation="agnostic",
+                         observation_max="4x5:p2", agent_id=True, max_steps=20)  # fmt: skip
+    layouts = heldout_layouts(layout_source(FLEET_LAYOUTS), "test", 8)
+    report = evaluate_layouts(ByRobot(), config, layouts)
+    for layout, row in zip(layouts, report["layouts"]):
+        env = warehouse.parallel_env(map=layout, max_steps=20)
+        env.reset(seed=0)
+        moves = {"robot_0": warehouse.RIGHT, "robot_1": warehouse.DOWN}
+        while env.agents:
+            env.step({a: moves[a] for a in env.agents})
+        assert row["return"] == sum(env.episode_returns.values())
+        assert row["optimum"] == warehouse.solve(layout).total_return

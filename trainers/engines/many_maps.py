@@ -2,8 +2,9 @@
 (``layouts``) or E copies of one map.
 
 A run with ``TrainConfig.layouts`` (the generalisation agent, docs/GENERALISATION.md) trains
-one network from W = ``envs`` one-robot worlds of :class:`~trainers.engines.batched_env.
-BatchedEnv`, each episode a level of the source's training split
+one network from W = ``envs`` worlds (one robot, or the source's fleet: ``:r2``) of
+:class:`~trainers.engines.batched_env.BatchedEnv`, each episode a level of the source's
+training split
 (:mod:`trainers.engines.levels`). It is built from the parts every network engine shares
 (:class:`~trainers.engines.network_parts.NetworkParts` with one member over W worlds):
 TorchRL's collector steps the W worlds with the one acting policy, every env step stores W

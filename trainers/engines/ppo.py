@@ -97,7 +97,10 @@ def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv | None):
             episodes_started=config.episodes + config.envs * (steps + 1),
         )
         env = BatchedEnv(spec)
-        learner = PPOLearner(config, 1, env.width, vision_columns(env.layout, env.config))
+        learner = PPOLearner(
+            config, env.robots, env.width, vision_columns(env.layout, env.config),
+            masked=env.robots > 1,
+        )  # fmt: skip
         return env, learner
     layout = world.layout
     state_width = _state_width(config, layout)
