@@ -284,8 +284,8 @@ def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(
     run ``warehouse train`` makes with the rows' settings, written as a simulation file the
     results, the report and ``warehouse evaluate`` read like the Q-learners'; a simulation
     killed after an earlier checkpoint resumes to the same file."""
-    from trainers.experiments.ppo_rows import run_dir
     from trainers.experiments.reproduce import reproduce
+    from trainers.experiments.run_rows import run_dir
     from trainers.experiments.thesis import ReproduceOptions, suite
     from trainers.runs.checkpoint import previous_path
 

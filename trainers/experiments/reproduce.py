@@ -58,14 +58,18 @@ def _groups(
     per_batch: int | None,
     suite_name: str = "thesis",
     maps: int = GENERATED_MAPS,
+    apart: bool = False,
 ) -> list[list[Pair]]:
     """Split (experiment, seed) pairs into batches: thesis, vision and no vision apart when
     there are two or more jobs (their episode lengths and widths differ most), into ``jobs``
     batches (the generated suite likewise); fleets, one batch per experiment; either into
-    batches of at most ``per_batch`` when given."""
+    batches of at most ``per_batch`` when given. ``apart``: every simulation a batch of its
+    own (each a run of E worlds), the dearest first."""
     if not pending:
         return []
     table = suite(suite_name, maps)
+    if apart:
+        return [[p] for p in sorted(pending, key=lambda p: (-_robots(table[p[0]].map), p))]
     if suite_name == "fleets":
         # the dearest batches first, so that the pool's last batches are short ones: more
         # robots, then QMIX (its hypernetworks), before fewer; the actor-critics' simulations
@@ -208,8 +212,9 @@ def _run_group(
 ) -> float:
     """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
     second and ``("finished", 1 if optimally performed else 0)`` per simulation. An
-    actor-critic experiment's simulations run one after the other, each a run of the PPO
-    engine (:func:`.ppo_rows.run_ppo_simulation`), with ``ppo_agent``'s settings."""
+    actor-critic experiment's simulations (with ``ppo_agent``'s settings), and every
+    simulation of agent settings with ``envs`` > 1, run one after the other, each a run of
+    its own (:func:`.run_rows.run_simulation_as_run`)."""
     from ..engines.batched import SimulationSpec, train_simulations
     from ..network import policy_entries
     from ..runs.checkpoint import run_entries, save_checkpoint
@@ -220,19 +225,18 @@ def _run_group(
     if len(learners) != 1:
         raise ValueError(f"a batch trains one learner; got {sorted(learners)}")
     learner = learners.pop()
-    if learner in PPO_AGENTS:
-        from .ppo_rows import run_ppo_simulation
+    config = TrainConfig(**agent).for_agent(learner)
+    if learner in PPO_AGENTS or config.envs > 1:
+        from .run_rows import run_simulation_as_run
 
-        if ppo_agent is None:
-            raise ValueError("the actor-critic rows need their settings (ppo_agent)")
+        if learner in PPO_AGENTS:
+            if ppo_agent is None:
+                raise ValueError("the actor-critic rows need their settings (ppo_agent)")
+            config = TrainConfig(**ppo_agent).replace(agent=learner)
         start = time.perf_counter()
         for e, seed in group:
-            run_ppo_simulation(
-                TrainConfig(**ppo_agent).replace(agent=learner), table[e], seed, Path(out),
-                events, tensorboard,
-            )  # fmt: skip
+            run_simulation_as_run(config, table[e], seed, Path(out), events, tensorboard)
         return time.perf_counter() - start
-    config = TrainConfig(**agent).for_agent(learner)
     specs = [SimulationSpec(table[e].world(config), seed, tag=str(e)) for e, seed in group]
     start = time.perf_counter()
     pending = {"episodes": 0, "sent": time.perf_counter()}
@@ -406,6 +410,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         options.simulations_per_batch,
         options.suite,
         maps,
+        apart=options.agent.envs > 1,
     )
     if resumed:
         progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")

@@ -1,8 +1,11 @@
-"""The fleets suite's actor-critic rows: each simulation one run of the PPO engine, written as
-the reproduction's simulation files.
+"""The rows whose simulations each train as a run of their own, written as the reproduction's
+simulation files: the fleets suite's actor-critic rows, and every row of a suite whose agent
+settings step ``envs`` E > 1 worlds per simulation (S simulations x E worlds: each a run of
+the many-maps engine over E batched worlds, the S side by side in the pool).
 
 An IPPO or MAPPO simulation is on-policy (it learns from the batch it just collected, with no
-replay memory to share), so it is not a member of a batch: it is a ``warehouse train`` run in
+replay memory to share), and a simulation of E worlds is a batch of its own, so neither is a
+member of the batched engine's batch: each is a ``warehouse train`` run in
 ``DIR/runs/exp<E>-seed<S>/`` (its own ``config.json``, ``metrics.csv``, checkpoints and
 summary). Once it has finished, its episodes and greedy result become
 ``DIR/simulations/exp<E>-seed<S>.json`` and its policy ``.pt``, in the format the batched
@@ -35,7 +38,7 @@ def run_dir(out: Path, experiment: int, seed: int) -> Path:
     return out / "runs" / f"exp{experiment}-seed{seed}"
 
 
-def run_ppo_simulation(
+def run_simulation_as_run(
     config: TrainConfig,
     experiment: Experiment,
     seed: int,
@@ -43,8 +46,9 @@ def run_ppo_simulation(
     events=None,
     tensorboard: bool = False,
 ) -> dict:
-    """Train (or resume) simulation ``seed`` of ``experiment`` with the actor-critic settings
-    ``config`` and write its simulation files; returns the simulation file's dict.
+    """Train (or resume) simulation ``seed`` of ``experiment`` with the settings ``config``
+    (its learner's: an actor-critic's, or a Q-learner's with ``envs``) and write its
+    simulation files; returns the simulation file's dict.
     ``events`` receives ``("episodes", n)`` and ``("finished", 1 if optimally performed else
     0)`` once the run is done; with ``tensorboard`` the run logs to its own folder."""
     folder = run_dir(out, experiment.id, seed)
@@ -85,8 +89,8 @@ def _simulation_data(folder: Path, summary: dict, config: TrainConfig, experimen
         "greedy": summary["greedy"],
         "experiment": experiment.id,
         "simulations_in_batch": 1,
-        "engine": "ppo",
+        "engine": summary["engine"],
     }
 
 
-__all__ = ["run_dir", "run_ppo_simulation"]
+__all__ = ["run_dir", "run_simulation_as_run"]
