@@ -51,6 +51,7 @@ from .batched_env import BatchedEnv
 from .episode_log import EpisodeRow
 from .members import kept_snapshot, kept_state
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
+from .worlds_loop import drive_batches
 
 KIND = "batched"
 
@@ -163,42 +164,52 @@ def train_simulations(
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)
 
-    try:
-        batches = iter(collector)
-        while parts.episodes.learning.any():
-            steps = next(batches).transpose(0, 1)  # [T, S]: time-major, as stored
-            episodes = parts.episodes
-            before = episodes.count.copy()
-            arrays = parts.learn(steps, config.truncation_as_terminal)
-            if tensorboard is not None:
-                for k in np.flatnonzero(episodes.learning):
-                    log_learning(tensorboard(members[k]), parts.learner, int(k))
-            for k, row in episodes.consume(arrays):
-                i = members[k]
-                if on_episode is not None:
-                    on_episode(i, row, parts.learner.updates)
-                if row.episode == episodes.limit:
-                    wall = wall_before + time.perf_counter() - start
-                    results[i] = _finish(specs[i], k, parts, wall, config)
-                    if on_finish is not None:
-                        on_finish(results[i])
-            if not episodes.learning.any():
-                break
-            due = checkpoint is not None and checkpoint_due(
-                before, episodes, config.checkpoint_every
+    before = parts.episodes.count.copy()
+
+    def learn(batch) -> bool:
+        nonlocal before
+        steps = batch.transpose(0, 1)  # [T, S]: time-major, as stored
+        episodes = parts.episodes
+        before = episodes.count.copy()
+        arrays = parts.learn(steps, config.truncation_as_terminal)
+        if tensorboard is not None:
+            for k in np.flatnonzero(episodes.learning):
+                log_learning(tensorboard(members[k]), parts.learner, int(k))
+        for k, row in episodes.consume(arrays):
+            i = members[k]
+            if on_episode is not None:
+                on_episode(i, row, parts.learner.updates)
+            if row.episode == episodes.limit:
+                wall = wall_before + time.perf_counter() - start
+                results[i] = _finish(specs[i], k, parts, wall, config)
+                if on_finish is not None:
+                    on_finish(results[i])
+        return not episodes.learning.any()
+
+    def due() -> bool:
+        return checkpoint is not None and checkpoint_due(
+            before, parts.episodes, config.checkpoint_every
+        )
+
+    def rebuild():
+        """The members still learning as a batch of their own (those finished leave)."""
+        if not leave_finished or parts.episodes.learning.all():
+            return None
+
+        def build_kept():
+            nonlocal env, parts, members
+            keep = np.flatnonzero(parts.episodes.learning).tolist()
+            env, parts = _without_finished(
+                env, parts, keep, [specs[members[k]] for k in keep], config
             )
-            if leave_finished and not episodes.learning.all():
-                collector.shutdown()
-                keep = np.flatnonzero(episodes.learning).tolist()
-                env, parts = _without_finished(
-                    env, parts, keep, [specs[members[k]] for k in keep], config
-                )
-                members = [members[k] for k in keep]
-                collector = parts.collector(env, len(members) * config.frames_per_batch)
-                batches = iter(collector)
-            if due:
-                save()
-    finally:
+            members = [members[k] for k in keep]
+            return parts.collector(env, len(members) * config.frames_per_batch)
+
+        return build_kept
+
+    if parts.episodes.learning.any():
+        collector = drive_batches(collector, learn, due, save, rebuild)
+    else:
         collector.shutdown()
     episodes = parts.episodes
     if keep_checkpoint:  # a finished run's result, even when its checkpoint was complete

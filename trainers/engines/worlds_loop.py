@@ -1,6 +1,9 @@
-"""The one training loop of one simulation over E worlds (E = 1 included): the PettingZoo
-engine's Q-learner, the many-maps engine's (a layout source, or E copies of one map), the
-actor-critics (the PettingZoo env, or E batched worlds) and the Q-table.
+"""The one training loop: :func:`drive_batches`, the collector's lifetime and the checkpoint
+schedule of every engine, and :func:`run_worlds`, one simulation over E worlds (E = 1
+included) on it: the PettingZoo engine's Q-learner, the many-maps engine's (a layout source,
+or E copies of one map), the actor-critics (the PettingZoo env, or E batched worlds) and the
+Q-table. The batched engine of S simulations (:mod:`trainers.engines.batched`) drives its
+batch with :func:`drive_batches` too, its members leaving the batch through ``after``.
 
 An engine supplies the TorchRL collector over its env (the PettingZoo wrapper, or a
 :class:`~trainers.engines.batched_env.BatchedEnv`; the Q-table's episodes,
@@ -31,6 +34,36 @@ from ..runs.checkpoint import save_checkpoint
 from ..runs.progress import Progress
 from ..runs.rundir import RunDir
 from .episode_log import EpisodeRow, StepArrays, WorldsLog
+
+
+def drive_batches(
+    collector,
+    learn: Callable[[TensorDictBase], bool],
+    due: Callable[[], bool],
+    save: Callable[[], None],
+    rebuild: Callable[[], Callable[[], object] | None] = lambda: None,
+):
+    """Feed the collector's batches to ``learn`` until it returns True (the run is done);
+    after each other batch, whether a checkpoint is ``due`` is decided, ``rebuild`` may give
+    a builder of the next collector (a batch whose members left: the old collector is shut
+    down first, then the builder called), and then the checkpoint is saved (``save``) if it
+    was due. The collector in use at the end is shut down whatever happens, and returned."""
+    try:
+        batches = iter(collector)
+        while True:
+            if learn(next(batches)):
+                break
+            checkpoint = due()
+            builder = rebuild()
+            if builder is not None:
+                collector.shutdown()
+                collector = builder()
+                batches = iter(collector)
+            if checkpoint:
+                save()
+    finally:
+        collector.shutdown()
+    return collector
 
 
 @dataclass(frozen=True)
@@ -88,24 +121,28 @@ def run_worlds(
             },
         )
 
+    before = log.done
+
+    def learn(batch) -> bool:
+        nonlocal before
+        before = log.done
+        ended = log.consume(learner.learn(batch))
+        log.write(ended, run, logger, progress, learner.updates(), wall)
+        return log.done >= config.episodes
+
+    def due() -> bool:
+        return log.done // config.checkpoint_every > before // config.checkpoint_every
+
     try:
         log.write(log.take_waiting(), run, logger, progress, learner.updates(), wall)
         if log.done < config.episodes:
-            for batch in collector:
-                before = log.done
-                ended = log.consume(learner.learn(batch))
-                log.write(ended, run, logger, progress, learner.updates(), wall)
-                if log.done >= config.episodes:
-                    break
-                every = config.checkpoint_every
-                if log.done // every > before // every:
-                    checkpoint()
+            collector = drive_batches(collector, learn, due, checkpoint)
     finally:
-        collector.shutdown()
+        collector.shutdown()  # once more is nothing (drive_batches shut it down)
         progress.close()
     total = wall()
     checkpoint()
     return total
 
 
-__all__ = ["WorldsLearner", "run_worlds"]
+__all__ = ["WorldsLearner", "drive_batches", "run_worlds"]
