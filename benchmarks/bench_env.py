@@ -20,7 +20,9 @@ one core, random actions, observations and Gymnasium's autoreset, beside
 ``gymnasium.vector.SyncVectorEnv`` over 1,024 ``PieceCollectEnv`` with the same arguments, and
 the ratio. ``new layout`` rows draw every episode's layout from a seeded pool of 1,024
 generated levels (``generated:5-7x5-7:p1-3:w0.2:n1024``), made once when the env is built and
-not timed; the resets and the draws are timed. Targets: at least 1 M steps/s and at least 50x
+not timed; the resets and the draws are timed. The ``every level`` row reads the spec without
+``:n``: every reset generates a new level (both sides), which the vector env plays in the
+world's slot of a ``LayoutSlots``. Targets: at least 1 M steps/s and at least 50x
 SyncVectorEnv.
 
 The targets (docs/PERFORMANCE.md): at least 20 times MiniGrid's ``MiniGrid-Empty-5x5-v0`` rate
@@ -104,6 +106,14 @@ VECTOR_ROWS = (
         "new layout, agnostic obs (7x7:p3)",
         dict(
             layouts="generated:5-7x5-7:p1-3:w0.2:n1024",
+            observation="agnostic",
+            observation_max=(7, 7, 3),
+        ),
+    ),
+    (
+        "every level, agnostic obs (7x7:p3)",
+        dict(
+            layouts="generated:5-7x5-7:p1-3:w0.2",
             observation="agnostic",
             observation_max=(7, 7, 3),
         ),

@@ -29,6 +29,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from .types import (
     ABSENT,
@@ -37,6 +38,7 @@ from .types import (
     MOVES,
     Layout,
     LayoutSet,
+    LayoutSlots,
     ObservationConfig,
     Rewards,
     State,
@@ -351,52 +353,75 @@ def move_pieces(
 
 class _Geometry:
     """Lookup arrays over cell ids (C cells in all): for one layout ``row * N + col``; for a
-    :class:`LayoutSet` each layout's cells after those of the layouts before it."""
+    :class:`LayoutSet` each layout's cells after those of the layouts before it; for
+    :class:`LayoutSlots` a block of the slots' largest rows x cols cells per slot (its
+    layout's cells first, then padding no position reaches), rewritten by :meth:`put`."""
 
     def __init__(self, layout: Layout | LayoutSet) -> None:
-        layouts = layout.layouts if isinstance(layout, LayoutSet) else (layout,)
-        target, bump, rc, piece_at, offsets, goals = [], [], [], [], [], []
-        offset = 0
-        for one in layouts:
-            height, width = one.shape
-            cells = np.argwhere(np.ones(one.shape, dtype=bool)).astype(np.int64)  # row-major
-            moved = cells[:, None, :] + _ACTION_MOVES[None, :, :]  # (C, A, 2), before walls
-            inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
-            clipped = np.clip(moved, 0, [height - 1, width - 1])
-            hits = ~inside | one.walls[clipped[..., 0], clipped[..., 1]]
-            own = np.arange(height * width)[:, None]
-            target.append(offset + np.where(hits, own, clipped[..., 0] * width + clipped[..., 1]))
-            bump.append(hits)
-            rc.append(cells)
-            piece_at.append(one.piece_index.ravel())
-            offsets.append(offset)
-            goals.append(offset + one.goal[0] * width + one.goal[1])
-            offset += height * width
+        layouts = list(layout.layouts) if isinstance(layout, LayoutSet) else [layout]
+        self.block = layout.height * layout.width if isinstance(layout, LayoutSlots) else None
+        sizes = [self.block or one.height * one.width for one in layouts]
+        self.offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        cells = int(sum(sizes))
+        actions = len(_ACTION_MOVES)
         #: (C, A) bool, A = 5: the move hits the border or a wall, so it is not applied
         #: (never for the fifth column, COLLECT, which stays).
-        self.bump = np.concatenate(bump)
+        self.bump = np.ones((cells, actions), dtype=bool)
+        self.bump[:, -1] = False
         #: (C, A) int64: the cell a move leads to, the same cell when it bumps.
-        self.target = np.concatenate(target)
-        self.rc = np.concatenate(rc)  # (C, 2) int64: (row, col) of each cell id in its layout
-        self.piece_at = np.concatenate(piece_at)  # (C,) int64: the layout's piece index, or -1
-        self.width = layouts[0].width  # one layout: N
-        self.goal = int(goals[0])  # one layout: the goal's cell id
+        self.target = np.repeat(np.arange(cells, dtype=np.int64)[:, None], actions, axis=1)
+        self.rc = np.zeros((cells, 2), dtype=np.int64)  # (row, col) of each cell in its layout
+        self.piece_at = np.full(cells, -1, dtype=np.int64)  # the layout's piece index, or -1
         # A set: per layout (L,) arrays, and what a world of each layout starts with.
-        self.offset = np.array(offsets, dtype=np.int64)
-        self.widths = np.array([one.width for one in layouts], dtype=np.int64)
-        self.goals = np.array(goals, dtype=np.int64)
-        self.scale = np.array([(one.height - 1, one.width - 1) for one in layouts], np.float32)
-        if isinstance(layout, LayoutSet):
+        count = len(layouts)
+        self.widths = np.zeros(count, dtype=np.int64)
+        self.goals = np.zeros(count, dtype=np.int64)
+        self.scale = np.zeros((count, 2), dtype=np.float32)
+        self.is_set = isinstance(layout, LayoutSet)
+        if self.is_set:
             n, p = layout.n_robots, layout.n_pieces
-            self.starts = np.array([one.starts for one in layouts], dtype=np.int64).reshape(
-                len(layouts), n, 2
-            )
-            self.piece_rc = np.zeros((len(layouts), p, 2), dtype=np.int64)
-            self.owner0 = np.full((len(layouts), p), ABSENT, dtype=np.int64)
-            for i, one in enumerate(layouts):
-                if one.n_pieces:
-                    self.piece_rc[i, : one.n_pieces] = one.pieces
-                self.owner0[i, : one.n_pieces] = -1
+            self.starts = np.zeros((count, n, 2), dtype=np.int64)
+            self.piece_rc = np.zeros((count, p, 2), dtype=np.int64)
+            self.owner0 = np.full((count, p), ABSENT, dtype=np.int64)
+        for i, one in enumerate(layouts):
+            self.put(i, one)
+        self.width = layouts[0].width  # one layout: N
+        self.goal = int(self.goals[0])  # one layout: the goal's cell id
+        if isinstance(layout, LayoutSlots):
+            layout.watch(self)
+
+    def put(self, i: int, one: Layout) -> None:
+        """Layout ``i``'s entries (a slot's new layout, or the first filling)."""
+        offset = int(self.offset[i])
+        height, width = one.shape
+        size = height * width
+        cells = np.argwhere(np.ones(one.shape, dtype=bool)).astype(np.int64)  # row-major
+        moved = cells[:, None, :] + _ACTION_MOVES[None, :, :]  # (C, A, 2), before walls
+        inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
+        clipped = np.clip(moved, 0, [height - 1, width - 1])
+        hits = ~inside | one.walls[clipped[..., 0], clipped[..., 1]]
+        own = np.arange(size)[:, None]
+        end = offset + (self.block or size)
+        self.target[offset:end] = np.arange(offset, end)[:, None]  # padding stays put
+        self.bump[offset:end, :-1] = True
+        self.target[offset : offset + size] = offset + np.where(
+            hits, own, clipped[..., 0] * width + clipped[..., 1]
+        )
+        self.bump[offset : offset + size] = hits
+        self.rc[offset:end] = 0
+        self.rc[offset : offset + size] = cells
+        self.piece_at[offset:end] = -1
+        self.piece_at[offset : offset + size] = one.piece_index.ravel()
+        self.widths[i] = width
+        self.goals[i] = offset + one.goal[0] * width + one.goal[1]
+        self.scale[i] = (height - 1, width - 1)
+        if self.is_set:
+            self.starts[i] = np.array(one.starts, dtype=np.int64).reshape(-1, 2)
+            self.piece_rc[i] = 0
+            self.owner0[i] = ABSENT
+            if one.n_pieces:
+                self.piece_rc[i, : one.n_pieces] = one.pieces
+            self.owner0[i, : one.n_pieces] = -1
 
 
 @lru_cache(maxsize=64)
@@ -559,27 +584,42 @@ def _observe_agnostic(
 
 class _Canvases:
     """Each layout's walls and goal padded by the view's half-size, flattened and stacked, so
-    a robot's view is one gather: ``walls[base + window]``."""
+    a robot's view is one gather: ``walls[base + window]`` (a :class:`LayoutSlots` slot's
+    canvas rewritten by :meth:`put`)."""
 
     def __init__(self, layout: Layout | LayoutSet, max_rows: int, max_cols: int) -> None:
-        layouts = layout.layouts if isinstance(layout, LayoutSet) else (layout,)
+        layouts = list(layout.layouts) if isinstance(layout, LayoutSet) else [layout]
+        self.max_rows, self.max_cols = max_rows, max_cols
         pad_r, pad_c = max_rows - 1, max_cols - 1
-        height = max(one.height for one in layouts) + 2 * pad_r
-        self.width = max(one.width for one in layouts) + 2 * pad_c
-        walls = np.ones((len(layouts), height, self.width), dtype=np.float32)
-        goal = np.zeros_like(walls)
+        grid_r = layout.height if isinstance(layout, LayoutSlots) else max(
+            one.height for one in layouts)  # fmt: skip
+        grid_c = layout.width if isinstance(layout, LayoutSlots) else max(
+            one.width for one in layouts)  # fmt: skip
+        height = grid_r + 2 * pad_r
+        self.width = grid_c + 2 * pad_c
+        self._walls = np.ones((len(layouts), height, self.width), dtype=np.float32)
+        self._goal = np.zeros_like(self._walls)
         for i, one in enumerate(layouts):
-            if one.height > max_rows or one.width > max_cols:
-                raise ValueError(
-                    f"map {one.name!r} is {one.height}x{one.width}, larger than the agnostic "
-                    f"observation's maximum {max_rows}x{max_cols}"
-                )
-            walls[i, pad_r : pad_r + one.height, pad_c : pad_c + one.width] = one.walls
-            goal[i, pad_r + one.goal[0], pad_c + one.goal[1]] = 1.0
+            self.put(i, one)
         self.stride = height * self.width
-        self.walls, self.goal = walls.ravel(), goal.ravel()
+        self.walls, self.goal = self._walls.reshape(-1), self._goal.reshape(-1)  # views
         rows, cols = 2 * max_rows - 1, 2 * max_cols - 1
         self.window = (np.arange(rows)[:, None] * self.width + np.arange(cols)[None, :]).ravel()
+        if isinstance(layout, LayoutSlots):
+            layout.watch(self)
+
+    def put(self, i: int, one: Layout) -> None:
+        """Layout ``i``'s canvas (a slot's new layout, or the first filling)."""
+        if one.height > self.max_rows or one.width > self.max_cols:
+            raise ValueError(
+                f"map {one.name!r} is {one.height}x{one.width}, larger than the agnostic "
+                f"observation's maximum {self.max_rows}x{self.max_cols}"
+            )
+        pad_r, pad_c = self.max_rows - 1, self.max_cols - 1
+        self._walls[i] = 1.0
+        self._goal[i] = 0.0
+        self._walls[i, pad_r : pad_r + one.height, pad_c : pad_c + one.width] = one.walls
+        self._goal[i, pad_r + one.goal[0], pad_c + one.goal[1]] = 1.0
 
 
 @lru_cache(maxsize=64)
@@ -615,7 +655,10 @@ def _piece_slots(layout: Layout, k: int) -> np.ndarray:
 
 @lru_cache(maxsize=64)
 def _static_windows(layout: Layout | LayoutSet, k: int) -> np.ndarray:
-    """(C, 2 * k * k) float32: the wall and goal windows around every cell id."""
+    """(C, 2 * k * k) float32: the wall and goal windows around every cell id (a
+    :class:`LayoutSlots` slot's block rewritten with the slot, :class:`_SlotWindows`)."""
+    if isinstance(layout, LayoutSlots):
+        return _SlotWindows(layout, k).windows
     if isinstance(layout, LayoutSet):
         out = np.concatenate([_static_windows(one, k) for one in layout.layouts])
         out.setflags(write=False)
@@ -625,10 +668,26 @@ def _static_windows(layout: Layout | LayoutSet, k: int) -> np.ndarray:
     goal = np.zeros(layout.shape, dtype=np.float32)
     goal[layout.goal] = 1.0
     goal = np.pad(goal, half)
-    out = np.empty((layout.height * layout.width, 2 * k * k), dtype=np.float32)
-    for r in range(layout.height):
-        for c in range(layout.width):
-            out[r * layout.width + c, : k * k] = walls[r : r + k, c : c + k].ravel()
-            out[r * layout.width + c, k * k :] = goal[r : r + k, c : c + k].ravel()
+    cells = layout.height * layout.width  # the k x k window at each cell, row-major
+    out = np.empty((cells, 2 * k * k), dtype=np.float32)
+    out[:, : k * k] = sliding_window_view(walls, (k, k)).reshape(cells, k * k)
+    out[:, k * k :] = sliding_window_view(goal, (k, k)).reshape(cells, k * k)
     out.setflags(write=False)
     return out
+
+
+class _SlotWindows:
+    """The static windows of :class:`LayoutSlots`: a block of rows x cols cells per slot,
+    rewritten with the slot's layout."""
+
+    def __init__(self, slots: LayoutSlots, k: int) -> None:
+        self.k, self.block = k, slots.height * slots.width
+        self.windows = np.zeros((len(slots) * self.block, 2 * k * k), dtype=np.float32)
+        for i, one in enumerate(slots.layouts):
+            self.put(i, one)
+        slots.watch(self)
+
+    def put(self, i: int, one: Layout) -> None:
+        start = i * self.block
+        self.windows[start : start + self.block] = 0.0
+        self.windows[start : start + one.height * one.width] = _static_windows(one, self.k)

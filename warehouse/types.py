@@ -385,6 +385,60 @@ class LayoutSet:
         return f"LayoutSet({len(self.layouts)} layouts)"
 
 
+class LayoutSlots(LayoutSet):
+    """A :class:`LayoutSet` of B slots whose layouts are replaced between episodes: world b
+    plays slot b, and :meth:`put` gives a slot its next layout (the vector env: each world a
+    new level of its source every episode, as the single env draws it).
+
+    Sized once by the largest layout it will hold: ``max_shape`` (rows, cols) and
+    ``max_pieces``; every layout must fit them and have the first one's robot count. What the
+    rules derive from a set (its cells, views and windows) is kept per slot and rewritten
+    with the slot (:meth:`watch`).
+    """
+
+    def __init__(
+        self, layouts: Sequence[Layout], max_shape: tuple[int, int], max_pieces: int
+    ) -> None:
+        super().__init__(layouts)
+        self.layouts = list(self.layouts)  # type: ignore[assignment]
+        self.height, self.width = int(max_shape[0]), int(max_shape[1])
+        self.n_pieces = int(max_pieces)
+        self._watchers: list[Any] = []
+        for layout in self.layouts:
+            self._check(layout)
+
+    def _check(self, layout: Layout) -> None:
+        if layout.n_robots != self.n_robots:
+            raise ValueError(
+                f"map {layout.name!r} has {layout.n_robots} robot(s); the slots hold "
+                f"{self.n_robots}"
+            )
+        if (
+            layout.height > self.height
+            or layout.width > self.width
+            or layout.n_pieces > self.n_pieces
+        ):
+            raise ValueError(
+                f"map {layout.name!r} is {layout.height}x{layout.width} with "
+                f"{layout.n_pieces} pieces, beyond the slots' {self.height}x{self.width} "
+                f"with {self.n_pieces}"
+            )
+
+    def put(self, slot: int, layout: Layout) -> None:
+        """Slot ``slot`` plays ``layout`` from now on (a world's next episode)."""
+        self._check(layout)
+        self.layouts[slot] = layout
+        for watcher in self._watchers:
+            watcher.put(slot, layout)
+
+    def watch(self, watcher: Any) -> None:
+        """Call ``watcher.put(slot, layout)`` on every :meth:`put` (the rules' caches)."""
+        self._watchers.append(watcher)
+
+    def __repr__(self) -> str:
+        return f"LayoutSlots({len(self.layouts)} slots of {self.height}x{self.width})"
+
+
 #: ``State.owner`` of a piece slot that the world's layout does not have (worlds of a
 #: :class:`LayoutSet` with fewer pieces than the set's largest).
 ABSENT = -2

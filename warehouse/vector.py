@@ -21,10 +21,15 @@ Autoreset (``autoreset_mode``, Gymnasium's three):
   worlds of ``mask`` ((N,) bool) and leaves the others as they are. Stepping a world whose
   episode is over raises ``RuntimeError``.
 
-Layouts: with ``layouts=``, the levels a world can draw are generated once at construction,
-a seeded pool of at most ``pool`` levels per split (a generator spec without ``:n`` is read as
-``:n{pool}``, so a matching ``PieceCollectEnv`` must name that ``n``); every reset draws a
-level from the world's own stream, as the single env does.
+Layouts: with ``layouts=``, every reset draws a level from the world's own stream exactly as
+the single env does (any layout string: a generator spec with or without ``:n``, a list of
+maps), so the vector env equals ``SyncVectorEnv`` over ``PieceCollectEnv`` with the same
+layout string. A source of at most ``DEFAULT_POOL`` (1,024) levels is made once, as one
+:class:`~warehouse.types.LayoutSet`; a larger one (a spec without ``:n``) plays each world's
+level in its own slot of a :class:`~warehouse.types.LayoutSlots`, whose cells and views are
+rewritten with the slot. ``pool=K`` instead cuts a generator spec
+without ``:n`` to its first K levels per split (read as ``:nK``; a matching
+``PieceCollectEnv`` must then name that ``n``).
 
 Shapes, one robot: observations ``(N, D)`` float32, rewards ``(N,)`` float32, terminated and
 truncated ``(N,)`` bool, actions ``(N,)`` ints. A fleet of n robots: observations
@@ -38,7 +43,7 @@ the worlds that report it: all of them, but for a masked reset): ``position`` in
 ``steps``, int64 ``(N,)`` (a fleet: ``(N, n, 2)`` and ``(N, n)``, ``steps`` ``(N,)``); with a
 layout source ``level`` (the pool index); with ``layout_info=True`` ``layout`` (each world's
 layout name, an object array) and ``optimum`` (its exact optimum, float64, computed once per
-layout).
+layout). ``level`` is the level of the split the world plays (the single env's ``level``).
 
 Beyond Gymnasium's API: :meth:`WarehouseVectorEnv.layout` (the layout world i plays now),
 :meth:`~WarehouseVectorEnv.optimum` (its exact optimum, cached) and ``world`` (the
@@ -74,11 +79,14 @@ else:
 
 from .solver import optimum_of
 from .stepper import RulesStepper
-from .types import Layout, LayoutSet
+from .types import Layout, LayoutSet, LayoutSlots
 from .world import compose_signature, world_of
 
-#: Levels generated per split when a generator spec sets no ``:n``.
+#: The pool the vector env cut a generator spec without ``:n`` to before it drew every level
+#: as the single env does (``pool=DEFAULT_POOL`` gives that behaviour back).
 DEFAULT_POOL = 1024
+#: Optima kept per vector env (layouts drawn from an unbounded spec rarely repeat).
+_OPTIMA_KEPT = 4096
 #: The modes :class:`WarehouseVectorEnv` takes (Gymnasium's ``AutoresetMode``).
 AUTORESET_MODES = tuple(mode.value for mode in AutoresetMode)
 
@@ -102,8 +110,8 @@ class WarehouseVectorEnv(VectorEnv):
         num_envs, pool = own["num_envs"], own["pool"]
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if isinstance(pool, bool) or not isinstance(pool, int) or pool < 1:
-            raise ValueError(f"pool must be a positive integer, got {pool!r}")
+        if pool is not None and (isinstance(pool, bool) or not isinstance(pool, int) or pool < 1):
+            raise ValueError(f"pool must be None or a positive integer, got {pool!r}")
         mode = own["autoreset_mode"]
         try:
             mode = _autoreset_mode(mode)
@@ -112,7 +120,8 @@ class WarehouseVectorEnv(VectorEnv):
                 f"autoreset_mode must be one of {', '.join(AUTORESET_MODES)} (or a "
                 f"gymnasium.vector.AutoresetMode), got {mode!r}"
             ) from None
-        self.world = world = world_of(bound, own["world"]).with_pool(pool)
+        world = world_of(bound, own["world"])
+        self.world = world = world if pool is None else world.with_pool(pool)
         self.num_envs, self.split, self.collect = num_envs, world.split, world.collect
         self.autoreset_mode = mode
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
@@ -121,13 +130,19 @@ class WarehouseVectorEnv(VectorEnv):
             world.piece_motion, world.rewards, world.max_steps,
         )  # fmt: skip
         self.source = world.source
-        self.pool = LayoutSet(world.pool(world.levels_in()))
-        self.n_robots = self.pool.n_robots
+        if world.levels_in() <= DEFAULT_POOL:  # one map, a list, a spec of :n1024 or fewer:
+            self.slots: LayoutSet = LayoutSet(world.pool(world.levels_in()))  # made once
+        else:  # a slot per world, each episode's level put into it
+            self.slots = LayoutSlots(
+                [world.level(0)] * num_envs, self.source.max_shape, world.max_pieces
+            )
+        self.n_robots = self.slots.n_robots
+        self._levels = np.zeros(num_envs, dtype=np.int64)
         self._stepper = RulesStepper(
-            self.pool, num_envs, self.rewards, world.observation, self.max_steps,
+            self.slots, num_envs, self.rewards, world.observation, self.max_steps,
             world.collect, self.piece_motion, world.max_pieces, world.capacity,
         )  # fmt: skip
-        width = world.observation.size(self.pool, n_pieces=world.max_pieces)
+        width = world.observation.size(self.slots, n_pieces=world.max_pieces)
         shape = (width,) if self.n_robots == 1 else (self.n_robots, width)
         self.single_observation_space = spaces.Box(0.0, 1.0, shape, np.float32)
         self.single_action_space = (
@@ -142,7 +157,7 @@ class WarehouseVectorEnv(VectorEnv):
         self._blocked = np.zeros((num_envs, self.n_robots), dtype=np.int64)
         self._bumped = np.zeros((num_envs, self.n_robots), dtype=np.int64)
         self._last_obs: np.ndarray | None = None
-        self._optima: dict[int, float] = {}
+        self._optima: dict[Layout, float] = {}
 
     # -- Gymnasium ------------------------------------------------------------------------
 
@@ -229,12 +244,19 @@ class WarehouseVectorEnv(VectorEnv):
     # -- the pieces -----------------------------------------------------------------------
 
     def _reset_worlds(self, worlds: np.ndarray) -> None:
-        """A new episode in the chosen worlds, each on a level from its own stream."""
-        ids = self._stepper.state.layout_id
+        """A new episode in the chosen worlds, each on a level from its own stream, put into
+        its own slot."""
+        slotted = isinstance(self.slots, LayoutSlots)
+        ids = np.arange(self.num_envs) if slotted else self._stepper.state.layout_id
         ids = np.zeros(self.num_envs, dtype=np.int64) if ids is None else ids.copy()
         if self.source is not None:
             for i in np.flatnonzero(worlds):
-                ids[i] = self.world.draw(self._rngs[i])[0]
+                level, layout = self.world.draw(self._rngs[i])
+                self._levels[i] = level
+                if slotted:
+                    self.slots.put(int(i), layout)
+                else:  # the pool holds the split's first levels: level i is pool entry i
+                    ids[i] = level
         self._stepper.reset(None if worlds.all() else worlds, ids)
         self._blocked[worlds] = 0
         self._bumped[worlds] = 0
@@ -270,7 +292,7 @@ class WarehouseVectorEnv(VectorEnv):
         if self.world.capacity is not None:  # the single env's key, with a capacity
             values["delivered"] = state.delivered()[:, 0] if solo else state.delivered()
         if self.source is not None:
-            values["level"] = state.layout_id
+            values["level"] = self._levels
         infos: dict[str, np.ndarray] = {}
         everyone = bool(worlds.all())
         for key, value in values.items():
@@ -295,11 +317,12 @@ class WarehouseVectorEnv(VectorEnv):
     def optimum(self, world: int) -> float:
         """The exact optimum return of the layout world ``world`` plays (cached per layout;
         NaN where the solver cannot answer)."""
-        ids = self._stepper.state.layout_id
-        key = 0 if ids is None else int(ids[world])
-        if key not in self._optima:
-            self._optima[key] = optimum_of(self.world, self.layout(world))
-        return self._optima[key]
+        layout = self.layout(world)
+        if layout not in self._optima:
+            if len(self._optima) >= _OPTIMA_KEPT:
+                self._optima.clear()
+            self._optima[layout] = optimum_of(self.world, layout)
+        return self._optima[layout]
 
 
 def _autoreset_mode(mode: Any) -> AutoresetMode:
@@ -335,7 +358,7 @@ VECTOR_OWN: dict[str, inspect.Parameter] = {
     name: inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=kind)
     for name, default, kind in (
         ("num_envs", inspect.Parameter.empty, "int"),
-        ("pool", DEFAULT_POOL, "int"),
+        ("pool", None, "int | None"),
         ("autoreset_mode", AutoresetMode.NEXT_STEP, "AutoresetMode | str"),
         ("layout_info", False, "bool"),
         ("world", None, "World | None"),

@@ -182,3 +182,40 @@ def test_every_info_has_robot_infos_keys():
             for info in [*infos.values(), *after.values()]:
                 assert set(info) == keys
                 assert all(type(info[k]) is int for k in ("carrying", "blocked", "bumped", "steps"))
+
+
+def test_layout_slots_step_and_observe_as_a_set_of_the_layouts_they_hold_now():
+    """Slots whose layouts are replaced one by one (the vector env's worlds, each on a new
+    level every episode) step, move pieces and observe, in both observation kinds, exactly
+    as a LayoutSet made afresh of the layouts the slots hold at that moment."""
+    from warehouse.layouts import layout_source
+    from warehouse.types import LayoutSet, LayoutSlots
+
+    source = layout_source("generated:4-7x4-7:p0-3:w0.25")
+    levels = iter(range(10_000))
+    slots = LayoutSlots([source.layout(next(levels)) for _ in range(5)], (7, 7), 3)
+    kinds = [ObservationConfig(3), ObservationConfig(3, kind="agnostic", max_rows=7,
+                                                     max_cols=7, max_pieces=3)]  # fmt: skip
+    rng = np.random.default_rng(0)
+    ids = np.arange(5)
+    state = rules.initial_state(slots, layout_id=ids, moving_pieces=True)
+    for step in range(120):
+        if step % 7 == 0:  # a world's episode ends: its slot takes the next level
+            slot = int(rng.integers(5))
+            slots.put(slot, source.layout(next(levels)))
+            fresh = rules.initial_state(slots, layout_id=ids, moving_pieces=True)
+            for name in ("positions", "owner", "active", "steps", "pieces"):
+                getattr(state, name)[slot] = getattr(fresh, name)[slot]
+        now = LayoutSet(list(slots.layouts))
+        for config in kinds:
+            assert np.array_equal(rules.observe(slots, state, config),
+                                  rules.observe(now, state, config)), (step, config)  # fmt: skip
+        actions = rng.integers(0, 4, size=(5, 1))
+        ours, out = rules.step(slots, state, actions)
+        theirs, expected = rules.step(now, state, actions)
+        for name in ("positions", "owner", "active", "steps"):
+            assert np.array_equal(getattr(ours, name), getattr(theirs, name)), (step, name)
+        assert np.array_equal(out.reward, expected.reward)
+        draws = rng.random((5, 3, 2))
+        state = rules.move_pieces(slots, ours, 0.3, draws)
+        assert np.array_equal(state.pieces, rules.move_pieces(now, theirs, 0.3, draws).pieces)

@@ -44,6 +44,8 @@ def _pair(n, mode, **kwargs):
     "kwargs",
     [
         dict(map="complex_4"),
+        dict(layouts=SPEC),  # a new level every episode, as the README writes it
+        dict(layouts=SPEC, observation="agnostic", observation_max=(7, 7, 3), layout_info=True),
         dict(layouts=SPEC + ":n64"),
         dict(layouts=SPEC + ":n64", observation="agnostic", observation_max=(7, 7, 3)),
         dict(layouts=SPEC + ":n64", collect="action", piece_motion=0.3, layout_info=True),
@@ -137,7 +139,8 @@ def test_a_fleet_world_that_restarts_shows_its_new_episode(mode):
 def test_the_world_description_builds_the_vector_env():
     world = warehouse.World.of(layouts=SPEC, observation="agnostic", max_steps=25)
     vec = warehouse.vector_env(3, world=world)
-    assert vec.world.source.levels == 1024 and vec.max_steps == 25
+    assert vec.world.source.levels is None and vec.max_steps == 25  # every level, as the env
+    assert warehouse.vector_env(3, world=world, pool=64).world.source.levels == 64
     assert vec.single_observation_space.shape == (world.observation_size,)
     with pytest.raises(ValueError, match="not both"):
         warehouse.vector_env(3, world=world, vision=5)
