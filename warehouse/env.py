@@ -34,7 +34,7 @@ from .maps import load_map
 from .solver import optimum_of
 from .stepper import RulesStepper, Stepper, TableStepper
 from .tables import MAX_TABLE_STATES, n_states
-from .types import Layout, State
+from .types import Layout, LayoutSlots, State
 from .world import DEFAULT_MAX_STEPS, World, compose_signature, world_of
 from .world_state import world_state, world_state_size
 
@@ -307,6 +307,7 @@ class WarehouseEnv(ParallelEnv):
         )
         #: Whether infos carry the layout's level (a source) or name and optimum.
         self._tagged = self.source is not None or self.layout_info
+        self._slot_stepper: RulesStepper | None = None  # with a source: its one slot
         self._world: Stepper = self._make_world()
         self._started = False
         self._warned_cut = False  # see _warn_cut_episode
@@ -321,6 +322,18 @@ class WarehouseEnv(ParallelEnv):
         """The stepper of this episode's world (B = 1): the compiled tables for one robot,
         the fleet lookups for a fleet, or the rules (``backend="rules"`` and the dynamic
         options)."""
+        if self.backend == "rules" and self.source is not None:
+            # one slot, given each episode's layout: the rules' lookups are rewritten in
+            # place, not rebuilt (LayoutSlots)
+            if self._slot_stepper is None:
+                slots = LayoutSlots([self.layout], self._state_shape, self._piece_slots)
+                self._slot_stepper = RulesStepper(
+                    slots, 1, self.rewards, self.obs_config, self.max_steps, self.collect,
+                    self.piece_motion, self._piece_slots, self.world.capacity,
+                )  # fmt: skip
+            self._slot_stepper.layouts.put(0, self.layout)
+            self._slot_stepper.reset()
+            return self._slot_stepper
         if self.backend == "rules":
             return RulesStepper(
                 self.layout, 1, self.rewards, self.obs_config, self.max_steps, self.collect,
@@ -411,7 +424,7 @@ class WarehouseEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._live = self.agents if self.finished == "leave" else list(self.possible_agents)
         self._last_obs = [None] * n
-        if self.source is not None:  # a new layout: a new stepper
+        if self.source is not None:  # a new layout, put into the stepper's slot
             self._world = self._make_world()
         else:
             self._world.reset()
