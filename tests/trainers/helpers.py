@@ -44,3 +44,17 @@ def metrics_without_wall(run_dir: str | Path) -> list[list[str]]:
     """``metrics.csv`` less its wall-time column."""
     lines = (Path(run_dir) / "metrics.csv").read_text().splitlines()
     return [line.split(",")[:-1] for line in lines]
+
+
+def checkpoint_tensors(tree, prefix: str = "") -> dict:
+    """Every tensor of a nested checkpoint (dicts, lists, tuples), by its path."""
+    import torch
+
+    if torch.is_tensor(tree):
+        return {prefix: tree}
+    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(
+        tree, (list, tuple)) else ()  # fmt: skip
+    found = {}
+    for key, value in items:
+        found.update(checkpoint_tensors(value, f"{prefix}/{key}"))
+    return found

@@ -20,7 +20,7 @@ from trainers.schedule import ThesisSchedule
 from trainers.training import resume, train
 from warehouse.layouts import TEST_SEED_BASE, layout_source
 
-from .helpers import FOUR_BY_FOUR
+from .helpers import FOUR_BY_FOUR, checkpoint_tensors
 
 TINY = FOUR_BY_FOUR["layouts"]
 
@@ -50,18 +50,6 @@ def metrics(run_dir) -> list[dict]:
 
 def weights(run_dir) -> dict:
     return load_checkpoint(run_dir)["network"]
-
-
-def tensors(tree, prefix: str = "") -> dict[str, torch.Tensor]:
-    """Every tensor of a nested checkpoint, by its path."""
-    if isinstance(tree, torch.Tensor):
-        return {prefix: tree}
-    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(
-        tree, (list, tuple)) else ()  # fmt: skip
-    found = {}
-    for key, value in items:
-        found.update(tensors(value, f"{prefix}/{key}"))
-    return found
 
 
 def test_unlimited_levels_are_training_seeds_never_test_ones_and_a_prefix_of_longer_runs():
@@ -326,7 +314,8 @@ def test_a_team_learner_on_fleet_layouts_extends_exactly_and_is_graded_by_the_te
     short = train(TrainConfig(**{**fields, "episodes": 18}, out=str(tmp_path / "s"))).run_dir
     resume(short, episodes=30)
     assert metrics(short) == metrics(whole)
-    expected, got = tensors(load_checkpoint(whole)), tensors(load_checkpoint(short))
+    expected = checkpoint_tensors(load_checkpoint(whole))
+    got = checkpoint_tensors(load_checkpoint(short))
     assert expected.keys() == got.keys() and len(expected) > 10
     for key, value in expected.items():
         assert torch.equal(value, got[key]), key

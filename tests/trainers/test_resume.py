@@ -16,6 +16,8 @@ import torch
 from trainers import TrainConfig, train
 from trainers.runs.checkpoint import PAUSE_ENV, CheckpointError, load_checkpoint, previous_path
 
+from .helpers import checkpoint_tensors
+
 #: One worker runs this file, so the reference run is made once.
 pytestmark = pytest.mark.xdist_group("resume")
 
@@ -445,21 +447,9 @@ def _killed_run_resumes_as_the_whole(tmp_path, cli, args: list[str]) -> dict:
     )
     ref = torch.load(reference / "checkpoint.pt", weights_only=True)
     got = torch.load(out / "checkpoint.pt", weights_only=True)
-    tensors = _tensors(ref)
-    assert tensors and all(torch.equal(v, _tensors(got)[k]) for k, v in tensors.items())
+    tensors = checkpoint_tensors(ref)
+    assert tensors and all(torch.equal(v, checkpoint_tensors(got)[k]) for k, v in tensors.items())
     return snapshot
-
-
-def _tensors(tree, prefix: str = "") -> dict:
-    """Every tensor of a checkpoint, by its path."""
-    if torch.is_tensor(tree):
-        return {prefix: tree}
-    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(
-        tree, (list, tuple)) else ()  # fmt: skip
-    out = {}
-    for key, value in items:
-        out.update(_tensors(value, f"{prefix}/{key}"))
-    return out
 
 
 SUPERVISED_ARGS = ["--agent", "supervised", "--layouts", "generated:4x4:p1:w0", "--observation",
