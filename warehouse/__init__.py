@@ -32,6 +32,7 @@ from .gym_env import ENV_ID, PieceCollectEnv, register
 from .layouts import LayoutSourceError, layout_source
 from .maps import MapError, bundled_maps, format_layout, load_map, parse_map
 from .solver import Solution, SolverError, TaskResult, classify, classify_episode, solve
+from .stores import generate_store
 from .tables import compile_observations, compile_transitions
 from .types import (
     ACTION_NAMES,
@@ -101,6 +102,7 @@ __all__ = [
     "format_layout",
     "gamma_ceiling",
     "generate_map",
+    "generate_store",
     "layout_source",
     "load_map",
     "n_actions",

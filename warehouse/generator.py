@@ -55,7 +55,7 @@ def generate_map(
             continue
         chosen = rng.choice(free, size=wanted, replace=False)
         goal, starts, spots = chosen[0], chosen[1 : 1 + robots], chosen[1 + robots :]
-        if not _solvable(wall, int(goal), starts.tolist(), spots.tolist()):
+        if not solvable(wall, int(goal), starts.tolist(), spots.tolist()):
             continue
         grid = np.where(wall, "#", ".").astype("<U1")
         grid.flat[goal] = "G"
@@ -103,7 +103,7 @@ def _check(rows: int, cols: int, pieces: int, robots: int, walls: float, seed: i
         )
 
 
-def _solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int]) -> bool:
+def solvable(wall: np.ndarray, goal: int, starts: list[int], pieces: list[int]) -> bool:
     """Every start and piece in the region of start 0 not entering the goal, which the goal
     borders."""
     cols = wall.shape[1]
@@ -169,4 +169,11 @@ def _regenerate(name: str) -> Layout:
 register_name_loader(GENERATED_NAME, _regenerate)
 
 
-__all__ = ["GeneratorError", "generate_map", "generated_text", "parse_size", "MAX_TRIES"]
+__all__ = [
+    "GeneratorError",
+    "generate_map",
+    "generated_text",
+    "parse_size",
+    "solvable",
+    "MAX_TRIES",
+]

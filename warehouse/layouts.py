@@ -4,7 +4,9 @@ A source is a generator spec or a list of maps. ``layout_source(...)`` reads any
 
 - ``"generated:5-7x5-7:p1-3:w0.2"``: rows 5 to 7, columns 5 to 7, 1 to 3 pieces, wall
   fraction 0.2; optional ``:r2`` (robots, default 1) and ``:n100`` (only the first 100
-  levels of each split: a fixed set of levels, as in Procgen). A single
+  levels of each split: a fixed set of levels, as in Procgen). ``:store`` draws shelved
+  stores instead of random walls (:func:`warehouse.generate_store`; at least 5x5, no ``w``):
+  ``"generated:10-12x10-12:p4-6:r4:store"``. A single
   number stands for a range of one (``generated:7x7:p4``). The same as a TOML table /
   dict: ``{"rows": [5, 7], "cols": "5-7", "pieces": [1, 3], "walls": 0.2, "robots": 1}``.
 - a list of maps: bundled names, map files, :class:`~warehouse.types.Layout` objects or
@@ -34,6 +36,7 @@ import numpy as np
 
 from .generator import GeneratorError, generate_map
 from .maps import MAP_SUFFIX, MapError, load_map
+from .stores import generate_store
 from .types import Layout
 
 #: The splits a generator spec draws from.
@@ -84,6 +87,8 @@ class GeneratorSource:
     robots: int = 1
     levels: int | None = None
     """Levels per split (``n``): each split draws from its levels 0..levels-1 only."""
+    store: bool = False
+    """Shelved stores (:func:`warehouse.generate_store`) instead of random walls."""
 
     def __post_init__(self) -> None:
         w = self.walls
@@ -95,6 +100,10 @@ class GeneratorSource:
             isinstance(self.levels, bool) or not isinstance(self.levels, int) or self.levels < 1
         ):
             raise LayoutSourceError(f"layouts: n (levels) must be >= 1, got {self.levels!r}")
+        if self.store and (self.rows[0] < 5 or self.cols[0] < 5):
+            raise LayoutSourceError(
+                f"layouts {self.spec}: a store is at least 5x5, got {self.rows[0]}x{self.cols[0]}"
+            )
         need = 1 + self.robots + self.pieces[1]
         if need > self.rows[0] * self.cols[0]:
             raise LayoutSourceError(
@@ -122,6 +131,11 @@ class GeneratorSource:
         fields: dict[str, Any] = {"rows": size[0], "cols": size[1]}
         keys = {"p": "pieces", "w": "walls", "r": "robots", "n": "levels"}
         for part in filter(None, match["rest"].split(":")):
+            if part == "store":
+                if "store" in fields:
+                    raise LayoutSourceError(f"layouts: repeated field 'store' in {text!r}")
+                fields["store"] = True
+                continue
             key = keys.get(part[0])
             if key is None or key in fields:
                 raise LayoutSourceError(f"layouts: unknown or repeated field {part!r} in {text!r}")
@@ -133,7 +147,7 @@ class GeneratorSource:
     @classmethod
     def from_table(cls, table: dict[str, Any]) -> GeneratorSource:
         """The same fields as a TOML table or dict: rows, cols, pieces, walls, robots, levels."""
-        known = {"rows", "cols", "pieces", "walls", "robots", "levels"}
+        known = {"rows", "cols", "pieces", "walls", "robots", "levels", "store"}
         unknown = set(table) - known
         if unknown:
             raise LayoutSourceError(
@@ -144,6 +158,11 @@ class GeneratorSource:
             if key not in table:
                 raise LayoutSourceError(f"layouts: the generator table needs {key!r}")
         walls, robots, levels = table.get("walls", 0.2), table.get("robots", 1), table.get("levels")
+        store = table.get("store", False)
+        if not isinstance(store, bool):
+            raise LayoutSourceError(f"layouts: store must be true or false, got {store!r}")
+        if store and "walls" in table:
+            raise LayoutSourceError("layouts: a store has shelves, not a wall fraction: drop w")
         try:
             walls = float(walls) if isinstance(walls, str) else walls
             robots = int(robots) if isinstance(robots, str) else robots
@@ -157,6 +176,7 @@ class GeneratorSource:
             walls,
             robots,
             levels,
+            store,
         )
 
     @property
@@ -166,7 +186,8 @@ class GeneratorSource:
         def span(pair: tuple[int, int]) -> str:
             return str(pair[0]) if pair[0] == pair[1] else f"{pair[0]}-{pair[1]}"
 
-        text = f"generated:{span(self.rows)}x{span(self.cols)}:p{span(self.pieces)}:w{self.walls:g}"
+        text = f"generated:{span(self.rows)}x{span(self.cols)}:p{span(self.pieces)}"
+        text += ":store" if self.store else f":w{self.walls:g}"
         text += f":r{self.robots}" if self.robots != 1 else ""
         return text + (f":n{self.levels}" if self.levels else "")
 
@@ -212,6 +233,8 @@ def _generated(source: GeneratorSource, seed: int) -> Layout:
     rows = int(pick.integers(source.rows[0], source.rows[1] + 1))
     cols = int(pick.integers(source.cols[0], source.cols[1] + 1))
     pieces = int(pick.integers(source.pieces[0], source.pieces[1] + 1))
+    if source.store:
+        return generate_store(rows, cols, pieces, source.robots, seed)
     return generate_map(rows, cols, pieces, source.robots, source.walls, seed)
 
 
