@@ -3,16 +3,18 @@
     python examples/ppo_vector.py                        # about 2.5 minutes on a laptop CPU
     python examples/ppo_vector.py --total-steps 100000   # a quick look
 
-The vector env steps N generated layouts at once (a new layout every episode, drawn from a
-pool of training levels) with the map-agnostic observation, and Gymnasium's next-step
-autoreset: the step after an episode ends only resets that world, so its transition is left
-out of the loss. After training, the greedy policy plays held-out layouts from the test split
-(generator seeds training never draws) and each episode is graded against its exact optimum.
-The last line: ``held-out: optimally performed K of E, all pieces delivered D of E, return /
-optimum R``. Measured here (2-core AMD EPYC, one thread, seed 0, 200 held-out layouts): the
-defaults (5x5 maps with one piece, 128 worlds, 3 M steps, 140 s) performed 83 of 200 optimally
-and delivered the piece in 91; ``--total-steps 8000000`` (390 s) 116 and 135 of 200. A plain
-PPO with a 64-64 MLP over the egocentric view is a baseline, not the generalisation suite;
+The vector env steps N generated layouts at once (a new layout every episode, drawn from the
+training split as the single env draws it) with the map-agnostic observation, and Gymnasium's
+next-step autoreset: the step after an episode ends only resets that world, so its transition
+is left out of the loss. After training, the greedy policy plays held-out layouts from the
+test split (generator seeds training never draws) and each episode is graded against its
+exact optimum. The last line: ``held-out: optimally performed K of E, all pieces delivered D
+of E, return / optimum R``. Measured here (2-core AMD EPYC, one thread, seed 0,
+``--eval-episodes 200``, 2026-12-24, beside other work): the defaults (5x5 maps with one
+piece, 128 worlds, 3 M steps, 152 s) performed 75 of 200 optimally and delivered the piece in
+86; ``--total-steps 8000000`` (445 s) 139 and 142 of 200. (Before the vector env drew every
+level, it drew from a pool of 1,024: 83 and 91, then 116 and 135.) A plain PPO with a 64-64
+MLP over the egocentric view is a baseline, not the generalisation suite;
 tiny budgets only check the wiring.
 """
 
