@@ -9,7 +9,8 @@ prioritised planning):
    set of pieces to the goal (breadth-first distances between the start, the pieces and the
    goal, which a robot may not pass before its last piece, then the best visiting order by a
    subset recursion). The pieces are split among the robots to minimise the summed tour cost,
-   the split the collision-free relaxation takes (the fleet solver's bound ``U``).
+   under the default rewards the split the collision-free relaxation takes (the fleet
+   solver's bound ``U``).
 2. **One robot at a time.** In a priority order, each robot finds its cheapest path in space
    and time (A* over ``(cell, pieces still to fetch, step)``, its tour cost as the heuristic)
    that keeps out of a *reservation table* of the robots planned before it: a cell at a step
