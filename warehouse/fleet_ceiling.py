@@ -39,12 +39,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from itertools import product
 
 import numpy as np
 
 from . import rules
-from .fleet_solver import MAX_EXACT_ROBOTS, check_fleet_rewards, solve_fleet
+from .fleet_solver import MAX_EXACT_ROBOTS, JointActions, check_fleet_rewards, solve_fleet
 from .solver import classify
 from .tables import StateSpaceTooLarge, compile_transitions
 from .types import Layout, Rewards, State
@@ -286,10 +285,7 @@ class _CeilingSearch:
         first = np.argmax(blocked, axis=1)  # one refused move per cell is enough
         self.useful = ~blocked | (np.arange(table.n_actions)[None, :] == first[:, None])
         self.n_actions = table.n_actions
-        self.joint = {
-            k: np.array(list(product(range(table.n_actions), repeat=k)), dtype=np.int64)
-            for k in range(1, self.n + 1)
-        }
+        self.joint = JointActions(table.n_actions)
         self.lone = _lone_values(table, gamma)  # (F, P + 1, 2^P) by pieces available
         stay = rewards.energy + rewards.robot_block_cost
         finite = np.isfinite(self.lone)

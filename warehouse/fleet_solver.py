@@ -62,8 +62,11 @@ MAX_FLEET_STATES = 1 << 20
 #: (fewer for large fleets: at most ``BEAM_WORLDS`` joint moves per step).
 BEAM_WIDTH = 512
 BEAM_WORLDS = 1 << 18
-#: The most robots the fleet solver takes (4**n joint actions per state).
-MAX_FLEET_ROBOTS = 8
+#: The most robots the fleet solver takes: past ``MAX_BEAM_ROBOTS`` its plan is prioritised
+#: planning's alone (:mod:`warehouse.fleet_planner`), with the bound ``U`` of the start.
+MAX_FLEET_ROBOTS = 16
+#: The most robots the greedy beam is tried for (2**n joint moves per state).
+MAX_BEAM_ROBOTS = 8
 #: The most robots the exact search is tried for; a larger fleet gets a plan and a bound at
 #: once: the bound ``U`` of the start (lone robots sharing the pieces, collisions ignored) and
 #: a beam search in which each robot tries only its ``GREEDY_ACTIONS`` best lone moves.
@@ -192,6 +195,8 @@ def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: 
     search = _FleetSearch(layout, rewards, collect)
     if layout.n_robots > MAX_EXACT_ROBOTS:  # 4^n joint moves per state: bound and plans
         bound = float(search.upper(search.start()[0], search.start()[1])[0])
+        if layout.n_robots > MAX_BEAM_ROBOTS:  # 2^n greedy moves too: the planner alone
+            return _best_plan(None, layout, rewards, collect, bound)
         path, value = search.beam(min(beam_width, GREEDY_BEAM_WIDTH), greedy=True)
         plan = search.solution(path, value, exact=False, bound=bound)
         return _best_plan(plan, layout, rewards, collect)
@@ -206,14 +211,24 @@ def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: 
 
 
 def _best_plan(
-    beam: FleetSolution, layout: Layout, rewards: Rewards, collect: str
+    beam: FleetSolution | None,
+    layout: Layout,
+    rewards: Rewards,
+    collect: str,
+    bound: float | None = None,
 ) -> FleetSolution:
     """The better of the beam's plan and prioritised planning's
-    (:func:`warehouse.fleet_planner.plan_fleet`), with the bound; ``exact`` where the plan
-    meets the bound."""
+    (:func:`warehouse.fleet_planner.plan_fleet`), with the bound (the beam's, or ``bound``
+    without a beam); ``exact`` where the plan meets the bound."""
     planned = plan_fleet(layout, rewards, collect)
+    if beam is None and planned is None:
+        raise SolverError(
+            f"map {layout.name!r}: prioritised planning found no joint plan that brings every "
+            f"robot home, and {layout.n_robots} robots are past the beam search "
+            f"(at most {MAX_BEAM_ROBOTS})"
+        )
     best = beam
-    if planned is not None and planned.total_return > beam.total_return:
+    if planned is not None and (beam is None or planned.total_return > beam.total_return):
         best = FleetSolution(
             actions=planned.actions,
             total_return=planned.total_return,
@@ -224,8 +239,8 @@ def _best_plan(
             returns=planned.returns,
             robot_steps=planned.robot_steps,
             exact=False,
-            bound=beam.bound,
-            states=beam.states,
+            bound=beam.bound if beam is not None else float(bound),
+            states=beam.states if beam is not None else 0,
             method="prioritised",
         )
     bound = max(best.bound, best.total_return)
@@ -257,10 +272,13 @@ class _FleetSearch:
         # A state's key: the rank of its sorted cells among all multisets of n cells from
         # F + 1 values (combinatorial number system: b_i = cell_i + i is strictly increasing,
         # rank = sum_i C(b_i, i + 1)), times 2^P, plus the collected set.
-        if comb(self.f + self.n, self.n) << self.p >= 1 << 62:
+        self.searchable = self.n <= MAX_BEAM_ROBOTS  # the searches' keys fit in 62 bits
+        if self.searchable and comb(self.f + self.n, self.n) << self.p >= 1 << 62:
             raise SolverError(f"map {layout.name!r} is too large for the fleet solver's keys")
         self.binomial = np.array(
-            [[comb(b, i + 1) for i in range(self.n)] for b in range(self.f + self.n)],
+            [[comb(b, i + 1) for i in range(self.n)] for b in range(self.f + self.n)]
+            if self.searchable
+            else np.zeros((0, self.n)),
             dtype=np.int64,
         )  # (F + n, n): C(b, i + 1)
         self.weights = 1 << np.arange(self.p, dtype=np.int64)
@@ -269,10 +287,7 @@ class _FleetSearch:
         first = np.argmax(blocked, axis=1)
         actions = table.n_actions
         self.useful = ~blocked | (np.arange(actions)[None, :] == first[:, None])
-        self.joint = {
-            k: np.array(list(product(range(actions), repeat=k)), dtype=np.int64).reshape(-1, k)
-            for k in range(1, self.n + 1)
-        }
+        self.joint = JointActions(actions)  # k robots' joint actions, made when asked
         self.table = table
         self.alone = _alonebest_values(table)  # (F, 2^P): best lone return with these pieces left
         self.pairs = _pair_values(self.alone) if self.n >= 2 else None
@@ -550,6 +565,21 @@ class _FleetSearch:
             states=self.states,
             method="search" if exact else "beam",
         )
+
+
+class JointActions(dict):
+    """``joint[k]``: every joint action of k robots, ``(A^k, k)`` int64 in the order of
+    ``itertools.product`` (joint index j), made the first time k is asked for (4^k rows: a
+    large fleet never asks for its own)."""
+
+    def __init__(self, actions: int) -> None:
+        super().__init__()
+        self.actions = actions
+
+    def __missing__(self, k: int) -> np.ndarray:
+        rows = np.array(list(product(range(self.actions), repeat=k)), dtype=np.int64)
+        self[k] = rows.reshape(-1, k)
+        return self[k]
 
 
 def _rounded(values: np.ndarray) -> np.ndarray:

@@ -208,3 +208,20 @@ def test_solve_brackets_the_ceiling_past_the_search(capsys):
     assert ceiling["return"] == solve("fleet_8").lower
     assert main(["solve", "fleet_8", "--gamma", "0.95"]) == 0
     assert "discounted team return lies in [" in capsys.readouterr().out
+
+
+def test_a_fleet_past_the_beam_gets_the_planners_plan_and_the_bound():
+    """Twelve robots (past the greedy beam's eight): the bound of lone robots sharing the
+    pieces, and prioritised planning's plan, which replays in the env; the gamma ceiling
+    bracketed around the plan's discounted return."""
+    store = warehouse.generate_store(14, 16, 6, 12, seed=1)
+    plan = solve(store)
+    search = _FleetSearch(store, Rewards())
+    cells, masks = search.start()
+    assert plan.upper == float(search.upper(cells, masks)[0])
+    assert plan.method == "prioritised" and plan.lower <= plan.upper
+    assert plan.pieces == 6 and len(plan.actions[0]) == 12
+    check_replay(store, plan)
+    bracket = fleet_gamma_bracket(store, 0.95)
+    assert bracket.lower == pytest.approx(discounted(store, plan.actions, 0.95), abs=1e-9)
+    assert bracket.lower <= bracket.upper

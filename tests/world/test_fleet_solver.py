@@ -299,8 +299,8 @@ def test_a_bounded_search_gives_a_plan_and_a_proven_bound():
 def test_the_fleet_limits_are_named():
     with pytest.raises(SolverError, match="robot_1 cannot reach the goal"):
         solve(parse_map("S.G\n###\nS#.\n"))
-    with pytest.raises(SolverError, match="at most 8"):
-        solve(parse_map("SSSSSSSSS\n........G\n"))
+    with pytest.raises(SolverError, match="at most 16"):
+        solve(parse_map("SSSSSSSSSSSSSSSSS\n................G\n"))
     with pytest.raises(SolverError, match="energy \\+ robot_block"):
         solve("fleet_3", Rewards(robot_block=5.0))
     with pytest.raises(SolverError, match="energy <= 0"):
