@@ -191,8 +191,8 @@ def test_solve_and_maps_show_the_ceiling(capsys):
 
 def test_a_request_the_team_solver_refuses_names_the_solver_not_the_walls():
     with pytest.raises(GeneratorError, match="the team solver found no plan") as caught:
-        generate_map(6, 6, 2, robots=9, walls=0.0, seed=1)
-    assert "lower --walls" not in str(caught.value) and "at most 8" in str(caught.value)
+        generate_map(6, 6, 2, robots=17, walls=0.0, seed=1)
+    assert "lower --walls" not in str(caught.value) and "at most 16" in str(caught.value)
     with pytest.raises(GeneratorError, match="lower --walls"):  # walls that wall everyone in
         generate_map(2, 2, 1, robots=1, walls=0.99, seed=0)
 
