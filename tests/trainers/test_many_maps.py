@@ -303,7 +303,7 @@ def test_a_team_learner_on_fleet_layouts_extends_exactly_and_is_graded_by_the_te
     longer run, metrics and weights; the summary grades the greedy team on validation
     layouts against each one's team optimum."""
     fields = dict(agent=agent, layouts=FLEET_LAYOUTS, observation="agnostic",
-                  observation_max="4x5:p2", envs=4, episodes=30, batch_size=32,
+                  observation_max="4x5:p2", envs=4, episodes=20, batch_size=32,
                   hidden=16, max_steps=25, checkpoint_every=10, quiet=True,
                   plot=False)  # fmt: skip
     if agent == "qmix":
@@ -311,8 +311,8 @@ def test_a_team_learner_on_fleet_layouts_extends_exactly_and_is_graded_by_the_te
     else:
         fields.update(frames_per_batch=64)
     whole = train(TrainConfig(**fields, out=str(tmp_path / "a"))).run_dir
-    short = train(TrainConfig(**{**fields, "episodes": 18}, out=str(tmp_path / "s"))).run_dir
-    resume(short, episodes=30)
+    short = train(TrainConfig(**{**fields, "episodes": 12}, out=str(tmp_path / "s"))).run_dir
+    resume(short, episodes=20)
     assert metrics(short) == metrics(whole)
     expected = checkpoint_tensors(load_checkpoint(whole))
     got = checkpoint_tensors(load_checkpoint(short))

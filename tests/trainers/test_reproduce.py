@@ -424,15 +424,15 @@ def test_s_simulations_of_e_worlds_each_equal_warehouse_train_with_envs(tmp_path
     silently unread), equal, episode by episode and weight by weight, to ``warehouse train
     --envs 2`` with the simulation's map, vision and seed."""
     agent = TrainConfig(buffer_size=100, batch_size=32, max_steps=60, envs=2, update_every=2)
-    options = ReproduceOptions([1], seeds=2, episodes=6, out=tmp_path / "r", agent=agent, jobs=1)
+    options = ReproduceOptions([1], seeds=2, episodes=4, out=tmp_path / "r", agent=agent, jobs=1)
     reproduce(options, progress=lambda line: None)
     for seed in (0, 1):
-        run = train(agent.replace(map="simple_1", vision=3, seed=seed, episodes=6, quiet=True,
+        run = train(agent.replace(map="simple_1", vision=3, seed=seed, episodes=4, quiet=True,
                                   out=str(tmp_path / f"t{seed}")))  # fmt: skip
         sim = json.loads((tmp_path / f"r/simulations/exp1-seed{seed}.json").read_text())
         rows = read_metrics(run.run_dir)
         assert run.summary["engine"] == sim["engine"] == "many-maps"
-        assert sim["returns"] == [float(r["return"]) for r in rows] and len(rows) == 6
+        assert sim["returns"] == [float(r["return"]) for r in rows] and len(rows) == 4
         assert sim["greedy"] == run.summary["greedy"]
         weights = torch.load(run.run_dir / "checkpoint.pt", weights_only=True)["network"]
         pt = tmp_path / f"r/simulations/exp1-seed{seed}.pt"

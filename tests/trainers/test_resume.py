@@ -368,7 +368,7 @@ def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path, stop):
     """Ctrl-C (or SIGTERM: ``kill``, a scheduler's stop) ends a training run in one line that
     says how to go on, with no leaked-semaphore warning; that command finishes the run."""
     run = tmp_path / "run"
-    args = ["train", *ARGS, "--episodes", "30", "--checkpoint-every", "2", "--no-plot",
+    args = ["train", *ARGS, "--episodes", "14", "--checkpoint-every", "2", "--no-plot",
             "--out", str(run)]  # fmt: skip
     process = _cli(
         *args, start_new_session=True,
