@@ -164,3 +164,40 @@ def test_torchrls_gym_wrapper_takes_the_vector_env():
         assert batch["next", "done"].any()  # 20 steps of episodes of at most 15
     collector.shutdown()
     assert frames == 160
+
+
+def test_a_fleet_world_on_every_level_plays_as_the_pettingzoo_env():
+    """A two-robot source of unbounded levels: world i of the vector env (each level in its
+    own slot) gives, episode after episode, what the PettingZoo env seeded ``seed + i``
+    gives for the same actions (its next episode drawn by a plain ``reset()``)."""
+    spec = "generated:5-6x5-6:p1-2:r2:w0.1"
+    n = 3
+    vec = warehouse.vector_env(n, layouts=spec, max_steps=12, layout_info=True)
+    envs = [warehouse.parallel_env(layouts=spec, max_steps=12) for _ in range(n)]
+    obs, info = vec.reset(seed=5)
+    restart = np.zeros(n, dtype=bool)
+    for i, env in enumerate(envs):
+        first, _ = env.reset(seed=5 + i)
+        assert np.array_equal(obs[i], np.stack([first[a] for a in env.possible_agents]))
+    rng = np.random.default_rng(2)
+    episodes = 0
+    for t in range(80):
+        actions = rng.integers(0, 4, (n, 2))
+        obs, reward, term, trunc, info = vec.step(actions)
+        for i, env in enumerate(envs):
+            if restart[i]:  # NEXT_STEP: this step only reset world i
+                new, _ = env.reset()
+                assert np.array_equal(obs[i], np.stack([new[a] for a in env.possible_agents]))
+                assert info["layout"][i] == env.layout.name and reward[i].sum() == 0
+                continue
+            moves = {a: int(actions[i, k]) for k, a in enumerate(env.possible_agents)
+                     if a in env.agents}  # fmt: skip
+            seen, rewards, *_ = env.step(moves)
+            for k, a in enumerate(env.possible_agents):
+                if a in seen:
+                    assert np.array_equal(obs[i, k], seen[a]), (t, i, a)
+                assert reward[i, k] == rewards.get(a, 0.0), (t, i, a)
+            assert bool(term[i] or trunc[i]) == (not env.agents), (t, i)
+        restart = term | trunc
+        episodes += int(restart.sum())
+    assert episodes > 2 * n
