@@ -131,18 +131,18 @@ class WarehouseVectorEnv(VectorEnv):
         )  # fmt: skip
         self.source = world.source
         if world.levels_in() <= DEFAULT_POOL:  # one map, a list, a spec of :n1024 or fewer:
-            self.slots: LayoutSet = LayoutSet(world.pool(world.levels_in()))  # made once
+            self.layouts: LayoutSet = LayoutSet(world.pool(world.levels_in()))  # made once
         else:  # a slot per world, each episode's level put into it
-            self.slots = LayoutSlots(
+            self.layouts = LayoutSlots(
                 [world.level(0)] * num_envs, self.source.max_shape, world.max_pieces
             )
-        self.n_robots = self.slots.n_robots
+        self.n_robots = self.layouts.n_robots
         self._levels = np.zeros(num_envs, dtype=np.int64)
         self._stepper = RulesStepper(
-            self.slots, num_envs, self.rewards, world.observation, self.max_steps,
+            self.layouts, num_envs, self.rewards, world.observation, self.max_steps,
             world.collect, self.piece_motion, world.max_pieces, world.capacity,
         )  # fmt: skip
-        width = world.observation.size(self.slots, n_pieces=world.max_pieces)
+        width = world.observation.size(self.layouts, n_pieces=world.max_pieces)
         shape = (width,) if self.n_robots == 1 else (self.n_robots, width)
         self.single_observation_space = spaces.Box(0.0, 1.0, shape, np.float32)
         self.single_action_space = (
@@ -246,7 +246,7 @@ class WarehouseVectorEnv(VectorEnv):
     def _reset_worlds(self, worlds: np.ndarray) -> None:
         """A new episode in the chosen worlds, each on a level from its own stream, put into
         its own slot."""
-        slotted = isinstance(self.slots, LayoutSlots)
+        slotted = isinstance(self.layouts, LayoutSlots)
         ids = np.arange(self.num_envs) if slotted else self._stepper.state.layout_id
         ids = np.zeros(self.num_envs, dtype=np.int64) if ids is None else ids.copy()
         if self.source is not None:
@@ -254,7 +254,7 @@ class WarehouseVectorEnv(VectorEnv):
                 level, layout = self.world.draw(self._rngs[i])
                 self._levels[i] = level
                 if slotted:
-                    self.slots.put(int(i), layout)
+                    self.layouts.put(int(i), layout)
                 else:  # the pool holds the split's first levels: level i is pool entry i
                     ids[i] = level
         self._stepper.reset(None if worlds.all() else worlds, ids)
