@@ -453,7 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--json",
         action="store_true",
         help='print {"steps", "return", "actions"}; a fleet adds "makespan", "sum_of_steps", '
-        '"exact", "bound" and gives one [a_robot_0, a_robot_1, ...] per step',
+        '"exact", "bound", the interval "lower" (the plan\'s return) and "upper", "method" '
+        "(search, beam or prioritised) and gives one [a_robot_0, a_robot_1, ...] per step",
     )
     p.add_argument(
         "--gamma",
