@@ -143,9 +143,9 @@ def _network_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
     from .worlds import WorldSpec
 
     if config.layouts is not None:  # many maps: the source's robots
-        from warehouse import layout_source
+        from .heldout import trained_robots
 
-        robots = layout_source(config.layouts).n_robots
+        robots = trained_robots(config)
     else:
         robots = config.n_robots or (layout or WorldSpec.of(config).layout()).n_robots
     module = net.member(0)

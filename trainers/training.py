@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import torch
 
@@ -82,12 +83,8 @@ def _run_new(config: TrainConfig, run: RunDir, world) -> TrainResult:
     except ValueError:
         run.undo_create()
         raise
-    except KeyboardInterrupt as stop:
-        raise _with_hint(stop, run) from None
-    except Exception as error:  # a library's error while it handled the Ctrl-C: a stop
-        if interruption_in(error) is None:
-            raise
-        raise _with_hint(interruption_in(error), run) from None
+    except (KeyboardInterrupt, Exception) as error:
+        _raise_stop(error, run)
 
 
 def _deterministic() -> None:
@@ -165,12 +162,18 @@ def resume(run_dir: str | Path, warn=None, episodes: int | None = None, note=Non
         note(f"resuming {run.path} {start}, up to episode {config.episodes}")
     try:
         return _run(config, run, world, state)
-    except KeyboardInterrupt as stop:
-        raise _with_hint(stop, run) from None
-    except Exception as error:  # a library's error while it handled the Ctrl-C: a stop
-        if interruption_in(error) is None:
-            raise
-        raise _with_hint(interruption_in(error), run) from None
+    except (KeyboardInterrupt, Exception) as error:
+        _raise_stop(error, run)
+
+
+def _raise_stop(error: BaseException, run: RunDir) -> NoReturn:
+    """Raise a Ctrl-C during a run (``error`` itself, or the one a library's error was raised
+    while handling: :func:`warehouse.cli.interruption_in`) with the run's resume hint; any
+    other error as it is."""
+    stop = interruption_in(error)
+    if stop is None:
+        raise error
+    raise _with_hint(stop, run) from None
 
 
 def _with_hint(stop: KeyboardInterrupt, run: RunDir) -> KeyboardInterrupt:

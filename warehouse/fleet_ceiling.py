@@ -123,11 +123,7 @@ def fleet_gamma_ceiling(
     search would hold more than ``max_states`` joint states or try more than ``max_moves``
     joint moves (the message names the size).
     """
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
-        raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
-    check_fleet_rewards(rewards)
-    if rewards.delivery < 0 or rewards.energy > 0:
-        raise SolverError("the fleet's gamma ceiling needs delivery >= 0 and energy <= 0")
+    _check_ceiling(gamma, rewards)
     if layout.n_robots > MAX_EXACT_ROBOTS:
         raise SolverError(
             f"map {layout.name!r} has {layout.n_robots} robots; the fleet's gamma ceiling is "
@@ -145,6 +141,16 @@ def fleet_gamma_ceiling(
 
 
 _REFUSED: dict[tuple, str] = {}
+
+
+def _check_ceiling(gamma: float, rewards: Rewards) -> None:
+    """Raise :class:`SolverError` for a gamma outside (0, 1] or rewards the bound of lone
+    discounted values does not hold for."""
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
+        raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
+    check_fleet_rewards(rewards)
+    if rewards.delivery < 0 or rewards.energy > 0:
+        raise SolverError("the fleet's gamma ceiling needs delivery >= 0 and energy <= 0")
 
 
 @dataclass(frozen=True)
@@ -186,11 +192,7 @@ def fleet_gamma_bracket(
     robots) and the bound ``U`` of the start (the module docstring says why it holds).
     Raises :class:`~warehouse.values.SolverError` as :func:`fleet_gamma_ceiling` does for the
     rewards and the gamma."""
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
-        raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
-    check_fleet_rewards(rewards)
-    if rewards.delivery < 0 or rewards.energy > 0:
-        raise SolverError("the fleet's gamma ceiling needs delivery >= 0 and energy <= 0")
+    _check_ceiling(gamma, rewards)
     plan = solve_fleet(layout, rewards, collect=collect)
     played = _replay(layout, [np.asarray(a) for a in plan.actions], rewards, gamma, collect)
     search = _CeilingSearch(layout, rewards, gamma, collect)

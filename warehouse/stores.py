@@ -52,7 +52,8 @@ def generate_store(rows: int, cols: int, pieces: int, robots: int = 1, seed: int
         on_faces = [c for c in faces if c != goal]
         rng.shuffle(on_faces)
         spots = on_faces[:pieces]
-        others = [c for c in rest if c not in set(spots)]
+        chosen = set(spots)
+        others = [c for c in rest if c not in chosen]
         rng.shuffle(others)
         spots += others[: pieces - len(spots)]
         taken = set(spots)
