@@ -185,7 +185,7 @@ def solve_fleet(
     if layout.n_robots > MAX_FLEET_ROBOTS:
         raise SolverError(
             f"map {layout.name!r} has {layout.n_robots} robots; the fleet solver takes at most "
-            f"{MAX_FLEET_ROBOTS} (4^n joint actions per state)"
+            f"{MAX_FLEET_ROBOTS} (past {MAX_BEAM_ROBOTS}, prioritised planning's plan and a bound)"
         )
     return _solve_fleet(layout, rewards, int(max_states), int(beam_width), collect)
 
