@@ -20,10 +20,8 @@ from .maps import load_map
 from .solver import MAX_SOLVER_STATES, SolverError, TaskResult, classify, solve, world_problem
 from .tables import StateSpaceTooLarge, compile_transitions
 from .types import Layout, Rewards
+from .values import TOLERANCE, optimal_action_values
 from .world import World
-
-#: Value-iteration stops when no value moves by more than this.
-TOLERANCE = 1e-10
 
 
 @dataclass(frozen=True)
@@ -76,9 +74,9 @@ def gamma_ceiling(
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0 < gamma <= 1:
         raise SolverError(f"gamma must be a number in (0, 1], got {gamma!r}")
     if layout.n_robots != 1:  # the team's: the joint plan best for the discounted team return
-        if capacity is not None:
-            raise SolverError(f"map {layout.name!r}: a fleet's ceiling takes no capacity")
-        return fleet_gamma_ceiling(layout, gamma, rewards, max_steps, max_states, collect)
+        return fleet_gamma_ceiling(
+            layout, gamma, rewards, max_steps, max_states, collect, capacity=capacity
+        )
     optimum = solve(layout, rewards, max_states, collect=collect, capacity=capacity)
     try:
         table = compile_transitions(
@@ -101,22 +99,6 @@ def gamma_ceiling(
     pieces = int(table.gathered[state])
     result = classify(reached, pieces, steps, layout.n_pieces, optimum.min_steps)
     return Ceiling(float(gamma), total, steps, pieces, reached, result)
-
-
-def optimal_action_values(table, gamma: float) -> np.ndarray:
-    """(S, A) float64: the optimal discounted action values Q* of every state of the compiled
-    ``table`` (:func:`~warehouse.tables.compile_transitions`) at discount ``gamma`` in (0, 1),
-    by value iteration to ``TOLERANCE``; the goal ends a return, the step limit does not (the
-    values a learner that bootstraps through the limit estimates)."""
-    reward = table.reward.astype(np.float64)
-    going_on = ~table.terminated
-    value = np.zeros(table.n_states)
-    while True:
-        q = reward + gamma * np.where(going_on, value[table.next_state], 0.0)
-        new = q.max(axis=1)
-        if np.abs(new - value).max() <= TOLERANCE:
-            return q
-        value = new
 
 
 __all__ = ["Ceiling", "gamma_ceiling", "optimal_action_values"]

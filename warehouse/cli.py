@@ -275,9 +275,9 @@ def _ceiling_or_bracket(layout: Layout, gamma: float, args: argparse.Namespace):
     try:
         return gamma_ceiling(layout, gamma, collect=args.collect, capacity=args.capacity)
     except SolverError:
-        if layout.n_robots == 1 or args.capacity is not None:
+        if layout.n_robots == 1:
             raise
-        return fleet_gamma_bracket(layout, gamma, collect=args.collect)
+        return fleet_gamma_bracket(layout, gamma, collect=args.collect, capacity=args.capacity)
 
 
 def cmd_generate(args: argparse.Namespace) -> None:

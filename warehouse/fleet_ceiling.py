@@ -45,9 +45,9 @@ import numpy as np
 from . import rules
 from .fleet_solver import MAX_EXACT_ROBOTS, JointActions, check_fleet_rewards, solve_fleet
 from .solver import classify
-from .tables import StateSpaceTooLarge, compile_transitions
-from .types import Layout, Rewards, State
-from .values import SolverError, best_split
+from .tables import StateSpaceTooLarge, compile_transitions, load_codes
+from .types import DELIVERED, Layout, Rewards, State, check_capacity
+from .values import SolverError, best_split, best_values, optimal_action_values
 
 #: Joint states one time layer of the search may hold; beyond it the ceiling is refused with
 #: the size it reached.
@@ -115,8 +115,10 @@ def fleet_gamma_ceiling(
     max_states: int = MAX_CEILING_STATES,
     collect: str = "step",
     max_moves: int = MAX_CEILING_MOVES,
+    capacity: int | None = None,
 ) -> FleetCeiling:
-    """The gamma ceiling of the fleet of ``layout`` (see the module docstring).
+    """The gamma ceiling of the fleet of ``layout`` (see the module docstring), under the
+    robot ``capacity`` (None: unlimited; docs/RULES.md section 10.5).
 
     Raises :class:`~warehouse.values.SolverError` when the rewards break the bound's
     conditions, the fleet has more robots than the exact team search takes, or a step of the
@@ -129,7 +131,11 @@ def fleet_gamma_ceiling(
             f"map {layout.name!r} has {layout.n_robots} robots; the fleet's gamma ceiling is "
             f"computed for at most {MAX_EXACT_ROBOTS} (4^n joint moves per state)"
         )
-    key = (layout, float(gamma), rewards, int(max_steps), int(max_states), collect, int(max_moves))
+    capacity = check_capacity(capacity)
+    key = (
+        layout, float(gamma), rewards, int(max_steps), int(max_states), collect, int(max_moves),
+        capacity,
+    )  # fmt: skip
     if key in _REFUSED:  # a refusal costs a few seconds of search: remembered, like answers
         raise SolverError(_REFUSED[key])
     try:
@@ -184,7 +190,11 @@ class GammaBracket:
 
 
 def fleet_gamma_bracket(
-    layout: Layout, gamma: float, rewards: Rewards = Rewards(), collect: str = "step"
+    layout: Layout,
+    gamma: float,
+    rewards: Rewards = Rewards(),
+    collect: str = "step",
+    capacity: int | None = None,
 ) -> GammaBracket:
     """An interval for the gamma ceiling's discounted team return, for fleets past the exact
     search (any robot count the team solver takes): the discounted return of the team
@@ -193,9 +203,11 @@ def fleet_gamma_bracket(
     Raises :class:`~warehouse.values.SolverError` as :func:`fleet_gamma_ceiling` does for the
     rewards and the gamma."""
     _check_ceiling(gamma, rewards)
-    plan = solve_fleet(layout, rewards, collect=collect)
-    played = _replay(layout, [np.asarray(a) for a in plan.actions], rewards, gamma, collect)
-    search = _CeilingSearch(layout, rewards, gamma, collect)
+    capacity = check_capacity(capacity)
+    plan = solve_fleet(layout, rewards, collect=collect, capacity=capacity)
+    actions = [np.asarray(a) for a in plan.actions]
+    played = _replay(layout, actions, rewards, gamma, collect, capacity)
+    search = _CeilingSearch(layout, rewards, gamma, collect, capacity)
     starts = search.cell_index[tuple(np.array(layout.starts).T)]
     codes = np.sort(starts * search.slots)[None, :]
     upper = float(search.upper(codes, np.zeros(1, dtype=np.int64))[0])
@@ -212,16 +224,18 @@ def fleet_gamma_bracket(
 
 @lru_cache(maxsize=32)
 def _fleet_ceiling(
-    layout, gamma, rewards, max_steps, max_states, collect, max_moves
+    layout, gamma, rewards, max_steps, max_states, collect, max_moves, capacity=None
 ) -> FleetCeiling:
-    optimum = solve_fleet(layout, rewards, collect=collect)
+    optimum = solve_fleet(layout, rewards, collect=collect, capacity=capacity)
     plan = [np.asarray(a, dtype=np.int64) for a in optimum.actions]
-    start = _replay(layout, plan, rewards, gamma, collect)
+    start = _replay(layout, plan, rewards, gamma, collect, capacity)
     actions, states = None, 0  # gamma 1: the team optimum itself
     if gamma < 1:
-        search = _CeilingSearch(layout, rewards, gamma, collect)
+        search = _CeilingSearch(layout, rewards, gamma, collect, capacity)
         actions, states = search.run(start.discounted, max_steps, max_states, max_moves)
-    found = start if actions is None else _replay(layout, actions, rewards, gamma, collect)
+    found = (
+        start if actions is None else _replay(layout, actions, rewards, gamma, collect, capacity)
+    )
     result = classify(
         [True] * layout.n_robots,
         found.pieces,
@@ -253,24 +267,34 @@ class _Played:
     returns: np.ndarray
 
 
-def _replay(layout, actions, rewards, gamma, collect) -> _Played:
+def _replay(layout, actions, rewards, gamma, collect, capacity=None) -> _Played:
     """Play joint ``actions`` through the rules; every robot must have left at the end."""
     state = rules.initial_state(layout)
     returns = np.zeros(layout.n_robots)
     discounted = 0.0
     for t, joint in enumerate(actions):
-        state, out = rules.step(layout, state, np.asarray(joint)[None], rewards, None, collect)
+        state, out = rules.step(
+            layout, state, np.asarray(joint)[None], rewards, None, collect, capacity
+        )
         returns += out.reward[0]
         discounted += gamma**t * float(out.reward[0].sum())
     if state.active.any():
         raise RuntimeError("a ceiling plan leaves robots on the grid (a bug)")
-    pieces = int((state.owner[0] >= 0).sum())
+    pieces = int(((state.owner[0] >= 0) | (state.owner[0] <= DELIVERED)).sum())
     return _Played(list(actions), float(returns.sum()), discounted, len(actions), pieces, returns)
 
 
 class _CeilingSearch:
-    def __init__(self, layout: Layout, rewards: Rewards, gamma: float, collect: str) -> None:
+    def __init__(
+        self,
+        layout: Layout,
+        rewards: Rewards,
+        gamma: float,
+        collect: str,
+        capacity: int | None = None,
+    ) -> None:
         self.layout, self.rewards, self.gamma, self.collect = layout, rewards, gamma, collect
+        self.capacity = capacity
         self.n, self.p = layout.n_robots, layout.n_pieces
         self.full = (1 << self.p) - 1
         try:
@@ -281,14 +305,18 @@ class _CeilingSearch:
         self.f = len(free)
         self.rc = free.astype(np.int64)
         self.cell_index = table.cell_index
-        self.slots = self.p + 1  # carried counts 0..P
+        # carried counts 0..P (0..min(capacity, P) with a capacity)
+        self.slots = self.p + 1 if capacity is None else min(capacity, self.p) + 1
         self.gone = self.f * self.slots  # the code of a robot that has left (sorts last)
         blocked = table.blocked[np.arange(self.f) << self.p]  # (F, A), nothing collected
         first = np.argmax(blocked, axis=1)  # one refused move per cell is enough
         self.useful = ~blocked | (np.arange(table.n_actions)[None, :] == first[:, None])
         self.n_actions = table.n_actions
         self.joint = JointActions(table.n_actions)
-        self.lone = _lone_values(table, gamma)  # (F, P + 1, 2^P) by pieces available
+        if capacity is None:  # (F, P + 1, 2^P) by pieces available
+            self.lone = _lone_values(table, gamma)
+        else:
+            self.lone = _lone_values_held(layout, rewards, gamma, collect, capacity, self.slots)
         stay = rewards.energy + rewards.robot_block_cost
         finite = np.isfinite(self.lone)
         if ((1 - gamma) * self.lone[finite] < stay - 1e-9).any():
@@ -356,7 +384,9 @@ class _CeilingSearch:
             active=np.ones((size, k), dtype=bool),
             steps=np.zeros(size, dtype=np.int64),
         )
-        after, out = rules.step(self.layout, state, actions, self.rewards, None, self.collect)
+        after, out = rules.step(
+            self.layout, state, actions, self.rewards, None, self.collect, self.capacity
+        )
         reward = out.reward.astype(np.float64).sum(axis=1)
         here = self.cell_index[after.positions[..., 0], after.positions[..., 1]]
         holds = (after.owner[:, None, :] == np.arange(k)[None, :, None]).sum(axis=2)
@@ -448,7 +478,9 @@ class _CeilingSearch:
             joint = np.zeros(n, dtype=np.int64)
             joint[slots] = self.joint[k][j]
             plan.append(joint)
-            state, _ = rules.step(layout, state, joint[None], self.rewards, None, self.collect)
+            state, _ = rules.step(
+                layout, state, joint[None], self.rewards, None, self.collect, self.capacity
+            )
         return plan
 
 
@@ -483,6 +515,27 @@ def _lone_values(table, gamma: float) -> np.ndarray:
     gone = full ^ masks  # the table's collected set for "A still to be had"
     cells = np.arange(table.n_states >> p)
     return value[:, (cells[:, None] << p) + gone[None, :]].transpose(1, 0, 2)
+
+
+def _lone_values_held(layout, rewards, gamma, collect, capacity, slots) -> np.ndarray:
+    """(F, slots, 2^P) float64: under the robot ``capacity``, a lone robot's best discounted
+    return from each free cell holding ``c`` pieces with the pieces of the set ``A`` still in
+    the world (the others delivered): value iteration over the table compiled with the
+    capacity, which pays each drop-off itself; -inf where the state cannot be (fewer than
+    ``c`` pieces outside ``A``)."""
+    try:
+        table = compile_transitions(layout, rewards, 1 << 22, collect, capacity)
+    except StateSpaceTooLarge as error:
+        raise SolverError(f"{error}; the fleet's gamma ceiling is not computed") from None
+    if gamma == 1:  # the undiscounted values (value iteration needs gamma < 1)
+        value = best_values(table)[0]
+    else:
+        value = optimal_action_values(table, gamma).max(axis=1)
+    codes = load_codes(layout.n_pieces, slots)  # (slots, 2^P)
+    cells = np.arange(table.n_states // table.n_codes)[:, None, None]
+    lone = value[cells * table.n_codes + np.maximum(codes, 0)[None]]
+    lone[:, codes < 0] = -np.inf
+    return lone
 
 
 __all__ = [

@@ -8,6 +8,11 @@ counts here only when every robot reaches the goal, and then every collected pie
 delivered, whoever carries it. The search books a piece's delivery at its collection and
 is otherwise paid exactly what :func:`warehouse.rules.step` pays.
 
+With a robot capacity (docs/RULES.md section 10.5) a robot's slot holds its cell and the
+number of pieces it carries (``cell * loads + held``), since a loaded robot at the goal hands
+over and goes on while pieces are left; which pieces it carries still does not matter, and a
+plan still counts only when every robot has left, so every collected piece was handed over.
+
 The dynamics are the env's: every expansion calls :func:`warehouse.rules.step` on a batch
 of joint states times joint actions (all of a search round at once). Collected pieces are
 handed to a robot index the batch does not have, so the rules treat them as collected and
@@ -52,8 +57,8 @@ import numpy as np
 
 from . import rules
 from .fleet_planner import plan_fleet
-from .tables import StateSpaceTooLarge, compile_transitions
-from .types import Layout, Rewards, State
+from .tables import StateSpaceTooLarge, compile_transitions, load_codes
+from .types import DELIVERED, Layout, Rewards, State, check_capacity
 from .values import SolverError, best_split, best_values
 
 #: Joint states the exact fleet search may hold before it settles for a plan and a bound.
@@ -178,21 +183,38 @@ def solve_fleet(
     max_states: int = MAX_FLEET_STATES,
     beam_width: int = BEAM_WIDTH,
     collect: str = "step",
+    capacity: int | None = None,
 ) -> FleetSolution:
     """The team optimum of every robot of ``layout`` (see the module docstring), under the
-    collect mode ``collect`` (with ``"action"`` COLLECT is a fifth action: 5^n joint ones)."""
+    collect mode ``collect`` (with ``"action"`` COLLECT is a fifth action: 5^n joint ones)
+    and the robot ``capacity`` (None: unlimited; docs/RULES.md section 10.5). With a
+    capacity the search takes at most ``MAX_EXACT_ROBOTS`` robots, and its plan when the
+    exact search stops is the beam's (prioritised planning takes no capacity)."""
     check_fleet_rewards(rewards)
+    capacity = check_capacity(capacity)
     if layout.n_robots > MAX_FLEET_ROBOTS:
         raise SolverError(
             f"map {layout.name!r} has {layout.n_robots} robots; the fleet solver takes at most "
             f"{MAX_FLEET_ROBOTS} (past {MAX_BEAM_ROBOTS}, prioritised planning's plan and a bound)"
         )
-    return _solve_fleet(layout, rewards, int(max_states), int(beam_width), collect)
+    if capacity is not None and layout.n_robots > MAX_EXACT_ROBOTS:
+        raise SolverError(
+            f"map {layout.name!r} has {layout.n_robots} robots; with a robot capacity the "
+            f"fleet solver takes at most {MAX_EXACT_ROBOTS}"
+        )
+    return _solve_fleet(layout, rewards, int(max_states), int(beam_width), collect, capacity)
 
 
 @lru_cache(maxsize=32)
-def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: int, collect: str):
-    search = _FleetSearch(layout, rewards, collect)
+def _solve_fleet(
+    layout: Layout,
+    rewards: Rewards,
+    max_states: int,
+    beam_width: int,
+    collect: str,
+    capacity: int | None = None,
+):
+    search = _FleetSearch(layout, rewards, collect, capacity)
     if layout.n_robots > MAX_EXACT_ROBOTS:  # 4^n joint moves per state: bound and plans
         bound = float(search.upper(search.start()[0], search.start()[1])[0])
         if layout.n_robots > MAX_BEAM_ROBOTS:  # 2^n greedy moves too: the planner alone
@@ -207,6 +229,8 @@ def _solve_fleet(layout: Layout, rewards: Rewards, max_states: int, beam_width: 
     bound = search.open_bound
     path, value = search.beam(max(32, min(beam_width, BEAM_WORLDS >> 2 * layout.n_robots)))
     plan = search.solution(path, value, exact=False, bound=bound)
+    if capacity is not None:  # prioritised planning takes no capacity: the beam's plan
+        return replace(plan, exact=plan.total_return >= bound)
     return _best_plan(plan, layout, rewards, collect)
 
 
@@ -248,14 +272,24 @@ def _best_plan(
 
 
 class _FleetSearch:
-    def __init__(self, layout: Layout, rewards: Rewards, collect: str = "step") -> None:
+    """The search's states hold one code per robot slot: ``cell * loads + held``, ``held``
+    the pieces the robot carries with a capacity (``loads = min(capacity, P) + 1``; without
+    one ``loads = 1`` and the code is the cell), and ``gone = F * loads`` for a robot that
+    has left; the codes are kept sorted."""
+
+    def __init__(
+        self, layout: Layout, rewards: Rewards, collect: str = "step", capacity: int | None = None
+    ) -> None:
         self.layout, self.rewards, self.collect = layout, rewards, collect
+        self.capacity = capacity
         self.n = layout.n_robots
         self.p = layout.n_pieces
         self.full = (1 << self.p) - 1
         free = np.argwhere(~layout.walls)
-        self.f = len(free)  # free cells; cell index f marks a robot that has left
-        pair_entries, pair_work = self.f**2 << self.p, self.f**2 * 3**self.p
+        self.f = len(free)  # free cells
+        self.loads = 1 if capacity is None else min(capacity, self.p) + 1
+        self.gone = self.f * self.loads  # the code of a robot that has left (sorts last)
+        pair_entries, pair_work = self.gone**2 << self.p, self.gone**2 * 3**self.p
         if self.n >= 2 and (pair_entries > MAX_PAIR_ENTRIES or pair_work > MAX_PAIR_WORK):
             raise SolverError(
                 f"map {layout.name!r} has {self.f} free cells and {self.p} pieces: the fleet "
@@ -273,25 +307,29 @@ class _FleetSearch:
         # F + 1 values (combinatorial number system: b_i = cell_i + i is strictly increasing,
         # rank = sum_i C(b_i, i + 1)), times 2^P, plus the collected set.
         self.searchable = self.n <= MAX_BEAM_ROBOTS  # the searches' keys fit in 62 bits
-        if self.searchable and comb(self.f + self.n, self.n) << self.p >= 1 << 62:
+        if self.searchable and comb(self.gone + self.n, self.n) << self.p >= 1 << 62:
             raise SolverError(f"map {layout.name!r} is too large for the fleet solver's keys")
         self.binomial = np.array(
-            [[comb(b, i + 1) for i in range(self.n)] for b in range(self.f + self.n)]
+            [[comb(b, i + 1) for i in range(self.n)] for b in range(self.gone + self.n)]
             if self.searchable
             else np.zeros((0, self.n)),
             dtype=np.int64,
-        )  # (F + n, n): C(b, i + 1)
+        )  # (gone + n, n): C(b, i + 1)
         self.weights = 1 << np.arange(self.p, dtype=np.int64)
         # A move that bumps leaves a robot in place: one bumping action per cell is enough.
         blocked = table.blocked[np.arange(self.f) << self.p]  # (F, A), mask 0
         first = np.argmax(blocked, axis=1)
         actions = table.n_actions
-        self.useful = ~blocked | (np.arange(actions)[None, :] == first[:, None])
+        useful = ~blocked | (np.arange(actions)[None, :] == first[:, None])
+        self.useful = np.repeat(useful, self.loads, axis=0)  # (codes, A)
         self.joint = JointActions(actions)  # k robots' joint actions, made when asked
         self.table = table
-        self.alone = _alonebest_values(table)  # (F, 2^P): best lone return with these pieces left
+        if capacity is None:  # (F, 2^P): best lone return with these pieces left
+            self.alone = _alonebest_values(table)
+        else:  # (F * loads, 2^P): the same, by cell and pieces held
+            self.alone = _alone_values_held(layout, rewards, collect, capacity, self.loads)
         self.pairs = _pair_values(self.alone) if self.n >= 2 else None
-        starts = self.cell_index[tuple(np.array(layout.starts).T)]
+        starts = self.cell_index[tuple(np.array(layout.starts).T)] * self.loads
         stuck = np.flatnonzero(~np.isfinite(self.alone[starts, self.full]))
         if stuck.size:
             raise SolverError(f"map {layout.name!r}: robot_{stuck[0]} cannot reach the goal")
@@ -302,7 +340,8 @@ class _FleetSearch:
     # -- states ----------------------------------------------------------------------------
 
     def key(self, cells: np.ndarray, masks: np.ndarray) -> np.ndarray:
-        """(B,) int64 keys of states: sorted cells (B, n), F for robots gone; masks (B,)."""
+        """(B,) int64 keys of states: sorted codes (B, n), ``gone`` for robots gone; masks
+        (B,)."""
         slots = np.arange(self.n)
         rank = self.binomial[cells + slots, slots].sum(axis=1)
         return (rank << self.p) + masks
@@ -310,7 +349,7 @@ class _FleetSearch:
     def upper(self, cells: np.ndarray, masks: np.ndarray) -> np.ndarray:
         """(B,) float64: ``U``, the most the robots on the grid can still earn together."""
         remaining = self.full ^ masks
-        k = (cells < self.f).sum(axis=1)
+        k = (cells < self.gone).sum(axis=1)
         out = np.zeros(len(masks))
         for kk in np.unique(k).tolist():
             sel = np.flatnonzero(k == kk)
@@ -341,7 +380,7 @@ class _FleetSearch:
 
     def start(self) -> tuple[np.ndarray, np.ndarray]:
         """The start state: (1, n) sorted cells, (1,) collected set."""
-        cells = np.full((1, self.n), self.f, dtype=np.int64)
+        cells = np.full((1, self.n), self.gone, dtype=np.int64)
         cells[0, : len(self.start_cells)] = self.start_cells
         return cells, np.zeros(1, dtype=np.int64)
 
@@ -351,12 +390,12 @@ class _FleetSearch:
         the lone value of where it leads): ``top^k`` joint actions per state, a plan and not a
         proof."""
         table, p, actions = self.table, self.p, self.table.n_actions
-        k_of = (cells < self.f).sum(axis=1)
+        k_of = (cells < self.gone).sum(axis=1)
         for k in np.unique(k_of).tolist():
             if k == 0:
                 continue
             rows = np.flatnonzero(k_of == k)
-            here = cells[rows, :k]  # (B, k)
+            here = cells[rows, :k]  # (B, k): cells (no capacity: codes are cells)
             s = (here << p) + masks[rows, None]  # each robot's lone table state
             nxt = table.next_state[s]  # (B, k, A)
             gain = table.reward[s].astype(np.float64)
@@ -381,7 +420,7 @@ class _FleetSearch:
     def expand(self, cells: np.ndarray, masks: np.ndarray):
         """Every useful joint action from every state (B): yields (parent row, joint action
         index, child cells, child masks, team reward) per batch of worlds."""
-        k_of = (cells < self.f).sum(axis=1)
+        k_of = (cells < self.gone).sum(axis=1)
         for k in np.unique(k_of).tolist():
             if k == 0:
                 continue
@@ -394,21 +433,29 @@ class _FleetSearch:
                 b, j = parent[lo : lo + _CHUNK], action[lo : lo + _CHUNK]
                 yield (rows[b], j, *self._step(cells[rows[b], :k], masks[rows[b]], joint[j]))
 
-    def _step(self, cells: np.ndarray, masks: np.ndarray, actions: np.ndarray):
-        size, k = cells.shape
+    def _step(self, codes: np.ndarray, masks: np.ndarray, actions: np.ndarray):
+        size, k = codes.shape
+        cells, held = np.divmod(codes, self.loads)
         collected = (masks[:, None] >> np.arange(self.p)) & 1 == 1
-        state = State(
+        rank = np.cumsum(collected, axis=1) - 1  # the i-th collected piece is held by the
+        bounds = np.cumsum(held, axis=1)  # first robot whose running count passes it; robot
+        owner = (rank[:, :, None] >= bounds[:, None, :]).sum(axis=2)  # k (not in the batch):
+        state = State(  # delivered, or (no capacity) booked at collection: no one's delivery
             positions=self.rc[cells],
-            owner=np.where(collected, k, -1),  # robot k is not in the batch: no one's delivery
+            owner=np.where(collected, owner, -1),
             active=np.ones((size, k), dtype=bool),
             steps=np.zeros(size, dtype=np.int64),
         )
-        after, out = rules.step(self.layout, state, actions, self.rewards, None, self.collect)
+        after, out = rules.step(
+            self.layout, state, actions, self.rewards, None, self.collect, self.capacity
+        )
         reward = out.reward.astype(np.float64).sum(axis=1)
-        reward += self.rewards.delivery * out.collected.sum(axis=1)
+        reward += self.rewards.delivery * out.collected.sum(axis=1)  # booked at collection,
+        reward -= self.rewards.delivery * (after.owner <= DELIVERED).sum(axis=1)  # not again
         here = self.cell_index[after.positions[..., 0], after.positions[..., 1]]
-        child = np.full((size, self.n), self.f, dtype=np.int64)
-        child[:, :k] = np.where(after.active, here, self.f)
+        holds = np.minimum(after.carrying(), self.loads - 1)  # 0 without a capacity
+        child = np.full((size, self.n), self.gone, dtype=np.int64)
+        child[:, :k] = np.where(after.active, here * self.loads + holds, self.gone)
         child.sort(axis=1)
         child_masks = ((after.owner != -1) * self.weights).sum(axis=1)
         return child, child_masks, reward
@@ -419,9 +466,7 @@ class _FleetSearch:
         """The best plan as (path of (state id, joint action)), its return; None when the
         search outgrew ``max_states`` (``open_bound`` then holds the proven bound)."""
         store = _Store(self.n)
-        start_cells = np.full((1, self.n), self.f, dtype=np.int64)
-        start_cells[0, : len(self.start_cells)] = self.start_cells
-        start_mask = np.zeros(1, dtype=np.int64)
+        start_cells, start_mask = self.start()
         ids, _ = store.index.get_or_add(self.key(start_cells, start_mask))
         store.add(ids, start_cells, start_mask, np.zeros(1), np.zeros(1, np.int64))
         store.upper[ids] = self.upper(start_cells, start_mask)
@@ -436,7 +481,7 @@ class _FleetSearch:
                 continue
             store.closed[ids] = True
             self.states = store.index.size
-            done = ids[(store.cells[ids] == self.f).all(axis=1)]
+            done = ids[(store.cells[ids] == self.gone).all(axis=1)]
             if done.size:
                 end = int(done[0])
                 return store.path(end), float(store.g[end])
@@ -488,7 +533,7 @@ class _FleetSearch:
         g = np.zeros(1)
         layers: list[tuple[np.ndarray, np.ndarray]] = []  # kept rows: parent row, action
         best = None  # (return, depth, parent row, action) of the best finished plan
-        for depth in range(4 * (self.f + 1) * self.n):
+        for depth in range(4 * (self.gone + 1) * self.n):
             parts = list(grow(cells, masks))
             parent = np.concatenate([p[0] for p in parts])
             action = np.concatenate([p[1] for p in parts])
@@ -502,7 +547,7 @@ class _FleetSearch:
             parent, action, c2, m2, g2 = parent[pick], action[pick], c2[pick], m2[pick], g2[pick]
             prio = g2 + self.upper(c2, m2)
             alive = np.isfinite(prio)
-            finished = alive & (c2 == self.f).all(axis=1)
+            finished = alive & (c2 == self.gone).all(axis=1)
             if finished.any():
                 row = np.flatnonzero(finished)[np.argmax(g2[finished])]
                 if best is None or g2[row] > best[0]:
@@ -538,11 +583,14 @@ class _FleetSearch:
         for step, (_, j) in enumerate(path, start=1):
             live = np.flatnonzero(state.active[0])
             here = self.cell_index[state.positions[0, live, 0], state.positions[0, live, 1]]
-            slots = live[np.argsort(here)]  # canonical slot i is robot slots[i]
-            joint = np.zeros(n, dtype=np.int64)
+            holds = np.minimum(state.carrying()[0, live], self.loads - 1)
+            slots = live[np.argsort(here * self.loads + holds, kind="stable")]  # slot i: robot
+            joint = np.zeros(n, dtype=np.int64)  # slots[i]
             joint[slots] = self.joint[len(live)][j]
             plan.append(tuple(int(a) for a in joint))
-            state, out = rules.step(layout, state, joint[None], self.rewards, None, self.collect)
+            state, out = rules.step(
+                layout, state, joint[None], self.rewards, None, self.collect, self.capacity
+            )
             totals += out.reward[0]
             finish[out.terminated[0]] = step
         total = float(totals.sum())
@@ -556,7 +604,7 @@ class _FleetSearch:
             total_return=total,
             makespan=len(plan),
             sum_of_steps=int(finish.sum()),
-            pieces=int((state.owner[0] != -1).sum()),
+            pieces=int(((state.owner[0] >= 0) | (state.owner[0] <= DELIVERED)).sum()),
             n_pieces=layout.n_pieces,
             returns=tuple(float(r) for r in totals),
             robot_steps=tuple(int(s) for s in finish),
@@ -723,6 +771,27 @@ def _alonebest_values(table) -> np.ndarray:
     lone = value[(cells[:, None] << p) + gone[None, :]]
     counts = np.array([bin(m).count("1") for m in gone])
     return lone - table.rewards.delivery * counts[None, :]  # the table pays them at the goal
+
+
+def _alone_values_held(
+    layout: Layout, rewards: Rewards, collect: str, capacity: int, loads: int
+) -> np.ndarray:
+    """(F * loads, 2^P) float64, row ``cell * loads + held``: the best return of a robot
+    alone, under the robot ``capacity``, from each free cell holding ``held`` pieces when the
+    pieces of the set ``A`` still lie in the world (the others delivered), the delivery of
+    what it holds booked already (as the search books it at collection); -inf where the goal
+    cannot be reached or the state cannot be (fewer than ``held`` pieces outside ``A``)."""
+    try:
+        table = compile_transitions(layout, rewards, 1 << 22, collect, capacity)
+    except StateSpaceTooLarge as error:
+        raise SolverError(f"{error}; the fleet solver does not search it") from None
+    value, _ = best_values(table)
+    codes = load_codes(layout.n_pieces, loads)  # (loads, 2^P)
+    cells = np.arange(table.n_states // table.n_codes)[:, None, None]
+    lone = value[cells * table.n_codes + np.maximum(codes, 0)[None]]  # (F, loads, 2^P)
+    lone -= rewards.delivery * np.arange(loads)[None, :, None]
+    lone[:, codes < 0] = -np.inf
+    return lone.reshape(-1, lone.shape[-1])
 
 
 def _pair_values(alone: np.ndarray) -> np.ndarray:

@@ -75,8 +75,8 @@ def solve(
     :class:`~warehouse.fleet_solver.FleetSolution`, the team optimum -- the joint plan of the
     highest total return in which every robot reaches the goal, under the env's fleet rules
     (ties: the shortest makespan). When the joint search would hold more than ``max_states``
-    states, it has ``exact=False``, a plan and a proven ``bound``. The team search does not
-    take a capacity (it raises :class:`SolverError`).
+    states, it has ``exact=False``, a plan and a proven ``bound``. With a capacity the team
+    search takes at most six robots.
 
     Raises :class:`SolverError` when the layout has more than ``max_states`` single-robot
     states, when the rewards make some cycle pay (positive energy), so no optimum exists, or
@@ -96,12 +96,7 @@ def solve(
     if collect not in COLLECT_MODES:
         raise SolverError(f"collect must be 'step' or 'action', got {collect!r}")
     if layout.n_robots > 1:
-        if capacity is not None:
-            raise SolverError(
-                f"map {layout.name!r}: the team solver does not search worlds with a robot "
-                "capacity (one robot's solver does)"
-            )
-        return solve_fleet(layout, rewards, max_states, BEAM_WIDTH, collect)
+        return solve_fleet(layout, rewards, max_states, BEAM_WIDTH, collect, capacity)
     return _solve(layout, rewards, max_states, collect, capacity)
 
 

@@ -115,6 +115,25 @@ def _digits(mask: np.ndarray, n_pieces: int, capacity: int | None) -> np.ndarray
     return (mask[:, None] // base ** np.arange(n_pieces)[None, :]) % base
 
 
+def load_codes(n_pieces: int, loads: int) -> np.ndarray:
+    """(loads, 2^P) int64: the base-3 piece code (a table compiled with a capacity) of "the
+    robot holds ``c`` pieces and the pieces of the set ``A`` lie in the world": the pieces of
+    ``A`` in the world (digit 0), the ``c`` lowest of the others held (1), the rest delivered
+    (2); -1 where fewer than ``c`` pieces lie outside ``A``. Which pieces are held does not
+    change what the robot can still earn, so one code stands for all of them (the team
+    solvers' lone values, :mod:`warehouse.fleet_solver`, :mod:`warehouse.fleet_ceiling`)."""
+    sets = np.arange(1 << n_pieces, dtype=np.int64)
+    outside = ((sets[:, None] >> np.arange(n_pieces)) & 1) == 0  # (2^P, P)
+    rank = np.cumsum(outside, axis=1)  # the i-th piece outside A is the rank-th (1-based)
+    weights = 3 ** np.arange(n_pieces, dtype=np.int64)
+    codes = np.full((loads, len(sets)), -1, dtype=np.int64)
+    for held in range(loads):
+        digits = np.where(outside, np.where(rank <= held, 1, 2), 0)
+        feasible = outside.sum(axis=1) >= held
+        codes[held] = np.where(feasible, (digits * weights).sum(axis=1), -1)
+    return codes
+
+
 def _single_robot_states(
     position: np.ndarray, mask: np.ndarray, n_pieces: int, capacity: int | None = None
 ) -> State:

@@ -14,6 +14,8 @@ from .tables import Transitions
 #: The exact search refuses layouts with more single-robot states than this; a fleet's search
 #: holds at most this many joint states before it settles for a plan and a bound.
 MAX_SOLVER_STATES = 1 << 20
+#: Value iteration stops when no value moves by more than this.
+TOLERANCE = 1e-10
 
 
 class SolverError(ValueError):
@@ -39,6 +41,22 @@ def best_values(table: Transitions) -> tuple[np.ndarray, np.ndarray]:
             return value, length
         value, length = new_value, new_length
     raise SolverError("the search did not converge (rewards with a paying cycle?)")
+
+
+def optimal_action_values(table, gamma: float) -> np.ndarray:
+    """(S, A) float64: the optimal discounted action values Q* of every state of the compiled
+    ``table`` (:func:`~warehouse.tables.compile_transitions`) at discount ``gamma`` in (0, 1),
+    by value iteration to :data:`TOLERANCE`; the goal ends a return, the step limit does not (the
+    values a learner that bootstraps through the limit estimates)."""
+    reward = table.reward.astype(np.float64)
+    going_on = ~table.terminated
+    value = np.zeros(table.n_states)
+    while True:
+        q = reward + gamma * np.where(going_on, value[table.next_state], 0.0)
+        new = q.max(axis=1)
+        if np.abs(new - value).max() <= TOLERANCE:
+            return q
+        value = new
 
 
 @lru_cache(maxsize=8)
@@ -90,4 +108,12 @@ def best_split(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     return np.moveaxis(out, 0, -1)
 
 
-__all__ = ["MAX_SOLVER_STATES", "SolverError", "best_split", "best_values", "continuation"]
+__all__ = [
+    "MAX_SOLVER_STATES",
+    "TOLERANCE",
+    "SolverError",
+    "best_split",
+    "best_values",
+    "continuation",
+    "optimal_action_values",
+]

@@ -109,6 +109,7 @@ def test_team_rows_of_a_scripted_episode():
         ("vdn", {"target": "soft"}),
         ("qmix", {"target": "hard", "target_interval": 7, "agent_id": True}),
         ("qmix", {"target": "soft", "mixing_state": "world"}),
+        ("vdn", {"capacity": 1}),  # docs/RULES.md section 10.5, through the rules
     ],
 )
 @pytest.mark.slow
@@ -129,6 +130,18 @@ def test_fleet_engines_compute_the_same_run(agent, extra, tmp_path):
     assert (second["kind"], second["agent"]) == ("batched", agent)
     for key, value in first["network"].items():
         assert torch.equal(value, second["network"][key]), key
+
+
+def test_a_fleet_with_a_capacity_is_graded_against_its_team_optimum(tmp_path):
+    config = TrainConfig(
+        map="fleet_split", agent="qmix", capacity=1, out=str(tmp_path), **FLEET_TINY
+    )
+    summary = train(config).summary
+    optimum = warehouse.solve("fleet_split", capacity=1)
+    assert optimum.exact and optimum.total_return < warehouse.solve("fleet_split").total_return
+    assert summary["optimal"]["return"] == optimum.total_return
+    ceiling = warehouse.gamma_ceiling("fleet_split", config.gamma, capacity=1)
+    assert summary["ceiling"]["return"] == ceiling.total_return
 
 
 @pytest.mark.parametrize("agent", ["dqn", "qmix"])

@@ -178,8 +178,9 @@ def test_capacity_through_the_world_the_ceiling_and_fleets():
     fleet = warehouse.parallel_env(map="fleet_3", capacity=1)  # the rules step it
     fleet.reset(seed=0)
     assert fleet.backend == "rules"
-    with pytest.raises(warehouse.SolverError, match="team solver does not search"):
-        warehouse.solve("fleet_3", capacity=1)
+    team = warehouse.solve("fleet_3", capacity=1)  # one piece a trip: less than without
+    assert team.exact and team.total_return == 769.0 < warehouse.solve("fleet_3").total_return
+    assert warehouse.gamma_ceiling("fleet_3", 0.95, capacity=1).total_return <= 769.0
     with pytest.raises(ValueError, match="does not serve a robot capacity"):
         warehouse.parallel_env(map="simple_3", capacity=1, backend="table")
     state = fleet.state_arrays

@@ -15,15 +15,15 @@ import pytest
 
 import warehouse
 from warehouse import Rewards, generate_map, load_map, rules
-from warehouse.fleet_ceiling import fleet_gamma_ceiling
+from warehouse.fleet_ceiling import fleet_gamma_bracket, fleet_gamma_ceiling
 from warehouse.types import State
 
 
 @lru_cache(maxsize=8)
-def _joint_graph(layout, rewards: Rewards = Rewards()):
+def _joint_graph(layout, rewards: Rewards = Rewards(), capacity=None):
     """Every reachable joint state (positions, active, owner) and every joint action's edge:
     (source, target, team reward, every robot gone after it) arrays, and which states are
-    over."""
+    over; the rules stepped under the robot ``capacity``."""
     n = layout.n_robots
     joint = np.array(list(itertools.product(range(4), repeat=n)), dtype=np.int64)
     start = rules.initial_state(layout)
@@ -42,7 +42,7 @@ def _joint_graph(layout, rewards: Rewards = Rewards()):
         active = np.array([states[r][1] for r in rows], dtype=bool)
         owner = np.array([states[r][2] for r in rows], dtype=np.int64).reshape(len(rows), -1)
         s = State(pos, owner, active, np.zeros(len(rows), dtype=np.int64))
-        after, out = rules.step(layout, s, acts, rewards, None)
+        after, out = rules.step(layout, s, acts, rewards, None, "step", capacity)
         frontier = []
         for i, r in enumerate(rows):
             k = key(after, i)
@@ -57,9 +57,9 @@ def _joint_graph(layout, rewards: Rewards = Rewards()):
     return src, dst, rew, end, over
 
 
-def _reachable_values(layout, gamma: float) -> float:
+def _reachable_values(layout, gamma: float, capacity=None) -> float:
     """The optimal discounted team value of the start: value iteration over the graph."""
-    src, dst, rew, end, over = _joint_graph(layout)
+    src, dst, rew, end, over = _joint_graph(layout, capacity=capacity)
     value = np.zeros(len(over))
     for _ in range(100_000):
         q = rew + gamma * np.where(end, 0.0, value[dst])
@@ -95,6 +95,30 @@ def test_the_ceiling_is_the_discounted_optimum_of_every_joint_state(layout, gamm
     assert not state.active.any() and len(ceiling.actions) == ceiling.makespan
     assert total == ceiling.total_return and discounted == pytest.approx(ceiling.discounted_return)
     assert ceiling.total_return <= warehouse.solve(layout).total_return
+
+
+@pytest.mark.parametrize(
+    "layout",
+    [TINY[0], TINY[1], pytest.param(TINY[3], marks=pytest.mark.slow)],  # three robots: 7 s
+    ids=lambda x: x.name,
+)
+@pytest.mark.parametrize("capacity", [1, 2])
+def test_a_capacitys_ceiling_is_the_discounted_optimum_of_every_joint_state(layout, capacity):
+    """Under a robot capacity (docs/RULES.md section 10.5) the lone values come from the
+    table compiled with it; the reference steps every numbered joint state with it."""
+    for gamma in (0.5, 0.95):
+        ceiling = fleet_gamma_ceiling(layout, gamma, capacity=capacity)
+        reference = _reachable_values(layout, gamma, capacity)
+        assert ceiling.discounted_return == pytest.approx(reference, abs=1e-6)
+    state = rules.initial_state(layout)  # the plan replays under the capacity
+    total = 0.0
+    for actions in ceiling.actions:
+        state, out = rules.step(layout, state, np.array(actions)[None], capacity=capacity)
+        total += float(out.reward.sum())
+    assert not state.active.any() and total == ceiling.total_return
+    assert total <= warehouse.solve(layout, capacity=capacity).total_return
+    bracket = fleet_gamma_bracket(layout, 0.95, capacity=capacity)
+    assert bracket.lower - 1e-9 <= ceiling.discounted_return <= bracket.upper + 1e-9
 
 
 def test_a_low_discount_settles_for_less_than_the_team_optimum():

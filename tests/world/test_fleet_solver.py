@@ -35,10 +35,12 @@ pytestmark = pytest.mark.xdist_group("bundled_fleets")
 FLEETS = [name for name in warehouse.bundled_maps() if load_map(name).n_robots > 1]
 
 
-def replay(layout, plan: FleetSolution, rewards=None, collect="step"):
+def replay(layout, plan: FleetSolution, rewards=None, collect="step", capacity=None):
     """Play ``plan`` in the PettingZoo env: (team return, per-robot returns, steps, the step
     each robot terminated on, pieces delivered)."""
-    env = warehouse.parallel_env(map=layout, rewards=rewards, max_steps=10_000, collect=collect)
+    env = warehouse.parallel_env(
+        map=layout, rewards=rewards, max_steps=10_000, collect=collect, capacity=capacity
+    )
     env.reset()
     index = {agent: i for i, agent in enumerate(env.possible_agents)}
     finished, delivered, steps = {}, 0, 0
@@ -50,7 +52,7 @@ def replay(layout, plan: FleetSolution, rewards=None, collect="step"):
         for agent, done in terms.items():
             if done:
                 finished[agent] = steps
-                delivered += infos[agent]["carrying"]
+                delivered += infos[agent]["carrying"] + infos[agent].get("delivered", 0)
     assert env.agents == [], "every robot has reached the goal"
     returns = env.episode_returns
     order = env.possible_agents
@@ -63,8 +65,8 @@ def replay(layout, plan: FleetSolution, rewards=None, collect="step"):
     )
 
 
-def check_replay(layout, plan, rewards=None, collect="step"):
-    total, returns, steps, finished, delivered = replay(layout, plan, rewards, collect)
+def check_replay(layout, plan, rewards=None, collect="step", capacity=None):
+    total, returns, steps, finished, delivered = replay(layout, plan, rewards, collect, capacity)
     assert total == plan.total_return and returns == plan.returns
     assert steps == plan.makespan == len(plan.actions) == max(finished)
     assert finished == plan.robot_steps and sum(finished) == plan.sum_of_steps
@@ -75,20 +77,23 @@ def check_replay(layout, plan, rewards=None, collect="step"):
 # -- a brute force over the env's own states ----------------------------------------------
 
 
-def brute_force(layout, rewards: Rewards = Rewards(), collect="step") -> tuple[float, int]:
+def brute_force(
+    layout, rewards: Rewards = Rewards(), collect="step", capacity=None
+) -> tuple[float, int]:
     """The best team return in which every robot reaches the goal, and the fewest steps of
     such a plan: every reachable state of ``rules.step`` (robots numbered, owners and
-    deliveries as the env has them), then a longest-path fixed point. -inf if none."""
+    deliveries as the env has them, under the robot ``capacity``), then a longest-path fixed
+    point. -inf if none."""
     n, p = layout.n_robots, layout.n_pieces
-    cells = layout.height * layout.width
+    base = max(layout.height * layout.width, 2 * n + 3)  # owners -2-n .. n-1 shifted to >= 0
     actions = warehouse.n_actions(collect)
     joint = np.array(list(itertools.product(range(actions), repeat=n)), dtype=np.int64)
 
     def keys(state: State) -> np.ndarray:
         here = state.positions[..., 0] * layout.width + state.positions[..., 1]
         key = np.zeros(len(here), dtype=np.int64)
-        for column in [*here.T, *state.active.T.astype(np.int64), *(state.owner.T + 1)]:
-            key = key * max(cells, n + 1) + column
+        for column in [*here.T, *state.active.T.astype(np.int64), *(state.owner.T + n + 2)]:
+            key = key * base + column
         return key
 
     start = rules.initial_state(layout)
@@ -103,7 +108,9 @@ def brute_force(layout, rewards: Rewards = Rewards(), collect="step") -> tuple[f
             np.repeat(frontier.active, len(joint), axis=0),
             np.zeros(size * len(joint), dtype=np.int64),
         )
-        after, out = rules.step(layout, batch, np.tile(joint, (size, 1)), rewards, None, collect)
+        after, out = rules.step(
+            layout, batch, np.tile(joint, (size, 1)), rewards, None, collect, capacity
+        )
         child = keys(after)
         unique, first, inverse = np.unique(child, return_index=True, return_inverse=True)
         ids = np.empty(len(unique), dtype=np.int64)
@@ -125,7 +132,7 @@ def brute_force(layout, rewards: Rewards = Rewards(), collect="step") -> tuple[f
     n_states = len(index)
     done = np.zeros(n_states, dtype=bool)
     for key, i in index.items():
-        done[i] = key % (max(cells, n + 1) ** (n + p)) // (max(cells, n + 1) ** p) == 0
+        done[i] = key % (base ** (n + p)) // (base**p) == 0
     value = np.where(done, 0.0, -np.inf)
     length = np.where(done, 0, 1 << 40)
     live = ~done[src]
@@ -206,6 +213,37 @@ def test_the_collect_action_matches_the_brute_force(layout):
     plan = solve(layout, collect="action")
     assert plan.exact and (plan.total_return, plan.makespan) == (best, fewest)
     check_replay(layout, plan, collect="action")
+
+
+@PROPERTY
+@given(
+    layout=fleet_maps(pieces=(1, 3)),
+    capacity=st.sampled_from([1, 2]),
+    collect=st.sampled_from(["step", "action"]),
+)
+def test_a_robot_capacity_matches_the_brute_force(layout, capacity, collect):
+    """With a capacity (docs/RULES.md section 10.5) how many pieces each robot holds counts,
+    and a loaded robot at the goal hands over and goes on while pieces are left: the brute
+    force over the env's numbered states, stepped with the capacity, decides."""
+    best, fewest = brute_force(layout, collect=collect, capacity=capacity)
+    plan = solve(layout, collect=collect, capacity=capacity)
+    assert plan.exact and (plan.total_return, plan.makespan) == (best, fewest)
+    check_replay(layout, plan, collect=collect, capacity=capacity)
+
+
+def test_a_capacity_search_that_stops_brackets_the_optimum():
+    """Three robots, capacity 1, the exact search cut short: the beam's plan (replayed in
+    the env) and the open bound hold the brute force's optimum between them."""
+    layout = parse_map("S.P.\nS#..\nS.PG")
+    best, _ = brute_force(layout, capacity=1)
+    exact = solve(layout, capacity=1)
+    assert exact.exact and exact.total_return == best
+    cut = solve_fleet(layout, max_states=20, beam_width=1, capacity=1)
+    assert cut.states > 20 and cut.method == "beam"
+    assert cut.lower <= best <= cut.upper and cut.exact == (cut.lower == cut.upper)
+    check_replay(layout, cut, capacity=1)
+    with pytest.raises(SolverError, match="with a robot capacity the fleet solver takes at most"):
+        solve("fleet_8", capacity=2)
 
 
 @PROPERTY
