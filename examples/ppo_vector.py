@@ -6,7 +6,9 @@
 The vector env steps N generated layouts at once (a new layout every episode, drawn from the
 training split as the single env draws it) with the map-agnostic observation, and Gymnasium's
 next-step autoreset: the step after an episode ends only resets that world, so its transition
-is left out of the loss. After training, the greedy policy plays held-out layouts from the
+is left out of the loss. On gymnasium 0.29 (CleanRL's pin; ``.ci/floors`` runs this script
+there) it steps Gymnasium's ``SyncVectorEnv`` over the single env instead, which resets in the
+same step. After training, the greedy policy plays held-out layouts from the
 test split (generator seeds training never draws) and each episode is graded against its
 exact optimum. The last line: ``held-out: optimally performed K of E, all pieces delivered D
 of E, return / optimum R``. Measured here (2-core AMD EPYC, one thread, seed 0,
@@ -25,6 +27,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 
+import gymnasium
 import numpy as np
 import torch
 from torch import nn
@@ -91,11 +94,22 @@ class Agent(nn.Module):
         return action, dist.log_prob(action), dist.entropy(), self.value(obs)
 
 
+#: Gymnasium 1.1 and later: ``warehouse.vector_env`` with next-step autoreset (the step after
+#: an episode ends only resets that world). Gymnasium 0.29 (CleanRL's pin) has no autoreset
+#: modes: Gymnasium's own ``SyncVectorEnv`` over the single env, which resets in the same step.
+NEXT_STEP_AUTORESET = hasattr(gymnasium.vector, "AutoresetMode")
+
+
 def make_env(args: Args, num_envs: int, split: str = "train"):
-    return warehouse.vector_env(
-        num_envs, layouts=args.layouts, split=split, observation="agnostic",
+    settings = dict(
+        layouts=args.layouts, split=split, observation="agnostic",
         observation_max=_maximum(args.layouts), max_steps=args.max_steps,
     )  # fmt: skip
+    if NEXT_STEP_AUTORESET:
+        return warehouse.vector_env(num_envs, **settings)
+    return gymnasium.vector.SyncVectorEnv(
+        [lambda: warehouse.PieceCollectEnv(**settings) for _ in range(num_envs)]
+    )
 
 
 def _maximum(spec: str) -> tuple[int, int, int]:
@@ -126,7 +140,8 @@ def train(args: Args) -> Agent:
             nxt, reward, term, trunc, _ = envs.step(action.numpy())
             rew_buf[t] = torch.as_tensor(reward)
             done_buf[t] = torch.as_tensor(term | trunc, dtype=torch.float32)
-            restarting = done_buf[t]
+            if NEXT_STEP_AUTORESET:  # same-step autoreset wastes no step
+                restarting = done_buf[t]
             obs = torch.as_tensor(nxt)
         with torch.no_grad():  # GAE; a done cuts the bootstrap, the reset step is masked
             next_value = agent.value(obs)

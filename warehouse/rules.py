@@ -424,8 +424,14 @@ class _Geometry:
             self.owner0[i, : one.n_pieces] = -1
 
 
-@lru_cache(maxsize=64)
 def _geometry(layout: Layout | LayoutSet) -> _Geometry:
+    if isinstance(layout, LayoutSlots):  # kept on the slots: see LayoutSlots.derived
+        return layout.derived(("geometry",), lambda: _Geometry(layout))
+    return _cached_geometry(layout)
+
+
+@lru_cache(maxsize=64)
+def _cached_geometry(layout: Layout | LayoutSet) -> _Geometry:
     return _Geometry(layout)
 
 
@@ -622,8 +628,15 @@ class _Canvases:
         self._goal[i, pad_r + one.goal[0], pad_c + one.goal[1]] = 1.0
 
 
-@lru_cache(maxsize=64)
 def _canvases(layout: Layout | LayoutSet, max_rows: int, max_cols: int) -> _Canvases:
+    if isinstance(layout, LayoutSlots):
+        key = ("canvases", max_rows, max_cols)
+        return layout.derived(key, lambda: _Canvases(layout, max_rows, max_cols))
+    return _cached_canvases(layout, max_rows, max_cols)
+
+
+@lru_cache(maxsize=64)
+def _cached_canvases(layout: Layout | LayoutSet, max_rows: int, max_cols: int) -> _Canvases:
     return _Canvases(layout, max_rows, max_cols)
 
 
@@ -653,12 +666,16 @@ def _piece_slots(layout: Layout, k: int) -> np.ndarray:
     return slots
 
 
-@lru_cache(maxsize=64)
 def _static_windows(layout: Layout | LayoutSet, k: int) -> np.ndarray:
     """(C, 2 * k * k) float32: the wall and goal windows around every cell id (a
     :class:`LayoutSlots` slot's block rewritten with the slot, :class:`_SlotWindows`)."""
     if isinstance(layout, LayoutSlots):
-        return _SlotWindows(layout, k).windows
+        return layout.derived(("windows", k), lambda: _SlotWindows(layout, k)).windows
+    return _cached_static_windows(layout, k)
+
+
+@lru_cache(maxsize=64)
+def _cached_static_windows(layout: Layout | LayoutSet, k: int) -> np.ndarray:
     if isinstance(layout, LayoutSet):
         out = np.concatenate([_static_windows(one, k) for one in layout.layouts])
         out.setflags(write=False)

@@ -404,6 +404,7 @@ class LayoutSlots(LayoutSet):
         self.height, self.width = int(max_shape[0]), int(max_shape[1])
         self.n_pieces = int(max_pieces)
         self._watchers: list[Any] = []
+        self._derived: dict[tuple, Any] = {}
         for layout in self.layouts:
             self._check(layout)
 
@@ -434,6 +435,15 @@ class LayoutSlots(LayoutSet):
     def watch(self, watcher: Any) -> None:
         """Call ``watcher.put(slot, layout)`` on every :meth:`put` (the rules' caches)."""
         self._watchers.append(watcher)
+
+    def derived(self, key: tuple, make: Callable[[], Any]) -> Any:
+        """What the rules derive from these slots under ``key``, made once by ``make`` and
+        kept here for the slots' lifetime. Not in the rules' LRU caches: with more slot sets
+        alive than those hold (a ``SyncVectorEnv`` of 128 single envs) each step would
+        rebuild the arrays, and each rebuilt one would watch the slots again."""
+        if key not in self._derived:
+            self._derived[key] = make()
+        return self._derived[key]
 
     def __repr__(self) -> str:
         return f"LayoutSlots({len(self.layouts)} slots of {self.height}x{self.width})"

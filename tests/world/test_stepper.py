@@ -219,3 +219,33 @@ def test_layout_slots_step_and_observe_as_a_set_of_the_layouts_they_hold_now():
         draws = rng.random((5, 3, 2))
         state = rules.move_pieces(slots, ours, 0.3, draws)
         assert np.array_equal(state.pieces, rules.move_pieces(now, theirs, 0.3, draws).pieces)
+
+
+def test_more_slot_sets_than_the_rules_caches_hold_are_each_derived_once():
+    """Single envs on a layout source each keep one ``LayoutSlots``; with more of them alive
+    than the rules' LRU caches hold (a ``SyncVectorEnv`` of 128 envs) every step used to
+    rebuild a slot set's arrays, and every rebuilt one watched the slots again: a leak that
+    grew by a watcher a step and a fifth of the step rate. Each env must still step as a
+    lone env of its seed does."""
+    count = rules._cached_geometry.cache_info().maxsize + 6
+    settings = dict(layouts="generated:5x5:p1-2:w0.15", observation="agnostic",
+                    observation_max=(5, 5, 2), max_steps=12)  # fmt: skip
+    envs = [warehouse.PieceCollectEnv(**settings) for _ in range(count)]
+    lone = warehouse.PieceCollectEnv(**settings)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(4, size=(30, count))
+    seen = [[env.reset(seed=i)[0]] for i, env in enumerate(envs)]
+    for row in actions:
+        for i, env in enumerate(envs):
+            obs, _, term, trunc, _ = env.step(int(row[i]))
+            seen[i].append(env.reset()[0] if term or trunc else obs)
+    slots = {id(env.unwrapped._env._slot_stepper.layouts): env for env in envs}
+    assert len(slots) == count
+    for env in envs:
+        assert len(env.unwrapped._env._slot_stepper.layouts._watchers) <= 3
+    for i in (0, count - 1):  # against a lone env of the same seed and actions
+        expected = [lone.reset(seed=i)[0]]
+        for action in actions[:, i]:
+            obs, _, term, trunc, _ = lone.step(int(action))
+            expected.append(lone.reset()[0] if term or trunc else obs)
+        assert all(np.array_equal(a, b) for a, b in zip(seen[i], expected, strict=True))
