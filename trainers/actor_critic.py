@@ -170,10 +170,12 @@ class PPOLearner:
         self.minibatch = max(1, math.ceil(config.batch_size / robots))
         self.updates = 0
 
-    def update(self, batch: TensorDictBase) -> list[float]:
-        """Learn from a collected batch ``[T]`` of env steps: GAE, then ``ppo_epochs`` passes
-        of minibatches. Returns each minibatch update's loss (objective + critic +
-        entropy terms, masked means)."""
+    def update(self, batch: TensorDictBase, keep: torch.Tensor | None = None) -> list[float]:
+        """Learn from a collected batch ``[T]`` (or ``[E, T]``) of env steps: GAE, then
+        ``ppo_epochs`` passes of minibatches. ``keep`` (the batch's shape, bool: a
+        curriculum's replayed episodes) learns from those steps only (GAE still runs over
+        every step; the advantages stay in ``batch``). Returns each minibatch update's loss
+        (objective + critic + entropy terms, masked means)."""
         with torch.no_grad():
             self.loss.value_estimator(
                 batch,
@@ -181,6 +183,10 @@ class PPOLearner:
                 target_params=self.loss.target_critic_network_params,
             )
         steps = batch.reshape(-1)
+        if keep is not None:
+            steps = steps[keep.reshape(-1)]
+            if not steps.shape[0]:
+                return []
         if self.masked:
             mask = steps.get(MASK_KEY).to(torch.float32)
         else:

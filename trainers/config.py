@@ -40,7 +40,8 @@ PPO_READS = frozenset(
         "gamma", "out", "checkpoint_every", "tensorboard", "quiet", "plot", "observation",
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
         "activation", "lr", "batch_size", "frames_per_batch", "agent_id", "envs", "engine",
-        "layouts", "piece_motion", "network", "conv_channels", "dueling",
+        "layouts", "piece_motion", "network", "conv_channels", "dueling", "curriculum",
+        "plr_replay", "plr_staleness", "plr_temperature", "plr_score",
     }
 )  # fmt: skip
 #: The fields of other readers that the supervised learner (``agent = "supervised"``, the
@@ -56,6 +57,10 @@ SUPERVISED_READS = frozenset(
     }
 )  # fmt: skip
 SUPERVISED_LOSSES = ("values", "actions")
+#: How a layout run picks each episode's level: "uniform" (LevelDraws) or "plr" (Robust
+#: Prioritised Level Replay: trainers/engines/curriculum.py).
+CURRICULA = ("uniform", "plr")
+PLR_SCORES = ("value_loss", "learnability")
 ENGINES = ("pettingzoo", "batched")
 OBSERVATIONS = ("thesis", "agnostic")
 ACTIVATIONS = ("sigmoid", "relu")
@@ -156,6 +161,22 @@ class TrainConfig:
     update_every: int = _role(1, "learning", "network")
     """A ``layouts`` run's update rounds: ``updates_per_step`` updates after every
     ``update_every``-th stored transition (its ``envs`` worlds store ``envs`` per step)."""
+    curriculum: str = _role("uniform", "learning", "network")
+    """How a ``layouts`` run (one robot; agent dqn, ippo or mappo) picks each episode's
+    level: "uniform" (every level alike) or "plr" (Robust Prioritised Level Replay: replays
+    of the levels that score highest or were played longest ago are trained on, new levels
+    are only scored; trainers/engines/curriculum.py)."""
+    plr_replay: float = _role(0.5, "learning", "network")
+    """``curriculum = "plr"``: the probability that an episode replays a scored level."""
+    plr_staleness: float = _role(0.3, "learning", "network")
+    """``curriculum = "plr"``: the weight of staleness (episodes since a level was last
+    played) against the score rank in the replay draw."""
+    plr_temperature: float = _role(0.3, "learning", "network")
+    """``curriculum = "plr"``: beta of the rank prioritisation, ``(1 / rank)^(1 / beta)``."""
+    plr_score: str = _role("value_loss", "learning", "network")
+    """``curriculum = "plr"``: a level's score, "value_loss" (the mean positive value loss of
+    its latest episode) or "learnability" (p (1 - p), p its episodes' share that delivered
+    every piece)."""
     episodes: int = _role(500, "run")
     """Episodes per run (a thesis "simulation")."""
     seed: int = _role(0, "experiment")
@@ -451,6 +472,24 @@ class TrainConfig:
                 )
         _int("update_every", self.update_every, 1)
 
+    def _validate_curriculum(self) -> None:
+        """``curriculum`` and its ``plr_*`` fields (a ``layouts`` run)."""
+        if self.curriculum not in CURRICULA:
+            raise ConfigError(
+                f"curriculum must be one of {', '.join(CURRICULA)}, got {self.curriculum!r}"
+            )
+        if self.plr_score not in PLR_SCORES:
+            raise ConfigError(
+                f"plr_score must be one of {', '.join(PLR_SCORES)}, got {self.plr_score!r}"
+            )
+        _float("plr_replay", self.plr_replay, 0.0, 1.0)
+        _float("plr_staleness", self.plr_staleness, 0.0, 1.0)
+        _float("plr_temperature", self.plr_temperature, 0.0, math.inf, low_open=True)
+        if self.curriculum == "plr" and self.agent not in ("dqn", "ippo", "mappo"):
+            raise ConfigError(
+                f"curriculum = plr is built for agent = dqn, ippo or mappo; got {self.agent}"
+            )
+
     def _validate_layouts(self) -> None:
         """The many-maps fields: a readable source, an observation that fits every layout
         it can draw, and ``envs`` / ``piece_motion`` only where they are read."""
@@ -485,6 +524,7 @@ class TrainConfig:
         if self.layouts is None:
             self._no_layout_fields()
             return
+        self._validate_curriculum()
         if self.agent not in NETWORK_AGENTS + PPO_AGENTS + ("supervised",):
             raise ConfigError(
                 f"layouts trains agent = {', '.join(NETWORK_AGENTS + PPO_AGENTS)} or "
@@ -494,6 +534,11 @@ class TrainConfig:
             source = warehouse.layout_source(self.layouts)
         except (ValueError, warehouse.MapError) as error:
             raise ConfigError(f"layouts: {error}") from None
+        if source.n_robots != 1 and self.curriculum == "plr":
+            raise ConfigError(
+                f"layouts {source.spec} have {source.n_robots} robots; curriculum = plr "
+                "scores one robot's episodes"
+            )
         if source.n_robots != 1 and self.agent == "supervised":
             raise ConfigError(
                 f"layouts {source.spec} have {source.n_robots} robots; agent = supervised "
@@ -525,8 +570,9 @@ class TrainConfig:
         (``envs`` is any learner's batched worlds of its one map; ``update_every`` is read
         with them)."""
         many = isinstance(self.envs, int) and not isinstance(self.envs, bool) and self.envs > 1
+        curriculum = ("curriculum", "plr_replay", "plr_staleness", "plr_temperature", "plr_score")
         names = ("piece_motion",) if many else ("piece_motion", "update_every")
-        for name in names:
+        for name in (*names, *curriculum):
             if getattr(self, name) != field_default(name):
                 raise ConfigError(
                     f"{name} is read by runs on many maps only; set layouts (a generator "

@@ -124,9 +124,13 @@ class ManyMapsSpec:
     piece_motion: float = 0.0
     episodes_started: int = 500
     seed: int = 0
+    curriculum: tuple = ()
+    """``()`` for uniform levels, else the Robust PLR settings ``(replay, staleness,
+    temperature, score)`` (:class:`~trainers.engines.curriculum.PrioritisedLevels`)."""
 
     @classmethod
     def of(cls, config: TrainConfig) -> ManyMapsSpec:
+        plr = config.curriculum == "plr"
         return cls(
             config.layouts,
             config.envs,
@@ -140,6 +144,9 @@ class ManyMapsSpec:
             config.piece_motion,
             config.episodes + config.envs * (config.frames_per_batch + 1),
             config.seed,
+            (config.plr_replay, config.plr_staleness, config.plr_temperature, config.plr_score)
+            if plr
+            else (),
         )
 
     def source(self) -> warehouse.layouts.LayoutSource:

@@ -125,3 +125,16 @@ def test_the_suite_trains_the_supervised_ceiling_without_the_moving_pieces_row(t
     assert set(rows) == {"k10"}
     assert rows["k10"]["runs"][0]["heldout"]["episodes"] == TEST_LAYOUTS
     assert load_agent(tmp_path / "ceiling" / "runs" / "k10-seed0").kind == "supervised"
+
+
+@pytest.mark.slow
+def test_the_suite_runs_a_curriculum_agent(tmp_path):
+    """``curriculum = "plr"`` in the suite's agent settings: each row's run replays its
+    levels by PLR (a fixed pool of K and an unlimited source alike) and is graded as any."""
+    agent = TrainConfig.preset("general", **SMALL, curriculum="plr")
+    options = small_options(tmp_path / "plr", agent=agent)
+    results = reproduce_generalisation(options, progress=lambda line: None)
+    for row in results["rows"]:
+        (run,) = row["runs"]
+        assert "Robust PLR" in run["levels"], run
+        assert run["heldout"]["episodes"] == TEST_LAYOUTS

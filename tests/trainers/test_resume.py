@@ -507,3 +507,27 @@ def test_a_ctrl_c_that_a_torchrl_loss_turns_into_its_own_error_is_still_a_stop()
     assert not isinstance(caught.value, KeyboardInterrupt), "TorchRL raises its own error"
     assert isinstance(interruption_in(caught.value), KeyboardInterrupt)
     assert interruption_in(ValueError("a plain error")) is None
+
+
+PLR_ARGS = ["--layouts", "generated:4x4:p1:w0", "--observation", "agnostic",
+            "--observation-max", "4x4:p1", "--max-steps", "30", "--envs", "4", "--hidden", "16",
+            "--curriculum", "plr", "--quiet", "--no-plot"]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "agent, extra",
+    [
+        ("dqn", ["--buffer-size", "200", "--batch-size", "16", "--update-every", "4"]),
+        ("ippo", ["--frames-per-batch", "64", "--plr-score", "learnability"]),
+    ],
+)
+def test_a_curriculum_run_killed_resumes_exactly(tmp_path, agent, extra, cli):
+    """Robust PLR (trainers/engines/curriculum.py): killed (SIGKILL) after its first
+    checkpoint and resumed, the run equals the uninterrupted one: metrics and every saved
+    tensor, the levels' scores, counts and staleness clock among them."""
+    args = ["train", "--agent", agent, *PLR_ARGS, *extra, "--episodes", "120",
+            "--checkpoint-every", "20"]  # fmt: skip
+    snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
+    levels = snapshot["worlds"]["levels"]
+    assert 0 < snapshot["episodes"] < 120 and bool(levels["scored"].any())

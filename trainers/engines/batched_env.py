@@ -42,6 +42,7 @@ from warehouse.world_state import world_state, world_state_size
 
 from ..keys import GROUP, LAYOUT_SEED, WORLD_STATE_KEY
 from ..worlds import ManyMapsSpec, WorldSpec
+from .curriculum import LEVEL_KEY, TRAINED_KEY, PrioritisedLevels
 from .levels import LevelDraws
 
 FLAG_KEYS = ("done", "terminated", "truncated")
@@ -108,8 +109,11 @@ class BatchedEnv(EnvBase):
         super().__init__(batch_size=torch.Size([s]), device="cpu")
         if many:
             self.worlds: list[WorldSpec] = []
-            self.levels: LevelDraws | None = LevelDraws(
-                worlds.source(), s, worlds.episodes_started, worlds.seed + LAYOUT_SEED
+            draws = (worlds.source(), s, worlds.episodes_started, worlds.seed + LAYOUT_SEED)
+            self.levels: LevelDraws | None = (
+                PrioritisedLevels(*draws, *worlds.curriculum)
+                if worlds.curriculum
+                else LevelDraws(*draws)
             )
             self._world: Stepper = many_maps_stepper(worlds, self.levels, rewards)
             self.layout = self.levels.layouts[0]
@@ -156,6 +160,11 @@ class BatchedEnv(EnvBase):
             ),
             shape=(s, n),
         )
+        #: a curriculum's run: every step says its episode's level and whether it is trained on
+        self.curriculum = isinstance(self.levels, PrioritisedLevels)
+        if self.curriculum:
+            state_spec[LEVEL_KEY] = Unbounded((s,), dtype=torch.int64)
+            state_spec[TRAINED_KEY] = Categorical(2, (s,), dtype=torch.bool)
         self.observation_spec = Composite({GROUP: robot, **state_spec}, shape=(s,))
         actions = n_actions(collect)
         self.action_spec = Composite(
@@ -190,7 +199,7 @@ class BatchedEnv(EnvBase):
         layout_id = None
         if self.levels is not None:  # each new episode plays the next drawn level
             layout_id = np.zeros(worlds, dtype=np.int64)
-            layout_id[chosen] = self.levels.next(int(chosen.sum()))
+            layout_id[chosen] = self.levels.next(int(chosen.sum()), np.flatnonzero(chosen))
         self._world.reset(None if mask is None else chosen, layout_id)
         self.__dict__["_last"] = self._reset_output(chosen, self._last)
         return self._output(self._last)
@@ -218,6 +227,8 @@ class BatchedEnv(EnvBase):
             state.positions.astype(f32),
         )
         reward = out.reward.astype(f32)
+        if self.curriculum:
+            self._score_ended(acted, state, out.terminated)
         if not acted.all():  # robots that left earlier: zeros, and done, as TorchRL's wrapper
             left, on = ~acted, acted[..., None]
             last = last._replace(
@@ -230,6 +241,17 @@ class BatchedEnv(EnvBase):
             reward = reward * acted
         self.__dict__["_last"] = last
         return self._output(last, reward[..., None])
+
+    def _score_ended(self, acted: np.ndarray, state: State, terminated: np.ndarray) -> None:
+        """Tell the curriculum which worlds' episodes this step ended (one robot: it reached
+        the goal or the step limit) and whether each delivered every piece of its level."""
+        ended = np.flatnonzero(acted.any(-1) & ~state.active.any(-1))
+        if not ended.size:
+            return
+        levels = self.levels
+        pieces = np.array([levels.layouts[i].n_pieces for i in levels.playing[ended]])
+        delivered = terminated[ended, 0] & (self._gathered()[ended, 0] >= pieces)
+        levels.episodes_ended(ended, delivered)
 
     def _set_seed(self, seed: int | None) -> None:
         """The worlds are deterministic; nothing to seed."""
@@ -352,6 +374,9 @@ class BatchedEnv(EnvBase):
         if self.world_state:  # the worlds as they are now: the state after ``last``
             state = world_state(self.layout, self._world.state)
             flags[WORLD_STATE_KEY] = torch.from_numpy(state)
+        if self.curriculum:
+            flags[LEVEL_KEY] = torch.from_numpy(self.levels.playing.copy())
+            flags[TRAINED_KEY] = torch.from_numpy(self.levels.trained.copy())
         return TensorDict._new_unsafe({GROUP: robots, **flags}, batch_size=torch.Size([s]))
 
 

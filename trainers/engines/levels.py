@@ -53,8 +53,9 @@ class LevelDraws:
         self.layouts: list[Layout] = [source.layout(int(i), "train") for i in self.levels]
         self.cursor = 0  # episodes started (unlimited: the next pool index)
 
-    def next(self, count: int) -> np.ndarray:
-        """(count,) int64 pool indices: the levels of the next ``count`` episodes."""
+    def next(self, count: int, worlds: np.ndarray | None = None) -> np.ndarray:
+        """(count,) int64 pool indices: the levels of the next ``count`` episodes (of the
+        worlds ``worlds``, which only a curriculum reads)."""
         if self.unlimited:
             index = (self.cursor + np.arange(count)) % len(self.layouts)
         else:

@@ -32,15 +32,20 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
+import torch
+
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
 from ..heldout import evaluate_layouts, heldout_layouts
+from ..keys import GROUP
 from ..network import robot_ids
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning
 from ..settings import changed_settings, preset_entries
 from ..worlds import ManyMapsSpec, WorldSpec
 from .batched_env import BatchedEnv
+from .curriculum import LEVEL_KEY, TRAINED_KEY
 from .episode_log import WorldsLog
 from .network_parts import NetworkParts, mixer_state_width, vision_columns
 from .worlds_loop import WorldsLearner, run_worlds
@@ -90,7 +95,12 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
     collector = parts.collector(env, config.envs * config.frames_per_batch)
 
     def learn(batch):
-        arrays = parts.learn(batch.transpose(0, 1), config.truncation_as_terminal)
+        steps = batch.transpose(0, 1)  # [T, W]
+        keep = None
+        if env.curriculum:  # score the batch's episodes, then learn from the replays only
+            keep = steps.get(TRAINED_KEY)
+            env.levels.add_value_losses(*value_losses(parts.net, steps, config.gamma))
+        arrays = parts.learn(steps, config.truncation_as_terminal, keep)
         log_learning(logger, learner, 0)
         return arrays
 
@@ -109,6 +119,26 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
             parts.learner.updates, parts.net.layers, greedy, envs=config.envs,
         )  # fmt: skip
     return summary(config, parts, log.env_steps, wall, env)
+
+
+def value_losses(net, steps, gamma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A curriculum's scores of one robot's time-major ``steps`` ``[T, W]``: the positive
+    one-step TD error ``max(r + gamma max_a Q(s', a) - Q(s, a), 0)`` of the online network
+    ``net`` (no bootstrap past the goal) ``[T, W]``, each step's level ``[T, W]`` and whether
+    it ended its episode ``[T, W]`` (:meth:`~trainers.engines.curriculum.PrioritisedLevels.
+    add_value_losses`)."""
+    t, w = steps.shape
+    obs = steps.get((GROUP, "observation"))
+    width = obs.shape[-1]
+    with torch.no_grad():
+        q = net(obs.reshape(1, -1, width)).reshape(t, w, -1)
+        after = net(steps.get(("next", GROUP, "observation")).reshape(1, -1, width))
+    taken = q.gather(-1, steps.get((GROUP, "action")).reshape(t, w, 1)).squeeze(-1)
+    going = ~steps.get(("next", GROUP, "terminated")).reshape(t, w)
+    reward = steps.get(("next", GROUP, "reward")).reshape(t, w)
+    target = reward + gamma * going * after.reshape(t, w, -1).max(-1).values
+    done = steps.get(("next", "done")).reshape(t, w)
+    return (target - taken).clamp_min(0).numpy(), steps.get(LEVEL_KEY).numpy(), done.numpy()
 
 
 def summary(config: TrainConfig, parts: NetworkParts, env_steps: int, wall: float, env) -> dict:

@@ -134,11 +134,19 @@ class NetworkParts:
         state as its ``training``, and ``worlds`` (the env's snapshot)."""
         return run_entries(kind, config, self.policy_entries(), self.state_dict(), worlds)
 
-    def learn(self, steps: TensorDictBase, truncation_as_terminal: bool) -> StepArrays:
+    def learn(
+        self,
+        steps: TensorDictBase,
+        truncation_as_terminal: bool,
+        keep: torch.Tensor | None = None,
+    ) -> StepArrays:
         """The learning step after a collector batch, for every engine: store the team rows of
         the time-major grouped ``steps`` ``[T, S]`` (one per env step and simulation), run
         the updates now due on the members still learning and count their losses in the
-        running episodes. Returns the steps as ``StepArrays`` for the episode log."""
+        running episodes. Returns the steps as ``StepArrays`` for the episode log.
+
+        ``keep`` ``[T, W]`` bool (a many-maps run's curriculum): store only those steps; the
+        updates due still count every env step, and none run while the memory is empty."""
         stored = team_rows(steps, truncation_as_terminal, self.learner.row_keys)
         if self.worlds > 1:  # [T, W] -> [T * W, 1]: the member's rows, time-major
             stored = stored.reshape(-1, 1)
@@ -151,7 +159,12 @@ class NetworkParts:
         else:
             learning = torch.from_numpy(self.episodes.learning)
             due = self.learner.updates_due(len(self.memory), added)
-        self.memory.extend(stored)
+        if keep is not None:
+            stored = stored[keep.reshape(-1)]
+            if len(self.memory) + stored.shape[0] == 0:
+                due = 0
+        if stored.shape[0]:
+            self.memory.extend(stored)
         if schedule.warmup_episodes is not None and not schedule.memory_full.all():
             # members past their warm-up learn before the memory is full: the updates of
             # every step of the batch, masked to them (docs/SCIENCE.md, "warm-up")

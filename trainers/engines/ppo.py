@@ -45,6 +45,7 @@ from ..runs.checkpoint import run_entries
 from ..runs.rundir import RunDir
 from ..worlds import ManyMapsSpec, WorldSpec
 from .batched_env import BatchedEnv
+from .curriculum import LEVEL_KEY, TRAINED_KEY
 from .episode_log import WorldsLog
 from .many_maps import layouts_summary
 from .network_parts import vision_columns
@@ -153,9 +154,19 @@ def train(
         learner.load_state_dict(resume["training"]["learner"])
         log.log.load_state_dict(resume["training"]["episodes"])
 
+    curriculum = many and env.curriculum
+
     def learn(batch):
         batch.set(EPSILON_KEY, torch.zeros(*batch.shape, 1))
-        losses = learner.update(batch)
+        keep = batch.get(TRAINED_KEY) if curriculum else None  # [E, T]: replays only
+        losses = learner.update(batch, keep)
+        if curriculum:  # the positive GAE advantages score the batch's episodes
+            positive = batch.get(learner.loss.tensor_keys.advantage).clamp_min(0)
+            values = positive.reshape(*batch.shape, -1).mean(-1)
+            done = batch.get(("next", "done")).reshape(batch.shape)
+            env.levels.add_value_losses(
+                values.T.numpy(), batch.get(LEVEL_KEY).T.numpy(), done.T.numpy()
+            )
         if not all(math.isfinite(loss) for loss in losses):
             raise NonFiniteLoss(
                 f"non-finite loss in episode {log.done + 1}; the last good checkpoint is kept"

@@ -244,6 +244,7 @@ def _graded(out: Path, row: GeneralRow, config: TrainConfig) -> dict:
         "wall_time_s": summary["wall_time_s"],
         "env_steps": summary["env_steps"],
         "updates": summary["updates"],
+        "levels": summary.get("training_levels"),  # how the run drew them (a curriculum's)
         "heldout": {k: v for k, v in report.items() if k != "layouts"},
         "training": {k: v for k, v in trained.items() if k != "layouts"},
         "zero_shot": zero_shot,
