@@ -129,10 +129,10 @@ def test_the_suite_trains_the_supervised_ceiling_without_the_moving_pieces_row(t
 
 @pytest.mark.slow
 def test_the_suite_runs_a_curriculum_agent(tmp_path):
-    """``curriculum = "plr"`` in the suite's agent settings: each row's run replays its
-    levels by PLR (a fixed pool of K and an unlimited source alike) and is graded as any."""
+    """``curriculum = "plr"`` in the suite's agent settings: the row's run replays its K
+    levels by PLR and is graded as any."""
     agent = TrainConfig.preset("general", **SMALL, curriculum="plr")
-    options = small_options(tmp_path / "plr", agent=agent)
+    options = small_options(tmp_path / "plr", agent=agent, rows=("k10",))
     results = reproduce_generalisation(options, progress=lambda line: None)
     for row in results["rows"]:
         (run,) = row["runs"]

@@ -364,7 +364,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
-def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path, stop):
+def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path, stop, cli):
     """Ctrl-C (or SIGTERM: ``kill``, a scheduler's stop) ends a training run in one line that
     says how to go on, with no leaked-semaphore warning; that command finishes the run."""
     run = tmp_path / "run"
@@ -390,10 +390,9 @@ def test_ctrl_c_during_train_names_the_command_that_resumes(tmp_path, stop):
     assert "Traceback" not in stderr and "leaked" not in stderr, stderr
     if stop == "SIGTERM":  # the same checkpoint as a Ctrl-C's: its resume is the case below
         return
-    again = _cli(*line.split("resume with: warehouse ", 1)[1].split())
-    stdout, stderr = again.communicate(timeout=240)
-    assert again.returncode == 0, stderr
-    assert "resuming" in stdout and (run / "summary.json").exists()
+    code, stdout, stderr = cli(*line.split("resume with: warehouse ", 1)[1].split())
+    assert code == 0, stderr  # the named command, in this process (no second import of torch)
+    assert "resuming" in (stdout + stderr) and (run / "summary.json").exists()
 
 
 PPO_ARGS = ["--map", "fleet_corridor", "--preset", "ppo", "--frames-per-batch", "400",

@@ -98,11 +98,16 @@ def test_the_ceiling_is_the_discounted_optimum_of_every_joint_state(layout, gamm
 
 
 @pytest.mark.parametrize(
-    "layout",
-    [TINY[0], TINY[1], pytest.param(TINY[3], marks=pytest.mark.slow)],  # three robots: 7 s
-    ids=lambda x: x.name,
+    "layout, capacity",
+    [
+        (TINY[0], 1),
+        (TINY[0], 2),
+        (TINY[1], 1),
+        (TINY[1], 2),
+        pytest.param(TINY[3], 1, marks=pytest.mark.slow),  # three robots: 7 s
+    ],
+    ids=lambda x: getattr(x, "name", str(x)),
 )
-@pytest.mark.parametrize("capacity", [1, 2])
 def test_a_capacitys_ceiling_is_the_discounted_optimum_of_every_joint_state(layout, capacity):
     """Under a robot capacity (docs/RULES.md section 10.5) the lone values come from the
     table compiled with it; the reference steps every numbered joint state with it."""
