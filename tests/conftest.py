@@ -38,10 +38,3 @@ def map_name(request) -> str:
     """Each bundled map in turn."""
     return request.param
 
-
-def pytest_collection_modifyitems(config, items) -> None:
-    """The slow tests first, in their collected order, then the quick ones: pytest-xdist
-    hands work out in collection order, so a long test collected last (the thesis-schedule
-    learning run, a Ray or kill-and-resume group) no longer leaves the other worker idle at
-    the end; the quick tests fill the gaps instead."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
