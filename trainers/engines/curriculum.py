@@ -183,7 +183,7 @@ class PrioritisedLevels(LevelDraws):
         return (
             f"{base}; Robust PLR (replay {self.replay:g}, staleness {self.staleness:g}, "
             f"temperature {self.temperature:g}, scores by {self.score_kind}): "
-            f"{int(self.played.sum())} levels played, {self.fresh} of them new"
+            f"{self.fresh} new levels and {self.clock - self.fresh} replays started"
         )
 
 
