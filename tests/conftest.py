@@ -37,4 +37,3 @@ from tests.helpers import ALL_MAPS  # noqa: E402
 def map_name(request) -> str:
     """Each bundled map in turn."""
     return request.param
-
