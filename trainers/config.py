@@ -41,7 +41,7 @@ PPO_READS = frozenset(
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
         "activation", "lr", "batch_size", "frames_per_batch", "agent_id", "envs", "engine",
         "layouts", "piece_motion", "network", "conv_channels", "dueling", "curriculum",
-        "plr_replay", "plr_staleness", "plr_temperature", "plr_score",
+        "plr_replay", "plr_staleness", "plr_temperature", "plr_score", "plr_robust",
     }
 )  # fmt: skip
 #: The fields of other readers that the supervised learner (``agent = "supervised"``, the
@@ -173,6 +173,9 @@ class TrainConfig:
     played) against the score rank in the replay draw."""
     plr_temperature: float = _role(0.3, "learning", "network")
     """``curriculum = "plr"``: beta of the rank prioritisation, ``(1 / rank)^(1 / beta)``."""
+    plr_robust: bool = _role(True, "learning", "network")
+    """``curriculum = "plr"``: the robust form (true: new levels are only scored, replays are
+    trained on) or PLR's first form (false: every episode is trained on)."""
     plr_score: str = _role("value_loss", "learning", "network")
     """``curriculum = "plr"``: a level's score, "value_loss" (the mean positive value loss of
     its latest episode) or "learnability" (p (1 - p), p its episodes' share that delivered
@@ -570,7 +573,10 @@ class TrainConfig:
         (``envs`` is any learner's batched worlds of its one map; ``update_every`` is read
         with them)."""
         many = isinstance(self.envs, int) and not isinstance(self.envs, bool) and self.envs > 1
-        curriculum = ("curriculum", "plr_replay", "plr_staleness", "plr_temperature", "plr_score")
+        curriculum = (
+            "curriculum", "plr_replay", "plr_staleness", "plr_temperature", "plr_score",
+            "plr_robust",
+        )  # fmt: skip
         names = ("piece_motion",) if many else ("piece_motion", "update_every")
         for name in (*names, *curriculum):
             if getattr(self, name) != field_default(name):

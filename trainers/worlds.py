@@ -125,8 +125,8 @@ class ManyMapsSpec:
     episodes_started: int = 500
     seed: int = 0
     curriculum: tuple = ()
-    """``()`` for uniform levels, else the Robust PLR settings ``(replay, staleness,
-    temperature, score)`` (:class:`~trainers.engines.curriculum.PrioritisedLevels`)."""
+    """``()`` for uniform levels, else the PLR settings ``(replay, staleness, temperature,
+    score, robust)`` (:class:`~trainers.engines.curriculum.PrioritisedLevels`)."""
 
     @classmethod
     def of(cls, config: TrainConfig) -> ManyMapsSpec:
@@ -144,7 +144,13 @@ class ManyMapsSpec:
             config.piece_motion,
             config.episodes + config.envs * (config.frames_per_batch + 1),
             config.seed,
-            (config.plr_replay, config.plr_staleness, config.plr_temperature, config.plr_score)
+            (
+                config.plr_replay,
+                config.plr_staleness,
+                config.plr_temperature,
+                config.plr_score,
+                config.plr_robust,
+            )  # fmt: skip
             if plr
             else (),
         )

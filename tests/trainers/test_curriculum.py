@@ -121,6 +121,8 @@ def test_new_levels_are_never_trained_on_and_every_level_is_a_training_level(tmp
     stored, so no update runs. With replays, learning happens, from training levels only."""
     never = _plr_run(tmp_path, "never", plr_replay=0.0)
     assert never.summary["updates"] == 0 and never.summary["episodes"] == 40
+    first_form = _plr_run(tmp_path, "first", plr_replay=0.0, plr_robust=False)
+    assert first_form.summary["updates"] > 0, "PLR's first form learns from new levels"
     run = _plr_run(tmp_path, "plr", plr_replay=0.9)
     assert run.summary["updates"] > 0
     from trainers.runs.checkpoint import load_checkpoint

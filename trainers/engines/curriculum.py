@@ -8,10 +8,12 @@ Foerster, Grefenstette and Rocktäschel, "Replay-Guided Adversarial Environment 
   **replay** of a level played before, else a **new** level: the next one of the pool (a
   generator spec without ``:n``) or an unplayed one drawn uniformly (a fixed set of training
   levels; once every level has been played, every episode is a replay).
-- **Only replays are trained on.** A new level's episode is played by the acting policy and
-  scored; its transitions are not stored (DQN) or are masked out of the loss (PPO). The env
-  writes which episode is which into every step (:data:`TRAINED_KEY`) and the level played
-  (:data:`LEVEL_KEY`), so the learner filters the batch it is given.
+- **Only replays are trained on** (``plr_robust = false``: every episode is, PLR's first
+  form, Jiang, Grefenstette and Rocktäschel, "Prioritized Level Replay", 2021). A new
+  level's episode is played by the acting policy and scored; its transitions are not
+  stored (DQN) or are masked out of the loss (PPO). The env writes which episode is which
+  into every step (:data:`TRAINED_KEY`) and the level played (:data:`LEVEL_KEY`), so the
+  learner filters the batch it is given.
 - A replay is drawn from the scored levels with probability ``(1 - plr_staleness) P_S +
   plr_staleness P_C``: ``P_S`` ranks the scores, ``(1 / rank)^(1 / plr_temperature)``
   normalised (the highest score rank 1; ties by level order), and ``P_C`` is each level's
@@ -47,8 +49,9 @@ TRAINED_KEY = "level_trained"
 
 class PrioritisedLevels(LevelDraws):
     """Robust PLR over the pool of :class:`LevelDraws` (see the module doc); ``worlds`` the
-    W worlds stepping together, ``replay``, ``staleness``, ``temperature`` and ``score`` the
-    ``plr_*`` settings."""
+    W worlds stepping together, ``replay``, ``staleness``, ``temperature``, ``score`` and
+    ``robust`` the ``plr_*`` settings (``robust=False``: PLR's first form, every episode
+    trained on)."""
 
     def __init__(
         self,
@@ -60,9 +63,11 @@ class PrioritisedLevels(LevelDraws):
         staleness: float = 0.3,
         temperature: float = 0.3,
         score: str = "value_loss",
+        robust: bool = True,
     ) -> None:
         super().__init__(source, worlds, episodes, seed)
         self.replay, self.staleness, self.temperature = replay, staleness, temperature
+        self.robust = bool(robust)
         self.score_kind = score
         pool = len(self.layouts)
         self.scored = np.zeros(pool, dtype=bool)  # (L,) a score exists: replayable
@@ -96,7 +101,7 @@ class PrioritisedLevels(LevelDraws):
                 self.fresh += 1
             self.played[pick] = True
             self.last[pick] = self.clock
-            self.playing[world], self.trained[world] = pick, replay
+            self.playing[world], self.trained[world] = pick, replay or not self.robust
             picks[i] = pick
         self.cursor += count
         return picks
@@ -180,8 +185,9 @@ class PrioritisedLevels(LevelDraws):
 
     def describe(self) -> str:
         base = super().describe()
+        form = "Robust PLR" if self.robust else "PLR (new levels trained on too)"
         return (
-            f"{base}; Robust PLR (replay {self.replay:g}, staleness {self.staleness:g}, "
+            f"{base}; {form} (replay {self.replay:g}, staleness {self.staleness:g}, "
             f"temperature {self.temperature:g}, scores by {self.score_kind}): "
             f"{self.fresh} new levels and {self.clock - self.fresh} replays started"
         )
