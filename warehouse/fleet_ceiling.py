@@ -45,9 +45,15 @@ import numpy as np
 from . import rules
 from .fleet_solver import MAX_EXACT_ROBOTS, JointActions, check_fleet_rewards, solve_fleet
 from .solver import classify
-from .tables import StateSpaceTooLarge, compile_transitions, load_codes
+from .tables import StateSpaceTooLarge, compile_transitions
 from .types import DELIVERED, Layout, Rewards, State, check_capacity
-from .values import SolverError, best_split, best_values, optimal_action_values
+from .values import (
+    SolverError,
+    best_split,
+    best_values,
+    by_held_pieces,
+    optimal_action_values,
+)
 
 #: Joint states one time layer of the search may hold; beyond it the ceiling is refused with
 #: the size it reached.
@@ -531,11 +537,7 @@ def _lone_values_held(layout, rewards, gamma, collect, capacity, slots) -> np.nd
         value = best_values(table)[0]
     else:
         value = optimal_action_values(table, gamma).max(axis=1)
-    codes = load_codes(layout.n_pieces, slots)  # (slots, 2^P)
-    cells = np.arange(table.n_states // table.n_codes)[:, None, None]
-    lone = value[cells * table.n_codes + np.maximum(codes, 0)[None]]
-    lone[:, codes < 0] = -np.inf
-    return lone
+    return by_held_pieces(table, value, slots)
 
 
 __all__ = [

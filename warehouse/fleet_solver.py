@@ -57,9 +57,9 @@ import numpy as np
 
 from . import rules
 from .fleet_planner import plan_fleet
-from .tables import StateSpaceTooLarge, compile_transitions, load_codes
+from .tables import StateSpaceTooLarge, compile_transitions
 from .types import DELIVERED, Layout, Rewards, State, check_capacity
-from .values import SolverError, best_split, best_values
+from .values import SolverError, best_split, best_values, by_held_pieces
 
 #: Joint states the exact fleet search may hold before it settles for a plan and a bound.
 MAX_FLEET_STATES = 1 << 20
@@ -785,12 +785,8 @@ def _alone_values_held(
         table = compile_transitions(layout, rewards, 1 << 22, collect, capacity)
     except StateSpaceTooLarge as error:
         raise SolverError(f"{error}; the fleet solver does not search it") from None
-    value, _ = best_values(table)
-    codes = load_codes(layout.n_pieces, loads)  # (loads, 2^P)
-    cells = np.arange(table.n_states // table.n_codes)[:, None, None]
-    lone = value[cells * table.n_codes + np.maximum(codes, 0)[None]]  # (F, loads, 2^P)
-    lone -= rewards.delivery * np.arange(loads)[None, :, None]
-    lone[:, codes < 0] = -np.inf
+    lone = by_held_pieces(table, best_values(table)[0], loads)  # (F, loads, 2^P)
+    lone -= rewards.delivery * np.arange(loads)[None, :, None]  # -inf stays -inf
     return lone.reshape(-1, lone.shape[-1])
 
 

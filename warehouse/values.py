@@ -9,7 +9,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .tables import Transitions
+from .tables import Transitions, load_codes
 
 #: The exact search refuses layouts with more single-robot states than this; a fleet's search
 #: holds at most this many joint states before it settles for a plan and a bound.
@@ -57,6 +57,18 @@ def optimal_action_values(table, gamma: float) -> np.ndarray:
         if np.abs(new - value).max() <= TOLERANCE:
             return q
         value = new
+
+
+def by_held_pieces(table: Transitions, value: np.ndarray, loads: int) -> np.ndarray:
+    """(F, loads, 2^P) float64: ``value`` (S,) over a table compiled with a robot capacity,
+    read at each free cell with the robot holding ``c`` pieces and the set ``A`` still in the
+    world (:func:`~warehouse.tables.load_codes`); -inf where no state is such (fewer than
+    ``c`` pieces outside ``A``). The team solvers' lone values under a capacity."""
+    codes = load_codes(table.layout.n_pieces, loads)  # (loads, 2^P)
+    cells = np.arange(table.n_states // table.n_codes)[:, None, None]
+    out = value[cells * table.n_codes + np.maximum(codes, 0)[None]].astype(np.float64)
+    out[:, codes < 0] = -np.inf
+    return out
 
 
 @lru_cache(maxsize=8)
@@ -114,6 +126,7 @@ __all__ = [
     "SolverError",
     "best_split",
     "best_values",
+    "by_held_pieces",
     "continuation",
     "optimal_action_values",
 ]
