@@ -6,7 +6,9 @@ episode (the generator draws each level; nothing is cached across levels).
 
 Rows: ``parallel_env(map="simple_3")`` (the compiled tables, built once) and
 ``parallel_env(layouts="generated:5-7x5-7:p1-3:w0.2", observation="agnostic")`` (every reset
-draws a level of the training split, generates it and builds its stepper). Uses the public
+draws a level of the training split, generates it and puts it into the stepper's slot), and
+the same source cut to a pool of 100 levels (``:n100``: each level generated once, then
+drawn again, as a vector env's pool or a user's fixed training set is). Uses the public
 API only, so ``--against`` times another checkout too: it runs this file in a fresh
 interpreter per checkout and round, ``PYTHONPATH`` pointing at the checkout, in turn, so a
 drift of the machine's speed hits both alike.
@@ -25,6 +27,9 @@ ROWS = {
     "fixed map simple_3": dict(map="simple_3"),
     "generated:5-7x5-7:p1-3:w0.2, agnostic": dict(
         layouts="generated:5-7x5-7:p1-3:w0.2", observation="agnostic"
+    ),
+    "generated:5-7x5-7:p1-3:w0.2:n100, agnostic": dict(
+        layouts="generated:5-7x5-7:p1-3:w0.2:n100", observation="agnostic"
     ),
 }
 

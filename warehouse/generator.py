@@ -57,14 +57,10 @@ def generate_map(
         goal, starts, spots = chosen[0], chosen[1 : 1 + robots], chosen[1 + robots :]
         if not solvable(wall, int(goal), starts.tolist(), spots.tolist()):
             continue
-        grid = np.where(wall, "#", ".").astype("<U1")
-        grid.flat[goal] = "G"
-        grid.flat[starts] = "S"
-        grid.flat[spots] = "P"
         name = f"generated-{rows}x{cols}-p{pieces}-r{robots}-w{walls:g}-s{seed}"
         # valid by construction (one goal, distinct cells, all reachable): parse_map's
         # checks would only repeat the search above
-        layout = Layout(tuple("".join(row) for row in grid), name=name)
+        layout = Layout.from_cells(wall, int(goal), starts.tolist(), spots.tolist(), name)
         if robots > 1:
             unplanned = _team_plan_error(layout)
             if unplanned is not None:

@@ -395,23 +395,17 @@ class _Geometry:
         offset = int(self.offset[i])
         height, width = one.shape
         size = height * width
-        cells = np.argwhere(np.ones(one.shape, dtype=bool)).astype(np.int64)  # row-major
-        moved = cells[:, None, :] + _ACTION_MOVES[None, :, :]  # (C, A, 2), before walls
-        inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
-        clipped = np.clip(moved, 0, [height - 1, width - 1])
-        hits = ~inside | one.walls[clipped[..., 0], clipped[..., 1]]
-        own = np.arange(size)[:, None]
+        moves = _moves(one)
         end = offset + (self.block or size)
-        self.target[offset:end] = np.arange(offset, end)[:, None]  # padding stays put
-        self.bump[offset:end, :-1] = True
-        self.target[offset : offset + size] = offset + np.where(
-            hits, own, clipped[..., 0] * width + clipped[..., 1]
-        )
-        self.bump[offset : offset + size] = hits
-        self.rc[offset:end] = 0
-        self.rc[offset : offset + size] = cells
-        self.piece_at[offset:end] = -1
-        self.piece_at[offset : offset + size] = one.piece_index.ravel()
+        if end > offset + size:  # a slot's padding: stays put, bumps
+            self.target[offset + size : end] = np.arange(offset + size, end)[:, None]
+            self.bump[offset + size : end, :-1] = True
+            self.rc[offset + size : end] = 0
+            self.piece_at[offset + size : end] = -1
+        self.target[offset : offset + size] = moves.target + offset
+        self.bump[offset : offset + size] = moves.bump
+        self.rc[offset : offset + size] = moves.rc
+        self.piece_at[offset : offset + size] = moves.piece_at
         self.widths[i] = width
         self.goals[i] = offset + one.goal[0] * width + one.goal[1]
         self.scale[i] = (height - 1, width - 1)
@@ -422,6 +416,39 @@ class _Geometry:
             if one.n_pieces:
                 self.piece_rc[i, : one.n_pieces] = one.pieces
             self.owner0[i, : one.n_pieces] = -1
+
+
+class _Moves:
+    """One layout's entries of :class:`_Geometry`, over its own cell ids ``row * N + col``
+    (S = M * N cells): ``target`` (S, A) int64, ``bump`` (S, A) bool, ``rc`` (S, 2) int64,
+    ``piece_at`` (S,) int64. Kept per layout (:func:`_moves`), so a slot given a layout it
+    has played before copies them instead of deriving them again."""
+
+    def __init__(self, one: Layout) -> None:
+        clipped, outside, cells = _grid_moves(one.height, one.width)
+        hits = outside | one.walls.reshape(-1)[clipped]
+        self.target = _readonly(np.where(hits, np.arange(len(cells))[:, None], clipped))
+        self.bump = _readonly(hits)
+        self.rc = cells
+        self.piece_at = _readonly(one.piece_index.ravel().copy())
+
+
+@lru_cache(maxsize=256)
+def _grid_moves(height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What a move does on an empty ``height`` x ``width`` grid, read-only: the cell id each
+    action leads to, clipped at the border (S, A) int64, whether it leaves the grid (S, A)
+    bool, and each cell's (row, col) (S, 2) int64, row-major."""
+    cells = np.argwhere(np.ones((height, width), dtype=bool)).astype(np.int64)
+    moved = cells[:, None, :] + _ACTION_MOVES[None, :, :]  # (S, A, 2)
+    inside = (moved >= 0).all(-1) & (moved[..., 0] < height) & (moved[..., 1] < width)
+    clipped = np.clip(moved, 0, [height - 1, width - 1])
+    flat = clipped[..., 0] * width + clipped[..., 1]
+    return _readonly(flat), _readonly(~inside), _readonly(cells)
+
+
+@lru_cache(maxsize=2048)
+def _moves(one: Layout) -> _Moves:
+    return _Moves(one)
 
 
 def _geometry(layout: Layout | LayoutSet) -> _Geometry:

@@ -177,6 +177,31 @@ class Layout:
             index[r, c] = i
         return _frozen(index)
 
+    @classmethod
+    def from_cells(
+        cls, walls: np.ndarray, goal: int, starts: Sequence[int], pieces: Sequence[int],
+        name: str = "<layout>",
+    ) -> Layout:  # fmt: skip
+        """The layout with ``walls`` ((M, N) bool) and the goal, starts and pieces on the
+        given flat cell ids (``row * N + col``, distinct free cells), its derived fields
+        filled from them rather than parsed back from its rows (a generator's fast path;
+        ``tests/world/test_generator.py`` checks them equal to the parsed ones)."""
+        height, width = walls.shape
+        chars = [WALL if wall else FLOOR for wall in walls.ravel().tolist()]
+        chars[goal] = GOAL
+        for cell in starts:
+            chars[cell] = START
+        for cell in pieces:
+            chars[cell] = PIECE
+        rows = tuple("".join(chars[r * width : (r + 1) * width]) for r in range(height))
+        layout = cls(rows, name=name)
+        known = layout.__dict__  # what the cached properties would compute
+        known["walls"] = _frozen(walls.astype(bool, copy=True))
+        known["goal"] = divmod(int(goal), width)
+        known["starts"] = tuple(divmod(int(cell), width) for cell in sorted(starts))
+        known["pieces"] = tuple(divmod(int(cell), width) for cell in sorted(pieces))
+        return layout
+
     def with_robots(self, n_robots: int) -> Layout:
         """The same map with exactly ``n_robots`` start cells.
 

@@ -225,3 +225,38 @@ def test_generator_region_is_the_plain_search_on_random_grids():
 def _neighbours(cell: tuple[int, int]) -> set[tuple[int, int]]:
     r, c = cell
     return {(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)}
+
+
+def test_a_generated_layouts_filled_in_fields_equal_those_parsed_from_its_rows():
+    """``Layout.from_cells`` fills walls, goal, starts and pieces from the generator's draw;
+    a layout parsed back from the same rows (nothing filled in) must agree field by field."""
+    rng = np.random.default_rng(3)
+    for seed in range(300):
+        rows, cols = (int(x) for x in rng.integers(3, 9, size=2))
+        robots = 1 + int(seed % 7 == 0)
+        pieces = int(rng.integers(0, min(4, rows * cols - 1 - robots) + 1))
+        made = generate_map(rows, cols, pieces, robots, walls=0.2, seed=seed)
+        parsed = warehouse.Layout(made.rows)
+        assert made.goal == parsed.goal and made.starts == parsed.starts
+        assert made.pieces == parsed.pieces
+        assert made.walls.dtype == parsed.walls.dtype == bool
+        assert np.array_equal(made.walls, parsed.walls) and not made.walls.flags.writeable
+        assert np.array_equal(made.piece_index, parsed.piece_index)
+
+
+def test_the_generated_levels_are_the_published_ones():
+    """The training and held-out levels are a function of their seeds alone: a faster
+    generator must draw the same maps, or every held-out grade in docs/ changes. The digest
+    is of the rows of 300 levels per split of two one-robot sources and 30 of a fleet."""
+    import hashlib
+
+    from warehouse.layouts import layout_source
+
+    digest = hashlib.sha256()
+    for spec, count in (("generated:3-9x3-9:p0-4:w0.3", 300), ("generated:5-7x5-7:p1-3:w0.2", 300),
+                        ("generated:4-6x4-6:p1-3:r2:w0.1", 30)):  # fmt: skip
+        source = layout_source(spec)
+        for split in ("train", "test"):
+            for level in range(count):
+                digest.update("\n".join(source.layout(level, split).rows).encode() + b"|")
+    assert digest.hexdigest() == "ab19e2a8aa70f22d36f2ffdcc6acadaf19ea4e7ca53e1293829c248753bf38d3"
