@@ -27,7 +27,7 @@ the 2-layer MLP (128 x 2, ReLU), episodes of at most 100 steps.
   target every 25 updates.
 - ``vdn`` / ``qmix`` on ``fleet_3``: the DQN's settings (E = 1: the batched engine's
   batch of one; E > 1: the many-maps engine over E copies of the map). ``tabular`` on
-  ``simple_3`` trains one world; at E > 1 its rows say ``not built``.
+  ``simple_3``: the optimistic Q-table over E worlds stepped together (``envs = E``).
 
 The floors are written here in plain PyTorch and numpy over the same steppers
 (``warehouse.stepper``: the compiled tables for one robot, the batched rules for a fleet and
@@ -284,20 +284,11 @@ def rows(envs: list[int]) -> list[tuple]:
         for agent in ("vdn", "qmix"):
             out.append((agent, "fleet_3", e, lambda n, a=agent, e=e: dqn_config(a, "fleet_3", e, n),
                         None))  # fmt: skip
-        build = (
-            (
-                lambda n: TrainConfig(
-                    agent="tabular",
-                    map="simple_3",
-                    episodes=n,
-                    max_steps=100,
-                    quiet=True,
-                    plot=False,
-                )
-            )  # fmt: skip
-            if e == 1
-            else None
-        )
+
+        def build(n: int, e: int = e) -> TrainConfig:
+            return TrainConfig(agent="tabular", map="simple_3", envs=e, episodes=n, max_steps=100,
+                               quiet=True, plot=False)  # fmt: skip
+
         out.append(("tabular", "simple_3", e, build, None))
     return out
 

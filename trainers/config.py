@@ -56,6 +56,8 @@ SUPERVISED_READS = frozenset(
         "tensorboard", "quiet", "plot",
     }
 )  # fmt: skip
+#: The fields of the network agents that the Q-table reads too (its worlds: ``envs``).
+TABULAR_READS = frozenset({"envs"})
 SUPERVISED_LOSSES = ("values", "actions")
 #: How a layout run picks each episode's level: "uniform" (LevelDraws) or "plr" (Robust
 #: Prioritised Level Replay: trainers/engines/curriculum.py).
@@ -157,7 +159,8 @@ class TrainConfig:
     with ``layouts`` each its own layout; on one map E copies of the map in the batched env
     (a Q-learner through the many-maps engine, ``update_every`` then read; an actor-critic,
     ``ippo`` / ``mappo``, with a collector batch of E worlds x ceil(frames_per_batch / E)
-    steps)."""
+    steps; the Q-table, ``tabular``, E worlds of its compiled table, updated world by world
+    within a step)."""
     update_every: int = _role(1, "learning", "network")
     """A ``layouts`` run's update rounds: ``updates_per_step`` updates after every
     ``update_every``-th stored transition (its ``envs`` worlds store ``envs`` per step)."""
@@ -332,7 +335,10 @@ class TrainConfig:
         elif self.agent == "supervised":
             self._validate_supervised()
         else:
-            foreign = (TABULAR_FIELDS if network else NETWORK_FIELDS) + PPO_FIELDS
+            own = TABULAR_FIELDS if network else tuple(
+                name for name in NETWORK_FIELDS if name not in TABULAR_READS
+            )  # fmt: skip
+            foreign = own + PPO_FIELDS
             foreign += SUPERVISED_FIELDS
             for name in foreign:
                 if getattr(self, name) != defaults[name].default:

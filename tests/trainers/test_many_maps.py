@@ -195,8 +195,9 @@ def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
         tiny_config(tmp_path, observation_max="3x3:p1").validate()
     with pytest.raises(ConfigError, match="update_every is read by runs on many maps only"):
         TrainConfig(update_every=4).validate()  # one world: updates follow updates_per_step
-    with pytest.raises(ConfigError, match="envs is not used by agent = tabular"):
-        TrainConfig(agent="tabular", envs=4).validate()
+    assert TrainConfig(agent="tabular", envs=4).validate().envs == 4  # the Q-table's worlds
+    with pytest.raises(ConfigError, match="layouts trains agent = dqn, .* got agent = tabular"):
+        TrainConfig(agent="tabular", layouts="simple_1,simple_2").validate()
     with pytest.raises(ConfigError, match="piece_motion is read by runs on many maps only"):
         TrainConfig(envs=4, piece_motion=0.1).validate()
     assert TrainConfig(envs=4, update_every=4).validate().envs == 4  # copies of one map

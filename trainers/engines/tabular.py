@@ -31,7 +31,7 @@ from ..evaluation import make_summary, run_greedy_episode
 from ..runs.checkpoint import run_entries
 from ..runs.rundir import RunDir
 from ..schedule import ThesisSchedule
-from .episode_log import StepArrays, WorldsLog, one_episode
+from .episode_log import StepArrays, WorldsLog
 from .worlds_loop import WorldsLearner, run_worlds
 
 KIND = "tabular"
@@ -103,13 +103,17 @@ def greedy_values(q: np.ndarray, tried: np.ndarray | None, config: TrainConfig, 
 
 
 class TableEpisodes:
-    """The Q-table's episodes as :func:`~trainers.engines.worlds_loop.run_worlds` reads a
-    collector: iterating steps one episode through the compiled table, learning as it goes
-    (online Q-learning: each step's update is read by the next step's choice, so acting and
-    learning cannot be split into a batch and its update), and yields the episode as
-    :class:`StepArrays` ``[T, 1]`` with its summed squared TD error (``errors``, for the
-    episode's mean loss). Its state is the table, ``tried``, the random stream and the
-    schedule."""
+    """The Q-table's episodes over E worlds (``config.envs``) as
+    :func:`~trainers.engines.worlds_loop.run_worlds` reads a collector: iterating steps the E
+    worlds together through the compiled table, learning as they go (online Q-learning: each
+    update is read by the next choice, world by world within a step, so acting and learning
+    cannot be split into a batch and its update), and yields a batch as :class:`StepArrays`
+    ``[T, E]`` with its summed squared TD error (``errors``, for the episodes' mean loss). A
+    batch lasts until E episodes have ended in it (E = 1: one whole episode), and the
+    optimistic table replays what it has seen after each batch. One schedule for the E
+    worlds: their steps fill its warm-up, each ended episode decays epsilon. Its state is the
+    table, ``tried``, the random stream, the schedule and, between batches, each world's
+    table state and step count."""
 
     def __init__(self, config: TrainConfig, world: warehouse.WarehouseEnv) -> None:
         self.config = config
@@ -122,6 +126,9 @@ class TableEpisodes:
             config.warmup_episodes,
         )  # fmt: skip
         self.errors = 0.0
+        #: (E,) int64: each world's table state, and the steps of its episode so far.
+        self.states = np.full(config.envs, table.start, dtype=np.int64)
+        self.steps = np.zeros(config.envs, dtype=np.int64)
 
     def load(self, policy: dict, training: dict) -> None:
         self.q = policy["q_table"].numpy().copy()
@@ -130,51 +137,83 @@ class TableEpisodes:
         self.rng.bit_generator.state = training["rng"]
         self.schedule.load_state_dict(training["schedule"])
 
-    def entries(self) -> tuple[dict, dict, None]:
-        """The checkpoint's policy, training and worlds entries (no worlds: an episode is never
-        cut by a checkpoint)."""
+    def load_worlds(self, worlds: dict | None) -> None:
+        """The worlds' states of a checkpoint (None: one world, between episodes)."""
+        if worlds is not None:
+            self.states = np.array(worlds["states"], dtype=np.int64)
+            self.steps = np.array(worlds["steps"], dtype=np.int64)
+
+    def entries(self) -> tuple[dict, dict, dict | None]:
+        """The checkpoint's policy, training and worlds entries (E = 1: no worlds, a
+        checkpoint falls between its episodes)."""
         policy = {"q_table": torch.from_numpy(self.q.copy()),
                   "tried": torch.from_numpy(self.tried.copy())}  # fmt: skip
         training = {"rng": self.rng.bit_generator.state, "schedule": self.schedule.state_dict()}
-        return policy, training, None
+        worlds = None
+        if len(self.states) > 1:
+            worlds = {"states": self.states.tolist(), "steps": self.steps.tolist()}
+        return policy, training, worlds
 
     def __iter__(self):
         while True:
-            yield self.episode()
+            yield self.batch()
 
     def shutdown(self) -> None:
         """Nothing to stop (a collector's method)."""
 
-    def episode(self) -> StepArrays:
+    def batch(self) -> StepArrays:
         config, table, q, rng, schedule = self.config, self.table, self.q, self.rng, self.schedule
         optimistic = config.tabular_init == "optimistic"
-        reward, epsilons, carrying = [], [], []
-        s, done, self.errors = table.start, False, 0.0
-        for step in range(1, config.max_steps + 1):
-            # the optimistic table explores by its optimism (greedy on untried actions); the
-            # zero-started one by the thesis's epsilon schedule
-            epsilon = 0.0 if optimistic else float(schedule.epsilon()[0])
-            explore = rng.random() < epsilon
-            a = int(rng.integers(table.n_actions)) if explore else int(q[s].argmax())
-            schedule.record(1)
-            s2, r = int(table.next_state[s, a]), float(table.reward[s, a])
-            done = bool(table.terminated[s, a])
-            stop = done or (config.truncation_as_terminal and step == config.max_steps)
-            target = r if stop else r + config.gamma * q[s2].max()
-            error = target - q[s, a]
-            q[s, a] += config.tabular_lr * error
-            self.tried[s, a] = True
-            self.errors += error * error
-            reward.append(r)
-            epsilons.append(epsilon)
-            s = s2
-            carrying.append(int(table.carrying[s]))
-            if done:
-                break
-        schedule.end_episodes(np.ones(1, dtype=bool))
+        worlds = len(self.states)
+        states, steps = self.states, self.steps
+        rows: list[tuple] = []  # per step: reward, done, reached, carrying, epsilon (E,)
+        self.errors, ended = 0.0, 0
+        while ended < worlds:
+            reward = np.zeros(worlds)
+            done = np.zeros(worlds, dtype=bool)
+            reached = np.zeros(worlds, dtype=bool)
+            epsilon = np.zeros(worlds)
+            for e in range(worlds):
+                s = int(states[e])
+                # the optimistic table explores by its optimism (greedy on untried actions);
+                # the zero-started one by the thesis's epsilon schedule
+                eps = 0.0 if optimistic else float(schedule.epsilon()[0])
+                explore = rng.random() < eps
+                a = int(rng.integers(table.n_actions)) if explore else int(q[s].argmax())
+                schedule.record(1)
+                s2, r = int(table.next_state[s, a]), float(table.reward[s, a])
+                steps[e] += 1
+                goal = bool(table.terminated[s, a])
+                last = goal or steps[e] == config.max_steps
+                stop = goal or (config.truncation_as_terminal and last)
+                target = r if stop else r + config.gamma * q[s2].max()
+                error = target - q[s, a]
+                q[s, a] += config.tabular_lr * error
+                self.tried[s, a] = True
+                self.errors += error * error
+                reward[e], epsilon[e], states[e] = r, eps, s2
+                done[e], reached[e] = last, goal
+            rows.append((reward, done, reached, table.carrying[states].copy(), epsilon))
+            if done.any():
+                ended += int(done.sum())
+                schedule.end_episodes(np.array([done.sum()]))
+                states[done], steps[done] = table.start, 0
         if optimistic:
             replay(q, self.tried, table, config)
-        return one_episode(reward, carrying, done, epsilons)
+        return _step_arrays(rows)
+
+
+def _step_arrays(rows: list[tuple]) -> StepArrays:
+    """Per-step rows of E one-robot worlds as :class:`StepArrays` ``[T, E]``."""
+    reward, done, reached, carrying, epsilon = (np.stack(column) for column in zip(*rows))
+    return StepArrays(
+        reward=reward,
+        done=done,
+        finishing=done[..., None],
+        terminated=(done & reached)[..., None],
+        carrying=carrying.astype(np.int64)[..., None],
+        epsilon=epsilon,
+    )
 
 
 def train(
@@ -189,18 +228,24 @@ def train(
     if len(world.possible_agents) != 1:
         raise ConfigError("agent = tabular supports one robot; set n_robots = 1")
     episodes = TableEpisodes(config, world)
+    log = WorldsLog(config.envs, 1, config.episodes)
     if resume is not None:
         episodes.load(resume, resume["training"])
-    log = WorldsLog(1, 1, config.episodes)
-    # a checkpoint falls between episodes: the log's one count is the env steps so far
-    log.log.env_steps[:] = episodes.schedule.transitions
+        episodes.load_worlds(resume.get("worlds"))
+        if "episodes" in resume["training"]:  # the worlds' running episodes
+            log.log.load_state_dict(resume["training"]["episodes"])
+        else:  # one world, between episodes: its one count is the env steps so far
+            log.log.env_steps[:] = episodes.schedule.transitions
 
     def learn(steps: StepArrays) -> StepArrays:
         log.log.add_loss_sum(episodes.errors, len(steps.reward))  # learned as it stepped
         return steps
 
     def entries() -> dict:
-        return run_entries(KIND, config, *episodes.entries())
+        policy, training, worlds = episodes.entries()
+        if worlds is not None:
+            training["episodes"] = log.log.state_dict()
+        return run_entries(KIND, config, policy, training, worlds)
 
     def finite() -> bool:
         return bool(np.isfinite(episodes.q).all())
