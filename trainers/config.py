@@ -41,7 +41,7 @@ PPO_READS = frozenset(
         "observation_max", "pieces_array", "position", "hidden", "hidden_layers",
         "activation", "lr", "batch_size", "frames_per_batch", "agent_id", "envs", "engine",
         "layouts", "piece_motion", "network", "conv_channels", "dueling", "curriculum",
-        "plr_replay", "plr_staleness", "plr_temperature", "plr_score", "plr_robust",
+        "plr_replay", "plr_staleness", "plr_temperature", "plr_score", "plr_robust", "trail",
     }
 )  # fmt: skip
 #: The fields of other readers that the supervised learner (``agent = "supervised"``, the
@@ -126,6 +126,10 @@ class WorldSettings:
     tabular agent."""
     max_steps: int = _role(500, "learning")
     """Step limit of an episode (truncation)."""
+    trail: int = _role(0, "learning", "network")
+    """K > 0: the agnostic observation gains a layer of the cells the robot left in its last
+    K steps, the latest brightest (docs/RULES.md section 10.6: a policy that reads where it
+    has just been, against greedy loops); ``layouts`` runs of dqn, ippo and mappo. 0: none."""
 
 
 @dataclass(init=False)
@@ -381,6 +385,12 @@ class TrainConfig:
             raise ConfigError(f"vision must be 0 or a positive odd integer, got {k!r}")
         if self.n_robots is not None:
             _int("n_robots", self.n_robots, 1)
+        _int("trail", self.trail, 0)
+        if self.trail and self.observation != "agnostic":
+            # the world's own message (warehouse.ObservationConfig)
+            raise ConfigError(
+                f"trail={self.trail} is a layer of the agnostic view; set observation='agnostic'"
+            )
         if self.capacity is not None:
             _int("capacity", self.capacity, 1)
             if self.agent == "tabular":
@@ -583,7 +593,7 @@ class TrainConfig:
             "curriculum", "plr_replay", "plr_staleness", "plr_temperature", "plr_score",
             "plr_robust",
         )  # fmt: skip
-        names = ("piece_motion",) if many else ("piece_motion", "update_every")
+        names = ("piece_motion", "trail") if many else ("piece_motion", "update_every", "trail")
         for name in (*names, *curriculum):
             if getattr(self, name) != field_default(name):
                 raise ConfigError(

@@ -106,6 +106,7 @@ def evaluate_layouts(
             observation_max=config.observation_max,
             piece_motion=config.piece_motion,
             collect=config.collect,
+            trail=config.trail,
         )
         for layout in layouts
     ]

@@ -21,7 +21,7 @@ def agnostic_view(config: TrainConfig, robots: int = 1) -> tuple[int, int, int]:
     """``(L, R, C)``: the layers and view size of ``config``'s agnostic observation."""
     rows, cols, pieces = warehouse.types.observation_max_of(config.observation_max)
     observation = warehouse.ObservationConfig(
-        3, kind="agnostic", max_rows=rows, max_cols=cols, max_pieces=pieces
+        3, kind="agnostic", max_rows=rows, max_cols=cols, max_pieces=pieces, trail=config.trail
     )
     return (observation.layers(robots), *observation.view)
 
@@ -69,9 +69,10 @@ def policy_network(entries: dict, config: TrainConfig) -> QNetwork | ConvQNetwor
     state = entries["network"]
     prefix = "head." if config.network == "cnn" else ""
     actions = int(state[f"{prefix}w{config.hidden_layers + 1}"].shape[2]) - int(config.dueling)
-    # a fleet's agnostic view has a robots layer (4 layers, one robot's 3): the CNN's first
-    # convolution says which
-    robots = 2 if "c1_weight" in state and state["c1_weight"].shape[2] == 4 else 1
+    # a fleet's agnostic view has a robots layer (4 layers, one robot's 3; one more each with
+    # a trail): the CNN's first convolution says which
+    base = 4 + (1 if config.trail else 0)
+    robots = 2 if "c1_weight" in state and state["c1_weight"].shape[2] == base else 1
     net = make_q_network(config, [int(entries["n_inputs"])], [0], actions, robots=robots)
     net.load_state_dict(state)
     return net

@@ -7,6 +7,7 @@ experiments' simulations.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -127,6 +128,8 @@ class ManyMapsSpec:
     curriculum: tuple = ()
     """``()`` for uniform levels, else the PLR settings ``(replay, staleness, temperature,
     score, robust)`` (:class:`~trainers.engines.curriculum.PrioritisedLevels`)."""
+    trail: int = 0
+    """The agnostic observation's trail of the last K cells (0: none)."""
 
     @classmethod
     def of(cls, config: TrainConfig) -> ManyMapsSpec:
@@ -153,6 +156,7 @@ class ManyMapsSpec:
             )  # fmt: skip
             if plr
             else (),
+            config.trail,
         )
 
     def source(self) -> warehouse.layouts.LayoutSource:
@@ -172,15 +176,17 @@ class ManyMapsSpec:
                 max_steps=self.max_steps, pieces_array=self.pieces_array,
                 position=self.position, collect=self.collect, observation=self.observation,
                 observation_max=self.observation_max, piece_motion=self.piece_motion,
+                trail=self.trail,
             )  # fmt: skip
         except (ValueError, warehouse.MapError) as error:
             raise ConfigError(f"layouts: {error}") from None
 
     def observation_config(self) -> warehouse.ObservationConfig:
-        return WorldSpec(
+        config = WorldSpec(
             "", self.vision, self.pieces_array, self.position,
             observation=self.observation, observation_max=self.observation_max,
         ).observation_config()  # fmt: skip
+        return dataclasses.replace(config, trail=self.trail)
 
 
 def make_world(

@@ -190,6 +190,9 @@ class WarehouseEnv(ParallelEnv):
     capacity: the most pieces a robot carries; the goal becomes a drop-off (a loaded robot
         hands its pieces over and goes on; docs/RULES.md section 10.5). None (the default):
         unlimited, the thesis's rule.
+    trail: with ``observation="agnostic"``, K > 0 adds a layer of the cells the robot left in
+        its last K steps, the latest brightest (docs/RULES.md section 10.6; a policy that
+        reads where it has just been); 0 (the default): none.
     world: a :class:`warehouse.World` (the world description, validated) instead of the
         world's arguments above (``map`` to ``collect``); the others (``render_mode``,
         ``backend``, ``layout_info``, ``state``) still apply.
@@ -391,6 +394,8 @@ class WarehouseEnv(ParallelEnv):
             return "a fleet with the agnostic observation"
         if self.world.capacity is not None:
             return "a robot capacity (capacity=)"
+        if self.obs_config.trail:
+            return "a trail layer (trail=)"
         return None
 
     # -- PettingZoo API ---------------------------------------------------------------------
@@ -471,6 +476,8 @@ class WarehouseEnv(ParallelEnv):
             snapshot["level"] = getattr(self, "_level", 0)
             snapshot["pieces"] = state.pieces[0].tolist()
             snapshot["rng"] = self._rng.bit_generator.state
+        if state.trail is not None:
+            snapshot["trail"] = state.trail[0].tolist()
         if self.finished == "stay":  # what the robots waiting at the goal keep reporting
             snapshot["last_observations"] = [
                 None if obs is None else obs.tolist() for obs in self._last_obs
@@ -503,6 +510,10 @@ class WarehouseEnv(ParallelEnv):
         )
         if "pieces" in snap:
             state.pieces = np.array([snap["pieces"]], dtype=np.int64).reshape(1, width, 2)
+        if self.obs_config.trail:
+            state.trail = np.array([snap["trail"]], dtype=np.int64).reshape(
+                1, n, self.obs_config.trail, 2
+            )
         self._blocked = [bool(b) for b in snap["blocked"]]
         self._bumped = [bool(b) for b in snap["bumped"]]
         self._returns = [float(r) for r in snap["returns"]]
@@ -806,6 +817,7 @@ ENV_SIGNATURE = compose_signature(
         "layout_info",
         "state",
         "capacity",
+        "trail",
         "world",
     ],  # fmt: skip
     ENV_OWN,

@@ -39,6 +39,8 @@ class FleetTables:
     """The lookups of one (layout, rewards, observation settings), shared by every stepper."""
 
     def __init__(self, layout: Layout, rewards: Rewards, config: ObservationConfig) -> None:
+        if config.trail:
+            raise ValueError("the fleet lookups show no trail layer; step the rules")
         geo = rules._geometry(layout)
         self.layout, self.config, self.rewards = layout, config, rewards
         self.width = layout.width

@@ -55,6 +55,7 @@ def initial_state(
     batch_size: int = 1,
     layout_id: np.ndarray | None = None,
     moving_pieces: bool = False,
+    trail: int = 0,
 ) -> State:
     """B worlds at the start of an episode: robots on their starts, every piece in the world.
 
@@ -62,6 +63,7 @@ def initial_state(
     cells, which :func:`move_pieces` needs). A :class:`LayoutSet`: world ``b`` plays
     ``layout[layout_id[b]]`` (``layout_id`` (B,) ints; ``batch_size`` is then its length),
     with padded piece slots :data:`~warehouse.types.ABSENT` and the piece cells always kept.
+    ``trail`` K > 0: the state carries an empty trail of K cells per robot (all -1).
     """
     if isinstance(layout, LayoutSet):
         geo = _geometry(layout)
@@ -75,6 +77,7 @@ def initial_state(
             steps=np.zeros(len(ids), dtype=np.int64),
             pieces=geo.piece_rc[ids].copy(),
             layout_id=ids.copy(),
+            trail=_empty_trail(len(ids), layout.n_robots, trail),
         )
     starts = np.array(layout.starts, dtype=np.int64).reshape(1, -1, 2)
     n = starts.shape[1]
@@ -88,7 +91,13 @@ def initial_state(
         active=np.ones((batch_size, n), dtype=bool),
         steps=np.zeros(batch_size, dtype=np.int64),
         pieces=pieces,
+        trail=_empty_trail(batch_size, n, trail),
     )
+
+
+def _empty_trail(batch: int, n: int, length: int) -> np.ndarray | None:
+    """(B, n, K, 2) int64 of -1 (no step yet), or None for K = 0."""
+    return np.full((batch, n, length, 2), -1, dtype=np.int64) if length else None
 
 
 def step(
@@ -143,6 +152,9 @@ def step(
     if capacity is not None:
         owner, reached = _drop_off(owner, arrived)
     steps, truncated = _truncate(state.steps, active, reached, max_steps)
+    trail = state.trail
+    if trail is not None:  # the cell before this step joins the front (section 10.6)
+        trail = np.concatenate([state.positions[:, :, None], trail[:, :, :-1]], axis=2)
     next_state = State(
         geo.rc[there],
         owner,
@@ -150,6 +162,7 @@ def step(
         steps,
         state.pieces,
         state.layout_id,
+        trail,
     )
     outcome = StepOutcome(
         reward=reward,
@@ -610,6 +623,20 @@ def _observe_agnostic(
         b_idx, i_idx, j_idx = np.nonzero(np.broadcast_to(seen, rel.shape[:3]))
         rel = rel[b_idx, i_idx, j_idx]
         out[b_idx, i_idx, 3 * view + (rel[:, 0] + half_r) * cols + rel[:, 1] + half_c] = 1.0
+    if config.trail:  # the last layer: the cells left in the last K steps, latest brightest
+        if state.trail is None or state.trail.shape[2] != config.trail:
+            raise ValueError(
+                f"the observation shows a trail of {config.trail} steps; the state carries "
+                f"{'none' if state.trail is None else state.trail.shape[2]} (make it with "
+                "initial_state(..., trail=K))"
+            )
+        at = (layers - 1) * view
+        for j in range(config.trail - 1, -1, -1):  # older first: a later write is brighter
+            cell = state.trail[:, :, j]  # (B, n, 2)
+            b_idx, r_idx = np.nonzero(cell[..., 0] >= 0)
+            rel = cell[b_idx, r_idx] - pos[b_idx, r_idx]
+            spot = at + (rel[:, 0] + half_r) * cols + rel[:, 1] + half_c
+            out[b_idx, r_idx, spot] = (config.trail - j) / config.trail
     carrying = (state.owner[:, None, :] == _robot_ids(n)).sum(-1)
     out[..., -1] = carrying / config.max_pieces
     return out

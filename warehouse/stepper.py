@@ -212,9 +212,10 @@ class RulesStepper(Stepper):
         return self._state
 
     def _fresh(self, layout_id: np.ndarray) -> State:
+        trail = self.config.trail
         if self._static:
-            return rules.initial_state(self._rules_layout, len(layout_id))
-        state = rules.initial_state(self.layouts, layout_id=layout_id)
+            return rules.initial_state(self._rules_layout, len(layout_id), trail=trail)
+        state = rules.initial_state(self.layouts, layout_id=layout_id, trail=trail)
         pad = self.n_pieces - state.owner.shape[1]
         if pad:
             state.owner = np.pad(state.owner, ((0, 0), (0, pad)), constant_values=ABSENT)
@@ -234,6 +235,8 @@ class RulesStepper(Stepper):
         state.owner[w] = fresh.owner
         state.active[w] = True
         state.steps[w] = 0
+        if state.trail is not None:
+            state.trail[w] = -1
         if not self._static:
             state.pieces[w] = fresh.pieces
             state.layout_id[w] = fresh.layout_id
@@ -312,6 +315,8 @@ class TableStepper(Stepper):
         for layout, config in worlds:
             if layout.n_robots != 1:
                 raise ValueError(f"the table stepper steps one robot; {layout.name} has more")
+            if config.trail:
+                raise ValueError("the compiled tables show no trail layer; step the rules")
             key = (layout, config)
             if key not in cache:
                 table = compile_transitions(layout, rewards, collect=collect)

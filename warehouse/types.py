@@ -320,6 +320,10 @@ class ObservationConfig:
     """The agnostic observation's largest map width N."""
     max_pieces: int = 5
     """The agnostic observation's largest piece count (it scales the carried count)."""
+    trail: int = 0
+    """The agnostic observation only: K > 0 adds a layer of the cells the robot stood on
+    before each of its last K steps, the latest brightest (docs/RULES.md section 10.6); the
+    state then carries them (:attr:`State.trail`). 0: no trail layer."""
 
     def __post_init__(self) -> None:
         k = self.vision
@@ -327,10 +331,14 @@ class ObservationConfig:
             raise ValueError(f"vision must be 0 or a positive odd integer, got {k!r}")
         if self.kind not in OBSERVATION_KINDS:
             raise ValueError(f"observation must be 'thesis' or 'agnostic', got {self.kind!r}")
-        for name, low in (("max_rows", 2), ("max_cols", 2), ("max_pieces", 1)):
+        for name, low in (("max_rows", 2), ("max_cols", 2), ("max_pieces", 1), ("trail", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if self.trail and not self.agnostic:
+            raise ValueError(
+                f"trail={self.trail} is a layer of the agnostic view; set observation='agnostic'"
+            )
 
     @property
     def agnostic(self) -> bool:
@@ -342,8 +350,9 @@ class ObservationConfig:
         return (2 * self.max_rows - 1, 2 * self.max_cols - 1)
 
     def layers(self, n_robots: int) -> int:
-        """Number of vision layers: walls, goal, pieces, and robots when there are several."""
-        return 4 if n_robots > 1 else 3
+        """Number of vision layers: walls, goal, pieces, robots when there are several, and
+        the trail when ``trail`` > 0."""
+        return (4 if n_robots > 1 else 3) + (1 if self.trail else 0)
 
     def size(
         self, layout: Layout | LayoutSet, n_robots: int | None = None, n_pieces: int | None = None
@@ -502,6 +511,10 @@ class State:
     steps: np.ndarray  # (B,) int64, steps taken in the current episode
     pieces: np.ndarray | None = None  # (B, P, 2) int64 (row, col) of each piece, or None
     layout_id: np.ndarray | None = None  # (B,) int64 index into a LayoutSet, or None
+    #: (B, n_robots, K, 2) int64: each robot's cell before each of its last K steps, the
+    #: latest first, -1 where the episode had no such step yet; None without a trail layer
+    #: (ObservationConfig.trail).
+    trail: np.ndarray | None = None
 
     @property
     def batch_size(self) -> int:
@@ -530,6 +543,7 @@ class State:
             self.steps.copy(),
             None if self.pieces is None else self.pieces.copy(),
             None if self.layout_id is None else self.layout_id.copy(),
+            None if self.trail is None else self.trail.copy(),
         )
 
     def take(self, worlds: np.ndarray) -> State:
@@ -541,6 +555,7 @@ class State:
             self.steps[worlds],
             None if self.pieces is None else self.pieces[worlds],
             None if self.layout_id is None else self.layout_id[worlds],
+            None if self.trail is None else self.trail[worlds],
         )
 
 

@@ -388,6 +388,7 @@ VECTOR_SIGNATURE = compose_signature(
         "autoreset_mode",
         "layout_info",
         "capacity",
+        "trail",
         "world",
     ],  # fmt: skip
     VECTOR_OWN,

@@ -136,6 +136,7 @@ class World:
         piece_motion: float = 0.0,
         collect: str = "step",
         capacity: int | None = None,
+        trail: int = 0,
     ) -> World:
         """The world of these keyword arguments (documented in ``help(warehouse.env)``,
         Arguments): the one place they are read."""
@@ -143,7 +144,7 @@ class World:
             raise ValueError(f"split must be 'train', 'validation' or 'test', got {split!r}")
         rows, cols, pieces = observation_max_of(observation_max)
         config = ObservationConfig(
-            vision, bool(pieces_array), bool(position), observation, rows, cols, pieces
+            vision, bool(pieces_array), bool(position), observation, rows, cols, pieces, trail
         )
         source = None
         if layouts is not None:
@@ -189,6 +190,7 @@ class World:
             "piece_motion": self.piece_motion,
             "collect": self.collect,
             "capacity": self.capacity,
+            "trail": config.trail,
         }
 
     def replace(self, **changes: Any) -> World:

@@ -48,6 +48,7 @@ def _pair(n, mode, **kwargs):
         dict(layouts=SPEC, observation="agnostic", observation_max=(7, 7, 3), layout_info=True),
         dict(layouts=SPEC + ":n64"),
         dict(layouts=SPEC + ":n64", observation="agnostic", observation_max=(7, 7, 3)),
+        dict(layouts=SPEC, observation="agnostic", observation_max=(7, 7, 3), trail=3),
         dict(layouts=SPEC + ":n64", collect="action", piece_motion=0.3, layout_info=True),
         dict(layouts=["simple_1", "complex_4"], split="test"),
     ],

@@ -49,7 +49,7 @@ FLAG_KEYS = ("done", "terminated", "truncated")
 #: The info entries held as columns of one float array, in this order (and ``position``).
 INFO_COLUMNS = ("blocked", "bumped", "carrying", "steps")
 #: The fields of a :class:`warehouse.types.State` a snapshot holds (None ones are left out).
-STATE_FIELDS = ("positions", "owner", "active", "steps", "pieces", "layout_id")
+STATE_FIELDS = ("positions", "owner", "active", "steps", "pieces", "layout_id", "trail")
 
 
 def make_stepper(worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> Stepper:
