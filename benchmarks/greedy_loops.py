@@ -40,6 +40,7 @@ def main() -> None:
         world = warehouse.parallel_env(
             map=layout, max_steps=config.max_steps, observation=config.observation,
             observation_max=config.observation_max, collect=config.collect,
+            trail=config.trail,
         )  # fmt: skip
         obs, _ = world.reset(seed=0)
         actions, truncated = [], False
