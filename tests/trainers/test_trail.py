@@ -76,6 +76,7 @@ def _ippo_or_dqn(out, agent: str) -> TrainConfig:
     return TrainConfig(**fields)
 
 
+@pytest.mark.slow
 def test_the_held_out_grade_reads_the_trail(tmp_path):
     from trainers.heldout import evaluate_layouts
     from trainers.kinds import load_agent
