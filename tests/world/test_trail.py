@@ -125,3 +125,12 @@ def test_bad_trails_get_one_line():
     # auto: the rules serve it
     env = warehouse.parallel_env(map="simple_3", observation="agnostic", trail=2)
     assert env.reset(seed=0)[0]["robot_0"].shape == (4 * 19 * 19 + 1,)
+
+
+def test_an_env_with_a_trail_passes_pettingzoos_and_gymnasiums_checks():
+    from gymnasium.utils.env_checker import check_env
+    from pettingzoo.test import parallel_api_test
+
+    kwargs = dict(layouts=SPEC, observation="agnostic", observation_max=MAX, trail=4)
+    parallel_api_test(warehouse.parallel_env(**kwargs), num_cycles=200)
+    check_env(warehouse.PieceCollectEnv(**kwargs), skip_render_check=True)
