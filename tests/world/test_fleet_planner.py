@@ -110,6 +110,7 @@ def test_a_robot_that_must_yield_waits_off_the_corridor():
     assert planned.total_return == brute_force(layout)[0]
 
 
+@pytest.mark.slow
 def test_a_search_that_stops_brackets_the_optimum_with_the_better_plan():
     layout = load_map("fleet_4")
     exact = solve(layout)
@@ -120,6 +121,7 @@ def test_a_search_that_stops_brackets_the_optimum_with_the_better_plan():
     check_replay(layout, bounded)
 
 
+@pytest.mark.slow
 def test_fleet_8_is_bracketed_within_20():
     """Past the exact search: the bound of lone robots sharing the pieces, and the better of
     the greedy beam's plan and prioritised planning's."""
@@ -200,6 +202,7 @@ def test_the_gamma_bracket_holds_on_small_maps(layout):
     assert bracket.lower <= ceiling.discounted_return + 1e-9 <= bracket.upper + 2e-9
 
 
+@pytest.mark.slow
 def test_solve_brackets_the_ceiling_past_the_search(capsys):
     assert main(["solve", "fleet_8", "--gamma", "0.95", "--json"]) == 0
     ceiling = json.loads(capsys.readouterr().out)["ceiling"]

@@ -215,6 +215,7 @@ def test_the_collect_action_matches_the_brute_force(layout):
     check_replay(layout, plan, collect="action")
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(
     layout=fleet_maps(pieces=(1, 3)),
@@ -402,6 +403,7 @@ def test_classification_against_a_bound():
     assert grade(710.0) is TaskResult.PERFORMED, "between the plan and the bound: unknown"
 
 
+@pytest.mark.slow
 def test_a_fleet_beyond_the_exact_search_gets_a_greedy_plan_and_its_bound():
     """fleet_8 (8 robots, 4^8 joint moves per state): no A*; the bound of the start, lone
     robots sharing the pieces, and a plan from a beam over each robot's two best lone moves."""
@@ -443,6 +445,7 @@ def test_solve_json_of_a_fleet_and_of_one_robot(capsys):
     assert main(["solve", "fleet_3", "--robots", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_show_and_maps_give_the_team_optimum(capsys):
     assert main(["show", "fleet_3"]) == 0
     out = capsys.readouterr().out

@@ -22,7 +22,8 @@ def aisles_connected(layout) -> bool:
 
 
 @pytest.mark.parametrize(("rows", "cols", "pieces", "robots"),
-                         [(5, 5, 1, 1), (8, 9, 3, 1), (9, 12, 4, 3), (12, 12, 6, 6)])  # fmt: skip
+                         [(5, 5, 1, 1), (8, 9, 3, 1), (9, 12, 4, 3),
+                          pytest.param(12, 12, 6, 6, marks=pytest.mark.slow)])  # fmt: skip
 def test_stores_are_valid_solvable_and_rebuilt_from_their_names(rows, cols, pieces, robots):
     for seed in range(3):
         store = generate_store(rows, cols, pieces, robots, seed)
