@@ -129,7 +129,7 @@ class WorldSettings:
     trail: int = _role(0, "learning", "network")
     """K > 0: the agnostic observation gains a layer of the cells the robot left in its last
     K steps, the latest brightest (docs/RULES.md section 10.6: a policy that reads where it
-    has just been, against greedy loops); ``layouts`` runs of dqn, ippo and mappo. 0: none."""
+    has just been, against greedy loops); the network agents and the actor-critics. 0: none."""
 
 
 @dataclass(init=False)
@@ -593,7 +593,7 @@ class TrainConfig:
             "curriculum", "plr_replay", "plr_staleness", "plr_temperature", "plr_score",
             "plr_robust",
         )  # fmt: skip
-        names = ("piece_motion", "trail") if many else ("piece_motion", "update_every", "trail")
+        names = ("piece_motion",) if many else ("piece_motion", "update_every")
         for name in (*names, *curriculum):
             if getattr(self, name) != field_default(name):
                 raise ConfigError(

@@ -7,7 +7,6 @@ experiments' simulations.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -33,6 +32,7 @@ class WorldSpec:
     observation: str = "thesis"
     observation_max: str = "10x10:p5"
     capacity: int | None = None
+    trail: int = 0
     kept: warehouse.Layout | None = field(default=None, compare=False, repr=False)
 
     @classmethod
@@ -48,6 +48,7 @@ class WorldSpec:
             config.observation,
             config.observation_max,
             config.capacity,
+            config.trail,
             kept,
         )
 
@@ -56,6 +57,8 @@ class WorldSpec:
         they are the thesis's: the records of runs that predate them stay the same)."""
         settings = asdict(self)
         settings.pop("kept")
+        if not self.trail:  # the records of runs that predate it stay the same
+            settings.pop("trail")
         if self.capacity is None:  # the records of runs that predate it stay the same
             settings.pop("capacity")
         if self.observation == "thesis":
@@ -79,6 +82,7 @@ class WorldSpec:
                 observation=self.observation,
                 observation_max=self.observation_max,
                 capacity=self.capacity,
+                trail=self.trail,
             )
         except warehouse.MapError as error:
             raise ConfigError(f"map: {error}") from None
@@ -89,7 +93,14 @@ class WorldSpec:
         """The world's observation settings."""
         rows, cols, pieces = warehouse.types.observation_max_of(self.observation_max)
         return warehouse.ObservationConfig(
-            self.vision, self.pieces_array, self.position, self.observation, rows, cols, pieces
+            self.vision,
+            self.pieces_array,
+            self.position,
+            self.observation,
+            rows,
+            cols,
+            pieces,
+            self.trail,
         )
 
     def build(
@@ -182,11 +193,11 @@ class ManyMapsSpec:
             raise ConfigError(f"layouts: {error}") from None
 
     def observation_config(self) -> warehouse.ObservationConfig:
-        config = WorldSpec(
+        return WorldSpec(
             "", self.vision, self.pieces_array, self.position,
             observation=self.observation, observation_max=self.observation_max,
+            trail=self.trail,
         ).observation_config()  # fmt: skip
-        return dataclasses.replace(config, trail=self.trail)
 
 
 def make_world(

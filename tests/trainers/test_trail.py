@@ -89,3 +89,21 @@ def test_the_held_out_grade_reads_the_trail(tmp_path):
     world = agent.world()
     obs, _ = world.reset(seed=0)
     assert obs["robot_0"].shape == (4 * 49 + 1,) and np.all(obs["robot_0"][3 * 49 : 4 * 49] == 0)
+
+
+@pytest.mark.slow
+def test_on_one_map_the_pettingzoo_and_the_batched_engine_give_the_same_run(tmp_path):
+    """The PettingZoo env is the B = 1 reference: with a trail the batched engine steps the
+    rules (the compiled tables hold no trail) and must write the same run."""
+    fields = dict(map="simple_3", observation="agnostic", observation_max="5x5:p3", trail=4,
+                  episodes=12, buffer_size=300, batch_size=32, max_steps=60, quiet=True,
+                  plot=False)  # fmt: skip
+    runs = {}
+    for engine in ("pettingzoo", "batched"):
+        runs[engine] = train(TrainConfig(**fields, engine=engine, out=str(tmp_path / engine)))
+    first, second = (r.run_dir for r in runs.values())
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(read_metrics(first)) == strip(read_metrics(second))
+    assert runs["pettingzoo"].summary["network_layers"][0] == 4 * 81 + 1
+    a, b = (load_checkpoint(run)["network"] for run in (first, second))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

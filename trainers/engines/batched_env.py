@@ -63,14 +63,17 @@ def make_stepper(worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> Stepp
     max_steps, collect, capacity = worlds[0].max_steps, worlds[0].collect, worlds[0].capacity
     layouts = [w.layout() for w in worlds]
     configs = [w.observation_config() for w in worlds]
-    if capacity is None and all(layout.n_robots == 1 for layout in layouts):
+    tables = capacity is None and not any(config.trail for config in configs)
+    if tables and all(layout.n_robots == 1 for layout in layouts):
         return TableStepper(list(zip(layouts, configs)), rewards, max_steps, collect)
     if any(w != worlds[0] for w in worlds):
         raise ValueError(
-            "a batch of fleet simulations shares one world (map, robots and observation "
+            "a batch of simulations on the rules (a fleet, a capacity or a trail) shares one "
+            "world (map, robots and observation "
             f"settings); got {sorted({w.map for w in worlds})}"
         )
-    # a fleet, or a capacity (the compiled tables serve the thesis's one-robot states only)
+    # a fleet, a capacity or a trail (the compiled tables serve the thesis's one-robot states
+    # and observations only)
     return RulesStepper(
         layouts[0], len(worlds), rewards, configs[0], max_steps, collect, capacity=capacity
     )

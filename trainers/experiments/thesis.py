@@ -50,7 +50,7 @@ class Experiment(NamedTuple):
         return WorldSpec(
             self.map, self.vision, config.pieces_array, config.position, config.max_steps,
             collect=config.collect, observation=config.observation,
-            observation_max=config.observation_max,
+            observation_max=config.observation_max, trail=config.trail,
         )  # fmt: skip
 
 
