@@ -47,7 +47,9 @@ def _reference(settings: dict, worlds: int, total: int) -> tuple[np.ndarray, lis
     """The zero-started Q-table over ``worlds`` PettingZoo envs of the map, stepped together
     world by world with one random stream and one epsilon schedule for ``total`` env steps
     of all worlds, written out here: the final table and, per ended episode in the order
-    they end, (return, steps, pieces, reached, epsilon)."""
+    they end, (return, steps, pieces, reached, epsilon, mean loss). The mean loss follows the
+    engine's batches (a batch lasts until ``worlds`` episodes have ended in it; its summed
+    squared TD errors over its T x E updates count in every episode running when it began)."""
     env_kwargs = dict(map=settings["map"], max_steps=settings["max_steps"])
     envs = [warehouse.parallel_env(**env_kwargs) for _ in range(worlds)]
     table = compile_transitions(envs[0].layout)  # its numbering of (cell, collected) only
@@ -68,6 +70,10 @@ def _reference(settings: dict, worlds: int, total: int) -> tuple[np.ndarray, lis
     states = [index(env) for env in envs]
     returns, steps = [0.0] * worlds, [0] * worlds
     rows: list[tuple] = []
+    batches: list[tuple[float, int]] = []  # closed batches: (summed squared errors, updates)
+    batch_sum, batch_count, batch_ended = 0.0, 0, 0
+    live_from = [0] * worlds  # the first batch each world's running episode counts
+    ends: list[tuple[int, int]] = []  # per row: (live_from, the batch it ended in)
     while transitions < total:
         ended = 0
         for e, env in enumerate(envs):
@@ -86,10 +92,14 @@ def _reference(settings: dict, worlds: int, total: int) -> tuple[np.ndarray, lis
             else:
                 s2 = index(env)
                 target = r + gamma * q[s2].max()
-            q[states[e], action] += lr * (target - q[states[e], action])
+            error = target - q[states[e], action]
+            q[states[e], action] += lr * error
+            batch_sum, batch_count = batch_sum + error * error, batch_count + 1
             if goal or trunc["robot_0"]:
                 pieces = info["robot_0"]["carrying"]
                 rows.append((returns[e], steps[e], pieces, goal, epsilon))
+                ends.append((live_from[e], len(batches)))
+                live_from[e] = len(batches) + 1
                 ended += 1
                 env.reset()
                 returns[e], steps[e] = 0.0, 0
@@ -98,7 +108,17 @@ def _reference(settings: dict, worlds: int, total: int) -> tuple[np.ndarray, lis
                 states[e] = s2
         if ended and started():
             eps = max(settings["eps_min"], eps * settings["eps_decay"] ** ended)
-    return q, rows
+        batch_ended += ended
+        if batch_ended >= worlds:
+            batches.append((batch_sum, batch_count))
+            batch_sum, batch_count, batch_ended = 0.0, 0, 0
+    losses = []
+    for first, last in ends:
+        total_sum, count = 0.0, 0
+        for part_sum, part_count in batches[first : last + 1]:
+            total_sum, count = total_sum + part_sum, count + part_count
+        losses.append(total_sum / count if count else float("nan"))
+    return q, [(*row, loss) for row, loss in zip(rows, losses)]
 
 
 def test_several_worlds_are_the_sequential_q_learning_of_the_worlds_stepped_together(tmp_path):
@@ -112,16 +132,18 @@ def test_several_worlds_are_the_sequential_q_learning_of_the_worlds_stepped_toge
     q, _ = _table(tmp_path)
     rows = read_metrics(tmp_path)
     assert len(rows) == settings["episodes"] <= len(rows_ref)
-    for row, (ret, steps, pieces, reached, epsilon) in zip(rows, rows_ref):
+    for row, (ret, steps, pieces, reached, epsilon, loss) in zip(rows, rows_ref):
         assert float(row["return"]) == ret and int(row["steps"]) == steps
         assert int(row["pieces"]) == pieces and int(row["reached_goal"]) == reached
         assert float(row["epsilon"]) == pytest.approx(epsilon, abs=5e-7)  # 6 digits
+        assert float(row["mean_loss"]) == pytest.approx(loss, rel=1e-5, nan_ok=True)
     # the worlds step together: a row's env steps are the steps of all worlds so far
     assert all(int(row["env_steps"]) % worlds == 0 for row in rows)
     # the same env steps of all worlds: the same table, bit for bit
     assert total % worlds == 0 and np.array_equal(q, q_ref)
     assert {r[3] for r in rows_ref} == {True, False}, "both endings seen"
     assert 0 < min(r[4] for r in rows_ref) < 1.0, "the schedule left its random phase"
+    assert sum(np.isfinite(r[5]) for r in rows_ref) > 100, "most rows have a mean loss"
 
 
 def test_several_optimistic_worlds_learn_the_optimum():

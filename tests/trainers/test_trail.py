@@ -107,3 +107,25 @@ def test_on_one_map_the_pettingzoo_and_the_batched_engine_give_the_same_run(tmp_
     assert runs["pettingzoo"].summary["network_layers"][0] == 4 * 81 + 1
     a, b = (load_checkpoint(run)["network"] for run in (first, second))
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.slow
+def test_reproduce_with_a_trail_batches_one_world_at_a_time(tmp_path, cli):
+    """The batched rules step one world per batch: with a trail, reproduce keeps each
+    experiment's seeds together instead of mixing maps (which the rules refuse)."""
+    import json
+
+    from trainers.experiments.reproduce import _groups
+
+    pairs = [(3, 0), (3, 1), (8, 0), (8, 1)]
+    assert _groups(pairs, 1, None, one_world=True) == [[(3, 0), (3, 1)], [(8, 0), (8, 1)]]
+    assert _groups(pairs, 1, None) == [pairs], "without a trail one batch mixes the maps"
+    config = tmp_path / "trail.toml"
+    config.write_text('observation = "agnostic"\ntrail = 2\n')
+    out = tmp_path / "rep"
+    code, _, err = cli("reproduce", "--experiments", "3,8", "--seeds", "2", "--episodes", "2",
+                       "--jobs", "1", "--config", config, "--out", out)  # fmt: skip
+    assert code == 0, err
+    results = json.loads((out / "results.json").read_text())
+    assert results["settings"]["agent"]["trail"] == 2
+    assert [row["simulations"] for row in results["experiments"]] == [2, 2]

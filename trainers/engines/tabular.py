@@ -238,7 +238,8 @@ def train(
             log.log.env_steps[:] = episodes.schedule.transitions
 
     def learn(steps: StepArrays) -> StepArrays:
-        log.log.add_loss_sum(episodes.errors, len(steps.reward))  # learned as it stepped
+        # learned as it stepped: one update per world and step, T x E in the batch
+        log.log.add_loss_sum(episodes.errors, steps.reward.size)
         return steps
 
     def entries() -> dict:

@@ -59,17 +59,24 @@ def _groups(
     suite_name: str = "thesis",
     maps: int = GENERATED_MAPS,
     apart: bool = False,
+    one_world: bool = False,
 ) -> list[list[Pair]]:
     """Split (experiment, seed) pairs into batches: thesis, vision and no vision apart when
     there are two or more jobs (their episode lengths and widths differ most), into ``jobs``
     batches (the generated suite likewise); fleets, one batch per experiment; either into
     batches of at most ``per_batch`` when given. ``apart``: every simulation a batch of its
-    own (each a run of E worlds), the dearest first."""
+    own (each a run of E worlds), the dearest first. ``one_world``: a batch holds one
+    experiment's seeds only (a trail: the batched rules step one world per batch)."""
     if not pending:
         return []
     table = suite(suite_name, maps)
     if apart:
         return [[p] for p in sorted(pending, key=lambda p: (-_robots(table[p[0]].map), p))]
+    if one_world:
+        parts = [[p for p in pending if p[0] == e] for e in dict.fromkeys(e for e, _ in pending)]
+        if per_batch is not None:
+            parts = [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
+        return parts
     if suite_name == "fleets":
         # the dearest batches first, so that the pool's last batches are short ones: more
         # robots, then QMIX (its hypernetworks), before fewer; the actor-critics' simulations
@@ -411,6 +418,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         options.suite,
         maps,
         apart=options.agent.envs > 1,
+        one_world=options.agent.trail > 0,
     )
     if resumed:
         progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")
