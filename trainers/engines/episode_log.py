@@ -61,23 +61,43 @@ class StepArrays(NamedTuple):
     robot_blocks: np.ndarray | None = None  # (T, S) int: robots refused by another robot
 
 
+def one_robot_steps(
+    reward: np.ndarray,
+    done: np.ndarray,
+    reached: np.ndarray,
+    carrying: np.ndarray,
+    epsilon: np.ndarray,
+) -> StepArrays:
+    """T steps of E one-robot worlds as :class:`StepArrays` ``[T, E]``, from ``[T, E]``
+    arrays: the reward, whether the episode ended at the step, whether it ended at the goal,
+    the pieces carried after the step, the epsilon the step was taken with."""
+    done = np.asarray(done, dtype=bool)
+    return StepArrays(
+        reward=np.asarray(reward, dtype=np.float64),
+        done=done,
+        finishing=done[..., None],
+        terminated=(done & np.asarray(reached, dtype=bool))[..., None],
+        carrying=np.asarray(carrying, dtype=np.int64)[..., None],
+        epsilon=np.asarray(epsilon, dtype=np.float64),
+    )
+
+
 def one_episode(
     reward: list[float], carrying: list[int], reached: bool, epsilon: list[float] | float = 0.0
 ) -> StepArrays:
     """One robot's whole episode of T steps as :class:`StepArrays` ``[T, 1]``: the reward and
     the pieces it carries after each step, whether it ended at the goal (else at the step
     limit), the epsilon of each step (or one for all). For the learners that play an episode
-    through the compiled table (the Q-table, the supervised learner's trials)."""
+    through the compiled table (the supervised learner's trials)."""
     steps = len(reward)
-    last = np.zeros((steps, 1, 1), dtype=bool)
+    last = np.zeros((steps, 1), dtype=bool)
     last[-1] = True  # the robot finishes at the last step, at the goal or the step limit
-    return StepArrays(
-        reward=np.array(reward, dtype=np.float64)[:, None],
-        done=last[:, :, 0].copy(),
-        finishing=last,
-        terminated=last & reached,
-        carrying=np.array(carrying, dtype=np.int64)[:, None, None],
-        epsilon=np.broadcast_to(np.asarray(epsilon, dtype=np.float64), (steps,))[:, None].copy(),
+    return one_robot_steps(
+        np.array(reward, dtype=np.float64)[:, None],
+        last,
+        last & reached,
+        np.array(carrying, dtype=np.int64)[:, None],
+        np.broadcast_to(np.asarray(epsilon, dtype=np.float64), (steps,))[:, None].copy(),
     )
 
 

@@ -31,7 +31,7 @@ from ..evaluation import make_summary, run_greedy_episode
 from ..runs.checkpoint import run_entries
 from ..runs.rundir import RunDir
 from ..schedule import ThesisSchedule
-from .episode_log import StepArrays, WorldsLog
+from .episode_log import StepArrays, WorldsLog, one_robot_steps
 from .worlds_loop import WorldsLearner, run_worlds
 
 KIND = "tabular"
@@ -200,20 +200,7 @@ class TableEpisodes:
                 states[done], steps[done] = table.start, 0
         if optimistic:
             replay(q, self.tried, table, config)
-        return _step_arrays(rows)
-
-
-def _step_arrays(rows: list[tuple]) -> StepArrays:
-    """Per-step rows of E one-robot worlds as :class:`StepArrays` ``[T, E]``."""
-    reward, done, reached, carrying, epsilon = (np.stack(column) for column in zip(*rows))
-    return StepArrays(
-        reward=reward,
-        done=done,
-        finishing=done[..., None],
-        terminated=(done & reached)[..., None],
-        carrying=carrying.astype(np.int64)[..., None],
-        epsilon=epsilon,
-    )
+        return one_robot_steps(*(np.stack(column) for column in zip(*rows)))
 
 
 def train(

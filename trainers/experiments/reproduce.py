@@ -74,9 +74,7 @@ def _groups(
         return [[p] for p in sorted(pending, key=lambda p: (-_robots(table[p[0]].map), p))]
     if one_world:
         parts = [[p for p in pending if p[0] == e] for e in dict.fromkeys(e for e, _ in pending)]
-        if per_batch is not None:
-            parts = [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
-        return parts
+        return _at_most(parts, per_batch)
     if suite_name == "fleets":
         # the dearest batches first, so that the pool's last batches are short ones: more
         # robots, then QMIX (its hypernetworks), before fewer; the actor-critics' simulations
@@ -86,21 +84,26 @@ def _groups(
             dict.fromkeys(e for e, _ in pending if table[e].agent not in PPO_AGENTS),
             key=lambda e: (-_robots(table[e].map), table[e].agent != "qmix", e),
         )
-        parts = [[p for p in pending if p[0] == e] for e in ids]
-        if per_batch is not None:
-            parts = [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
+        parts = _at_most([[p for p in pending if p[0] == e] for e in ids], per_batch)
         singles = sorted(on_policy, key=lambda p: (-_robots(table[p[0]].map), p))
         return parts + [[p] for p in singles]
     vision = [p for p in pending if table[p[0]].vision > 0]
     blind = [p for p in pending if table[p[0]].vision == 0]
     parts = [g for g in (vision, blind) if g] if jobs >= 2 or per_batch else [pending]
     if per_batch is not None:
-        return [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
+        return _at_most(parts, per_batch)
     while len(parts) < min(jobs, len(pending)):
         parts.sort(key=len)
         largest = parts.pop()
         parts += [largest[::2], largest[1::2]]
     return parts
+
+
+def _at_most(parts: list[list[Pair]], per_batch: int | None) -> list[list[Pair]]:
+    """``parts`` cut into batches of at most ``per_batch`` (None: as they are)."""
+    if per_batch is None:
+        return parts
+    return [g[i : i + per_batch] for g in parts for i in range(0, len(g), per_batch)]
 
 
 @contextlib.contextmanager
