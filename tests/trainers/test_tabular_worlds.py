@@ -121,8 +121,11 @@ def _reference(settings: dict, worlds: int, total: int) -> tuple[np.ndarray, lis
     return q, [(*row, loss) for row, loss in zip(rows, losses)]
 
 
-def test_several_worlds_are_the_sequential_q_learning_of_the_worlds_stepped_together(tmp_path):
-    settings = dict(map="simple_1", max_steps=40, episodes=150, seed=4, buffer_size=100,
+@pytest.mark.parametrize("map_name", ["simple_1", "generated-5x6-p2-r1-w0.2-s7"])
+def test_several_worlds_are_the_sequential_q_learning_of_the_worlds_stepped_together(
+    tmp_path, map_name
+):
+    settings = dict(map=map_name, max_steps=40, episodes=150, seed=4, buffer_size=100,
                     eps_decay=0.95, eps_min=0.1, tabular_lr=0.5)  # fmt: skip
     worlds = 8  # enough worlds that two share a state in one step (a test of the order)
     result = train(TrainConfig(agent="tabular", tabular_init="zero", envs=worlds, quiet=True,
