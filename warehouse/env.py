@@ -275,7 +275,10 @@ class WarehouseEnv(ParallelEnv):
         self._rng = np.random.default_rng()
         self.render_mode = render_mode
         self.finished = finished = world.finished
-        self.possible_agents = [f"robot_{i}" for i in range(layout.n_robots)]
+        self.possible_agents = [f"robot_{i}" for i in range(world.n_robots)]
+        #: The robots this episode's layout has (its first ones; a level of a source with
+        #: a robot range may leave the others absent, docs/RULES.md section 10.7).
+        self._present = self.possible_agents[: layout.n_robots]
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
         self._no_actions = [0] * len(self.possible_agents)  # copied for each step's actions
         self.agents: list[str] = []
@@ -291,9 +294,9 @@ class WarehouseEnv(ParallelEnv):
         #: The grid :meth:`state` covers: the map's, or the source's largest.
         self._state_shape = world.max_shape
         if state == "world":
-            state_size = world_state_size(*self._state_shape, layout.n_robots, self._piece_slots)
+            state_size = world_state_size(*self._state_shape, world.n_robots, self._piece_slots)
         else:
-            state_size = layout.n_robots * size
+            state_size = world.n_robots * size
         #: What :meth:`state` returns, for every episode (docs/RULES.md section 6.5).
         self.state_space = spaces.Box(0.0, 1.0, (state_size,), np.float32)
         self.backend = _choose_backend(backend, layout, self._table_refusal())
@@ -301,7 +304,7 @@ class WarehouseEnv(ParallelEnv):
         #: One robot, "leave", one fixed layout, no moving pieces, no window: :meth:`step`'s
         #: shortcut applies (everything else takes its general path, which gives the same).
         self._solo = (
-            layout.n_robots == 1
+            world.n_robots == 1
             and finished == "leave"
             and self.source is None
             and not self._moving
@@ -317,7 +320,7 @@ class WarehouseEnv(ParallelEnv):
         self._left_last_step = False
         self._pending_snapshot: dict | None = None
         self._viewer = None
-        self._last_obs: list[np.ndarray | None] = [None] * layout.n_robots
+        self._last_obs: list[np.ndarray | None] = [None] * world.n_robots
         self._level = 0
         self._episode_optimum: float | None = None  # computed on request
 
@@ -329,7 +332,9 @@ class WarehouseEnv(ParallelEnv):
             # one slot, given each episode's layout: the rules' lookups are rewritten in
             # place, not rebuilt (LayoutSlots)
             if self._slot_stepper is None:
-                slots = LayoutSlots([self.layout], self._state_shape, self._piece_slots)
+                slots = LayoutSlots(
+                    [self.layout], self._state_shape, self._piece_slots, self.world.n_robots
+                )
                 self._slot_stepper = RulesStepper(
                     slots, 1, self.rewards, self.obs_config, self.max_steps, self.collect,
                     self.piece_motion, self._piece_slots, self.world.capacity,
@@ -422,20 +427,21 @@ class WarehouseEnv(ParallelEnv):
         if self.source is not None:  # one level from the stream
             self._level, self.layout = self.world.draw(self._rng)
             self._episode_optimum = None
-        n = self.layout.n_robots
+        n = len(self.possible_agents)
         self._blocked = [False] * n  # per robot, the last step it took
         self._bumped = [False] * n
         self._returns = [0.0] * n
-        self.agents = list(self.possible_agents)
-        self._live = self.agents if self.finished == "leave" else list(self.possible_agents)
+        self._present = self.possible_agents[: self.layout.n_robots]
+        self.agents = list(self._present)
+        self._live = self.agents if self.finished == "leave" else list(self._present)
         self._last_obs = [None] * n
         if self.source is not None:  # a new layout, put into the stepper's slot
             self._world = self._make_world()
         else:
             self._world.reset()
         self._started = True
-        observations = self._observations(self.possible_agents)
-        infos = {agent: self._info(i) for i, agent in enumerate(self.possible_agents)}
+        observations = self._observations(self.agents)
+        infos = {agent: self._info(i) for i, agent in enumerate(self.agents)}
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -445,7 +451,7 @@ class WarehouseEnv(ParallelEnv):
         some robots left while others are still on the grid (``finished="leave"``): the sign
         of a wrapper that ends the episode when the first robot is done, as TorchRL's
         ``PettingZooWrapper`` does with its default ``done_on_any`` (docs/ECOSYSTEM.md)."""
-        n = len(self.possible_agents)
+        n = len(self._present)
         if self._left_last_step and 0 < len(self.agents) < n and not self._warned_cut:
             self._warned_cut = True
             warnings.warn(
@@ -500,7 +506,8 @@ class WarehouseEnv(ParallelEnv):
             self._level = int(snap.get("level", 0))
             self._rng.bit_generator.state = snap["rng"]
             self._episode_optimum = None
-        n = self.layout.n_robots
+        n = len(self.possible_agents)
+        self._present = self.possible_agents[: self.layout.n_robots]
         width = len(snap["owner"])
         state = State(
             positions=np.array([snap["positions"]], dtype=np.int64).reshape(1, n, 2),
@@ -520,7 +527,7 @@ class WarehouseEnv(ParallelEnv):
         self.agents = [a for i, a in enumerate(self.possible_agents) if state.active[0, i]]
         self._live = self.agents
         if self.finished == "stay":
-            self.agents = list(self.possible_agents)
+            self.agents = list(self._present)
             self._last_obs = [
                 None if obs is None else np.array(obs, dtype=np.float32)
                 for obs in snap.get("last_observations", [None] * n)

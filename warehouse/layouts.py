@@ -3,7 +3,8 @@
 A source is a generator spec or a list of maps. ``layout_source(...)`` reads any of:
 
 - ``"generated:5-7x5-7:p1-3:w0.2"``: rows 5 to 7, columns 5 to 7, 1 to 3 pieces, wall
-  fraction 0.2; optional ``:r2`` (robots, default 1) and ``:n100`` (only the first 100
+  fraction 0.2; optional ``:r2`` (robots, default 1; a range ``:r2-4`` gives each level its
+  own robot count, see below) and ``:n100`` (only the first 100
   levels of each split: a fixed set of levels, as in Procgen). ``:store`` draws shelved
   stores instead of random walls (:func:`warehouse.generate_store`; at least 5x5, no ``w``):
   ``"generated:10-12x10-12:p4-6:r4:store"``. A single
@@ -17,9 +18,15 @@ Each episode's layout is drawn by :meth:`LayoutSource.draw` from a caller's
 *level*: level ``i`` of the ``"train"`` split is generator seed ``i``, of the ``"test"``
 split seed ``TEST_SEED_BASE + i`` and of the ``"validation"`` split (for tuning) seed
 ``VALIDATION_SEED_BASE + i``, so the splits never share a layout seed; the level's
-size and piece count come from the seed too. Every layout is named as
+size, piece count and (with a robot range) robot count come from the seed too. Every layout
+is named as
 :func:`warehouse.generate_map` names it (``generated-6x7-p2-r1-w0.2-s1234``), a name that
 ``warehouse show`` and :func:`warehouse.load_map` load. A list of maps is its own split.
+
+A source's robot count (``n_robots``) is its largest: with a robot range, or a list of maps
+of several robot counts, a level of k robots is played by a world of ``n_robots`` robots in
+which robots k..n_robots-1 are absent, inactive from the first step (docs/RULES.md section
+10.7); ``robot_range`` is ``(fewest, most)``.
 """
 
 from __future__ import annotations
@@ -84,7 +91,8 @@ class GeneratorSource:
     cols: tuple[int, int]
     pieces: tuple[int, int]
     walls: float = 0.2
-    robots: int = 1
+    robots: tuple[int, int] = (1, 1)
+    """The robots of a level, an inclusive range (an int ``k`` stands for ``(k, k)``)."""
     levels: int | None = None
     """Levels per split (``n``): each split draws from its levels 0..levels-1 only."""
     store: bool = False
@@ -94,8 +102,7 @@ class GeneratorSource:
         w = self.walls
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not 0 <= w < 1:
             raise LayoutSourceError(f"layouts: the wall fraction must lie in [0, 1), got {w!r}")
-        if isinstance(self.robots, bool) or not isinstance(self.robots, int) or self.robots < 1:
-            raise LayoutSourceError(f"layouts: robots must be >= 1, got {self.robots!r}")
+        object.__setattr__(self, "robots", _span("robots", self.robots, 1))
         if self.levels is not None and (
             isinstance(self.levels, bool) or not isinstance(self.levels, int) or self.levels < 1
         ):
@@ -104,12 +111,12 @@ class GeneratorSource:
             raise LayoutSourceError(
                 f"layouts {self.spec}: a store is at least 5x5, got {self.rows[0]}x{self.cols[0]}"
             )
-        need = 1 + self.robots + self.pieces[1]
+        need = 1 + self.robots[1] + self.pieces[1]
         if need > self.rows[0] * self.cols[0]:
             raise LayoutSourceError(
                 f"layouts {self.spec}: the smallest map, {self.rows[0]}x{self.cols[0]}, has "
                 f"{self.rows[0] * self.cols[0]} cells; {self.pieces[1]} pieces, "
-                f"{self.robots} robot(s) and the goal need {need}"
+                f"{self.robots[1]} robot(s) and the goal need {need}"
             )
         try:  # an impossible wall fraction shows on the first levels, not mid-training
             for level in range(3):
@@ -119,7 +126,7 @@ class GeneratorSource:
 
     @classmethod
     def parse(cls, text: str) -> GeneratorSource:
-        """``"generated:RxC:pP[:wW][:rK][:nL]"``, each of R, C, P a number or LOW-HIGH."""
+        """``"generated:RxC:pP[:wW][:rK][:nL]"``, each of R, C, P, K a number or LOW-HIGH."""
         match = _SPEC.fullmatch(text.strip())
         if not match:
             raise LayoutSourceError(
@@ -165,7 +172,6 @@ class GeneratorSource:
             raise LayoutSourceError("layouts: a store has shelves, not a wall fraction: drop w")
         try:
             walls = float(walls) if isinstance(walls, str) else walls
-            robots = int(robots) if isinstance(robots, str) else robots
             levels = int(levels) if isinstance(levels, str) else levels
         except ValueError:
             raise LayoutSourceError(f"layouts: not a number in {table!r}") from None
@@ -174,7 +180,7 @@ class GeneratorSource:
             _span("cols", table["cols"], 2),
             _span("pieces", table["pieces"], 0),
             walls,
-            robots,
+            _span("robots", robots, 1),
             levels,
             store,
         )
@@ -188,11 +194,17 @@ class GeneratorSource:
 
         text = f"generated:{span(self.rows)}x{span(self.cols)}:p{span(self.pieces)}"
         text += ":store" if self.store else f":w{self.walls:g}"
-        text += f":r{self.robots}" if self.robots != 1 else ""
+        text += f":r{span(self.robots)}" if self.robots != (1, 1) else ""
         return text + (f":n{self.levels}" if self.levels else "")
 
     @property
     def n_robots(self) -> int:
+        """The most robots a level has: the robot slots of every world of this source."""
+        return self.robots[1]
+
+    @property
+    def robot_range(self) -> tuple[int, int]:
+        """(fewest, most) robots of a level."""
         return self.robots
 
     @property
@@ -233,9 +245,12 @@ def _generated(source: GeneratorSource, seed: int) -> Layout:
     rows = int(pick.integers(source.rows[0], source.rows[1] + 1))
     cols = int(pick.integers(source.cols[0], source.cols[1] + 1))
     pieces = int(pick.integers(source.pieces[0], source.pieces[1] + 1))
+    low, high = source.robots
+    # drawn only for a range, so that a fixed count's levels stay those it always drew
+    robots = int(pick.integers(low, high + 1)) if high > low else low
     if source.store:
-        return generate_store(rows, cols, pieces, source.robots, seed)
-    return generate_map(rows, cols, pieces, source.robots, source.walls, seed)
+        return generate_store(rows, cols, pieces, robots, seed)
+    return generate_map(rows, cols, pieces, robots, source.walls, seed)
 
 
 @dataclass(frozen=True)
@@ -247,13 +262,6 @@ class MapListSource:
     def __post_init__(self) -> None:
         if not self.maps:
             raise LayoutSourceError("layouts: the list of maps is empty")
-        robots = sorted({layout.n_robots for layout in self.maps})
-        if len(robots) > 1:
-            raise LayoutSourceError(
-                "layouts: the list mixes robot counts ("
-                + ", ".join(f"{m.name}: {m.n_robots}" for m in self.maps[:6])
-                + "); every map of one source must have the same number of robots"
-            )
 
     @property
     def spec(self) -> str:
@@ -261,7 +269,13 @@ class MapListSource:
 
     @property
     def n_robots(self) -> int:
-        return self.maps[0].n_robots
+        """The most robots a map has: the robot slots of every world of this source."""
+        return max(m.n_robots for m in self.maps)
+
+    @property
+    def robot_range(self) -> tuple[int, int]:
+        """(fewest, most) robots of a map."""
+        return (min(m.n_robots for m in self.maps), self.n_robots)
 
     @property
     def max_shape(self) -> tuple[int, int]:

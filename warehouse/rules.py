@@ -62,7 +62,9 @@ def initial_state(
     ``layout`` a :class:`Layout`: B copies of it (``moving_pieces`` gives the state its piece
     cells, which :func:`move_pieces` needs). A :class:`LayoutSet`: world ``b`` plays
     ``layout[layout_id[b]]`` (``layout_id`` (B,) ints; ``batch_size`` is then its length),
-    with padded piece slots :data:`~warehouse.types.ABSENT` and the piece cells always kept.
+    with padded piece slots :data:`~warehouse.types.ABSENT` and the piece cells always kept;
+    a layout with fewer robots than the set's has the others absent: inactive from the start,
+    placed on its goal (docs/RULES.md section 10.7).
     ``trail`` K > 0: the state carries an empty trail of K cells per robot (all -1).
     """
     if isinstance(layout, LayoutSet):
@@ -73,7 +75,7 @@ def initial_state(
         return State(
             positions=geo.starts[ids].copy(),
             owner=geo.owner0[ids].copy(),
-            active=np.ones((len(ids), layout.n_robots), dtype=bool),
+            active=geo.active0[ids].copy(),
             steps=np.zeros(len(ids), dtype=np.int64),
             pieces=geo.piece_rc[ids].copy(),
             layout_id=ids.copy(),
@@ -396,6 +398,8 @@ class _Geometry:
             self.starts = np.zeros((count, n, 2), dtype=np.int64)
             self.piece_rc = np.zeros((count, p, 2), dtype=np.int64)
             self.owner0 = np.full((count, p), ABSENT, dtype=np.int64)
+            #: (L, n) bool: the robots each layout has (an absent robot starts inactive)
+            self.active0 = np.zeros((count, n), dtype=bool)
         for i, one in enumerate(layouts):
             self.put(i, one)
         self.width = layouts[0].width  # one layout: N
@@ -423,7 +427,11 @@ class _Geometry:
         self.goals[i] = offset + one.goal[0] * width + one.goal[1]
         self.scale[i] = (height - 1, width - 1)
         if self.is_set:
-            self.starts[i] = np.array(one.starts, dtype=np.int64).reshape(-1, 2)
+            k = one.n_robots
+            self.starts[i] = one.goal  # where an absent robot is kept, off the grid
+            self.starts[i, :k] = np.array(one.starts, dtype=np.int64).reshape(-1, 2)
+            self.active0[i] = False
+            self.active0[i, :k] = True
             self.piece_rc[i] = 0
             self.owner0[i] = ABSENT
             if one.n_pieces:
@@ -537,9 +545,23 @@ def observe(layout: Layout | LayoutSet, state: State, config: ObservationConfig)
     The agnostic kind (docs/RULES.md section 10.4): the same layers over the whole-map view
     of ``config.view`` cells centred on the robot, then the robot's carried pieces divided by
     ``config.max_pieces``.
+
+    A robot absent from its world's layout (a set's layout with fewer robots) sees zeros.
     """
-    if config.agnostic:
-        return _observe_agnostic(layout, state, config)
+    out = (
+        _observe_agnostic(layout, state, config)
+        if config.agnostic
+        else _observe_thesis(layout, state, config)
+    )
+    if state.layout_id is not None and isinstance(layout, LayoutSet):
+        absent = ~_geometry(layout).active0[state.layout_id]
+        if absent.any():
+            out[absent] = 0.0
+    return out
+
+
+def _observe_thesis(layout: Layout | LayoutSet, state: State, config: ObservationConfig):
+    """(B, n, D) float32: :func:`observe` of the thesis's kind."""
     pos = state.positions
     batch, n = state.active.shape
     n_pieces = state.owner.shape[1]

@@ -233,7 +233,7 @@ class RulesStepper(Stepper):
         fresh = self._fresh(ids[w].astype(np.int64))
         state.positions[w] = fresh.positions
         state.owner[w] = fresh.owner
-        state.active[w] = True
+        state.active[w] = fresh.active
         state.steps[w] = 0
         if state.trail is not None:
             state.trail[w] = -1

@@ -389,22 +389,20 @@ class ObservationConfig:
 class LayoutSet:
     """Several layouts stepped as one batch: world ``b`` plays ``layouts[state.layout_id[b]]``.
 
-    Every layout has the same robot count; pieces are padded to the largest count
-    (``n_pieces``), the grid to the largest height and width. Compared by identity, so the
-    rules can cache what they compile from it (docs/RULES.md section 10.1).
+    Robots are padded to the largest count (``n_robots``: a world of a layout with k robots
+    has robots k.. absent, inactive from the start, docs/RULES.md section 10.7), pieces to
+    the largest count (``n_pieces``), the grid to the largest height and width. Compared by
+    identity, so the rules can cache what they compile from it (docs/RULES.md section 10.1).
     """
 
-    def __init__(self, layouts: Sequence[Layout]) -> None:
+    def __init__(self, layouts: Sequence[Layout], n_robots: int | None = None) -> None:
         self.layouts = tuple(layouts)
         if not self.layouts:
             raise ValueError("a LayoutSet needs at least one layout")
-        robots = sorted({layout.n_robots for layout in self.layouts})
-        if len(robots) > 1:
-            raise ValueError(
-                f"the layouts mix robot counts ({', '.join(map(str, robots))}); "
-                "every layout of one source must have the same number of robots"
-            )
-        self.n_robots = robots[0]
+        most = max(layout.n_robots for layout in self.layouts)
+        if n_robots is not None and n_robots < most:
+            raise ValueError(f"n_robots={n_robots} is fewer than a layout's {most} robots")
+        self.n_robots = most if n_robots is None else int(n_robots)
         self.n_pieces = max(layout.n_pieces for layout in self.layouts)
         self.height = max(layout.height for layout in self.layouts)
         self.width = max(layout.width for layout in self.layouts)
@@ -425,15 +423,19 @@ class LayoutSlots(LayoutSet):
     new level of its source every episode, as the single env draws it).
 
     Sized once by the largest layout it will hold: ``max_shape`` (rows, cols) and
-    ``max_pieces``; every layout must fit them and have the first one's robot count. What the
-    rules derive from a set (its cells, views and windows) is kept per slot and rewritten
-    with the slot (:meth:`watch`).
+    ``max_pieces``, and the robot slots ``max_robots`` (None: the first layouts' most); every
+    layout must fit them. What the rules derive from a set (its cells, views and windows) is
+    kept per slot and rewritten with the slot (:meth:`watch`).
     """
 
     def __init__(
-        self, layouts: Sequence[Layout], max_shape: tuple[int, int], max_pieces: int
+        self,
+        layouts: Sequence[Layout],
+        max_shape: tuple[int, int],
+        max_pieces: int,
+        max_robots: int | None = None,
     ) -> None:
-        super().__init__(layouts)
+        super().__init__(layouts, max_robots)
         self.layouts = list(self.layouts)  # type: ignore[assignment]
         self.height, self.width = int(max_shape[0]), int(max_shape[1])
         self.n_pieces = int(max_pieces)
@@ -443,7 +445,7 @@ class LayoutSlots(LayoutSet):
             self._check(layout)
 
     def _check(self, layout: Layout) -> None:
-        if layout.n_robots != self.n_robots:
+        if layout.n_robots > self.n_robots:
             raise ValueError(
                 f"map {layout.name!r} has {layout.n_robots} robot(s); the slots hold "
                 f"{self.n_robots}"

@@ -35,7 +35,10 @@ Shapes, one robot: observations ``(N, D)`` float32, rewards ``(N,)`` float32, te
 truncated ``(N,)`` bool, actions ``(N,)`` ints. A fleet of n robots: observations
 ``(N, n, D)``, rewards ``(N, n)``, actions ``(N, n)``; ``terminated[i]`` when every robot of
 world i has finished and none was cut by the step limit, ``truncated[i]`` when the limit ended
-it; a robot that finished earlier gets reward 0 and keeps its view from the goal.
+it; a robot that finished earlier gets reward 0 and keeps its view from the goal. Where
+the source's layouts differ in robot count (``:r2-4``, docs/RULES.md section 10.7), n is the
+most, and the robots a world's layout lacks are absent: zero observations, reward 0, actions
+ignored; ``infos["robots"]`` ``(N,)`` gives each world's count.
 
 Infos, as SyncVectorEnv batches the single env's, each key with its ``_key`` mask (True for
 the worlds that report it: all of them, but for a masked reset): ``position`` int64
@@ -131,11 +134,14 @@ class WarehouseVectorEnv(VectorEnv):
         )  # fmt: skip
         self.source = world.source
         if world.levels_in() <= DEFAULT_POOL:  # one map, a list, a spec of :n1024 or fewer:
-            self.layouts: LayoutSet = LayoutSet(world.pool(world.levels_in()))  # made once
+            self.layouts: LayoutSet = LayoutSet(  # made once
+                world.pool(world.levels_in()), world.n_robots
+            )
         else:  # a slot per world, each episode's level put into it
             self.layouts = LayoutSlots(
-                [world.level(0)] * num_envs, self.source.max_shape, world.max_pieces
-            )
+                [world.level(0)] * num_envs, self.source.max_shape, world.max_pieces,
+                world.n_robots,
+            )  # fmt: skip
         self.n_robots = self.layouts.n_robots
         self._levels = np.zeros(num_envs, dtype=np.int64)
         self._stepper = RulesStepper(
@@ -277,6 +283,16 @@ class WarehouseVectorEnv(VectorEnv):
         self._last_obs = obs
         return obs[:, 0] if self.n_robots == 1 else obs
 
+    def _robot_counts(self) -> np.ndarray | None:
+        """(N,) int64: the robots of each world's layout, where the source's robot counts
+        differ (the others are absent: zero observations, reward 0); else None."""
+        low, high = self.world.robot_range
+        if low == high:
+            return None
+        slotted = isinstance(self.layouts, LayoutSlots)
+        ids = np.arange(self.num_envs) if slotted else self._stepper.state.layout_id
+        return np.array([self.layouts[int(i)].n_robots for i in ids], dtype=np.int64)
+
     def _infos(self, worlds: np.ndarray) -> dict[str, np.ndarray]:
         """The worlds' infos as SyncVectorEnv batches them: each key and its ``_key`` mask
         (``worlds``); the other worlds' entries are zero."""
@@ -293,6 +309,9 @@ class WarehouseVectorEnv(VectorEnv):
             values["delivered"] = state.delivered()[:, 0] if solo else state.delivered()
         if self.source is not None:
             values["level"] = self._levels
+        robots = self._robot_counts()
+        if robots is not None:  # a robot range: each world's robots
+            values["robots"] = robots
         infos: dict[str, np.ndarray] = {}
         everyone = bool(worlds.all())
         for key, value in values.items():

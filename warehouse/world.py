@@ -56,7 +56,7 @@ class World:
 
     layout: Layout
     """The map played (with ``n_robots`` applied); with a ``source``, its level 0 of
-    ``split``, which fixes the robot count."""
+    ``split`` (which may have fewer robots than the source's most, :attr:`n_robots`)."""
     source: LayoutSource | None = None
     """The layouts drawn from at every reset, or None for the one ``layout``."""
     split: str = "train"
@@ -100,7 +100,7 @@ class World:
         if self.source is None:
             self.observation.check(self.layout)
             return
-        if self.layout.n_robots != self.source.n_robots:
+        if self.layout.n_robots > self.source.n_robots:
             raise ValueError(
                 f"the layout has {self.layout.n_robots} robots, the layouts "
                 f"{self.source.spec} {self.source.n_robots}"
@@ -209,7 +209,14 @@ class World:
 
     @property
     def n_robots(self) -> int:
-        return self.layout.n_robots
+        """The robots of every episode's world: the map's, or the source's most (a level
+        with fewer has the others absent, docs/RULES.md section 10.7)."""
+        return self.layout.n_robots if self.source is None else self.source.n_robots
+
+    @property
+    def robot_range(self) -> tuple[int, int]:
+        """(fewest, most) robots of an episode's layout."""
+        return (self.n_robots,) * 2 if self.source is None else self.source.robot_range
 
     @property
     def n_actions(self) -> int:
@@ -229,7 +236,7 @@ class World:
     @property
     def observation_size(self) -> int:
         """Length D of each robot's observation, the same for every episode."""
-        return self.observation.size(self.layout, n_pieces=self.max_pieces)
+        return self.observation.size(self.layout, self.n_robots, self.max_pieces)
 
     @property
     def moving(self) -> bool:

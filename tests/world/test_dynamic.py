@@ -229,7 +229,6 @@ def test_api_checkers_pass_with_a_new_layout_every_episode():
             dict(layouts="generated:8x8:p2", observation="agnostic", observation_max="7x7:p3"),
             "beyond",
         ),
-        (dict(layouts=["simple_3", "fleet_3"]), "mixes robot counts"),
         (dict(map="simple_3", split="holdout"), "split"),
         (dict(layouts=SPEC, backend="table"), "does not serve"),
     ],
