@@ -558,7 +558,8 @@ def evaluate_layouts_run(
         yield f"note: skipped {reason}"
     for row in report["layouts"]:
         yield (
-            f"{row['layout']} ({row['size']}, {count(row['pieces'], 'piece')}): "
+            f"{row['layout']} ({row['size']}, {count(row['pieces'], 'piece')}"
+            f"{', ' + count(row['robots'], 'robot') if 'robots' in row else ''}): "
             f"{row['result']}, return {row['return']:g} in {count(row['steps'], 'step')}, "
             f"{row['delivered']} delivered; optimum {row['optimum']:g} in "
             f"{count(row['optimal_steps'], 'step')}"

@@ -37,7 +37,7 @@ def heldout_layouts(source: LayoutSource, split: str, count: int) -> list[wareho
 def misfits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> dict[str, str]:
     """Why the run's observation cannot be fed each layout that it cannot (by name): a
     thesis observation (tied to its map's pieces and size) on any other map, another robot
-    count, an agnostic one smaller than the map."""
+    count beyond the run's, an agnostic one smaller than the map."""
     limits = warehouse.types.observation_max_of(config.observation_max)
     own = set()
     if config.observation == "thesis":  # the maps it trained on, and only those
@@ -52,9 +52,10 @@ def misfits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> dict[st
                 "(its pieces array and position) is tied to that map, other layouts need a "
                 "run with observation = agnostic"
             )
-        elif layout.n_robots != robots:
+        elif layout.n_robots > robots:
             found[layout.name] = (
-                f"{layout.name} has {layout.n_robots} robot(s); the run trained {robots}"
+                f"{layout.name} has {layout.n_robots} robot(s); the run trained {robots} "
+                f"(it grades layouts of at most {robots})"
             )
         elif config.observation == "agnostic" and (
             layout.height > limits[0] or layout.width > limits[1] or (layout.n_pieces > limits[2])
@@ -91,13 +92,21 @@ def evaluate_layouts(
     ``layouts`` with ``config``'s observation, step limit, collect rule and piece motion.
 
     Returns ``{"episodes", "optimal_fraction", "delivered_fraction", "return_ratio",
-    "results": {class: count}, "layouts": [per layout: name, size, pieces, result, return,
-    optimum, steps, delivered, return_ratio]}``; ``return_ratio`` is the mean of each
-    episode's return over its layout's optimum."""
+    "results": {class: count}, "layouts": [per layout: name, size, pieces, (a fleet run)
+    robots, result, return, optimum, steps, delivered, return_ratio]}``; ``return_ratio`` is
+    the mean of each episode's return over its layout's optimum. Layouts of several robot
+    counts add ``"by_robots": {count: the same grades of its layouts}``."""
     check_fits(config, layouts)
+    robots = trained_robots(config)
     worlds = [
         warehouse.parallel_env(
-            map=layout,
+            # a layout of fewer robots than the run's plays in a world of the run's robots,
+            # the others absent (docs/RULES.md section 10.7): what its network was fed
+            **(
+                {"map": layout}
+                if layout.n_robots == robots
+                else {"layouts": [layout], "n_robots": robots}
+            ),
             vision=config.vision,
             max_steps=config.max_steps,
             pieces_array=config.pieces_array,
@@ -110,7 +119,7 @@ def evaluate_layouts(
         )
         for layout in layouts
     ]
-    ids = robot_ids(config.agent_id, trained_robots(config))
+    ids = robot_ids(config.agent_id, robots)
     episodes = run_episodes(worlds, _greedy(net, ids), [0] * len(worlds))
     rows = []
     for layout, world, episode in zip(layouts, worlds, episodes):
@@ -120,6 +129,7 @@ def evaluate_layouts(
                 "layout": layout.name,
                 "size": f"{layout.height}x{layout.width}",
                 "pieces": layout.n_pieces,
+                **({"robots": layout.n_robots} if robots > 1 else {}),
                 "result": episode.result.value if episode.result else episode.why,
                 "return": episode.total_return,
                 "optimum": optimum.total_return,
@@ -129,6 +139,18 @@ def evaluate_layouts(
                 "return_ratio": episode.total_return / optimum.total_return,
             }
         )
+    report = {**_grades(rows), "layouts": rows}
+    counts = sorted({row.get("robots", 1) for row in rows})
+    if len(counts) > 1:  # layouts of several robot counts: the grades of each
+        report["by_robots"] = {
+            str(k): _grades([row for row in rows if row["robots"] == k]) for k in counts
+        }
+    return report
+
+
+def _grades(rows: list[dict]) -> dict:
+    """The episodes, the fractions optimally performed and all delivered, the mean return
+    ratio and the count of each result of graded ``rows``."""
     n = len(rows)
     results = {r.value: sum(row["result"] == r.value for row in rows) for r in TaskResult}
     return {
@@ -137,7 +159,6 @@ def evaluate_layouts(
         "delivered_fraction": sum(r["delivered"] == r["pieces"] for r in rows) / n,
         "return_ratio": float(np.mean([r["return_ratio"] for r in rows])),
         "results": {k: v for k, v in results.items() if v},
-        "layouts": rows,
     }
 
 

@@ -28,7 +28,8 @@ class Episode:
     pieces: int
     """Pieces the robots carried at their last step, summed (what Table 3.1 counts)."""
     reached: tuple[bool, ...]
-    """Per robot, in ``possible_agents`` order: it reached the goal."""
+    """Per robot of the episode's layout (``agents`` at reset: ``possible_agents`` but for
+    absent robots, docs/RULES.md section 10.7), in that order: it reached the goal."""
     robot_blocks: int
     """Moves refused because of another robot, over the robots."""
     result: TaskResult | None
@@ -73,7 +74,7 @@ def run_episodes(
     if len(seeds) != len(envs):
         raise ValueError(f"run_episodes: {len(envs)} envs but {len(seeds)} seeds")
     observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds)]
-    tallies = [_Tally(env.possible_agents) for env in envs]
+    tallies = [_Tally(env.agents) for env in envs]  # the robots the layout has
     if on_step is not None:
         for env in envs:
             on_step(env, 0)

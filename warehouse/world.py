@@ -76,6 +76,9 @@ class World:
     capacity: int | None = None
     """The most pieces a robot carries (pickup and delivery, docs/RULES.md section 10.5), or
     None: unlimited, the thesis's rule."""
+    robot_slots: int | None = None
+    """With a ``source``: robots of every world beyond the source's most (the extra ones
+    absent in every level, docs/RULES.md section 10.7), or None for the source's most."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.layout, Layout):
@@ -96,6 +99,13 @@ class World:
         if not isinstance(self.observation, ObservationConfig):
             raise ValueError(
                 f"observation must be an ObservationConfig, got {type(self.observation).__name__}"
+            )
+        if self.robot_slots is not None and (
+            self.source is None or self.robot_slots < self.source.n_robots
+        ):
+            raise ValueError(
+                "robot_slots needs a layout source and at least its most robots, got "
+                f"{self.robot_slots}"
             )
         if self.source is None:
             self.observation.check(self.layout)
@@ -146,13 +156,16 @@ class World:
         config = ObservationConfig(
             vision, bool(pieces_array), bool(position), observation, rows, cols, pieces, trail
         )
-        source = None
+        source, slots = None, None
         if layouts is not None:
             source = layout_source(layouts)
-            if n_robots is not None and _positive_int("n_robots", n_robots) != source.n_robots:
+            if n_robots is not None and _positive_int("n_robots", n_robots) < source.n_robots:
                 raise ValueError(
-                    f"n_robots={n_robots} disagrees with the layouts' {source.n_robots} robots"
+                    f"n_robots={n_robots} is fewer than the layouts' {source.n_robots} robots "
+                    "(with layouts, n_robots is the robots of every world: at least the most "
+                    "a layout has; the extra ones are absent)"
                 )
+            slots = n_robots if n_robots is not None and n_robots > source.n_robots else None
             layout = source.layout(0, split)
         else:
             layout = load_map(DEFAULT_MAP if map is None else map)
@@ -169,6 +182,7 @@ class World:
             _probability(piece_motion),
             finished,
             check_capacity(capacity),
+            slots,
         )
 
     def options(self) -> dict[str, Any]:
@@ -179,6 +193,7 @@ class World:
             "map": None if self.source is not None else self.layout,
             "vision": config.vision,
             "max_steps": self.max_steps,
+            "n_robots": self.robot_slots,
             "rewards": self.rewards,
             "pieces_array": config.pieces_array,
             "position": config.position,
@@ -201,6 +216,7 @@ class World:
         options = self.options()
         if "layouts" in changes or "map" in changes:
             options["map" if "layouts" in changes else "layouts"] = None
+            options["n_robots"] = None  # the robot slots were the old source's
         if "max_cycles" in changes:
             options.pop("max_steps")
         return World.of(**{**options, **changes})
@@ -211,12 +227,16 @@ class World:
     def n_robots(self) -> int:
         """The robots of every episode's world: the map's, or the source's most (a level
         with fewer has the others absent, docs/RULES.md section 10.7)."""
-        return self.layout.n_robots if self.source is None else self.source.n_robots
+        if self.source is None:
+            return self.layout.n_robots
+        return self.robot_slots or self.source.n_robots
 
     @property
     def robot_range(self) -> tuple[int, int]:
         """(fewest, most) robots of an episode's layout."""
-        return (self.n_robots,) * 2 if self.source is None else self.source.robot_range
+        if self.source is None:
+            return (self.n_robots, self.n_robots)
+        return (self.source.robot_range[0], self.n_robots)
 
     @property
     def n_actions(self) -> int:

@@ -193,7 +193,7 @@ def test_the_compact_mixing_state_is_each_robots_pieces_array_and_position(world
 
     env = BatchedEnv([world] * 2)
     layout = env.layout
-    skip = vision_columns(layout, env.config)
+    skip = vision_columns(env.robots, env.config)
     assert skip == 4 * world.vision**2
     rng = np.random.default_rng(0)
     td = env.reset()

@@ -50,8 +50,12 @@ def test_the_world_has_the_most_robots():
     world = warehouse.World.of(layouts=RANGE)
     assert (world.n_robots, world.robot_range) == (4, (2, 4))
     assert warehouse.World.of(layouts=["simple_3", "fleet_3"]).n_robots == 3
-    with pytest.raises(ValueError, match="n_robots=3 disagrees"):
+    with pytest.raises(ValueError, match="n_robots=3 is fewer than the layouts' 4"):
         warehouse.World.of(layouts=RANGE, n_robots=3)
+    padded = warehouse.World.of(layouts=["fleet_3"], n_robots=5)  # robot slots: 2 absent
+    assert (padded.n_robots, padded.robot_range, padded.layout.n_robots) == (5, (3, 5), 3)
+    assert warehouse.World.of(**padded.options()) == padded
+    assert padded.replace(layouts=RANGE).n_robots == 4
     assert isinstance(GeneratorSource((5, 5), (5, 5), (1, 1), robots=2).robots, tuple)
 
 

@@ -61,7 +61,7 @@ def test_one_signature_serves_every_factory():
         (dict(finished="wait"), "finished must be"),
         (dict(piece_motion=-0.1), "piece_motion must be a probability"),
         (dict(rewards={"bonus": 1}), "bad rewards"),
-        (dict(layouts=SPEC, n_robots=2), "disagrees with the layouts"),
+        (dict(layouts="generated:5x5:p1:r3", n_robots=2), "fewer than the layouts' 3"),
         (
             dict(layouts="generated:8x8:p2", observation="agnostic", observation_max="7x7:p3"),
             "beyond",

@@ -239,7 +239,7 @@ def build(specs: list[SimulationSpec], config: TrainConfig, width: int | None = 
         env.obs_widths,
         [s.seed for s in specs],
         env.robots,
-        vision_columns(env.layout, env.config),
+        vision_columns(env.robots, env.config),
         state_width=state_width,
         width=env.width,
     )

@@ -83,7 +83,7 @@ def many_maps_stepper(spec: ManyMapsSpec, levels: LevelDraws, rewards: Rewards) 
     """The batched rules over the level pool of a many-maps run: ``spec.envs`` worlds, piece
     slots for the source's largest piece count (the observation's length is the same for
     every level)."""
-    pool = LayoutSet(levels.layouts)
+    pool = LayoutSet(levels.layouts, levels.source.n_robots)  # a robot range: the most
     return RulesStepper(
         pool, spec.envs, rewards, spec.observation_config(), spec.max_steps, spec.collect,
         spec.piece_motion, levels.source.max_pieces,

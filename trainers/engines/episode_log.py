@@ -116,6 +116,9 @@ class EpisodeLog:
         self._blocks = np.zeros(members, dtype=np.int64)
         self._pieces = np.zeros((members, robots), dtype=np.int64)
         self._reached = np.zeros((members, robots), dtype=bool)
+        #: the robots that finished in the running episode: a robot absent from its level
+        #: (docs/RULES.md section 10.7) never does, and is not asked to reach the goal
+        self._seen = np.zeros((members, robots), dtype=bool)
         self.rows: list[list[EpisodeRow]] = [[] for _ in range(members)]
 
     @property
@@ -148,6 +151,7 @@ class EpisodeLog:
             finishing = steps.finishing[t]
             self._pieces = np.where(finishing, steps.carrying[t], self._pieces)
             self._reached = np.where(finishing, steps.terminated[t], self._reached)
+            self._seen |= finishing
             for i in np.flatnonzero(steps.done[t] & live):
                 self.count[i] += 1
                 losses = self._loss_count[i]
@@ -156,7 +160,7 @@ class EpisodeLog:
                     total_return=float(self._return[i]),
                     steps=int(self._steps[i]),
                     pieces=int(self._pieces[i].sum()),
-                    reached_goal=bool(self._reached[i].all()),
+                    reached_goal=bool((self._reached[i] | ~self._seen[i]).all()),
                     epsilon=float(steps.epsilon[t, i]),
                     mean_loss=float(self._loss_sum[i] / losses) if losses else float("nan"),
                     env_steps=int(self.env_steps[i]),
@@ -175,6 +179,7 @@ class EpisodeLog:
                 array[done] = 0
             self._pieces[done] = 0
             self._reached[done] = False
+            self._seen[done] = False
         return ended
 
     def state_dict(self) -> dict:
@@ -189,6 +194,7 @@ class EpisodeLog:
             "blocks": self._blocks.tolist(),
             "pieces": self._pieces.tolist(),
             "reached": self._reached.tolist(),
+            "seen": self._seen.tolist(),
             "rows": [[list(asdict(r).values()) for r in rows] for rows in self.rows],
         }
 
@@ -202,6 +208,8 @@ class EpisodeLog:
         self._blocks = np.array(state.get("blocks", np.zeros_like(self.count)), dtype=np.int64)
         self._pieces = np.array(state["pieces"], dtype=np.int64)
         self._reached = np.array(state["reached"], dtype=bool)
+        # a checkpoint from before robot ranges: every robot counted, as it was then
+        self._seen = np.array(state.get("seen", np.ones_like(self._reached)), dtype=bool)
         self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]
 
 

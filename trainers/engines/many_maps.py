@@ -72,7 +72,7 @@ def build(config: TrainConfig, world=None) -> tuple[BatchedEnv, NetworkParts]:
         [env.obs_widths[0]],
         [config.seed],
         env.robots,
-        vision_columns(env.layout, env.config),
+        vision_columns(env.robots, env.config),
         worlds=config.envs,
         state_width=state_width,
     )

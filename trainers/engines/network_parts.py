@@ -222,14 +222,15 @@ class NetworkParts:
         self.episodes.load_state_dict(state["episodes"])
 
 
-def vision_columns(layout: Layout, observation: ObservationConfig) -> int:
-    """The leading columns of each robot's observation that hold its vision windows (layers x
-    k x k; docs/RULES.md section 3): the rest is its pieces array and position. The agnostic
-    observation: its whole-map view layers; the rest is the pieces carried."""
+def vision_columns(robots: int, observation: ObservationConfig) -> int:
+    """The leading columns of each robot's observation in a world of ``robots`` robots that
+    hold its vision windows (layers x k x k; docs/RULES.md section 3): the rest is its pieces
+    array and position. The agnostic observation: its whole-map view layers; the rest is the
+    pieces carried."""
     if observation.agnostic:
         rows, cols = observation.view
-        return observation.layers(layout.n_robots) * rows * cols
-    return observation.layers(layout.n_robots) * observation.vision**2
+        return observation.layers(robots) * rows * cols
+    return observation.layers(robots) * observation.vision**2
 
 
 def mixer_state_width(config: TrainConfig, layout: Layout) -> int:

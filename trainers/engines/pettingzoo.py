@@ -45,7 +45,7 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
         [width],
         [config.seed],
         robots,
-        vision_columns(world.layout, world.obs_config),
+        vision_columns(robots, world.obs_config),
         mask=env.use_mask,
         state_width=state_width,
     )

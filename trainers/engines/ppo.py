@@ -74,7 +74,7 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
         config,
         robots,
         int(env.observation_spec[OBS_KEY].shape[-1]),
-        vision_columns(layout, world.obs_config),
+        vision_columns(robots, world.obs_config),
         state_width,
         masked=env.use_mask,
     )
@@ -99,7 +99,7 @@ def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv | None):
         )
         env = BatchedEnv(spec)
         learner = PPOLearner(
-            config, env.robots, env.width, vision_columns(env.layout, env.config),
+            config, env.robots, env.width, vision_columns(env.robots, env.config),
             masked=env.robots > 1,
         )  # fmt: skip
         return env, learner
@@ -110,7 +110,7 @@ def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv | None):
         config,
         env.robots,
         env.width,
-        vision_columns(layout, world.obs_config),
+        vision_columns(env.robots, world.obs_config),
         state_width,
         masked=len(world.possible_agents) > 1,  # as make_env's use_mask
     )
