@@ -431,7 +431,8 @@ class WarehouseEnv(ParallelEnv):
         self._blocked = [False] * n  # per robot, the last step it took
         self._bumped = [False] * n
         self._returns = [0.0] * n
-        self._present = self.possible_agents[: self.layout.n_robots]
+        if self.source is not None:  # the level's robots (a robot range leaves some absent)
+            self._present = self.possible_agents[: self.layout.n_robots]
         self.agents = list(self._present)
         self._live = self.agents if self.finished == "leave" else list(self._present)
         self._last_obs = [None] * n

@@ -399,7 +399,9 @@ class _Geometry:
             self.piece_rc = np.zeros((count, p, 2), dtype=np.int64)
             self.owner0 = np.full((count, p), ABSENT, dtype=np.int64)
             #: (L, n) bool: the robots each layout has (an absent robot starts inactive)
-            self.active0 = np.zeros((count, n), dtype=bool)
+            self.active0 = np.ones((count, n), dtype=bool)
+            #: how many layouts have fewer robots than n (0: observe has nothing to blank)
+            self.partial = 0
         for i, one in enumerate(layouts):
             self.put(i, one)
         self.width = layouts[0].width  # one layout: N
@@ -430,8 +432,10 @@ class _Geometry:
             k = one.n_robots
             self.starts[i] = one.goal  # where an absent robot is kept, off the grid
             self.starts[i, :k] = np.array(one.starts, dtype=np.int64).reshape(-1, 2)
+            self.partial -= not self.active0[i].all()  # the layout it replaces
             self.active0[i] = False
             self.active0[i, :k] = True
+            self.partial += k < len(self.active0[i])
             self.piece_rc[i] = 0
             self.owner0[i] = ABSENT
             if one.n_pieces:
@@ -554,9 +558,9 @@ def observe(layout: Layout | LayoutSet, state: State, config: ObservationConfig)
         else _observe_thesis(layout, state, config)
     )
     if state.layout_id is not None and isinstance(layout, LayoutSet):
-        absent = ~_geometry(layout).active0[state.layout_id]
-        if absent.any():
-            out[absent] = 0.0
+        geo = _geometry(layout)
+        if geo.partial:
+            out[~geo.active0[state.layout_id]] = 0.0
     return out
 
 
