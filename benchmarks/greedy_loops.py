@@ -4,8 +4,10 @@
 
 Plays the run's greedy policy on ``--count`` layouts of its source's ``--split`` (as ``warehouse
 evaluate RUN --layouts SOURCE --split SPLIT`` does) and, for every episode cut at the step limit,
-counts the distinct moves among its last ``--last`` actions: 2 is a robot walking back and forth
-between two cells, 1 a robot walking into a wall. Prints the table and the machine
+counts the distinct moves among the last ``--last`` actions of each robot the limit cut: 2 is a
+robot walking back and forth between two cells, 1 a robot walking into a wall (a fleet's robot
+refused by another also repeats its move: the moves refused by robots are counted beside).
+Prints the table and the machine
 (docs/GENERALISATION.md, "What holds it back").
 """
 
@@ -13,9 +15,6 @@ from __future__ import annotations
 
 import argparse
 from collections import Counter
-
-import numpy as np
-import torch
 
 
 def main() -> None:
@@ -26,7 +25,7 @@ def main() -> None:
     parser.add_argument("--last", type=int, default=20)
     args = parser.parse_args()
     import warehouse
-    from trainers.heldout import heldout_layouts
+    from trainers.heldout import grading_env, heldout_layouts
     from trainers.kinds import load_agent
     from trainers.runs.provenance import machine
 
@@ -35,28 +34,29 @@ def main() -> None:
     agent = load_agent(args.run)
     config = agent.config
     layouts = heldout_layouts(warehouse.layout_source(config.layouts), args.split, args.count)
-    cut, moves = 0, Counter()
+    cut, moves, refused = 0, Counter(), 0
     for layout in layouts:
-        world = warehouse.parallel_env(
-            map=layout, max_steps=config.max_steps, observation=config.observation,
-            observation_max=config.observation_max, collect=config.collect,
-            trail=config.trail,
-        )  # fmt: skip
+        world = grading_env(config, layout)  # as `warehouse evaluate` plays it
         obs, _ = world.reset(seed=0)
-        actions, truncated = [], False
-        while world.agents and not truncated:
-            x = torch.as_tensor(np.stack([obs[a] for a in world.agents]))
-            with torch.no_grad():
-                action = int(agent.network(x)[0].argmax())
-            actions.append(action)
-            obs, _, _, truncations, _ = world.step({world.agents[0]: action})
-            truncated = any(truncations.values())
+        actions: dict[str, list[int]] = {a: [] for a in world.agents}
+        truncated: list[str] = []
+        blocks = 0
+        while world.agents:
+            chosen = agent.act(world, obs)
+            for robot, action in chosen.items():
+                actions[robot].append(int(action))
+            obs, _, _, truncations, infos = world.step(chosen)
+            truncated += [a for a, t in truncations.items() if t]
+            blocks += sum(bool(i["blocked"] and not i["bumped"]) for i in infos.values())
         if truncated:
             cut += 1
-            moves[len(set(actions[-args.last :]))] += 1
+            refused += blocks
+            for robot in truncated:  # each robot the limit cut (one robot: the robot)
+                moves[len(set(actions[robot][-args.last :]))] += 1
     print(f"{args.run}: {len(layouts)} {args.split} layouts, {cut} greedy episodes cut at the "
-          f"step limit of {config.max_steps}")  # fmt: skip
-    print(f"| distinct moves among the last {args.last} | episodes |")
+          f"step limit of {config.max_steps}, {refused} moves refused by another robot in "
+          "them")  # fmt: skip
+    print(f"| distinct moves among a cut robot's last {args.last} | robots |")
     print("| --- | --- |")
     for count in sorted(moves):
         print(f"| {count} | {moves[count]} |")

@@ -85,6 +85,28 @@ def check_fits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> None
         raise ConfigError(f"layouts: {reason}")
 
 
+def grading_env(config: TrainConfig, layout: warehouse.Layout) -> warehouse.WarehouseEnv:
+    """The PettingZoo env a run's greedy policy is graded in on ``layout``: the run's
+    observation, step limit, collect rule, piece motion and trail; a layout of fewer robots
+    than the run's plays in a world of the run's robots, the others absent (docs/RULES.md
+    section 10.7), which is what its network was fed."""
+    robots = trained_robots(config)
+    where = {"map": layout} if layout.n_robots == robots else {"layouts": [layout]}
+    return warehouse.parallel_env(
+        **where,
+        n_robots=None if layout.n_robots == robots else robots,
+        vision=config.vision,
+        max_steps=config.max_steps,
+        pieces_array=config.pieces_array,
+        position=config.position,
+        observation=config.observation,
+        observation_max=config.observation_max,
+        piece_motion=config.piece_motion,
+        collect=config.collect,
+        trail=config.trail,
+    )
+
+
 def evaluate_layouts(
     net: torch.nn.Module, config: TrainConfig, layouts: Sequence[warehouse.Layout]
 ) -> dict:
@@ -98,27 +120,7 @@ def evaluate_layouts(
     counts add ``"by_robots": {count: the same grades of its layouts}``."""
     check_fits(config, layouts)
     robots = trained_robots(config)
-    worlds = [
-        warehouse.parallel_env(
-            # a layout of fewer robots than the run's plays in a world of the run's robots,
-            # the others absent (docs/RULES.md section 10.7): what its network was fed
-            **(
-                {"map": layout}
-                if layout.n_robots == robots
-                else {"layouts": [layout], "n_robots": robots}
-            ),
-            vision=config.vision,
-            max_steps=config.max_steps,
-            pieces_array=config.pieces_array,
-            position=config.position,
-            observation=config.observation,
-            observation_max=config.observation_max,
-            piece_motion=config.piece_motion,
-            collect=config.collect,
-            trail=config.trail,
-        )
-        for layout in layouts
-    ]
+    worlds = [grading_env(config, layout) for layout in layouts]
     ids = robot_ids(config.agent_id, robots)
     episodes = run_episodes(worlds, _greedy(net, ids), [0] * len(worlds))
     rows = []
@@ -184,4 +186,4 @@ def _greedy(net: torch.nn.Module, ids: int = 0):
     return act
 
 
-__all__ = ["check_fits", "evaluate_layouts", "heldout_layouts", "trained_robots"]
+__all__ = ["check_fits", "evaluate_layouts", "grading_env", "heldout_layouts", "trained_robots"]

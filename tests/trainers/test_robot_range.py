@@ -168,3 +168,21 @@ def test_levels_played_by_their_optimal_plans_are_graded_optimal():
     report = evaluate_layouts(Plans(), config, layouts)
     assert set(report["by_robots"]) == {"1", "2", "3"}
     assert report["optimal_fraction"] == 1.0 and report["delivered_fraction"] == 1.0
+
+
+def test_the_torchrl_wrapper_fills_the_robots_a_level_lacks():
+    """The trainers' PettingZooWrapper on an env of a robot range passes TorchRL's
+    ``check_env_specs``, and at each episode's start its mask is the level's robots."""
+    from torchrl.envs.utils import check_env_specs
+
+    from trainers.engines.wrapper import make_env
+
+    world = warehouse.parallel_env(layouts=RANGE, max_steps=8, **{
+        k: v for k, v in FIELDS.items() if k != "layouts"})  # fmt: skip
+    env = make_env(world, 0)
+    check_env_specs(env)
+    for seed in range(6):
+        td = env.reset(seed=seed)
+        k = world.layout.n_robots
+        assert td[GROUP, "mask"].tolist() == [i < k for i in range(3)]
+        assert not td[GROUP, "observation"][k:].any()
