@@ -39,7 +39,7 @@ def to_ansi(layout: Layout, state: State, world: int = 0) -> str:
     """The grid as text: the map legend with collected pieces gone and robots as digits.
 
     Robots are drawn ``0``-``9`` (then ``R``), active robots only; the last line gives the step
-    and what each robot carries.
+    and what each of the layout's robots carries.
     """
     grid = [[WALL if ch == WALL else FLOOR for ch in row] for row in layout.rows]
     gr, gc = layout.goal
@@ -51,9 +51,9 @@ def to_ansi(layout: Layout, state: State, world: int = 0) -> str:
         if state.active[world, i]:
             r, c = state.positions[world, i]
             grid[r][c] = str(i) if i < 10 else "R"
-    status = ", ".join(
+    status = ", ".join(  # the layout's robots: a robot range's absent ones are not shown
         f"robot_{i} {'carries ' + str(int(carrying[i])) if state.active[world, i] else 'done'}"
-        for i in range(state.n_robots)
+        for i in range(min(state.n_robots, layout.n_robots))
     )
     return "\n".join("".join(row) for row in grid) + f"\nstep {int(state.steps[world])}: {status}\n"
 

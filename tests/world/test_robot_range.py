@@ -75,13 +75,13 @@ def _absent_levels(count: int) -> list[int]:
 def test_a_level_with_absent_robots_plays_as_its_layout_alone():
     """The padded world (rules over a slot of 4 robots) against the layout's own 2- or
     3-robot env on the compiled fleet tables: every present robot's observation, reward,
-    flags and info agree step by step; the absent robots never appear."""
+    flags, info and text rendering agree step by step; the absent robots never appear."""
     rng = np.random.default_rng(0)
     compared = 0
     for seed in _absent_levels(4):
-        env = warehouse.parallel_env(layouts=RANGE, max_steps=60)
+        env = warehouse.parallel_env(layouts=RANGE, max_steps=60, render_mode="ansi")
         obs, infos = env.reset(seed=seed)
-        alone = warehouse.parallel_env(map=env.layout, max_steps=60)
+        alone = warehouse.parallel_env(map=env.layout, max_steps=60, render_mode="ansi")
         assert alone.backend == "table"  # the fleet tables: not the rules' padded path
         obs_b, infos_b = alone.reset(seed=seed)
         assert env.agents == alone.agents == alone.possible_agents[: len(env.agents)]
@@ -91,6 +91,7 @@ def test_a_level_with_absent_robots_plays_as_its_layout_alone():
                 np.testing.assert_array_equal(obs[agent], obs_b[agent])
                 for key in ("position", "carrying", "blocked", "bumped", "steps"):
                     assert np.array_equal(infos[agent][key], infos_b[agent][key]), key
+            assert env.render() == alone.render()  # the grid and each present robot's line
             actions = {a: int(rng.integers(4)) for a in env.agents}
             obs, rewards, term, trunc, infos = env.step(actions)
             obs_b, rewards_b, term_b, trunc_b, infos_b = alone.step(actions)
