@@ -297,7 +297,7 @@ def test_the_snippets_of_ecosystem_md_run(torchrl):
     imports."""
     text = (ROOT / "docs" / "ECOSYSTEM.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 7
+    assert len(blocks) == 8
     namespace: dict = {}
     for block in blocks:
         if "import supersuit" in block and importlib.util.find_spec("supersuit") is None:
@@ -311,6 +311,7 @@ def test_the_snippets_of_ecosystem_md_run(torchrl):
     assert namespace["td"].batch_size == (60,), "the AEC rollout ran"
     assert namespace["observation"].shape == (3 * 9 + 4 + 2,)
     assert namespace["rollout"].batch_size == (8, 50), "the vector env's rollout ran"
+    assert namespace["ranged"]["robot", "mask"].shape == (60, 4), "the robot range's rollout ran"
 
 
 def _rllib_installed() -> bool:
