@@ -58,3 +58,25 @@ def checkpoint_tensors(tree, prefix: str = "") -> dict:
     for key, value in items:
         found.update(checkpoint_tensors(value, f"{prefix}/{key}"))
     return found
+
+
+def extended_run_equals_whole(fields: dict, tmp_path: Path, short: int, total: int) -> Path:
+    """Train ``fields`` for ``total`` episodes, and for ``short`` then ``--resume --episodes
+    total``; assert both runs wrote the same metrics (wall time aside) and the same weights
+    and learner tensors. Returns the whole run's directory."""
+    import torch
+
+    from trainers import TrainConfig
+    from trainers.runs.checkpoint import load_checkpoint
+    from trainers.training import resume, train
+
+    whole = train(TrainConfig(**fields, episodes=total, out=str(tmp_path / "a"))).run_dir
+    part = train(TrainConfig(**fields, episodes=short, out=str(tmp_path / "s"))).run_dir
+    resume(part, episodes=total)
+    assert metrics_without_wall(part) == metrics_without_wall(whole)
+    expected = checkpoint_tensors(load_checkpoint(whole))
+    got = checkpoint_tensors(load_checkpoint(part))
+    assert expected.keys() == got.keys() and len(expected) > 10
+    for key, value in expected.items():
+        assert torch.equal(value, got[key]), key
+    return whole

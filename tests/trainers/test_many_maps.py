@@ -20,7 +20,7 @@ from trainers.schedule import ThesisSchedule
 from trainers.training import resume, train
 from warehouse.layouts import TEST_SEED_BASE, layout_source
 
-from .helpers import FOUR_BY_FOUR, checkpoint_tensors
+from .helpers import FOUR_BY_FOUR, extended_run_equals_whole
 
 TINY = FOUR_BY_FOUR["layouts"]
 
@@ -304,22 +304,13 @@ def test_a_team_learner_on_fleet_layouts_extends_exactly_and_is_graded_by_the_te
     longer run, metrics and weights; the summary grades the greedy team on validation
     layouts against each one's team optimum."""
     fields = dict(agent=agent, layouts=FLEET_LAYOUTS, observation="agnostic",
-                  observation_max="4x5:p2", envs=4, episodes=20, batch_size=32,
-                  hidden=16, max_steps=25, checkpoint_every=10, quiet=True,
-                  plot=False)  # fmt: skip
+                  observation_max="4x5:p2", envs=4, batch_size=32, hidden=16,
+                  max_steps=25, checkpoint_every=10, quiet=True, plot=False)  # fmt: skip
     if agent == "qmix":
         fields.update(update_every=4, buffer_size=200)
     else:
         fields.update(frames_per_batch=64)
-    whole = train(TrainConfig(**fields, out=str(tmp_path / "a"))).run_dir
-    short = train(TrainConfig(**{**fields, "episodes": 12}, out=str(tmp_path / "s"))).run_dir
-    resume(short, episodes=20)
-    assert metrics(short) == metrics(whole)
-    expected = checkpoint_tensors(load_checkpoint(whole))
-    got = checkpoint_tensors(load_checkpoint(short))
-    assert expected.keys() == got.keys() and len(expected) > 10
-    for key, value in expected.items():
-        assert torch.equal(value, got[key]), key
+    whole = extended_run_equals_whole(fields, tmp_path, short=12, total=20)
     summary = json.loads((whole / "summary.json").read_text())
     graded = summary["validation"]
     assert graded["episodes"] == 100 and summary["layouts"] == layout_source(FLEET_LAYOUTS).spec

@@ -17,14 +17,11 @@ from trainers.engines.episode_log import EpisodeLog, StepArrays
 from trainers.heldout import evaluate_layouts, heldout_layouts
 from trainers.keys import GROUP
 from trainers.network import with_robot_ids
-from trainers.runs.checkpoint import load_checkpoint
-from trainers.training import resume, train
 from trainers.worlds import ManyMapsSpec
 from warehouse.episodes import run_episode
 from warehouse.layouts import layout_source
 
-from .helpers import checkpoint_tensors
-from .test_many_maps import metrics
+from .helpers import extended_run_equals_whole
 
 RANGE = "generated:4-5x5:p1-2:w0.1:r1-3"
 FIELDS = dict(layouts=RANGE, observation="agnostic", observation_max="5x5:p2")
@@ -112,21 +109,13 @@ def test_held_out_levels_of_every_count_are_graded_as_their_own_layouts():
 @pytest.mark.slow
 @pytest.mark.parametrize("agent", ["qmix", "mappo"])
 def test_a_team_learner_on_a_robot_range_resumes_exactly(tmp_path, agent):
-    fields = dict(agent=agent, envs=4, episodes=16, batch_size=32, hidden=16, max_steps=20,
+    fields = dict(agent=agent, envs=4, batch_size=32, hidden=16, max_steps=20,
                   checkpoint_every=8, quiet=True, plot=False, **FIELDS)  # fmt: skip
     if agent == "qmix":
         fields.update(update_every=4, buffer_size=200)
     else:
         fields.update(frames_per_batch=64)
-    whole = train(TrainConfig(**fields, out=str(tmp_path / "a"))).run_dir
-    short = train(TrainConfig(**{**fields, "episodes": 8}, out=str(tmp_path / "s"))).run_dir
-    resume(short, episodes=16)
-    assert metrics(short) == metrics(whole)
-    expected = checkpoint_tensors(load_checkpoint(whole))
-    got = checkpoint_tensors(load_checkpoint(short))
-    assert expected.keys() == got.keys()
-    for key, value in expected.items():
-        assert torch.equal(value, got[key]), key
+    whole = extended_run_equals_whole(fields, tmp_path, short=8, total=16)
     graded = json.loads((whole / "summary.json").read_text())["validation"]
     by_robots = graded["by_robots"]  # the validation levels' grades per robot count
     assert set(by_robots) == {"1", "2", "3"}
