@@ -123,7 +123,7 @@ class FloorWorlds:
         if world.startswith("generated"):
             w = warehouse.World.of(layouts=world, observation="agnostic", max_steps=100,
                                    observation_max="5x5:p2")  # fmt: skip
-            self.pool = LayoutSet(w.pool(1024))
+            self.pool = LayoutSet(w.pool(1024), w.n_robots)  # a robot range: its most
             self.stepper = RulesStepper(self.pool, envs, w.rewards, w.observation, 100,
                                         "step", 0.0, w.max_pieces)  # fmt: skip
         else:

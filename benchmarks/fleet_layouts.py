@@ -50,9 +50,13 @@ def main() -> None:
         tally["delivered"] += row["delivered"] == row["pieces"]
         try:
             ceiling = (
-                fleet_gamma_ceiling(layout, config.gamma, max_moves=args.max_moves).total_return
+                fleet_gamma_ceiling(
+                    layout, config.gamma, collect=config.collect, max_moves=args.max_moves
+                ).total_return
                 if layout.n_robots > 1
-                else warehouse.gamma_ceiling(layout, config.gamma).total_return
+                else warehouse.gamma_ceiling(
+                    layout, config.gamma, collect=config.collect
+                ).total_return
             )
         except warehouse.SolverError:
             ceiling = None

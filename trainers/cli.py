@@ -463,12 +463,11 @@ def watch_layouts(agent, layouts: list, watch: Watch) -> Iterator[str]:
     import time
 
     from .evaluation import run_greedy_episode
-    from .worlds import WorldSpec
+    from .heldout import grading_env
 
     frames: list | None = [] if watch.gif else None
-    spec = WorldSpec.of(agent.config)
     for layout in layouts:
-        world = spec.build(render_mode=watch.render, layout=layout)
+        world = grading_env(agent.config, layout, render_mode=watch.render)  # the grade's
         if watch.render == "human":
             world.metadata = {**world.metadata, "render_fps": watch.fps or 4}
         start = len(frames) if frames is not None else 0

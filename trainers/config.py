@@ -553,6 +553,11 @@ class TrainConfig:
             source = warehouse.layout_source(self.layouts)
         except (ValueError, warehouse.MapError) as error:
             raise ConfigError(f"layouts: {error}") from None
+        if self.n_robots is not None and self.n_robots != source.n_robots:
+            raise ConfigError(
+                f"n_robots = {self.n_robots} with layouts {source.spec}: a run on layouts "
+                f"trains their robots (at most {source.n_robots}); leave n_robots unset"
+            )
         if source.n_robots != 1 and self.curriculum == "plr":
             raise ConfigError(
                 f"layouts {source.spec} have {source.n_robots} robots; curriculum = plr "

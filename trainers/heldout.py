@@ -85,11 +85,13 @@ def check_fits(config: TrainConfig, layouts: Sequence[warehouse.Layout]) -> None
         raise ConfigError(f"layouts: {reason}")
 
 
-def grading_env(config: TrainConfig, layout: warehouse.Layout) -> warehouse.WarehouseEnv:
-    """The PettingZoo env a run's greedy policy is graded in on ``layout``: the run's
-    observation, step limit, collect rule, piece motion and trail; a layout of fewer robots
-    than the run's plays in a world of the run's robots, the others absent (docs/RULES.md
-    section 10.7), which is what its network was fed."""
+def grading_env(
+    config: TrainConfig, layout: warehouse.Layout, render_mode: str | None = None
+) -> warehouse.WarehouseEnv:
+    """The PettingZoo env a run's greedy policy is graded in on ``layout`` (and watched in,
+    with ``render_mode``): the run's observation, step limit, collect rule, piece motion and
+    trail; a layout of fewer robots than the run's plays in a world of the run's robots, the
+    others absent (docs/RULES.md section 10.7), which is what its network was fed."""
     robots = trained_robots(config)
     where = {"map": layout} if layout.n_robots == robots else {"layouts": [layout]}
     return warehouse.parallel_env(
@@ -104,6 +106,7 @@ def grading_env(config: TrainConfig, layout: warehouse.Layout) -> warehouse.Ware
         piece_motion=config.piece_motion,
         collect=config.collect,
         trail=config.trail,
+        render_mode=render_mode,
     )
 
 

@@ -503,8 +503,12 @@ class WarehouseEnv(ParallelEnv):
 
     def _restore(self, snap: dict[str, Any]):
         if "layout" in snap:
-            self.layout = load_map(snap["layout"])
             self._level = int(snap.get("level", 0))
+            # the level of this env's source (a map of a list may carry another robot count
+            # than its file's), else the named map
+            level = self.world.level(self._level) if self._level < self.world.levels_in() else None
+            same = level is not None and level.name == snap["layout"]
+            self.layout = level if same else load_map(snap["layout"])
             self._rng.bit_generator.state = snap["rng"]
             self._episode_optimum = None
         n = len(self.possible_agents)

@@ -17,6 +17,7 @@ from trainers.engines.episode_log import EpisodeLog, StepArrays
 from trainers.heldout import evaluate_layouts, heldout_layouts
 from trainers.keys import GROUP
 from trainers.network import with_robot_ids
+from trainers.training import train
 from trainers.worlds import ManyMapsSpec
 from warehouse.episodes import run_episode
 from warehouse.layouts import layout_source
@@ -175,3 +176,18 @@ def test_the_torchrl_wrapper_fills_the_robots_a_level_lacks():
         k = world.layout.n_robots
         assert td[GROUP, "mask"].tolist() == [i < k for i in range(3)]
         assert not td[GROUP, "observation"][k:].any()
+
+
+def test_robot_slots_are_not_a_training_setting_and_watching_plays_the_grades_world(tmp_path):
+    """``n_robots`` beside ``layouts`` is refused in one line (the run trains its layouts'
+    robots); ``warehouse evaluate --render ansi`` replays each level in the world the grade
+    played it in (a level of one robot in a run of three: the network's input width)."""
+    from trainers.cli import Watch, evaluate_layouts_run
+    from trainers.config import ConfigError
+
+    with pytest.raises(ConfigError, match="leave n_robots unset"):
+        TrainConfig(agent="qmix", n_robots=4, **FIELDS).validate()
+    run = train(TrainConfig(agent="vdn", envs=2, episodes=4, max_steps=10, quiet=True,
+                            plot=False, out=str(tmp_path / "r"), **FIELDS)).run_dir  # fmt: skip
+    lines = list(evaluate_layouts_run(run, RANGE, "test", 12, watch=Watch(render="ansi")))
+    assert sum(line.startswith("-- generated-") for line in lines) == 12

@@ -164,3 +164,21 @@ def test_the_vector_env_equals_pettingzoo_envs_on_a_robot_range():
                 assert truncated[i] == any(trunc.values())
         if all(not env.agents for env in envs):
             break
+
+
+def test_a_list_of_maps_given_robots_resumes_with_its_own_robot_counts():
+    """A list of maps whose robot counts come from ``with_robots`` (the file's name, another
+    count): a snapshot resumes on the level the env played, not the file of that name."""
+    one, two = warehouse.load_map("simple_3"), warehouse.load_map("simple_3").with_robots(2)
+    for maps in ([two, two], [one, two]):
+        env = warehouse.parallel_env(layouts=maps, max_steps=30, finished="stay")
+        for seed in range(4):
+            env.reset(seed=seed)
+            env.step({a: warehouse.DOWN for a in env.agents})
+            other = warehouse.parallel_env(layouts=maps, max_steps=30, finished="stay")
+            other.reset(options={"snapshot": env.snapshot()})
+            assert other.agents == env.agents and other.layout.n_robots == env.layout.n_robots
+            obs, *_ = env.step({a: warehouse.RIGHT for a in env.agents})
+            again, *_ = other.step({a: warehouse.RIGHT for a in other.agents})
+            for agent in obs:
+                np.testing.assert_array_equal(obs[agent], again[agent])
