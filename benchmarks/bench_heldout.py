@@ -25,17 +25,15 @@ def main() -> None:
     args = parser.parse_args()
     import torch
 
-    import warehouse
-    from trainers.heldout import evaluate_layouts, heldout_layouts
-    from trainers.kinds import load_agent
+    from trainers.heldout import evaluate_layouts
+    from trainers.kinds import run_layouts
     from trainers.runs.provenance import machine
 
     torch.set_num_threads(1)
     m = machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores, torch {torch.__version__}, one thread")
-    agent = load_agent(args.run)
+    agent, layouts = run_layouts(args.run, args.split, args.count)
     config, net = agent.config, agent.network
-    layouts = heldout_layouts(warehouse.layout_source(config.layouts), args.split, args.count)
     timings: dict[str, float] = {}
     rows: dict[str, list] = {}
     for name, grade in (

@@ -28,17 +28,16 @@ def main() -> None:
     parser.add_argument("--max-moves", type=int, default=4_000_000)
     args = parser.parse_args()
     import warehouse
-    from trainers.heldout import evaluate_layouts, heldout_layouts
-    from trainers.kinds import load_agent
+    from trainers.heldout import evaluate_layouts
+    from trainers.kinds import run_layouts
     from trainers.runs.provenance import machine
     from warehouse.fleet_ceiling import fleet_gamma_ceiling
 
     m = machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores")
-    agent = load_agent(args.run)
+    agent, layouts = run_layouts(args.run, args.split, args.count)
     config = agent.config
     source = warehouse.layout_source(config.layouts)
-    layouts = heldout_layouts(source, args.split, args.count)
     started = time.perf_counter()
     report = evaluate_layouts(agent.network, config, layouts)
     rows: dict[int, dict[str, int]] = defaultdict(lambda: defaultdict(int))

@@ -24,16 +24,14 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=100)
     parser.add_argument("--last", type=int, default=20)
     args = parser.parse_args()
-    import warehouse
-    from trainers.heldout import grading_env, heldout_layouts
-    from trainers.kinds import load_agent
+    from trainers.heldout import grading_env
+    from trainers.kinds import run_layouts
     from trainers.runs.provenance import machine
 
     m = machine()
     print(f"machine: {m['cpu']}, {m['cores']} cores")
-    agent = load_agent(args.run)
+    agent, layouts = run_layouts(args.run, args.split, args.count)
     config = agent.config
-    layouts = heldout_layouts(warehouse.layout_source(config.layouts), args.split, args.count)
     cut, moves, refused = 0, Counter(), 0
     for layout in layouts:
         world = grading_env(config, layout)  # as `warehouse evaluate` plays it

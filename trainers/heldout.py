@@ -93,10 +93,9 @@ def grading_env(
     trail; a layout of fewer robots than the run's plays in a world of the run's robots, the
     others absent (docs/RULES.md section 10.7), which is what its network was fed."""
     robots = trained_robots(config)
-    where = {"map": layout} if layout.n_robots == robots else {"layouts": [layout]}
+    own = layout.n_robots == robots
     return warehouse.parallel_env(
-        **where,
-        n_robots=None if layout.n_robots == robots else robots,
+        **({"map": layout} if own else {"layouts": [layout], "n_robots": robots}),
         vision=config.vision,
         max_steps=config.max_steps,
         pieces_array=config.pieces_array,
@@ -189,4 +188,10 @@ def _greedy(net: torch.nn.Module, ids: int = 0):
     return act
 
 
-__all__ = ["check_fits", "evaluate_layouts", "grading_env", "heldout_layouts", "trained_robots"]
+__all__ = [
+    "check_fits",
+    "evaluate_layouts",
+    "grading_env",
+    "heldout_layouts",
+    "trained_robots",
+]

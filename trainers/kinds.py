@@ -168,3 +168,16 @@ def _tabular_actor(data: dict, config: TrainConfig, path, layout) -> Callable:
         raise CheckpointError(f"{path}: Q-table shape {tuple(q.shape)} does not fit the map")
     tried = data["tried"].numpy() if "tried" in data else None
     return greedy_table_actor(greedy_values(q, tried, config, table), table)
+
+
+def run_layouts(run, split: str, count: int) -> tuple:
+    """``(agent, layouts)``: the trained agent of run directory ``run`` (:func:`load_agent`)
+    and the first ``count`` layouts of its source's ``split``
+    (:func:`trainers.heldout.heldout_layouts`), what the benchmarks that grade a run start
+    from."""
+    import warehouse
+
+    from .heldout import heldout_layouts
+
+    agent = load_agent(run)
+    return agent, heldout_layouts(warehouse.layout_source(agent.config.layouts), split, count)
