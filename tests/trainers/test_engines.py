@@ -238,6 +238,41 @@ def test_a_batch_of_k_simulations_equals_k_runs_of_the_pettingzoo_engine(tmp_pat
 
 
 @pytest.mark.slow
+def test_s_simulations_of_e_worlds_in_one_batch_equal_s_runs_over_e_worlds(tmp_path):
+    """``envs = 4`` in the batched engine (a QMIX fleet; the reproduction's test has one
+    robot): every member steps four copies of its world, and each equals ``warehouse train
+    --envs 4`` of its seed (the many-maps engine): a batch of one bit for bit, a batch of
+    two episode by episode, its weights up to the float rounding of a larger batch's
+    matmuls."""
+    config = TrainConfig(map="fleet_corridor", agent="qmix", envs=4, episodes=16,
+                         buffer_size=300, batch_size=32, max_steps=60, quiet=True,
+                         plot=False)  # fmt: skip
+    alone = {}
+    for seed in (0, 1):
+        run = train(config.replace(seed=seed, out=str(tmp_path / str(seed))))
+        assert run.summary["engine"] == "many-maps"
+        weights = torch.load(run.run_dir / "checkpoint.pt", weights_only=True)["network"]
+        alone[seed] = (read_metrics(run.run_dir), run.summary, weights)
+    specs = [SimulationSpec(WorldSpec.of(config), seed) for seed in (0, 1)]
+    (single,) = train_simulations(specs[:1], config)
+    batch = train_simulations(specs, config)
+    assert [r.spec for r in batch] == specs
+    for result in [single, *batch]:
+        rows, summary, weights = alone[result.spec.seed]
+        assert [r.episode for r in result.rows] == [int(r["episode"]) for r in rows]
+        assert [r.total_return for r in result.rows] == [float(r["return"]) for r in rows]
+        assert [r.env_steps for r in result.rows] == [int(r["env_steps"]) for r in rows]
+        assert [f"{r.epsilon:.6g}" for r in result.rows] == [r["epsilon"] for r in rows]
+        assert result.greedy == summary["greedy"]
+        for key, value in weights.items():
+            if result is single:
+                assert torch.equal(result.network[key], value), key
+            else:
+                torch.testing.assert_close(result.network[key], value, rtol=1e-3, atol=1e-2)
+    assert batch[0].rows != batch[1].rows, "seeds differ"
+
+
+@pytest.mark.slow
 def test_mixed_maps_and_widths_in_one_batch_give_the_same_episodes():
     specs = [
         SimulationSpec(WorldSpec("simple_1", 3, max_steps=80), 0),

@@ -1,6 +1,7 @@
 """Finished members leave a batch: the members that stay learn what they learned with the
 finished ones still in it (up to float rounding), and a batch killed after members left
-resumes bit-identical to one that was not."""
+resumes bit-identical to one that was not; members of one world or of several (their worlds
+leave with them)."""
 
 from __future__ import annotations
 
@@ -35,7 +36,9 @@ FLEET = (
     [SimulationSpec(WorldSpec(TINY_FLEET, max_steps=60), seed) for seed in (0, 1, 2)],
     TrainConfig(agent="qmix", episodes=30, max_steps=60, buffer_size=200, batch_size=32),
 )
-BATCHES = {"one robot, mixed maps": MIXED, "qmix fleet": FLEET}
+#: Members of W = 2 worlds each (S simulations x E worlds): their worlds leave with them.
+WORLDS = (MIXED[0], MIXED[1].replace(envs=2, episodes=8))
+BATCHES = {"one robot, mixed maps": MIXED, "qmix fleet": FLEET, "two worlds each": WORLDS}
 
 #: The fields of an episode row decided by actions (a float rounding of the loss may move
 #: ``mean_loss`` in its last digits; these would change if a member's state were mixed up).

@@ -418,11 +418,11 @@ def test_batch_checkpoints_are_named_by_digest_and_older_names_still_resume(tmp_
 
 
 @pytest.mark.slow
-def test_s_simulations_of_e_worlds_each_equal_warehouse_train_with_envs(tmp_path):
-    """Agent settings with ``envs = 2``: each of the S simulations is a run of the
-    many-maps engine over two batched worlds (it was trained on one world, the setting
-    silently unread), equal, episode by episode and weight by weight, to ``warehouse train
-    --envs 2`` with the simulation's map, vision and seed."""
+def test_s_simulations_of_e_worlds_each_train_as_one_batch_equal_to_warehouse_train(tmp_path):
+    """Agent settings with ``envs = 2``: the S simulations train as one batch of the batched
+    engine, each member over two copies of its world, and each equals ``warehouse train
+    --envs 2`` with the simulation's map, vision and seed (the many-maps engine): the same
+    episodes and greedy result, the weights up to the float rounding of a batch's matmuls."""
     agent = TrainConfig(buffer_size=100, batch_size=32, max_steps=60, envs=2, update_every=2)
     options = ReproduceOptions([1], seeds=2, episodes=4, out=tmp_path / "r", agent=agent, jobs=1)
     reproduce(options, progress=lambda line: None)
@@ -431,11 +431,13 @@ def test_s_simulations_of_e_worlds_each_equal_warehouse_train_with_envs(tmp_path
                                   out=str(tmp_path / f"t{seed}")))  # fmt: skip
         sim = json.loads((tmp_path / f"r/simulations/exp1-seed{seed}.json").read_text())
         rows = read_metrics(run.run_dir)
-        assert run.summary["engine"] == sim["engine"] == "many-maps"
+        assert run.summary["engine"] == "many-maps" and sim["simulations_in_batch"] == 2
         assert sim["returns"] == [float(r["return"]) for r in rows] and len(rows) == 4
+        assert sim["env_steps"] == run.summary["env_steps"]
         assert sim["greedy"] == run.summary["greedy"]
         weights = torch.load(run.run_dir / "checkpoint.pt", weights_only=True)["network"]
         pt = tmp_path / f"r/simulations/exp1-seed{seed}.pt"
         kept = torch.load(pt, weights_only=True)["network"]
         assert weights.keys() == kept.keys()
-        assert all(torch.equal(weights[k], kept[k]) for k in weights)
+        for key in weights:
+            torch.testing.assert_close(kept[key], weights[key], rtol=1e-4, atol=1e-5)

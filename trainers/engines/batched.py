@@ -48,7 +48,7 @@ from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
 from .batched_env import BatchedEnv
-from .episode_log import EpisodeRow
+from .episode_log import EpisodeLog, EpisodeRow, MemberWorldsLog
 from .members import kept_snapshot, kept_state
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 from .worlds_loop import drive_batches
@@ -141,12 +141,17 @@ def train_simulations(
             raise CheckpointError(f"{checkpoint}: holds other simulations than this batch")
         members = [int(i) for i in state.get("members", members)]
     env, parts = build([specs[i] for i in members], config, state and state.get("width"))
+    log = member_log(parts, config)
     parts.learner.track_values = tensorboard is not None
     if state is not None:
         parts.load_state_dict(state["training"])
+        if isinstance(log, MemberWorldsLog):
+            log.load_state_dict(state["member_episodes"])
+            parts.finished[:] = ~log.learning
         env.restore_on_next_reset(state["worlds"])
         wall_before = float(state["wall_s"])
-    collector = parts.collector(env, len(members) * config.frames_per_batch)
+    frames = config.envs * config.frames_per_batch  # a member's frames per collector batch
+    collector = parts.collector(env, len(members) * frames)
     start = time.perf_counter()
 
     def save() -> None:
@@ -157,66 +162,66 @@ def train_simulations(
             "members": members,
             "width": env.width,
             "wall_s": wall_before + time.perf_counter() - start,
-            "episodes": int(parts.episodes.count.min()),
+            "episodes": int(log.count.min()),
             "unlogged": [],  # each member's episodes are logged as they end
         }
+        if isinstance(log, MemberWorldsLog):
+            payload["member_episodes"] = log.state_dict()
         if not parts.learner.weights_finite():
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)
 
-    before = parts.episodes.count.copy()
+    before = log.count.copy()
 
     def learn(batch) -> bool:
         nonlocal before
-        steps = batch.transpose(0, 1)  # [T, S]: time-major, as stored
-        episodes = parts.episodes
-        before = episodes.count.copy()
+        steps = batch.transpose(0, 1)  # [T, S * W]: time-major, as stored
+        before = log.count.copy()
         arrays = parts.learn(steps, config.truncation_as_terminal)
         if tensorboard is not None:
-            for k in np.flatnonzero(episodes.learning):
+            for k in np.flatnonzero(log.learning):
                 log_learning(tensorboard(members[k]), parts.learner, int(k))
-        for k, row in episodes.consume(arrays):
+        for k, row in log.consume(arrays):
             i = members[k]
             if on_episode is not None:
                 on_episode(i, row, parts.learner.updates)
-            if row.episode == episodes.limit:
+            if row.episode == log.limit:
                 wall = wall_before + time.perf_counter() - start
-                results[i] = _finish(specs[i], k, parts, wall, config)
+                results[i] = _finish(specs[i], k, parts, log.rows[k], wall, config)
                 if on_finish is not None:
                     on_finish(results[i])
-        return not episodes.learning.any()
+        if parts.finished is not None:  # W worlds a member: the finished learn no more
+            parts.finished[:] = ~log.learning
+        return not log.learning.any()
 
     def due() -> bool:
-        return checkpoint is not None and checkpoint_due(
-            before, parts.episodes, config.checkpoint_every
-        )
+        return checkpoint is not None and checkpoint_due(before, log, config.checkpoint_every)
 
     def rebuild():
         """The members still learning as a batch of their own (those finished leave)."""
-        if not leave_finished or parts.episodes.learning.all():
+        if not leave_finished or log.learning.all():
             return None
 
         def build_kept():
-            nonlocal env, parts, members
-            keep = np.flatnonzero(parts.episodes.learning).tolist()
-            env, parts = _without_finished(
-                env, parts, keep, [specs[members[k]] for k in keep], config
+            nonlocal env, parts, members, log
+            keep = np.flatnonzero(log.learning).tolist()
+            env, parts, log = _without_finished(
+                env, parts, log, keep, [specs[members[k]] for k in keep], config
             )
             members = [members[k] for k in keep]
-            return parts.collector(env, len(members) * config.frames_per_batch)
+            return parts.collector(env, len(members) * frames)
 
         return build_kept
 
-    if parts.episodes.learning.any():
+    if log.learning.any():
         collector = drive_batches(collector, learn, due, save, rebuild)
     else:
         collector.shutdown()
-    episodes = parts.episodes
     if keep_checkpoint:  # a finished run's result, even when its checkpoint was complete
         for k, i in enumerate(members):
-            if results[i] is None and not episodes.learning[k]:
+            if results[i] is None and not log.learning[k]:
                 wall = wall_before + time.perf_counter() - start
-                results[i] = _finish(specs[i], k, parts, wall, config)
+                results[i] = _finish(specs[i], k, parts, log.rows[k], wall, config)
     if checkpoint is not None:
         if keep_checkpoint:
             save()
@@ -229,43 +234,67 @@ def train_simulations(
 def build(specs: list[SimulationSpec], config: TrainConfig, width: int | None = None):
     """``(env, parts)`` of a batch: one robot per world over the compiled tables (each world
     its own map and observation settings), or S copies of one fleet world over the rules;
-    observations and network inputs padded to ``width`` if it is wider than the widest
-    world's (a batch that its widest members left keeps its width, so the matmuls of the
-    members that stay see the same shapes)."""
+    each member steps ``config.envs`` = W copies of its world (member-major: world
+    ``k * W + w`` is member ``k``'s); observations and network inputs padded to ``width`` if
+    it is wider than the widest world's (a batch that its widest members left keeps its
+    width, so the matmuls of the members that stay see the same shapes)."""
     state_width = mixer_state_width(config, specs[0].world.layout())
-    env = BatchedEnv([s.world for s in specs], world_state=state_width > 0, width=width)
+    worlds = config.envs
+    env = BatchedEnv(
+        [s.world for s in specs for _ in range(worlds)], world_state=state_width > 0, width=width
+    )
     parts = NetworkParts.build(
         config,
-        env.obs_widths,
+        env.obs_widths[::worlds],
         [s.seed for s in specs],
         env.robots,
         vision_columns(env.robots, env.config),
         state_width=state_width,
         width=env.width,
+        worlds=worlds,
     )
     return env, parts
+
+
+def member_log(parts: NetworkParts, config: TrainConfig) -> EpisodeLog | MemberWorldsLog:
+    """What counts each member's episodes: the parts' own log (one world a member), or a
+    :class:`~trainers.engines.episode_log.MemberWorldsLog` over its slot per world."""
+    if parts.worlds == 1:
+        return parts.episodes
+    return MemberWorldsLog(parts.episodes, parts.worlds, config.episodes)
 
 
 def _without_finished(
     env: BatchedEnv,
     parts: NetworkParts,
+    log: EpisodeLog | MemberWorldsLog,
     keep: list[int],
     specs: list[SimulationSpec],
     config: TrainConfig,
-) -> tuple[BatchedEnv, NetworkParts]:
+) -> tuple[BatchedEnv, NetworkParts, EpisodeLog | MemberWorldsLog]:
     """The batch rebuilt for its members ``keep`` (their ``specs``), each with its state in
-    the old batch (:mod:`trainers.engines.members`); the old batch is left as it was."""
+    the old batch (:mod:`trainers.engines.members`), and its episode count; the old batch is
+    left as it was."""
     new_env, new_parts = build(specs, config, env.width)
     new_parts.learner.track_values = parts.learner.track_values
     fresh = new_parts.state_dict()
     parameters = new_parts.learner.optimizer.param_groups[0]["params"]
-    new_parts.load_state_dict(kept_state(parts.state_dict(), fresh, keep, parameters))
-    new_env.restore_on_next_reset(kept_snapshot(env.snapshot(), new_env.snapshot(), keep))
-    return new_env, new_parts
+    worlds = parts.worlds
+    new_parts.load_state_dict(kept_state(parts.state_dict(), fresh, keep, parameters, worlds))
+    snapshot = kept_snapshot(env.snapshot(), new_env.snapshot(), keep, worlds)
+    new_env.restore_on_next_reset(snapshot)
+    if isinstance(log, MemberWorldsLog):
+        return new_env, new_parts, log.kept(new_parts.episodes, keep)
+    return new_env, new_parts, new_parts.episodes
 
 
 def _finish(
-    spec: SimulationSpec, i: int, parts: NetworkParts, wall: float, config: TrainConfig
+    spec: SimulationSpec,
+    i: int,
+    parts: NetworkParts,
+    rows: list[EpisodeRow],
+    wall: float,
+    config: TrainConfig,
 ) -> SimulationResult:
     world = spec.world.build()
     robots = len(world.possible_agents)
@@ -273,8 +302,8 @@ def _finish(
     greedy = run_greedy_episode(world, greedy_actor(parts.net.member(i), ids))
     return SimulationResult(
         spec=spec,
-        rows=list(parts.episodes.rows[i]),
-        env_steps=parts.episodes.rows[i][-1].env_steps,  # up to the end of its last episode
+        rows=list(rows),
+        env_steps=rows[-1].env_steps,  # up to the end of its last episode
         wall_s=wall,
         greedy=greedy.as_dict(),
         network=parts.net.member_state(i),

@@ -213,6 +213,58 @@ class EpisodeLog:
         self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]
 
 
+class MemberWorldsLog:
+    """The episodes of S simulations (members) of W worlds each, read from a per-world
+    :class:`EpisodeLog` of S * W slots (member-major, no episode limit): each member's are
+    numbered 1, 2, ... in the order they end (world by world within a step), each row's
+    ``env_steps`` the steps of the member's W worlds up to its end, as one run over W worlds
+    numbers them (:class:`WorldsLog`); a member's rows stop at ``limit``. It answers as an
+    :class:`EpisodeLog` of S members does (``count``, ``limit``, ``learning``, ``rows``,
+    ``consume``), so the batched engine counts a batch of members of W worlds as it counts
+    members of one."""
+
+    def __init__(self, log: EpisodeLog, worlds: int, limit: int) -> None:
+        self.log, self.worlds, self.limit = log, worlds, limit
+        members = len(log.count) // worlds
+        self.count = np.zeros(members, dtype=np.int64)
+        self.rows: list[list[EpisodeRow]] = [[] for _ in range(members)]
+
+    @property
+    def learning(self) -> np.ndarray:
+        """(S,) bool: members that have not reached their episode count."""
+        return self.count < self.limit
+
+    def consume(self, steps: StepArrays) -> list[tuple[int, EpisodeRow]]:
+        """Feed T steps ``[T, S * W]``; returns ``(member, row)`` for each episode of a member
+        still learning that ended in them, in order."""
+        ended = []
+        for slot, row in self.log.consume(steps):
+            k = slot // self.worlds
+            if self.count[k] >= self.limit:
+                continue
+            self.count[k] += 1
+            row = replace(row, episode=int(self.count[k]), env_steps=row.env_steps * self.worlds)
+            self.rows[k].append(row)
+            ended.append((k, row))
+        self.log.rows = [[] for _ in self.log.rows]  # numbered here; the slots keep none
+        return ended
+
+    def state_dict(self) -> dict:
+        rows = [[list(asdict(r).values()) for r in member] for member in self.rows]
+        return {"count": self.count.tolist(), "rows": rows}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.count = np.array(state["count"], dtype=np.int64)
+        self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]
+
+    def kept(self, log: EpisodeLog, keep: list[int]) -> MemberWorldsLog:
+        """This log for the members ``keep`` only, over ``log`` (the kept worlds' slots)."""
+        kept = MemberWorldsLog(log, self.worlds, self.limit)
+        kept.count = self.count[keep].copy()
+        kept.rows = [list(self.rows[k]) for k in keep]
+        return kept
+
+
 def log_ended(ended, run, logger, progress, updates: int, wall) -> None:
     """Log the episodes a batch ended (``ended``: ``(simulation, EpisodeRow)`` pairs of one
     simulation): each row, with ``wall()`` (the run's wall time so far), goes to the run's

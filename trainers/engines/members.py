@@ -48,10 +48,13 @@ def _pick(values: list, keep: list[int]) -> list:
     return [values[i] for i in keep]
 
 
-def kept_state(old: dict, new: dict, keep: list[int], parameters: list[torch.Tensor]) -> dict:
+def kept_state(
+    old: dict, new: dict, keep: list[int], parameters: list[torch.Tensor], worlds: int = 1
+) -> dict:
     """The parts' state (:meth:`NetworkParts.state_dict`) of the members ``keep`` of ``old``,
     shaped like ``new`` (the state of the parts built for those members); ``parameters``: the
-    new learner's optimised parameters, in the optimiser's order."""
+    new learner's optimised parameters, in the optimiser's order; ``worlds``: W, each
+    member's worlds (the episode log's slots, member-major)."""
     index = torch.tensor(keep, dtype=torch.int64)
     learner = dict(old["learner"])
     learner["network"] = _fit_tree(learner["network"], new["learner"]["network"], index)
@@ -77,8 +80,16 @@ def kept_state(old: dict, new: dict, keep: list[int], parameters: list[torch.Ten
         "learner": learner,
         "exploration": exploration,
         "memory": _kept_memory(old["memory"], index, keep),
-        "episodes": {key: _pick(values, keep) for key, values in old["episodes"].items()},
+        "episodes": {
+            key: _pick(values, kept_worlds(keep, worlds)) for key, values in old["episodes"].items()
+        },
     }
+
+
+def kept_worlds(keep: list[int], worlds: int) -> list[int]:
+    """The indices of the worlds of members ``keep`` in a batch of ``worlds`` worlds a member
+    (member-major)."""
+    return [k * worlds + w for k in keep for w in range(worlds)]
 
 
 def _kept_memory(memory: dict, index: torch.Tensor, keep: list[int]) -> dict:
@@ -102,9 +113,9 @@ def _kept_memory(memory: dict, index: torch.Tensor, keep: list[int]) -> dict:
     return {**memory, "_storage": storage, "_sampler": sampler}
 
 
-def kept_snapshot(old: dict, new: dict, keep: list[int]) -> dict:
-    """The env's snapshot (:meth:`BatchedEnv.snapshot`) of the worlds ``keep``, shaped like
-    ``new`` (the snapshot of the env built for them)."""
+def kept_snapshot(old: dict, new: dict, keep: list[int], worlds: int = 1) -> dict:
+    """The env's snapshot (:meth:`BatchedEnv.snapshot`) of the worlds of members ``keep``
+    (``worlds`` a member), shaped like ``new`` (the snapshot of the env built for them)."""
     if "levels" in old:
         raise ValueError("a many-maps run has one member; it never shrinks")
-    return _fit_tree(old, new, torch.tensor(keep, dtype=torch.int64))
+    return _fit_tree(old, new, torch.tensor(kept_worlds(keep, worlds), dtype=torch.int64))

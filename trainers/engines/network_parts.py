@@ -58,8 +58,11 @@ class NetworkParts:
     memory: ReplayBuffer
     episodes: EpisodeLog
     worlds: int = 1
-    """W, the worlds each member steps (a many-maps run: one member over W worlds, its
-    episode log one slot per world)."""
+    """W, the worlds each member steps (a many-maps run, or a batch of S members over W
+    worlds each): the episode log then has one slot per world (S * W, member-major)."""
+    finished: np.ndarray | None = None
+    """(S,) bool, with W > 1: the members whose engine has ended their run (left out of the
+    updates; the engine counts the episodes)."""
 
     @classmethod
     def build(
@@ -76,13 +79,11 @@ class NetworkParts:
     ) -> NetworkParts:
         """The parts of S simulations reading the grouped layout; ``mask``: whether the env
         writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not);
-        ``worlds``: W worlds per member (one member only: a many-maps run), whose episodes
-        are logged per world with no episode limit (the engine stops the run);
+        ``worlds``: W worlds per member, whose episodes are logged per world with no episode
+        limit (the engine counts them per member and ends each member's run);
         ``state_width``: the world state's length when the env writes it (QMIX's
         ``mixing_state = "world"``, :func:`mixer_state_width`); ``width``: the network's
         padded input width, if wider than the widest member's (the env's ``width``)."""
-        if worlds > 1 and len(seeds) != 1:
-            raise ValueError("several worlds per member is a run of one member")
         ids = robot_ids(config.agent_id, robots)
         widths = [w + ids for w in widths]  # the one-hot robot index, if any
         actions = n_actions(config.collect)
@@ -114,7 +115,10 @@ class NetworkParts:
             mask_key=MASK_KEY if mask else None,
             worlds=worlds,
         )
-        slots, limit = (len(seeds), config.episodes) if worlds == 1 else (worlds, NO_LIMIT)
+        if worlds == 1:
+            slots, limit = len(seeds), config.episodes
+        else:
+            slots, limit = len(seeds) * worlds, NO_LIMIT
         return cls(
             net=net,
             learner=Learner(config, net, robots, seeds, vision_columns, state_width),
@@ -122,6 +126,7 @@ class NetworkParts:
             memory=make_memory(memory_rows(config, robots), [s + REPLAY_SEED for s in seeds]),
             episodes=EpisodeLog(slots, robots, limit),
             worlds=worlds,
+            finished=np.zeros(len(seeds), dtype=bool) if worlds > 1 else None,
         )
 
     def policy_entries(self, i: int = 0) -> dict:
@@ -145,16 +150,20 @@ class NetworkParts:
         the updates now due on the members still learning and count their losses in the
         running episodes. Returns the steps as ``StepArrays`` for the episode log.
 
-        ``keep`` ``[T, W]`` bool (a many-maps run's curriculum): store only those steps; the
-        updates due still count every env step, and none run while the memory is empty."""
+        ``keep`` ``[T, W]`` bool (a many-maps run's curriculum, one member): store only those
+        steps; the updates due still count every env step, and none run while the memory is
+        empty. With W worlds per member, ``steps`` is ``[T, S * W]`` (member-major): each
+        member stores its W worlds' rows of a step one after the other, ``[T * W, S]``."""
         stored = team_rows(steps, truncation_as_terminal, self.learner.row_keys)
-        if self.worlds > 1:  # [T, W] -> [T * W, 1]: the member's rows, time-major
-            stored = stored.reshape(-1, 1)
+        worlds = self.worlds
+        if worlds > 1:  # [T, S * W] -> [T * W, S]: each member's rows, time-major
+            members = stored.shape[1] // worlds
+            stored = stored.reshape(-1, members, worlds).permute(0, 2, 1).reshape(-1, members)
         added = torch.ones(stored.shape[0], dtype=torch.int64)
         schedule = self.policy.schedule
-        if self.worlds > 1:  # one member; the engine ends the run
-            learning = torch.ones(1, dtype=torch.bool)
-            warm = schedule.warmup_episodes is not None and bool(schedule.started[0])
+        if worlds > 1:  # every member stores W rows a step; the engine ends each run
+            learning = torch.from_numpy(~self.finished)
+            warm = schedule.warmup_episodes is not None and bool(schedule.started.any())
             due = self._rounds_due(len(added), warm)
         else:
             learning = torch.from_numpy(self.episodes.learning)
@@ -169,18 +178,22 @@ class NetworkParts:
             # members past their warm-up learn before the memory is full: the updates of
             # every step of the batch, masked to them (docs/SCIENCE.md, "warm-up")
             started = torch.from_numpy(schedule.started)
-            if bool(started.any()) and self.worlds == 1:
+            if bool(started.any()) and worlds == 1:
                 due = max(due, self.learner.config.updates_per_step * len(added))
             learning = learning & started
         losses = self.learner.update(self.memory, due, None if learning.all() else learning)
-        self.episodes.add_losses(losses.numpy())
+        losses = losses.numpy()
+        if worlds > 1 and len(losses):  # each member's losses count in each of its worlds
+            losses = np.repeat(losses, worlds, axis=1)
+        self.episodes.add_losses(losses)
         return step_arrays(steps)
 
     def _rounds_due(self, added: int, started: bool) -> int:
         """A many-maps run's updates after storing ``added`` rows: ``updates_per_step`` for
         each stored row, counted over the whole run, that is a multiple of ``update_every``
         and leaves the memory full (any row once the warm-up has ``started`` learning, as
-        the whole batch does for one world)."""
+        the whole batch does for one world). Every member stores as many rows, so the count
+        is the same for all; a member not yet started is masked out of them."""
         config = self.learner.config
         after = int(self.policy.schedule.transitions[0])  # rows stored so far, this batch's too
         before = after - added

@@ -58,20 +58,16 @@ def _groups(
     per_batch: int | None,
     suite_name: str = "thesis",
     maps: int = GENERATED_MAPS,
-    apart: bool = False,
     one_world: bool = False,
 ) -> list[list[Pair]]:
     """Split (experiment, seed) pairs into batches: thesis, vision and no vision apart when
     there are two or more jobs (their episode lengths and widths differ most), into ``jobs``
     batches (the generated suite likewise); fleets, one batch per experiment; either into
-    batches of at most ``per_batch`` when given. ``apart``: every simulation a batch of its
-    own (each a run of E worlds), the dearest first. ``one_world``: a batch holds one
+    batches of at most ``per_batch`` when given. ``one_world``: a batch holds one
     experiment's seeds only (a trail: the batched rules step one world per batch)."""
     if not pending:
         return []
     table = suite(suite_name, maps)
-    if apart:
-        return [[p] for p in sorted(pending, key=lambda p: (-_robots(table[p[0]].map), p))]
     if one_world:
         parts = [[p for p in pending if p[0] == e] for e in dict.fromkeys(e for e, _ in pending)]
         return _at_most(parts, per_batch)
@@ -222,9 +218,10 @@ def _run_group(
 ) -> float:
     """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
     second and ``("finished", 1 if optimally performed else 0)`` per simulation. An
-    actor-critic experiment's simulations (with ``ppo_agent``'s settings), and every
-    simulation of agent settings with ``envs`` > 1, run one after the other, each a run of
-    its own (:func:`.run_rows.run_simulation_as_run`)."""
+    actor-critic experiment's simulations (with ``ppo_agent``'s settings) run one after the
+    other, each a run of its own (:func:`.run_rows.run_simulation_as_run`); the Q-learners'
+    train as one batch (:func:`~trainers.engines.batched.train_simulations`: S simulations
+    of ``envs`` = E worlds each)."""
     from ..engines.batched import SimulationSpec, train_simulations
     from ..network import policy_entries
     from ..runs.checkpoint import run_entries, save_checkpoint
@@ -236,13 +233,12 @@ def _run_group(
         raise ValueError(f"a batch trains one learner; got {sorted(learners)}")
     learner = learners.pop()
     config = TrainConfig(**agent).for_agent(learner)
-    if learner in PPO_AGENTS or config.envs > 1:
+    if learner in PPO_AGENTS:
         from .run_rows import run_simulation_as_run
 
-        if learner in PPO_AGENTS:
-            if ppo_agent is None:
-                raise ValueError("the actor-critic rows need their settings (ppo_agent)")
-            config = TrainConfig(**ppo_agent).replace(agent=learner)
+        if ppo_agent is None:
+            raise ValueError("the actor-critic rows need their settings (ppo_agent)")
+        config = TrainConfig(**ppo_agent).replace(agent=learner)
         start = time.perf_counter()
         for e, seed in group:
             run_simulation_as_run(config, table[e], seed, Path(out), events, tensorboard)
@@ -420,7 +416,6 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         options.simulations_per_batch,
         options.suite,
         maps,
-        apart=options.agent.envs > 1,
         one_world=options.agent.trail > 0,
     )
     if resumed:

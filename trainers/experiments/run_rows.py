@@ -1,11 +1,10 @@
 """The rows whose simulations each train as a run of their own, written as the reproduction's
-simulation files: the fleets suite's actor-critic rows, and every row of a suite whose agent
-settings step ``envs`` E > 1 worlds per simulation (S simulations x E worlds: each a run of
-the many-maps engine over E batched worlds, the S side by side in the pool).
+simulation files: the fleets suite's actor-critic rows (the Q-learners' simulations, of one
+world or of E, train as members of the batched engine's batch).
 
 An IPPO or MAPPO simulation is on-policy (it learns from the batch it just collected, with no
-replay memory to share), and a simulation of E worlds is a batch of its own, so neither is a
-member of the batched engine's batch: each is a ``warehouse train`` run in
+replay memory to share), so it is not a member of the batched engine's batch: each is a
+``warehouse train`` run in
 ``DIR/runs/exp<E>-seed<S>/`` (its own ``config.json``, ``metrics.csv``, checkpoints and
 summary). Once it has finished, its episodes and greedy result become
 ``DIR/simulations/exp<E>-seed<S>.json`` and its policy ``.pt``, in the format the batched
@@ -47,7 +46,7 @@ def run_simulation_as_run(
     tensorboard: bool = False,
 ) -> dict:
     """Train (or resume) simulation ``seed`` of ``experiment`` with the settings ``config``
-    (its learner's: an actor-critic's, or a Q-learner's with ``envs``) and write its
+    (an actor-critic's) and write its
     simulation files; returns the simulation file's dict.
     ``events`` receives ``("episodes", n)`` and ``("finished", 1 if optimally performed else
     0)`` once the run is done; with ``tensorboard`` the run logs to its own folder."""
