@@ -433,7 +433,7 @@ def test_s_simulations_of_e_worlds_each_train_as_one_batch_equal_to_warehouse_tr
         rows = read_metrics(run.run_dir)
         assert run.summary["engine"] == "many-maps" and sim["simulations_in_batch"] == 2
         assert sim["returns"] == [float(r["return"]) for r in rows] and len(rows) == 4
-        assert sim["env_steps"] == run.summary["env_steps"]
+        assert sim["env_steps"] == int(rows[-1]["env_steps"])  # up to its last episode
         assert sim["greedy"] == run.summary["greedy"]
         weights = torch.load(run.run_dir / "checkpoint.pt", weights_only=True)["network"]
         pt = tmp_path / f"r/simulations/exp1-seed{seed}.pt"
