@@ -68,6 +68,9 @@ def test_example_grids_load():
     from trainers.experiments.thesis import ReproduceOptions, agent_config
     from trainers.presets import SUITE_PRESETS
 
+    for path in sorted(EXAMPLES.glob("*.toml")):  # every sweep grid: its trials validate
+        for trial in load_grid(path).trials(Path("x"))[:4]:
+            TrainConfig(**trial.config).validate()
     for path in sorted((EXAMPLES / "search").glob("*.toml")):
         # each a reproduction's --config: valid for the suite and experiments its comment names
         text = path.read_text()

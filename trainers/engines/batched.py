@@ -13,6 +13,15 @@ rounding: the batched matmuls of a larger or padded batch may round the last bit
 differently, and over hundreds of episodes such a bit can flip an argmax
 (docs/REPRODUCTION.md measures how often that changes a result).
 
+With ``envs`` = E > 1 every member steps E copies of its world (S x E worlds, member-major),
+as the many-maps engine steps one simulation's E worlds: each env step stores E team rows per
+member in its memory column, the updates follow the rows stored (``update_every``), epsilon
+decays once per episode of any of the member's worlds, and its episodes are numbered in the
+order they end (:class:`~trainers.engines.episode_log.MemberWorldsLog`); a batch of one is
+``warehouse train --envs E`` bit for bit. (A warm-up, ``warmup_episodes``, starts a member's
+updates before the memory is full; in a batch of several its minibatch draws then follow the
+batch's, as at E = 1.)
+
 A simulation that reaches its episode count is finished at once: its weights are copied, its
 greedy episode is run and its result is handed to ``on_finish``; after that collector batch it
 leaves the batch (its network slice, optimiser moments, memory column, exploration and world:
