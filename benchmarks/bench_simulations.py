@@ -8,13 +8,16 @@ world (``envs = E``), two ways in the same run: **apart**, S runs of ``warehouse
 one after the other (the many-maps engine over E worlds: what ``warehouse reproduce`` with
 ``envs = E`` did before it batched them), and **together**, one batch of the batched
 engine (``trainers.engines.batched.train_simulations``: S members of E worlds each, what
-``warehouse reproduce`` does now). Both learn the same episodes (tested); the table gives
-the env steps of all S simulations (each up to the end of its last episode) over each wall
-time and the speed-up. One compute
-thread; the settings: the DQN recipe of ``bench_learners.py`` (the 2-layer MLP of 128,
-memory 2,000, a hard target every 25 updates, one update of 128 transitions per E stored),
-episodes of at most 100 steps. Worlds: ``simple_3`` (one robot, vision 3: the compiled
-tables) and ``fleet_3`` (QMIX: the batched rules).
+``warehouse reproduce`` does now; before, the runs went side by side in its ``--jobs``
+pool, so this is the gain per core). A batch of one learns exactly the episodes of its run
+(tested); in a larger batch the float rounding of the batched matmuls may flip an action after
+many episodes, so the two ways' env steps can differ a little. The table gives the env steps
+of all S simulations (each up to the end of its last episode) of each way, over its wall
+time, and the ratio of the rates. One compute thread; the settings: the DQN recipe of
+``bench_learners.py`` (the 2-layer MLP of 128, memory 2,000, a hard target every 25
+updates, one update of 128 transitions per E stored), episodes of at most 100 steps.
+Worlds: ``simple_3`` (one robot, vision 3: the compiled tables) and ``fleet_3`` (QMIX: the
+batched rules).
 """
 
 from __future__ import annotations

@@ -441,3 +441,26 @@ def test_s_simulations_of_e_worlds_each_train_as_one_batch_equal_to_warehouse_tr
         assert weights.keys() == kept.keys()
         for key in weights:
             torch.testing.assert_close(kept[key], weights[key], rtol=1e-4, atol=1e-5)
+
+
+def test_a_simulation_already_written_is_not_written_or_counted_again(tmp_path):
+    """A batch resumed from a checkpoint older than one of its simulations' files trains that
+    simulation again; its files are kept as they were and its "finished" is not sent twice
+    (the progress showed 5 of 4 simulations)."""
+    import queue
+
+    from trainers.experiments.reproduce import _run_group
+    from trainers.experiments.results import sim_file
+
+    agent = TrainConfig(buffer_size=100, batch_size=32, max_steps=40, episodes=3).to_dict()
+    out = tmp_path / "r"
+    written = sim_file(out, 1, 0)
+    written.parent.mkdir(parents=True)
+    written.write_text('{"kept": true}')
+    events = queue.Queue()
+    _run_group([(1, 0), (1, 1)], agent, str(out), events)
+    assert written.read_text() == '{"kept": true}'
+    assert not sim_file(out, 1, 0, ".pt").exists()
+    assert json.loads(sim_file(out, 1, 1).read_text())["spec"]["seed"] == 1
+    sent = [events.get_nowait() for _ in range(events.qsize())]
+    assert sum(kind == "finished" for kind, _ in sent) == 1

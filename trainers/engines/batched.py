@@ -19,8 +19,9 @@ member in its memory column, the updates follow the rows stored (``update_every`
 decays once per episode of any of the member's worlds, and its episodes are numbered in the
 order they end (:class:`~trainers.engines.episode_log.MemberWorldsLog`); a batch of one is
 ``warehouse train --envs E`` bit for bit. (A warm-up, ``warmup_episodes``, starts a member's
-updates before the memory is full; in a batch of several its minibatch draws then follow the
-batch's, as at E = 1.)
+updates before the memory is full; in a batch of several, a member not yet started still
+draws its minibatches and counts Adam's shared step while masked out, so its run then parts
+from its own run after some episodes, at E = 1 as at E > 1.)
 
 A simulation that reaches its episode count is finished at once: its weights are copied, its
 greedy episode is run and its result is handed to ``on_finish``; after that collector batch it

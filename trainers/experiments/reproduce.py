@@ -269,6 +269,10 @@ def _run_group(
 
     def save(result) -> None:
         experiment, seed = int(result.spec.tag), result.spec.seed
+        if sim_file(Path(out), experiment, seed).exists():
+            # written before an interruption, trained again from an older checkpoint of its
+            # batch (a resume is exact: the same files): written and counted once
+            return
         world = result.spec.world
         simulation = config.replace(map=world.map, vision=world.vision, seed=seed)
         save_checkpoint(
