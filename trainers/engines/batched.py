@@ -122,7 +122,8 @@ def train_simulations(
     leave_finished: bool = True,
 ) -> list[SimulationResult]:
     """Train every simulation of ``specs`` with the agent settings of ``config`` (its world
-    fields and seed are not used: each spec has its own).
+    fields and seed are not used: each spec has its own), each over ``config.envs`` copies of
+    its world.
 
     With ``checkpoint``, the whole batch is saved there every ``config.checkpoint_every``
     episodes of its slowest learning simulation, and a call that finds the file continues from
