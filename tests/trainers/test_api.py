@@ -200,6 +200,32 @@ def test_the_eta_follows_the_recent_pace_and_ppo_shows_no_epsilon(monkeypatch):
     assert last == "episode 119/200: return 1, pieces 0, 48 s elapsed, ETA 162 s", last
 
 
+def test_a_reproductions_eta_follows_the_recent_pace(monkeypatch):
+    """The suites' and sweeps' line likewise: a fleet's first episodes run to the step limit
+    (slow), its later ones are short; the ETA reads the last 30 s."""
+    import io
+    import time
+
+    from trainers.runs.progress import BatchProgress
+
+    clock = [0.0]
+    monkeypatch.setattr(time, "perf_counter", lambda: clock[0])
+    stream = io.StringIO()
+    progress = BatchProgress(2, 500, interval=5.0, stream=stream)
+    for _ in range(20):  # 10 episodes in 5 s, 20 times: 200 episodes in 100 s
+        clock[0] += 5.0
+        progress.update(episodes=10)
+    for _ in range(8):  # then 100 episodes in 5 s: 800 in 40 s
+        clock[0] += 5.0
+        progress.update(episodes=100)
+    last = stream.getvalue().splitlines()[-1]
+    # 0 of 1,000 left at 20 a second; the whole run's average (1,000 in 140 s) would say 0
+    # too, so read the line before: 900 done, 100 left at 20 a second = 5 s (average: 15 s)
+    before = stream.getvalue().splitlines()[-2]
+    assert before == "0/2 simulations, 0 optimal, 900/1,000 episodes, 135 s elapsed, ETA 5 s"
+    assert last.endswith("1,000/1,000 episodes, 140 s elapsed, ETA 0 s"), last
+
+
 def test_validating_a_one_map_config_leaves_the_world_package_unimported():
     """config.py imports the world only where a setting needs it (layouts, the agnostic
     observation's limits): the thesis's and the strong preset's settings validate without it,

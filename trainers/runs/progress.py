@@ -9,6 +9,25 @@ import sys
 PACE_WINDOW_S = 30.0
 
 
+class RecentPace:
+    """Episodes a second over the last :data:`PACE_WINDOW_S` seconds, from samples of
+    (time, episodes done); the first sample is where counting starts."""
+
+    def __init__(self, start: float, done: int) -> None:
+        from collections import deque
+
+        self._samples = deque([(start, done)])
+
+    def rate(self, now: float, done: int) -> float:
+        """The pace up to ``now``, when ``done`` episodes are done (a new sample)."""
+        samples = self._samples
+        samples.append((now, done))
+        while len(samples) > 2 and now - samples[1][0] >= PACE_WINDOW_S:
+            samples.popleft()  # keep one sample at least the window old
+        then, done_then = samples[0]
+        return (done - done_then) / (now - then) if now > then else 0.0
+
+
 class Progress:
     """Progress of one run's ``total`` episodes when ``enabled``: tqdm when the stream
     (stderr) is a terminal, else one plain line every ``interval`` seconds (logs, CI, a
@@ -26,14 +45,13 @@ class Progress:
         epsilon: bool = True,
     ) -> None:
         import time
-        from collections import deque
 
         self._bar = None
         self._stream = stream if stream is not None else sys.stderr
         self.total, self.done, self._initial = total, initial, initial
         self.interval, self.enabled, self.epsilon = interval, enabled, epsilon
         self._start = self._last = time.perf_counter()
-        self._pace = deque([(self._start, initial)])  # (time, episodes done) samples
+        self._pace = RecentPace(self._start, initial)
         if enabled and self._stream.isatty():
             from tqdm import tqdm
 
@@ -55,11 +73,7 @@ class Progress:
         now = time.perf_counter()
         if self.enabled and now - self._last >= self.interval:
             self._last = now
-            self._pace.append((now, self.done))
-            while len(self._pace) > 2 and now - self._pace[1][0] >= PACE_WINDOW_S:
-                self._pace.popleft()  # keep one sample at least the window old
-            then, done_then = self._pace[0]
-            rate = (self.done - done_then) / (now - then) if now > then else 0.0
+            rate = self._pace.rate(now, self.done)
             eta = f"ETA {(self.total - self.done) / rate:.0f} s" if rate > 0 else "ETA unknown"
             epsilon = f"epsilon {row['epsilon']:.3f}, " if self.epsilon else ""
             print(
@@ -81,7 +95,9 @@ class BatchProgress:
 
     ``update(episodes=, finished=, optimal=)`` adds work done; the line shows simulations (or
     trials) done of the total, episodes done of the total, elapsed time, an ETA from the
-    episode rate, and the running count of optimally performed greedy results.
+    recent episode rate (:data:`PACE_WINDOW_S`: a fleet's first episodes run to the step
+    limit, a warm-up's are quick), and the running count of optimally performed greedy
+    results.
     """
 
     def __init__(
@@ -98,9 +114,9 @@ class BatchProgress:
         self.total, self.what, self.interval = total, what, interval
         self.total_episodes = total * episodes_per_item
         self.done, self.episodes, self.optimal = done, done * episodes_per_item, 0
-        self._start_episodes = self.episodes
         self._stream = stream if stream is not None else sys.stderr
         self._start = self._last = time.perf_counter()
+        self._pace = RecentPace(self._start, self.episodes)
         self._bar = None
         if self._stream.isatty():
             from tqdm import tqdm
@@ -131,8 +147,9 @@ class BatchProgress:
     def line(self) -> str:
         import time
 
-        elapsed = time.perf_counter() - self._start
-        rate = (self.episodes - self._start_episodes) / elapsed if elapsed > 0 else 0.0
+        now = time.perf_counter()
+        elapsed = now - self._start
+        rate = self._pace.rate(now, self.episodes)
         left = self.total_episodes - self.episodes
         eta = f"ETA {left / rate:.0f} s" if rate > 0 else "ETA unknown"
         return (
