@@ -132,6 +132,7 @@ def test_fleet_engines_compute_the_same_run(agent, extra, tmp_path):
         assert torch.equal(value, second["network"][key]), key
 
 
+@pytest.mark.slow
 def test_a_fleet_with_a_capacity_is_graded_against_its_team_optimum(tmp_path):
     config = TrainConfig(
         map="fleet_split", agent="qmix", capacity=1, out=str(tmp_path), **FLEET_TINY

@@ -28,6 +28,7 @@ RANGE = "generated:4-5x5:p1-2:w0.1:r1-3"
 FIELDS = dict(layouts=RANGE, observation="agnostic", observation_max="5x5:p2")
 
 
+@pytest.mark.slow
 def test_the_batched_worlds_mask_the_robots_a_level_lacks():
     """Each world's mask is its level's robot count (read from the stepper's own layout),
     and an absent robot's observation row is zero, over many episode starts."""
@@ -178,6 +179,7 @@ def test_the_torchrl_wrapper_fills_the_robots_a_level_lacks():
         assert not td[GROUP, "observation"][k:].any()
 
 
+@pytest.mark.slow
 def test_robot_slots_are_not_a_training_setting_and_watching_plays_the_grades_world(tmp_path):
     """``n_robots`` beside ``layouts`` is refused in one line (the run trains its layouts'
     robots); ``warehouse evaluate --render ansi`` replays each level in the world the grade

@@ -112,6 +112,7 @@ def random_but_robot_2_goes_down(torch, seed: int):
     return policy
 
 
+@pytest.mark.slow
 def test_torchrl_default_wrapper_runs_a_fleet_that_stays(torchrl):
     """Default arguments (no mask, done on any robot): every episode ends only when every
     robot is done or at the step limit, although robot_2 finishes at step 3."""
@@ -189,6 +190,7 @@ def test_torchrl_reads_the_state_space(torchrl, state_mode, size):
     assert td["state"].shape == (5, size) and spec.is_in(td["state"][0])
 
 
+@pytest.mark.slow
 def test_torchrl_aec_wrapper_runs_a_fleet_that_stays(torchrl):
     """TorchRL refuses an AEC env without ``use_mask=True``; with it, "stay" runs through
     several episodes, where "leave" fails PettingZoo's ``assert action is None``."""

@@ -135,6 +135,7 @@ def test_fleet_8_is_bracketed_within_20():
     check_replay(layout, plan)
 
 
+@pytest.mark.slow
 def test_solve_json_reports_the_interval(capsys):
     assert main(["solve", "fleet_8", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -213,6 +214,7 @@ def test_solve_brackets_the_ceiling_past_the_search(capsys):
     assert "discounted team return lies in [" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_fleet_past_the_beam_gets_the_planners_plan_and_the_bound():
     """Twelve robots (past the greedy beam's eight): the bound of lone robots sharing the
     pieces, and prioritised planning's plan, which replays in the env; the gamma ceiling

@@ -232,6 +232,7 @@ def test_a_robot_capacity_matches_the_brute_force(layout, capacity, collect):
     check_replay(layout, plan, collect=collect, capacity=capacity)
 
 
+@pytest.mark.slow
 def test_a_capacity_search_that_stops_brackets_the_optimum():
     """Three robots, capacity 1, the exact search cut short: the beam's plan (replayed in
     the env) and the open bound hold the brute force's optimum between them."""
@@ -463,6 +464,7 @@ def test_show_and_maps_give_the_team_optimum(capsys):
         assert text in lines[name]
 
 
+@pytest.mark.slow
 def test_the_rules_list_the_bundled_fleets_with_their_team_optima():
     """docs/RULES.md section 6.4's table is the solver's and the gamma ceiling's."""
     from tests.helpers import ROOT

@@ -33,6 +33,7 @@ def test_the_vector_env_says_what_it_needs():
             warehouse.vector_env(2)
 
 
+@pytest.mark.slow
 def test_the_cleanrl_style_example_runs_on_this_gymnasium(tmp_path, monkeypatch, capsys):
     """``examples/ppo_vector.py`` end to end, as a CleanRL user at CleanRL's pin (gymnasium
     0.29: Gymnasium's ``SyncVectorEnv`` over the single env) or on the newest (the vector env)

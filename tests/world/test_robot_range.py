@@ -16,6 +16,7 @@ from warehouse.layouts import GeneratorSource, LayoutSourceError, layout_source
 RANGE = "generated:6-7x6-7:p3:w0.1:r2-4"
 
 
+@pytest.mark.slow
 def test_a_robot_range_reads_back_and_draws_every_count():
     source = layout_source(RANGE)
     assert source.spec == RANGE and layout_source(source.spec) == source
