@@ -158,7 +158,6 @@ def train_simulations(
         parts.load_state_dict(state["training"])
         if isinstance(log, MemberWorldsLog):
             log.load_state_dict(state["member_episodes"])
-            parts.finished[:] = ~log.learning
         env.restore_on_next_reset(state["worlds"])
         wall_before = float(state["wall_s"])
     frames = config.envs * config.frames_per_batch  # a member's frames per collector batch
@@ -188,7 +187,8 @@ def train_simulations(
         nonlocal before
         steps = batch.transpose(0, 1)  # [T, S * W]: time-major, as stored
         before = log.count.copy()
-        arrays = parts.learn(steps, config.truncation_as_terminal)
+        # the members that finished learn no more (counted across each member's worlds)
+        arrays = parts.learn(steps, config.truncation_as_terminal, learning=log.learning)
         if tensorboard is not None:
             for k in np.flatnonzero(log.learning):
                 log_learning(tensorboard(members[k]), parts.learner, int(k))
@@ -201,8 +201,6 @@ def train_simulations(
                 results[i] = _finish(specs[i], k, parts, log.rows[k], wall, config)
                 if on_finish is not None:
                     on_finish(results[i])
-        if parts.finished is not None:  # W worlds a member: the finished learn no more
-            parts.finished[:] = ~log.learning
         return not log.learning.any()
 
     def due() -> bool:

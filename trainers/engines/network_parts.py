@@ -60,9 +60,6 @@ class NetworkParts:
     worlds: int = 1
     """W, the worlds each member steps (a many-maps run, or a batch of S members over W
     worlds each): the episode log then has one slot per world (S * W, member-major)."""
-    finished: np.ndarray | None = None
-    """(S,) bool, with W > 1: the members whose engine has ended their run (left out of the
-    updates; the engine counts the episodes)."""
 
     @classmethod
     def build(
@@ -126,7 +123,6 @@ class NetworkParts:
             memory=make_memory(memory_rows(config, robots), [s + REPLAY_SEED for s in seeds]),
             episodes=EpisodeLog(slots, robots, limit),
             worlds=worlds,
-            finished=np.zeros(len(seeds), dtype=bool) if worlds > 1 else None,
         )
 
     def policy_entries(self, i: int = 0) -> dict:
@@ -144,6 +140,7 @@ class NetworkParts:
         steps: TensorDictBase,
         truncation_as_terminal: bool,
         keep: torch.Tensor | None = None,
+        learning: np.ndarray | None = None,
     ) -> StepArrays:
         """The learning step after a collector batch, for every engine: store the team rows of
         the time-major grouped ``steps`` ``[T, S]`` (one per env step and simulation), run
@@ -153,7 +150,9 @@ class NetworkParts:
         ``keep`` ``[T, W]`` bool (a many-maps run's curriculum, one member): store only those
         steps; the updates due still count every env step, and none run while the memory is
         empty. With W worlds per member, ``steps`` is ``[T, S * W]`` (member-major): each
-        member stores its W worlds' rows of a step one after the other, ``[T * W, S]``."""
+        member stores its W worlds' rows of a step one after the other, ``[T * W, S]``, and
+        ``learning`` (S,) bool names the members whose run goes on (None: those the parts'
+        episode log counts as learning with one world a member, all of them with W)."""
         stored = team_rows(steps, truncation_as_terminal, self.learner.row_keys)
         worlds = self.worlds
         if worlds > 1:  # [T, S * W] -> [T * W, S]: each member's rows, time-major
@@ -161,12 +160,13 @@ class NetworkParts:
             stored = stored.reshape(-1, members, worlds).permute(0, 2, 1).reshape(-1, members)
         added = torch.ones(stored.shape[0], dtype=torch.int64)
         schedule = self.policy.schedule
+        if learning is None:  # one world a member: its log counts; W worlds: the engine's
+            learning = self.episodes.learning if worlds == 1 else np.ones(self.net.members, bool)
+        learning = torch.from_numpy(np.asarray(learning, dtype=bool))
         if worlds > 1:  # every member stores W rows a step; the engine ends each run
-            learning = torch.from_numpy(~self.finished)
             warm = schedule.warmup_episodes is not None and bool(schedule.started.any())
             due = self._rounds_due(len(added), warm)
         else:
-            learning = torch.from_numpy(self.episodes.learning)
             due = self.learner.updates_due(len(self.memory), added)
         if keep is not None:
             stored = stored[keep.reshape(-1)]
