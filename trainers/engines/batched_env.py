@@ -245,6 +245,28 @@ class BatchedEnv(EnvBase):
         self.__dict__["_last"] = last
         return self._output(last, reward[..., None])
 
+    def step_and_maybe_reset(
+        self, tensordict: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        """TorchRL's step and ``step_mdp``, then the reset of the worlds the step ended, as
+        :meth:`EnvBase.step_and_maybe_reset` does (the collectors' one call a step) but with
+        the merge written for this env: :meth:`_reset`'s output already holds the step's
+        entries in the worlds that go on, so it replaces the env's entries whole where
+        TorchRL merges every entry with ``where`` (a tenth of a PPO run's time at 256
+        worlds). The other entries (the policy's outputs, which the policy writes again
+        before anything reads them) are kept, where TorchRL zeroes them in the reset worlds.
+        The collected batches are TorchRL's, entry for entry
+        (tests/trainers/test_batched_env.py)."""
+        stepped = self.step(tensordict)
+        following = self._step_mdp(stepped)
+        done = following.get("done")  # [S, 1]: the worlds whose episodes ended
+        # (TorchRL also calls the reset when only a robot's done entry is set, a robot that
+        # left a world that goes on; a reset of no world changes nothing here)
+        if done.any():
+            reset = TensorDict._new_unsafe({"_reset": done}, self.batch_size)
+            following.update(self._reset(reset))
+        return stepped, following
+
     def _score_ended(self, acted: np.ndarray, state: State, terminated: np.ndarray) -> None:
         """Tell the curriculum which worlds' episodes this step ended (one robot: it reached
         the goal or the step limit) and whether each delivered every piece of its level."""
