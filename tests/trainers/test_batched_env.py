@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import types
 
+import numpy as np
 import pytest
 import torch
 from torchrl.collectors import Collector
@@ -72,6 +73,18 @@ def test_the_collected_batches_are_torchrls(name, tmp_path):
         assert set(a.keys(True, True)) == set(b.keys(True, True)), t
         for key in b.keys(True, True):
             assert torch.equal(a.get(key), b.get(key)), (t, key)
-    for key, value in their_state.items():
-        if isinstance(value, torch.Tensor):
-            assert torch.equal(our_state[key], value), key
+    _same_state(our_state, their_state, "snapshot")
+
+
+def _same_state(ours, theirs, where: str) -> None:
+    """Equal snapshots: the worlds' arrays, the last output's entries, the levels' draws."""
+    if isinstance(theirs, dict):
+        assert set(ours) == set(theirs), where
+        for key in theirs:
+            _same_state(ours[key], theirs[key], f"{where}.{key}")
+    elif isinstance(theirs, torch.Tensor):
+        assert torch.equal(ours, theirs), where
+    elif isinstance(theirs, np.ndarray):
+        assert np.array_equal(ours, theirs), where
+    else:
+        assert ours == theirs, where

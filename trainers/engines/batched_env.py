@@ -252,16 +252,16 @@ class BatchedEnv(EnvBase):
         :meth:`EnvBase.step_and_maybe_reset` does (the collectors' one call a step) but with
         the merge written for this env: :meth:`_reset`'s output already holds the step's
         entries in the worlds that go on, so it replaces the env's entries whole where
-        TorchRL merges every entry with ``where`` (a tenth of a PPO run's time at 256
-        worlds). The other entries (the policy's outputs, which the policy writes again
-        before anything reads them) are kept, where TorchRL zeroes them in the reset worlds.
-        The collected batches are TorchRL's, entry for entry
-        (tests/trainers/test_batched_env.py)."""
+        TorchRL merges every entry with ``where`` (about 6% of a PPO batch's time at 256
+        worlds of one robot, docs/PERFORMANCE.md). The other entries (the policy's outputs,
+        which the policy writes again before anything reads them) are kept, where TorchRL
+        zeroes them in the reset worlds. The collected batches are TorchRL's, entry for
+        entry (tests/trainers/test_batched_env.py)."""
         stepped = self.step(tensordict)
         following = self._step_mdp(stepped)
-        done = following.get("done")  # [S, 1]: the worlds whose episodes ended
-        # (TorchRL also calls the reset when only a robot's done entry is set, a robot that
-        # left a world that goes on; a reset of no world changes nothing here)
+        # [S, 1]: the worlds whose episodes ended, what TorchRL's any_done reads here (the
+        # env's done spec has root done, terminated and truncated: a "simple done")
+        done = following.get("done")
         if done.any():
             reset = TensorDict._new_unsafe({"_reset": done}, self.batch_size)
             following.update(self._reset(reset))
