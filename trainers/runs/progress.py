@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from collections import deque
 
 #: The plain line's ETA reads the pace of the episodes of the last this many seconds: a run's
 #: early episodes (a random warm-up, short learned ones) are no guide to its later ones.
@@ -14,8 +15,6 @@ class RecentPace:
     (time, episodes done); the first sample is where counting starts."""
 
     def __init__(self, start: float, done: int) -> None:
-        from collections import deque
-
         self._samples = deque([(start, done)])
 
     def rate(self, now: float, done: int) -> float:
