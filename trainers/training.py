@@ -89,7 +89,14 @@ def _run_new(config: TrainConfig, run: RunDir, world) -> TrainResult:
 
 def _deterministic() -> None:
     torch.set_num_threads(1)  # faster for this model size (docs/PERFORMANCE.md)
-    torch.use_deterministic_algorithms(True, warn_only=True)
+    # ``torch.use_deterministic_algorithms`` also imports ``torch._inductor`` (and TorchDynamo
+    # with it: 1.3-2 s of every command's start) only to set the compiler's own flag; nothing
+    # here is compiled, so set the eager flag alone where this torch has it
+    set_eager_flag = getattr(torch._C, "_set_deterministic_algorithms", None)
+    if set_eager_flag is None:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+    else:
+        set_eager_flag(True, warn_only=True)
 
 
 def _run(config: TrainConfig, run: RunDir, world, resume: dict | None = None) -> TrainResult:

@@ -378,3 +378,13 @@ def test_load_agent_serves_every_kind_and_refuses_what_is_not_one_agent(tmp_path
     save_checkpoint(batch, {"config": TrainConfig().to_dict()})
     with pytest.raises(CheckpointError, match="unknown agent kind None"):
         load_agent(batch)
+
+
+def test_a_run_turns_on_torchs_deterministic_algorithms_warning_only(tmp_path):
+    torch.use_deterministic_algorithms(False)
+    try:
+        train(TrainConfig(**TINY, out=str(tmp_path / "d")))
+        assert torch.are_deterministic_algorithms_enabled()
+        assert torch.is_deterministic_algorithms_warn_only_enabled()
+    finally:
+        torch.use_deterministic_algorithms(True, warn_only=True)
