@@ -233,6 +233,12 @@ class TrainConfig:
     replay memory is not full yet; None: only once it is full (the thesis). On a map whose random
     episodes are short, 500 episodes may never fill the memory, and the thesis's agent
     never learns."""
+    greedy_every: int = _role(0, "learning", "network")
+    """Every this many episodes, play one greedy episode with the weights of that moment and
+    keep the best; the run's policy (its saved network, the summary's greedy episode and
+    result) is the better of those and the final weights (trainers/engines/selection.py).
+    Training is unchanged. 0: the final weights (the thesis). One map only, not ``layouts``
+    (graded on held-out layouts, not on a greedy episode of its training map)."""
     target: str = _role("none", "learning", "network")
     """Target network: "none" (the thesis), "hard" (copy every target_interval updates), "soft"."""
     target_interval: int = _role(100, "learning", "network")
@@ -400,6 +406,12 @@ class TrainConfig:
                 )
             if self.layouts is not None:
                 raise ConfigError("capacity trains on one map (map = ...), not on layouts")
+        _int("greedy_every", self.greedy_every, 0)
+        if self.greedy_every and self.layouts is not None:
+            raise ConfigError(
+                "greedy_every picks a policy by its greedy episode on the run's map; a layouts "
+                "run is graded on held-out layouts (warehouse evaluate --layouts)"
+            )
         if self.warmup_episodes is not None:
             _int("warmup_episodes", self.warmup_episodes, 1)
             if self.agent in ("vdn", "qmix"):

@@ -80,8 +80,9 @@ def test_a_version_1_run_extended_by_this_code_ends_as_it_would_have(name, tmp_p
         dict(agent="qmix", map="fleet_corridor", envs=2),
         dict(agent="ippo", map="simple_1", frames_per_batch=40),
         dict(agent="tabular", map="simple_1"),
+        dict(agent="dqn", map="simple_1", greedy_every=1),
     ],
-    ids=["pettingzoo", "batched", "many-maps", "ppo", "tabular"],
+    ids=["pettingzoo", "batched", "many-maps", "ppo", "tabular", "greedy-every"],
 )
 def test_every_engine_writes_the_one_layout(settings, tmp_path):
     on_policy = settings["agent"] in ("ippo", "tabular")
@@ -94,6 +95,7 @@ def test_every_engine_writes_the_one_layout(settings, tmp_path):
     assert set(data) >= COMMON, sorted(COMMON - set(data))
     policy = {"q_table", "tried"} if settings["agent"] == "tabular" else {"n_inputs", "network"}
     extra = {"specs", "members", "width"} if settings.get("engine") == "batched" else set()
+    extra |= {"selection"} if settings.get("greedy_every") else set()
     assert set(data) == COMMON | policy | extra
     assert data["episodes"] == 2
 

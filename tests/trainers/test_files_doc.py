@@ -14,6 +14,8 @@ from trainers import TrainConfig, train
 from trainers.experiments.reproduce import reproduce
 from trainers.experiments.thesis import ReproduceOptions
 
+from .helpers import TINY
+
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "FILES.md").read_text()
 NAMED = set(re.findall(r"`([a-z_0-9]+)`", DOC))
 
@@ -30,6 +32,7 @@ def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
         train(TrainConfig(map="fleet_corridor", **short, out=str(tmp_path / "fleet"))),
         train(TrainConfig(map="simple_1", agent="tabular", **short, out=str(tmp_path / "tab"))),
         train(TrainConfig(map="simple_1", engine="batched", **short, out=str(tmp_path / "b"))),
+        train(TrainConfig(**{**TINY, "episodes": 12, "greedy_every": 2}, out=str(tmp_path / "g"))),
         train(
             TrainConfig.preset(
                 "general",
@@ -57,7 +60,8 @@ def test_every_field_of_a_runs_files_is_named_in_files_md(tmp_path):
         checkpoint = torch.load(run.run_dir / "checkpoint.pt", weights_only=False)
         assert not _undocumented(checkpoint), (run.run_dir, sorted(checkpoint))
     # each summary names the engine that ran (a tabular run used to say "pettingzoo")
-    assert engines == ["pettingzoo", "pettingzoo", "tabular", "batched", "many-maps"]
+    assert engines == ["pettingzoo", "pettingzoo", "tabular", "batched", "pettingzoo", "many-maps"]
+    assert "selected_after_episode" in runs[4].summary["greedy"], "a greedy pick is named too"
 
 
 def test_every_field_of_a_reproductions_results_is_named_in_files_md(tmp_path):

@@ -17,7 +17,7 @@ from .helpers import read_metrics
 
 
 @pytest.mark.slow
-def test_reproduce_writes_results_and_resumes(tmp_path):
+def test_reproduce_writes_results_and_resumes(tmp_path, capsys):
     options = ReproduceOptions(
         [1, 4],
         seeds=2,
@@ -64,13 +64,27 @@ def test_reproduce_writes_results_and_resumes(tmp_path):
     assert len(first["results"]) == 2
     for name in ("results.md", "figure_returns.png", "figure_epsilon.png"):
         assert (tmp_path / "r" / name).exists()
-    kept = (tmp_path / "r" / "simulations" / "exp1-seed0.json").read_text()
-    redo = tmp_path / "r" / "simulations" / "exp4-seed1.json"
+    sims = tmp_path / "r" / "simulations"
+    # a kept simulation optimally performed (8 episodes learn none): its file as one says it
+    data = json.loads((sims / "exp1-seed0.json").read_text())
+    data["greedy"]["result"] = "optimally performed"
+    (sims / "exp1-seed0.json").write_text(json.dumps(data))
+    kept = (sims / "exp1-seed0.json").read_text()
+    redo = sims / "exp4-seed1.json"
     before = json.loads(redo.read_text())
     redo.unlink()
     lines.clear()
+    capsys.readouterr()
     again = reproduce(options, progress=lines.append)
     assert lines[-1] == "4 simulations: 3 already finished, 1 to run"
+    # the progress line counts the kept simulations' optimal results with the new one's
+    optimal = sum(
+        json.loads(path.read_text())["greedy"]["result"] == "optimally performed"
+        for path in sims.glob("*.json")
+    )
+    assert optimal >= 1
+    final = capsys.readouterr().err.strip().splitlines()[-1]
+    assert final.startswith(f"4/4 simulations, {optimal} optimal,"), final
     assert (tmp_path / "r" / "simulations" / "exp1-seed0.json").read_text() == kept
     assert json.loads(redo.read_text())["returns"] == before["returns"]
     assert (

@@ -44,8 +44,8 @@ import torch
 import warehouse
 
 from ..config import TrainConfig
-from ..evaluation import greedy_actor, make_summary, run_greedy_episode
-from ..network import robot_ids
+from ..evaluation import make_summary
+from ..network import policy_entries
 from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import (
     CheckpointError,
@@ -61,6 +61,7 @@ from .batched_env import BatchedEnv
 from .episode_log import EpisodeLog, EpisodeRow, MemberWorldsLog
 from .members import kept_snapshot, kept_state
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
+from .selection import GreedySelection
 from .worlds_loop import drive_batches
 
 KIND = "batched"
@@ -153,6 +154,8 @@ def train_simulations(
         members = [int(i) for i in state.get("members", members)]
     env, parts = build([specs[i] for i in members], config, state and state.get("width"))
     log = member_log(parts, config)
+    selection = GreedySelection(config.greedy_every, len(specs), lambda i: specs[i].world.build(),
+                                config.agent_id)  # fmt: skip
     parts.learner.track_values = tensorboard is not None
     if state is not None:
         parts.load_state_dict(state["training"])
@@ -160,12 +163,18 @@ def train_simulations(
             log.load_state_dict(state["member_episodes"])
         env.restore_on_next_reset(state["worlds"])
         wall_before = float(state["wall_s"])
+        selection.load_state_dict(state.get("selection"))
     frames = config.envs * config.frames_per_batch  # a member's frames per collector batch
     collector = parts.collector(env, len(members) * frames)
     start = time.perf_counter()
 
     def save() -> None:
-        policy = parts.policy_entries() if len(specs) == 1 else {}
+        policy = {}
+        if len(specs) == 1:  # a run of one: its policy, the picked one once it has finished
+            done = results[0]
+            policy = parts.policy_entries()
+            if done is not None:
+                policy = policy_entries(done.network, parts.net.widths[0])
         payload = {
             **run_entries(KIND, config, policy, parts.state_dict(), env.snapshot()),
             "specs": wanted,
@@ -177,6 +186,8 @@ def train_simulations(
         }
         if isinstance(log, MemberWorldsLog):
             payload["member_episodes"] = log.state_dict()
+        if selection.every:
+            payload["selection"] = selection.state_dict()
         if not parts.learner.weights_finite():
             raise NonFiniteLoss("non-finite weights; the last good checkpoint is kept")
         save_checkpoint(Path(checkpoint), payload)
@@ -192,15 +203,23 @@ def train_simulations(
         if tensorboard is not None:
             for k in np.flatnonzero(log.learning):
                 log_learning(tensorboard(members[k]), parts.learner, int(k))
+        finished = []
         for k, row in log.consume(arrays):
-            i = members[k]
             if on_episode is not None:
-                on_episode(i, row, parts.learner.updates)
+                on_episode(members[k], row, parts.learner.updates)
             if row.episode == log.limit:
-                wall = wall_before + time.perf_counter() - start
-                results[i] = _finish(specs[i], k, parts, log.rows[k], wall, config)
-                if on_finish is not None:
-                    on_finish(results[i])
+                finished.append(k)
+        for k in range(len(members)):  # the greedy episodes due after this batch, up to the limit
+            episode = selection.due(int(before[k]), min(int(log.count[k]), log.limit))
+            if episode:
+                net = parts.net
+                selection.consider(members[k], episode, net.member(k), net.member_state(k))
+        for k in finished:
+            i = members[k]
+            wall = wall_before + time.perf_counter() - start
+            results[i] = _finish(specs[i], i, k, parts, log.rows[k], wall, selection)
+            if on_finish is not None:
+                on_finish(results[i])
         return not log.learning.any()
 
     def due() -> bool:
@@ -230,7 +249,7 @@ def train_simulations(
         for k, i in enumerate(members):
             if results[i] is None and not log.learning[k]:
                 wall = wall_before + time.perf_counter() - start
-                results[i] = _finish(specs[i], k, parts, log.rows[k], wall, config)
+                results[i] = _finish(specs[i], i, k, parts, log.rows[k], wall, selection)
     if checkpoint is not None:
         if keep_checkpoint:
             save()
@@ -300,24 +319,25 @@ def _without_finished(
 def _finish(
     spec: SimulationSpec,
     i: int,
+    k: int,
     parts: NetworkParts,
     rows: list[EpisodeRow],
     wall: float,
-    config: TrainConfig,
+    selection: GreedySelection,
 ) -> SimulationResult:
-    world = spec.world.build()
-    robots = len(world.possible_agents)
-    ids = robot_ids(config.agent_id, robots)
-    greedy = run_greedy_episode(world, greedy_actor(parts.net.member(i), ids))
+    """The result of simulation ``i`` (``spec``), member ``k`` of the batch, finished: its
+    final weights' greedy episode, or the better one ``selection`` kept, and those weights."""
+    net = parts.net
+    greedy, network = selection.choose(i, selection.play(i, net.member(k)), net.member_state(k))
     return SimulationResult(
         spec=spec,
         rows=list(rows),
         env_steps=rows[-1].env_steps,  # up to the end of its last episode
         wall_s=wall,
-        greedy=greedy.as_dict(),
-        network=parts.net.member_state(i),
+        greedy=greedy,
+        network=network,
         updates=parts.learner.updates,
-        layers=[parts.net.widths[i]] + parts.net.layers[1:],
+        layers=[parts.net.widths[k]] + parts.net.layers[1:],
     )
 
 

@@ -36,10 +36,9 @@ import numpy as np
 import torch
 
 from ..config import TrainConfig
-from ..evaluation import greedy_actor, make_summary, run_greedy_episode
+from ..evaluation import make_summary
 from ..heldout import evaluate_layouts, heldout_layouts
 from ..keys import GROUP
-from ..network import robot_ids
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning
 from ..settings import changed_settings, preset_entries
@@ -48,6 +47,7 @@ from .batched_env import BatchedEnv
 from .curriculum import LEVEL_KEY, TRAINED_KEY
 from .episode_log import WorldsLog
 from .network_parts import NetworkParts, mixer_state_width, vision_columns
+from .selection import RunPolicy
 from .worlds_loop import WorldsLearner, run_worlds
 
 KIND = "many-maps"
@@ -93,6 +93,9 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
         parts.load_state_dict(resume["training"])
         env.restore_on_next_reset(resume["worlds"])
     collector = parts.collector(env, config.envs * config.frames_per_batch)
+    policy = None  # a layout source is graded on held-out layouts (no greedy selection)
+    if config.layouts is None:
+        policy = RunPolicy(config, WorldSpec.of(config, kept=world.layout), parts, resume)
 
     def learn(batch):
         steps = batch.transpose(0, 1)  # [T, W]
@@ -105,15 +108,18 @@ def train(config: TrainConfig, run: RunDir, world=None, logger=None, resume=None
         return arrays
 
     def entries() -> dict:
-        return parts.checkpoint_entries(KIND, config, env.snapshot())
+        entries = parts.checkpoint_entries(KIND, config, env.snapshot())
+        if policy is None:
+            return entries
+        return policy.entries(entries, finished=log.done >= config.episodes)
 
-    learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
+    after_batch = policy.after_batch if policy is not None else None
+    learning = WorldsLearner(
+        learn, entries, learner.weights_finite, lambda: learner.updates, after_batch
+    )
     wall = run_worlds(config, run, collector, learning, log, logger, resume)
-    if config.layouts is None:  # one map: its greedy episode, as every one-map engine
-        robots = env.robots
-        greedy = run_greedy_episode(
-            world, greedy_actor(parts.net.member(0), robot_ids(config.agent_id, robots))
-        )
+    if policy is not None:  # one map: its greedy episode, as every one-map engine
+        greedy, _ = policy.pick()
         return make_summary(
             KIND, config, world.layout, log.env_steps, wall,
             parts.learner.updates, parts.net.layers, greedy, envs=config.envs,

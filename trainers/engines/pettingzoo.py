@@ -20,14 +20,15 @@ import logging
 import warehouse
 
 from ..config import TrainConfig
-from ..evaluation import greedy_actor, make_summary, run_greedy_episode
+from ..evaluation import make_summary
 from ..keys import OBS_KEY
-from ..network import robot_ids
 from ..q_learner import NonFiniteLoss
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning
+from ..worlds import WorldSpec
 from .episode_log import WorldsLog
 from .network_parts import NetworkParts, mixer_state_width, vision_columns
+from .selection import RunPolicy
 from .worlds_loop import WorldsLearner, run_worlds
 from .wrapper import make_env
 
@@ -71,6 +72,7 @@ def train(
         parts.load_state_dict(resume["training"])
         world.restore_on_next_reset(resume["worlds"])  # the collector's first reset continues it
     collector = parts.collector(env, config.frames_per_batch)
+    policy = RunPolicy(config, WorldSpec.of(config, kept=world.layout), parts, resume)
 
     def learn(batch):
         try:  # [T] -> [T, 1]: a batch of one simulation
@@ -86,15 +88,14 @@ def train(
         return arrays
 
     def entries() -> dict:
-        return parts.checkpoint_entries(KIND, config, world.snapshot())
+        entries = parts.checkpoint_entries(KIND, config, world.snapshot())
+        return policy.entries(entries, finished=log.done >= config.episodes)
 
-    learning = WorldsLearner(learn, entries, learner.weights_finite, lambda: learner.updates)
-    wall = run_worlds(config, run, collector, learning, log, logger, resume)
-    world.restore_on_next_reset(None)  # the greedy episode starts afresh
-    greedy = run_greedy_episode(
-        world,
-        greedy_actor(parts.net.member(0), robot_ids(config.agent_id, len(world.possible_agents))),
+    learning = WorldsLearner(
+        learn, entries, learner.weights_finite, lambda: learner.updates, policy.after_batch
     )
+    wall = run_worlds(config, run, collector, learning, log, logger, resume)
+    greedy, _ = policy.pick()  # the final weights' greedy episode, or a better one kept
     return make_summary(
         KIND,
         config,

@@ -79,6 +79,9 @@ class WorldsLearner:
     """Whether every weight is finite (a checkpoint is refused otherwise)."""
     updates: Callable[[], int]
     """The learning updates so far (TensorBoard's step)."""
+    after_batch: Callable[[int, int], None] | None = None
+    """Called after each batch's episodes are logged, with the logged count before and after
+    the batch (a greedy selection's turn: :mod:`~trainers.engines.selection`)."""
 
 
 def run_worlds(
@@ -128,6 +131,8 @@ def run_worlds(
         before = log.done
         ended = log.consume(learner.learn(batch))
         log.write(ended, run, logger, progress, learner.updates(), wall)
+        if learner.after_batch is not None:
+            learner.after_batch(before, log.done)
         return log.done >= config.episodes
 
     def due() -> bool:

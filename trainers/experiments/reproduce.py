@@ -198,6 +198,11 @@ class _Direct:
         _apply(self.progress, event)
 
 
+def _optimally_performed(path: Path) -> bool:
+    """Whether the finished simulation in ``path`` (its ``.json``) was optimally performed."""
+    return json.loads(path.read_text())["greedy"]["result"] == "optimally performed"
+
+
 def _apply(progress, event: tuple[str, int]) -> None:
     kind, value = event
     if kind == "episodes":
@@ -426,7 +431,10 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         progress(f"resuming {len(resumed)} interrupted batch(es) from their checkpoints")
     agent = options.agent.to_dict()
     start = time.perf_counter()
-    display = BatchProgress(len(wanted), options.episodes, done=done) if pending else None
+    display = None
+    if pending:  # the kept simulations count as done, and their optimal results as found
+        optimal = sum(_optimally_performed(sim_file(out, *p)) for p in wanted if p not in pending)
+        display = BatchProgress(len(wanted), options.episodes, done=done, optimal=optimal)
     tb = options.tensorboard
     ppo = options.ppo_agent.to_dict() if options.ppo_agent is not None else None
     run_args = (tb, options.suite, maps, ppo)

@@ -164,7 +164,8 @@ def results_markdown(results: dict) -> str:
         "the simulations trained together in that batch (the cost of one simulation when many "
         "share one computation). The gamma ceiling is the undiscounted return of the policy "
         "that is exactly optimal for the agent's discount (`warehouse solve MAP --gamma G`): "
-        "no agent with that gamma can do better, however well it learns.",
+        "no agent with that gamma can do better, however well it learns. The greedy "
+        f"episode is the robot's argmax {_policy_weights(results)}.",
         "",
         "![mean return per episode](figure_returns.png)",
         "",
@@ -387,8 +388,9 @@ def fleet_markdown(results: dict) -> str:
     lines += _grades(results, lambda x: x["agent"])
     lines += [
         "",
-        "The greedy episode is one episode of every robot's argmax after the last training "
-        "episode; makespan is its steps until the last robot left. Robot blocks count the "
+        "The greedy episode is one episode of every robot's argmax "
+        f"{_policy_weights(results)}; makespan is its steps until the last robot left. Robot "
+        "blocks count the "
         "moves refused because of another robot, summed over the robots. The gamma ceiling is "
         "the team return of the joint plan exactly optimal for the discounted team return at "
         "the row's learner's gamma (`warehouse solve MAP --gamma G`; the actor-critics train "
@@ -401,6 +403,18 @@ def fleet_markdown(results: dict) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _policy_weights(results: dict) -> str:
+    """Which weights a simulation's greedy episode plays (``greedy_every`` in its settings)."""
+    every = results.get("settings", {}).get("agent", {}).get("greedy_every", 0)
+    if not every:
+        return "after the last training episode"
+    return (
+        f"with the better of the final weights and the best of those played greedily every "
+        f"{every} episodes (`greedy_every`; training unchanged; `selected_after_episode` in a "
+        f"simulation's file names a kept one)"
+    )
 
 
 def _label(x: dict) -> str:

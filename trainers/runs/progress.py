@@ -107,12 +107,13 @@ class BatchProgress:
         done: int = 0,
         interval: float = 5.0,
         stream=None,
+        optimal: int = 0,
     ) -> None:
         import time
 
         self.total, self.what, self.interval = total, what, interval
         self.total_episodes = total * episodes_per_item
-        self.done, self.episodes, self.optimal = done, done * episodes_per_item, 0
+        self.done, self.episodes, self.optimal = done, done * episodes_per_item, optimal
         self._stream = stream if stream is not None else sys.stderr
         self._start = self._last = time.perf_counter()
         self._pace = RecentPace(self._start, self.episodes)

@@ -1,0 +1,139 @@
+"""The run's policy picked by its greedy episodes (``TrainConfig.greedy_every``).
+
+A Q-learner's final weights are not always its best greedy policy: on a fleet, a team whose
+exploring episodes deliver every piece can, played greedily, walk two robots into each other
+until the step limit (docs/FLEETS.md, "Larger fleets"). With ``greedy_every = K`` every
+simulation plays one greedy episode (on a fresh copy of its map, reset with seed 0, as the
+final greedy episode) after each collector batch in which its K-th, 2K-th, ... episode ended,
+with the weights of that moment, and keeps the weights of the best greedy return so far
+(a later episode wins a tie: it has learned more). At the end the run's policy (the weights
+it saves as its ``network``, the summary's greedy episode and its result) is the better of
+those kept weights and the final ones (the final ones win a tie), as Stable-Baselines3's
+``EvalCallback`` keeps its best model. Training itself is unchanged: the greedy episodes
+draw from no generator of the run and store nothing in its memory, so ``metrics.csv`` is
+the run's without them.
+
+The kept weights are part of every checkpoint (``selection``), keyed by the simulation's
+index in its batch's specs, so a resumed run, a batch whose members left and a run
+extended with ``--resume --episodes`` pick as the uninterrupted run does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+import warehouse
+
+from ..evaluation import greedy_actor, run_greedy_episode
+from ..network import policy_entries, robot_ids
+from ..runs.checkpoint import CheckpointError
+
+
+class GreedySelection:
+    """The best greedy weights so far of each simulation of a batch (``simulations``), one
+    greedy episode every ``every`` of its episodes; ``every`` = 0 keeps nothing and picks
+    the final weights. ``worlds(i)`` builds a fresh PettingZoo env of simulation ``i``'s
+    map; ``agent_id``: whether the network reads each robot's one-hot id
+    (``TrainConfig.agent_id``)."""
+
+    def __init__(
+        self,
+        every: int,
+        simulations: int,
+        worlds: Callable[[int], warehouse.WarehouseEnv],
+        agent_id: bool = False,
+    ) -> None:
+        self.every, self.worlds, self.agent_id = every, worlds, agent_id
+        #: per simulation: None, or {"episode", "greedy" (a GreedyEpisode dict), "network"}
+        self.best: list[dict | None] = [None] * simulations
+
+    def due(self, before: int, after: int) -> int:
+        """The last multiple of ``every`` that episode counts ``before`` -> ``after`` of one
+        batch passed (the episode a greedy episode is played after), else 0."""
+        if self.every == 0 or after // self.every == before // self.every:
+            return 0
+        return after // self.every * self.every
+
+    def play(self, i: int, net: torch.nn.Module) -> dict:
+        """Simulation ``i``'s greedy episode of ``net`` (a one-member network) as a dict."""
+        world = self.worlds(i)
+        ids = robot_ids(self.agent_id, len(world.possible_agents))
+        episode = run_greedy_episode(world, greedy_actor(net, ids))
+        return episode.as_dict()
+
+    def consider(self, i: int, episode: int, net: torch.nn.Module, state: dict) -> None:
+        """Play simulation ``i``'s greedy episode with ``net`` after its ``episode``-th
+        episode and keep ``state`` (``net``'s one-member state dict) if it is the best so far."""
+        greedy = self.play(i, net)
+        best = self.best[i]
+        if best is None or greedy["return"] >= best["greedy"]["return"]:
+            network = {key: value.detach().clone() for key, value in state.items()}
+            self.best[i] = {"episode": int(episode), "greedy": greedy, "network": network}
+
+    def choose(self, i: int, greedy: dict, network: dict) -> tuple[dict, dict]:
+        """``(greedy, network)`` of simulation ``i``'s policy: its final ``greedy`` episode
+        and weights ``network``, or the kept ones where their greedy return is higher (the
+        greedy dict then names the episode after which they were kept,
+        ``selected_after_episode``)."""
+        best = self.best[i]
+        if best is None or best["greedy"]["return"] <= greedy["return"]:
+            return greedy, network
+        return {**best["greedy"], "selected_after_episode": best["episode"]}, best["network"]
+
+    def state_dict(self) -> list[dict | None]:
+        return list(self.best)
+
+    def load_state_dict(self, state: list[dict | None] | None) -> None:
+        """A checkpoint's ``selection`` (None, from a checkpoint without one: nothing kept)."""
+        if state is not None:
+            if len(state) != len(self.best):
+                raise CheckpointError(
+                    f"the checkpoint's selection holds {len(state)} simulations, not "
+                    f"{len(self.best)}"
+                )
+            self.best = list(state)
+
+
+class RunPolicy:
+    """The policy of one simulation driven by :func:`~trainers.engines.worlds_loop.run_worlds`
+    (the PettingZoo engine, the many-maps engine on one map): its :class:`GreedySelection`
+    over ``spec``'s map (a :class:`~trainers.worlds.WorldSpec`), restored from ``resume``,
+    and the final pick, computed once when the run has finished."""
+
+    def __init__(self, config, spec, parts, resume: dict | None = None) -> None:
+        self.parts, self.limit = parts, config.episodes
+        self.selection = GreedySelection(config.greedy_every, 1, lambda i: spec.build(),
+                                         config.agent_id)  # fmt: skip
+        if resume is not None:
+            self.selection.load_state_dict(resume.get("selection"))
+        self._pick: tuple[dict, dict] | None = None
+
+    def after_batch(self, before: int, done: int) -> None:
+        """:attr:`WorldsLearner.after_batch`: the greedy episode due after this batch."""
+        episode = self.selection.due(before, min(done, self.limit))
+        if episode:
+            net = self.parts.net
+            self.selection.consider(0, episode, net.member(0), net.member_state(0))
+
+    def pick(self) -> tuple[dict, dict]:
+        """``(greedy, network)`` of the finished run (:meth:`GreedySelection.choose` over
+        its final weights)."""
+        if self._pick is None:
+            net = self.parts.net
+            final = self.selection.play(0, net.member(0))
+            self._pick = self.selection.choose(0, final, net.member_state(0))
+        return self._pick
+
+    def entries(self, entries: dict, finished: bool) -> dict:
+        """A checkpoint's ``entries`` with the selection's state and, once ``finished``, the
+        picked policy as its ``network``."""
+        if finished:
+            entries.update(policy_entries(self.pick()[1], self.parts.net.widths[0]))
+        if self.selection.every:
+            entries["selection"] = self.selection.state_dict()
+        return entries
+
+
+__all__ = ["GreedySelection", "RunPolicy"]
