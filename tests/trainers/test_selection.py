@@ -51,8 +51,13 @@ def test_selection_leaves_training_as_it_was_and_picks_what_plain_runs_say(picke
     greedy = run.summary["greedy"]
     assert greedy["selected_after_episode"] == expected
     assert greedy["return"] == best > returns[PICKING.episodes]
-    without = {k: v for k, v in greedy.items() if k != "selected_after_episode"}
-    assert without == plain[expected].summary["greedy"]
+    own = ("selected_after_episode", "selection_episodes", "selection_env_steps")
+    assert {k: v for k, v in greedy.items() if k not in own} == plain[expected].summary["greedy"]
+    # the selection's own greedy episodes, one after each multiple: extra env steps, counted
+    assert greedy["selection_episodes"] == len(plain)
+    assert greedy["selection_env_steps"] == sum(
+        r.summary["greedy"]["steps"] for r in plain.values()
+    )
     assert _equal(_network(run), _network(plain[expected])), "the picked weights are saved"
 
 
@@ -163,3 +168,16 @@ def test_a_reproductions_page_says_which_weights_its_greedy_episodes_play(name):
     page = results_markdown(results)
     assert "argmax after the last training episode" not in page
     assert "the best of those played greedily every 50 episodes (`greedy_every`" in page
+
+
+def test_a_checkpoints_selection_of_another_batch_or_kind_is_refused_by_name():
+    from trainers.engines.selection import GreedySelection
+    from trainers.runs.checkpoint import CheckpointError
+
+    selection = GreedySelection(5, 2, lambda i: None)
+    with pytest.raises(CheckpointError, match="selection holds 3 simulations, not 2"):
+        selection.load_state_dict({"best": [None] * 3, "played": [[0, 0]] * 3})
+    with pytest.raises(CheckpointError, match="not a greedy selection's state"):
+        selection.load_state_dict([None, None])
+    selection.load_state_dict({"best": [None, None], "played": [[1, 7], [2, 9]]})
+    assert selection.played == [[1, 7], [2, 9]]

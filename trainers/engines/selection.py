@@ -11,7 +11,9 @@ it saves as its ``network``, the summary's greedy episode and its result) is the
 those kept weights and the final ones (the final ones win a tie), as Stable-Baselines3's
 ``EvalCallback`` keeps its best model. Training itself is unchanged: the greedy episodes
 draw from no generator of the run and store nothing in its memory, so ``metrics.csv`` is
-the run's without them.
+the run's without them. They are interaction with the world all the same, which the run's
+``env_steps`` does not count: the greedy dict counts them as ``selection_episodes`` and
+``selection_env_steps``.
 
 The kept weights are part of every checkpoint (``selection``), keyed by the simulation's
 index in its batch's specs, so a resumed run, a batch whose members left and a run
@@ -48,6 +50,9 @@ class GreedySelection:
         self.every, self.worlds, self.agent_id = every, worlds, agent_id
         #: per simulation: None, or {"episode", "greedy" (a GreedyEpisode dict), "network"}
         self.best: list[dict | None] = [None] * simulations
+        #: per simulation: the selection's greedy episodes played so far and their env steps
+        #: (extra interaction with the world that the run's ``env_steps`` does not count)
+        self.played: list[list[int]] = [[0, 0] for _ in range(simulations)]
 
     def due(self, before: int, after: int) -> int:
         """The last multiple of ``every`` that episode counts ``before`` -> ``after`` of one
@@ -67,6 +72,8 @@ class GreedySelection:
         """Play simulation ``i``'s greedy episode with ``net`` after its ``episode``-th
         episode and keep ``state`` (``net``'s one-member state dict) if it is the best so far."""
         greedy = self.play(i, net)
+        self.played[i][0] += 1
+        self.played[i][1] += int(greedy["steps"])
         best = self.best[i]
         if best is None or greedy["return"] >= best["greedy"]["return"]:
             network = {key: value.detach().clone() for key, value in state.items()}
@@ -76,24 +83,34 @@ class GreedySelection:
         """``(greedy, network)`` of simulation ``i``'s policy: its final ``greedy`` episode
         and weights ``network``, or the kept ones where their greedy return is higher (the
         greedy dict then names the episode after which they were kept,
-        ``selected_after_episode``)."""
+        ``selected_after_episode``). With ``every`` > 0 the greedy dict also counts the
+        selection's greedy episodes (``selection_episodes``) and their env steps
+        (``selection_env_steps``)."""
         best = self.best[i]
+        if self.every:
+            episodes, steps = self.played[i]
+            greedy = {**greedy, "selection_episodes": episodes, "selection_env_steps": steps}
         if best is None or best["greedy"]["return"] <= greedy["return"]:
             return greedy, network
-        return {**best["greedy"], "selected_after_episode": best["episode"]}, best["network"]
+        kept = {**greedy, **best["greedy"], "selected_after_episode": best["episode"]}
+        return kept, best["network"]
 
-    def state_dict(self) -> list[dict | None]:
-        return list(self.best)
+    def state_dict(self) -> dict:
+        return {"best": list(self.best), "played": [list(p) for p in self.played]}
 
-    def load_state_dict(self, state: list[dict | None] | None) -> None:
+    def load_state_dict(self, state: dict | None) -> None:
         """A checkpoint's ``selection`` (None, from a checkpoint without one: nothing kept)."""
-        if state is not None:
-            if len(state) != len(self.best):
-                raise CheckpointError(
-                    f"the checkpoint's selection holds {len(state)} simulations, not "
-                    f"{len(self.best)}"
-                )
-            self.best = list(state)
+        if state is None:
+            return
+        if not isinstance(state, dict) or set(state) != {"best", "played"}:
+            raise CheckpointError("the checkpoint's selection is not a greedy selection's state")
+        if len(state["best"]) != len(self.best) or len(state["played"]) != len(self.best):
+            raise CheckpointError(
+                f"the checkpoint's selection holds {len(state['best'])} simulations, not "
+                f"{len(self.best)}"
+            )
+        self.best = list(state["best"])
+        self.played = [[int(a), int(b)] for a, b in state["played"]]
 
 
 class RunPolicy:
