@@ -16,7 +16,7 @@ import torch
 from trainers import TrainConfig, train
 from trainers.runs.checkpoint import PAUSE_ENV, CheckpointError, load_checkpoint, previous_path
 
-from .helpers import checkpoint_tensors
+from .helpers import TINY, checkpoint_tensors, extended_run_equals_whole
 
 #: One worker runs this file, so the reference run is made once.
 pytestmark = pytest.mark.xdist_group("resume")
@@ -530,3 +530,18 @@ def test_a_curriculum_run_killed_resumes_exactly(tmp_path, agent, extra, cli):
     snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)
     levels = snapshot["worlds"]["levels"]
     assert 0 < snapshot["episodes"] < 120 and bool(levels["scored"].any())
+
+
+@pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
+def test_an_episode_after_the_last_in_its_batch_waits_for_a_run_extended(engine, tmp_path):
+    """Collector batches of 60 steps, episodes of at most 40: the batch of a 5-episode run's
+    last episode ends a sixth, which its checkpoint keeps; ``--resume --episodes 12`` logs it
+    first, as the uninterrupted 12-episode run does (it was lost before 2026-12-24, and every
+    later episode numbered one too low)."""
+    fields = dict(TINY, frames_per_batch=60, max_steps=40, engine=engine)
+    del fields["episodes"]
+    short = train(TrainConfig(**fields, episodes=5, out=str(tmp_path / "probe"))).run_dir
+    state = load_checkpoint(short)
+    waiting = state["unlogged"] or state["training"]["episodes"]["late"][0]
+    assert len(waiting) == 1, "the fixture's last batch ends an episode after the fifth"
+    extended_run_equals_whole(fields, tmp_path, short=5, total=12)

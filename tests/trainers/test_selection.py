@@ -21,6 +21,11 @@ def _network(run) -> dict:
     return torch.load(run.run_dir / "checkpoint.pt", weights_only=True)["network"]
 
 
+def _rows(result) -> list[str]:
+    """A simulation's episode rows as text (NaN, a loss before learning, equal to NaN)."""
+    return [repr(row) for row in result.rows]
+
+
 def _equal(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
@@ -88,6 +93,8 @@ def test_the_batched_engine_and_a_batch_of_simulations_pick_as_the_pettingzoo_en
     assert _equal(_network(batched), _network(run))
     specs = [SimulationSpec(WorldSpec.of(PICKING), seed) for seed in (0, 1, 2)]
     together = train_simulations(specs, PICKING.replace(quiet=True))
+    plain = train_simulations(specs, PICKING.replace(quiet=True, greedy_every=0))
+    assert [_rows(r) for r in together] == [_rows(r) for r in plain], "training unchanged"
     for result in together:  # the weights up to the float rounding of a larger batch
         seed = result.spec.seed
         alone = (
@@ -149,9 +156,17 @@ def test_a_fleet_on_four_worlds_picks_alike_on_the_many_maps_and_batched_engines
     run = train(config.replace(out=str(tmp_path / "run")))
     assert run.summary["engine"] == "many-maps"
     assert run.summary["greedy"]["selected_after_episode"] == 8
+    plain = train(config.replace(greedy_every=0, out=str(tmp_path / "plain")))
+    assert metrics_without_wall(run.run_dir) == metrics_without_wall(plain.run_dir)
     (member,) = train_simulations([SimulationSpec(WorldSpec.of(config), 1)], config)
     assert member.greedy == run.summary["greedy"]
     assert _equal(member.network, _network(run))
+    # 10 episodes (not a multiple of 4; its last batch ends more), extended to 24
+    short = train(config.replace(episodes=10, out=str(tmp_path / "short")))
+    extended = resume(short.run_dir, episodes=config.episodes)
+    assert metrics_without_wall(extended.run_dir) == metrics_without_wall(run.run_dir)
+    assert extended.summary["greedy"] == run.summary["greedy"]
+    assert _equal(_network(extended), _network(run))
 
 
 @pytest.mark.parametrize("name", ["thesis", "fleets"])

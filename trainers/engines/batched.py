@@ -82,7 +82,8 @@ class SimulationSpec:
 
 @dataclass
 class SimulationResult:
-    """A finished simulation: its episodes, its greedy episode and its final weights."""
+    """A finished simulation: its episodes, its greedy episode and its policy's weights (the final
+    ones, or with ``greedy_every`` the better kept ones: :mod:`.selection`)."""
 
     spec: SimulationSpec
     rows: list[EpisodeRow]
@@ -164,6 +165,10 @@ def train_simulations(
         env.restore_on_next_reset(state["worlds"])
         wall_before = float(state["wall_s"])
         selection.load_state_dict(state.get("selection"))
+        for k, i in enumerate(members):  # a run extended: the episodes after its old last
+            for row in log.take_late(k):
+                if on_episode is not None:
+                    on_episode(i, row, parts.learner.updates)
     frames = config.envs * config.frames_per_batch  # a member's frames per collector batch
     collector = parts.collector(env, len(members) * frames)
     start = time.perf_counter()
@@ -198,6 +203,7 @@ def train_simulations(
         nonlocal before
         steps = batch.transpose(0, 1)  # [T, S * W]: time-major, as stored
         before = log.count.copy()
+        ended_before = [log.ended(k) for k in range(len(members))]
         # the members that finished learn no more (counted across each member's worlds)
         arrays = parts.learn(steps, config.truncation_as_terminal, learning=log.learning)
         if tensorboard is not None:
@@ -209,11 +215,14 @@ def train_simulations(
                 on_episode(members[k], row, parts.learner.updates)
             if row.episode == log.limit:
                 finished.append(k)
-        for k in range(len(members)):  # the greedy episodes due after this batch, up to the limit
-            episode = selection.due(int(before[k]), min(int(log.count[k]), log.limit))
+        for k in range(len(members)):  # the greedy episodes due after this batch
+            # (every episode that ended in it counts, one after the limit too, as a run
+            # extended counts it: the members that started the batch learning)
+            episode = selection.due(ended_before[k], log.ended(k)) if before[k] < log.limit else 0
             if episode:
                 net = parts.net
-                selection.consider(members[k], episode, net.member(k), net.member_state(k))
+                with torch.random.fork_rng(devices=[]):  # a member's copy draws its init
+                    selection.consider(members[k], episode, net.member(k), net.member_state(k))
         for k in finished:
             i = members[k]
             wall = wall_before + time.perf_counter() - start

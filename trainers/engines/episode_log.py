@@ -120,11 +120,30 @@ class EpisodeLog:
         #: (docs/RULES.md section 10.7) never does, and is not asked to reach the goal
         self._seen = np.zeros((members, robots), dtype=bool)
         self.rows: list[list[EpisodeRow]] = [[] for _ in range(members)]
+        #: per simulation, the episodes that ended after its ``limit``-th (in the collector
+        #: batch of its last, numbered on): logged first when the limit is raised (a run
+        #: extended with ``--resume --episodes``), as the uninterrupted run logs them
+        self.late: list[list[EpisodeRow]] = [[] for _ in range(members)]
 
     @property
     def learning(self) -> np.ndarray:
         """(S,) bool: simulations that have not reached their episode count."""
         return self.count < self.limit
+
+    def ended(self, i: int) -> int:
+        """Simulation ``i``'s episodes ended so far, those after its limit included."""
+        return int(self.count[i]) + len(self.late[i])
+
+    def take_late(self, i: int) -> list[EpisodeRow]:
+        """Count simulation ``i``'s late episodes up to the (raised) limit as its own and
+        return them in order; those still past the limit stay late."""
+        taken = []
+        while self.late[i] and self.count[i] < self.limit:
+            self.count[i] += 1
+            row = self.late[i].pop(0)
+            self.rows[i].append(row)
+            taken.append(row)
+        return taken
 
     def add_losses(self, losses: np.ndarray) -> None:
         """``losses`` (U, S): the loss of each update, counted in each running episode."""
@@ -152,11 +171,10 @@ class EpisodeLog:
             self._pieces = np.where(finishing, steps.carrying[t], self._pieces)
             self._reached = np.where(finishing, steps.terminated[t], self._reached)
             self._seen |= finishing
-            for i in np.flatnonzero(steps.done[t] & live):
-                self.count[i] += 1
+            for i in np.flatnonzero(steps.done[t]):
                 losses = self._loss_count[i]
                 row = EpisodeRow(
-                    episode=int(self.count[i]),
+                    episode=self.ended(int(i)) + 1,
                     total_return=float(self._return[i]),
                     steps=int(self._steps[i]),
                     pieces=int(self._pieces[i].sum()),
@@ -166,6 +184,10 @@ class EpisodeLog:
                     env_steps=int(self.env_steps[i]),
                     robot_blocks=int(self._blocks[i]),
                 )
+                if not live[i]:  # past the limit: kept for a run extended
+                    self.late[i].append(row)
+                    continue
+                self.count[i] += 1
                 self.rows[i].append(row)
                 ended.append((int(i), row))
             done = steps.done[t]
@@ -196,6 +218,7 @@ class EpisodeLog:
             "reached": self._reached.tolist(),
             "seen": self._seen.tolist(),
             "rows": [[list(asdict(r).values()) for r in rows] for rows in self.rows],
+            "late": [[list(asdict(r).values()) for r in rows] for rows in self.late],
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -211,6 +234,8 @@ class EpisodeLog:
         # a checkpoint from before robot ranges: every robot counted, as it was then
         self._seen = np.array(state.get("seen", np.ones_like(self._reached)), dtype=bool)
         self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]
+        late = state.get("late", [[] for _ in self.rows])  # none kept before 2026-12-24
+        self.late = [[EpisodeRow(*r) for r in rows] for rows in late]
 
 
 class MemberWorldsLog:
@@ -228,11 +253,16 @@ class MemberWorldsLog:
         members = len(log.count) // worlds
         self.count = np.zeros(members, dtype=np.int64)
         self.rows: list[list[EpisodeRow]] = [[] for _ in range(members)]
+        #: per member, its episodes after the ``limit``-th (:attr:`EpisodeLog.late`)
+        self.late: list[list[EpisodeRow]] = [[] for _ in range(members)]
 
     @property
     def learning(self) -> np.ndarray:
         """(S,) bool: members that have not reached their episode count."""
         return self.count < self.limit
+
+    ended = EpisodeLog.ended
+    take_late = EpisodeLog.take_late
 
     def consume(self, steps: StepArrays) -> list[tuple[int, EpisodeRow]]:
         """Feed T steps ``[T, S * W]``; returns ``(member, row)`` for each episode of a member
@@ -240,10 +270,11 @@ class MemberWorldsLog:
         ended = []
         for slot, row in self.log.consume(steps):
             k = slot // self.worlds
-            if self.count[k] >= self.limit:
+            row = replace(row, episode=self.ended(k) + 1, env_steps=row.env_steps * self.worlds)
+            if self.count[k] >= self.limit:  # past the limit: kept for a run extended
+                self.late[k].append(row)
                 continue
             self.count[k] += 1
-            row = replace(row, episode=int(self.count[k]), env_steps=row.env_steps * self.worlds)
             self.rows[k].append(row)
             ended.append((k, row))
         self.log.rows = [[] for _ in self.log.rows]  # numbered here; the slots keep none
@@ -251,17 +282,21 @@ class MemberWorldsLog:
 
     def state_dict(self) -> dict:
         rows = [[list(asdict(r).values()) for r in member] for member in self.rows]
-        return {"count": self.count.tolist(), "rows": rows}
+        late = [[list(asdict(r).values()) for r in member] for member in self.late]
+        return {"count": self.count.tolist(), "rows": rows, "late": late}
 
     def load_state_dict(self, state: dict) -> None:
         self.count = np.array(state["count"], dtype=np.int64)
         self.rows = [[EpisodeRow(*r) for r in rows] for rows in state["rows"]]
+        late = state.get("late", [[] for _ in self.rows])  # none kept before 2026-12-24
+        self.late = [[EpisodeRow(*r) for r in rows] for rows in late]
 
     def kept(self, log: EpisodeLog, keep: list[int]) -> MemberWorldsLog:
         """This log for the members ``keep`` only, over ``log`` (the kept worlds' slots)."""
         kept = MemberWorldsLog(log, self.worlds, self.limit)
         kept.count = self.count[keep].copy()
         kept.rows = [list(self.rows[k]) for k in keep]
+        kept.late = [list(self.late[k]) for k in keep]
         return kept
 
 

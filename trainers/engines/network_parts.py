@@ -73,6 +73,7 @@ class NetworkParts:
         worlds: int = 1,
         state_width: int = 0,
         width: int | None = None,
+        limited: bool = True,
     ) -> NetworkParts:
         """The parts of S simulations reading the grouped layout; ``mask``: whether the env
         writes ``("robot", "mask")`` (the PettingZoo wrapper of one robot does not);
@@ -80,7 +81,10 @@ class NetworkParts:
         limit (the engine counts them per member and ends each member's run);
         ``state_width``: the world state's length when the env writes it (QMIX's
         ``mixing_state = "world"``, :func:`mixer_state_width`); ``width``: the network's
-        padded input width, if wider than the widest member's (the env's ``width``)."""
+        padded input width, if wider than the widest member's (the env's ``width``);
+        ``limited``: whether one world a member logs at most ``config.episodes`` episodes
+        (the batched engine's members; False: an engine that numbers the episodes itself and
+        keeps those after the run's last for a run extended, :class:`WorldsLog`)."""
         ids = robot_ids(config.agent_id, robots)
         widths = [w + ids for w in widths]  # the one-hot robot index, if any
         actions = n_actions(config.collect)
@@ -113,7 +117,7 @@ class NetworkParts:
             worlds=worlds,
         )
         if worlds == 1:
-            slots, limit = len(seeds), config.episodes
+            slots, limit = len(seeds), config.episodes if limited else NO_LIMIT
         else:
             slots, limit = len(seeds) * worlds, NO_LIMIT
         return cls(

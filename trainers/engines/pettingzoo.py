@@ -49,6 +49,7 @@ def build(config: TrainConfig, world: warehouse.WarehouseEnv):
         vision_columns(robots, world.obs_config),
         mask=env.use_mask,
         state_width=state_width,
+        limited=False,  # an episode after the last of the run is kept, for a run extended
     )
     return env, parts
 

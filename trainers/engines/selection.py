@@ -10,7 +10,8 @@ with the weights of that moment, and keeps the weights of the best greedy return
 it saves as its ``network``, the summary's greedy episode and its result) is the better of
 those kept weights and the final ones (the final ones win a tie), as Stable-Baselines3's
 ``EvalCallback`` keeps its best model. Training itself is unchanged: the greedy episodes
-draw from no generator of the run and store nothing in its memory, so ``metrics.csv`` is
+draw from no generator of the run (the copy of the network they play initialises its layers
+inside ``torch.random.fork_rng``) and store nothing in its memory, so ``metrics.csv`` is
 the run's without them. They are interaction with the world all the same, which the run's
 ``env_steps`` does not count: the greedy dict counts them as ``selection_episodes`` and
 ``selection_env_steps``.
@@ -120,7 +121,7 @@ class RunPolicy:
     and the final pick, computed once when the run has finished."""
 
     def __init__(self, config, spec, parts, resume: dict | None = None) -> None:
-        self.parts, self.limit = parts, config.episodes
+        self.parts = parts
         self.selection = GreedySelection(config.greedy_every, 1, lambda i: spec.build(),
                                          config.agent_id)  # fmt: skip
         if resume is not None:
@@ -129,10 +130,11 @@ class RunPolicy:
 
     def after_batch(self, before: int, done: int) -> None:
         """:attr:`WorldsLearner.after_batch`: the greedy episode due after this batch."""
-        episode = self.selection.due(before, min(done, self.limit))
+        episode = self.selection.due(before, done)
         if episode:
             net = self.parts.net
-            self.selection.consider(0, episode, net.member(0), net.member_state(0))
+            with torch.random.fork_rng(devices=[]):  # a member's copy draws its init
+                self.selection.consider(0, episode, net.member(0), net.member_state(0))
 
     def pick(self) -> tuple[dict, dict]:
         """``(greedy, network)`` of the finished run (:meth:`GreedySelection.choose` over

@@ -80,8 +80,9 @@ class WorldsLearner:
     updates: Callable[[], int]
     """The learning updates so far (TensorBoard's step)."""
     after_batch: Callable[[int, int], None] | None = None
-    """Called after each batch's episodes are logged, with the logged count before and after
-    the batch (a greedy selection's turn: :mod:`~trainers.engines.selection`)."""
+    """Called after each batch's episodes are logged, with the count of episodes ended before
+    and after the batch, those after the run's last included (a greedy selection's turn:
+    :mod:`~trainers.engines.selection`)."""
 
 
 def run_worlds(
@@ -129,10 +130,11 @@ def run_worlds(
     def learn(batch) -> bool:
         nonlocal before
         before = log.done
+        ended_before = log.done + len(log.unlogged)  # those after the run's last included
         ended = log.consume(learner.learn(batch))
         log.write(ended, run, logger, progress, learner.updates(), wall)
         if learner.after_batch is not None:
-            learner.after_batch(before, log.done)
+            learner.after_batch(ended_before, log.done + len(log.unlogged))
         return log.done >= config.episodes
 
     def due() -> bool:

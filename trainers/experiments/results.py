@@ -410,10 +410,12 @@ def _policy_weights(results: dict) -> str:
     every = results.get("settings", {}).get("agent", {}).get("greedy_every", 0)
     if not every:
         return "after the last training episode"
+    actor_critics = any(x["agent"] in ("ippo", "mappo") for x in results["experiments"])
     return (
         f"with the better of the final weights and the best of those played greedily every "
         f"{every} episodes (`greedy_every`; training unchanged; `selected_after_episode` in a "
         f"simulation's file names a kept one)"
+        + ("; the actor-critics' rows play their final weights" if actor_critics else "")
     )
 
 
