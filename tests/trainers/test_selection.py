@@ -56,7 +56,8 @@ def test_selection_leaves_training_as_it_was_and_picks_what_plain_runs_say(picke
     greedy = run.summary["greedy"]
     assert greedy["selected_after_episode"] == expected
     assert greedy["return"] == best > returns[PICKING.episodes]
-    own = ("selected_after_episode", "selection_episodes", "selection_env_steps")
+    assert greedy["final_return"] == returns[PICKING.episodes]
+    own = ("selected_after_episode", "final_return", "selection_episodes", "selection_env_steps")
     assert {k: v for k, v in greedy.items() if k not in own} == plain[expected].summary["greedy"]
     # the selection's own greedy episodes, one after each multiple: extra env steps, counted
     assert greedy["selection_episodes"] == len(plain)

@@ -84,8 +84,9 @@ class GreedySelection:
         """``(greedy, network)`` of simulation ``i``'s policy: its final ``greedy`` episode
         and weights ``network``, or the kept ones where their greedy return is higher (the
         greedy dict then names the episode after which they were kept,
-        ``selected_after_episode``). With ``every`` > 0 the greedy dict also counts the
-        selection's greedy episodes (``selection_episodes``) and their env steps
+        ``selected_after_episode``, and the final weights' greedy return,
+        ``final_return``). With ``every`` > 0 the greedy dict also counts the selection's
+        greedy episodes (``selection_episodes``) and their env steps
         (``selection_env_steps``)."""
         best = self.best[i]
         if self.every:
@@ -93,7 +94,8 @@ class GreedySelection:
             greedy = {**greedy, "selection_episodes": episodes, "selection_env_steps": steps}
         if best is None or best["greedy"]["return"] <= greedy["return"]:
             return greedy, network
-        kept = {**greedy, **best["greedy"], "selected_after_episode": best["episode"]}
+        kept = {**greedy, **best["greedy"], "selected_after_episode": best["episode"],
+                "final_return": greedy["return"]}  # fmt: skip
         return kept, best["network"]
 
     def state_dict(self) -> dict:
