@@ -532,6 +532,7 @@ def test_a_curriculum_run_killed_resumes_exactly(tmp_path, agent, extra, cli):
     assert 0 < snapshot["episodes"] < 120 and bool(levels["scored"].any())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
 def test_an_episode_after_the_last_in_its_batch_waits_for_a_run_extended(engine, tmp_path):
     """Collector batches of 60 steps, episodes of at most 40: the batch of a 5-episode run's

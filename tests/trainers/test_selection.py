@@ -42,6 +42,7 @@ def picked(tmp_path_factory):
     return run, plain
 
 
+@pytest.mark.slow
 def test_selection_leaves_training_as_it_was_and_picks_what_plain_runs_say(picked):
     run, plain = picked
     final = plain[PICKING.episodes]
@@ -67,6 +68,7 @@ def test_selection_leaves_training_as_it_was_and_picks_what_plain_runs_say(picke
     assert _equal(_network(run), _network(plain[expected])), "the picked weights are saved"
 
 
+@pytest.mark.slow
 def test_the_saved_policy_replays_the_summarys_greedy_episode(picked, cli):
     run, _ = picked
     code, stdout, stderr = cli("evaluate", str(run.run_dir))
@@ -74,6 +76,7 @@ def test_the_saved_policy_replays_the_summarys_greedy_episode(picked, cli):
     assert f"return {run.summary['greedy']['return']:g} in" in stdout, stdout
 
 
+@pytest.mark.slow
 def test_without_selection_the_final_weights_are_the_policy(picked):
     _, plain = picked
     final = plain[PICKING.episodes]
