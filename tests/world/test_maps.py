@@ -210,3 +210,23 @@ def test_grid_layers_are_breadth_first_distances_sorted_row_major():
         assert all(layer == sorted(layer) for layer in layers)
     stopped = grid_layers(1, 3, [(0, 0)], lambda r, c: True, expands=lambda r, c: c != 1)
     assert stopped == [[(0, 0)], [(0, 1)]], "a cell that does not expand ends its path"
+
+
+@pytest.mark.parametrize(
+    "name, shape, robots, pieces, optimum",
+    [
+        ("fleet_5_depot", (11, 11), 5, 4, None),  # past the exact search: graded by a bound
+        ("fleet_6_aisles", (9, 14), 6, 6, 1139),
+    ],
+)
+def test_the_examples_own_fleet_maps_are_what_docs_fleets_says(name, shape, robots, pieces,
+                                                                optimum):  # fmt: skip
+    """examples/maps/: two fleet maps no preset was tuned on (docs/FLEETS.md, "Larger
+    fleets"), loaded by path as a user's own map is, with the team optimum the doc grades
+    against where the exact team search finishes."""
+    layout = load_map(str(ROOT / "examples" / "maps" / f"{name}.txt"))
+    assert (layout.height, layout.width, layout.n_robots, layout.n_pieces) == (
+        *shape, robots, pieces)  # fmt: skip
+    if optimum is not None:
+        plan = warehouse.solve(layout)
+        assert plan.total_return == optimum
