@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import os
 import signal
@@ -16,7 +17,7 @@ import torch
 from trainers import TrainConfig, train
 from trainers.runs.checkpoint import PAUSE_ENV, CheckpointError, load_checkpoint, previous_path
 
-from .helpers import TINY, checkpoint_tensors, extended_run_equals_whole
+from .helpers import FOUR_BY_FOUR, TINY, checkpoint_tensors, extended_run_equals_whole
 
 #: One worker runs this file, so the reference run is made once.
 pytestmark = pytest.mark.xdist_group("resume")
@@ -533,16 +534,31 @@ def test_a_curriculum_run_killed_resumes_exactly(tmp_path, agent, extra, cli):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", ["pettingzoo", "batched"])
-def test_an_episode_after_the_last_in_its_batch_waits_for_a_run_extended(engine, tmp_path):
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"engine": "pettingzoo"},
+        {"engine": "batched"},
+        {"engine": "pettingzoo", "greedy_every": 2},
+        {"engine": "batched", "greedy_every": 2},
+        {**FOUR_BY_FOUR, "max_steps": 20, "buffer_size": 100},  # layouts, one world: many-maps
+    ],
+    ids=["pettingzoo", "batched", "pettingzoo-greedy", "batched-greedy", "many-maps"],
+)
+def test_an_episode_after_the_last_in_its_batch_waits_for_a_run_extended(changes, tmp_path):
     """Collector batches of 60 steps, episodes of at most 40: the batch of a 5-episode run's
     last episode ends a sixth, which its checkpoint keeps; ``--resume --episodes 12`` logs it
     first, as the uninterrupted 12-episode run does (it was lost before 2026-12-24, and every
-    later episode numbered one too low)."""
-    fields = dict(TINY, frames_per_batch=60, max_steps=40, engine=engine)
+    later episode numbered one too low), and a greedy selection counts it alike."""
+    fields = {**TINY, "frames_per_batch": 60, "max_steps": 40, **changes}
     del fields["episodes"]
+    if "layouts" in changes:
+        del fields["map"]
     short = train(TrainConfig(**fields, episodes=5, out=str(tmp_path / "probe"))).run_dir
     state = load_checkpoint(short)
     waiting = state["unlogged"] or state["training"]["episodes"]["late"][0]
-    assert len(waiting) == 1, "the fixture's last batch ends an episode after the fifth"
-    extended_run_equals_whole(fields, tmp_path, short=5, total=12)
+    assert len(waiting) >= 1, "the fixture's last batch ends an episode after the fifth"
+    whole = extended_run_equals_whole(fields, tmp_path, short=5, total=12)
+    summary = json.loads((whole / "summary.json").read_text())
+    extended = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert extended.get("greedy") == summary.get("greedy")

@@ -210,11 +210,16 @@ def train_simulations(
             for k in np.flatnonzero(log.learning):
                 log_learning(tensorboard(members[k]), parts.learner, int(k))
         finished = []
+        # a member finished before this batch (kept in it: leave_finished off) keeps only
+        # the late episodes of its last batch, those a run extended would log
+        waiting = {int(k): len(log.late[k]) for k in np.flatnonzero(before >= log.limit)}
         for k, row in log.consume(arrays):
             if on_episode is not None:
                 on_episode(members[k], row, parts.learner.updates)
             if row.episode == log.limit:
                 finished.append(k)
+        for k, count in waiting.items():
+            log.late[k] = log.late[k][:count]
         for k in range(len(members)):  # the greedy episodes due after this batch
             # (every episode that ended in it counts, one after the limit too, as a run
             # extended counts it: the members that started the batch learning)

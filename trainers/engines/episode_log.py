@@ -2,8 +2,9 @@
 
 Every network engine converts its collected batch into the same arrays (``StepArrays``) and feeds
 them here, so a simulation's metrics rows are computed by one piece of code whatever engine ran
-it. A simulation stops recording rows once it has ``limit`` episodes, but keeps counting the
-episode in progress, so a finished run can be extended exactly (``--resume --episodes``).
+it. A simulation stops recording rows once it has ``limit`` episodes: the episodes that end
+after it (in the collector batch of its last) wait as ``late`` rows, and the episode in
+progress keeps counting, so a finished run can be extended exactly (``--resume --episodes``).
 """
 
 from __future__ import annotations
@@ -158,7 +159,8 @@ class EpisodeLog:
         self._loss_count += count
 
     def consume(self, steps: StepArrays) -> list[tuple[int, EpisodeRow]]:
-        """Feed T steps; returns ``(simulation, row)`` for each episode that ended in them."""
+        """Feed T steps; returns ``(simulation, row)`` for each episode that ended in them
+        while its simulation was learning (those after its ``limit``-th go to ``late``)."""
         ended = []
         for t in range(steps.reward.shape[0]):
             live = self.learning

@@ -75,6 +75,7 @@ def build(config: TrainConfig, world=None) -> tuple[BatchedEnv, NetworkParts]:
         vision_columns(env.robots, env.config),
         worlds=config.envs,
         state_width=state_width,
+        limited=False,  # one world too: its WorldsLog keeps the episodes after the run's last
     )
     return env, parts
 

@@ -5,7 +5,9 @@ exploring episodes deliver every piece can, played greedily, walk two robots int
 until the step limit (docs/FLEETS.md, "Larger fleets"). With ``greedy_every = K`` every
 simulation plays one greedy episode (on a fresh copy of its map, reset with seed 0, as the
 final greedy episode) after each collector batch in which its K-th, 2K-th, ... episode ended,
-with the weights of that moment, and keeps the weights of the best greedy return so far
+with the weights of that moment (every episode that ended counts, so a run's last batch
+may pass a multiple after its last episode: the final weights then play once more, and a tie
+goes to them), and keeps the weights of the best greedy return so far
 (a later episode wins a tie: it has learned more). At the end the run's policy (the weights
 it saves as its ``network``, the summary's greedy episode and its result) is the better of
 those kept weights and the final ones (the final ones win a tie), as Stable-Baselines3's
