@@ -31,6 +31,10 @@ def test_reproduce_writes_results_and_resumes(tmp_path, capsys):
     assert lines[-1] == "4 simulations: 0 already finished, 4 to run"
     data = json.loads((tmp_path / "r" / "results.json").read_text())
     assert set(data) >= {"machine", "experiments"}
+    # the CPU kernels torch runs, which two hosts of one CPU name can differ in
+    import torch
+
+    assert data["machine"]["kernels"] == torch.backends.cpu.get_cpu_capability() != ""
     assert [x["never_learned"] for x in data["experiments"]] == [0, 0], "these all learned"
     assert "Warning:" not in (tmp_path / "r" / "results.md").read_text()
     first = data["experiments"][0]

@@ -48,10 +48,21 @@ def git_commit() -> str | None:
 
 
 def machine() -> dict[str, Any]:
+    """The CPU's name, its cores, the platform and ``kernels``: the CPU kernels torch's ATen
+    runs (``"AVX2"``, ``"AVX512"``, ...; None without torch). Hosts of the same CPU name can
+    differ in it, and each rounds a matrix product its own way, so the same seeds can give
+    other episodes after many updates (docs/FLEETS.md, "Larger fleets")."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as handle:
             cpu = next(line.split(":", 1)[1].strip() for line in handle if "model name" in line)
     except (OSError, StopIteration):
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform()}
+    try:
+        import torch
+
+        kernels = torch.backends.cpu.get_cpu_capability()
+    except ImportError:  # the world's tools run without torch
+        kernels = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
+            "kernels": kernels}  # fmt: skip
