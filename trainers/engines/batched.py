@@ -177,9 +177,11 @@ def train_simulations(
         policy = {}
         if len(specs) == 1:  # a run of one: its policy, the picked one once it has finished
             done = results[0]
-            policy = parts.policy_entries()
-            if done is not None:
-                policy = policy_entries(done.network, parts.net.widths[0])
+            policy = (
+                parts.policy_entries()
+                if done is None
+                else policy_entries(done.network, parts.net.widths[0])
+            )
         payload = {
             **run_entries(KIND, config, policy, parts.state_dict(), env.snapshot()),
             "specs": wanted,
@@ -225,9 +227,7 @@ def train_simulations(
             # extended counts it: the members that started the batch learning)
             episode = selection.due(ended_before[k], log.ended(k)) if before[k] < log.limit else 0
             if episode:
-                net = parts.net
-                with torch.random.fork_rng(devices=[]):  # a member's copy draws its init
-                    selection.consider(members[k], episode, net.member(k), net.member_state(k))
+                selection.consider_member(members[k], episode, parts.net, k)
         for k in finished:
             i = members[k]
             wall = wall_before + time.perf_counter() - start
@@ -341,8 +341,7 @@ def _finish(
 ) -> SimulationResult:
     """The result of simulation ``i`` (``spec``), member ``k`` of the batch, finished: its
     final weights' greedy episode, or the better one ``selection`` kept, and those weights."""
-    net = parts.net
-    greedy, network = selection.choose(i, selection.play(i, net.member(k)), net.member_state(k))
+    greedy, network = selection.choose_member(i, parts.net, k)
     return SimulationResult(
         spec=spec,
         rows=list(rows),

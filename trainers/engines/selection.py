@@ -82,6 +82,17 @@ class GreedySelection:
             network = {key: value.detach().clone() for key, value in state.items()}
             self.best[i] = {"episode": int(episode), "greedy": greedy, "network": network}
 
+    def consider_member(self, i: int, episode: int, net, k: int) -> None:
+        """:meth:`consider` for member ``k`` of the ensemble ``net`` (a network of the
+        batch's members), its one-member copy built under ``fork_rng``: the copy's layers
+        draw their initial weights, which must not move torch's generator for training."""
+        with torch.random.fork_rng(devices=[]):
+            self.consider(i, episode, net.member(k), net.member_state(k))
+
+    def choose_member(self, i: int, net, k: int) -> tuple[dict, dict]:
+        """:meth:`choose` over the final weights of member ``k`` of the ensemble ``net``."""
+        return self.choose(i, self.play(i, net.member(k)), net.member_state(k))
+
     def choose(self, i: int, greedy: dict, network: dict) -> tuple[dict, dict]:
         """``(greedy, network)`` of simulation ``i``'s policy: its final ``greedy`` episode
         and weights ``network``, or the kept ones where their greedy return is higher (the
@@ -136,17 +147,13 @@ class RunPolicy:
         """:attr:`WorldsLearner.after_batch`: the greedy episode due after this batch."""
         episode = self.selection.due(before, done)
         if episode:
-            net = self.parts.net
-            with torch.random.fork_rng(devices=[]):  # a member's copy draws its init
-                self.selection.consider(0, episode, net.member(0), net.member_state(0))
+            self.selection.consider_member(0, episode, self.parts.net, 0)
 
     def pick(self) -> tuple[dict, dict]:
         """``(greedy, network)`` of the finished run (:meth:`GreedySelection.choose` over
         its final weights)."""
         if self._pick is None:
-            net = self.parts.net
-            final = self.selection.play(0, net.member(0))
-            self._pick = self.selection.choose(0, final, net.member_state(0))
+            self._pick = self.selection.choose_member(0, self.parts.net, 0)
         return self._pick
 
     def entries(self, entries: dict, finished: bool) -> dict:
