@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
@@ -39,7 +40,15 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from warehouse import n_actions
 
 from .config import TrainConfig
-from .keys import GROUP, MASK_KEY, NETWORK_SEED, OBS_KEY, REPLAY_SEED, WORLD_STATE_KEY
+from .keys import (
+    EXPLORATION_SEED,
+    GROUP,
+    MASK_KEY,
+    NETWORK_SEED,
+    OBS_KEY,
+    REPLAY_SEED,
+    WORLD_STATE_KEY,
+)
 from .network import QNetwork, RobotQ, robot_ids
 from .q_networks import make_q_network
 
@@ -53,15 +62,51 @@ VALUE_KEY = (GROUP, "state_value")
 ACTION_KEY = (GROUP, "action")
 
 
+def by_member(x: torch.Tensor, members: int, keep: int) -> torch.Tensor:
+    """``x`` ``[B, ..., *tail]`` (B member-major: S members' rows one block after the other)
+    as ``[S, rest, *tail]``, the last ``keep`` dimensions kept: what an S-member network reads."""
+    return x.reshape(members, -1, *x.shape[x.dim() - keep :])
+
+
 class SharedActor(nn.Module):
-    """Every robot's logits from its own observation: ``[..., n, D]`` -> ``[..., n, A]``."""
+    """Every robot's logits from its own observation: ``[..., n, D]`` -> ``[..., n, A]``; the
+    leading dimensions member-major over the network's S members (S = 1: any)."""
 
     def __init__(self, net: QNetwork, robots: int, agent_id: bool) -> None:
         super().__init__()
         self.robot_q = RobotQ(net, robots, agent_id)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.robot_q(obs.unsqueeze(0)).squeeze(0)
+        members = self.robot_q.net.members
+        return self.robot_q(by_member(obs, members, 2)).reshape(*obs.shape[:-1], -1)
+
+
+ONE_SAMPLE = torch.Size()
+
+
+class MemberCategorical(torch.distributions.Categorical):
+    """TorchRL's categorical policy whose samples come from each member's own generator
+    (``generators``, set on a subclass per learner): the rows of the batch member-major, so
+    a member of a batch samples what its run alone samples (``torch.multinomial`` as
+    ``Categorical.sample`` calls it)."""
+
+    generators: list[torch.Generator] = []
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        """The most probable action (greedy play), as TorchRL reads a categorical's."""
+        return self.mode
+
+    def sample(self, sample_shape: torch.Size = ONE_SAMPLE) -> torch.Tensor:
+        if sample_shape != ONE_SAMPLE:
+            raise ValueError("the actor samples one action per robot and world")
+        probs = self.probs.reshape(len(self.generators), -1, self._num_events)
+        with torch.no_grad():
+            parts = [
+                torch.multinomial(p, 1, True, generator=g).T
+                for p, g in zip(probs, self.generators, strict=True)
+            ]
+        return torch.cat(parts, dim=-1).reshape(self._extended_shape(sample_shape))
 
 
 class Critic(nn.Module):
@@ -79,14 +124,14 @@ class Critic(nn.Module):
 
     def forward(self, obs: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
         if self.per_robot is not None:
-            return self.per_robot(obs.unsqueeze(0)).squeeze(0)
+            return self.per_robot(by_member(obs, self.net.members, 2)).reshape(*obs.shape[:-1], 1)
         if self.central == "world":
             team = state
         elif self.central == "compact":
             team = obs[..., self.skip :].flatten(-2)
         else:
             team = obs.flatten(-2)
-        value = self.net(team.reshape(1, -1, team.shape[-1])).reshape(*team.shape[:-1], 1, 1)
+        value = self.net(by_member(team, self.net.members, 1)).reshape(*team.shape[:-1], 1, 1)
         return value.expand(*team.shape[:-1], self.robots, 1)
 
 
@@ -104,15 +149,21 @@ class PPOLearner:
         vision_columns: int = 0,
         state_width: int = 0,
         masked: bool = False,
+        seeds: list[int] | None = None,
+        width_padded: int | None = None,
     ) -> None:
         self.config, self.robots, self.masked = config, robots, masked
+        seeds = [config.seed] if seeds is None else list(seeds)
+        self.members = len(seeds)
         ids = robot_ids(config.agent_id, robots)
         shape = (config.hidden, n_actions(config.collect), config.hidden_layers, config.activation)
         # the MLP, or (network = "cnn", the agnostic view) the CNN before it: the Q-network
         # of the same settings, its outputs the logits
+        padded = None if width_padded is None else width_padded + ids
         self.actor_net = make_q_network(
-            config, [width + ids], [config.seed + NETWORK_SEED], shape[1], robots=robots
-        )
+            config, [width + ids] * self.members, [s + NETWORK_SEED for s in seeds], shape[1],
+            width=padded, robots=robots,
+        )  # fmt: skip
         central = None if config.agent == "ippo" else config.mixing_state
         critic_width = {
             None: width + ids,
@@ -121,14 +172,18 @@ class PPOLearner:
             "world": state_width,
         }[central]
         hidden, _, layers, activation = shape
+        critic_seeds = [s + CRITIC_SEED for s in seeds]
         if central is None:  # each robot's value of its own observation: the actor's network
             self.critic_net = make_q_network(
-                config, [critic_width], [config.seed + CRITIC_SEED], 1, robots=robots
-            )
+                config, [critic_width] * self.members, critic_seeds, 1, width=padded,
+                robots=robots,
+            )  # fmt: skip
         else:  # a team state is no view: an MLP
             self.critic_net = QNetwork(
-                [critic_width], [config.seed + CRITIC_SEED], hidden, 1, layers, activation
+                [critic_width] * self.members, critic_seeds, hidden, 1, layers, activation
             )
+        #: each member's generator of its sampled actions (``s + EXPLORATION_SEED``)
+        self.samplers = [torch.Generator().manual_seed(s + EXPLORATION_SEED) for s in seeds]
         actor = TensorDictModule(
             SharedActor(self.actor_net, robots, ids > 0), in_keys=[OBS_KEY], out_keys=[LOGITS_KEY]
         )
@@ -136,7 +191,9 @@ class PPOLearner:
             actor,
             in_keys={"logits": LOGITS_KEY},
             out_keys=[ACTION_KEY],
-            distribution_class=torch.distributions.Categorical,
+            distribution_class=type(
+                "MemberCategorical", (MemberCategorical,), {"generators": self.samplers}
+            ),
             return_log_prob=True,
             log_prob_key=LOG_PROB_KEY,
         )
@@ -166,27 +223,43 @@ class PPOLearner:
             ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda
         )
         self.optimiser = torch.optim.Adam(self.loss.parameters(), lr=config.lr)
-        self.generator = torch.Generator().manual_seed(config.seed + REPLAY_SEED)
+        #: each member's generator of its minibatch order (``s + REPLAY_SEED``)
+        self.generators = [torch.Generator().manual_seed(s + REPLAY_SEED) for s in seeds]
         self.minibatch = max(1, math.ceil(config.batch_size / robots))
         self.updates = 0
+        self.track_values = False  # the batched engine's switch for learning scalars
+        self.last_stats: dict = {}  # none: the learning scalars are the Q-learners'
 
-    def update(self, batch: TensorDictBase, keep: torch.Tensor | None = None) -> list[float]:
-        """Learn from a collected batch ``[T]`` (or ``[E, T]``) of env steps: GAE, then
-        ``ppo_epochs`` passes of minibatches. ``keep`` (the batch's shape, bool: a
-        curriculum's replayed episodes) learns from those steps only (GAE still runs over
-        every step; the advantages stay in ``batch``). Returns each minibatch update's loss
-        (objective + critic + entropy terms, masked means)."""
+    def update(
+        self,
+        batch: TensorDictBase,
+        keep: torch.Tensor | None = None,
+        learning: torch.Tensor | None = None,
+    ) -> np.ndarray:
+        """Learn from a collected batch ``[T]`` (or ``[B, T]``, B = S x E worlds,
+        member-major) of env steps: GAE, then ``ppo_epochs`` passes of minibatches, each
+        member its own minibatch of its own steps in its own order, in one loss call.
+        ``keep`` (the batch's shape, bool; one member: a curriculum's replayed episodes)
+        learns from those steps only (GAE still runs over every step; the advantages stay
+        in ``batch``); ``learning`` (S,) bool: the members whose loss counts (None: all; the
+        others' gradients are zero, the engine has kept their finished weights). Returns
+        each minibatch update's loss per member ``(U, S)`` float32 (objective + critic +
+        entropy terms, masked means)."""
         with torch.no_grad():
             self.loss.value_estimator(
                 batch,
                 params=self.loss.critic_network_params,
                 target_params=self.loss.target_critic_network_params,
             )
-        steps = batch.reshape(-1)
+        members = self.members
+        steps = batch.reshape(-1)  # member-major: each member's rows one block
         if keep is not None:
+            if members > 1:
+                raise ValueError("a curriculum's kept steps serve one member")
             steps = steps[keep.reshape(-1)]
             if not steps.shape[0]:
-                return []
+                return np.zeros((0, members), np.float32)
+        rows_each = steps.shape[0] // members
         if self.masked:
             mask = steps.get(MASK_KEY).to(torch.float32)
         else:
@@ -200,34 +273,66 @@ class PPOLearner:
         steps = steps.select(*(key for key in wanted if key in present))
         losses = []
         for _ in range(self.config.ppo_epochs):
-            order = torch.randperm(steps.shape[0], generator=self.generator)
-            for rows in order.split(self.minibatch):
+            orders = [
+                (torch.randperm(rows_each, generator=g) + k * rows_each).split(self.minibatch)
+                for k, g in enumerate(self.generators)
+            ]
+            for parts in zip(*orders, strict=True):
+                rows = parts[0] if members == 1 else torch.cat(parts)
                 out = self.loss(steps[rows])
-                weight = mask[rows]
-                total = sum(
-                    _masked_mean(out.get(name), weight)
+                weight = mask[rows].reshape(members, -1, self.robots)
+                each = sum(
+                    _masked_means(out.get(name), weight)
                     for name in ("loss_objective", "loss_critic", "loss_entropy")
                 )
+                total = each.sum() if learning is None else each[learning].sum()
                 self.optimiser.zero_grad()
                 total.backward()
-                nn.utils.clip_grad_norm_(self.loss.parameters(), MAX_GRAD_NORM)
+                self._clip_gradients()
                 self.optimiser.step()
                 self.updates += 1
-                losses.append(float(total.detach()))
-        return losses
+                losses.append(each.detach())
+        if not losses:
+            return np.zeros((0, members), np.float32)
+        return torch.stack(losses).numpy()
+
+    def _clip_gradients(self) -> None:
+        """Each member's gradients clipped to norm :data:`MAX_GRAD_NORM` (its own norm over
+        its slice ``[k, ...]`` of every parameter; one member: ``clip_grad_norm_``)."""
+        parameters = [p for p in self.loss.parameters() if p.grad is not None]
+        if self.members == 1:
+            nn.utils.clip_grad_norm_(parameters, MAX_GRAD_NORM)
+            return
+        grads = [p.grad for p in parameters]
+        norms = torch.stack(
+            [torch.linalg.vector_norm(g.reshape(self.members, -1), dim=1) for g in grads], 1
+        )
+        total = torch.linalg.vector_norm(norms, dim=1)
+        scale = (MAX_GRAD_NORM / (total + 1e-6)).clamp(max=1.0)
+        for g in grads:
+            g.mul_(scale.reshape(-1, *[1] * (g.dim() - 1)))
 
     def weights_finite(self) -> bool:
         return all(torch.isfinite(p).all() for p in self.loss.parameters())
 
+    def sampling_state(self) -> list[torch.Tensor]:
+        """Each member's generator of sampled actions (a collector's probe of the policy
+        draws from them: the engines undo it)."""
+        return [g.get_state() for g in self.samplers]
+
+    def load_sampling_state(self, states: list[torch.Tensor]) -> None:
+        for g, state in zip(self.samplers, states, strict=True):
+            g.set_state(state)
+
     def state_dict(self) -> dict:
-        """Actor, critic, optimiser, the minibatch generator and torch's global generator
-        (the sampled actions), and the update count."""
+        """Actor, critic, optimiser, each member's minibatch generator (``generators``) and
+        sampling generator (``samplers``), and the update count."""
         return {
             "actor": self.actor_net.state_dict(),
             "critic": self.critic_net.state_dict(),
             "optimiser": self.optimiser.state_dict(),
-            "generator": self.generator.get_state(),
-            "torch_rng": torch.get_rng_state(),
+            "generators": [g.get_state() for g in self.generators],
+            "samplers": self.sampling_state(),
             "updates": self.updates,
         }
 
@@ -238,18 +343,27 @@ class PPOLearner:
                 for name, value in state[key].items():
                     own[name].copy_(value)  # in place: the loss shares the storage
         self.optimiser.load_state_dict(state["optimiser"])
-        self.generator.set_state(state["generator"])
-        torch.set_rng_state(state["torch_rng"])
+        for g, generator_state in zip(self.generators, state["generators"], strict=True):
+            g.set_state(generator_state)
+        self.load_sampling_state(state["samplers"])
         self.updates = int(state["updates"])
 
 
-def _masked_mean(values: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """The mean of ``values`` ``[B, n, ...]`` over the robots on the grid (``weight`` ``[B,
-    n]``, 1 or 0); a scalar ``values`` is returned as it is."""
+def _masked_means(values: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """Each member's mean ``[S]`` of ``values`` ``[S * B, n, ...]`` (member-major) over its
+    robots on the grid (``weight`` ``[S, B, n]``, 1 or 0); a scalar ``values`` counts for
+    every member."""
     if values.dim() == 0:
-        return values
+        return values.expand(weight.shape[0])
     values = values.reshape(*weight.shape, -1).mean(-1)
-    return (values * weight).sum() / weight.sum().clamp_min(1.0)
+    return (values * weight).sum((1, 2)) / weight.sum((1, 2)).clamp_min(1.0)
 
 
-__all__ = ["CRITIC_SEED", "Critic", "MAX_GRAD_NORM", "PPOLearner", "SharedActor"]
+__all__ = [
+    "CRITIC_SEED",
+    "Critic",
+    "MAX_GRAD_NORM",
+    "MemberCategorical",
+    "PPOLearner",
+    "SharedActor",
+]

@@ -50,7 +50,7 @@ def test_a_version_1_checkpoint_loads_upgraded_and_evaluates(name, tmp_path):
     raw = torch.load(run / "checkpoint.pt", weights_only=True)
     assert raw["version"] == 1, "the fixture is a version-1 checkpoint"
     data = load_checkpoint(run)
-    assert data["version"] == VERSION == 2
+    assert data["version"] == VERSION == 3
     assert set(data) >= COMMON, sorted(COMMON - set(data))
     assert data["episodes"] == V1["short"]
     agent = load_agent(run)  # the greedy policy of the upgraded checkpoint

@@ -29,6 +29,7 @@ import logging
 import math
 import warnings
 
+import numpy as np
 import torch
 from torchrl.collectors import Collector
 
@@ -38,7 +39,7 @@ from warehouse.world_state import world_state_size
 from ..actor_critic import PPOLearner
 from ..config import TrainConfig
 from ..evaluation import greedy_actor, make_summary, run_greedy_episode
-from ..keys import EPSILON_KEY, EXPLORATION_SEED, OBS_KEY
+from ..keys import EPSILON_KEY, OBS_KEY
 from ..network import policy_entries, robot_ids
 from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import run_entries
@@ -138,6 +139,7 @@ def train(
             env.restore_on_next_reset(resume["worlds"])
         else:
             world.restore_on_next_reset(resume["worlds"])
+    sampling = learner.sampling_state()  # the collector's probe of the policy draws
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         collector = Collector(
@@ -148,8 +150,7 @@ def train(
             auto_register_policy_transforms=False,
             track_traj_ids=False,
         )
-    # after the collector's probe of the policy: the run's draws start here
-    torch.manual_seed(config.seed + EXPLORATION_SEED)
+    learner.load_sampling_state(sampling)  # the run's draws start here
     if resume is not None:
         learner.load_state_dict(resume["training"]["learner"])
         log.log.load_state_dict(resume["training"]["episodes"])
@@ -167,11 +168,11 @@ def train(
             env.levels.add_value_losses(
                 values.T.numpy(), batch.get(LEVEL_KEY).T.numpy(), done.T.numpy()
             )
-        if not all(math.isfinite(loss) for loss in losses):
+        if not np.isfinite(losses).all():
             raise NonFiniteLoss(
                 f"non-finite loss in episode {log.done + 1}; the last good checkpoint is kept"
             )
-        log.add_losses(losses)
+        log.add_losses(losses[:, 0])
         # time-major [T, E]; the PettingZoo env's [T] is one world
         return step_arrays(batch.transpose(0, 1) if many else batch.unsqueeze(1))
 

@@ -1,8 +1,8 @@
 """Checkpoints: plain tensors and data only, written atomically, loaded with ``weights_only``.
 
-One layout for every engine (version 2, docs/FILES.md "checkpoint.pt"), a dict of:
+One layout for every engine (version 3, docs/FILES.md "checkpoint.pt"), a dict of:
 
-- ``format`` (``"warehouse-checkpoint"``), ``version`` (2);
+- ``format`` (``"warehouse-checkpoint"``), ``version`` (3);
 - ``kind`` (the engine that wrote it), ``agent`` (the learner), ``config`` (every
   ``TrainConfig`` field, flat; :meth:`~trainers.config.TrainConfig.from_saved` upgrades it);
 - the greedy policy: ``n_inputs`` and ``network`` (a network agent), or ``q_table`` and
@@ -40,9 +40,9 @@ import torch
 from .files import atomic_write
 
 FORMAT = "warehouse-checkpoint"
-VERSION = 2
+VERSION = 3
 #: The layout versions this code reads (older ones are upgraded as they load).
-READS = (1, 2)
+READS = (1, 2, 3)
 
 
 class CheckpointError(ValueError):
@@ -185,11 +185,36 @@ def upgrade_checkpoint(data: dict[str, Any], where: str | Path) -> dict[str, Any
     ``parts`` (a 0.1.0 one-robot memory in flat transitions), the actor-critics as
     ``learner`` and ``episodes_log``, the Q-table as ``rng`` and ``schedule``; the worlds as
     ``world`` (the PettingZoo env) or ``env`` (batched worlds); before ``kind`` the engine
-    was named in ``agent``; ``unlogged`` was the many-maps engine's alone. Tensors are moved,
+    was named in ``agent``; ``unlogged`` was the many-maps engine's alone; version 2, an
+    actor-critic's generators (:func:`_upgrade_version_2`). Tensors are moved,
     never changed, so an upgraded run resumes bit-identically."""
     if data.get("version") == VERSION:
         return data
     data = dict(data)
+    if data.get("version") != 2:
+        data = _upgrade_version_1(data, where)
+    return _upgrade_version_2(data)
+
+
+def _upgrade_version_2(data: dict[str, Any]) -> dict[str, Any]:
+    """Version 2 kept an actor-critic's one generator of minibatch orders as ``generator``
+    and its sampled actions in torch's global generator (``torch_rng``); version 3 keeps
+    both per member (``generators``, ``samplers``), so S simulations can train as a batch."""
+    training = data.get("training")
+    learner = training.get("learner") if isinstance(training, dict) else None
+    if data.get("agent") in ("ippo", "mappo") and isinstance(learner, dict):
+        learner = dict(learner)
+        if "generator" in learner:
+            learner["generators"] = [learner.pop("generator")]
+        if "torch_rng" in learner:
+            learner["samplers"] = [learner.pop("torch_rng")]
+        data["training"] = {**training, "learner": learner}
+    data["version"] = VERSION
+    return data
+
+
+def _upgrade_version_1(data: dict[str, Any], where: str | Path) -> dict[str, Any]:
+    """Version 1 to version 2 (:func:`upgrade_checkpoint`'s first step)."""
     if "kind" not in data:
         old = data.get("agent")
         data["kind"] = OLD_KIND_NAMES.get(old, old) if isinstance(old, str) else old
@@ -213,7 +238,7 @@ def upgrade_checkpoint(data: dict[str, Any], where: str | Path) -> dict[str, Any
         raise CheckpointError(f"{where}: a version-1 checkpoint with both world and env")
     data["worlds"] = worlds[0] if worlds else None
     data.setdefault("unlogged", [])
-    data["version"] = VERSION
+    data["version"] = 2
     return data
 
 
