@@ -17,7 +17,10 @@ time, and the ratio of the rates. One compute thread; the settings: the DQN reci
 ``bench_learners.py`` (the 2-layer MLP of 128, memory 2,000, a hard target every 25
 updates, one update of 128 transitions per E stored), episodes of at most 100 steps.
 Worlds: ``simple_3`` (one robot, vision 3: the compiled tables) and ``fleet_3`` (QMIX: the
-batched rules).
+batched rules). The actor-critics' rows (``ippo`` on ``simple_3``, ``mappo`` on ``fleet_3``)
+take ``bench_learners.py``'s PPO recipe (32 steps a world per batch, 4 epochs of 4
+minibatches, the same MLP); apart, each run is ``warehouse train --engine batched --envs E``
+(what ``warehouse reproduce`` ran for them before their seeds were batched).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import warnings
 
 import torch
 from bench_env import machine
+from bench_learners import ppo_config
 
 from trainers import TrainConfig, train
 from trainers.engines.batched import SimulationSpec, train_simulations
@@ -37,10 +41,13 @@ from trainers.worlds import WorldSpec
 
 MLP = dict(hidden=128, hidden_layers=2, activation="relu", max_steps=100, quiet=True, plot=False)
 #: (learner, map, episodes per simulation at scale 1)
-ROWS = [("dqn", "simple_3", 180), ("qmix", "fleet_3", 72)]
+ROWS = [("dqn", "simple_3", 180), ("qmix", "fleet_3", 72), ("ippo", "simple_3", 48),
+        ("mappo", "fleet_3", 24)]  # fmt: skip
 
 
 def config(agent: str, world: str, envs: int, episodes: int) -> TrainConfig:
+    if agent in ("ippo", "mappo"):
+        return ppo_config(agent, world, envs, episodes)
     return TrainConfig(
         map=world, agent=agent, envs=envs, update_every=envs, episodes=episodes,
         buffer_size=2000, batch_size=128, lr=1e-3, target="hard", target_interval=25,
@@ -74,6 +81,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=4, help="S, simulations")
     parser.add_argument("--envs", default="16,64", help="comma-separated E values")
+    parser.add_argument("--rows", default="", help="comma-separated learners (default: all)")
     parser.add_argument("--scale", type=float, default=1.0, help="multiply every budget")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -84,7 +92,8 @@ def main() -> None:
     print("| learner | map | E | env steps (apart / together) | apart (s) | together (s) "
           "| apart steps/s | together steps/s | speed-up |")  # fmt: skip
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for agent, world, episodes in ROWS:
+    wanted = set(args.rows.split(",")) if args.rows else {row[0] for row in ROWS}
+    for agent, world, episodes in (row for row in ROWS if row[0] in wanted):
         for envs in [int(e) for e in args.envs.split(",")]:
             base = config(agent, world, envs, max(2, round(episodes * envs / 16 * args.scale)))
             wall_apart, steps = apart(base, args.seeds)

@@ -20,9 +20,15 @@ of minibatches of ``ceil(batch_size / n)`` env steps (n robots each) through the
 ``clip_epsilon``, entropy bonus ``entropy_coef``) and Adam (``lr``), gradients clipped to
 norm :data:`MAX_GRAD_NORM`. A robot that has left the grid (``finished = "leave"``) is masked
 out of every term of the loss. Seeds: the actor from ``s + NETWORK_SEED``, the critic from
-``s + CRITIC_SEED``, minibatch order from ``s + REPLAY_SEED``; the sampled actions come from
-torch's global generator, seeded with ``s + EXPLORATION_SEED`` at the start of a run and
-kept in the checkpoint.
+``s + CRITIC_SEED``, minibatch order from ``s + REPLAY_SEED``, the sampled actions from
+``s + EXPLORATION_SEED`` (:class:`MemberCategorical`; each generator kept in the checkpoint).
+
+One learner serves S simulations (``seeds``; the batched engine's batch,
+:mod:`trainers.engines.actor_critic_parts`): the actor and critic are networks of S members
+(every parameter ``[S, ...]``), the batch's rows member-major; each member draws its own
+minibatches of its own steps, and its loss is its own mean, its gradient clipped to its own
+norm, so Adam (elementwise) moves each member as its run alone would, up to the float
+rounding of batched matmuls. S = 1 is one run, computed as before.
 """
 
 from __future__ import annotations

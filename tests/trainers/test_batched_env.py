@@ -49,7 +49,8 @@ def _collect(name: str, torchrls: bool, folder) -> tuple[list, dict]:
         track_traj_ids=False,
         auto_register_policy_transforms=False,
     )
-    torch.manual_seed(0)
+    for sampler in learner.samplers:  # the sampled actions' stream, past the collector's probe
+        sampler.manual_seed(0)
     batches = []
     for batch in collector:
         batches.append(batch.clone())

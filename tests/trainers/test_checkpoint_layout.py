@@ -1,10 +1,11 @@
-"""One checkpoint layout (version 2) for every engine, and one upgrade from version 1.
+"""One checkpoint layout (version 3) for every engine, and one upgrade from versions 1 and 2.
 
 ``tests/data/checkpoints_v1`` holds a 6-episode run of each engine kind written at commit
 f66acf0 in layout version 1 (``make_runs.py`` says how), with the metrics and policy of the
 same run made uninterrupted to 12 episodes there. Each old run, extended to 12 episodes by
 this code, must end as that run did, bit for bit; and every kind this code writes holds the
-same top-level entries.
+same top-level entries. A version-2 actor-critic checkpoint (one generator of minibatch
+orders, its sampled actions in torch's global generator) resumes as the version-3 one does.
 """
 
 from __future__ import annotations
@@ -98,6 +99,32 @@ def test_every_engine_writes_the_one_layout(settings, tmp_path):
     extra |= {"selection"} if settings.get("greedy_every") else set()
     assert set(data) == COMMON | policy | extra
     assert data["episodes"] == 2
+
+
+@pytest.mark.parametrize("agent", ["ippo", "mappo"])
+def test_a_version_2_actor_critic_checkpoint_resumes_as_version_3(agent, tmp_path):
+    config = TrainConfig(
+        agent=agent, map="fleet_corridor", episodes=4, frames_per_batch=30, batch_size=16,
+        ppo_epochs=2, hidden=16, max_steps=20, quiet=True,
+    )  # fmt: skip
+    runs = {}
+    for version in (2, 3):
+        run = tmp_path / f"v{version}"
+        train(config.replace(out=str(run)))
+        if version == 2:  # the layout version 2 wrote
+            data = torch.load(run / "checkpoint.pt", weights_only=True)
+            learner = data["training"]["learner"]
+            (generator,), (sampler,) = learner.pop("generators"), learner.pop("samplers")
+            learner["generator"], learner["torch_rng"] = generator, sampler
+            save_checkpoint(run / "checkpoint.pt", {**data, "version": 2})
+            upgraded = load_checkpoint(run)["training"]["learner"]
+            assert torch.equal(upgraded["generators"][0], generator)
+            assert torch.equal(upgraded["samplers"][0], sampler)
+        resume(run, episodes=9)
+        runs[version] = run
+    assert metrics(runs[2]) == metrics(runs[3])
+    assert policy_sha256(runs[2]) == policy_sha256(runs[3])
+    assert torch.load(runs[2] / "checkpoint.pt", weights_only=True)["version"] == VERSION == 3
 
 
 def test_the_upgrade_moves_every_version_1_entry_and_refuses_a_newer_version(tmp_path):

@@ -1,7 +1,7 @@
 """Finished members leave a batch: the members that stay learn what they learned with the
 finished ones still in it (up to float rounding), and a batch killed after members left
 resumes bit-identical to one that was not; members of one world or of several (their worlds
-leave with them)."""
+leave with them), of the Q-learners and of the actor-critics."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from trainers import TrainConfig
+from trainers.actor_critic import PPOLearner
 from trainers.engines.batched import SimulationSpec, train_simulations
 from trainers.q_learner import Learner
 from trainers.worlds import WorldSpec
@@ -38,7 +39,25 @@ FLEET = (
 )
 #: Members of W = 2 worlds each (S simulations x E worlds): their worlds leave with them.
 WORLDS = (MIXED[0], MIXED[1].replace(envs=2, episodes=8))
-BATCHES = {"one robot, mixed maps": MIXED, "qmix fleet": FLEET, "two worlds each": WORLDS}
+#: The actor-critics: IPPO seeds on one map (members of one world), MAPPO seeds on the tiny
+#: fleet over two worlds each (its critic's and the actor's parameters, Adam's moments and
+#: each member's generators leave with it).
+PPO_SMALL = dict(frames_per_batch=48, batch_size=16, ppo_epochs=2, hidden=16)
+IPPO = (
+    [SimulationSpec(WorldSpec("simple_1", 3, max_steps=100), seed) for seed in (0, 1, 2)],
+    TrainConfig(agent="ippo", episodes=12, max_steps=100, **PPO_SMALL),
+)
+MAPPO = (
+    [SimulationSpec(WorldSpec(TINY_FLEET, max_steps=60), seed) for seed in (0, 1, 2)],
+    TrainConfig(agent="mappo", episodes=10, max_steps=60, envs=2, **PPO_SMALL),
+)
+BATCHES = {
+    "one robot, mixed maps": MIXED,
+    "qmix fleet": FLEET,
+    "two worlds each": WORLDS,
+    "ippo": IPPO,
+    "mappo, two worlds each": MAPPO,
+}
 
 #: The fields of an episode row decided by actions (a float rounding of the loss may move
 #: ``mean_loss`` in its last digits; these would change if a member's state were mixed up).
@@ -65,14 +84,19 @@ def _sha(state: dict[str, torch.Tensor]) -> str:
 def _batch_sizes(monkeypatch) -> list[int]:
     """Record the members of every learning update (the learner itself is not changed)."""
     sizes: list[int] = []
-    update = Learner.update
+    update, ppo_update = Learner.update, PPOLearner.update
 
     def recorded(self, memory, n_updates, learning=None):
         if n_updates:
             sizes.append(self.net.members)
         return update(self, memory, n_updates, learning)
 
+    def ppo_recorded(self, batch, keep=None, learning=None):
+        sizes.append(self.members)
+        return ppo_update(self, batch, keep, learning)
+
     monkeypatch.setattr(Learner, "update", recorded)
+    monkeypatch.setattr(PPOLearner, "update", ppo_recorded)
     return sizes
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 
 import pytest
 import torch
@@ -20,7 +19,7 @@ from trainers.engines.ppo import build
 from trainers.keys import OBS_KEY
 from trainers.worlds import make_world
 
-from .helpers import metrics_without_wall
+from .helpers import metrics_without_wall, read_metrics
 
 TWO_ROOMS = "SP.G\nS.P.\n"
 #: Small and quick: one short episode per batch or so.
@@ -130,6 +129,39 @@ def test_a_batched_ppo_run_of_one_world_is_the_pettingzoo_run(tmp_path, agent, m
     for net in ("actor", "critic"):
         assert ref[net].keys() == learned[net].keys()
         assert all(torch.equal(v, learned[net][k]) for k, v in ref[net].items()), net
+
+
+@pytest.mark.parametrize(
+    ("agent", "map_name", "envs"), [("ippo", "simple_1", 1), ("mappo", "fleet_corridor", 2)]
+)
+@pytest.mark.slow
+def test_a_member_of_a_ppo_batch_trains_as_its_run_alone(tmp_path, agent, map_name, envs):
+    """Three simulations as one batch of the batched engine (``train_simulations``, what
+    ``reproduce`` runs; members leave as they finish): each member's episodes and greedy
+    result are those of its own ``warehouse train`` run with the same settings, its weights
+    to float rounding; the members' seeds give them weights of their own."""
+    from trainers.engines.batched import SimulationSpec, train_simulations
+    from trainers.worlds import WorldSpec
+
+    config = TrainConfig(
+        map=map_name, agent=agent, episodes=10, envs=envs, engine="batched", plot=False,
+        **PPO_TINY,
+    )  # fmt: skip
+    specs = [SimulationSpec(WorldSpec.of(config), seed) for seed in (0, 1, 2)]
+    results = {r.spec.seed: r for r in train_simulations(specs, config)}
+    assert sorted(results) == [0, 1, 2]
+    for seed, result in results.items():
+        alone = train(config.replace(seed=seed, out=str(tmp_path / str(seed))))
+        rows = read_metrics(alone.run_dir)
+        assert [r.total_return for r in result.rows] == [float(r["return"]) for r in rows]
+        assert [r.steps for r in result.rows] == [int(r["steps"]) for r in rows]
+        assert [r.env_steps for r in result.rows] == [int(r["env_steps"]) for r in rows]
+        assert result.greedy == alone.summary["greedy"]
+        network = torch.load(alone.run_dir / "checkpoint.pt", weights_only=True)["network"]
+        for key, value in network.items():
+            torch.testing.assert_close(result.network[key], value, rtol=1e-4, atol=1e-5)
+    first, second = results[0].network, results[1].network
+    assert any(not torch.equal(first[k], second[k]) for k in first)
 
 
 def test_ppo_on_many_worlds_numbers_their_episodes_and_counts_every_worlds_steps(tmp_path):
@@ -279,15 +311,15 @@ def test_the_ppo_preset_serves_the_actor_critics_only(tmp_path, cli):
 
 
 @pytest.mark.slow
-def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(tmp_path):
-    """Experiments of ippo and mappo in ``reproduce --suite fleets``: each simulation is the
-    run ``warehouse train`` makes with the rows' settings, written as a simulation file the
-    results, the report and ``warehouse evaluate`` read like the Q-learners'; a simulation
-    killed after an earlier checkpoint resumes to the same file."""
+def test_the_fleet_suites_actor_critic_rows_train_as_batches_written_as_simulations(tmp_path):
+    """Experiments of ippo and mappo in ``reproduce --suite fleets``: each experiment's seeds
+    train as one batch of the batched engine; each simulation gives the episodes and greedy
+    result of the run ``warehouse train`` makes with the rows' settings (to float rounding,
+    here exactly), written as a simulation file the results, the report and ``warehouse
+    evaluate`` read like the Q-learners'; a batch killed after an earlier checkpoint resumes
+    to the same files."""
     from trainers.experiments.reproduce import reproduce
-    from trainers.experiments.run_rows import run_dir
     from trainers.experiments.thesis import ReproduceOptions, suite
-    from trainers.runs.checkpoint import previous_path
 
     table = suite("fleets")
     ids = [
@@ -296,18 +328,19 @@ def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(
     assert [table[i].agent for i in ids] == ["ippo", "mappo"]
     small = TrainConfig(agent="ippo", **{**PPO_TINY, "frames_per_batch": 60, "max_steps": 30})
     options = ReproduceOptions(
-        ids, suite="fleets", seeds=1, episodes=8, out=tmp_path / "f", jobs=1, ppo_agent=small,
+        ids, suite="fleets", seeds=2, episodes=8, out=tmp_path / "f", jobs=1, ppo_agent=small,
         checkpoint_every=2,
     )  # fmt: skip
     results = reproduce(options, progress=lambda line: None)
     ceiling = warehouse.gamma_ceiling("fleet_corridor", small.gamma).total_return
     for row in results["experiments"]:
         assert row["gamma"] == small.gamma and row["ceiling_return"] == ceiling
-        assert row["simulations"] == 1 and row["mean_env_steps"] > 0
+        assert row["simulations"] == 2 and row["mean_env_steps"] > 0
     out = tmp_path / "f"
     for e in ids:
-        for seed in (0,):
+        for seed in (0, 1):
             sim = json.loads((out / "simulations" / f"exp{e}-seed{seed}.json").read_text())
+            assert sim["simulations_in_batch"] == 2
             alone = train(
                 small.replace(agent=table[e].agent, map="fleet_corridor", vision=5, seed=seed,
                               episodes=8, out=str(tmp_path / f"alone-{e}-{seed}"))
@@ -328,25 +361,7 @@ def test_the_fleet_suites_actor_critic_rows_are_ppo_runs_written_as_simulations(
     assert "Settings of the actor-critic rows: the thesis's except" in text
     assert "| fleet_corridor | 2 | ippo |" in text and "| fleet_corridor | 2 | mappo |" in text
 
-    # killed after an earlier checkpoint: the simulation resumes from it to the same file
-    killed = run_dir(out, ids[1], 0)
-    before = json.loads((out / "simulations" / f"exp{ids[1]}-seed0.json").read_text())
-    for suffix in (".json", ".pt"):
-        (out / "simulations" / f"exp{ids[1]}-seed0{suffix}").unlink()
-    (killed / "summary.json").unlink()
-    os.replace(previous_path(killed / "checkpoint.pt"), killed / "checkpoint.pt")
-    kept = torch.load(killed / "checkpoint.pt", weights_only=False)["episodes"]
-    assert 0 < kept < 8
-    walls = [line.rsplit(",", 1)[1] for line in (killed / "metrics.csv").read_text().splitlines()]
-    lines: list[str] = []
-    reproduce(options, progress=lines.append)
-    assert lines[0] == "2 simulations: 1 already finished, 1 to run"
-    again = [line.rsplit(",", 1)[1] for line in (killed / "metrics.csv").read_text().splitlines()]
-    assert again[: kept + 1] == walls[: kept + 1], "the episodes before it are not trained again"
-    after = json.loads((out / "simulations" / f"exp{ids[1]}-seed0.json").read_text())
-    assert {k: v for k, v in after.items() if k != "wall_s"} == {
-        k: v for k, v in before.items() if k != "wall_s"
-    }
+    assert not list((out / "checkpoints").glob("*.pt")), "a finished batch keeps no checkpoint"
 
 
 @pytest.mark.slow

@@ -43,7 +43,7 @@ import torch
 
 import warehouse
 
-from ..config import TrainConfig
+from ..config import PPO_AGENTS, TrainConfig
 from ..evaluation import make_summary
 from ..network import policy_entries
 from ..q_learner import NonFiniteLoss
@@ -57,9 +57,10 @@ from ..runs.checkpoint import (
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
 from ..worlds import WorldSpec
+from .actor_critic_parts import ActorCriticParts, critic_state_width
 from .batched_env import BatchedEnv
 from .episode_log import EpisodeLog, EpisodeRow, MemberWorldsLog
-from .members import kept_snapshot, kept_state
+from .members import kept_snapshot
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 from .selection import GreedySelection
 from .worlds_loop import drive_batches
@@ -169,7 +170,7 @@ def train_simulations(
             for row in log.take_late(k):
                 if on_episode is not None:
                     on_episode(i, row, parts.learner.updates)
-    frames = config.envs * config.frames_per_batch  # a member's frames per collector batch
+    frames = parts.member_frames()  # a member's frames per collector batch
     collector = parts.collector(env, len(members) * frames)
     start = time.perf_counter()
 
@@ -279,12 +280,24 @@ def build(specs: list[SimulationSpec], config: TrainConfig, width: int | None = 
     each member steps ``config.envs`` = W copies of its world (member-major: world
     ``k * W + w`` is member ``k``'s); observations and network inputs padded to ``width`` if
     it is wider than the widest world's (a batch that its widest members left keeps its
-    width, so the matmuls of the members that stay see the same shapes)."""
-    state_width = mixer_state_width(config, specs[0].world.layout())
+    width, so the matmuls of the members that stay see the same shapes). The actor-critics
+    (:class:`~trainers.engines.actor_critic_parts.ActorCriticParts`) train S simulations of
+    one world."""
+    layout = specs[0].world.layout()
+    on_policy = config.agent in PPO_AGENTS
+    if on_policy and len({s.world for s in specs}) > 1:
+        raise ValueError("a batch of actor-critic simulations trains one world")
+    state_width = (critic_state_width if on_policy else mixer_state_width)(config, layout)
     worlds = config.envs
     env = BatchedEnv(
         [s.world for s in specs for _ in range(worlds)], world_state=state_width > 0, width=width
     )
+    if on_policy:
+        parts = ActorCriticParts.build(
+            config, env.width, [s.seed for s in specs], env.robots,
+            vision_columns(env.robots, env.config), state_width, worlds,
+        )  # fmt: skip
+        return env, parts
     parts = NetworkParts.build(
         config,
         env.obs_widths[::worlds],
@@ -319,11 +332,8 @@ def _without_finished(
     left as it was."""
     new_env, new_parts = build(specs, config, env.width)
     new_parts.learner.track_values = parts.learner.track_values
-    fresh = new_parts.state_dict()
-    parameters = new_parts.learner.optimizer.param_groups[0]["params"]
-    worlds = parts.worlds
-    new_parts.load_state_dict(kept_state(parts.state_dict(), fresh, keep, parameters, worlds))
-    snapshot = kept_snapshot(env.snapshot(), new_env.snapshot(), keep, worlds)
+    new_parts.load_state_dict(new_parts.kept_state(parts.state_dict(), keep))
+    snapshot = kept_snapshot(env.snapshot(), new_env.snapshot(), keep, parts.worlds)
     new_env.restore_on_next_reset(snapshot)
     if isinstance(log, MemberWorldsLog):
         return new_env, new_parts, log.kept(new_parts.episodes, keep)

@@ -59,17 +59,7 @@ def kept_state(
     learner = dict(old["learner"])
     learner["network"] = _fit_tree(learner["network"], new["learner"]["network"], index)
     learner["loss"] = _fit_tree(learner["loss"], new["learner"]["loss"], index)
-    optimizer = learner["optimizer"]
-    learner["optimizer"] = {
-        "state": {
-            p: {
-                key: fit(value, index, parameters[p].shape) if value.dim() > 0 else value.clone()
-                for key, value in moments.items()
-            }
-            for p, moments in optimizer["state"].items()
-        },
-        "param_groups": optimizer["param_groups"],
-    }
+    learner["optimizer"] = kept_optimizer(learner["optimizer"], index, parameters)
     exploration = dict(old["exploration"])
     schedule = exploration["schedule"]
     exploration["schedule"] = {key: _pick(values, keep) for key, values in schedule.items()}
@@ -83,6 +73,22 @@ def kept_state(
         "episodes": {
             key: _pick(values, kept_worlds(keep, worlds)) for key, values in old["episodes"].items()
         },
+    }
+
+
+def kept_optimizer(state: dict, index: torch.Tensor, parameters: list[torch.Tensor]) -> dict:
+    """An optimiser's state dict (Adam's moments ``[S, ...]`` per parameter) for the members
+    ``index``, each moment cut to its parameter in ``parameters`` (the new optimiser's, in
+    its order); a scalar (Adam's step count, shared) is kept."""
+    return {
+        "state": {
+            p: {
+                key: fit(value, index, parameters[p].shape) if value.dim() > 0 else value.clone()
+                for key, value in moments.items()
+            }
+            for p, moments in state["state"].items()
+        },
+        "param_groups": state["param_groups"],
     }
 
 

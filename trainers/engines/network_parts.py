@@ -42,6 +42,7 @@ from ..q_networks import make_q_network
 from ..runs.checkpoint import run_entries
 from ..schedule import ThesisSchedule
 from .episode_log import NO_LIMIT, EpisodeLog, StepArrays
+from .members import kept_state
 from .rows import step_arrays, team_rows
 
 
@@ -222,6 +223,17 @@ class NetworkParts:
             )
         self.policy.load_exploration_state(state)
         return collector
+
+    def member_frames(self) -> int:
+        """A member's env steps per collector batch: ``frames_per_batch`` in each of its
+        W worlds."""
+        return self.worlds * self.learner.config.frames_per_batch
+
+    def kept_state(self, old: dict, keep: list[int]) -> dict:
+        """``old`` (:meth:`state_dict` of a larger batch) for its members ``keep``, shaped
+        like these parts (built for those members): :func:`.members.kept_state`."""
+        parameters = self.learner.optimizer.param_groups[0]["params"]
+        return kept_state(old, self.state_dict(), keep, parameters, self.worlds)
 
     def state_dict(self) -> dict:
         """Learner, exploration, replay memory (with its cursor and generators), episodes."""

@@ -34,7 +34,6 @@ import torch
 from torchrl.collectors import Collector
 
 import warehouse
-from warehouse.world_state import world_state_size
 
 from ..actor_critic import PPOLearner
 from ..config import TrainConfig
@@ -45,6 +44,7 @@ from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import run_entries
 from ..runs.rundir import RunDir
 from ..worlds import ManyMapsSpec, WorldSpec
+from .actor_critic_parts import critic_state_width
 from .batched_env import BatchedEnv
 from .curriculum import LEVEL_KEY, TRAINED_KEY
 from .episode_log import WorldsLog
@@ -57,18 +57,10 @@ from .wrapper import make_env
 KIND = "ppo"
 
 
-def _state_width(config: TrainConfig, layout: warehouse.Layout) -> int:
-    """The world state's length when MAPPO's critic reads it (``mixing_state = "world"``),
-    else 0 (the env then writes none)."""
-    if config.agent != "mappo" or config.mixing_state != "world":
-        return 0
-    return world_state_size(layout.height, layout.width, layout.n_robots, layout.n_pieces)
-
-
 def build(config: TrainConfig, world: warehouse.WarehouseEnv):
     """``(env, learner)``: the wrapped env and the actor-critic of one simulation."""
     layout = world.layout
-    state_width = _state_width(config, layout)
+    state_width = critic_state_width(config, layout)
     env = make_env(world, config.seed, return_state=state_width > 0)
     robots = len(world.possible_agents)
     learner = PPOLearner(
@@ -105,7 +97,7 @@ def build_batched(config: TrainConfig, world: warehouse.WarehouseEnv | None):
         )  # fmt: skip
         return env, learner
     layout = world.layout
-    state_width = _state_width(config, layout)
+    state_width = critic_state_width(config, layout)
     env = BatchedEnv([WorldSpec.of(config, layout)] * config.envs, world_state=state_width > 0)
     learner = PPOLearner(
         config,

@@ -73,16 +73,18 @@ def _groups(
         return _at_most(parts, per_batch)
     if suite_name == "fleets":
         # the dearest batches first, so that the pool's last batches are short ones: more
-        # robots, then QMIX (its hypernetworks), before fewer; the actor-critics' simulations
-        # (each a run of its own) last, to fill the pool's gaps
-        on_policy = [p for p in pending if table[p[0]].agent in PPO_AGENTS]
+        # robots, then QMIX (its hypernetworks), before fewer; the actor-critics' batches
+        # last, to fill the pool's gaps
         ids = sorted(
-            dict.fromkeys(e for e, _ in pending if table[e].agent not in PPO_AGENTS),
-            key=lambda e: (-_robots(table[e].map), table[e].agent != "qmix", e),
+            dict.fromkeys(e for e, _ in pending),
+            key=lambda e: (
+                table[e].agent in PPO_AGENTS,
+                -_robots(table[e].map),
+                table[e].agent != "qmix",
+                e,
+            ),
         )
-        parts = _at_most([[p for p in pending if p[0] == e] for e in ids], per_batch)
-        singles = sorted(on_policy, key=lambda p: (-_robots(table[p[0]].map), p))
-        return parts + [[p] for p in singles]
+        return _at_most([[p for p in pending if p[0] == e] for e in ids], per_batch)
     vision = [p for p in pending if table[p[0]].vision > 0]
     blind = [p for p in pending if table[p[0]].vision == 0]
     parts = [g for g in (vision, blind) if g] if jobs >= 2 or per_batch else [pending]
@@ -221,12 +223,10 @@ def _run_group(
     maps: int = GENERATED_MAPS,
     ppo_agent: dict | None = None,
 ) -> float:
-    """Train one batch; ``events`` (a queue) receives ``("episodes", n)`` about twice a
-    second and ``("finished", 1 if optimally performed else 0)`` per simulation. An
-    actor-critic experiment's simulations (with ``ppo_agent``'s settings) run one after the
-    other, each a run of its own (:func:`.run_rows.run_simulation_as_run`); the Q-learners'
-    train as one batch (:func:`~trainers.engines.batched.train_simulations`: S simulations
-    of ``envs`` = E worlds each)."""
+    """Train one batch (:func:`~trainers.engines.batched.train_simulations`: S simulations
+    of ``envs`` = E worlds each; an actor-critic experiment's with ``ppo_agent``'s
+    settings); ``events`` (a queue) receives ``("episodes", n)`` about twice a second and
+    ``("finished", 1 if optimally performed else 0)`` per simulation."""
     from ..engines.batched import SimulationSpec, train_simulations
     from ..network import policy_entries
     from ..runs.checkpoint import run_entries, save_checkpoint
@@ -238,16 +238,11 @@ def _run_group(
         raise ValueError(f"a batch trains one learner; got {sorted(learners)}")
     learner = learners.pop()
     config = TrainConfig(**agent).for_agent(learner)
+    kind = "batched"
     if learner in PPO_AGENTS:
-        from .run_rows import run_simulation_as_run
-
         if ppo_agent is None:
             raise ValueError("the actor-critic rows need their settings (ppo_agent)")
-        config = TrainConfig(**ppo_agent).replace(agent=learner)
-        start = time.perf_counter()
-        for e, seed in group:
-            run_simulation_as_run(config, table[e], seed, Path(out), events, tensorboard)
-        return time.perf_counter() - start
+        config, kind = TrainConfig(**ppo_agent).replace(agent=learner), "ppo"
     specs = [SimulationSpec(table[e].world(config), seed, tag=str(e)) for e, seed in group]
     start = time.perf_counter()
     pending = {"episodes": 0, "sent": time.perf_counter()}
@@ -284,7 +279,7 @@ def _run_group(
             sim_file(Path(out), experiment, seed, ".pt"),
             {  # a policy-only checkpoint (no training, no worlds): the simulation has finished
                 **run_entries(
-                    "batched",
+                    kind,
                     simulation,
                     policy_entries(result.network, result.layers[0]),
                     None,

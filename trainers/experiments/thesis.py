@@ -82,8 +82,8 @@ FLEET_MAPS = ("fleet_3", "fleet_4", "fleet_corridor", "fleet_split")
 #: ... then the larger fleets with the best learner of the others (13 and 14; docs/FLEETS.md):
 #: six robots on 12x12 (exact team optimum) and eight on 16x16 (a plan and a bound).
 LARGE_FLEET_ROWS = (("fleet_6", "qmix"), ("fleet_8", "qmix"))
-#: ... then the four maps with the actor-critics (15-22), each simulation a run of the PPO
-#: engine (on-policy: no batch of members to share).
+#: ... then the four maps with the actor-critics (15-22), each experiment's seeds a batch of
+#: the batched engine as the Q-learners' are (each member on-policy, its own steps only).
 PPO_FLEET_ROWS = tuple((m, a) for m in FLEET_MAPS for a in PPO_AGENTS)
 #: The fleets suite's vision: with 3x3 two robots two cells apart cannot see each other, and
 #: greedy robots that aim at the same cell (a junction, the goal) refuse each other forever.
@@ -259,7 +259,7 @@ class ReproduceOptions:
         if self.suite == "fleets":
             ppo = self.ppo_agent or TrainConfig.preset("ppo", agent=PPO_AGENTS[0])
             self.ppo_agent = ppo.replace(
-                episodes=self.episodes, checkpoint_every=self.checkpoint_every, engine="pettingzoo"
+                episodes=self.episodes, checkpoint_every=self.checkpoint_every, engine="batched"
             )
         elif self.ppo_agent is not None:
             raise ConfigError(f"ppo_agent is for the fleets suite, not {self.suite}")
