@@ -16,7 +16,7 @@ from trainers import TrainConfig
 from trainers.actor_critic import PPOLearner
 from trainers.engines.batched import SimulationSpec, train_simulations
 from trainers.q_learner import Learner
-from trainers.worlds import WorldSpec
+from trainers.worlds import ManyMapsSpec, WorldSpec
 
 #: One worker runs this file, so each batch's run with members leaving is made once.
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("leaving")]
@@ -51,7 +51,27 @@ MAPPO = (
     [SimulationSpec(WorldSpec(TINY_FLEET, max_steps=60), seed) for seed in (0, 1, 2)],
     TrainConfig(agent="mappo", episodes=10, max_steps=60, envs=2, **PPO_SMALL),
 )
+#: Layout sources: each member's worlds draw a new level every episode from its own stream
+#: (its pool its own: the batch's pool keeps every member's levels, their ids and cells, as
+#: members leave), for a Q-learner over two worlds each and an actor-critic.
+SOURCE = dict(
+    layouts="generated:4x4:p1:w0", observation="agnostic", observation_max="4x4:p1",
+    max_steps=30,
+)  # fmt: skip
+LAYOUTS_DQN = TrainConfig(agent="dqn", episodes=16, envs=2, update_every=2, buffer_size=200,
+                          batch_size=16, **SOURCE)  # fmt: skip
+LAYOUTS_IPPO = TrainConfig(
+    agent="ippo", episodes=12, **SOURCE, **{**PPO_SMALL, "frames_per_batch": 12}
+)
 BATCHES = {
+    "dqn, layout source, two worlds each": (
+        [SimulationSpec(ManyMapsSpec.of(LAYOUTS_DQN.replace(seed=s)), s) for s in (0, 1, 2)],
+        LAYOUTS_DQN,
+    ),
+    "ippo, layout source": (
+        [SimulationSpec(ManyMapsSpec.of(LAYOUTS_IPPO.replace(seed=s)), s) for s in (0, 1, 2)],
+        LAYOUTS_IPPO,
+    ),
     "one robot, mixed maps": MIXED,
     "qmix fleet": FLEET,
     "two worlds each": WORLDS,

@@ -343,3 +343,45 @@ def test_held_out_fleets_are_graded_against_each_team_optimum_with_robot_ids():
             env.step({a: moves[a] for a in env.agents})
         assert row["return"] == sum(env.episode_returns.values())
         assert row["optimum"] == warehouse.solve(layout).total_return
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("agent", "levels", "envs", "extra"),
+    [
+        ("dqn", "generated:4x4:p1:w0", 2, {"buffer_size": 200, "batch_size": 16}),
+        ("ippo", "generated:4x4:p1:w0:n10", 1, {"frames_per_batch": 24, "hidden": 16}),
+        ("dqn", "generated:4x4:p1:w0", 1, {"buffer_size": 200, "piece_motion": 0.2}),
+    ],
+    ids=["dqn, a new level each episode, two worlds", "ippo, ten levels", "moving pieces"],
+)
+def test_a_member_of_a_batch_on_a_layout_source_trains_as_its_run_alone(
+    tmp_path, agent, levels, envs, extra
+):
+    """Three seeds on a layout source as one batch of the batched engine (S x E worlds, each
+    member's levels and moving pieces from its own stream; members leave as they finish):
+    each member's episodes, env steps and validation grade are its ``warehouse train
+    --layouts`` run's, its weights to float rounding; the members play levels of their own."""
+    from trainers.engines.batched import SimulationSpec, train_simulations
+    from trainers.worlds import ManyMapsSpec
+
+    config = TrainConfig(
+        **{**FOUR_BY_FOUR, "layouts": levels, "envs": envs, "update_every": envs},
+        agent=agent, episodes=14, plot=False, **extra,
+    )  # fmt: skip
+    specs = [SimulationSpec(ManyMapsSpec.of(config.replace(seed=s)), s) for s in (0, 1, 2)]
+    results = {r.spec.seed: r for r in train_simulations(specs, config)}
+    assert sorted(results) == [0, 1, 2]
+    for seed, result in results.items():
+        alone = train(config.replace(seed=seed, out=str(tmp_path / str(seed))))
+        with open(alone.run_dir / "metrics.csv", newline="") as handle:
+            rows = list(csv.DictReader(handle))
+        assert [r.total_return for r in result.rows] == [float(r["return"]) for r in rows]
+        assert [r.steps for r in result.rows] == [int(r["steps"]) for r in rows]
+        assert [r.env_steps for r in result.rows] == [int(r["env_steps"]) for r in rows]
+        assert result.greedy == alone.summary["validation"]
+        network = torch.load(alone.run_dir / "checkpoint.pt", weights_only=True)["network"]
+        for key, value in network.items():
+            torch.testing.assert_close(result.network[key], value, rtol=1e-4, atol=1e-5)
+    steps = [[r.steps for r in results[s].rows] for s in (0, 1, 2)]
+    assert steps[0] != steps[1] != steps[2], "each member its own levels and moves"

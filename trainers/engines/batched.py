@@ -32,6 +32,7 @@ Checkpoints name the members still in the batch, and a resume rebuilds exactly t
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -45,6 +46,7 @@ import warehouse
 
 from ..config import PPO_AGENTS, TrainConfig
 from ..evaluation import make_summary
+from ..heldout import evaluate_layouts, heldout_layouts
 from ..network import policy_entries
 from ..q_learner import NonFiniteLoss
 from ..runs.checkpoint import (
@@ -56,10 +58,11 @@ from ..runs.checkpoint import (
 )
 from ..runs.rundir import RunDir
 from ..runs.scalars import log_learning, log_scalars
-from ..worlds import WorldSpec
+from ..worlds import ManyMapsSpec, WorldSpec
 from .actor_critic_parts import ActorCriticParts, critic_state_width
-from .batched_env import BatchedEnv
+from .batched_env import BatchedEnv, level_draws
 from .episode_log import EpisodeLog, EpisodeRow, MemberWorldsLog
+from .many_maps import SUMMARY_LAYOUTS
 from .members import kept_snapshot
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
 from .selection import GreedySelection
@@ -70,15 +73,19 @@ KIND = "batched"
 
 @dataclass(frozen=True)
 class SimulationSpec:
-    """One simulation: its world, its seed (network ``seed``, exploration ``seed + 1``,
+    """One simulation: its world (one map, or a layout source: a
+    :class:`~trainers.worlds.ManyMapsSpec` whose ``seed`` is the level stream's, the
+    simulation's own in every engine), its seed (network ``seed``, exploration ``seed + 1``,
     replay ``seed + 2``, as in every engine) and a free label (the experiment id)."""
 
-    world: WorldSpec
+    world: WorldSpec | ManyMapsSpec
     seed: int = 0
     tag: str = ""
 
     def as_dict(self) -> dict:
-        return {"world": self.world.as_dict(), "seed": self.seed, "tag": self.tag}
+        world = self.world
+        settings = world.as_dict() if isinstance(world, WorldSpec) else dataclasses.asdict(world)
+        return {"world": settings, "seed": self.seed, "tag": self.tag}
 
 
 @dataclass
@@ -154,7 +161,7 @@ def train_simulations(
         if state.get("specs") != wanted:
             raise CheckpointError(f"{checkpoint}: holds other simulations than this batch")
         members = [int(i) for i in state.get("members", members)]
-    env, parts = build([specs[i] for i in members], config, state and state.get("width"))
+    env, parts = build(specs, config, state and state.get("width"), members)
     log = member_log(parts, config)
     selection = GreedySelection(config.greedy_every, len(specs), lambda i: specs[i].world.build(),
                                 config.agent_id)  # fmt: skip
@@ -232,7 +239,7 @@ def train_simulations(
         for k in finished:
             i = members[k]
             wall = wall_before + time.perf_counter() - start
-            results[i] = _finish(specs[i], i, k, parts, log.rows[k], wall, selection)
+            results[i] = _finish(specs[i], i, k, parts, log.rows[k], wall, selection, config)
             if on_finish is not None:
                 on_finish(results[i])
         return not log.learning.any()
@@ -248,10 +255,8 @@ def train_simulations(
         def build_kept():
             nonlocal env, parts, members, log
             keep = np.flatnonzero(log.learning).tolist()
-            env, parts, log = _without_finished(
-                env, parts, log, keep, [specs[members[k]] for k in keep], config
-            )
             members = [members[k] for k in keep]
+            env, parts, log = _without_finished(env, parts, log, keep, specs, members, config)
             return parts.collector(env, len(members) * frames)
 
         return build_kept
@@ -264,7 +269,7 @@ def train_simulations(
         for k, i in enumerate(members):
             if results[i] is None and not log.learning[k]:
                 wall = wall_before + time.perf_counter() - start
-                results[i] = _finish(specs[i], i, k, parts, log.rows[k], wall, selection)
+                results[i] = _finish(specs[i], i, k, parts, log.rows[k], wall, selection, config)
     if checkpoint is not None:
         if keep_checkpoint:
             save()
@@ -274,24 +279,47 @@ def train_simulations(
     return [r for r in results if r is not None]
 
 
-def build(specs: list[SimulationSpec], config: TrainConfig, width: int | None = None):
+def build(
+    specs: list[SimulationSpec],
+    config: TrainConfig,
+    width: int | None = None,
+    members: list[int] | None = None,
+):
     """``(env, parts)`` of a batch: one robot per world over the compiled tables (each world
     its own map and observation settings), or S copies of one fleet world over the rules;
     each member steps ``config.envs`` = W copies of its world (member-major: world
     ``k * W + w`` is member ``k``'s); observations and network inputs padded to ``width`` if
     it is wider than the widest world's (a batch that its widest members left keeps its
-    width, so the matmuls of the members that stay see the same shapes). The actor-critics
+    width, so the matmuls of the members that stay see the same shapes). ``members``: the
+    indices in ``specs`` of the simulations in the batch (None: all; those finished left). On
+    layout sources (``ManyMapsSpec`` worlds) each member's E worlds draw a level each episode
+    from the member's own stream, over one pool of every spec's levels (kept as members
+    leave). The actor-critics
     (:class:`~trainers.engines.actor_critic_parts.ActorCriticParts`) train S simulations of
     one world."""
-    layout = specs[0].world.layout()
+    pool = specs
+    specs = pool if members is None else [pool[i] for i in members]
     on_policy = config.agent in PPO_AGENTS
-    if on_policy and len({s.world for s in specs}) > 1:
-        raise ValueError("a batch of actor-critic simulations trains one world")
-    state_width = (critic_state_width if on_policy else mixer_state_width)(config, layout)
     worlds = config.envs
-    env = BatchedEnv(
-        [s.world for s in specs for _ in range(worlds)], world_state=state_width > 0, width=width
-    )
+    if isinstance(specs[0].world, ManyMapsSpec):  # a layout source: a level each episode
+        if config.greedy_every:
+            raise ValueError("greedy_every picks on one map; a layout source is graded on "
+                             "validation layouts")  # fmt: skip
+        sources = [_member_source(s, worlds) for s in pool]
+        levels = level_draws(sources, members)
+        env = BatchedEnv([sources[i] for i in members or range(len(pool))], width=width,
+                         levels=levels)  # fmt: skip
+        state_width = 0
+    else:
+        if on_policy and len({s.world for s in specs}) > 1:
+            raise ValueError("a batch of actor-critic simulations trains one world")
+        layout = specs[0].world.layout()
+        state_width = (critic_state_width if on_policy else mixer_state_width)(config, layout)
+        env = BatchedEnv(
+            [s.world for s in specs for _ in range(worlds)],
+            world_state=state_width > 0,
+            width=width,
+        )
     if on_policy:
         parts = ActorCriticParts.build(
             config, env.width, [s.seed for s in specs], env.robots,
@@ -311,6 +339,14 @@ def build(specs: list[SimulationSpec], config: TrainConfig, width: int | None = 
     return env, parts
 
 
+def _member_source(spec: SimulationSpec, worlds: int) -> ManyMapsSpec:
+    """The layout source of member ``spec`` over its ``worlds`` worlds, its levels drawn from
+    its own seed (``seed + LAYOUT_SEED``, as its run alone draws them)."""
+    if not isinstance(spec.world, ManyMapsSpec):
+        raise ValueError("a batch's members are all on layout sources or all on maps")
+    return dataclasses.replace(spec.world, envs=worlds, seed=spec.seed)
+
+
 def member_log(parts: NetworkParts, config: TrainConfig) -> EpisodeLog | MemberWorldsLog:
     """What counts each member's episodes: the parts' own log (one world a member), or a
     :class:`~trainers.engines.episode_log.MemberWorldsLog` over its slot per world."""
@@ -325,12 +361,13 @@ def _without_finished(
     log: EpisodeLog | MemberWorldsLog,
     keep: list[int],
     specs: list[SimulationSpec],
+    members: list[int],
     config: TrainConfig,
 ) -> tuple[BatchedEnv, NetworkParts, EpisodeLog | MemberWorldsLog]:
-    """The batch rebuilt for its members ``keep`` (their ``specs``), each with its state in
-    the old batch (:mod:`trainers.engines.members`), and its episode count; the old batch is
-    left as it was."""
-    new_env, new_parts = build(specs, config, env.width)
+    """The batch rebuilt for its members ``keep`` (the simulations ``members`` of
+    ``specs``), each with its state in the old batch (:mod:`trainers.engines.members`), and
+    its episode count; the old batch is left as it was."""
+    new_env, new_parts = build(specs, config, env.width, members)
     new_parts.learner.track_values = parts.learner.track_values
     new_parts.load_state_dict(new_parts.kept_state(parts.state_dict(), keep))
     snapshot = kept_snapshot(env.snapshot(), new_env.snapshot(), keep, parts.worlds)
@@ -348,10 +385,19 @@ def _finish(
     rows: list[EpisodeRow],
     wall: float,
     selection: GreedySelection,
+    config: TrainConfig,
 ) -> SimulationResult:
     """The result of simulation ``i`` (``spec``), member ``k`` of the batch, finished: its
-    final weights' greedy episode, or the better one ``selection`` kept, and those weights."""
-    greedy, network = selection.choose_member(i, parts.net, k)
+    final weights' greedy episode, or the better one ``selection`` kept, and those weights;
+    on a layout source, its final weights graded on the source's validation layouts (the
+    grade of a many-maps run's summary, :func:`~trainers.heldout.evaluate_layouts`)."""
+    if isinstance(spec.world, ManyMapsSpec):
+        validation = heldout_layouts(spec.world.source(), "validation", SUMMARY_LAYOUTS)
+        graded = evaluate_layouts(parts.net.member(k), config, validation)
+        greedy = {key: value for key, value in graded.items() if key != "layouts"}
+        network = parts.net.member_state(k)
+    else:
+        greedy, network = selection.choose_member(i, parts.net, k)
     return SimulationResult(
         spec=spec,
         rows=list(rows),

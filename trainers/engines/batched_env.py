@@ -27,6 +27,7 @@ Worlds reset individually (TorchRL's ``"_reset"`` masks).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
@@ -43,7 +44,7 @@ from warehouse.world_state import world_state, world_state_size
 from ..keys import GROUP, LAYOUT_SEED, WORLD_STATE_KEY
 from ..worlds import ManyMapsSpec, WorldSpec
 from .curriculum import LEVEL_KEY, TRAINED_KEY, PrioritisedLevels
-from .levels import LevelDraws
+from .levels import LevelDraws, MemberLevels
 
 FLAG_KEYS = ("done", "terminated", "truncated")
 #: The info entries held as columns of one float array, in this order (and ``position``).
@@ -79,50 +80,71 @@ def make_stepper(worlds: list[WorldSpec], rewards: Rewards = Rewards()) -> Stepp
     )
 
 
-def many_maps_stepper(spec: ManyMapsSpec, levels: LevelDraws, rewards: Rewards) -> RulesStepper:
-    """The batched rules over the level pool of a many-maps run: ``spec.envs`` worlds, piece
+def many_maps_stepper(
+    spec: ManyMapsSpec, levels: LevelDraws | MemberLevels, rewards: Rewards, worlds: int
+) -> RulesStepper:
+    """The batched rules over the level pool of a many-maps run: ``worlds`` worlds, piece
     slots for the source's largest piece count (the observation's length is the same for
     every level)."""
     pool = LayoutSet(levels.layouts, levels.source.n_robots)  # a robot range: the most
     return RulesStepper(
-        pool, spec.envs, rewards, spec.observation_config(), spec.max_steps, spec.collect,
+        pool, worlds, rewards, spec.observation_config(), spec.max_steps, spec.collect,
         spec.piece_motion, levels.source.max_pieces,
     )  # fmt: skip
+
+
+def level_draws(
+    specs: list[ManyMapsSpec], active: list[int] | None = None
+) -> LevelDraws | MemberLevels:
+    """The level streams of the members ``specs`` (one many-maps spec each, the same but for
+    the seed: the members a batch started with; a curriculum's with one member only), of
+    which those ``active`` (indices; None: all) step (:class:`MemberLevels`)."""
+    if len({dataclasses.replace(s, seed=0) for s in specs}) > 1:
+        raise ValueError("a batch's members on layout sources differ only in their seeds")
+    draws = [(s.source(), s.envs, s.episodes_started, s.seed + LAYOUT_SEED) for s in specs]
+    if specs[0].curriculum:
+        if len(specs) > 1:
+            raise ValueError("a curriculum serves one simulation, not a batch of them")
+        return PrioritisedLevels(*draws[0], *specs[0].curriculum)
+    if len(specs) == 1:
+        return LevelDraws(*draws[0])
+    return MemberLevels([LevelDraws(*d) for d in draws], specs[0].envs, active)
 
 
 class BatchedEnv(EnvBase):
     """S simulations of ``worlds`` (one :class:`~trainers.worlds.WorldSpec` each; see the
     module doc for the stepper chosen and the keys), or the ``envs`` worlds of a many-maps
     run (a :class:`~trainers.worlds.ManyMapsSpec`: the batched rules over its level pool, a
-    level drawn for each episode by :class:`~trainers.engines.levels.LevelDraws`).
-    ``world_state``: also write each world's state at the root (``"state"`` float32
-    ``[S, D_state]``, :func:`warehouse.world_state.world_state` over the map's grid), as
-    ``PettingZooWrapper(return_state=True)`` does with ``env.state()``. ``width``: pad the
-    observations with zeros to at least this width."""
+    level drawn for each episode by :class:`~trainers.engines.levels.LevelDraws`), or a
+    batch's members on a layout source (a list of them, one a member, its ``envs`` worlds
+    each; ``levels`` their :class:`~trainers.engines.levels.MemberLevels`, built from them
+    if not given: :func:`level_draws`). ``world_state``: also write each world's state at the
+    root (``"state"`` float32 ``[S, D_state]``, :func:`warehouse.world_state.world_state` over
+    the map's grid), as ``PettingZooWrapper(return_state=True)`` does with ``env.state()``.
+    ``width``: pad the observations with zeros to at least this width."""
 
     def __init__(
         self,
-        worlds: list[WorldSpec] | ManyMapsSpec,
+        worlds: list[WorldSpec] | ManyMapsSpec | list[ManyMapsSpec],
         rewards: Rewards = Rewards(),
         world_state: bool = False,
         width: int | None = None,
+        levels: LevelDraws | MemberLevels | None = None,
     ) -> None:
-        many = isinstance(worlds, ManyMapsSpec)
-        s = worlds.envs if many else len(worlds)
+        if isinstance(worlds, ManyMapsSpec):
+            worlds = [worlds]
+        many = isinstance(worlds[0], ManyMapsSpec)
+        s = sum(spec.envs for spec in worlds) if many else len(worlds)
         super().__init__(batch_size=torch.Size([s]), device="cpu")
         if many:
+            spec = worlds[0]
             self.worlds: list[WorldSpec] = []
-            draws = (worlds.source(), s, worlds.episodes_started, worlds.seed + LAYOUT_SEED)
-            self.levels: LevelDraws | None = (
-                PrioritisedLevels(*draws, *worlds.curriculum)
-                if worlds.curriculum
-                else LevelDraws(*draws)
-            )
-            self._world: Stepper = many_maps_stepper(worlds, self.levels, rewards)
+            self.levels: LevelDraws | MemberLevels | None = levels or level_draws(worlds)
+            self._world: Stepper = many_maps_stepper(spec, self.levels, rewards, s)
             self.layout = self.levels.layouts[0]
-            self.config = worlds.observation_config()
-            self.max_steps = worlds.max_steps
-            collect = worlds.collect
+            self.config = spec.observation_config()
+            self.max_steps = spec.max_steps
+            collect = spec.collect
         else:
             self.worlds, self.levels = list(worlds), None
             self._world = make_stepper(self.worlds, rewards)
@@ -213,7 +235,7 @@ class BatchedEnv(EnvBase):
         acted = self._last.active  # the robots on the grid before the step
         draws = None
         if self.levels is not None and self._world.piece_motion > 0:
-            draws = self.levels.rng.random((self._world.batch, self._world.n_pieces, 2))
+            draws = self.levels.random((self._world.batch, self._world.n_pieces, 2))
         out = self._world.step(actions, draws)
         state = self._world.state
         shape = acted.shape

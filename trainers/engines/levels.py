@@ -15,7 +15,8 @@ training, into a pool that the batched rules step as one :class:`~warehouse.type
 
 Every draw comes from one generator seeded ``seed + LAYOUT_SEED`` (and so do the moving
 pieces' draws); its state is part of the checkpoint, so a resumed run draws exactly what the
-uninterrupted run drew.
+uninterrupted run drew. S simulations trained as one batch of the batched engine each keep
+their own stream (:class:`MemberLevels`), so a member draws what its run alone draws.
 """
 
 from __future__ import annotations
@@ -63,6 +64,10 @@ class LevelDraws:
         self.cursor += count
         return index.astype(np.int64)
 
+    def random(self, shape: tuple[int, ...]) -> np.ndarray:
+        """Uniform draws ``shape`` (worlds first) from the level stream: the moving pieces'."""
+        return self.rng.random(shape)
+
     def state_dict(self) -> dict:
         return {"rng": self.rng.bit_generator.state, "cursor": self.cursor}
 
@@ -75,6 +80,61 @@ class LevelDraws:
         if self.unlimited:
             return f"a new level every episode (a pool of {len(self.layouts)})"
         return f"{len(self.layouts)} training levels, one drawn per episode"
+
+
+class MemberLevels:
+    """The level streams of the members of one batch, each member's :class:`LevelDraws` over
+    its own ``worlds`` worlds (member-major: world ``k * worlds + w`` is member ``k``'s), with
+    the interface of one: one pool (the pools of every member the batch started with, one after
+    the other; one copy where they all have the same levels, a source of K fixed levels), and
+    each member's episodes and moving pieces drawn from its own stream, as its run alone draws
+    them. ``active``: the indices in ``pool`` of the members still in the batch (None: all),
+    so a batch that members left keeps its pool, and with it every world's layout ids and
+    cell numbers."""
+
+    def __init__(
+        self, pool: list[LevelDraws], worlds: int, active: list[int] | None = None
+    ) -> None:
+        self.worlds = worlds
+        self.source = pool[0].source
+        self.unlimited = pool[0].unlimited
+        shared = all(np.array_equal(m.levels, pool[0].levels) for m in pool)
+        offsets = [0] * len(pool)
+        self.layouts: list[Layout] = list(pool[0].layouts)
+        if not shared:
+            for k, member in enumerate(pool[1:], start=1):
+                offsets[k] = len(self.layouts)
+                self.layouts += member.layouts
+        active = list(range(len(pool))) if active is None else list(active)
+        self.members = [pool[k] for k in active]
+        self.offsets = [offsets[k] for k in active]
+
+    def next(self, count: int, worlds: np.ndarray | None = None) -> np.ndarray:
+        """(count,) pool indices: the levels of the next episodes of ``worlds`` (ascending
+        world indices), each member's from its own stream in its worlds' order."""
+        if worlds is None:
+            raise ValueError("the members' levels are drawn for named worlds")
+        owner = np.asarray(worlds) // self.worlds
+        index = np.empty(count, dtype=np.int64)
+        for k in np.unique(owner):
+            mine = owner == k
+            index[mine] = self.members[k].next(int(mine.sum())) + self.offsets[k]
+        return index
+
+    def random(self, shape: tuple[int, ...]) -> np.ndarray:
+        """Each member's draws for its worlds (``shape[0]`` = S x worlds), from its stream."""
+        part = (self.worlds, *shape[1:])
+        return np.concatenate([m.random(part) for m in self.members])
+
+    def state_dict(self) -> dict:
+        return {"members": [m.state_dict() for m in self.members]}
+
+    def load_state_dict(self, state: dict) -> None:
+        for member, own in zip(self.members, state["members"], strict=True):
+            member.load_state_dict(own)
+
+    def describe(self) -> str:
+        return self.members[0].describe()
 
 
 def _distinct(rng: np.random.Generator, count: int) -> np.ndarray:

@@ -122,6 +122,11 @@ def _kept_memory(memory: dict, index: torch.Tensor, keep: list[int]) -> dict:
 def kept_snapshot(old: dict, new: dict, keep: list[int], worlds: int = 1) -> dict:
     """The env's snapshot (:meth:`BatchedEnv.snapshot`) of the worlds of members ``keep``
     (``worlds`` a member), shaped like ``new`` (the snapshot of the env built for them)."""
-    if "levels" in old:
-        raise ValueError("a many-maps run has one member; it never shrinks")
-    return _fit_tree(old, new, torch.tensor(kept_worlds(keep, worlds), dtype=torch.int64))
+    old = dict(old)
+    levels = old.pop("levels", None)
+    kept = _fit_tree(old, new, torch.tensor(kept_worlds(keep, worlds), dtype=torch.int64))
+    if levels is not None:  # the members' level streams (their pool stays, and its numbers)
+        if "members" not in levels:
+            raise ValueError("a many-maps run has one member; it never shrinks")
+        kept["levels"] = {"members": [levels["members"][k] for k in keep]}
+    return kept
