@@ -226,6 +226,32 @@ def test_a_reproductions_eta_follows_the_recent_pace(monkeypatch):
     assert last.endswith("1,000/1,000 episodes, 140 s elapsed, ETA 0 s"), last
 
 
+def test_the_eta_leaves_out_the_start_up_before_the_first_episodes(monkeypatch):
+    """A reproduction that took 6 s to start (imports, worlds, a first collector batch)
+    before its first episode: the line says "ETA unknown" until the pace is known, then
+    counts from the first episodes, not from the start (which said 225,204 s for 40,000
+    episodes after one)."""
+    import io
+    import time
+
+    from trainers.runs.progress import BatchProgress
+
+    clock = [0.0]
+    monkeypatch.setattr(time, "perf_counter", lambda: clock[0])
+    stream = io.StringIO()
+    progress = BatchProgress(80, 500, interval=5.0, stream=stream)
+    clock[0] = 6.0
+    progress.update(episodes=1)
+    first = stream.getvalue().splitlines()[-1]
+    assert first == "0/80 simulations, 0 optimal, 1/40,000 episodes, 6 s elapsed, ETA unknown"
+    for _ in range(2):  # then 100 episodes a second
+        clock[0] += 5.0
+        progress.update(episodes=500)
+    last = stream.getvalue().splitlines()[-1]
+    # 38,999 left at 100 a second (from the start it would be 1,001 in 16 s: 623 s)
+    assert last == "0/80 simulations, 0 optimal, 1,001/40,000 episodes, 16 s elapsed, ETA 390 s"
+
+
 def test_validating_a_one_map_config_leaves_the_world_package_unimported():
     """config.py imports the world only where a setting needs it (layouts, the agnostic
     observation's limits): the thesis's and the strong preset's settings validate without it,

@@ -12,14 +12,23 @@ PACE_WINDOW_S = 30.0
 
 class RecentPace:
     """Episodes a second over the last :data:`PACE_WINDOW_S` seconds, from samples of
-    (time, episodes done); the first sample is where counting starts."""
+    (time, episodes done), counted from the first sample with more episodes done than at
+    ``start``: the start-up before it (imports, building the worlds, a batch's first
+    collector batch) is no guide to the pace, and the pace is 0 (unknown) until then."""
 
     def __init__(self, start: float, done: int) -> None:
         self._samples = deque([(start, done)])
+        self._started = False
 
     def rate(self, now: float, done: int) -> float:
         """The pace up to ``now``, when ``done`` episodes are done (a new sample)."""
         samples = self._samples
+        if not self._started:
+            if done == samples[0][1]:
+                return 0.0
+            self._started = True  # the first work done: the pace counts from here
+            samples[0] = (now, done)
+            return 0.0
         samples.append((now, done))
         while len(samples) > 2 and now - samples[1][0] >= PACE_WINDOW_S:
             samples.popleft()  # keep one sample at least the window old
