@@ -156,7 +156,6 @@ class PPOLearner:
         state_width: int = 0,
         masked: bool = False,
         seeds: list[int] | None = None,
-        width_padded: int | None = None,
     ) -> None:
         self.config, self.robots, self.masked = config, robots, masked
         seeds = [config.seed] if seeds is None else list(seeds)
@@ -165,10 +164,9 @@ class PPOLearner:
         shape = (config.hidden, n_actions(config.collect), config.hidden_layers, config.activation)
         # the MLP, or (network = "cnn", the agnostic view) the CNN before it: the Q-network
         # of the same settings, its outputs the logits
-        padded = None if width_padded is None else width_padded + ids
         self.actor_net = make_q_network(
             config, [width + ids] * self.members, [s + NETWORK_SEED for s in seeds], shape[1],
-            width=padded, robots=robots,
+            robots=robots,
         )  # fmt: skip
         central = None if config.agent == "ippo" else config.mixing_state
         critic_width = {
@@ -181,9 +179,8 @@ class PPOLearner:
         critic_seeds = [s + CRITIC_SEED for s in seeds]
         if central is None:  # each robot's value of its own observation: the actor's network
             self.critic_net = make_q_network(
-                config, [critic_width] * self.members, critic_seeds, 1, width=padded,
-                robots=robots,
-            )  # fmt: skip
+                config, [critic_width] * self.members, critic_seeds, 1, robots=robots
+            )
         else:  # a team state is no view: an MLP
             self.critic_net = QNetwork(
                 [critic_width] * self.members, critic_seeds, hidden, 1, layers, activation

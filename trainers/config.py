@@ -580,9 +580,7 @@ class TrainConfig:
                 f"layouts {source.spec} have {source.n_robots} robots; agent = supervised "
                 "learns one robot's optimal action values"
             )
-        if source.n_robots != 1 and self.mixing_state == "world" and self.agent in (
-            "qmix", "mappo"
-        ):  # fmt: skip
+        if self.mixing_state == "world" and self.agent in ("qmix", "mappo"):
             raise ConfigError(
                 f"mixing_state = 'world' is not built for layout sources (layouts "
                 f"{source.spec}); use mixing_state = 'compact' or 'observations'"

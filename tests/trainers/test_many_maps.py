@@ -233,6 +233,18 @@ def test_bad_many_maps_input_gets_one_line(tmp_path, cli):
     code, _, err = cli("train", "--agent", "qmix", "--mixing-state", "world", "--layouts",
                        "fleet_3", "--observation", "agnostic")  # fmt: skip
     assert code == 2 and "mixing_state = 'world' is not built for layout sources" in err
+    code, _, err = cli(
+        "train",
+        "--agent",
+        "mappo",
+        "--mixing-state",
+        "world",
+        "--layouts",
+        TINY,
+        "--observation",
+        "agnostic",
+    )  # one robot: no world state either
+    assert code == 2 and "mixing_state = 'world' is not built for layout sources" in err
     code, _, err = cli("evaluate", run, "--layouts", "fleet_3")  # a one-robot run
     assert code == 2 and "fleet_3 has 3 robot(s); the run trained 1" in err
     code, _, err = cli("train", "--layouts", TINY, "--observation", "agnostic", "--envs", "0")
@@ -385,3 +397,19 @@ def test_a_member_of_a_batch_on_a_layout_source_trains_as_its_run_alone(
             torch.testing.assert_close(result.network[key], value, rtol=1e-4, atol=1e-5)
     steps = [[r.steps for r in results[s].rows] for s in (0, 1, 2)]
     assert steps[0] != steps[1] != steps[2], "each member its own levels and moves"
+
+
+def test_a_batch_refuses_what_it_cannot_train_as_the_runs_alone():
+    """A curriculum scores its levels in the many-maps engine's learn step (one simulation),
+    and a world whose collect rule is not the config's would meet networks of another action
+    count: a batch refuses both by name instead of training something else."""
+    from trainers.engines.batched import SimulationSpec, train_simulations
+    from trainers.worlds import ManyMapsSpec, WorldSpec
+
+    plr = TrainConfig(**FOUR_BY_FOUR, curriculum="plr", episodes=2)
+    specs = [SimulationSpec(ManyMapsSpec.of(plr.replace(seed=s)), s) for s in (0, 1)]
+    with pytest.raises(ValueError, match="a curriculum trains one simulation"):
+        train_simulations(specs, plr)
+    config = TrainConfig(episodes=2, collect="action")
+    with pytest.raises(ValueError, match="collects as the config does"):
+        train_simulations([SimulationSpec(WorldSpec("simple_1"), 0)], config)

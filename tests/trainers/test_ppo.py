@@ -316,8 +316,8 @@ def test_the_fleet_suites_actor_critic_rows_train_as_batches_written_as_simulati
     train as one batch of the batched engine; each simulation gives the episodes and greedy
     result of the run ``warehouse train`` makes with the rows' settings (to float rounding,
     here exactly), written as a simulation file the results, the report and ``warehouse
-    evaluate`` read like the Q-learners'; a batch killed after an earlier checkpoint resumes
-    to the same files."""
+    evaluate`` read like the Q-learners' (a batch killed after a checkpoint resumes exactly:
+    tests/trainers/test_leaving.py)."""
     from trainers.experiments.reproduce import reproduce
     from trainers.experiments.thesis import ReproduceOptions, suite
 

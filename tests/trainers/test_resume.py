@@ -421,7 +421,7 @@ def test_an_actor_critic_killed_mid_episode_resumes_exactly(tmp_path, agent, epi
 def test_an_actor_critic_on_batched_worlds_killed_resumes_exactly(tmp_path, agent, cli):
     """``--envs 4``: killed after its first checkpoint, the resumed run equals the
     uninterrupted one, metrics and every saved tensor (the worlds, the episodes that ended
-    after the last logged one, the learner and torch's generator)."""
+    after the last logged one, the learner and its generators)."""
     args = ["train", "--agent", agent, *PPO_ARGS, "--envs", "4", "--episodes", "40",
             "--checkpoint-every", "12"]  # fmt: skip
     snapshot = _killed_run_resumes_as_the_whole(tmp_path, cli, args)

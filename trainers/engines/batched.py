@@ -28,6 +28,14 @@ greedy episode is run and its result is handed to ``on_finish``; after that coll
 leaves the batch (its network slice, optimiser moments, memory column, exploration and world:
 :mod:`trainers.engines.members`), so a straggler no longer carries the finished members.
 Checkpoints name the members still in the batch, and a resume rebuilds exactly that batch.
+
+The same loop trains the actor-critics (``ippo``, ``mappo``: S seeds of one world,
+:class:`~trainers.engines.actor_critic_parts.ActorCriticParts`, on-policy: each member learns
+from the batch it just collected, with no memory or epsilon), and members on a layout source
+(``SimulationSpec.world`` a :class:`~trainers.worlds.ManyMapsSpec`: each member's E worlds
+draw a level every episode from its own stream, :class:`~trainers.engines.levels.MemberLevels`,
+and a finished member is graded on the source's validation layouts, as ``warehouse train
+--layouts`` grades a run).
 """
 
 from __future__ import annotations
@@ -62,6 +70,7 @@ from ..worlds import ManyMapsSpec, WorldSpec
 from .actor_critic_parts import ActorCriticParts, critic_state_width
 from .batched_env import BatchedEnv, level_draws
 from .episode_log import EpisodeLog, EpisodeRow, MemberWorldsLog
+from .levels import MemberLevels
 from .many_maps import SUMMARY_LAYOUTS
 from .members import kept_snapshot
 from .network_parts import NetworkParts, checkpoint_due, mixer_state_width, vision_columns
@@ -284,6 +293,7 @@ def build(
     config: TrainConfig,
     width: int | None = None,
     members: list[int] | None = None,
+    levels: MemberLevels | None = None,
 ):
     """``(env, parts)`` of a batch: one robot per world over the compiled tables (each world
     its own map and observation settings), or S copies of one fleet world over the rules;
@@ -294,11 +304,14 @@ def build(
     indices in ``specs`` of the simulations in the batch (None: all; those finished left). On
     layout sources (``ManyMapsSpec`` worlds) each member's E worlds draw a level each episode
     from the member's own stream, over one pool of every spec's levels (kept as members
-    leave). The actor-critics
-    (:class:`~trainers.engines.actor_critic_parts.ActorCriticParts`) train S simulations of
-    one world."""
+    leave; ``levels``: the batch's level streams before members left, whose pool is kept). The
+    actor-critics (:class:`~trainers.engines.actor_critic_parts.ActorCriticParts`) train S
+    simulations of one world. Every world's collect rule is the config's (the networks'
+    outputs follow it)."""
     pool = specs
     specs = pool if members is None else [pool[i] for i in members]
+    if any(s.world.collect != config.collect for s in specs):
+        raise ValueError(f"every simulation's world collects as the config does ({config.collect})")
     on_policy = config.agent in PPO_AGENTS
     worlds = config.envs
     if isinstance(specs[0].world, ManyMapsSpec):  # a layout source: a level each episode
@@ -306,7 +319,12 @@ def build(
             raise ValueError("greedy_every picks on one map; a layout source is graded on "
                              "validation layouts")  # fmt: skip
         sources = [_member_source(s, worlds) for s in pool]
-        levels = level_draws(sources, members)
+        if sources[0].curriculum:  # its scores come from the many-maps engine's learn step
+            raise ValueError("a curriculum trains one simulation: warehouse train --layouts")
+        if levels is not None and members is not None:
+            levels = levels.for_members(members)
+        else:
+            levels = level_draws(sources, members)
         env = BatchedEnv([sources[i] for i in members or range(len(pool))], width=width,
                          levels=levels)  # fmt: skip
         state_width = 0
@@ -367,7 +385,8 @@ def _without_finished(
     """The batch rebuilt for its members ``keep`` (the simulations ``members`` of
     ``specs``), each with its state in the old batch (:mod:`trainers.engines.members`), and
     its episode count; the old batch is left as it was."""
-    new_env, new_parts = build(specs, config, env.width, members)
+    levels = env.levels if isinstance(env.levels, MemberLevels) else None
+    new_env, new_parts = build(specs, config, env.width, members, levels)
     new_parts.learner.track_values = parts.learner.track_values
     new_parts.load_state_dict(new_parts.kept_state(parts.state_dict(), keep))
     snapshot = kept_snapshot(env.snapshot(), new_env.snapshot(), keep, parts.worlds)
@@ -392,8 +411,15 @@ def _finish(
     on a layout source, its final weights graded on the source's validation layouts (the
     grade of a many-maps run's summary, :func:`~trainers.heldout.evaluate_layouts`)."""
     if isinstance(spec.world, ManyMapsSpec):
-        validation = heldout_layouts(spec.world.source(), "validation", SUMMARY_LAYOUTS)
-        graded = evaluate_layouts(parts.net.member(k), config, validation)
+        world = spec.world  # graded with the settings its worlds trained with
+        grading = config.replace(
+            layouts=world.layouts, vision=world.vision, pieces_array=world.pieces_array,
+            position=world.position, max_steps=world.max_steps, collect=world.collect,
+            observation=world.observation, observation_max=world.observation_max,
+            piece_motion=world.piece_motion, trail=world.trail,
+        )  # fmt: skip
+        validation = heldout_layouts(world.source(), "validation", SUMMARY_LAYOUTS)
+        graded = evaluate_layouts(parts.net.member(k), grading, validation)
         greedy = {key: value for key, value in graded.items() if key != "layouts"}
         network = parts.net.member_state(k)
     else:

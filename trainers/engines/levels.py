@@ -21,6 +21,8 @@ their own stream (:class:`MemberLevels`), so a member draws what its run alone d
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from warehouse.layouts import LEVELS_PER_SPLIT, GeneratorSource, LayoutSource
@@ -105,9 +107,22 @@ class MemberLevels:
             for k, member in enumerate(pool[1:], start=1):
                 offsets[k] = len(self.layouts)
                 self.layouts += member.layouts
+        self._pool, self._pool_offsets = pool, offsets
         active = list(range(len(pool))) if active is None else list(active)
         self.members = [pool[k] for k in active]
         self.offsets = [offsets[k] for k in active]
+
+    def for_members(self, active: list[int]) -> MemberLevels:
+        """The same pool (its layouts not generated again) for the members ``active``
+        (indices in the pool), each with a stream of its own to be loaded from a snapshot."""
+        kept = copy.copy(self)
+        kept.members = []
+        for k in active:
+            member = copy.copy(self._pool[k])
+            member.rng = np.random.default_rng()  # its state comes with the snapshot
+            kept.members.append(member)
+        kept.offsets = [self._pool_offsets[k] for k in active]
+        return kept
 
     def next(self, count: int, worlds: np.ndarray | None = None) -> np.ndarray:
         """(count,) pool indices: the levels of the next episodes of ``worlds`` (ascending
