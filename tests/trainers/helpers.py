@@ -80,3 +80,19 @@ def extended_run_equals_whole(fields: dict, tmp_path: Path, short: int, total: i
     for key, value in expected.items():
         assert torch.equal(value, got[key]), key
     return whole
+
+
+def assert_member_is_its_run(result, run_dir: Path, greedy: dict) -> None:
+    """A batch member's result (``SimulationResult``) has the episodes, env steps and greedy
+    result (``greedy``: the run's summary entry) of the run in ``run_dir``, and its weights
+    to float rounding."""
+    import torch
+
+    rows = read_metrics(run_dir)
+    assert [r.total_return for r in result.rows] == [float(r["return"]) for r in rows]
+    assert [r.steps for r in result.rows] == [int(r["steps"]) for r in rows]
+    assert [r.env_steps for r in result.rows] == [int(r["env_steps"]) for r in rows]
+    assert result.greedy == greedy
+    network = torch.load(Path(run_dir) / "checkpoint.pt", weights_only=True)["network"]
+    for key, value in network.items():
+        torch.testing.assert_close(result.network[key], value, rtol=1e-4, atol=1e-5)

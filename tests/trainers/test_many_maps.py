@@ -20,7 +20,7 @@ from trainers.schedule import ThesisSchedule
 from trainers.training import resume, train
 from warehouse.layouts import TEST_SEED_BASE, layout_source
 
-from .helpers import FOUR_BY_FOUR, extended_run_equals_whole
+from .helpers import FOUR_BY_FOUR, assert_member_is_its_run, extended_run_equals_whole
 
 TINY = FOUR_BY_FOUR["layouts"]
 
@@ -386,15 +386,7 @@ def test_a_member_of_a_batch_on_a_layout_source_trains_as_its_run_alone(
     assert sorted(results) == [0, 1, 2]
     for seed, result in results.items():
         alone = train(config.replace(seed=seed, out=str(tmp_path / str(seed))))
-        with open(alone.run_dir / "metrics.csv", newline="") as handle:
-            rows = list(csv.DictReader(handle))
-        assert [r.total_return for r in result.rows] == [float(r["return"]) for r in rows]
-        assert [r.steps for r in result.rows] == [int(r["steps"]) for r in rows]
-        assert [r.env_steps for r in result.rows] == [int(r["env_steps"]) for r in rows]
-        assert result.greedy == alone.summary["validation"]
-        network = torch.load(alone.run_dir / "checkpoint.pt", weights_only=True)["network"]
-        for key, value in network.items():
-            torch.testing.assert_close(result.network[key], value, rtol=1e-4, atol=1e-5)
+        assert_member_is_its_run(result, alone.run_dir, alone.summary["validation"])
     steps = [[r.steps for r in results[s].rows] for s in (0, 1, 2)]
     assert steps[0] != steps[1] != steps[2], "each member its own levels and moves"
 

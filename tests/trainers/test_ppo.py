@@ -19,7 +19,7 @@ from trainers.engines.ppo import build
 from trainers.keys import OBS_KEY
 from trainers.worlds import make_world
 
-from .helpers import metrics_without_wall, read_metrics
+from .helpers import assert_member_is_its_run, metrics_without_wall
 
 TWO_ROOMS = "SP.G\nS.P.\n"
 #: Small and quick: one short episode per batch or so.
@@ -152,14 +152,7 @@ def test_a_member_of_a_ppo_batch_trains_as_its_run_alone(tmp_path, agent, map_na
     assert sorted(results) == [0, 1, 2]
     for seed, result in results.items():
         alone = train(config.replace(seed=seed, out=str(tmp_path / str(seed))))
-        rows = read_metrics(alone.run_dir)
-        assert [r.total_return for r in result.rows] == [float(r["return"]) for r in rows]
-        assert [r.steps for r in result.rows] == [int(r["steps"]) for r in rows]
-        assert [r.env_steps for r in result.rows] == [int(r["env_steps"]) for r in rows]
-        assert result.greedy == alone.summary["greedy"]
-        network = torch.load(alone.run_dir / "checkpoint.pt", weights_only=True)["network"]
-        for key, value in network.items():
-            torch.testing.assert_close(result.network[key], value, rtol=1e-4, atol=1e-5)
+        assert_member_is_its_run(result, alone.run_dir, alone.summary["greedy"])
     first, second = results[0].network, results[1].network
     assert any(not torch.equal(first[k], second[k]) for k in first)
 
