@@ -405,3 +405,33 @@ def test_a_batch_refuses_what_it_cannot_train_as_the_runs_alone():
     config = TrainConfig(episodes=2, collect="action")
     with pytest.raises(ValueError, match="collects as the config does"):
         train_simulations([SimulationSpec(WorldSpec("simple_1"), 0)], config)
+
+
+def test_members_leaving_keep_the_pool_and_draw_from_their_own_streams():
+    """The pool of a batch on a layout source is every member's levels one after the other;
+    members that stay keep it (no level generated again, each world's layout ids valid) and
+    draw what they would have drawn in the larger batch, from streams of their own."""
+    from trainers.engines.levels import MemberLevels
+
+    source = layout_source(TINY)
+    pool = [LevelDraws(source, 2, 6, seed) for seed in (10, 11, 12)]
+    levels = MemberLevels(pool, worlds=2)
+    assert levels.offsets == [0, 6, 12] and len(levels.layouts) == 18
+    kept = levels.for_members([0, 2])
+    assert kept.layouts is levels.layouts and kept.offsets == [0, 12]
+    # worlds 0-1 are member 0's, 2-3 member 2's (in the kept batch's numbering)
+    drawn = kept.next(4, np.arange(4))
+    expected = MemberLevels([LevelDraws(source, 2, 6, s) for s in (10, 11, 12)], worlds=2)
+    alone = expected.next(6, np.arange(6))  # the larger batch: members 0, 1, 2
+    assert drawn.tolist() == [alone[0], alone[1], alone[4], alone[5]]
+    assert levels.members[0].cursor == 0, "the larger batch's streams are left as they were"
+    # a source of five fixed levels: one shared copy of the pool, the draws from each
+    # member's generator
+    fixed = layout_source(TINY + ":n5")
+    shared = MemberLevels([LevelDraws(fixed, 2, 6, seed) for seed in (10, 11, 12)], worlds=2)
+    assert shared.offsets == [0, 0, 0] and len(shared.layouts) == 5
+    kept = shared.for_members([1])
+    own = LevelDraws(fixed, 2, 6, 11)
+    assert kept.next(2, np.arange(2)).tolist() == own.next(2).tolist()
+    untouched = LevelDraws(fixed, 2, 6, 11).rng.bit_generator.state
+    assert shared.members[1].rng.bit_generator.state == untouched, "its own copy drew"

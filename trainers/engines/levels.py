@@ -114,12 +114,13 @@ class MemberLevels:
 
     def for_members(self, active: list[int]) -> MemberLevels:
         """The same pool (its layouts not generated again) for the members ``active``
-        (indices in the pool), each with a stream of its own to be loaded from a snapshot."""
+        (indices in the pool), each with a copy of its stream (a snapshot loaded next sets
+        its state; this batch's streams are left as they are)."""
         kept = copy.copy(self)
         kept.members = []
         for k in active:
             member = copy.copy(self._pool[k])
-            member.rng = np.random.default_rng()  # its state comes with the snapshot
+            member.rng = copy.deepcopy(member.rng)  # its own; the snapshot then sets its state
             kept.members.append(member)
         kept.offsets = [self._pool_offsets[k] for k in active]
         return kept
