@@ -78,6 +78,9 @@ from .selection import GreedySelection
 from .worlds_loop import drive_batches
 
 KIND = "batched"
+#: The fields of a ``ManyMapsSpec`` that are its run's, not its world's (the rest are
+#: ``TrainConfig`` fields of the same names: ``ManyMapsSpec.of``).
+RUN_FIELDS_OF_A_SOURCE = ("envs", "episodes_started", "seed", "curriculum")
 
 
 @dataclass(frozen=True)
@@ -325,8 +328,8 @@ def build(
             levels = levels.for_members(members)
         else:
             levels = level_draws(sources, members)
-        env = BatchedEnv([sources[i] for i in members or range(len(pool))], width=width,
-                         levels=levels)  # fmt: skip
+        active = range(len(pool)) if members is None else members
+        env = BatchedEnv([sources[i] for i in active], width=width, levels=levels)
         state_width = 0
     else:
         if on_policy and len({s.world for s in specs}) > 1:
@@ -413,10 +416,8 @@ def _finish(
     if isinstance(spec.world, ManyMapsSpec):
         world = spec.world  # graded with the settings its worlds trained with
         grading = config.replace(
-            layouts=world.layouts, vision=world.vision, pieces_array=world.pieces_array,
-            position=world.position, max_steps=world.max_steps, collect=world.collect,
-            observation=world.observation, observation_max=world.observation_max,
-            piece_motion=world.piece_motion, trail=world.trail,
+            **{f.name: getattr(world, f.name) for f in dataclasses.fields(world)
+               if f.name not in RUN_FIELDS_OF_A_SOURCE}
         )  # fmt: skip
         validation = heldout_layouts(world.source(), "validation", SUMMARY_LAYOUTS)
         graded = evaluate_layouts(parts.net.member(k), grading, validation)
