@@ -382,7 +382,9 @@ def test_a_member_of_a_batch_on_a_layout_source_trains_as_its_run_alone(
         agent=agent, episodes=14, plot=False, **extra,
     )  # fmt: skip
     specs = [SimulationSpec(ManyMapsSpec.of(config.replace(seed=s)), s) for s in (0, 1, 2)]
-    results = {r.spec.seed: r for r in train_simulations(specs, config)}
+    # the batch's config with another step limit: each member's world (its spec) decides
+    # its episodes and its validation grade, as the docstring of train_simulations says
+    results = {r.spec.seed: r for r in train_simulations(specs, config.replace(max_steps=3))}
     assert sorted(results) == [0, 1, 2]
     for seed, result in results.items():
         alone = train(config.replace(seed=seed, out=str(tmp_path / str(seed))))
