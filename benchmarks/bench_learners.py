@@ -1,7 +1,8 @@
 """Learned env steps per second of every learner at E = 1, 16 and 256 worlds, beside a
 plain-PyTorch floor of the same computation in the same run.
 
-    python benchmarks/bench_learners.py                 # about 3 minutes on a 2-core CPU
+    python benchmarks/bench_learners.py                 # about 9 minutes on a 2-core CPU
+    python benchmarks/bench_learners.py --envs 256 --rounds 5
     python benchmarks/bench_learners.py --envs 1,16 --scale 0.5
     python benchmarks/bench_learners.py --row ippo,simple_3,256 --against OTHER_CHECKOUT
 
@@ -11,8 +12,13 @@ interpreter importing that checkout's packages (``PYTHONPATH``), so a drift of t
 speed hits both alike.
 
 Each row trains with ``trainers.train`` (one compute thread, no progress) and reports the
-summary's env steps over its wall time (the collector's and the learner's time, every env
-step learned from). Worlds, one robot: ``simple_3`` (vision 3, the thesis's observation) and
+env steps it learned from over its wall time (the collector's and the learner's time). For
+PPO that is every step of every batch it learned from (its updates over the epochs x
+minibatches of a batch, times the batch): the summary's ``env_steps`` counts only the steps
+of the episodes the run logs, so it leaves out the steps of the last batch after the run's
+last episode, which that batch still collected and learned from (about 4-9% of these short
+runs). The other rows report the summary's ``env_steps`` (a lower bound by at most the
+last batch). Worlds, one robot: ``simple_3`` (vision 3, the thesis's observation) and
 generated layouts ``generated:5x5:p1-2:w0.15`` (the agnostic observation, a level each
 episode); team learners: ``fleet_3``. Settings, one set for every learner but the Q-table:
 the 2-layer MLP (128 x 2, ReLU), episodes of at most 100 steps.
@@ -34,7 +40,10 @@ The floors are written here in plain PyTorch and numpy over the same steppers
 for a layout pool): the same networks, sampling, GAE (PPO) or replay and target (DQN), the
 same number of updates of the same sizes, and none of TorchRL's collector, tensordicts or
 losses. ``x floor`` is the floor's rate over the learner's (1.0: no overhead). Rows without a
-floor of their own say ``-``.
+floor of their own say ``-``. This machine's speed drifts by up to 2x within minutes, so each
+row runs ``--rounds`` times, the learner's run and then its floor, and the table gives the
+median rate of each and the median of the rounds' ratios (each the ratio of a learner's run
+and the floor run right after it).
 """
 
 from __future__ import annotations
@@ -98,11 +107,17 @@ def dqn_config(agent: str, world: str, envs: int, episodes: int):
 
 
 def learned_rate(config: TrainConfig) -> tuple[float, int]:
-    """(env steps per second, env steps) of one training run."""
+    """(env steps per second, env steps) of one training run: the steps it learned from
+    (the module doc)."""
     with tempfile.TemporaryDirectory() as out, warnings.catch_warnings():
         warnings.simplefilter("ignore")
         summary = train(config.replace(out=f"{out}/run")).summary
-    return summary["env_steps"] / summary["wall_time_s"], summary["env_steps"]
+    steps = summary["env_steps"]
+    if config.agent in ("ippo", "mappo"):  # every batch: EPOCHS x MINIBATCHES updates
+        batches, rest = divmod(summary["updates"], EPOCHS * MINIBATCHES)
+        assert rest == 0, f"{summary['updates']} updates are not whole batches"
+        steps = batches * config.frames_per_batch
+    return steps / summary["wall_time_s"], steps
 
 
 # -- the floors ------------------------------------------------------------------------------
@@ -332,7 +347,12 @@ def main() -> None:
     parser.add_argument("--floor-seconds", type=float, default=4.0)
     parser.add_argument("--row", help="LEARNER,WORLD,E: time that row's learner only")
     parser.add_argument("--against", help="another checkout to time in turn (with --row)")
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="runs of each row (the table: the medians; --against: each checkout)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.against:
@@ -345,7 +365,8 @@ def main() -> None:
         return
     envs = [int(e) for e in args.envs.split(",")]
     print(machine())
-    print(f"torch {torch.__version__}, one compute thread")
+    print(f"torch {torch.__version__}, one compute thread; each cell the median of "
+          f"{args.rounds} rounds, the learner's run and its floor in turn")  # fmt: skip
     print()
     print("| learner | world | E | learned env steps/s | floor env steps/s | x floor |")
     print("| --- | --- | ---: | ---: | ---: | ---: |")
@@ -354,10 +375,16 @@ def main() -> None:
             print(f"| {learner} | {world} | {e} | not built | - | - |")
             continue
         episodes = max(20, int(args.scale * 40 * e ** (2 / 3)))
-        rate, _ = learned_rate(build(episodes))
-        floor_rate = floor(args.floor_seconds) if floor is not None else None
-        floor_cell = f"{floor_rate:,.0f}" if floor_rate else "-"
-        ratio = f"{floor_rate / rate:.2f}" if floor_rate else "-"
+        rates, floors = [], []
+        for _ in range(args.rounds):  # in turn: a drift of the machine hits both alike
+            rates.append(learned_rate(build(episodes))[0])
+            if floor is not None:
+                floors.append(floor(args.floor_seconds))
+        rate = float(np.median(rates))
+        floor_cell, ratio = "-", "-"
+        if floors:  # the median of each round's ratio: each pair ran side by side
+            floor_cell = f"{float(np.median(floors)):,.0f}"
+            ratio = f"{float(np.median([f / r for f, r in zip(floors, rates)])):.2f}"
         print(f"| {learner} | {world} | {e} | {rate:,.0f} | {floor_cell} | {ratio} |", flush=True)
 
 

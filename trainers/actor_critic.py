@@ -213,6 +213,7 @@ class PPOLearner:
             entropy_coeff=config.entropy_coef,
             normalize_advantage=False,
             reduction="none",
+            log_explained_variance=False,  # a diagnostic nothing reads (two var calls a step)
         )
         self.loss.set_keys(
             reward=(GROUP, "reward"),
