@@ -5,6 +5,7 @@ back, and bad input in one line."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 
 import pytest
@@ -355,6 +356,58 @@ def test_the_fleet_suites_actor_critic_rows_train_as_batches_written_as_simulati
     assert "| fleet_corridor | 2 | ippo |" in text and "| fleet_corridor | 2 | mappo |" in text
 
     assert not list((out / "checkpoints").glob("*.pt")), "a finished batch keeps no checkpoint"
+
+
+@pytest.mark.slow
+def test_the_larger_fleets_rows_train_ippo_over_16_worlds_and_four_times_the_episodes(tmp_path):
+    """Experiments 13 and 14 of the fleets suite (fleet_6, fleet_8) train IPPO with the
+    actor-critic rows' settings over 16 batched worlds and four times ``--episodes``: each
+    simulation is the run ``warehouse train`` makes with those settings, episode for episode;
+    a folder written before these rows had their own settings continues only if it holds
+    none of their simulations (they were QMIX's)."""
+    from trainers.experiments.reproduce import reproduce
+    from trainers.experiments.thesis import ReproduceOptions, suite
+
+    x = suite("fleets")[13]
+    assert (x.map, x.agent, x.envs, x.episodes_scale) == ("fleet_6", "ippo", 16, 4)
+    small = TrainConfig(agent="ippo", **{**PPO_TINY, "frames_per_batch": 320, "max_steps": 12})
+    options = ReproduceOptions(
+        [13], suite="fleets", seeds=1, episodes=2, out=tmp_path / "f", jobs=1, ppo_agent=small
+    )  # fmt: skip
+    lines: list[str] = []
+    results = reproduce(options, progress=lines.append)
+    (row,) = results["experiments"]
+    assert (row["agent"], row["episodes"], row["simulations"]) == ("ippo", 8, 1)
+    sim = json.loads((tmp_path / "f" / "simulations" / "exp13-seed0.json").read_text())
+    saved = torch.load(tmp_path / "f" / "simulations" / "exp13-seed0.pt", weights_only=False)
+    assert (saved["config"]["envs"], saved["config"]["episodes"]) == (16, 8)
+    alone = train(
+        small.replace(map="fleet_6", vision=5, seed=0, envs=16, episodes=8,
+                      out=str(tmp_path / "alone"))
+    )  # fmt: skip
+    with open(alone.run_dir / "metrics.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(sim["returns"]) == 8
+    assert sim["returns"] == [float(r["return"]) for r in rows]
+    assert sim["greedy"] == alone.summary["greedy"]
+
+    settings_file = tmp_path / "f" / "settings.json"
+    old = json.loads(settings_file.read_text())
+    del old["large_fleets"]  # as written before the rows had their own settings
+    settings_file.write_text(json.dumps(old))
+    with pytest.raises(ConfigError, match="experiments 13 and 14 as QMIX trained them"):
+        reproduce(options, progress=lambda line: None)
+    for path in (tmp_path / "f" / "simulations").glob("exp13-*"):
+        path.unlink()
+    rerun = dataclasses.replace(options, episodes=1, out=tmp_path / "f")
+    with pytest.raises(ConfigError, match="other settings"):  # --episodes 1 is not 2
+        reproduce(rerun, progress=lambda line: None)
+    reproduce(options, progress=lambda line: None)  # no simulation of theirs: it continues
+    assert json.loads(settings_file.read_text()) == {**old, "large_fleets": [
+        ["fleet_6", "ippo", 16, 4], ["fleet_8", "ippo", 16, 4]]}  # fmt: skip
+    lines.clear()
+    reproduce(options, progress=lines.append)  # and its own simulations are not refused
+    assert lines[-1] == "1 simulations: 1 already finished, 0 to run"
 
 
 @pytest.mark.slow

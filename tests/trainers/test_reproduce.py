@@ -257,8 +257,8 @@ def test_reproduce_shows_progress_in_logs_and_logs_each_simulation_to_tensorboar
 
 def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
     """The four fleets of up to four robots with every Q-learner keep experiments 1-12 (older
-    folders resume by id); the larger bundled fleets follow with QMIX, then the four fleets
-    with the actor-critics."""
+    folders resume by id); the larger bundled fleets follow with IPPO over 16 worlds and four
+    times the episodes, then the four fleets with the actor-critics."""
     import warehouse
     from trainers.experiments.thesis import suite
 
@@ -269,9 +269,11 @@ def test_fleet_suite_lists_every_bundled_fleet_map_with_each_learner():
     table = suite("fleets")
     assert [(x.map, x.agent) for x in table.values()] == [
         (m, a) for m in small for a in ("dqn", "vdn", "qmix")
-    ] + [(m, "qmix") for m in sorted(large, key=lambda m: warehouse.load_map(m).n_robots)] + [
+    ] + [(m, "ippo") for m in sorted(large, key=lambda m: warehouse.load_map(m).n_robots)] + [
         (m, a) for m in small for a in ("ippo", "mappo")
     ]
+    assert [(x.envs, x.episodes_scale) for x in table.values() if x.map in large] == [(16, 4)] * 2
+    assert {(x.envs, x.episodes_scale) for x in table.values() if x.map not in large} == {(None, 1)}
     assert list(table) == list(range(1, len(table) + 1))
     with pytest.raises(ConfigError, match="experiments must be ids from 1 to"):
         ReproduceOptions([len(table) + 1], suite="fleets").validate()
@@ -383,6 +385,11 @@ def test_fleet_batches_run_the_dearest_first():
     groups = _groups(pending, jobs=2, per_batch=None, suite_name="fleets")
     assert [g[0][0] for g in groups] == [6, 4, 5, 3, 1, 2, 9, 12, 7, 8, 10, 11]
     assert all(len(g) == 3 and len({e for e, _ in g}) == 1 for g in groups)
+    # the larger fleets' rows (four times the episodes) before every other, most robots first;
+    # the actor-critics' rows of the small fleets last
+    pending = [(e, 0) for e in (1, 13, 14, 15, 6)]
+    groups = _groups(pending, jobs=2, per_batch=None, suite_name="fleets")
+    assert [g[0][0] for g in groups] == [14, 13, 6, 1, 15]
 
 
 @pytest.mark.slow

@@ -78,6 +78,7 @@ def _groups(
         ids = sorted(
             dict.fromkeys(e for e, _ in pending),
             key=lambda e: (
+                table[e].episodes_scale == 1,  # a row of more episodes is the dearest
                 table[e].agent in PPO_AGENTS,
                 -_robots(table[e].map),
                 table[e].agent != "qmix",
@@ -243,6 +244,10 @@ def _run_group(
         if ppo_agent is None:
             raise ValueError("the actor-critic rows need their settings (ppo_agent)")
         config, kind = TrainConfig(**ppo_agent).replace(agent=learner), "ppo"
+    rows = [table[e].settings(config) for e, _ in group]  # each row's worlds and episodes
+    if any(row != rows[0] for row in rows):
+        raise ValueError("a batch trains rows of the same worlds and episodes")
+    config = rows[0]
     specs = [SimulationSpec(table[e].world(config), seed, tag=str(e)) for e, seed in group]
     start = time.perf_counter()
     pending = {"episodes": 0, "sent": time.perf_counter()}
@@ -390,6 +395,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     settings_file = out / "settings.json"
     if settings_file.exists():
         previous = json.loads(settings_file.read_text())
+        upgraded = False
         # fields added since the folder was written had their defaults then (or the value
         # that reproduces how it trained, FORMER_DEFAULTS)
         defaults = TrainConfig()
@@ -401,10 +407,26 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             previous.setdefault("agent", {})[name] = value
         if "ppo_agent" in options.settings():  # folders from before the actor-critic rows
             previous.setdefault("ppo_agent", options.settings()["ppo_agent"])
+        if "large_fleets" in options.settings() and "large_fleets" not in previous:
+            # folders from before the larger fleets' rows had their own: their rows 13 and
+            # 14 trained QMIX, so such a folder continues only if it holds none of them
+            ids = [e for e, x in options.table.items() if x.episodes_scale > 1]  # 13, 14
+            large = [(e, seed) for e in ids for seed in range(options.seeds)]
+            if any(any((out / "simulations").glob(f"exp{e}-seed*.json")) for e in ids) or any(
+                e in ids for g in _saved_groups(out, large) for e, _ in g
+            ):
+                raise ConfigError(
+                    f"out: {out} holds experiments 13 and 14 as QMIX trained them before "
+                    "they became IPPO rows; choose another --out"
+                )
+            previous["large_fleets"] = options.settings()["large_fleets"]
+            upgraded = True
         if previous != options.settings():
             raise ConfigError(
                 f"out: {out} holds a reproduction with other settings; choose another --out"
             )
+        if upgraded:  # written, so that its own new simulations of 13 and 14 are not refused
+            write_json(settings_file, options.settings())
     else:
         write_json(settings_file, options.settings())
     maps = options.maps or GENERATED_MAPS
@@ -429,7 +451,14 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     display = None
     if pending:  # the kept simulations count as done, and their optimal results as found
         optimal = sum(_optimally_performed(sim_file(out, *p)) for p in wanted if p not in pending)
-        display = BatchProgress(len(wanted), options.episodes, done=done, optimal=optimal)
+        length = {e: options.episodes * options.table[e].episodes_scale for e, _ in wanted}
+        episodes = (
+            sum(length[e] for e, s in wanted if (e, s) not in pending),
+            sum(length[e] for e, _ in wanted),
+        )
+        display = BatchProgress(
+            len(wanted), options.episodes, done=done, optimal=optimal, episodes=episodes
+        )
     tb = options.tensorboard
     ppo = options.ppo_agent.to_dict() if options.ppo_agent is not None else None
     run_args = (tb, options.suite, maps, ppo)

@@ -81,7 +81,7 @@ def gather_results(options: ReproduceOptions, out: Path, wall: float | None) -> 
                 "gamma": gamma,
                 "robots": robots,
                 "simulations": len(sims),
-                "episodes": options.episodes,
+                "episodes": options.episodes * x.episodes_scale,
                 "final_mean_return": float(finals.mean()),
                 "final_stderr": stderr,
                 "mean_time_per_simulation_s": float(

@@ -3,12 +3,13 @@
 ``EXPERIMENTS`` (the "thesis" suite) maps an experiment id to its map, vision and the thesis's
 published figures (Tables 5.1 and 5.2; docs/RULES.md, "Published results"). The "fleets" suite
 is the four fleet maps of up to four robots (``FLEET_MAPS``, by name) x the learners dqn, vdn
-and qmix, numbered from 1 in that order, then the larger fleets with QMIX
-(``LARGE_FLEET_ROWS``, 13 and 14), then the four maps again with the actor-critics ippo and
-mappo (``PPO_FLEET_ROWS``, 15 to 22), all with 5x5 vision (``FLEET_VISION``; docs/FLEETS.md
-says why) (``suite("fleets")``). The Q-learners' rows train with the reproduction's agent
-settings (the fleets preset unless told otherwise), the actor-critics' with their own
-(``ReproduceOptions.ppo_agent``, the ppo preset unless told otherwise).
+and qmix, numbered from 1 in that order, then the larger fleets with IPPO over 16 worlds and
+four times the episodes (``LARGE_FLEET_ROWS``, 13 and 14), then the four maps again with the
+actor-critics ippo and mappo (``PPO_FLEET_ROWS``, 15 to 22), all with 5x5 vision
+(``FLEET_VISION``; docs/FLEETS.md says why) (``suite("fleets")``). The Q-learners' rows train
+with the reproduction's agent settings (the fleets preset unless told otherwise), the
+actor-critics' with their own (``ReproduceOptions.ppo_agent``, the ppo preset unless told
+otherwise), each row with its own worlds and episodes on top (:meth:`Experiment.settings`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,17 @@ class Experiment(NamedTuple):
     note: str
     agent: str = "dqn"
     """The learner (fleets: dqn, vdn, qmix, ippo or mappo)."""
+    envs: int | None = None
+    """Worlds each of its simulations trains on (None: its learner's settings' ``envs``)."""
+    episodes_scale: int = 1
+    """Its episodes per simulation as a multiple of the suite's (``--episodes``)."""
+
+    def settings(self, config: TrainConfig) -> TrainConfig:
+        """``config`` (its learner's settings) with this row's own worlds and episodes."""
+        return config.replace(
+            envs=config.envs if self.envs is None else self.envs,
+            episodes=config.episodes * self.episodes_scale,
+        )
 
     def world(self, config: TrainConfig) -> WorldSpec:
         """The world this experiment's simulations train on, with ``config``'s observation."""
@@ -79,9 +91,14 @@ GENERATED_MAPS = 20
 FLEET_AGENTS = ("dqn", "vdn", "qmix")
 #: The fleets suite's maps, each with every learner (experiments 1-12, in this order) ...
 FLEET_MAPS = ("fleet_3", "fleet_4", "fleet_corridor", "fleet_split")
-#: ... then the larger fleets with the best learner of the others (13 and 14; docs/FLEETS.md):
-#: six robots on 12x12 (exact team optimum) and eight on 16x16 (a plan and a bound).
-LARGE_FLEET_ROWS = (("fleet_6", "qmix"), ("fleet_8", "qmix"))
+#: ... then the larger fleets (13 and 14): six robots on 12x12 (exact team optimum) and eight
+#: on 16x16 (a plan and a bound), with the learner that delivers on both (docs/FLEETS.md,
+#: "Larger fleets"): IPPO with the actor-critic rows' settings over ``LARGE_FLEET_WORLDS``
+#: batched worlds, ``LARGE_FLEET_EPISODES_SCALE`` times the suite's episodes (until
+#: 2026-12-24: QMIX with the others' settings, 0 of 3 on both).
+LARGE_FLEET_ROWS = (("fleet_6", "ippo"), ("fleet_8", "ippo"))
+LARGE_FLEET_WORLDS = 16
+LARGE_FLEET_EPISODES_SCALE = 4
 #: ... then the four maps with the actor-critics (15-22), each experiment's seeds a batch of
 #: the batched engine as the Q-learners' are (each member on-policy, its own steps only).
 PPO_FLEET_ROWS = tuple((m, a) for m in FLEET_MAPS for a in PPO_AGENTS)
@@ -119,11 +136,12 @@ def suite(name: str, maps: int = GENERATED_MAPS) -> dict[int, Experiment]:
         }
     if name != "fleets":
         raise ConfigError(f"suite must be one of {', '.join(SUITES)}; got {name!r}")
-    pairs = [(m, a) for m in FLEET_MAPS for a in FLEET_AGENTS] + list(LARGE_FLEET_ROWS)
-    pairs += list(PPO_FLEET_ROWS)
+    rows = [(m, a, None, 1) for m in FLEET_MAPS for a in FLEET_AGENTS]
+    rows += [(m, a, LARGE_FLEET_WORLDS, LARGE_FLEET_EPISODES_SCALE) for m, a in LARGE_FLEET_ROWS]
+    rows += [(m, a, None, 1) for m, a in PPO_FLEET_ROWS]
     return {
-        i: Experiment(i, m, FLEET_VISION, None, None, None, "", agent)
-        for i, (m, agent) in enumerate(pairs, start=1)
+        i: Experiment(i, m, FLEET_VISION, None, None, None, "", agent, envs, scale)
+        for i, (m, agent, envs, scale) in enumerate(rows, start=1)
     }
 
 
@@ -292,12 +310,19 @@ class ReproduceOptions:
             settings["maps"] = self.maps or GENERATED_MAPS
         if self.suite == "fleets" and self.ppo_agent is not None:
             settings["ppo_agent"] = {k: getattr(self.ppo_agent, k) for k in PPO_SETTINGS}
+        if self.suite == "fleets":  # the rows with a learner, worlds or episodes of their own
+            settings["large_fleets"] = [
+                [x.map, x.agent, x.envs, x.episodes_scale]
+                for x in self.table.values()
+                if (x.map, x.agent) in LARGE_FLEET_ROWS
+            ]
         return settings
 
 
 __all__ = [
     "AGENT_FIELDS",
     "EXPERIMENTS",
+    "LARGE_FLEET_ROWS",
     "PPO_FLEET_ROWS",
     "PPO_SETTINGS",
     "Experiment",

@@ -117,12 +117,15 @@ class BatchProgress:
         interval: float = 5.0,
         stream=None,
         optimal: int = 0,
+        episodes: tuple[int, int] | None = None,
     ) -> None:
         import time
 
         self.total, self.what, self.interval = total, what, interval
         self.total_episodes = total * episodes_per_item
         self.done, self.episodes, self.optimal = done, done * episodes_per_item, optimal
+        if episodes is not None:  # items of different lengths: (episodes done, in all)
+            self.episodes, self.total_episodes = episodes
         self._stream = stream if stream is not None else sys.stderr
         self._start = self._last = time.perf_counter()
         self._pace = RecentPace(self._start, self.episodes)
