@@ -286,13 +286,6 @@ class ReproduceOptions:
                 self.learner_config(learner).validate()
             except ConfigError as error:
                 raise ConfigError(f"the {learner} experiments: {error}") from None
-        for e in self.experiments:  # a row with worlds or episodes of its own
-            row = table[e]
-            if row.envs is not None or row.episodes_scale != 1:
-                try:
-                    row.settings(self.learner_config(row.agent)).validate()
-                except ConfigError as error:
-                    raise ConfigError(f"experiment {e}: {error}") from None
         if self.tensorboard:
             require_tensorboard("--tensorboard")
         return self
