@@ -372,12 +372,16 @@ def test_the_larger_fleets_rows_train_ippo_over_16_worlds_and_four_times_the_epi
     assert (x.map, x.agent, x.envs, x.episodes_scale) == ("fleet_6", "ippo", 16, 4)
     small = TrainConfig(agent="ippo", **{**PPO_TINY, "frames_per_batch": 320, "max_steps": 12})
     options = ReproduceOptions(
-        [13], suite="fleets", seeds=1, episodes=2, out=tmp_path / "f", jobs=1, ppo_agent=small
+        [13, 19], suite="fleets", seeds=1, episodes=2, out=tmp_path / "f", jobs=1,
+        ppo_agent=small,
     )  # fmt: skip
     lines: list[str] = []
     results = reproduce(options, progress=lines.append)
-    (row,) = results["experiments"]
+    row, other = results["experiments"]
     assert (row["agent"], row["episodes"], row["simulations"]) == ("ippo", 8, 1)
+    assert (other["map"], other["episodes"]) == ("fleet_corridor", 2)
+    text = (tmp_path / "f" / "results.md").read_text()
+    assert "Episodes per simulation: 2 (the thesis's: 500); experiment 13: 8." in text
     sim = json.loads((tmp_path / "f" / "simulations" / "exp13-seed0.json").read_text())
     saved = torch.load(tmp_path / "f" / "simulations" / "exp13-seed0.pt", weights_only=False)
     assert (saved["config"]["envs"], saved["config"]["episodes"]) == (16, 8)
@@ -398,7 +402,7 @@ def test_the_larger_fleets_rows_train_ippo_over_16_worlds_and_four_times_the_epi
     with pytest.raises(ConfigError, match="experiments 13 and 14 as QMIX trained them"):
         reproduce(options, progress=lambda line: None)
     for path in (tmp_path / "f" / "simulations").glob("exp13-*"):
-        path.unlink()
+        path.unlink()  # experiment 19's stay: not theirs
     rerun = dataclasses.replace(options, episodes=1, out=tmp_path / "f")
     with pytest.raises(ConfigError, match="other settings"):  # --episodes 1 is not 2
         reproduce(rerun, progress=lambda line: None)
@@ -407,7 +411,7 @@ def test_the_larger_fleets_rows_train_ippo_over_16_worlds_and_four_times_the_epi
         ["fleet_6", "ippo", 16, 4], ["fleet_8", "ippo", 16, 4]]}  # fmt: skip
     lines.clear()
     reproduce(options, progress=lines.append)  # and its own simulations are not refused
-    assert lines[-1] == "1 simulations: 1 already finished, 0 to run"
+    assert lines[-1] == "2 simulations: 2 already finished, 0 to run"
 
 
 @pytest.mark.slow

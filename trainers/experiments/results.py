@@ -190,7 +190,11 @@ def _heading(results: dict, title: str) -> list[str]:
         lines += [f"Wall time of this run: {results['wall_time_s']:.0f} s.", ""]
     runs = results.get("experiments", [])
     if runs and runs[0].get("episodes") is not None:
-        lines += [f"Episodes per simulation: {runs[0]['episodes']} (the thesis's: 500).", ""]
+        common = results.get("settings", {}).get("episodes", runs[0]["episodes"])  # --episodes
+        others = "".join(
+            f"; experiment {x['id']}: {x['episodes']:,}" for x in runs if x["episodes"] != common
+        )
+        lines += [f"Episodes per simulation: {common:,} (the thesis's: 500){others}.", ""]
     warning = untrained_warning(results)
     if warning:
         lines += [f"Warning: {warning}", ""]
