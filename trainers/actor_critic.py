@@ -33,6 +33,7 @@ rounding of batched matmuls. S = 1 is one run, computed as before.
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
@@ -41,7 +42,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import ClipPPOLoss, ValueEstimators
+from torchrl.objectives import ClipPPOLoss, PPOLoss, ValueEstimators
 
 from warehouse import n_actions
 
@@ -206,6 +207,10 @@ class PPOLearner:
             in_keys=critic_keys,
             out_keys=[VALUE_KEY],
         )
+        # the explained variance is a diagnostic nothing reads (two variance reductions a
+        # minibatch); TorchRL releases before the switch (on PPOLoss, which ClipPPOLoss
+        # passes its other keywords to) always compute it
+        quiet = "log_explained_variance" in inspect.signature(PPOLoss).parameters
         self.loss = ClipPPOLoss(
             self.policy,
             self.critic,
@@ -213,7 +218,7 @@ class PPOLearner:
             entropy_coeff=config.entropy_coef,
             normalize_advantage=False,
             reduction="none",
-            log_explained_variance=False,  # a diagnostic nothing reads (two var calls a step)
+            **({"log_explained_variance": False} if quiet else {}),
         )
         self.loss.set_keys(
             reward=(GROUP, "reward"),

@@ -734,12 +734,22 @@ def cmd_reproduce(args: argparse.Namespace) -> None:
                 f"these fleets experiments train {' and '.join(others)} (use the fleets or "
                 "thesis preset)"
             )
+    actor_critic_preset = chosen in PRESET_AGENTS and set(PRESET_AGENTS[chosen]) <= set(PPO_AGENTS)
+    if args.suite == "fleets" and args.config and not actor_critic_preset:
+        table = suite("fleets")
+        rows = [e for e in (experiments or table) if e in table]
+        if rows and all(table[e].agent in PPO_AGENTS for e in rows):
+            # the file's settings are the Q-learners'; these rows would train without them
+            raise ConfigError(
+                f"{args.config}: its settings are the Q-learners', and experiments "
+                f"{','.join(map(str, rows))} train "
+                f"{' and '.join(sorted({table[e].agent for e in rows}))} only, with the "
+                'actor-critics\' own (the ppo preset; a file with preset = "ppo" sets '
+                "theirs): choose Q-learner experiments, or train the file's learner with "
+                "warehouse train --config"
+            )
     ppo_agent = None
-    if (
-        args.suite == "fleets"
-        and chosen in PRESET_AGENTS
-        and set(PRESET_AGENTS[chosen]) <= set(PPO_AGENTS)
-    ):
+    if args.suite == "fleets" and actor_critic_preset:
         # a preset of the actor-critics (the check above: only their rows are chosen) sets
         # their rows' settings; the Q-learners' stay the suite's
         ppo_agent = agent.replace(agent=PPO_AGENTS[0])

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -302,6 +303,14 @@ def test_the_ppo_preset_serves_the_actor_critics_only(tmp_path, cli):
     settings = json.loads((tmp_path / "p" / "settings.json").read_text())
     assert {k: settings["ppo_agent"][k] for k in PPO} == PPO
     assert (settings["agent"]["target"], settings["agent"]["agent_id"]) == ("soft", True)
+    # a file of Q-learner settings with actor-critic rows only would go unused: refused
+    qmix = Path(__file__).parents[2] / "examples/grids/search/fleet6-qmix-world-4-worlds.toml"
+    for rows in ("13", "19,20"):
+        code, _, err = cli(*fleet, "--experiments", rows, "--config", qmix, "--out",
+                           tmp_path / "c")  # fmt: skip
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert f"its settings are the Q-learners', and experiments {rows} train" in err, err
+    assert not (tmp_path / "c").exists(), "refused before anything is written"
 
 
 @pytest.mark.slow
@@ -381,7 +390,8 @@ def test_the_larger_fleets_rows_train_ippo_over_16_worlds_and_four_times_the_epi
     assert (row["agent"], row["episodes"], row["simulations"]) == ("ippo", 8, 1)
     assert (other["map"], other["episodes"]) == ("fleet_corridor", 2)
     text = (tmp_path / "f" / "results.md").read_text()
-    assert "Episodes per simulation: 2 (the thesis's: 500); experiment 13: 8." in text
+    episodes = "Episodes per simulation: 2 (the thesis's: 500); experiment 13: 8 over 16 worlds."
+    assert episodes in text
     sim = json.loads((tmp_path / "f" / "simulations" / "exp13-seed0.json").read_text())
     saved = torch.load(tmp_path / "f" / "simulations" / "exp13-seed0.pt", weights_only=False)
     assert (saved["config"]["envs"], saved["config"]["episodes"]) == (16, 8)
@@ -403,6 +413,15 @@ def test_the_larger_fleets_rows_train_ippo_over_16_worlds_and_four_times_the_epi
         reproduce(options, progress=lambda line: None)
     for path in (tmp_path / "f" / "simulations").glob("exp13-*"):
         path.unlink()  # experiment 19's stay: not theirs
+    # an interrupted batch of theirs, of any seed (here one past --seeds), is refused too
+    checkpoints = tmp_path / "f" / "checkpoints"
+    checkpoints.mkdir(exist_ok=True)
+    (checkpoints / "batch-old.pt").write_bytes(b"")
+    (checkpoints / "batch-old.json").write_text(json.dumps({"simulations": [[13, 7]]}))
+    with pytest.raises(ConfigError, match="experiments 13 and 14 as QMIX trained them"):
+        reproduce(options, progress=lambda line: None)
+    for path in checkpoints.glob("batch-old.*"):
+        path.unlink()
     rerun = dataclasses.replace(options, episodes=1, out=tmp_path / "f")
     with pytest.raises(ConfigError, match="other settings"):  # --episodes 1 is not 2
         reproduce(rerun, progress=lambda line: None)

@@ -171,9 +171,10 @@ def _group_checkpoint(out: Path, group: list[tuple[int, int]]) -> Path:
     return path
 
 
-def _saved_groups(out: Path, pending: list[tuple[int, int]]) -> list[list[tuple[int, int]]]:
-    """Batches that were interrupted: the listing beside each checkpoint names its
-    simulations (checkpoints written before the listings name them in the file name)."""
+def _saved_groups(out: Path, pending: list[tuple[int, int]] | None) -> list[list[tuple[int, int]]]:
+    """Batches that were interrupted with a simulation of ``pending`` (None: every one): the
+    listing beside each checkpoint names its simulations (checkpoints written before the
+    listings name them in the file name)."""
     groups = []
     for path in sorted((out / "checkpoints").glob("batch-*.pt")):
         if ".prev" in path.name:
@@ -186,7 +187,7 @@ def _saved_groups(out: Path, pending: list[tuple[int, int]]) -> list[list[tuple[
                 tuple(int(x) for x in item.split("."))
                 for item in path.stem.removeprefix("batch-").split("-")
             ]
-        if any(tuple(g) in pending for g in group):
+        if pending is None or any(tuple(g) in pending for g in group):
             groups.append([tuple(g) for g in group])
     return groups
 
@@ -411,13 +412,13 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
             # folders from before the larger fleets' rows had their own: their rows 13 and
             # 14 trained QMIX, so such a folder continues only if it holds none of them
             ids = [e for e, x in options.table.items() if x.episodes_scale > 1]  # 13, 14
-            large = [(e, seed) for e in ids for seed in range(options.seeds)]
             if any(any((out / "simulations").glob(f"exp{e}-seed*.json")) for e in ids) or any(
-                e in ids for g in _saved_groups(out, large) for e, _ in g
+                e in ids for g in _saved_groups(out, None) for e, _ in g
             ):
                 raise ConfigError(
                     f"out: {out} holds experiments 13 and 14 as QMIX trained them before "
-                    "they became IPPO rows; choose another --out"
+                    "they became IPPO rows; remove its simulations/exp13-* and exp14-* files "
+                    "and the batch checkpoints that list them, or choose another --out"
                 )
             previous["large_fleets"] = options.settings()["large_fleets"]
             upgraded = True

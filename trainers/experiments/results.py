@@ -82,6 +82,7 @@ def gather_results(options: ReproduceOptions, out: Path, wall: float | None) -> 
                 "robots": robots,
                 "simulations": len(sims),
                 "episodes": options.episodes * x.episodes_scale,
+                "envs": x.envs,  # None: its learner's settings' worlds
                 "final_mean_return": float(finals.mean()),
                 "final_stderr": stderr,
                 "mean_time_per_simulation_s": float(
@@ -192,7 +193,10 @@ def _heading(results: dict, title: str) -> list[str]:
     if runs and runs[0].get("episodes") is not None:
         common = results.get("settings", {}).get("episodes", runs[0]["episodes"])  # --episodes
         others = "".join(
-            f"; experiment {x['id']}: {x['episodes']:,}" for x in runs if x["episodes"] != common
+            f"; experiment {x['id']}: {x['episodes']:,}"
+            + (f" over {x['envs']} worlds" if x.get("envs") else "")
+            for x in runs
+            if x["episodes"] != common or x.get("envs")
         )
         lines += [f"Episodes per simulation: {common:,} (the thesis's: 500){others}.", ""]
     warning = untrained_warning(results)
@@ -475,7 +479,10 @@ def plot_figures(results: dict, options: ReproduceOptions, out: Path) -> None:
     plt.close(figure)
 
     figure, ax = plt.subplots(figsize=(7, 4))
-    for x in results["experiments"]:
+    # the learners that explore by epsilon (the actor-critics' is 0 throughout, and their
+    # rows may run longer: the larger fleets' 2,000 episodes would squash the others')
+    explorers = [x for x in results["experiments"] if x["agent"] not in PPO_AGENTS]
+    for x in explorers or results["experiments"]:
         eps = x["mean_epsilon_per_episode"]
         ax.plot(np.arange(1, len(eps) + 1), eps, linewidth=1.2, label=_label(x))
     ax.set_xlabel("episode")
