@@ -489,3 +489,44 @@ def test_a_simulation_already_written_is_not_written_or_counted_again(tmp_path):
     assert json.loads(sim_file(out, 1, 1).read_text())["spec"]["seed"] == 1
     sent = [events.get_nowait() for _ in range(events.qsize())]
     assert sum(kind == "finished" for kind, _ in sent) == 1
+
+
+class Stop(Exception):
+    """Raised from a batch's callback: the command stops there, as a killed one would."""
+
+
+def test_a_resumed_batch_counts_its_trained_episodes_in_the_progress(tmp_path, monkeypatch, capsys):
+    """A reproduction stopped inside a batch resumes it from its checkpoint: the progress
+    counts the episodes that batch had trained as done, so its last line reaches the total
+    (it stopped short by them before)."""
+    import trainers.engines.batched as batched
+
+    options = ReproduceOptions(
+        [1], seeds=2, episodes=12, out=tmp_path / "r", checkpoint_every=2, jobs=1,
+        agent=TrainConfig(buffer_size=200, batch_size=32, max_steps=40),
+    )  # fmt: skip
+    real = batched.train_simulations
+    seen = []
+
+    def stopping(specs, config, **kwargs):
+        checkpoint, on_episode = kwargs["checkpoint"], kwargs["on_episode"]
+
+        def stop_after_a_checkpoint(i, row, updates):
+            on_episode(i, row, updates)
+            seen.append(i)
+            if len(seen) >= 14 and checkpoint.exists():
+                raise Stop
+
+        return real(specs, config, **{**kwargs, "on_episode": stop_after_a_checkpoint})
+
+    monkeypatch.setattr(batched, "train_simulations", stopping)
+    with pytest.raises(Stop):
+        reproduce(options, progress=lambda line: None)
+    monkeypatch.setattr(batched, "train_simulations", real)
+    assert not list((tmp_path / "r" / "simulations").glob("*.json")), "stopped mid-batch"
+    capsys.readouterr()
+    lines = []
+    reproduce(options, progress=lines.append)
+    assert "resuming 1 interrupted batch(es) from their checkpoints" in lines
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "2/2 simulations" in last and "24/24 episodes" in last, last

@@ -192,6 +192,24 @@ def _saved_groups(out: Path, pending: list[tuple[int, int]] | None) -> list[list
     return groups
 
 
+def _trained_episodes(out: Path, group: list[tuple[int, int]]) -> int:
+    """The episodes an interrupted batch's members had trained by its checkpoint (those
+    still in the batch; a member that left has its simulation file)."""
+    from ..runs.checkpoint import CheckpointError, load_latest
+
+    path = _group_checkpoint(out, group)
+    if not path.exists():
+        return 0
+    try:
+        state = load_latest(path)
+    except CheckpointError:  # the batch itself says so when it resumes
+        return 0
+    counts = (state.get("member_episodes") or {}).get("count")
+    if counts is not None:
+        return int(sum(counts))
+    return int(state.get("episodes", 0)) * len(state.get("members", group))
+
+
 class _Direct:
     """Events of a batch run in this process, straight to the progress display."""
 
@@ -453,8 +471,9 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
     if pending:  # the kept simulations count as done, and their optimal results as found
         optimal = sum(_optimally_performed(sim_file(out, *p)) for p in wanted if p not in pending)
         length = {e: options.episodes * options.table[e].episodes_scale for e, _ in wanted}
-        episodes = (
-            sum(length[e] for e, s in wanted if (e, s) not in pending),
+        episodes = (  # done: the finished simulations' and the interrupted batches' so far
+            sum(length[e] for e, s in wanted if (e, s) not in pending)
+            + sum(_trained_episodes(out, g) for g in resumed),
             sum(length[e] for e, _ in wanted),
         )
         display = BatchProgress(
