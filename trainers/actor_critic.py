@@ -75,6 +75,16 @@ def by_member(x: torch.Tensor, members: int, keep: int) -> torch.Tensor:
     return x.reshape(members, -1, *x.shape[x.dim() - keep :])
 
 
+#: ``ClipPPOLoss`` without its explained-variance diagnostic, which nothing reads (two variance
+#: reductions a minibatch); TorchRL releases before the switch (on ``PPOLoss``, which
+#: ``ClipPPOLoss`` passes its other keywords to) always compute it.
+_QUIET_LOSS = (
+    {"log_explained_variance": False}
+    if "log_explained_variance" in inspect.signature(PPOLoss).parameters
+    else {}
+)
+
+
 class SharedActor(nn.Module):
     """Every robot's logits from its own observation: ``[..., n, D]`` -> ``[..., n, A]``; the
     leading dimensions member-major over the network's S members (S = 1: any)."""
@@ -207,10 +217,6 @@ class PPOLearner:
             in_keys=critic_keys,
             out_keys=[VALUE_KEY],
         )
-        # the explained variance is a diagnostic nothing reads (two variance reductions a
-        # minibatch); TorchRL releases before the switch (on PPOLoss, which ClipPPOLoss
-        # passes its other keywords to) always compute it
-        quiet = "log_explained_variance" in inspect.signature(PPOLoss).parameters
         self.loss = ClipPPOLoss(
             self.policy,
             self.critic,
@@ -218,7 +224,7 @@ class PPOLearner:
             entropy_coeff=config.entropy_coef,
             normalize_advantage=False,
             reduction="none",
-            **({"log_explained_variance": False} if quiet else {}),
+            **_QUIET_LOSS,
         )
         self.loss.set_keys(
             reward=(GROUP, "reward"),

@@ -30,7 +30,7 @@ from ..runs.files import write_json
 from ..runs.progress import BatchProgress
 from .ray_cluster import run_tasks
 from .results import gather_results, plot_figures, results_markdown, sim_file
-from .thesis import GENERATED_MAPS, ReproduceOptions, suite
+from .thesis import GENERATED_MAPS, LARGE_FLEET_ROWS, ReproduceOptions, suite
 from .workers import spawn_context, worker_pool
 
 Pair = tuple[int, int]  # (experiment id, seed)
@@ -429,7 +429,7 @@ def reproduce(options: ReproduceOptions, progress=print) -> dict:
         if "large_fleets" in options.settings() and "large_fleets" not in previous:
             # folders from before the larger fleets' rows had their own: their rows 13 and
             # 14 trained QMIX, so such a folder continues only if it holds none of them
-            ids = [e for e, x in options.table.items() if x.episodes_scale > 1]  # 13, 14
+            ids = [e for e, x in options.table.items() if (x.map, x.agent) in LARGE_FLEET_ROWS]
             if any(any((out / "simulations").glob(f"exp{e}-seed*.json")) for e in ids) or any(
                 e in ids for g in _saved_groups(out, None) for e, _ in g
             ):
